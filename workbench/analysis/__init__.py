@@ -1,0 +1,1 @@
+"""Pure frequency-domain analysis: exact astatism, residuals, bandwidths, gains."""

@@ -1,0 +1,211 @@
+"""Registry of compensation filters F(p) and their complements 1 - F(p).
+
+A compensation (complementary) scheme estimates ``x`` from two meters
+``x_GV = x + xi1`` (gyro vertical, low-frequency error) and
+``x_AV = x + xi2`` (accelerometer vertical, high-frequency error):
+
+.. math::
+
+    \\hat x = x_{GV} - F(p)\\,(x_{GV} - x_{AV})
+            = x + [1 - F(p)]\\,\\xi_1 + F(p)\\,\\xi_2 ,
+
+so ``1 - F`` is the transfer function from the GV error to the estimation error
+and ``F`` the one from the AV error.  Every filter here has ``F(0) = 1``.
+
+Each registered :class:`FilterSpec` gives its coefficients as a function of
+the time constant ``T``; the function is called with a ``sympy`` symbol for
+exact analysis and with a float for numerics, so one definition serves both.
+Later modules extend the registry with :func:`register` (the level-1 Kalman
+filter ``kf2`` is registered by :mod:`workbench.analysis.riccati`) without the
+analysis code knowing about them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import control
+import numpy as np
+import sympy as sp
+
+from workbench.validate import choice, positive
+
+__all__ = [
+    "FilterSpec",
+    "register",
+    "get",
+    "names",
+    "exact_polynomials",
+    "coefficients",
+    "transfer_function",
+    "complement",
+    "P",
+    "T_SYMBOL",
+]
+
+#: Laplace variable and time-constant symbol used in all exact expressions.
+P = sp.Symbol("p")
+T_SYMBOL = sp.Symbol("T", positive=True)
+
+
+@dataclass(frozen=True)
+class FilterSpec:
+    """One compensation filter F(p).
+
+    Attributes
+    ----------
+    name : str
+        Registry key (the name used by the CLI and the JSON output).
+    formula : str
+        F(p) in plain text, for tables.
+    description : str
+        One line saying what the filter is and where it comes from.
+    build : callable
+        ``build(T) -> (num, den)``: coefficient sequences of F(p) in descending
+        powers of ``p``.  ``T`` is a float (s) or the sympy symbol ``T``.
+    parametric : bool
+        True if the coefficients depend on ``T``; False for filters whose
+        dynamics come from elsewhere (e.g. Riccati gains), which ignore ``T``.
+    """
+
+    name: str
+    formula: str
+    description: str
+    build: Callable[[Any], tuple[Sequence, Sequence]] = field(repr=False)
+    parametric: bool = True
+
+
+_REGISTRY: dict[str, FilterSpec] = {}
+
+
+def register(spec: FilterSpec, *, replace: bool = False) -> FilterSpec:
+    """Add a filter to the registry and return it.
+
+    Raises
+    ------
+    ValueError
+        If the name is taken and ``replace`` is False.
+    """
+    if spec.name in _REGISTRY and not replace:
+        raise ValueError(f"filter {spec.name!r} is already registered")
+    _REGISTRY[spec.name] = spec
+    return spec
+
+
+def _load_extensions() -> None:
+    # Filters defined outside this module register themselves on import.
+    try:
+        import workbench.analysis.riccati  # noqa: F401  (registers kf2)
+    except ImportError:  # pragma: no cover - only while the module does not exist
+        pass
+
+
+def names() -> list[str]:
+    """Names of all registered filters, in registration order."""
+    _load_extensions()
+    return list(_REGISTRY)
+
+
+def get(name: str) -> FilterSpec:
+    """Return the spec of ``name``; ``ValueError`` (with a suggestion) if unknown."""
+    _load_extensions()
+    choice("filter", name, _REGISTRY)
+    return _REGISTRY[name]
+
+
+def _check_T(T) -> Any:
+    if isinstance(T, sp.Basic):
+        return T
+    return positive("T", T)
+
+
+def exact_polynomials(name: str, T=T_SYMBOL) -> tuple[sp.Poly, sp.Poly]:
+    """Numerator and denominator of F(p) as exact sympy polynomials in ``p``.
+
+    Floats are converted to rationals exactly (``sympy.Rational(float)`` keeps
+    every binary digit), so cancellations such as ``den - num`` are exact.
+
+    Parameters
+    ----------
+    name : str
+        Registered filter name.
+    T : float or sympy.Expr
+        Time constant in s, or the symbol ``T`` for closed forms.
+    """
+    spec = get(name)
+    T = _check_T(T)
+    if isinstance(T, float):
+        T = sp.Rational(T)
+    num, den = spec.build(T)
+
+    def to_poly(coeffs):
+        exact = [sp.Rational(c) if isinstance(c, float) else sp.sympify(c) for c in coeffs]
+        return sp.Poly(exact, P)
+
+    return to_poly(num), to_poly(den)
+
+
+def coefficients(name: str, T: float) -> tuple[np.ndarray, np.ndarray]:
+    """Float coefficients ``(num, den)`` of F(p), descending powers of ``p``."""
+    spec = get(name)
+    T = positive("T", T)
+    num, den = spec.build(T)
+    return np.asarray(num, dtype=float), np.asarray(den, dtype=float)
+
+
+def _complement_coefficients(num: np.ndarray, den: np.ndarray) -> np.ndarray:
+    n = np.zeros_like(den)
+    n[len(den) - len(num):] = num
+    return den - n
+
+
+def transfer_function(name: str, T: float) -> control.TransferFunction:
+    """F(p) of filter ``name`` at time constant ``T`` (s) as a python-control TF."""
+    num, den = coefficients(name, T)
+    return control.tf(num, den)
+
+
+def complement(name: str, T: float) -> control.TransferFunction:
+    """1 - F(p) as a python-control TF, numerator ``den - num`` formed coefficient-wise.
+
+    Forming ``den - num`` directly (rather than ``1 - F`` by TF algebra) keeps
+    the exact zeros at ``p = 0`` that give the scheme its astatism.
+    """
+    num, den = coefficients(name, T)
+    c = _complement_coefficients(num, den)
+    nz = np.flatnonzero(c)
+    c = c[nz[0]:] if nz.size else np.zeros(1)
+    return control.tf(c, den)
+
+
+# --- the level-1 family ---------------------------------------------------
+
+register(FilterSpec(
+    name="aperiodic",
+    formula="1/(Tp+1)",
+    description="classical first-order (aperiodic) complementary filter",
+    build=lambda T: ([1], [T, 1]),
+))
+
+register(FilterSpec(
+    name="paper3",
+    formula="(3Tp+1)/(Tp+1)^3",
+    description="the paper's filter (1): third-order lag with forcing link 3Tp+1",
+    build=lambda T: ([3 * T, 1], [T**3, 3 * T**2, 3 * T, 1]),
+))
+
+register(FilterSpec(
+    name="astatic3",
+    formula="(3T^2p^2+3Tp+1)/(Tp+1)^3",
+    description="the filter whose complement is exactly T^3p^3/(Tp+1)^3 (third-order astatism)",
+    build=lambda T: ([3 * T**2, 3 * T, 1], [T**3, 3 * T**2, 3 * T, 1]),
+))
+
+register(FilterSpec(
+    name="butter2",
+    formula="1/(T^2p^2+sqrt(2)Tp+1)",
+    description="second-order Butterworth low-pass (the paper's F1, F2 at level 2)",
+    build=lambda T: ([1], [T**2, (sp.sqrt(2) if isinstance(T, sp.Basic) else np.sqrt(2.0)) * T, 1]),
+))

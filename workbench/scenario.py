@@ -1,0 +1,106 @@
+"""Scenario files: the shipped default TOML overlaid by a user's TOML.
+
+A user file may set any key that the default scenario has and no other: an
+unknown key raises ``ValueError`` naming it and suggesting the closest valid
+key (``imu.gyro.noise_densty_dps_rthz`` → did you mean
+``imu.gyro.noise_density_dps_rthz``?).  Values must have the default's type
+(an int is accepted where a float is expected).
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+import tomllib
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+__all__ = ["load_scenario", "default_scenario", "flatten"]
+
+
+def _read_toml(path: Path) -> dict:
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise ValueError(f"scenario file not found: {path}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"scenario file {path} is not valid TOML: {exc}") from None
+    except OSError as exc:
+        raise ValueError(f"cannot read scenario file {path}: {exc.strerror}") from None
+
+
+def default_scenario() -> dict:
+    """The default scenario shipped with the package (a fresh deep copy)."""
+    with resources.files("workbench.scenarios").joinpath("default.toml").open("rb") as fh:
+        return tomllib.load(fh)
+
+
+def flatten(d: dict, prefix: str = "") -> dict[str, Any]:
+    """``{"a": {"b": 1}}`` → ``{"a.b": 1}``."""
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(flatten(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
+def _merge(base: dict, user: dict, prefix: str, valid: list[str]) -> None:
+    for k, v in user.items():
+        key = f"{prefix}{k}"
+        if k not in base:
+            close = difflib.get_close_matches(key, valid, n=1, cutoff=0.6)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise ValueError(f"unknown scenario key {key!r}{hint}")
+        b = base[k]
+        if isinstance(b, dict):
+            if not isinstance(v, dict):
+                raise ValueError(f"scenario key {key!r} must be a table, got {v!r}")
+            _merge(b, v, key + ".", valid)
+            continue
+        if isinstance(b, bool) or isinstance(v, bool):
+            ok = isinstance(b, bool) and isinstance(v, bool)
+        elif isinstance(b, (int, float)):
+            ok = isinstance(v, (int, float))
+            if ok and isinstance(b, float):
+                v = float(v)
+        else:
+            ok = isinstance(v, type(b))
+        if not ok:
+            raise ValueError(
+                f"scenario key {key!r} must be of type {type(b).__name__}, got {v!r}")
+        base[k] = v
+
+
+def load_scenario(path: str | Path | None = None) -> dict:
+    """Load a scenario: the default, overlaid by the TOML file at ``path`` if given.
+
+    Raises
+    ------
+    ValueError
+        If the file is missing or invalid, a key is unknown (with the closest
+        valid key suggested) or a value has the wrong type.
+    """
+    scenario = default_scenario()
+    if path is None:
+        return scenario
+    user = _read_toml(Path(path))
+    valid = list(flatten(scenario)) + list(_tables(scenario))
+    _merge(scenario, user, "", valid)
+    return scenario
+
+
+def _tables(d: dict, prefix: str = ""):
+    for k, v in d.items():
+        if isinstance(v, dict):
+            yield f"{prefix}{k}"
+            yield from _tables(v, f"{prefix}{k}.")
+
+
+def copy_scenario(s: dict) -> dict:
+    """Deep copy (scenarios are plain nested dicts)."""
+    return copy.deepcopy(s)

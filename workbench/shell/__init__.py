@@ -1,0 +1,1 @@
+"""The outer shell: command-line interface and report. Calls the library; never imported by it."""
