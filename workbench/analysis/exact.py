@@ -183,3 +183,18 @@ def paper_claim_check() -> dict:
         "filters_with_exact_T3p3_complement": matches,
         "verdict": verdict,
     }
+
+
+_SUPERSCRIPT = str.maketrans("0123456789-", "⁰¹²³⁴⁵⁶⁷⁸⁹⁻")
+
+
+def pretty(expr: "sp.Expr | str | None") -> str:
+    """One-line Unicode form of an expression: ``T**2*p**2`` → ``T²·p²``, ``sqrt(2)`` → ``√2``."""
+    import re
+
+    if expr is None:
+        return "unbounded"
+    text = expr if isinstance(expr, str) else sp.sstr(expr)
+    text = re.sub(r"\*\*(-?\d+)", lambda m: m.group(1).translate(_SUPERSCRIPT), text)
+    text = re.sub(r"sqrt\((\w+)\)", r"√\1", text)
+    return text.replace("*", "·")

@@ -1,0 +1,205 @@
+"""Compute the design-review report's content from the library.
+
+Each ``_section_*`` function returns a :class:`Section` and the findings rows it
+supports; :func:`build_document` assembles them, findings first.  Numbers come
+from the library only; the verdicts are computed from those numbers.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+import platform
+import subprocess
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from workbench.shell.report.content import (Document, Equation, Figure, Paragraph, Section,
+                                            Table, figure_svg)
+
+__all__ = ["ReportOptions", "build_document", "Finding"]
+
+SECTION_TITLES = [
+    "Findings",
+    "Level-1 filter analysis",
+    "Riccati gains and poles",
+    "Covariance analysis",
+    "Simulation",
+    "GNSS-outage autonomy",
+    "Real recordings",
+    "Reproducibility",
+]
+
+
+@dataclass(frozen=True)
+class ReportOptions:
+    """What the report is computed with."""
+
+    runs: int = 20
+    seed: int = 1
+    scenario: str | None = None
+    T: float = 1.0
+
+
+@dataclass(frozen=True)
+class Finding:
+    """One row of the findings table."""
+
+    claim: str
+    paper_words: str
+    figure: str
+    verdict: str
+
+
+def _g(x, spec=".4g") -> str:
+    return "unbounded" if x is None else format(x, spec)
+
+
+# --------------------------------------------------------------------------- level 1 filters
+
+def _section_level1_filters(opts: ReportOptions, progress) -> tuple[Section, list[Finding]]:
+    from workbench.analysis import frequency
+    from workbench.analysis.exact import pretty
+    from workbench.analysis.level1_filters import analyze_filters
+
+    progress("level-1 filter analysis")
+    a = analyze_filters(opts.T)
+    s = Section(SECTION_TITLES[1])
+    s.add(Paragraph(
+        "The compensation scheme x̂ = x_GV − F(p)(x_GV − x_AV) has the estimation error "
+        "e = [1 − F(p)]·ξ_GV + F(p)·ξ_AV. The astatism order is the multiplicity of the zero of "
+        "1 − F(p) at p = 0, computed with exact (rational/symbolic) polynomial arithmetic; the "
+        "residuals follow from the final-value theorem for GV errors 1, t and t²/2."))
+    s.add(Equation("1 − F(p) = [D(p) − N(p)] / D(p),   e∞(tᵏ/k!) = lim p→0 [D(p) − N(p)] / (pᵏ·D(p))"))
+    rows = []
+    for name, f in a["filters"].items():
+        cf = f.get("residual_closed_form") or {}
+        rows.append([name, f["formula"], pretty(f.get("complement_exact") or "—"),
+                     str(f["astatism_order"]),
+                     *(f"{_g(f['residual'][k])}" + (f" = {pretty(cf[k])}" if cf.get(k) not in (None, "0") else "")
+                       for k in ("step", "ramp", "parabola"))])
+    s.add(Table(["filter", "F(p)", "1 − F(p) exact", "astatism", "step", "ramp", "parabola t²/2"],
+                rows, caption=f"Astatism and steady-state residuals at T = {opts.T:g} s "
+                              "(residual per unit coefficient of the GV error)."))
+    rows = [[name, _g(f["neb_hz"]), _g(f["bandwidth_3db_hz"]),
+             f"{f['peak_gain_db']:+.3f}", _g(f["peak_freq_hz"]),
+             f"{f['hf_slope_F_db_per_decade']:+.0f}", f"{f['lf_slope_1mF_db_per_decade']:+.0f}"]
+            for name, f in a["filters"].items()]
+    s.add(Table(["filter", "NEB (Hz)", "−3 dB (Hz)", "peak |F| (dB)", "at (Hz)",
+                 "HF slope F (dB/dec)", "LF slope 1−F (dB/dec)"], rows,
+                caption="One-sided noise-equivalent bandwidth ∫₀^∞|F(j2πf)|²df = ½‖F‖₂² (Lyapunov), "
+                        "half-power bandwidth, peak gain and asymptotic slopes."))
+    s.add(Figure(figure_svg(frequency.bode_figure(opts.T)),
+                 caption=f"Bode diagrams of F and 1 − F of every registered filter, T = {opts.T:g} s."))
+
+    c = a["paper_claim"]
+    s.add(Paragraph("The paper's claim about filter (1), side by side with the exact result:"))
+    s.add(Table(["", "1 − F(p) for F = (3Tp+1)/(Tp+1)³", "astatism", "residual of t²/2"],
+                [["paper", "≈ T³p³/(T³p³+3T²p²+3Tp+1)", "3", "0"],
+                 ["exact", pretty(c["exact_complement"]), str(c["exact_astatism_order"]),
+                  pretty(c["parabola_residual"])]]))
+    findings = [Finding(
+        "Filter (1) gives third-order astatism",
+        "“Such a filter, providing an astaticism of third order, no longer passes … the errors that "
+        "vary according to the laws of the first and second order.”",
+        f"1 − F = {pretty(c['exact_complement'])}: order {c['exact_astatism_order']}; a GV error "
+        f"t²/2 leaves {pretty(c['parabola_residual'])} (= {_g(a['filters']['paper3']['residual']['parabola'])} at T = "
+        f"{opts.T:g} s). Exactly T³p³/(Tp+1)³ is the complement of "
+        f"{', '.join(c['filters_with_exact_T3p3_complement'])}.",
+        "wrong" if c["exact_astatism_order"] < 3 else "confirmed")]
+
+    p3, ap = a["filters"]["paper3"], a["filters"]["aperiodic"]
+    ratio = p3["neb_hz"] / ap["neb_hz"]
+    amp = 10 ** (p3["peak_gain_db"] / 20)
+    findings.append(Finding(
+        "The forcing link only slightly amplifies the HF AV error; filtering is tripled",
+        "“… due to the presence of forcing link (3Tp+1) slightly amplifies the high-frequency "
+        "component of the AV error, but this is successfully compensated by a triple increase in "
+        "its filtering properties.”",
+        f"peak |F| = {p3['peak_gain_db']:+.2f} dB (×{amp:.3f}) at {p3['peak_freq_hz']:.3g} Hz = "
+        f"1/(2π√3·T); roll-off {p3['hf_slope_F_db_per_decade']:+.0f} dB/dec vs "
+        f"{ap['hf_slope_F_db_per_decade']:+.0f} for 1/(Tp+1); but white-noise NEB is "
+        f"{ratio:.2f}× the aperiodic filter's at equal T (3/(8T) vs 1/(4T)).",
+        "partly: the amplification is small and the roll-off steeper, but for white AV noise "
+        f"filter (1) passes {ratio:.2f}× the variance of 1/(Tp+1) at the same T"))
+    return s, findings
+
+
+# --------------------------------------------------------------------------- reproducibility
+
+def _git_revision() -> str:
+    root = Path(__file__).resolve().parents[3]
+    try:
+        out = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"],
+                             capture_output=True, text=True, timeout=5)
+        rev = out.stdout.strip()
+        if out.returncode == 0 and rev:
+            dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain"],
+                                   capture_output=True, text=True, timeout=5).stdout.strip()
+            return rev + (" (with uncommitted changes)" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return "unknown (not a git checkout)"
+
+
+def _section_reproducibility(opts: ReportOptions, elapsed_s: float) -> Section:
+    from workbench.scenario import flatten, load_scenario
+
+    s = Section(SECTION_TITLES[7])
+    pkgs = ["workbench", "numpy", "scipy", "control", "sympy", "matplotlib", "fpdf2", "jinja2",
+            "pyulog", "h5py", "numba", "vqf", "ahrs", "imufusion"]
+    rows = []
+    for p in pkgs:
+        try:
+            rows.append([p, importlib.metadata.version(p)])
+        except importlib.metadata.PackageNotFoundError:
+            rows.append([p, "not installed"])
+    rows.append(["python", platform.python_version()])
+    s.add(Table(["package", "version"], rows))
+    s.add(Table(["item", "value"], [
+        ["seed", str(opts.seed)], ["Monte Carlo runs", str(opts.runs)],
+        ["scenario", opts.scenario or "default (workbench/scenarios/default.toml)"],
+        ["source revision", _git_revision()], ["run time", f"{elapsed_s:.1f} s"]]))
+    sc = flatten(load_scenario(opts.scenario))
+    s.add(Table(["scenario key", "value"], [[k, str(v)] for k, v in sc.items()],
+                caption="The scenario the report was computed with (units as named in the keys)."))
+    return s
+
+
+# --------------------------------------------------------------------------- assembly
+
+def build_document(opts: ReportOptions,
+                   progress: Callable[[str], None] = lambda msg: None) -> Document:
+    """Compute every section of the report.
+
+    Parameters
+    ----------
+    opts : ReportOptions
+        Run count, seed, scenario file and level-1 time constant.
+    progress : callable
+        Called with a short message as each part starts (the CLI prints it on stderr).
+    """
+    t0 = time.perf_counter()
+    sections: list[Section] = []
+    findings: list[Finding] = []
+    for fn in _SECTION_BUILDERS:
+        sec, fnd = fn(opts, progress)
+        sections.append(sec)
+        findings.extend(fnd)
+    head = Section(SECTION_TITLES[0])
+    head.add(Paragraph(
+        "Each claim of the paper with the paper's words, the workbench's figure and a verdict "
+        "computed from that figure. Matching the paper is not the goal: being right is."))
+    head.add(Table(["claim", "paper's words", "workbench's figure", "verdict"],
+                   [[f.claim, f.paper_words, f.figure, f.verdict] for f in findings]))
+    progress("reproducibility")
+    tail = _section_reproducibility(opts, time.perf_counter() - t0)
+    return Document(
+        title="Double-deck estimator: design review",
+        subtitle=("Level-1 attitude compensation (GV/AV) and level-2 INS/GNSS error estimation "
+                  "of Filyashkin et al., reproduced, checked and extended by the workbench."),
+        sections=[head, *sections, tail])
+
+
+_SECTION_BUILDERS: list[Callable] = [_section_level1_filters]
