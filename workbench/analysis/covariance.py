@@ -1,0 +1,274 @@
+"""Steady-state covariance analysis of any linear estimator against its truth model.
+
+Truth (:class:`workbench.models.errormodels.TruthModel`), scalar white sources
+``w_i`` of intensity ``S_i``::
+
+    ẋ = A x + Σ G_i w_i,     y = C x + Σ D_i w_i,     q = E x
+
+Estimator (:class:`LinearEstimator`)::
+
+    ξ̇ = A_e ξ + B_e y,       q̂ = C_e ξ + D_e y,       error e = q − q̂
+
+The truth usually has marginal modes (integrators: the INS error chain, the GV
+error, a random-walk bias), so the augmented system ``[x; ξ]`` is not stable
+even when the error is.  The analysis therefore
+
+1. block-diagonalises ``A`` into a stable part ``s`` and a marginal part ``u``
+   (real Schur form, then a Sylvester equation removes the coupling);
+2. removes ``u`` from the estimator: ``ε = ξ − M u`` with
+   ``A_e M − M A_u + B_e C_u = 0`` (Sylvester; unique as ``A_e`` is stable), so
+   ``ε̇ = A_e ε + B_e C_s s + (B_e D_i − M G_{u,i}) w_i``;
+3. the error is ``e = (E_s − D_e C_s) s + R_u u − C_e ε − D_e D_i w_i`` with
+   ``R_u = E_u − C_e M − D_e C_u``.  Row ``j`` of the error due to source ``i``
+   is bounded iff ``R_{u,j}`` annihilates the part of ``u`` that ``w_i`` reaches
+   (``R_{u,j}·[G_{u,i}, A_u G_{u,i}, …] = 0``: the estimator's astatism is high
+   enough) and ``D_e D_i`` has no entry in that row (no white feed-through);
+4. for the stable state ``z = [s; ε]`` the steady-state covariance solves
+
+   .. math:: A_z X + X A_z^T + B_{z,i} S_i B_{z,i}^T = 0
+
+   (:func:`scipy.linalg.solve_continuous_lyapunov`), and the error covariance
+   due to source ``i`` is ``C_z X C_zᵀ``.  Sources are independent, so the
+   contributions add.
+
+Unbounded entries are ``inf`` in the arrays and ``None`` in the dict results.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import control
+import numpy as np
+import scipy.linalg
+
+from workbench.models import errormodels, filters
+from workbench.models.errormodels import DEG, Level1Noise, TruthModel
+
+__all__ = [
+    "LinearEstimator",
+    "ErrorBudget",
+    "estimator_from_gain",
+    "estimator_from_tf",
+    "error_budget",
+    "level1_estimator",
+    "level1_error_rms",
+    "rms_or_none",
+]
+
+
+@dataclass(frozen=True)
+class LinearEstimator:
+    """A linear time-invariant estimator ``ξ̇ = A ξ + B y``, ``q̂ = C ξ + D y``.
+
+    Attributes
+    ----------
+    A : ndarray (r, r)
+    B : ndarray (r, m)
+    C : ndarray (k, r)
+    D : ndarray (k, m)
+    name : str
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    name: str = ""
+
+    @property
+    def stable(self) -> bool:
+        return self.A.size == 0 or bool(np.max(np.linalg.eigvals(self.A).real) < 0)
+
+
+@dataclass(frozen=True)
+class ErrorBudget:
+    """Steady-state error covariance, per source and in total.
+
+    Attributes
+    ----------
+    contributions : dict
+        source name -> ndarray (k, k), units of the estimated quantities squared;
+        rows/columns of unbounded outputs are ``inf``.
+    total : ndarray (k, k)
+        Sum of the contributions.
+    outputs : tuple of str
+        Names of the k quantities.
+    """
+
+    contributions: dict
+    total: np.ndarray
+    outputs: tuple
+
+    def variance(self, output: str, source: str | None = None) -> float:
+        j = self.outputs.index(output)
+        M = self.total if source is None else self.contributions[source]
+        return float(M[j, j])
+
+
+def estimator_from_gain(A, K, H, name: str = "") -> LinearEstimator:
+    """Observer ``x̂' = A x̂ + K (y − H x̂)`` as a :class:`LinearEstimator` (q̂ = x̂)."""
+    A, K, H = (np.asarray(m, dtype=float) for m in (A, K, H))
+    n = A.shape[0]
+    return LinearEstimator(A - K @ H, K, np.eye(n), np.zeros((n, H.shape[0])), name)
+
+
+def estimator_from_tf(num, den, name: str = "") -> LinearEstimator:
+    """SISO estimator ``q̂ = (num/den)(p) y`` (descending coefficients, proper)."""
+    ss = control.ss(control.tf(np.asarray(num, float), np.asarray(den, float)))
+    return LinearEstimator(*(np.atleast_2d(np.asarray(m, float)) for m in (ss.A, ss.B, ss.C, ss.D)),
+                           name=name)
+
+
+def _split_stable(A: np.ndarray):
+    """``A = V blockdiag(A_s, A_u) V⁻¹`` with A_s stable, A_u marginal (Re λ ≥ 0)."""
+    n = A.shape[0]
+    tol = 1e-9 * (1.0 + np.linalg.norm(A, 2))
+    T, Z, sdim = scipy.linalg.schur(A, output="real", sort=lambda re, im: re < -tol)
+    T11, T12, T22 = T[:sdim, :sdim], T[:sdim, sdim:], T[sdim:, sdim:]
+    if 0 < sdim < n:
+        Y = scipy.linalg.solve_sylvester(T11, -T22, T12)
+    else:
+        Y = np.zeros((sdim, n - sdim))
+    W = np.eye(n)
+    W[:sdim, sdim:] = -Y
+    V = Z @ W
+    return V, T11, T22, sdim
+
+
+def error_budget(truth: TruthModel, est: LinearEstimator) -> ErrorBudget:
+    """Steady-state error covariance of ``est`` against ``truth``, per source.
+
+    See the module docstring for the equations.  An unstable estimator gives
+    ``inf`` everywhere.
+
+    Returns
+    -------
+    ErrorBudget
+    """
+    A, C, E = (np.asarray(m, float) for m in (truth.A, truth.C, truth.E))
+    Ae, Be, Ce, De = est.A, est.B, est.C, est.D
+    k, m = E.shape[0], C.shape[0]
+    if Be.shape[1] != m or Ce.shape[0] != k or De.shape != (k, m):
+        raise ValueError(f"estimator {est.name!r} has {Be.shape[1]} inputs and {Ce.shape[0]} "
+                         f"outputs; the truth model has {m} measurements and {k} quantities")
+    contributions: dict[str, np.ndarray] = {}
+    if not est.stable:
+        for name in truth.sources:
+            contributions[name] = np.full((k, k), np.inf)
+        return ErrorBudget(contributions, np.full((k, k), np.inf), truth.outputs)
+    # Diagonal (power-of-two) scaling of the augmented system [[Ae, Be C], [0, A]]:
+    # exact in floating point, and it keeps the Sylvester solution M well conditioned
+    # when the time constants are spread over decades.
+    r = Ae.shape[0]
+    n = A.shape[0]
+    aug = np.block([[Ae, Be @ C], [np.zeros((n, r)), A]])
+    _, (sc, _) = scipy.linalg.matrix_balance(aug, permute=False, separate=True)
+    se, st = sc[:r], sc[r:]
+    Ae, Be, Ce = Ae * (1 / se)[:, None] * se[None, :], Be / se[:, None], Ce * se[None, :]
+    A, C, E = A * (1 / st)[:, None] * st[None, :], C * st[None, :], E * st[None, :]
+    V, As, Au, ns = _split_stable(A)
+    Vi = np.linalg.inv(V)
+    nu = A.shape[0] - ns
+    Cs, Cu = (C @ V)[:, :ns], (C @ V)[:, ns:]
+    Es, Eu = (E @ V)[:, :ns], (E @ V)[:, ns:]
+    if nu:
+        M = scipy.linalg.solve_sylvester(Ae, -Au, -Be @ Cu) if r else np.zeros((0, nu))
+        Ru = Eu - Ce @ M - De @ Cu
+        ru_scale = (np.linalg.norm(Eu) + np.linalg.norm(Ce) * np.linalg.norm(M)
+                    + np.linalg.norm(De) * np.linalg.norm(Cu) + 1e-300)
+    else:
+        M = np.zeros((r, 0))
+        Ru = np.zeros((k, 0))
+        ru_scale = 1.0
+    Az = np.block([[As, np.zeros((ns, r))], [Be @ Cs, Ae]])
+    Cz = np.hstack([Es - De @ Cs, -Ce])
+    total = np.zeros((k, k))
+    for name, (G, D, S) in truth.sources.items():
+        G = np.asarray(G, float).reshape(-1) / st
+        D = np.asarray(D, float).reshape(-1)
+        Gw = Vi @ G
+        Gs, Gu = Gw[:ns], Gw[ns:]
+        Bz = np.concatenate([Gs, Be @ D - M @ Gu])[:, None]
+        unbounded = np.zeros(k, dtype=bool)
+        if nu and np.any(Gu):
+            ctrb = np.column_stack([np.linalg.matrix_power(Au, i) @ Gu for i in range(nu)])
+            lim = 1e-7 * ru_scale * np.linalg.norm(ctrb)
+            unbounded |= np.max(np.abs(Ru @ ctrb), axis=1) > lim
+        feed = De @ D
+        unbounded |= np.abs(feed) > 1e-12 * (np.linalg.norm(De) * np.linalg.norm(D) + 1e-300)
+        if Az.size:
+            X = scipy.linalg.solve_continuous_lyapunov(Az, -S * (Bz @ Bz.T))
+            cov = Cz @ X @ Cz.T
+            cov = 0.5 * (cov + cov.T)
+        else:
+            cov = np.zeros((k, k))
+        cov[unbounded, :] = np.inf
+        cov[:, unbounded] = np.inf
+        contributions[name] = cov
+        total = total + cov
+    return ErrorBudget(contributions, total, truth.outputs)
+
+
+def rms_or_none(variance: float, scale: float = 1.0) -> float | None:
+    """``sqrt(variance)/scale``, or ``None`` if the variance is unbounded."""
+    if not np.isfinite(variance):
+        return None
+    return float(np.sqrt(max(variance, 0.0)) / scale)
+
+
+# --- level 1 ---------------------------------------------------------------
+
+def level1_estimator(filter_name: str, T: float | None = None) -> LinearEstimator:
+    """The level-1 scheme's GV-error estimator ``ξ̂1 = F(p)(x_GV − x_AV)`` as state space.
+
+    ``T`` (s) is ignored (may be ``None``) for non-parametric filters such as ``kf2``.
+    """
+    spec = filters.get(filter_name)
+    num, den = filters.coefficients(filter_name, T if spec.parametric else 1.0)
+    return estimator_from_tf(num, den, name=filter_name)
+
+
+def level1_error_rms(filter_name: str, T: float | None, noise: Level1Noise) -> dict:
+    """Analytic steady-state RMS angle error of the level-1 scheme with filter ``F``.
+
+    ``e = x̂ − x = [1 − F(p)] ξ1 + F(p) n_a`` with ``ξ̇1 = b + n_g`` and the drift
+    of ``noise.bias_model``; contributions ``gyro_noise``, ``gyro_bias_drift``,
+    ``accel_noise`` from :func:`error_budget`, and ``gyro_turn_on_bias``: a random
+    constant ``b0`` (σ = ``noise.sigma_b0``) makes ``ξ1`` a ramp ``b0·t`` and
+    leaves the final-value error ``b0·ρ`` (``ρ`` the ramp residual of
+    :func:`workbench.analysis.exact.residual`; 0 for astatism ≥ 2).  A filter of
+    astatism 1 against a random-walk drift gives ``None`` (unbounded): the drift
+    enters the error through ``(1 − F)/p²``.
+
+    Parameters
+    ----------
+    filter_name : str
+        Registered filter.
+    T : float or None
+        Time constant, s (ignored for non-parametric filters).
+    noise : Level1Noise
+
+    Returns
+    -------
+    dict
+        ``rms_rad`` (float or None), ``contrib_rad`` {source: float or None},
+        ``rms_deg``, ``contrib_deg`` likewise in degrees.
+    """
+    from workbench.analysis.exact import residual
+
+    spec = filters.get(filter_name)
+    budget = error_budget(errormodels.level1_truth(noise), level1_estimator(filter_name, T))
+    var = {s: budget.variance("angle", s) for s in budget.contributions}
+    if noise.sigma_b0 > 0:
+        rho = residual(filter_name, 1, T if spec.parametric else None).value
+        var["gyro_turn_on_bias"] = np.inf if rho is None else (noise.sigma_b0 * rho) ** 2
+    else:
+        var["gyro_turn_on_bias"] = 0.0
+    total = float(sum(var.values()))
+    return {
+        "rms_rad": rms_or_none(total),
+        "contrib_rad": {s: rms_or_none(v) for s, v in var.items()},
+        "rms_deg": rms_or_none(total, DEG),
+        "contrib_deg": {s: rms_or_none(v, DEG) for s, v in var.items()},
+    }

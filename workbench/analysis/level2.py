@@ -1,0 +1,291 @@
+"""Level-2 estimators as LTI systems: full KF, the paper's reduced KF, the compensation cascade.
+
+All three take the GNSS/INS differences ``y = [Z1, Z2]`` (``Z1 = ΔX − ζx``,
+``Z2 = ΔV − ζv``) and output ``q̂ = [ΔX̂, ΔV̂, Δâ]``; their errors are analysed
+against :func:`workbench.models.errormodels.level2_truth` by
+:func:`workbench.analysis.covariance.error_budget`.
+
+The compensation cascade (issue item 4)
+---------------------------------------
+::
+
+    Δâ  = F(p)·(a_INS − p V_SNS)                       acceleration channel, filter (1)
+    ΔV̂  = F2(p)·Z2 + [1 − F2(p)]·Δâ/p                  velocity channel, Butterworth F2
+    ΔX̂  = F1(p)·Z1 + [1 − F1(p)]·ΔV̂/p                  coordinate channel, Butterworth F1
+
+In error terms the acceleration channel's input is
+``a_INS − p V_SNS = (a + Δa) − (a + p ζv) = Δa − p ζv = p Z2``, because
+``V_INS = ∫a_INS`` gives ``a_INS − a = ΔV̇ = Δa`` and ``V_SNS = V + ζv``.  The
+channel is therefore realised as the proper transfer function ``p·F(p)``
+applied to ``Z2`` (the differentiation of the GNSS velocity happens inside it,
+filtered by F, which has relative degree 2), and ``[1 − F_i]/p`` are proper
+because ``1 − F_i`` has a zero at ``p = 0``.  Noise-free, the errors are
+
+.. math::
+
+    ΔV − ΔV̂ = (1-F_2)(1-F)\\,ΔV, \\qquad ΔX − ΔX̂ = (1-F_1)(1-F_2)(1-F)\\,ΔX
+
+(astatism 1 + 1 + 2 = 4 in position with butter2 and filter (1)), and the GNSS
+noises reach the estimates only through ``F1`` (ζx → ΔX̂), ``(1 − F1)G_v/p``
+(ζv → ΔX̂) and ``G_v = 1 − (1 − F2)(1 − F)`` (ζv → ΔV̂).
+
+The paper's reduced filter, two derivations
+-------------------------------------------
+Gain structure ``K = [[K1, 0], [0, K2], [K3, 0]]``:
+
+(a) ``K1, K2, K3 = K11, K22, K31`` of the full steady-state gain
+    (:func:`workbench.analysis.riccati.reduced_gains_from_full`);
+(b) the three gains minimising the reduced filter's own steady-state error
+    ``J = P_xx/P*_xx + P_vv/P*_vv`` (``P*`` the full KF's covariance, so ``J`` is
+    dimensionless and ``J ≥ 2``), with ``P`` from the Lyapunov equation
+    ``(A − KH)P + P(A − KH)ᵀ + G S_a Gᵀ + K R Kᵀ = 0`` and the search restricted
+    to gains that make ``p³ + (K1+K2)p² + K1K2 p + K3`` Hurwitz
+    (:func:`reduced_gains_optimal`).
+
+The workbench calls (a) *the paper's*: the paper says its coefficients "can be
+obtained as constants from steady-state Riccati equations", i.e. they are read
+off the Riccati solution, not optimised for the reduced structure.  (b) is
+reported beside it as the best the reduced structure can do.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg
+import scipy.optimize
+import scipy.signal
+
+from workbench.analysis import riccati
+from workbench.analysis.covariance import (
+    ErrorBudget,
+    LinearEstimator,
+    error_budget,
+    estimator_from_gain,
+    rms_or_none,
+)
+from workbench.models import errormodels, filters
+from workbench.models.errormodels import Level2Noise
+from workbench.validate import choice, positive
+
+__all__ = [
+    "ESTIMATORS",
+    "cascade_estimator",
+    "cascade_channel_tfs",
+    "kf_full_estimator",
+    "kf_reduced_estimator",
+    "reduced_cost",
+    "reduced_gains_optimal",
+    "level2_estimator",
+    "level2_error_rms",
+    "normalised_cost",
+]
+
+#: Level-2 estimators known by name.
+ESTIMATORS = ("kf_full", "kf_reduced", "kf_reduced_optimal", "mc")
+
+
+def _ss(num, den):
+    """Proper SISO ``num/den`` → ``(A, B, C, D)`` float arrays (controllable form)."""
+    A, B, C, D = scipy.signal.tf2ss(np.asarray(num, float), np.asarray(den, float))
+    return (np.atleast_2d(A), np.atleast_2d(B).reshape(-1, 1),
+            np.atleast_2d(C).reshape(1, -1), np.atleast_2d(D).reshape(1, 1))
+
+
+def _lag_over_p(name: str, T: float):
+    """``[1 − F(p)]/p`` as exact coefficients ``(num, den)``: ``(D − N)/p`` over ``D``."""
+    num, den = filters.coefficients(name, T)
+    c = den.copy()
+    c[len(den) - len(num):] -= num
+    if c[-1] != 0.0:
+        raise ValueError(f"filter {name!r} has F(0) != 1: [1 - F]/p is improper at p = 0")
+    return c[:-1], den
+
+
+def cascade_channel_tfs(T: float, T2: float, T1: float, acc_filter: str = "paper3",
+                        vel_filter: str = "butter2", pos_filter: str = "butter2") -> dict:
+    """The cascade's blocks as ``(num, den)`` pairs (descending powers of p).
+
+    Keys: ``pF`` (Z2 → Δâ), ``F2`` (Z2 → ΔV̂ direct), ``W2 = (1 − F2)/p`` (Δâ → ΔV̂),
+    ``F1`` (Z1 → ΔX̂ direct), ``W1 = (1 − F1)/p`` (ΔV̂ → ΔX̂).
+    """
+    T, T2, T1 = positive("T", T), positive("T2", T2), positive("T1", T1)
+    n, d = filters.coefficients(acc_filter, T)
+    if len(n) >= len(d):
+        raise ValueError(f"the acceleration filter {acc_filter!r} must be strictly proper "
+                         "so that p*F(p) is proper")
+    return {
+        "pF": (np.append(n, 0.0), d),
+        "F2": filters.coefficients(vel_filter, T2),
+        "W2": _lag_over_p(vel_filter, T2),
+        "F1": filters.coefficients(pos_filter, T1),
+        "W1": _lag_over_p(pos_filter, T1),
+    }
+
+
+def cascade_estimator(T: float, T2: float, T1: float, acc_filter: str = "paper3",
+                      vel_filter: str = "butter2", pos_filter: str = "butter2") -> LinearEstimator:
+    """The compensation cascade as one state-space system, inputs ``[Z1, Z2]``.
+
+    State ``ξ = [ξ_a, ξ_F2, ξ_W2, ξ_F1, ξ_W1]`` (one controllable-form block per
+    transfer function of :func:`cascade_channel_tfs`), outputs ``[ΔX̂, ΔV̂, Δâ]``::
+
+        Δâ = pF·Z2,  ΔV̂ = F2·Z2 + W2·Δâ,  ΔX̂ = F1·Z1 + W1·ΔV̂.
+
+    Parameters
+    ----------
+    T, T2, T1 : float
+        Time constants (s) of the acceleration, velocity and coordinate filters.
+    """
+    b = {k: _ss(*v) for k, v in cascade_channel_tfs(T, T2, T1, acc_filter, vel_filter,
+                                                    pos_filter).items()}
+    (Aa, Ba, Ca, Da), (A2, B2, C2, D2), (Aw2, Bw2, Cw2, Dw2) = b["pF"], b["F2"], b["W2"]
+    (A1, B1, C1, D1), (Aw1, Bw1, Cw1, Dw1) = b["F1"], b["W1"]
+    sizes = [Aa.shape[0], A2.shape[0], Aw2.shape[0], A1.shape[0], Aw1.shape[0]]
+    off = np.concatenate([[0], np.cumsum(sizes)])
+    r = int(off[-1])
+    sl = [slice(off[i], off[i + 1]) for i in range(5)]
+    A = np.zeros((r, r))
+    B = np.zeros((r, 2))
+    # output rows as (C row over states, D row over [Z1, Z2])
+    ca = np.zeros((1, r)); ca[:, sl[0]] = Ca; da = np.array([[0.0, Da[0, 0]]])  # noqa: E702
+    A[sl[0], sl[0]] = Aa; B[sl[0], 1:2] = Ba  # noqa: E702
+    A[sl[1], sl[1]] = A2; B[sl[1], 1:2] = B2  # noqa: E702
+    A[sl[2], sl[2]] = Aw2
+    A[sl[2], :] += Bw2 @ ca; B[sl[2], :] += Bw2 @ da  # noqa: E702
+    cv = np.zeros((1, r)); cv[:, sl[1]] = C2; cv[:, sl[2]] += Cw2  # noqa: E702
+    cv += Dw2 @ ca
+    dv = np.array([[0.0, D2[0, 0]]]) + Dw2 @ da
+    A[sl[3], sl[3]] = A1; B[sl[3], 0:1] = B1  # noqa: E702
+    A[sl[4], sl[4]] = Aw1
+    A[sl[4], :] += Bw1 @ cv; B[sl[4], :] += Bw1 @ dv  # noqa: E702
+    cx = np.zeros((1, r)); cx[:, sl[3]] = C1; cx[:, sl[4]] += Cw1  # noqa: E702
+    cx += Dw1 @ cv
+    dx = np.array([[D1[0, 0], 0.0]]) + Dw1 @ dv
+    return LinearEstimator(A, B, np.vstack([cx, cv, ca]), np.vstack([dx, dv, da]), name="mc")
+
+
+def kf_full_estimator(noise: Level2Noise) -> LinearEstimator:
+    """The full steady-state KF with both measurements, ``x̂' = A x̂ + K(y − H x̂)``."""
+    A, _, _, H, _ = errormodels.level2_matrices(noise.S_a, noise.R_x, noise.R_v)
+    sol = riccati.level2_kalman(noise.S_a, noise.R_x, noise.R_v)
+    return estimator_from_gain(A, sol.K, H, name="kf_full")
+
+
+def kf_reduced_estimator(K1: float, K2: float, K3: float, name: str = "kf_reduced") -> LinearEstimator:
+    """The reduced filter with gains ``[[K1, 0], [0, K2], [K3, 0]]``."""
+    A, _, _, H, _ = errormodels.level2_matrices(1.0, 1.0, 1.0)
+    return estimator_from_gain(A, riccati.reduced_gain_matrix(K1, K2, K3), H, name=name)
+
+
+def normalised_cost(budget: ErrorBudget, noise: Level2Noise) -> float:
+    """``J = σ_x²/P*_xx + σ_v²/P*_vv`` (full-KF normalised; ``J ≥ 2``, ``inf`` if unbounded)."""
+    P = riccati.level2_kalman(noise.S_a, noise.R_x, noise.R_v).P
+    return budget.variance("x") / P[0, 0] + budget.variance("v") / P[1, 1]
+
+
+def reduced_cost(gains, noise: Level2Noise, P_star: np.ndarray | None = None) -> float:
+    """Cost ``J`` of the reduced filter with ``gains = (K1, K2, K3)``; ``inf`` if unstable.
+
+    ``P`` solves ``(A − KH)P + P(A − KH)ᵀ + G S_a Gᵀ + K R Kᵀ = 0``.
+    """
+    K1, K2, K3 = (float(g) for g in gains)
+    if not riccati.reduced_is_stable(K1, K2, K3):
+        return np.inf
+    A, G, Q, H, R = errormodels.level2_matrices(noise.S_a, noise.R_x, noise.R_v)
+    K = riccati.reduced_gain_matrix(K1, K2, K3)
+    P = scipy.linalg.solve_continuous_lyapunov(A - K @ H, -(G @ Q @ G.T + K @ R @ K.T))
+    if P_star is None:
+        P_star = riccati.level2_kalman(noise.S_a, noise.R_x, noise.R_v).P
+    return float(P[0, 0] / P_star[0, 0] + P[1, 1] / P_star[1, 1])
+
+
+def reduced_gains_optimal(noise: Level2Noise) -> dict[str, float]:
+    """Variant (b): reduced gains minimising :func:`reduced_cost` (Nelder–Mead on log K).
+
+    Starts from variant (a) when it is stable and from the decoupled
+    position-only / velocity-only Kalman gains (``K1 = 2ω, K3 = ω³`` with
+    ``ω = (S_a/R_x)^{1/6}``, ``K2 = √2 (S_a/R_v)^{1/4}``); the returned gains are
+    never worse than (a).
+    """
+    P_star = riccati.level2_kalman(noise.S_a, noise.R_x, noise.R_v).P
+    ga = riccati.reduced_gains_from_full(riccati.level2_kalman(noise.S_a, noise.R_x,
+                                                               noise.R_v).K)
+    w = (noise.S_a / noise.R_x) ** (1 / 6)
+    starts = [np.array([2 * w, np.sqrt(2) * (noise.S_a / noise.R_v) ** 0.25, w**3])]
+    a = np.array([ga["K1"], ga["K2"], ga["K3"]])
+    if riccati.reduced_is_stable(*a):
+        starts.insert(0, a)
+    f = lambda lk: reduced_cost(np.exp(lk), noise, P_star)  # noqa: E731
+    best_x, best_f = None, np.inf
+    for s in starts:
+        if not riccati.reduced_is_stable(*s):
+            continue
+        res = scipy.optimize.minimize(f, np.log(s), method="Nelder-Mead",
+                                      options={"xatol": 1e-9, "fatol": 1e-12, "maxiter": 4000})
+        for x, fx in ((res.x, res.fun), (np.log(s), f(np.log(s)))):
+            if fx < best_f:
+                best_x, best_f = x, fx
+    if best_x is None:  # pragma: no cover - the decoupled start is always stable
+        raise ValueError("no stable reduced gains found")
+    K = np.exp(best_x)
+    return {"K1": float(K[0]), "K2": float(K[1]), "K3": float(K[2])}
+
+
+def level2_estimator(estimator: str, params: dict | None, noise: Level2Noise) -> LinearEstimator:
+    """A level-2 estimator by name.
+
+    Parameters
+    ----------
+    estimator : {"kf_full", "kf_reduced", "kf_reduced_optimal", "mc"}
+        ``kf_reduced`` is variant (a), ``kf_reduced_optimal`` variant (b).
+    params : dict or None
+        ``mc``: ``T``, ``T2``, ``T1`` (s) and optionally ``acc_filter``,
+        ``vel_filter``, ``pos_filter``; reduced filters: optional ``K1, K2, K3``
+        overriding the derived gains.
+    noise : Level2Noise
+    """
+    choice("level-2 estimator", estimator, ESTIMATORS)
+    params = dict(params or {})
+    if estimator == "kf_full":
+        return kf_full_estimator(noise)
+    if estimator == "mc":
+        return cascade_estimator(params["T"], params["T2"], params["T1"],
+                                 params.get("acc_filter", "paper3"),
+                                 params.get("vel_filter", "butter2"),
+                                 params.get("pos_filter", "butter2"))
+    if all(k in params for k in ("K1", "K2", "K3")):
+        g = {k: float(params[k]) for k in ("K1", "K2", "K3")}
+    elif estimator == "kf_reduced":
+        g = riccati.reduced_gains_from_full(
+            riccati.level2_kalman(noise.S_a, noise.R_x, noise.R_v).K)
+    else:
+        g = reduced_gains_optimal(noise)
+    return kf_reduced_estimator(name=estimator, **g)
+
+
+def level2_error_rms(estimator: str | LinearEstimator, params: dict | None,
+                     noise: Level2Noise) -> dict:
+    """Analytic steady-state RMS errors of a level-2 estimator, total and per source.
+
+    Returns
+    -------
+    dict
+        ``rms_x_m``, ``rms_v_mps``, ``rms_a_mps2`` (float or None if unbounded),
+        ``contrib``: {source: {"x_m", "v_mps", "a_mps2"}} with sources
+        ``accel_error``, ``gnss_pos_noise``, ``gnss_vel_noise``;
+        ``gnss_noise``: {"x_m", "v_mps"} the RMS of both GNSS sources together;
+        ``cost_J`` (:func:`normalised_cost`).
+    """
+    est = estimator if isinstance(estimator, LinearEstimator) else \
+        level2_estimator(estimator, params, noise)
+    b = error_budget(errormodels.level2_truth(noise), est)
+    keys = {"x": "x_m", "v": "v_mps", "a": "a_mps2"}
+    out = {f"rms_{u}": rms_or_none(b.variance(o)) for o, u in keys.items()}
+    out["contrib"] = {s: {u: rms_or_none(b.variance(o, s)) for o, u in keys.items()}
+                      for s in b.contributions}
+    out["gnss_noise"] = {u: rms_or_none(b.variance(o, "gnss_pos_noise")
+                                        + b.variance(o, "gnss_vel_noise"))
+                         for o, u in keys.items() if o != "a"}
+    J = normalised_cost(b, noise)
+    out["cost_J"] = float(J) if np.isfinite(J) else None
+    return out
