@@ -1,0 +1,322 @@
+"""CSV reader for anyone's own logs, in one documented schema.
+
+Schema
+------
+Optional ``# key: value`` metadata lines, then one header line of column names,
+then one row per IMU sample, comma separated.  Every column name carries its
+unit.  Required columns (any order)::
+
+    time_s, gyro_x_rad_s, gyro_y_rad_s, gyro_z_rad_s,
+    accel_x_m_s2, accel_y_m_s2, accel_z_m_s2
+
+``accel_*`` is the specific force (what an accelerometer measures): at rest it
+points *up* with norm ~9.81 m/s^2 (FRD at rest: ``accel_z_m_s2 ~ -9.81``).
+
+Optional columns (empty cells allowed where marked *):
+
+================================================  =========================================
+``ref_qw_ned, ref_qx_ned, ref_qy_ned, ref_qz_ned``  * reference quaternion sensor -> NED, w first
+``ref_qw_enu, ref_qx_enu, ref_qy_enu, ref_qz_enu``  * the same, sensor -> ENU
+``ref_roll_rad, ref_pitch_rad, ref_yaw_rad``        * reference 3-2-1 Euler angles, FRD -> NED
+``ref_down_x, ref_down_y, ref_down_z``              * reference gravity direction in sensor axes
+``score``                                           0/1: sample counts in the error statistics
+``accel_clipped, gyro_clipped``                     0/1: sensor saturated at this sample
+``gnss_lat_rad, gnss_lon_rad, gnss_h_m``            * GNSS fix (rows without a fix left empty)
+``gnss_n_m, gnss_e_m, gnss_d_m``                    * GNSS position, local NED
+``gnss_vn_m_s, gnss_ve_m_s, gnss_vd_m_s``           * GNSS velocity NED
+================================================  =========================================
+
+Metadata keys: ``sensor_frame`` (``FRD`` marks body FRD axes; any other text is
+kept as the description), ``name``, ``reference_source``.
+
+Units
+-----
+A header that declares another unit for a known quantity (``gyro_x_deg_s``,
+``accel_x_g``, ``time_ms``, ``ref_roll_deg``, ...) is **rejected** with a message
+naming the column, the declared and the required unit -- unless the caller asks
+for ``convert_units=True``, in which case the known conversions (deg -> rad,
+g -> 9.80665 m/s^2, ms/us/ns -> s) are applied and each one is recorded as a
+``converted_units`` issue.  Unknown columns are ignored and listed in an
+``ignored_columns`` issue (with the closest schema name when one is close).
+"""
+
+from __future__ import annotations
+
+import difflib
+import io
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+
+from workbench.data.recording import (
+    ReaderIssue, Recording, Reference, Track, clean_time, down_from_euler,
+    down_from_quaternion, geodetic_to_ned, nan_rows, quaternion_from_euler,
+)
+
+__all__ = ["read_csv", "REQUIRED_COLUMNS", "OPTIONAL_COLUMNS", "STANDARD_GRAVITY"]
+
+STANDARD_GRAVITY = 9.80665
+REQUIRED_COLUMNS = ("time_s", "gyro_x_rad_s", "gyro_y_rad_s", "gyro_z_rad_s",
+                    "accel_x_m_s2", "accel_y_m_s2", "accel_z_m_s2")
+_QUAT = {fr: tuple(f"ref_q{c}_{fr.lower()}" for c in "wxyz") for fr in ("NED", "ENU")}
+_EULER = ("ref_roll_rad", "ref_pitch_rad", "ref_yaw_rad")
+_DOWN = ("ref_down_x", "ref_down_y", "ref_down_z")
+_GEO = ("gnss_lat_rad", "gnss_lon_rad", "gnss_h_m")
+_GPOS = ("gnss_n_m", "gnss_e_m", "gnss_d_m")
+_GVEL = ("gnss_vn_m_s", "gnss_ve_m_s", "gnss_vd_m_s")
+OPTIONAL_COLUMNS = (*_QUAT["NED"], *_QUAT["ENU"], *_EULER, *_DOWN, "score", "accel_clipped",
+                    "gyro_clipped", *_GEO, *_GPOS, *_GVEL)
+_ALL = REQUIRED_COLUMNS + OPTIONAL_COLUMNS
+
+# (regex on a column name, canonical unit suffix, {other unit suffix: factor to SI})
+_UNIT_RULES = (
+    (re.compile(r"^(time)_(\w+)$"), "s", {"ms": 1e-3, "us": 1e-6, "ns": 1e-9}),
+    (re.compile(r"^(gyro_[xyz])_(\w+)$"), "rad_s",
+     {"deg_s": math.pi / 180, "dps": math.pi / 180, "rpm": 2 * math.pi / 60}),
+    (re.compile(r"^(accel_[xyz])_(\w+)$"), "m_s2",
+     {"g": STANDARD_GRAVITY, "mg": 1e-3 * STANDARD_GRAVITY}),
+    (re.compile(r"^(ref_(?:roll|pitch|yaw))_(\w+)$"), "rad", {"deg": math.pi / 180}),
+    (re.compile(r"^(gnss_(?:lat|lon))_(\w+)$"), "rad", {"deg": math.pi / 180}),
+    (re.compile(r"^(gnss_v[ned])_(\w+)$"), "m_s", {"km_h": 1 / 3.6}),
+)
+_UNIT_NAMES = {"s": "s", "ms": "ms", "us": "us", "ns": "ns", "rad_s": "rad/s", "deg_s": "deg/s",
+               "dps": "deg/s", "rpm": "rev/min", "m_s2": "m/s^2", "g": "g", "mg": "mg",
+               "rad": "rad", "deg": "deg", "m_s": "m/s", "km_h": "km/h"}
+
+
+def _header_units(path, cols: list[str], convert: bool, issues: list) -> tuple[list[str], dict]:
+    """Map each column to its schema name; return (names, {index: SI factor})."""
+    names, factors = [], {}
+    for i, c in enumerate(cols):
+        out = c
+        if c not in _ALL:
+            for rx, canon, other in _UNIT_RULES:
+                mt = rx.match(c)
+                if mt and mt.group(2) != canon and mt.group(2) in other:
+                    target = f"{mt.group(1)}_{canon}"
+                    unit, req = _UNIT_NAMES[mt.group(2)], _UNIT_NAMES[canon]
+                    if not convert:
+                        raise ValueError(
+                            f"{path}: column {c!r} declares {unit}; the schema requires {req} "
+                            f"({target!r}): convert the column, or read with "
+                            f"convert_units=True to convert explicitly")
+                    factors[i] = other[mt.group(2)]
+                    issues.append(ReaderIssue("converted_units", "file",
+                                              f"column {c!r} in {unit}",
+                                              f"converted to {req} as {target!r} "
+                                              f"(x {other[mt.group(2)]:.10g})", 0))
+                    out = target
+                    break
+                if mt and mt.group(2) != canon and f"{mt.group(1)}_{canon}" in _ALL:
+                    raise ValueError(f"{path}: column {c!r} declares an unknown unit "
+                                     f"{mt.group(2)!r}; the schema requires "
+                                     f"{_UNIT_NAMES[canon]} ({mt.group(1)}_{canon!s})")
+        names.append(out)
+    return names, factors
+
+
+def read_csv(path: str | Path, convert_units: bool = False) -> Recording:
+    """Read a CSV log in the schema documented in this module.
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.csv`` file.
+    convert_units : bool
+        Convert columns declared in other known units (deg/s, g, ms, deg, ...)
+        instead of rejecting them; each conversion is recorded as an issue.
+
+    Returns
+    -------
+    Recording
+        ``kind='csv'``; reference ``csv`` (or the ``reference_source`` metadata)
+        when reference columns are present.
+
+    Raises
+    ------
+    ValueError
+        Missing file, missing/duplicated required columns, a unit that is not the
+        schema's (unless converted), non-numeric content, too few valid rows.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"{path}: file not found")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        raise ValueError(f"{path}: cannot read as UTF-8 text ({type(e).__name__}: {e})") from None
+    lines = text.splitlines()
+    meta, k = {}, 0
+    while k < len(lines) and (lines[k].startswith("#") or not lines[k].strip()):
+        line = lines[k].lstrip("#").strip()
+        if ":" in line:
+            key, val = line.split(":", 1)
+            meta[key.strip().lower()] = val.strip()
+        k += 1
+    if k >= len(lines):
+        raise ValueError(f"{path}: no header line (expected columns "
+                         f"{', '.join(REQUIRED_COLUMNS)})")
+    issues: list[ReaderIssue] = []
+    cols = [c.strip() for c in lines[k].split(",")]
+    names, factors = _header_units(path, cols, convert_units, issues)
+    dup = sorted({c for c in names if names.count(c) > 1})
+    if dup:
+        raise ValueError(f"{path}: duplicated column(s) {', '.join(dup)}")
+    missing = [c for c in REQUIRED_COLUMNS if c not in names]
+    if missing:
+        hints = []
+        spare = [c for c, nm in zip(cols, names) if nm not in _ALL]
+        for c in missing:
+            close = difflib.get_close_matches(c, spare, n=1, cutoff=0.6)
+            hints.append(f"{c}" + (f" (found {close[0]!r}?)" if close else ""))
+        raise ValueError(f"{path}: header lacks required column(s) {', '.join(hints)}; "
+                         f"required: {', '.join(REQUIRED_COLUMNS)}")
+    unknown = [c for c in names if c not in _ALL]
+    if unknown:
+        desc = []
+        for c in unknown:
+            close = difflib.get_close_matches(c, _ALL, n=1, cutoff=0.75)
+            desc.append(c + (f" (did you mean {close[0]!r}?)" if close else ""))
+        issues.append(ReaderIssue("ignored_columns", "file",
+                                  f"column(s) not in the schema: {', '.join(desc)}", "ignored",
+                                  0))
+    body_lines = lines[k + 1:]
+    if body_lines and not text.endswith(("\n", "\r")):
+        issues.append(ReaderIssue("truncated", "file", "the file does not end with a newline: "
+                                  "its last row may be cut short", "last row dropped", 1))
+        body_lines = body_lines[:-1]
+    body = "\n".join(body_lines)
+    try:
+        data = np.genfromtxt(io.StringIO(body), delimiter=",", dtype=float,
+                             invalid_raise=False, ndmin=2) if body.strip() else np.empty((0, 0))
+    except Exception as e:
+        raise ValueError(f"{path}: cannot parse the data rows ({type(e).__name__}: {e})") from None
+    if data.size == 0 or data.shape[0] < 2:
+        raise ValueError(f"{path}: fewer than 2 data rows")
+    nrow_text = sum(1 for ln in body_lines if ln.strip())
+    if data.shape[0] < nrow_text:
+        lost = nrow_text - data.shape[0]
+        issues.append(ReaderIssue("malformed_rows", "file", f"{lost} row(s) with a wrong number "
+                                  f"of fields", "dropped", lost))
+    if data.shape[1] != len(names):
+        raise ValueError(f"{path}: rows have {data.shape[1]} fields, header has {len(names)}")
+    for i, f in factors.items():
+        data[:, i] *= f
+    col = {c: data[:, i] for i, c in enumerate(names)}
+
+    t = col["time_s"]
+    gyro = np.stack([col[c] for c in REQUIRED_COLUMNS[1:4]], axis=1)
+    accel = np.stack([col[c] for c in REQUIRED_COLUMNS[4:7]], axis=1)
+    good, iss = nan_rows("imu", t, gyro, accel)
+    issues += iss
+    if good.sum() < 2:
+        raise ValueError(f"{path}: fewer than 2 rows with finite time, gyro and accel")
+    idx, iss = clean_time(t[good], "imu")
+    issues += iss
+    sel = np.flatnonzero(good)[idx]
+    t0 = t[sel][0]
+    time = t[sel] - t0
+    rate = 1.0 / float(np.median(np.diff(time)))
+
+    def flag(name):
+        if name not in col:
+            return None
+        v = col[name][sel]
+        bad = ~np.isfinite(v) | ~np.isin(v, (0.0, 1.0))
+        if bad.any():
+            raise ValueError(f"{path}: column {name!r} must hold 0 or 1, found "
+                             f"{col[name][sel][bad][0]!r}")
+        return v.astype(bool)
+
+    score, aclip, gclip = flag("score"), flag("accel_clipped"), flag("gyro_clipped")
+    for m, nm in ((aclip, "accel_clipped"), (gclip, "gyro_clipped")):
+        if m is not None and m.any():
+            issues.append(ReaderIssue("clipping", "imu", f"{int(m.sum())} sample(s) flagged by "
+                                      f"'{nm}'", "kept and flagged in the clipping mask",
+                                      int(m.sum())))
+
+    frame_txt = meta.get("sensor_frame", "unspecified sensor axes (CSV)")
+    frd = frame_txt.strip().upper() == "FRD"
+    reference = _csv_reference(path, col, sel, time, frd, meta, issues)
+    gnss = _csv_gnss(col, sel, time, issues)
+    return Recording(
+        name=meta.get("name", path.stem), kind="csv", path=str(path), time=time,
+        gyro=gyro[sel], accel=accel[sel], rate_hz=rate,
+        sensor_frame="body FRD (x forward, y right, z down)" if frd else frame_txt, frd=frd,
+        gnss=gnss, reference=reference, score=score, accel_clipped=aclip, gyro_clipped=gclip,
+        issues=tuple(issues), metadata={"time_origin_s": float(t0), "csv_metadata": meta})
+
+
+def _group(path, col, group):
+    present = [c in col for c in group]
+    if any(present) and not all(present):
+        raise ValueError(f"{path}: column group incomplete: has "
+                         f"{', '.join(c for c in group if c in col)} but lacks "
+                         f"{', '.join(c for c in group if c not in col)}")
+    return all(present)
+
+
+def _csv_reference(path, col, sel, time, frd, meta, issues):
+    kinds = [g for g in (_QUAT["NED"], _QUAT["ENU"], _EULER, _DOWN) if _group(path, col, g)]
+    if not kinds:
+        return None
+    if len(kinds) > 1:
+        issues.append(ReaderIssue("ambiguous_reference", "reference",
+                                  f"{len(kinds)} reference column groups",
+                                  f"used {', '.join(kinds[0])}", 0))
+    g = kinds[0]
+    arr = np.stack([col[c][sel] for c in g], axis=1)
+    q = roll = pitch = yaw = None
+    frame = None
+    if g in (_QUAT["NED"], _QUAT["ENU"]):
+        frame = "NED" if g == _QUAT["NED"] else "ENU"
+        q = arr
+        down = down_from_quaternion(q, frame)
+    elif g == _EULER:
+        if not frd:
+            raise ValueError(f"{path}: Euler reference columns need '# sensor_frame: FRD' "
+                             f"(roll/pitch are defined for FRD body axes only)")
+        roll, pitch, yaw = arr.T
+        down = down_from_euler(roll, pitch)
+        q, frame = quaternion_from_euler(roll, pitch, yaw), "NED"
+    else:
+        down = arr / np.linalg.norm(arr, axis=1, keepdims=True)
+    bad = ~np.all(np.isfinite(down), axis=1)
+    if bad.any():
+        issues.append(ReaderIssue("reference_gap", "reference",
+                                  f"reference missing on {int(bad.sum())} sample(s)",
+                                  "kept as NaN: not scored", int(bad.sum())))
+        down[bad] = np.nan
+    return Reference(source=meta.get("reference_source", "csv"), time=time, down=down,
+                     quaternion=q, earth_frame=frame, roll=roll, pitch=pitch, yaw=yaw)
+
+
+def _csv_gnss(col, sel, time, issues):
+    has_geo, has_pos, has_vel = (all(c in col for c in g) for g in (_GEO, _GPOS, _GVEL))
+    if not (has_geo or has_pos or has_vel):
+        return None
+    parts = []
+    if has_geo:
+        parts.append(np.stack([col[c][sel] for c in _GEO], 1))
+    if has_pos:
+        parts.append(np.stack([col[c][sel] for c in _GPOS], 1))
+    if has_vel:
+        parts.append(np.stack([col[c][sel] for c in _GVEL], 1))
+    fix = np.all(np.isfinite(np.concatenate(parts, axis=1)), axis=1)
+    if not fix.any():
+        issues.append(ReaderIssue("invalid_fix", "gnss", "GNSS columns present but no complete "
+                                  "fix", "no GNSS", 0))
+        return None
+    kw = {"time": time[fix]}
+    if has_geo:
+        lat, lon, h = (col[c][sel][fix] for c in _GEO)
+        origin = (lat[0], lon[0], h[0])
+        kw.update(lat=lat, lon=lon, h=h, origin=origin,
+                  position_ned=geodetic_to_ned(lat, lon, h, origin))
+    if has_pos:
+        kw["position_ned"] = np.stack([col[c][sel][fix] for c in _GPOS], 1)
+    if has_vel:
+        kw["velocity_ned"] = np.stack([col[c][sel][fix] for c in _GVEL], 1)
+    return Track(**kw)
