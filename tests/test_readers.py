@@ -371,3 +371,30 @@ def test_clean_time_cases():
     codes = {i.code: i.count for i in issues}
     assert codes == {"non_monotonic_time": 1, "duplicate_time": 1, "time_gap": 1}
     assert list(t[idx]) == [0.0, 0.01, 0.015, 0.02, 0.03, 0.2, 0.21]
+
+
+def test_spliced_ulog_reports_corruption_quietly(data_dir, tmp_path, capsys):
+    """A ULog with a chunk cut out of the middle: a partial read that says so, or a
+    clean error -- and nothing printed on stdout (which carries --json output)."""
+    data = (data_dir / "px4" / "sample.ulg").read_bytes()
+    p = tmp_path / "spliced.ulg"
+    p.write_bytes(data[:1_000_000] + data[1_000_123:])
+    try:
+        rec = read_recording(p)
+    except ValueError as e:
+        assert "spliced.ulg" in str(e)
+    else:
+        assert any(i.code == "corrupt" for i in rec.issues)
+        assert rec.n < 17070
+    assert capsys.readouterr().out == ""
+
+
+def test_implausible_values_dropped_and_reported(px4, tmp_path):
+    rec = px4.slice(1000, 1100)
+    rows = np.column_stack([rec.time, rec.gyro, rec.accel])
+    rows[40, 5] = 3.0e30  # a flipped exponent bit
+    p = _write_csv(tmp_path / "spike.csv", rec, header=REQUIRED_COLUMNS, rows=rows)
+    back = read_recording(p)
+    iss = [i for i in back.issues if i.code == "implausible_rows"]
+    assert len(iss) == 1 and iss[0].count == 1 and iss[0].action == "dropped"
+    assert back.n == 99 and np.abs(back.accel).max() < 100

@@ -21,7 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from workbench.data.recording import ReaderIssue, Recording, Reference, Track, nan_rows
+from workbench.data.recording import (
+    ReaderIssue, Recording, Reference, Track, implausible_rows, nan_rows,
+)
 
 __all__ = ["read_broad"]
 
@@ -87,6 +89,11 @@ def read_broad(path: str | Path) -> Recording:
         iss[0] = ReaderIssue(iss[0].code, "imu", iss[0].message,
                              "dropped (the time vector keeps the gap)", iss[0].count)
     issues += iss
+    sane, iss = implausible_rows(gyr, acc)
+    issues += iss
+    good &= sane
+    if good.sum() < 2:
+        raise ValueError(f"{path}: fewer than 2 valid IMU samples")
     nq = np.linalg.norm(quat, axis=1)
     qnan = ~np.isfinite(nq)
     if qnan.any():

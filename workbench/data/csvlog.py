@@ -46,13 +46,14 @@ import difflib
 import io
 import math
 import re
+import warnings
 from pathlib import Path
 
 import numpy as np
 
 from workbench.data.recording import (
     ReaderIssue, Recording, Reference, Track, clean_time, down_from_euler,
-    down_from_quaternion, geodetic_to_ned, nan_rows, quaternion_from_euler,
+    down_from_quaternion, geodetic_to_ned, implausible_rows, nan_rows, quaternion_from_euler,
 )
 
 __all__ = ["read_csv", "REQUIRED_COLUMNS", "OPTIONAL_COLUMNS", "STANDARD_GRAVITY"]
@@ -189,8 +190,10 @@ def read_csv(path: str | Path, convert_units: bool = False) -> Recording:
         body_lines = body_lines[:-1]
     body = "\n".join(body_lines)
     try:
-        data = np.genfromtxt(io.StringIO(body), delimiter=",", dtype=float,
-                             invalid_raise=False, ndmin=2) if body.strip() else np.empty((0, 0))
+        with warnings.catch_warnings():  # malformed rows are counted and reported below
+            warnings.simplefilter("ignore")
+            data = np.genfromtxt(io.StringIO(body), delimiter=",", dtype=float,
+                                 invalid_raise=False, ndmin=2) if body.strip() else np.empty((0, 0))
     except Exception as e:
         raise ValueError(f"{path}: cannot parse the data rows ({type(e).__name__}: {e})") from None
     if data.size == 0 or data.shape[0] < 2:
@@ -211,6 +214,9 @@ def read_csv(path: str | Path, convert_units: bool = False) -> Recording:
     accel = np.stack([col[c] for c in REQUIRED_COLUMNS[4:7]], axis=1)
     good, iss = nan_rows("imu", t, gyro, accel)
     issues += iss
+    sane, iss = implausible_rows(gyro, accel)
+    issues += iss
+    good &= sane
     if good.sum() < 2:
         raise ValueError(f"{path}: fewer than 2 rows with finite time, gyro and accel")
     idx, iss = clean_time(t[good], "imu")

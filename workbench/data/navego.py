@@ -28,7 +28,7 @@ import numpy as np
 
 from workbench.data.recording import (
     ReaderIssue, Recording, Reference, Track, clean_time, down_from_euler, geodetic_to_ned,
-    nan_rows, quaternion_from_euler,
+    implausible_rows, nan_rows, quaternion_from_euler,
 )
 
 __all__ = ["read_navego"]
@@ -173,6 +173,9 @@ def read_navego(path: str | Path, gnss: str | Path | None = "auto",
                          f"({t.size}, {fb.shape[0]}, {wb.shape[0]})")
     good, iss = nan_rows("imu", t, fb, wb)
     issues += iss
+    sane, iss = implausible_rows(wb, fb)
+    issues += iss
+    good &= sane
     idx, iss = clean_time(t[good], "imu")
     issues += iss
     sel = np.flatnonzero(good)[idx]

@@ -50,6 +50,7 @@ __all__ = [
     "geodetic_to_ned",
     "clean_time",
     "nan_rows",
+    "implausible_rows",
     "static_mask",
 ]
 
@@ -590,6 +591,34 @@ def nan_rows(series: str, *arrays: np.ndarray) -> tuple[np.ndarray, list[ReaderI
         issues.append(ReaderIssue("nan_rows", series,
                                   f"{nb} sample(s) with NaN/inf values (first at row "
                                   f"{int(np.argmax(~good))})", "dropped", nb))
+    return good, issues
+
+
+#: Magnitudes no IMU produces (rad/s, m/s^2): a sample beyond them is corrupt.
+MAX_RATE = 200.0
+MAX_SPECIFIC_FORCE = 2000.0
+
+
+def implausible_rows(gyro: np.ndarray, accel: np.ndarray) -> tuple[np.ndarray, list[ReaderIssue]]:
+    """Mask of IMU rows with physically possible values, and an issue if some are not.
+
+    A rate norm above ``MAX_RATE`` (200 rad/s) or a specific-force norm above
+    ``MAX_SPECIFIC_FORCE`` (2000 m/s^2, ~200 g) marks a corrupt sample (e.g. a
+    flipped exponent bit).  Such rows are dropped and reported.  Non-finite
+    entries are left to :func:`nan_rows`.
+    """
+    g = np.where(np.isfinite(gyro), gyro, 0.0)    # non-finite rows: see nan_rows
+    a = np.where(np.isfinite(accel), accel, 0.0)
+    with np.errstate(over="ignore"):
+        good = (np.linalg.norm(g, axis=1) <= MAX_RATE) & \
+            (np.linalg.norm(a, axis=1) <= MAX_SPECIFIC_FORCE)
+    issues = []
+    if not good.all():
+        nb = int((~good).sum())
+        issues.append(ReaderIssue(
+            "implausible_rows", "imu", f"{nb} sample(s) with |gyro| > {MAX_RATE:g} rad/s or "
+            f"|accel| > {MAX_SPECIFIC_FORCE:g} m/s^2 (corrupt values), first at row "
+            f"{int(np.argmax(~good))}", "dropped", nb))
     return good, issues
 
 

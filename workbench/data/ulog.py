@@ -25,6 +25,8 @@ Times are seconds since the first IMU sample (``metadata['time_origin_us']``).
 
 from __future__ import annotations
 
+import contextlib
+import io
 import struct
 from pathlib import Path
 
@@ -32,7 +34,7 @@ import numpy as np
 
 from workbench.data.recording import (
     ReaderIssue, Recording, Reference, Track, clean_time, down_from_quaternion,
-    geodetic_to_ned, nan_rows,
+    geodetic_to_ned, implausible_rows, nan_rows,
 )
 
 __all__ = ["read_ulog", "ulog_integrity"]
@@ -213,13 +215,18 @@ def read_ulog(path: str | Path, allow_truncated: bool = False) -> Recording:
             raise ValueError(f"{path}: {msg}")
         issues.append(ReaderIssue("truncated", "file", msg,
                                   "read the complete messages before the cut", 0))
+    chatter = io.StringIO()
     try:
-        ulog = ULog(str(path))
+        with contextlib.redirect_stdout(chatter), contextlib.redirect_stderr(chatter):
+            ulog = ULog(str(path))  # pyulog prints its warnings: keep them off stdout
     except Exception as e:  # pyulog raises many types on corrupt input
         raise ValueError(f"{path}: not a readable ULog file ({type(e).__name__}: {e})") from None
     if getattr(ulog, "file_corruption", False):
+        said = "; ".join(sorted({ln.strip() for ln in chatter.getvalue().splitlines()
+                                 if ln.strip()})[:3])
         issues.append(ReaderIssue("corrupt", "file", "pyulog found corrupt message(s) and skipped "
-                                  "them", "read the remaining messages", 0))
+                                  f"them ({said})" if said else "pyulog found corrupt message(s) "
+                                  "and skipped them", "read the remaining messages", 0))
     sc = _topic(ulog, _IMU_TOPIC)
     if sc is None or len(sc.get("timestamp", ())) < 2:
         present = sorted({d.name for d in ulog.data_list})
@@ -243,6 +250,9 @@ def read_ulog(path: str | Path, allow_truncated: bool = False) -> Recording:
 
     good, iss = nan_rows("imu", ts, gyro, accel)
     issues += iss
+    sane, iss = implausible_rows(gyro, accel)
+    issues += iss
+    good &= sane
     if not good.any():
         raise ValueError(f"{path}: no valid samples in '{_IMU_TOPIC}'")
     idx, iss = clean_time((ts[good] - ts[good].min()) * 1e-6, "imu")
