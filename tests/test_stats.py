@@ -1,0 +1,130 @@
+"""Monte Carlo statistics against closed forms on seeded synthetic data."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import scipy.signal
+import scipy.stats
+
+from workbench.simulation import stats
+
+
+def ar1(rng, runs, n, phi, sigma=1.0):
+    """Stationary AR(1) with unit variance: rho(k) = phi^k."""
+    x = rng.standard_normal((runs, n))
+    x[:, 0] *= sigma
+    x[:, 1:] *= sigma * math.sqrt(1 - phi**2)
+    return scipy.signal.lfilter([1.0], [1.0, -phi], x, axis=1)
+
+
+def test_rms_closed_form_and_mask():
+    t = np.arange(1000) / 100.0
+    x = np.stack([2.0 * np.sin(2 * np.pi * t), 3.0 * np.ones_like(t)])   # whole periods
+    assert stats.rms(x) == pytest.approx(math.sqrt((2.0**2 / 2 + 9.0) / 2), rel=1e-12)
+    np.testing.assert_allclose(stats.rms(x, per_run=True), [math.sqrt(2.0), 3.0], rtol=1e-12)
+    mask = t >= 5.0
+    x2 = x.copy()
+    x2[:, ~mask] = 100.0
+    assert stats.rms(x2, mask) == pytest.approx(stats.rms(x), rel=1e-12)
+    comp = stats.rms(np.stack([x, 2 * x], -1))
+    np.testing.assert_allclose(comp, [stats.rms(x), 2 * stats.rms(x)], rtol=1e-12)
+    with pytest.raises(ValueError, match="mask"):
+        stats.rms(x, mask[:10])
+    with pytest.raises(ValueError, match="no samples"):
+        stats.rms(x, np.zeros(1000, bool))
+
+
+def test_envelope_and_percentiles_against_gaussian():
+    R, n = 4000, 50
+    rng = np.random.default_rng(1)
+    mu = np.linspace(-1, 1, n)
+    sd = np.linspace(0.5, 2.0, n)
+    x = mu + sd * rng.standard_normal((R, n))
+    env = stats.envelope(x, k=3.0)
+    assert np.all(np.abs(env.mean - mu) < 5 * sd / math.sqrt(R))
+    np.testing.assert_allclose(env.std, sd, rtol=5 / math.sqrt(2 * (R - 1)))
+    np.testing.assert_allclose(env.upper - env.lower, 6 * env.std, rtol=1e-12)
+    q = (5.0, 50.0, 95.0)
+    p = stats.percentiles(x, q)
+    assert p.shape == (3, n)
+    for i, qi in enumerate(q):
+        z = scipy.stats.norm.ppf(qi / 100)
+        # std of a sample quantile: sqrt(p(1-p)/R) / pdf(z) (in units of sd)
+        se = math.sqrt(qi / 100 * (1 - qi / 100) / R) / scipy.stats.norm.pdf(z)
+        assert np.all(np.abs(p[i] - (mu + z * sd)) < 5 * se * sd)
+
+
+def test_n_eff_limits_and_exponential_closed_form():
+    assert stats.n_eff_exponential(1000, 0.01, 0.0, runs=7) == 7000
+    assert stats.n_eff_exponential(1000, 0.01, math.inf, runs=7) == pytest.approx(7.0)
+    # N >> tau/dt: N_eff -> R N (1 - phi²) / (1 + phi²)
+    phi = math.exp(-0.01 / 0.5)
+    n = 200000
+    assert stats.n_eff_exponential(n, 0.01, 0.5) == pytest.approx(n * (1 - phi**2) / (1 + phi**2), rel=1e-3)
+    rho = phi ** np.arange(5000)
+    assert stats.n_eff_from_autocorrelation(rho, 5000, 3) == pytest.approx(
+        stats.n_eff_exponential(5000, 0.01, 0.5, 3), rel=1e-12)
+    assert stats.ms_relative_std(200) == pytest.approx(0.1)
+
+
+def test_n_eff_predicts_the_spread_of_the_mean_square():
+    # Var(MS) = 2 sigma⁴ / N_eff, checked over M independent trials
+    M, n, dt, tau = 4000, 400, 0.01, 0.1
+    phi = math.exp(-dt / tau)
+    x = ar1(np.random.default_rng(2), M, n, phi)
+    ms = np.mean(x**2, axis=1)
+    neff = stats.n_eff_exponential(n, dt, tau)
+    # relative std of a sample variance over M trials: sqrt((2 + excess kurtosis)/M), kurtosis 12/neff
+    tol = 5 * math.sqrt((2 + 12 / neff) / M)
+    assert np.var(ms, ddof=1) == pytest.approx(2 / neff, rel=tol)
+    assert np.mean(ms) == pytest.approx(1.0, abs=5 * math.sqrt(2 / neff / M))
+
+
+def test_n_eff_from_data_matches_model():
+    R, n, dt, tau = 50, 4000, 0.01, 0.2
+    x = ar1(np.random.default_rng(3), R, n, math.exp(-dt / tau))
+    est = stats.n_eff_from_data(x)
+    assert est == pytest.approx(stats.n_eff_exponential(n, dt, tau, R), rel=0.15)
+    rho = stats.autocorrelation(x, 40)
+    np.testing.assert_allclose(rho, np.exp(-np.arange(41) * dt / tau), atol=0.03)
+    # a constant per run is fully correlated: N_eff = number of runs
+    c = np.random.default_rng(4).standard_normal((30, 1)) * np.ones((30, 500))
+    assert stats.n_eff_from_data(c) == pytest.approx(30.0, rel=1e-9)
+
+
+def test_rms_bounds_closed_form_and_large_sample_limit():
+    lo, hi = stats.rms_bounds(2.0, 10.0, k=2.0)
+    p = scipy.stats.norm.sf(2.0)
+    assert lo == pytest.approx(2.0 * math.sqrt(scipy.stats.chi2.ppf(p, 10) / 10), rel=1e-12)
+    assert hi == pytest.approx(2.0 * math.sqrt(scipy.stats.chi2.isf(p, 10) / 10), rel=1e-12)
+    lo, hi = stats.rms_bounds(1.0, 1e6, k=3.0)
+    assert lo == pytest.approx(1 - 3 / math.sqrt(2e6), rel=1e-5)
+    assert hi == pytest.approx(1 + 3 / math.sqrt(2e6), rel=1e-5)
+
+
+@pytest.mark.parametrize("tau", [0.0, 0.05])
+def test_rms_check_false_alarm_rate(tau):
+    # with k = 2 a correct prediction is rejected in 2 Phi(-2) = 4.55 % of the trials
+    trials, R, n, dt = 2000, 10, 200, 0.01
+    rng = np.random.default_rng(5 if tau else 6)
+    phi = math.exp(-dt / tau) if tau else 0.0
+    neff = stats.n_eff_exponential(n, dt, tau, R)
+    x = ar1(rng, trials * R, n, phi).reshape(trials, R, n)
+    sim = np.sqrt(np.mean(x**2, axis=(1, 2)))
+    lo, hi = stats.rms_bounds(1.0, neff, k=2.0)
+    rejected = np.mean((sim < lo) | (sim > hi))
+    p = 2 * scipy.stats.norm.sf(2.0)
+    assert rejected == pytest.approx(p, abs=4 * math.sqrt(p * (1 - p) / trials))
+    chk = stats.rms_check(sim[0], 1.0, neff, k=2.0)
+    assert chk.ok == bool(lo <= sim[0] <= hi) and chk.ratio == pytest.approx(sim[0])
+    assert set(chk.as_dict()) == {"simulated", "predicted", "ratio", "lower", "upper", "n_eff", "ok"}
+
+
+def test_rms_check_rejects_a_wrong_prediction():
+    x = np.random.default_rng(7).standard_normal((20, 1000)) * 1.1
+    neff = 20 * 1000
+    assert not stats.rms_check(stats.rms(x), 1.0, neff).ok
+    assert stats.rms_check(stats.rms(x), 1.1, neff).ok
