@@ -208,15 +208,22 @@ class DiscreteLevel2:
     output: np.ndarray  # (3, n): [ΔX̂, ΔV̂, Δâ] = output @ state
 
 
-def discretize(est: Level2Estimator, dt: float) -> DiscreteLevel2:
-    """Tustin discretisation at the GNSS period ``dt`` (s); see :class:`DiscreteLevel2`."""
+def discretize(est: Level2Estimator, dt: float, coast_with_accel: bool = True) -> DiscreteLevel2:
+    """Tustin discretisation at the GNSS period ``dt`` (s); see :class:`DiscreteLevel2`.
+
+    With ``coast_with_accel=False`` an outage extrapolates ``ΔX̂`` with the held
+    ``ΔV̂`` only (no accelerometer-error estimate: the uncalibrated INS).
+    """
     dt = positive("dt", dt)
     n = est.n_states
     h = dt / 2
     M = np.eye(n) - h * est.A
     Phi = np.linalg.solve(M, np.eye(n) + h * est.A)
     Gamma = np.linalg.solve(M, h * est.B)
-    Phi_c = scipy.linalg.expm(est.A_coast * dt)
+    A_coast = est.A_coast.copy()
+    if not coast_with_accel:
+        A_coast[1, :] = 0.0  # ΔV̂' = Δâ  →  ΔV̂' = 0
+    Phi_c = scipy.linalg.expm(A_coast * dt)
     return DiscreteLevel2(est.name, dt, Phi, Gamma, Phi_c, est.C.copy())
 
 
