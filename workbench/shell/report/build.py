@@ -202,4 +202,8 @@ def build_document(opts: ReportOptions,
         sections=[head, *sections, tail])
 
 
-_SECTION_BUILDERS: list[Callable] = [_section_level1_filters]
+from workbench.shell.report import sections_analysis as _sa  # noqa: E402
+
+_SECTION_BUILDERS: list[Callable] = [_section_level1_filters,
+                                     _sa.section_riccati, _sa.section_covariance]
+_SECTION_BUILDERS.append(importlib.import_module("workbench.shell.report.sections_recordings").section_recordings)  # noqa: E501

@@ -1,0 +1,421 @@
+"""Report sections 3 and 4: Riccati gains and poles; covariance analysis.
+
+Each builder has the signature ``fn(opts, progress) -> (Section, [Finding])`` of
+:mod:`workbench.shell.report.build`.  Numbers come from the library
+(:mod:`workbench.analysis.riccati`, ``level2``, ``covariance``, ``compare``);
+the closed forms are written here beside them only as the values they must
+equal, and every verdict is computed from the ratios with the thresholds of
+:mod:`workbench.analysis.compare` (``NOT_INFERIOR_TOL``: "not inferior" = RMS
+ratio ≤ 1 + tol; "exceeds in filtering GNSS noise" = GNSS-noise ratio < 1).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from workbench.shell.report.content import Equation, Figure, Paragraph, Section, Table, figure_svg
+
+if TYPE_CHECKING:  # pragma: no cover
+    from workbench.shell.report.build import Finding, ReportOptions
+
+__all__ = ["section_riccati", "section_covariance", "covariance_data", "level1_claim_verdict",
+           "level2_claim_verdict", "reduced_riccati_verdict", "PAPER_WORDS"]
+
+#: The paper's words (quoted from shared/paper/000_aeb3ba63bfdcf594.txt) for the findings rows.
+PAPER_WORDS = {
+    "level1_vs_kf": ("“The filter also provides sufficiently high accuracy characteristics of the "
+                     "estimation of the angular orientation parameters, not even worse than the "
+                     "scheme of optimal Kalman filtration.”"),
+    "level2_vs_kf": ("“… the proposed compensation scheme with the dynamic filter F2 (p), which is "
+                     "based on the second-order Bateworth filter, is not inferior to the scheme of "
+                     "optimal Kalman filtration, but even exceeds the quality of filtration of the "
+                     "noise components of the SNS.”"),
+    "reduced_riccati": ("“K_φi, i = 1, 3 – coefficients of filtering, which can be obtained as "
+                        "constants from steady-state Riccati equations.”"),
+}
+
+_L1_SOURCES = ("gyro_noise", "gyro_bias_drift", "accel_noise", "gyro_turn_on_bias")
+_L2_SOURCES = ("accel_error", "gnss_pos_noise", "gnss_vel_noise")
+
+
+def _g(x, spec: str = ".4g") -> str:
+    return "unbounded" if x is None or not math.isfinite(x) else format(x, spec)
+
+
+def _rel(a: float, b: float) -> float:
+    """Relative difference ``|a − b| / |b|`` (absolute if ``b = 0``)."""
+    return abs(a - b) / abs(b) if b != 0 else abs(a - b)
+
+
+def _noise(opts):
+    from workbench.models import errormodels
+    from workbench.scenario import load_scenario
+
+    sc = load_scenario(opts.scenario)
+    return sc, errormodels.noise_model(sc)
+
+
+def _share_cell(c, share) -> str:
+    if c is None:
+        return "unbounded"
+    return f"{c:.3g} ({100 * share:.0f} %)" if share is not None else f"{c:.3g}"
+
+
+# --------------------------------------------------------------------------- verdicts
+
+def level1_claim_verdict(ratio: float | None, tol: float) -> str:
+    """Verdict of "level-1 accuracy is not worse than Kalman filtering" from RMS(paper3)/RMS(kf2)."""
+    if ratio is None:
+        return "not confirmed: the error of filter (1) is unbounded"
+    if ratio <= 1 + tol:
+        return f"confirmed (analytic): RMS ratio {ratio:.3g} ≤ 1 + {tol:g}"
+    return (f"not confirmed (analytic): filter (1), even at its best T, has {ratio:.3g}× the "
+            f"RMS angle error of the steady-state KF (tolerance {tol:.0%})")
+
+
+def _holds(d: dict) -> bool:
+    return bool(d["not_inferior_in_accuracy"] and any(d["exceeds_in_gnss_noise_filtering"].values()))
+
+
+def level2_claim_verdict(claim: dict) -> str:
+    """Verdict of the level-2 claim from ``compare``'s ``paper_claim`` ratios.
+
+    "confirmed" if it holds against the full KF (RMS ratios ≤ 1 + tol in x and v
+    and a GNSS-noise ratio < 1 in x or v); "partly" if it holds only against a
+    reduced KF (the paper's variant (a) or the optimised variant (b));
+    otherwise "not confirmed".
+    """
+    if _holds(claim["vs_kf_full"]):
+        return "confirmed (analytic) against the full steady-state KF"
+    vs = [name for name, key in (("the paper's reduced KF (a)", "vs_kf_reduced"),
+                                 ("the reduced KF with optimised gains (b)", "vs_kf_reduced_optimal"))
+          if _holds(claim[key])]
+    full = claim["vs_kf_full"]
+    why = []
+    if not full["not_inferior_in_accuracy"]:
+        why.append(f"total RMS x {full['rms_x_ratio']:.3g}×, v {full['rms_v_ratio']:.3g}× the full KF")
+    if not any(full["exceeds_in_gnss_noise_filtering"].values()):
+        why.append(f"GNSS-noise part x {full['gnss_noise_x_ratio']:.3g}×, "
+                   f"v {full['gnss_noise_v_ratio']:.3g}×")
+    if vs:
+        return ("partly (analytic): holds against " + " and ".join(vs)
+                + "; not against the full KF (" + "; ".join(why) + ")")
+    return "not confirmed (analytic): " + "; ".join(why)
+
+
+def reduced_riccati_verdict(rx_ratio: float | None, rv_ratio: float | None, tol: float) -> str:
+    """Verdict on the reduced filter with Riccati entries (a) from its RMS ratios to the full KF."""
+    if rx_ratio is None or rv_ratio is None:
+        return "not confirmed: the reduced filter with the Riccati entries has an unbounded error"
+    if rx_ratio <= 1 + tol and rv_ratio <= 1 + tol:
+        return "confirmed: the Riccati entries give the reduced filter the full KF's accuracy"
+    return (f"not confirmed as a good choice: with the Riccati entries the reduced filter has "
+            f"{rx_ratio:.3g}× (x) and {rv_ratio:.3g}× (v) the full KF's RMS error "
+            f"(tolerance {tol:.0%}); gains optimised for the reduced structure (b) do far better")
+
+
+# --------------------------------------------------------------------------- section 3
+
+def _poles_text(poles) -> str:
+    return ", ".join(f"{p.real:.4g}{p.imag:+.4g}j" if abs(p.imag) > 0 else f"{p.real:.4g}"
+                     for p in poles)
+
+
+def section_riccati(opts: "ReportOptions", progress) -> tuple[Section, list["Finding"]]:
+    """Section 3: steady-state gains of both levels with their closed-form cross-checks."""
+    import control
+
+    from workbench.analysis import level2, riccati
+    from workbench.analysis.compare import NOT_INFERIOR_TOL, REDUCED_VARIANT
+    from workbench.models import errormodels, filters
+    from workbench.shell.report.build import SECTION_TITLES, Finding
+
+    progress("Riccati gains and poles")
+    _, noise = _noise(opts)
+    n2, n1 = noise.level2, noise.level1
+    s = Section(SECTION_TITLES[2])
+    s.add(Paragraph(
+        "Level-2 error model of one horizontal channel and its observations; GNSS noises white "
+        f"with intensities R = σ²/f (two-sided PSD, E[w w'] = S δ). Scenario: S_a = {n2.S_a:.4g} "
+        f"m²/s⁵, R_x = {n2.R_x:.4g} m²·s, R_v = {n2.R_v:.4g} m²/s."))
+    s.add(Equation("ΔẊ = ΔV,  ΔV̇ = Δa,  Δȧ = ξ,  E[ξξ'] = S_a δ\n"
+                   "Z1 = ΔX − ζx,  Z2 = ΔV − ζv\n"
+                   "A P + P Aᵀ − P Hᵀ R⁻¹ H P + G S_a Gᵀ = 0,   K = P Hᵀ R⁻¹  "
+                   "(scipy.linalg.solve_continuous_are)"))
+
+    # position only, with the closed form
+    sx = riccati.level2_kalman(n2.S_a, n2.R_x)
+    w = (n2.S_a / n2.R_x) ** (1.0 / 6.0)
+    Kc = [2 * w, 2 * w**2, w**3]
+    Pc = n2.R_x * np.array([[2 * w, 2 * w**2, w**3], [2 * w**2, 3 * w**3, 2 * w**4],
+                            [w**3, 2 * w**4, 2 * w**5]])
+    rows = []
+    for i, (lab, form) in enumerate([("K₁ (1/s)", "2ω"), ("K₂ (1/s²)", "2ω²"), ("K₃ (1/s³)", "ω³")]):
+        rows.append([lab, f"{sx.K[i, 0]:.6g}", f"{Kc[i]:.6g}", form, f"{_rel(sx.K[i, 0], Kc[i]):.1e}"])
+    pform = {(0, 0): "2ω R_x", (0, 1): "2ω² R_x", (0, 2): "ω³ R_x", (1, 1): "3ω³ R_x",
+             (1, 2): "2ω⁴ R_x", (2, 2): "2ω⁵ R_x"}
+    names = "xva"
+    for (i, j), form in pform.items():
+        rows.append([f"P_{names[i]}{names[j]}", f"{sx.P[i, j]:.6g}", f"{Pc[i, j]:.6g}", form,
+                     f"{_rel(sx.P[i, j], Pc[i, j]):.1e}"])
+    pc = np.sort_complex(np.array([-w, w * complex(-0.5, math.sqrt(3) / 2),
+                                   w * complex(-0.5, -math.sqrt(3) / 2)]))
+    pn = np.sort_complex(sx.poles)
+    rows.append(["poles (1/s)", _poles_text(pn), _poles_text(pc), "−ω, ω(−½ ± j√3/2)",
+                 f"{max(abs(a - b) for a, b in zip(pn, pc)) / w:.1e}"])
+    s.add(Table(["quantity", "Riccati", "closed form", "formula", "relative difference"], rows,
+                caption=f"Position-only measurement: ω = (S_a/R_x)^(1/6) = {w:.6g} 1/s; "
+                        "characteristic polynomial p³ + 2ωp² + 2ω²p + ω³ = (p + ω)(p² + ωp + ω²)."))
+
+    # position + velocity, cross-checked with control.lqe (5-argument form)
+    sf = riccati.level2_kalman(n2.S_a, n2.R_x, n2.R_v)
+    A, G, Q, H, R = errormodels.level2_matrices(n2.S_a, n2.R_x, n2.R_v)
+    L, P_lqe, _ = control.lqe(A, G, H, Q, R)
+    L, P_lqe = np.asarray(L), np.asarray(P_lqe)
+    rows = [[f"{names[i]}", f"{sf.K[i, 0]:.6g}", f"{sf.K[i, 1]:.6g}", f"{sf.P[i, 0]:.4g}",
+             f"{sf.P[i, 1]:.4g}", f"{sf.P[i, 2]:.4g}"] for i in range(3)]
+    s.add(Table(["state", "K (from Z1)", "K (from Z2)", "P ·x", "P ·v", "P ·a"], rows,
+                caption=(f"Position + velocity: full steady-state gain K (3×2) and covariance P. "
+                         f"control.lqe agrees to {np.max(np.abs(L - sf.K)) / np.max(np.abs(sf.K)):.1e} "
+                         f"(K) and {np.max(np.abs(P_lqe - sf.P)) / np.max(np.abs(sf.P)):.1e} (P), "
+                         f"relative to the largest entry. RMS x = {math.sqrt(sf.P[0, 0]):.4g} m, "
+                         f"v = {math.sqrt(sf.P[1, 1]):.4g} m/s. Poles: {_poles_text(sf.poles)} 1/s.")))
+
+    # the paper's reduced filter, variants (a) and (b)
+    s.add(Paragraph(
+        "The paper's reduced filter keeps the gain structure K = [[K1, 0], [0, K2], [K3, 0]]; its "
+        "error dynamics have the characteristic polynomial below (Routh–Hurwitz: stable iff all "
+        "coefficients are positive and (K1 + K2)·K1K2 > K3). Variant (a) takes K11, K22, K31 of the "
+        "full gain; variant (b) minimises the reduced filter's own normalised error "
+        "J = σ_x²/P*_xx + σ_v²/P*_vv (P* of the full KF, J ≥ 2) from the Lyapunov equation."))
+    s.add(Equation("ΔX̂' = ΔV̂ + K1(Z1 − ΔX̂),  ΔV̂' = Δâ + K2(Z2 − ΔV̂),  Δâ' = K3(Z1 − ΔX̂)\n"
+                   "det(pI − A + KH) = p³ + (K1 + K2)p² + K1K2·p + K3"))
+    ga = riccati.reduced_gains_from_full(sf.K)
+    gb = level2.reduced_gains_optimal(n2)
+    rows = []
+    red = {}
+    for lab, g, est in (("(a) Riccati entries", ga, "kf_reduced"),
+                        ("(b) optimised", gb, "kf_reduced_optimal")):
+        poly = riccati.reduced_characteristic_polynomial(**g)
+        roots = np.sort_complex(np.roots(poly))
+        J = level2.reduced_cost((g["K1"], g["K2"], g["K3"]), n2)
+        r = level2.level2_error_rms(est, g, n2)
+        red[est] = r
+        rows.append([lab, f"{g['K1']:.4g}", f"{g['K2']:.4g}", f"{g['K3']:.4g}",
+                     _poles_text(roots), "yes" if riccati.reduced_is_stable(**g) else "NO",
+                     _g(J), _g(r["rms_x_m"]), _g(r["rms_v_mps"])])
+    rows.append(["full KF", "—", "—", "—", _poles_text(sf.poles), "yes", "2",
+                 f"{math.sqrt(sf.P[0, 0]):.4g}", f"{math.sqrt(sf.P[1, 1]):.4g}"])
+    s.add(Table(["reduced filter", "K1 (1/s)", "K2 (1/s)", "K3 (1/s³)", "roots (1/s)", "stable",
+                 "J", "RMS x (m)", "RMS v (m/s)"], rows,
+                caption="Reduced filter gains, roots of p³ + (K1+K2)p² + K1K2p + K3, stability and "
+                        "analytic steady-state error."))
+    s.add(Paragraph("Which variant is the paper's: " + REDUCED_VARIANT + "."))
+
+    # level 1: kf2
+    k1, k2 = riccati.level1_kf_coefficients(n1)
+    k2c = math.sqrt(n1.S_b / n1.S_av)
+    k1c = math.sqrt(n1.S_g / n1.S_av + 2 * k2c)
+    num_reg, den_reg = filters.coefficients("kf2", 1.0)
+    p1 = np.sort_complex(riccati.level1_kalman(n1).poles)
+    s.add(Paragraph(
+        "Level 1: the steady-state KF of the single-axis model θ̇ = ω_gyro − b − n_g, ḃ = n_b, "
+        f"θ_AV = θ + n_a (S_g = {n1.S_g:.4g} rad²/s, S_b = {n1.S_b:.4g} rad²/s³, "
+        f"S_av = {n1.S_av:.4g} rad²·s) written as the compensation filter kf2."))
+    s.add(Equation("F_kf(p) = (k1 p + k2)/(p² + k1 p + k2),  k2 = √(S_b/S_av),  "
+                   "k1 = √(S_g/S_av + 2 k2),  1 − F_kf = p²/(p² + k1 p + k2)"))
+    s.add(Table(["coefficient", "Riccati", "closed form", "relative difference", "registered kf2"], [
+        ["k1 (1/s)", f"{k1:.6g}", f"{k1c:.6g}", f"{_rel(k1, k1c):.1e}", f"{den_reg[1]:.6g}"],
+        ["k2 (1/s²)", f"{k2:.6g}", f"{k2c:.6g}", f"{_rel(k2, k2c):.1e}", f"{den_reg[2]:.6g}"],
+        ["poles (1/s)", _poles_text(p1), _poles_text(np.sort_complex(np.roots([1, k1c, k2c]))),
+         "", ""]],
+        caption=(f"ω_n = √k2 = {math.sqrt(k2):.4g} rad/s, ζ = k1/(2√k2) = {k1 / (2 * math.sqrt(k2)):.3g}. "
+                 "The registered kf2 (used by the level-1 analyses) is computed from the shipped "
+                 "default scenario's noise.")))
+
+    rx = red["kf_reduced"]["rms_x_m"]
+    rv = red["kf_reduced"]["rms_v_mps"]
+    rx_ratio = None if rx is None else rx / math.sqrt(sf.P[0, 0])
+    rv_ratio = None if rv is None else rv / math.sqrt(sf.P[1, 1])
+    rbx = red["kf_reduced_optimal"]["rms_x_m"]
+    finding = Finding(
+        "The reduced KF's coefficients are the steady-state Riccati gains",
+        PAPER_WORDS["reduced_riccati"],
+        f"variant (a) K1 = {ga['K1']:.3g}, K2 = {ga['K2']:.3g}, K3 = {ga['K3']:.3g}: RMS x "
+        f"{_g(rx, '.3g')} m ({_g(rx_ratio, '.3g')}× the full KF), v {_g(rv, '.3g')} m/s "
+        f"({_g(rv_ratio, '.3g')}×); variant (b) x {_g(rbx, '.3g')} m "
+        f"({_g(None if rbx is None else rbx / math.sqrt(sf.P[0, 0]), '.3g')}×).",
+        reduced_riccati_verdict(rx_ratio, rv_ratio, NOT_INFERIOR_TOL))
+    return s, [finding]
+
+
+# --------------------------------------------------------------------------- section 4
+
+def _level1_table(entries: dict, caption: str) -> Table:
+    from workbench.analysis.plots import variance_shares
+
+    rows = []
+    for name, e in entries.items():
+        sh = variance_shares(e["contrib_deg"])
+        rows.append([name, _g(e["T"], ".3g") if e["T"] is not None else "—", _g(e["rms_angle_deg"]),
+                     *(_share_cell(e["contrib_deg"][k], sh[k]) for k in _L1_SOURCES),
+                     _g(e["rms_angle_deg_random_walk_bias"])])
+    return Table(["filter", "T (s)", "RMS (deg)", "gyro noise", "bias drift", "AV noise",
+                  "turn-on bias", "RMS, RW drift (deg)"], rows, caption=caption)
+
+
+def _level2_table(entries: dict, q: str, unit: str, caption: str) -> Table:
+    from workbench.analysis.plots import variance_shares
+
+    key = {"x": "x_m", "v": "v_mps"}[q]
+    rows = []
+    for lab, e in entries.items():
+        c = {k: e["contrib"][k][key] for k in _L2_SOURCES}
+        sh = variance_shares(c)
+        rows.append([lab, _g(e[f"rms_{key}"]), *(_share_cell(c[k], sh[k]) for k in _L2_SOURCES),
+                     _g(e["gnss_noise"][key]), _g(e["cost_J"])])
+    return Table(["estimator", f"RMS {q} ({unit})", "accel error", "GNSS pos noise",
+                  "GNSS vel noise", f"GNSS part ({unit})", "J"], rows, caption=caption)
+
+
+def covariance_data(opts: "ReportOptions") -> dict:
+    """Everything section 4 shows: ``compare`` (tuned) plus the estimators at the scenario's T.
+
+    Returns
+    -------
+    dict
+        ``compare`` (the :func:`workbench.analysis.compare.compare_result` document
+        with ``tune=True``), ``level1_scenario_T`` {filter: entry like compare's},
+        ``level2_rows`` {label: level-2 entry}, ``T_scenario`` {"level1", "level2"}.
+    """
+    from workbench.analysis import compare, level2
+    from workbench.analysis.covariance import level1_error_rms
+    from workbench.models import filters
+
+    sc, noise = _noise(opts)
+    cmp = compare.compare_result(sc, tune=True)
+    T0 = float(sc["level1"]["T"])
+    rw = dataclasses.replace(noise.level1, bias_model="random_walk")
+    l1 = {}
+    for name in filters.names():
+        T = T0 if filters.get(name).parametric else None
+        r = level1_error_rms(name, T, noise.level1)
+        l1[name] = {"T": T, "rms_angle_deg": r["rms_deg"], "contrib_deg": r["contrib_deg"],
+                    "rms_angle_deg_random_walk_bias": level1_error_rms(name, T, rw)["rms_deg"]}
+    Tsc = {"T": float(sc["level2"]["T_accel"]), "T2": float(sc["level2"]["T_velocity"]),
+           "T1": float(sc["level2"]["T_position"])}
+    est = cmp["level2"]["estimators"]
+    mc_sc = level2.level2_error_rms("mc", Tsc, noise.level2)
+    rows = {"kf_full": est["kf_full"], "kf_reduced (a)": est["kf_reduced"],
+            "kf_reduced_optimal (b)": est["kf_reduced_optimal"],
+            "mc, scenario T": mc_sc, "mc, tuned T": est["mc"]}
+    return {"compare": cmp, "level1_scenario_T": l1, "level2_rows": rows,
+            "T_scenario": {"level1": T0, "level2": Tsc}}
+
+
+def section_covariance(opts: "ReportOptions", progress) -> tuple[Section, list["Finding"]]:
+    """Section 4: analytic RMS per estimator with the share of each noise source."""
+    from workbench.analysis.compare import NOT_INFERIOR_TOL
+    from workbench.analysis.plots import variance_share_figure
+    from workbench.shell.report.build import SECTION_TITLES, Finding
+
+    progress("covariance analysis (tuning the estimators)")
+    d = covariance_data(opts)
+    cmp = d["compare"]
+    l1t = cmp["level1"]["estimators"]
+    T0 = d["T_scenario"]["level1"]
+    s = Section(SECTION_TITLES[3])
+    s.add(Paragraph(
+        "Analytic steady-state error of every estimator against its truth model: the augmented "
+        "system's covariance by the Lyapunov equation, one independent white source at a time, so "
+        "the variances add (workbench.analysis.covariance). Each cell gives the source's RMS "
+        "contribution and its share of the total variance. Level 1 (one tilt axis): e = [1 − F(p)]·ξ1 "
+        "+ F(p)·n_a with ξ̇1 = b + n_g, the drift b of the scenario's bias model "
+        f"({cmp['level1']['bias_model']}) and a random turn-on bias; the last column is the RMS if the "
+        "drift were a random walk (unbounded for astatism 1)."))
+    s.add(Equation("A_z X + X A_zᵀ + B_z,i S_i B_z,iᵀ = 0,   var e_i = C_z X C_zᵀ,   "
+                   "share_i = var e_i / Σ_j var e_j"))
+    s.add(_level1_table(d["level1_scenario_T"], f"Level 1 at the scenario's T = {T0:g} s."))
+    s.add(_level1_table(l1t, "Level 1 with each filter's T tuned to minimise its RMS angle error "
+                             "(kf2 has no T)."))
+    panels = {
+        f"scenario T = {T0:g} s": ("deg", {n: e["contrib_deg"] for n, e in d["level1_scenario_T"].items()}),
+        "tuned T": ("deg", {(f"{n} (T = {e['T']:.3g} s)" if e["T"] is not None else n): e["contrib_deg"]
+                            for n, e in l1t.items()}),
+    }
+    s.add(Figure(figure_svg(variance_share_figure(panels, "Level 1: RMS angle error by noise source")),
+                 caption="Level 1: share of each noise source in the angle-error variance, total RMS "
+                         "at the bar's end."))
+
+    rows = d["level2_rows"]
+    s.add(Paragraph(
+        "Level 2 (one horizontal channel): the full steady-state KF, the paper's reduced KF with the "
+        "Riccati entries (a), the reduced KF with optimised gains (b) and the compensation cascade "
+        "(filter (1) in the acceleration channel, Butterworth F2, F1) at the scenario's and at the "
+        "tuned time constants. Sources: the INS acceleration-error drive ξ (S_a), GNSS position "
+        "noise ζx (R_x) and velocity noise ζv (R_v); 'GNSS part' is the RMS of ζx and ζv together; "
+        "J = σ_x²/P*_xx + σ_v²/P*_vv."))
+    s.add(_level2_table(rows, "x", "m", "Level 2, position error."))
+    s.add(_level2_table(rows, "v", "m/s", "Level 2, velocity error."))
+    panels = {
+        "position error": ("m", {k: {src: e["contrib"][src]["x_m"] for src in _L2_SOURCES}
+                                 for k, e in rows.items()}),
+        "velocity error": ("m/s", {k: {src: e["contrib"][src]["v_mps"] for src in _L2_SOURCES}
+                                   for k, e in rows.items()}),
+    }
+    s.add(Figure(figure_svg(variance_share_figure(panels, "Level 2: RMS error by noise source")),
+                 caption="Level 2: share of each noise source in the position and velocity error "
+                         "variance, total RMS at the bar's end."))
+
+    # tuned time constants
+    trow = [[f"level 1, {n}", f"T = {T0:g}", f"T = {e['T']:.4g}" + (" (at search bound)" if e["T_at_search_bound"] else ""),
+             _g(d["level1_scenario_T"][n]["rms_angle_deg"]) + " deg", _g(e["rms_angle_deg"]) + " deg"]
+            for n, e in l1t.items() if e["tuned"]]
+    Tsc = d["T_scenario"]["level2"]
+    mc = cmp["level2"]["estimators"]["mc"]
+    trow.append(["level 2, cascade mc",
+                 ", ".join(f"{k} = {Tsc[k]:g}" for k in ("T", "T2", "T1")),
+                 ", ".join(f"{k} = {mc[k]:.4g}" for k in ("T", "T2", "T1")),
+                 f"J = {_g(rows['mc, scenario T']['cost_J'])}", f"J = {_g(mc['cost_J'])}"])
+    s.add(Table(["estimator", "scenario (s)", "tuned (s)", "error, scenario", "error, tuned"], trow,
+                caption="Tuned time constants (scipy.optimize on log T within 0.01–1000 s): level 1 "
+                        "minimises the RMS angle error, level 2 the normalised cost J."))
+
+    # findings
+    pc1 = cmp["level1"]["paper_claim"]
+    ratio1 = pc1["rms_ratio_paper3_to_kf2"]
+    kf = l1t["kf2"]["rms_angle_deg"]
+    best = min((n for n, e in l1t.items() if n != "kf2" and e["rms_angle_deg"] is not None),
+               key=lambda n: l1t[n]["rms_angle_deg"])
+    p3_sc = d["level1_scenario_T"]["paper3"]["rms_angle_deg"]
+    kf_sc = d["level1_scenario_T"]["kf2"]["rms_angle_deg"]
+    f1 = Finding(
+        "Level-1 accuracy is not worse than Kalman filtering (analytic part)",
+        PAPER_WORDS["level1_vs_kf"],
+        f"RMS angle error of filter (1) / steady-state KF kf2: {_g(ratio1, '.3g')} at its tuned "
+        f"T = {pc1['paper3_T']:.3g} s ({_g(l1t['paper3']['rms_angle_deg'], '.3g')}° vs {_g(kf, '.3g')}°); "
+        f"{_g(None if p3_sc is None or kf_sc is None else p3_sc / kf_sc, '.3g')} at the scenario's "
+        f"T = {T0:g} s; best compensation filter {best}: "
+        f"{_g(l1t[best]['rms_angle_deg'] / kf if kf else None, '.3g')}.",
+        level1_claim_verdict(ratio1, NOT_INFERIOR_TOL))
+    pc2 = cmp["level2"]["paper_claim"]
+    fig_parts = []
+    for lab, key in (("full KF", "vs_kf_full"), ("reduced KF (a)", "vs_kf_reduced"),
+                     ("reduced KF (b)", "vs_kf_reduced_optimal")):
+        r = pc2[key]
+        fig_parts.append(f"vs {lab}: total RMS x {_g(r['rms_x_ratio'], '.3g')}, "
+                         f"v {_g(r['rms_v_ratio'], '.3g')}; GNSS part x {_g(r['gnss_noise_x_ratio'], '.3g')}, "
+                         f"v {_g(r['gnss_noise_v_ratio'], '.3g')}")
+    ct = pc2["cascade_time_constants"]
+    f2 = Finding(
+        "The level-2 cascade is not inferior to Kalman filtering and exceeds it in filtering GNSS "
+        "noise (analytic part)",
+        PAPER_WORDS["level2_vs_kf"],
+        f"ratios of the tuned cascade (T = {ct['T']:.3g}, T2 = {ct['T2']:.3g}, T1 = {ct['T1']:.3g} s): "
+        + "; ".join(fig_parts) + ".",
+        level2_claim_verdict(pc2))
+    return s, [f1, f2]
