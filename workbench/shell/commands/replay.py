@@ -1,0 +1,127 @@
+"""``workbench replay``: run the estimators on a real recording and score them."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from workbench import replay as lib
+from workbench.shell.tables import text_table
+
+NAME = "replay"
+HELP = ("run the level-1 (and level-2) estimators and peer libraries on a real recording "
+        "(PX4 .ulg, BROAD .hdf5, NaveGo .mat, schema CSV) and score them against its reference")
+
+
+def add_arguments(p) -> None:
+    p.add_argument("file", metavar="FILE", help="the recording")
+    p.add_argument("--kind", default="auto", help="auto|ulog|broad|navego|csv (default auto)")
+    p.add_argument("--estimator", default=None, metavar="NAME",
+                   help=f"run only this level-1 estimator (one of {', '.join(lib.ESTIMATORS)}); "
+                        f"also the one --export writes (default {lib.DEFAULT_ESTIMATOR})")
+    p.add_argument("--peers", default=",".join(lib.FAST_PEERS), metavar="LIST",
+                   help="comma-separated peer libraries, 'all' or 'none' (default: the fast "
+                        f"ones, {','.join(lib.FAST_PEERS)}; mahony/madgwick are slow)")
+    p.add_argument("--no-level2", action="store_true", help="skip level 2 even with GNSS")
+    p.add_argument("--export", default=None, metavar="OUT.csv",
+                   help="write time_s,down_x,down_y,down_z,... of the chosen estimator")
+
+
+def _peers(spec: str):
+    from workbench.peers import PEERS
+
+    s = spec.strip().lower()
+    if s in ("none", ""):
+        return ()
+    if s == "all":
+        return tuple(PEERS)
+    return tuple(x.strip() for x in s.split(",") if x.strip())
+
+
+class _Progress:
+    """tqdm bar on stderr advanced by the library's progress messages."""
+
+    def __init__(self, total: int):
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=total, file=sys.stderr, unit="step", leave=False,
+                        disable=None)   # None: off when stderr is not a terminal
+
+    def __call__(self, msg: str) -> None:
+        self.bar.set_description(msg[:40])
+        self.bar.update(1)
+
+    def close(self):
+        self.bar.close()
+
+
+def run(args) -> dict:
+    from workbench.data import read_recording
+    from workbench.shell.report.write import write_atomic
+
+    rec = read_recording(args.file, kind=args.kind)
+    est = [args.estimator] if args.estimator else None
+    peers = _peers(args.peers)
+    total = (len(est) if est else len(lib.ESTIMATORS)) + len(peers) + (
+        3 if rec.gnss is not None and not args.no_level2 else 0) + 1
+    prog = _Progress(total)
+    try:
+        res = lib.replay(rec, estimators=est, peers=peers, level2=not args.no_level2,
+                         progress=prog)
+    finally:
+        prog.close()
+    out = res.to_dict()
+    if args.export:
+        head, rows = lib.export_columns(res, args.estimator or lib.DEFAULT_ESTIMATOR)
+        lines = [",".join(head)]
+        lines += [",".join("" if not np.isfinite(v) else f"{v:.9g}" for v in row) for row in rows]
+        path = Path(args.export)
+        write_atomic({path: ("\n".join(lines) + "\n").encode()})
+        out["export"] = {"path": str(path), "columns": head, "rows": int(rows.shape[0])}
+    return out
+
+
+def _f(x, spec=".3f"):
+    return "—" if x is None else format(x, spec)
+
+
+def render(r: dict) -> str:
+    lines = [f"{r['name']} ({r['kind']}): {r['duration_s']:.1f} s at {r['rate_hz']:.3f} Hz, "
+             f"reference {r['reference']}, {r['scored_samples']} scored samples", ""]
+    rows = [[n, _f(s["rms_inclination_deg"]), _f(s["max_inclination_deg"], ".2f"),
+             _f(s.get("rms_roll_deg")), _f(s.get("rms_pitch_deg"))]
+            for n, s in r["estimators"].items()]
+    rows += [[f"peer {n}", _f(s["rms_inclination_deg"]), _f(s["max_inclination_deg"], ".2f"),
+              _f(s.get("rms_roll_deg")), _f(s.get("rms_pitch_deg"))]
+             for n, s in r["peers"].items()]
+    lines.append(text_table(["estimator", "incl RMS deg", "max deg", "roll RMS deg",
+                             "pitch RMS deg"], rows))
+    for n, why in r.get("peer_notes", {}).items():
+        lines.append(f"  peer {n}: {why}")
+    if "level2" in r:
+        lines += ["", "Level 2 (horizontal, against the reference track):"]
+        rows = [[n, _f(s["rms_horizontal_m"], ".2f"), _f(s["rms_velocity_mps"], ".3f"),
+                 _f(s["max_horizontal_m"], ".2f")] for n, s in r["level2"].items()]
+        lines.append(text_table(["estimator", "pos RMS m", "vel RMS m/s", "max m"], rows))
+        for k, d in r.get("level2_outages", {}).items():
+            lines.append(f"  GNSS outage {k}: " + ", ".join(
+                f"{n} {s['rms_horizontal_m']:.1f} m (end {s['outage_end_error_m'][0]:.1f} m)"
+                for n, s in d.items() if isinstance(s, dict) and "outage_end_error_m" in s))
+    b = r.get("error_budget")
+    if b:
+        lines += ["", f"Error budget: accelerometer-bias floor {b['accel_bias_floor_deg']:.2f} deg; "
+                      f"turning {100 * b['turning_fraction']:.0f}% of the time, RMS "
+                      f"{b['rms_turning_deg']:.2f} deg turning / {b['rms_straight_deg']:.2f} deg "
+                      f"straight; without gyro bias {b['without_gyro_bias_deg']:.2f}, without "
+                      f"accel bias {b['without_accel_bias_deg']:.2f}, without both "
+                      f"{b['without_both_deg']:.2f} deg"]
+    t = r["tuning"]
+    lines += ["", f"Settings: T = {t['T']:g} s, tau = {t['calibration_tau']:g} s, threshold "
+                  f"{_f(t['turn_threshold_dps'], '.0f')} deg/s — {t['source']}"]
+    if "export" in r:
+        lines.append(f"Wrote {r['export']['rows']} rows to {r['export']['path']}")
+    for i in r.get("issues", []):
+        lines.append(f"  reader: {i}")
+    return "\n".join(lines)

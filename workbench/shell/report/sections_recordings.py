@@ -1,0 +1,150 @@
+"""Report section "Real recordings": every estimator and peer on every shared recording."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from workbench import replay as lib
+from workbench.shell.report.content import Figure, Paragraph, Section, Table, figure_svg
+
+__all__ = ["section_recordings"]
+
+_SHOWN = ("paper3_cal", "paper3_cal_dd", "av", "peer:vqf")
+
+
+def _fig(results):
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(len(results), 1, figsize=(8, 1.9 * len(results)), squeeze=False)
+    for ax, res in zip(axes[:, 0], results):
+        rec = res.recording
+        m = rec.scored_mask
+        for name in _SHOWN:
+            if name in res.down:
+                e = np.where(m, res.error_deg(name), np.nan)
+                ax.plot(rec.time, e, lw=0.6, label=name.replace("peer:", ""))
+        ax.set_ylabel("deg")
+        ax.set_yscale("log")
+        ax.set_ylim(1e-2, 90)
+        ax.set_title(f"{rec.kind}: {rec.name}", fontsize=8)
+        ax.legend(fontsize=6, ncol=4, loc="upper right")
+    axes[-1, 0].set_xlabel("time (s)")
+    fig.tight_layout()
+    return fig
+
+
+def section_recordings(opts, progress):
+    """Replay every recording of the shared data folder; table, figures, findings."""
+    from workbench.data import read_recording
+    from workbench.peers import PEERS
+    from workbench.shell.report.build import SECTION_TITLES, Finding
+
+    s = Section(SECTION_TITLES[6])
+    try:
+        folder = lib.data_dir()
+    except ValueError as e:
+        s.add(Paragraph(f"Not computed: {e}."))
+        return s, []
+    results = []
+    for p in lib.recordings_in(folder):
+        progress(f"real recordings: {p.name}")
+        rec = read_recording(p)
+        if rec.reference is None:
+            continue
+        results.append(lib.replay(rec, peers=tuple(PEERS)))
+    s.add(Paragraph(
+        "Inclination error (angle between the estimated and the reference gravity direction, "
+        "heading excluded), RMS over the scored samples (BROAD: 'movement' with optical truth; "
+        "NaveGo: simulator truth; PX4: the flight controller's EKF2, not ground truth). "
+        f"Level-1 settings: BROAD T = {lib.BROAD_CONFIG.T:g} s, tau = "
+        f"{lib.BROAD_CONFIG.calibration_tau:g} s, threshold "
+        f"{np.rad2deg(lib.BROAD_CONFIG.turn_threshold):.0f} deg/s, tuned on the rotation trials "
+        f"{', '.join(lib.BROAD_TRAINING)} only (marked *); the translation and disturbed trials are "
+        f"test data. Flight recordings: T = {lib.FLIGHT_CONFIG.T:g} s, tau = "
+        f"{lib.FLIGHT_CONFIG.calibration_tau:g} s, threshold "
+        f"{np.rad2deg(lib.FLIGHT_CONFIG.turn_threshold):.0f} deg/s, a priori."))
+    names = [n for n in lib.ESTIMATORS if any(n in r.estimators for r in results)]
+    peers = [n for n in PEERS if any(n in r.peers for r in results)]
+    head = ["recording", *names, *(f"{p} (peer)" for p in peers)]
+    rows = []
+    for r in results:
+        tag = r.recording.name + (" *" if r.tuning.get("is_training_data") else "")
+        cells = [f"{r.estimators[n]['rms_inclination_deg']:.2f}" if n in r.estimators else "—"
+                 for n in names]
+        cells += [f"{r.peers[n]['rms_inclination_deg']:.2f}" if n in r.peers else "—"
+                  for n in peers]
+        rows.append([tag, *cells])
+    s.add(Table(head, rows, caption="Inclination RMS (deg) of every estimator and peer."))
+    for r in results:
+        for n, why in r.peer_notes.items():
+            s.add(Paragraph(f"{r.recording.name}: peer {n} did not run ({why})."))
+    findings = []
+    for r in results:
+        if r.level2:
+            l2 = {k: v for k, v in r.level2.items() if not k.startswith("_")}
+            rows = [[k, f"{v['rms_horizontal_m']:.2f}", f"{v['rms_velocity_mps']:.3f}",
+                     *(f"{r.level2_outages[o][k]['rms_horizontal_m']:.1f}"
+                       for o in r.level2_outages)] for k, v in l2.items()]
+            s.add(Table(["level 2", "pos RMS (m)", "vel RMS (m/s)",
+                         *(f"pos RMS with {o} outage (m)" for o in r.level2_outages)], rows,
+                        caption=f"{r.recording.name}: horizontal errors against the reference "
+                                f"track (attitude from {r.level2['_noise']['attitude_from']}, yaw "
+                                f"from the reference)."))
+            best = min((k for k in l2 if k not in ("gnss_alone", "ins_alone")),
+                       key=lambda k: l2[k]["rms_horizontal_m"])
+            g = l2["gnss_alone"]["rms_horizontal_m"]
+            findings.append(Finding(
+                "Level 2 improves on GNSS alone; compensation cascade vs Kalman (real recording)",
+                "“… by the accuracy of the error estimate of the coordinate and velocity, the "
+                "proposed compensation scheme … is not inferior to the scheme of optimal Kalman "
+                "filtration …”",
+                f"{r.recording.name}: best {best} {l2[best]['rms_horizontal_m']:.2f} m RMS vs "
+                f"GNSS alone {g:.2f} m; mc {l2['mc']['rms_horizontal_m']:.2f} m vs kf_full "
+                f"{l2['kf_full']['rms_horizontal_m']:.2f} m",
+                "confirmed" if l2[best]["rms_horizontal_m"] < g else "not confirmed"))
+        if r.budget:
+            b = r.budget
+            s.add(Table(["error-budget item", "value"], [
+                ["realised gyro bias (deg/s)", ", ".join(f"{x:.2f}" for x in b["gyro_bias_dps"])],
+                ["realised accel bias (mg)", ", ".join(f"{x:.1f}" for x in b["accel_bias_mg"])],
+                ["accelerometer-bias floor of the AV (deg)", f"{b['accel_bias_floor_deg']:.2f}"],
+                ["time turning", f"{100 * b['turning_fraction']:.0f} %"],
+                ["paper3_cal RMS turning / straight (deg)",
+                 f"{b['rms_turning_deg']:.2f} / {b['rms_straight_deg']:.2f}"],
+                ["AV RMS turning / straight (deg)",
+                 f"{b['av_rms_turning_deg']:.2f} / {b['av_rms_straight_deg']:.2f}"],
+                ["paper3_cal without gyro bias (deg)", f"{b['without_gyro_bias_deg']:.2f}"],
+                ["paper3_cal without accel bias (deg)", f"{b['without_accel_bias_deg']:.2f}"],
+                ["paper3_cal without both (deg)", f"{b['without_both_deg']:.2f}"]],
+                caption=f"{r.recording.name}: error budget (biases realised in the file, "
+                        f"estimated against the truth)."))
+    broad = [r for r in results if r.recording.kind == "broad"]
+    general = ("mahony", "madgwick", "complementary", "imufusion")
+    if broad:
+        wins = [r for r in broad if all(r.estimators["paper3_cal"]["rms_inclination_deg"] <
+                                        r.peers[p]["rms_inclination_deg"]
+                                        for p in general if p in r.peers)]
+        findings.append(Finding(
+            "The paper's scheme with calibration beats general-purpose filters on BROAD",
+            "(issue target, not the paper's claim)",
+            f"paper3_cal below Mahony, Madgwick, Complementary and imufusion on {len(wins)} of "
+            f"{len(broad)} BROAD trials",
+            "confirmed" if len(wins) == len(broad) else f"partly ({len(wins)}/{len(broad)})"))
+    nav = [r for r in results if r.budget]
+    for r in nav:
+        e = r.estimators
+        findings.append(Finding(
+            "Turn disconnection keeps the vertical through coordinated turns",
+            "“… under certain fixed values of the angular velocity of the turn ψ the "
+            "compensation scheme is disconnect.”",
+            f"{r.recording.name}: AV {e['av']['rms_inclination_deg']:.2f}°, paper3_cal "
+            f"{e['paper3_cal']['rms_inclination_deg']:.2f}°, double deck "
+            f"{e.get('paper3_cal_dd', {}).get('rms_inclination_deg', float('nan')):.2f}°, "
+            f"VQF {r.peers.get('vqf', {}).get('rms_inclination_deg', float('nan')):.2f}°; "
+            f"accelerometer-bias floor {r.budget['accel_bias_floor_deg']:.2f}°",
+            "confirmed" if e["paper3_cal"]["rms_inclination_deg"] <
+            0.6 * e["av"]["rms_inclination_deg"] else "not confirmed"))
+    if results:
+        s.add(Figure(figure_svg(_fig(results)),
+                     caption="Inclination error over time (scored samples; log scale)."))
+    return s, findings
