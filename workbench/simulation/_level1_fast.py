@@ -1,0 +1,300 @@
+"""Compiled core of the level-1 estimator: one numba loop.
+
+Implements exactly the recursion of :mod:`workbench.simulation.level1` (see its
+module docstring for the equations) sample by sample with scalar arithmetic;
+runs are distributed over threads with ``numba.prange``.  Tested against the
+reference implementation to ``1e-9`` rad (tests/test_level1_fast.py).
+Call it through ``level1.estimate(..., engine="fast")``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+__all__ = ["run", "core", "core_serial"]
+
+_SERIES_A2 = 1e-3  # must equal level1.SERIES_A2
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=True)
+def _coef(a2):
+    if a2 < _SERIES_A2:
+        sa = 1.0 - a2 / 6.0 * (1.0 - a2 / 20.0 * (1.0 - a2 / 42.0))
+        ca = 0.5 - a2 / 24.0 * (1.0 - a2 / 30.0 * (1.0 - a2 / 56.0))
+    else:
+        a = math.sqrt(a2)
+        sa = math.sin(a) / a
+        ca = (1.0 - math.cos(a)) / a2
+    return sa, ca
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=True)
+def _rot(dx, dy, dz, wx, wy, wz):
+    """exp(-[w×]) d (Rodrigues)."""
+    sa, ca = _coef(wx * wx + wy * wy + wz * wz)
+    c1x = wy * dz - wz * dy
+    c1y = wz * dx - wx * dz
+    c1z = wx * dy - wy * dx
+    c2x = wy * c1z - wz * c1y
+    c2y = wz * c1x - wx * c1z
+    c2z = wx * c1y - wy * c1x
+    return dx - sa * c1x + ca * c2x, dy - sa * c1y + ca * c2y, dz - sa * c1z + ca * c2z
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=True)
+def _unit(x, y, z):
+    """Renormalise a vector of norm 1 + O(eps): v (3 - |v|^2)/2 (Newton step for 1/|v|)."""
+    s = 1.5 - 0.5 * (x * x + y * y + z * z)
+    return x * s, y * s, z * s
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
+def _one(r, G, Fz, d0, b0, dt, loop, cal, kcal, thr, k, cb, ca, c0, fb, fa, diag,
+         down, bias, turn, gv, av, bad):
+    """Run run ``r``.  Arrays: G, Fz (R, n, 3); d0, b0 (R, 3); outputs down, bias,
+    gv, av (R, n, 3) and turn (R, n) filled in place (gv, av only if ``diag``).
+    ``thr < 0`` disables turn disconnection.  ``bad[r]`` is set to the first
+    sample whose specific force is (numerically) zero, else -1."""
+    n = G.shape[1]
+    m = k.size
+    L0 = cb.size
+    LF = fb.size
+    h = 0.5 * dt
+    den = 1.0 / (1.0 + c0 * h)
+    rdt = 1.0 / dt
+    bad[r] = -1
+    if Fz[r, 0, 0] ** 2 + Fz[r, 0, 1] ** 2 + Fz[r, 0, 2] ** 2 < 1e-12:
+        bad[r] = 0
+    I = np.zeros((max(m, 1), 3))
+    z0 = np.zeros((max(L0 - 1, 1), 3))
+    zF = np.zeros((max(LF - 1, 1), 3))
+    e_prev = np.zeros(3)
+    u = np.zeros(3)
+    uI = np.zeros(3)
+    y = np.zeros(3)
+    dx, dy, dz = d0[r, 0], d0[r, 1], d0[r, 2]
+    gx, gy, gz = dx, dy, dz
+    cx, cy, cz = dx, dy, dz
+    bx, by, bz = b0[r, 0], b0[r, 1], b0[r, 2]
+    down[r, 0, 0], down[r, 0, 1], down[r, 0, 2] = dx, dy, dz
+    bias[r, 0, 0], bias[r, 0, 1], bias[r, 0, 2] = bx, by, bz
+    if diag:
+        gv[r, 0, 0], gv[r, 0, 1], gv[r, 0, 2] = gx, gy, gz
+        f0x, f0y, f0z = Fz[r, 0, 0], Fz[r, 0, 1], Fz[r, 0, 2]
+        s0 = -1.0 / math.sqrt(f0x * f0x + f0y * f0y + f0z * f0z)
+        av[r, 0, 0], av[r, 0, 1], av[r, 0, 2] = f0x * s0, f0y * s0, f0z * s0
+    if thr >= 0.0:
+        turn[r, 0] = abs((G[r, 0, 0] - bx) * dx + (G[r, 0, 1] - by) * dy
+                         + (G[r, 0, 2] - bz) * dz) > thr
+    else:
+        turn[r, 0] = False
+    for i in range(1, n):
+        wx = 0.5 * (G[r, i - 1, 0] + G[r, i, 0])
+        wy = 0.5 * (G[r, i - 1, 1] + G[r, i, 1])
+        wz = 0.5 * (G[r, i - 1, 2] + G[r, i, 2])
+        if diag:
+            gx, gy, gz = _rot(gx, gy, gz, dt * wx, dt * wy, dt * wz)
+            gx, gy, gz = _unit(gx, gy, gz)
+        wcx, wcy, wcz = wx - bx, wy - by, wz - bz
+        on = True
+        if thr >= 0.0:
+            on = abs(wcx * dx + wcy * dy + wcz * dz) <= thr
+        # accelerometer vertical
+        fx, fy, fz = Fz[r, i, 0], Fz[r, i, 1], Fz[r, i, 2]
+        f2 = fx * fx + fy * fy + fz * fz
+        if f2 < 1e-12 and bad[r] < 0:
+            bad[r] = i
+        s = -1.0 / math.sqrt(f2)
+        ax, ay, az = fx * s, fy * s, fz * s
+        rx = 0.0
+        ry = 0.0
+        rz = 0.0
+        if loop:
+            if on:
+                qx, qy, qz = u[0], u[1], u[2]
+            else:
+                qx, qy, qz = 2.0 * uI[0], 2.0 * uI[1], 2.0 * uI[2]
+            Dx, Dy, Dz = dt * wcx + h * qx, dt * wcy + h * qy, dt * wcz + h * qz
+            mx, my, mz = _rot(dx, dy, dz, Dx, Dy, Dz)
+            if on:
+                emx = ay * mz - az * my
+                emy = az * mx - ax * mz
+                emz = ax * my - ay * mx
+                # free response of C_d
+                fr0 = 0.0
+                fr1 = 0.0
+                fr2 = 0.0
+                if L0 > 1:
+                    fr0, fr1, fr2 = z0[0, 0], z0[0, 1], z0[0, 2]
+                xp0, xp1, xp2 = e_prev[0], e_prev[1], e_prev[2]
+                xn0 = 0.0
+                xn1 = 0.0
+                xn2 = 0.0
+                for j in range(m):
+                    i0 = I[j, 0] + h * (xp0 + xn0)
+                    i1 = I[j, 1] + h * (xp1 + xn1)
+                    i2 = I[j, 2] + h * (xp2 + xn2)
+                    fr0 += k[j] * i0
+                    fr1 += k[j] * i1
+                    fr2 += k[j] * i2
+                    xp0, xp1, xp2 = I[j, 0], I[j, 1], I[j, 2]
+                    xn0, xn1, xn2 = i0, i1, i2
+                sd = fr0 * mx + fr1 * my + fr2 * mz
+                ex = (emx - h * (fr0 - sd * mx)) * den
+                ey = (emy - h * (fr1 - sd * my)) * den
+                ez = (emz - h * (fr2 - sd * mz)) * den
+                # integrator chain step
+                ui0 = 0.0
+                ui1 = 0.0
+                ui2 = 0.0
+                xp0, xp1, xp2 = e_prev[0], e_prev[1], e_prev[2]
+                xn0, xn1, xn2 = ex, ey, ez
+                for j in range(m):
+                    o0, o1, o2 = I[j, 0], I[j, 1], I[j, 2]
+                    I[j, 0] = o0 + h * (xp0 + xn0)
+                    I[j, 1] = o1 + h * (xp1 + xn1)
+                    I[j, 2] = o2 + h * (xp2 + xn2)
+                    ui0 += k[j] * I[j, 0]
+                    ui1 += k[j] * I[j, 1]
+                    ui2 += k[j] * I[j, 2]
+                    xp0, xp1, xp2 = o0, o1, o2
+                    xn0, xn1, xn2 = I[j, 0], I[j, 1], I[j, 2]
+                # C0_d (DF2T)
+                y0 = cb[0] * ex
+                y1 = cb[0] * ey
+                y2 = cb[0] * ez
+                if L0 > 1:
+                    y0 += z0[0, 0]
+                    y1 += z0[0, 1]
+                    y2 += z0[0, 2]
+                    for q in range(L0 - 1):
+                        n0 = 0.0
+                        n1 = 0.0
+                        n2 = 0.0
+                        if q + 1 < L0 - 1:
+                            n0, n1, n2 = z0[q + 1, 0], z0[q + 1, 1], z0[q + 1, 2]
+                        z0[q, 0] = cb[q + 1] * ex - ca[q + 1] * y0 + n0
+                        z0[q, 1] = cb[q + 1] * ey - ca[q + 1] * y1 + n1
+                        z0[q, 2] = cb[q + 1] * ez - ca[q + 1] * y2 + n2
+                e_prev[0], e_prev[1], e_prev[2] = ex, ey, ez
+                uI[0], uI[1], uI[2] = ui0, ui1, ui2
+                u[0], u[1], u[2] = ui0 + y0, ui1 + y1, ui2 + y2
+                rx = -0.5 * (qx + u[0])
+                ry = -0.5 * (qy + u[1])
+                rz = -0.5 * (qz + u[2])
+                # one rotation from d_{k-1} by the whole step (no split: exact stationarity)
+                mx, my, mz = _rot(dx, dy, dz, Dx + h * u[0], Dy + h * u[1], Dz + h * u[2])
+            else:
+                u[0], u[1], u[2] = uI[0], uI[1], uI[2]
+            dx, dy, dz = _unit(mx, my, mz)
+        else:
+            cx, cy, cz = _rot(cx, cy, cz, dt * wcx, dt * wcy, dt * wcz)
+            cx, cy, cz = _unit(cx, cy, cz)
+            if on:
+                # delta = angle * unit(dc x dav)
+                vx = cy * az - cz * ay
+                vy = cz * ax - cx * az
+                vz = cx * ay - cy * ax
+                sn = math.sqrt(vx * vx + vy * vy + vz * vz)
+                sc = 0.0
+                if sn > 0.0:
+                    sc = math.atan2(sn, cx * ax + cy * ay + cz * az) / sn
+                x0, x1, x2 = vx * sc, vy * sc, vz * sc
+                y0 = fb[0] * x0
+                y1 = fb[0] * x1
+                y2 = fb[0] * x2
+                if LF > 1:
+                    y0 += zF[0, 0]
+                    y1 += zF[0, 1]
+                    y2 += zF[0, 2]
+                    for q in range(LF - 1):
+                        n0 = 0.0
+                        n1 = 0.0
+                        n2 = 0.0
+                        if q + 1 < LF - 1:
+                            n0, n1, n2 = zF[q + 1, 0], zF[q + 1, 1], zF[q + 1, 2]
+                        zF[q, 0] = fb[q + 1] * x0 - fa[q + 1] * y0 + n0
+                        zF[q, 1] = fb[q + 1] * x1 - fa[q + 1] * y1 + n1
+                        zF[q, 2] = fb[q + 1] * x2 - fa[q + 1] * y2 + n2
+                rx = (y0 - y[0]) * rdt
+                ry = (y1 - y[1]) * rdt
+                rz = (y2 - y[2]) * rdt
+                y[0], y[1], y[2] = y0, y1, y2
+            dx, dy, dz = _rot(cx, cy, cz, -y[0], -y[1], -y[2])
+            dx, dy, dz = _unit(dx, dy, dz)
+        if cal and on:
+            # (calibrated gyro rate - rate of the estimate), projected on the tilt plane
+            wd = rx * dx + ry * dy + rz * dz
+            bx += kcal * (rx - wd * dx)
+            by += kcal * (ry - wd * dy)
+            bz += kcal * (rz - wd * dz)
+        down[r, i, 0], down[r, i, 1], down[r, i, 2] = dx, dy, dz
+        if loop:
+            bias[r, i, 0] = bx - uI[0]
+            bias[r, i, 1] = by - uI[1]
+            bias[r, i, 2] = bz - uI[2]
+        else:
+            bias[r, i, 0], bias[r, i, 1], bias[r, i, 2] = bx, by, bz
+        if diag:
+            gv[r, i, 0], gv[r, i, 1], gv[r, i, 2] = gx, gy, gz
+            av[r, i, 0], av[r, i, 1], av[r, i, 2] = ax, ay, az
+        turn[r, i] = not on
+
+
+@numba.njit(cache=True, parallel=True)
+def core(G, Fz, d0, b0, dt, loop, cal, kcal, thr, k, cb, ca, c0, fb, fa, diag,
+         down, bias, turn, gv, av, bad):
+    """All runs, distributed over threads (``numba.prange``); see :func:`_one`."""
+    for r in numba.prange(G.shape[0]):
+        _one(r, G, Fz, d0, b0, dt, loop, cal, kcal, thr, k, cb, ca, c0, fb, fa, diag,
+             down, bias, turn, gv, av, bad)
+
+
+@numba.njit(cache=True)
+def core_serial(G, Fz, d0, b0, dt, loop, cal, kcal, thr, k, cb, ca, c0, fb, fa, diag,
+                down, bias, turn, gv, av, bad):
+    """All runs in the calling thread; see :func:`_one`."""
+    for r in range(G.shape[0]):
+        _one(r, G, Fz, d0, b0, dt, loop, cal, kcal, thr, k, cb, ca, c0, fb, fa, diag,
+             down, bias, turn, gv, av, bad)
+
+
+def run(plan, diagnostics: bool = True):
+    """Run :func:`core` for a ``level1._Plan``; returns (down, bias, turn, gv, av, bad).
+
+    With ``diagnostics=False`` the GV-alone and AV-alone outputs are not
+    computed (``gv``, ``av`` are None).
+    """
+    cfg = plan.config
+    R, n, _ = plan.gyro.shape
+    down = np.empty((R, n, 3))
+    bias = np.empty((R, n, 3))
+    shape = (R, n, 3) if diagnostics else (1, 1, 3)
+    gv = np.empty(shape)
+    av = np.empty(shape)
+    turn = np.empty((R, n), dtype=np.bool_)
+    bad = np.empty(R, dtype=np.int64)
+    empty = np.zeros(1)
+    if cfg.gv_correction:
+        C = plan.corr
+        k, cb, ca, c0 = C.k.astype(float), C.b0, C.a0, C.feedthrough
+        fb, fa = empty, empty
+        if k.size == 0:
+            k = np.zeros(0)
+    else:
+        k, cb, ca, c0 = np.zeros(0), empty, empty, 0.0
+        fb, fa = plan.comp.b, plan.comp.a
+    thr = -1.0 if cfg.turn_threshold is None else float(cfg.turn_threshold)
+    kernel = core if R > 1 else core_serial
+    kernel(plan.gyro, plan.f, plan.d0, plan.b0, float(plan.dt), bool(cfg.gv_correction),
+         bool(cfg.calibration), float(plan.dt / cfg.calibration_tau), thr,
+         np.ascontiguousarray(k, dtype=float), np.ascontiguousarray(cb, dtype=float),
+         np.ascontiguousarray(ca, dtype=float), float(c0),
+         np.ascontiguousarray(fb, dtype=float), np.ascontiguousarray(fa, dtype=float),
+         bool(diagnostics), down, bias, turn, gv, av, bad)
+    if not diagnostics:
+        gv = av = None
+    return down, bias, turn, gv, av, bad

@@ -1,0 +1,804 @@
+"""Level 1 in the time domain: roll/pitch by mutual compensation of GV and AV.
+
+This is the reference implementation (a clear per-sample loop, vectorised over
+Monte Carlo runs).  :mod:`workbench.simulation._level1_fast` runs exactly the
+same recursion compiled with numba; :func:`estimate` picks the engine.
+
+Formulation on the gravity direction (any orientation)
+------------------------------------------------------
+The state is the unit *down vector* ``d`` (direction of gravity) in the
+sensor's own axes (FRD for a body-mounted IMU, but nothing here assumes z
+down: tilts up to 180° and pitch 90° are regular points).  For body rate ``ω``
+
+.. math::
+
+    \\dot d = d \\times \\omega = -\\omega \\times d ,
+
+so a body rotation by the small vector ``Δ`` maps ``d -> exp(-[Δ×]) d``
+(:func:`rotate`).  The two meters are
+
+* **GV** (gyro vertical): ``d`` propagated with the gyro alone;
+* **AV** (accelerometer vertical): ``d_AV = -f/|f|`` with ``f`` the specific
+  force (m/s²) after subtracting an optional external acceleration estimate
+  ``a_c`` (level 2's, the double-deck coupling): ``f = accel - a_c``.
+
+The tilt error between AV and an estimate ``d̂`` is the small-angle rotation
+vector ``e = d_AV × d̂`` (rad; ``e ⊥ d̂``).  At level attitude ``e_x`` is the
+roll error ``φ_AV - φ̂`` and ``e_y`` the pitch error, i.e. ``e`` plays the
+role of ``x_AV - x̂`` of the scalar scheme.
+
+GV correction on: the correction loop
+    The estimate is the GV corrected by a rate ``u``:
+
+    .. math::
+
+        \\dot{\\hat d} = \\hat d \\times (\\omega_g - \\hat b_c + u), \\qquad
+        u = C(p)\\, e, \\qquad C(p) = \\frac{p F(p)}{1 - F(p)} .
+
+    Linearised (scalar ``x``): ``p x̂ = p x_GV + C (x_AV - x̂)``, hence
+    ``x̂ = (1-F) x_GV + F x_AV = x_GV - F (x_GV - x_AV)`` — the paper's scheme.
+    ``C`` is split (:func:`workbench.simulation.discretize.correction_parts`)
+    into an integrator chain ``Σ k_j/p^j`` and a proper rest ``C0``; the
+    integrating part ``u_I`` is the loop's gyro-bias estimate (``-u_I``).
+    aperiodic: ``C = 1/T``; paper3: ``C = (3Tp+1)/(T²p(Tp+3))`` (one
+    integrator); astatic3: two; butter2: none; kf2: ``k1 + k2/p`` (PI).
+
+GV correction off: the open-loop paper form
+    A calibrated GV ``d_GV`` runs free; ``δ`` = angle·unit(``d_GV × d_AV``)
+    (``x_GV - x_AV``, exact angle), ``y = F(p) δ`` per body axis and
+    ``d̂ = exp([y×]) d_GV`` (``x̂ = x_GV - y``).  Valid while the GV error stays
+    moderate (it grows without bound without calibration, as in Fig. 2).
+
+Discretisation (sample period ``Δt``, sample ``k``)
+    ``ω̄_k = (ω_{k-1} + ω_k)/2`` (trapezoid).  Loop form::
+
+        Δ⁻  = Δt (ω̄_k - b̂_{k-1}) + Δt/2 u_{k-1}
+        d⁻  = rotate(d̂_{k-1}, Δ⁻)
+        e⁻  = d_AV,k × d⁻                           (a-priori error)
+        s   = C_d's free response (zero input)
+        e_k = (e⁻ - Δt/2 P⊥ s) / (1 + c0 Δt/2)       (solves the loop exactly, linearised)
+        u_k = C_d step with input e_k                 (= s + c0 e_k)
+        d̂_k = rotate(d̂_{k-1}, Δ⁻ + Δt/2 u_k)          (one rotation for the whole step)
+
+    i.e. the correction rate is integrated by the trapezoid rule and ``C`` by
+    Tustin; with any exact integration of the gyro increments the linearised
+    closed loop is *exactly* ``x̂ = x_GV - F_d (x_GV - x_AV)`` with
+    ``F_d = Tustin(F)`` — the same discrete filter as the open-loop form, so
+    the two forms agree to second order in the angles, and astatism survives.
+    ``P⊥ = I - d⁻ d⁻ᵀ``; the error fed to ``C`` is always ⊥ ``d̂``.  The step
+    is one rotation of ``d̂_{k-1}`` (splitting it into two rotations would add
+    their commutator, an ``O(Δt |b||u|)`` rate that the bias estimate absorbs).
+
+In-flight calibration (the paper's "rate from the differentiated estimate")
+    The paper forms the body rates of the estimate by differentiating it
+    (``ω̂_x ≈ dφ̂/dt``, ``ω̂_y ≈ dθ̂/dt cos φ̂``), takes ``ω_gyro - ω̂`` as the
+    bias and low-passes it with time constant ``τ``, feeding the result back
+    to the gyros.  On the down vector only the tilt-plane part is observable:
+
+    .. math::
+
+        \\dot{\\hat b}_c = \\frac{1}{\\tau}\\,P_\\perp
+            \\left[(\\omega_g - \\hat b_c) - \\hat\\omega\\right] .
+
+    The estimate's rate is differentiated *exactly*, as the rotation the
+    recursion applied in the step, not by differencing two down vectors
+    (``-(d̂_{k-1} × d̂_k)/Δt`` is only first-order and adds a spurious
+    ``O(Δt |ω|²)`` rate under rotation, which would be "calibrated" into the
+    gyros).  What this means when the estimate already contains the loop:
+    the estimate turns at ``ω_g - b̂_c + u``, so ``ω_g - b̂_c - ω̂ = -u`` and
+
+    * loop form:  ``b̂_k = b̂_{k-1} - (Δt/τ) P⊥ ū_k``, ``ū_k = (u_{k-1} + u_k)/2``
+      (the correction rate actually applied in the step);
+    * open-loop form: ``b̂_k = b̂_{k-1} + (1/τ) P⊥ (y_k - y_{k-1})`` (GV minus
+      estimate drift), i.e. ``b̂_c = b̂_0 + (y - y_0)/τ``.
+
+    Both are the same linear discrete system.  The calibration is an integral
+    action on the correction: the effective correction becomes
+    ``C(p)(1 + 1/(τp))`` and the closed loop ``F_eff = C_eff/(p + C_eff)``,
+    whose characteristic polynomial is ``τ p D(p) + N(p)`` (``F = N/D``): one
+    more order of astatism; it converges iff ``τpD + N`` is Hurwitz (checked
+    by :meth:`Level1Config.validated`; paper3 needs ``τ > 0.55 T``).  ``P⊥``
+    (w.r.t. ``d̂_k``) matters: the component of the bias along ``d``
+    (heading axis) is not observable from the AV, and without the projection
+    a held along-``d`` integrator state would drive ``b̂_c`` without bound.  It
+    is never updated (kept at its initial value); as the sensor changes
+    attitude other body axes become horizontal and are estimated.
+    Reported bias: ``b̂ = b̂_c - u_I`` (calibration plus the loop's integrator).
+
+Turn disconnection
+    While the yaw rate about gravity ``|(ω̄_k - b̂)·d̂_{k-1}|`` exceeds the
+    threshold, the AV is cut: every filter, integrator and calibration state is
+    held and the estimate runs on the calibrated gyros plus the held integrating
+    correction ``u_I`` (open-loop form: ``y`` held).
+
+Outputs are down vectors; roll ``φ = atan2(d_y, d_z)`` and pitch
+``θ = atan2(-d_x, sqrt(d_y² + d_z²))`` (FRD) follow from them (AV:
+``φ = atan2(-f_y, -f_z)``, ``θ = atan2(f_x, sqrt(f_y²+f_z²))``).
+:func:`estimate_euler` is the paper's Euler-angle form, the small-angle
+reference.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from workbench.models import filters
+from workbench.simulation import discretize
+from workbench.validate import choice, finite_array, positive
+
+__all__ = [
+    "Level1Config",
+    "Level1Result",
+    "estimate",
+    "estimate_euler",
+    "config_from_scenario",
+    "down_from_specific_force",
+    "down_from_roll_pitch",
+    "roll_pitch",
+    "rotate",
+    "calibration_characteristic",
+    "ENGINES",
+]
+
+ENGINES = ("fast", "reference")
+
+#: Specific force with a squared norm below this (m²/s⁴) leaves the AV undefined.
+ZERO_F2 = 1e-12
+
+#: Below this squared rotation angle (rad²) Rodrigues' coefficients use their series.
+SERIES_A2 = 1e-3
+
+
+@dataclass(frozen=True)
+class Level1Config:
+    """Options of the level-1 estimator.
+
+    Attributes
+    ----------
+    filter : str
+        Registered compensation filter F(p) (``workbench.models.filters.names()``).
+    T : float
+        Its time constant (s).
+    gv_correction : bool
+        True: correction loop (corrected GV); False: open-loop paper form.
+    calibration : bool
+        In-flight gyro calibration on/off.
+    calibration_tau : float
+        Time constant ``τ`` (s) of the calibration low-pass.
+    turn_threshold : float or None
+        Yaw-rate threshold (rad/s) above which the AV is disconnected; None: never.
+    """
+
+    filter: str = "paper3"
+    T: float = 1.0
+    gv_correction: bool = True
+    calibration: bool = False
+    calibration_tau: float = 20.0
+    turn_threshold: float | None = None
+
+    def validated(self) -> "Level1Config":
+        """Return a checked copy (``ValueError`` naming the bad field)."""
+        filters.get(self.filter)
+        T = positive("T", self.T)
+        tau = positive("calibration_tau", self.calibration_tau)
+        thr = self.turn_threshold
+        if thr is not None:
+            thr = positive("turn_threshold", thr)
+        for name in ("gv_correction", "calibration"):
+            v = getattr(self, name)
+            if not isinstance(v, (bool, np.bool_)):
+                raise ValueError(f"{name} must be True or False, got {v!r}")
+        cfg = replace(self, T=T, calibration_tau=tau, turn_threshold=thr)
+        if cfg.calibration:
+            roots = np.roots(calibration_characteristic(cfg.filter, T, tau))
+            if np.any(roots.real >= 0):
+                raise ValueError(
+                    f"calibration_tau={tau!r} s makes the calibrated loop with {cfg.filter!r} "
+                    f"at T={T!r} s unstable (roots of tau*p*D+N: {np.round(roots, 4).tolist()}); "
+                    f"increase calibration_tau")
+        return cfg
+
+
+def calibration_characteristic(name: str, T: float, tau: float) -> np.ndarray:
+    """Characteristic polynomial ``τ p D(p) + N(p)`` of the calibrated scheme.
+
+    Returns
+    -------
+    ndarray
+        Coefficients in descending powers of ``p``; the scheme with in-flight
+        calibration of time constant ``τ`` (s) converges iff all roots have
+        negative real parts.
+    """
+    num, den = filters.coefficients(name, positive("T", T))
+    c = np.concatenate([tau * den, [0.0]])
+    c[c.size - num.size:] += num
+    return c
+
+
+@dataclass(frozen=True)
+class Level1Result:
+    """Output of the level-1 estimator (``...`` = leading Monte Carlo axes).
+
+    Attributes
+    ----------
+    t : ndarray, shape (n,)
+        Time (s).
+    down : ndarray, shape (..., n, 3)
+        Estimated unit vector along gravity in the sensor axes.
+    gyro_bias : ndarray, shape (..., n, 3)
+        Gyro-bias estimate (rad/s): calibration state plus the loop's
+        integrator (zero where neither is active).
+    turning : ndarray of bool, shape (..., n)
+        True where the AV was disconnected (turn).
+    gv_down : ndarray, shape (..., n, 3), or None
+        GV alone: the raw (uncalibrated) gyro integrated from the initial
+        vertical (None with ``diagnostics=False``).
+    av_down : ndarray, shape (..., n, 3), or None
+        AV alone: ``-f/|f|`` (after ``accel_correction``).
+    config : Level1Config
+        The options used.
+    """
+
+    t: np.ndarray
+    down: np.ndarray
+    gyro_bias: np.ndarray
+    turning: np.ndarray
+    gv_down: np.ndarray | None
+    av_down: np.ndarray | None
+    config: Level1Config = field(repr=False)
+
+    @functools.cached_property
+    def _rp(self):
+        return roll_pitch(self.down)
+
+    @property
+    def roll(self) -> np.ndarray:
+        """Estimated roll φ (rad), shape (..., n)."""
+        return self._rp[0]
+
+    @property
+    def pitch(self) -> np.ndarray:
+        """Estimated pitch θ (rad), shape (..., n)."""
+        return self._rp[1]
+
+    def _diag(self, name: str) -> np.ndarray:
+        v = getattr(self, name)
+        if v is None:
+            raise ValueError(f"{name} was not computed: run the estimator with diagnostics=True")
+        return v
+
+    @property
+    def gv_roll(self) -> np.ndarray:
+        """Roll of the GV alone (rad), shape (..., n)."""
+        return roll_pitch(self._diag("gv_down"))[0]
+
+    @property
+    def gv_pitch(self) -> np.ndarray:
+        """Pitch of the GV alone (rad), shape (..., n)."""
+        return roll_pitch(self._diag("gv_down"))[1]
+
+    @property
+    def av_roll(self) -> np.ndarray:
+        """Roll of the AV alone (rad), ``atan2(-f_y, -f_z)``, shape (..., n)."""
+        return roll_pitch(self._diag("av_down"))[0]
+
+    @property
+    def av_pitch(self) -> np.ndarray:
+        """Pitch of the AV alone (rad), ``atan2(f_x, sqrt(f_y²+f_z²))``, shape (..., n)."""
+        return roll_pitch(self._diag("av_down"))[1]
+
+
+# --- small pure helpers ---------------------------------------------------
+
+def roll_pitch(down: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Roll and pitch (rad) of a down vector in FRD axes.
+
+    ``φ = atan2(d_y, d_z)``, ``θ = atan2(-d_x, sqrt(d_y² + d_z²))``;
+    ``down`` shape (..., 3) → two arrays of shape (...).
+    """
+    d = np.asarray(down, dtype=float)
+    return (np.arctan2(d[..., 1], d[..., 2]),
+            np.arctan2(-d[..., 0], np.hypot(d[..., 1], d[..., 2])))
+
+
+def down_from_roll_pitch(roll, pitch) -> np.ndarray:
+    """``d = (-sin θ, sin φ cos θ, cos φ cos θ)``, shape (..., 3)."""
+    roll = np.asarray(roll, dtype=float)
+    pitch = np.asarray(pitch, dtype=float)
+    cp = np.cos(pitch)
+    return np.stack([-np.sin(pitch), np.sin(roll) * cp, np.cos(roll) * cp], axis=-1)
+
+
+def down_from_specific_force(f: np.ndarray) -> np.ndarray:
+    """AV: ``d_AV = -f/|f|`` for specific force ``f`` (m/s²), shape (..., 3)."""
+    f = np.asarray(f, dtype=float)
+    return -f / np.linalg.norm(f, axis=-1, keepdims=True)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+                     a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+                     a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
+
+
+def _rodrigues_coefficients(a2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``sin(a)/a`` and ``(1 - cos a)/a²`` of ``a = sqrt(a2)`` (series for small a)."""
+    a2 = np.asarray(a2, dtype=float)
+    small = a2 < SERIES_A2
+    a = np.sqrt(np.where(small, 1.0, a2))
+    sa = np.where(small, 1.0 - a2 / 6.0 * (1.0 - a2 / 20.0 * (1.0 - a2 / 42.0)), np.sin(a) / a)
+    ca = np.where(small, 0.5 - a2 / 24.0 * (1.0 - a2 / 30.0 * (1.0 - a2 / 56.0)),
+                  (1.0 - np.cos(a)) / np.where(small, 1.0, a2))
+    return sa, ca
+
+
+def rotate(d: np.ndarray, delta: np.ndarray) -> np.ndarray:
+    """Effect on a world-fixed vector's body components of a body rotation ``delta``.
+
+    .. math:: d' = \\exp(-[\\Delta\\times])\\,d
+              = d - \\frac{\\sin a}{a}\\,\\Delta\\times d
+                  + \\frac{1-\\cos a}{a^2}\\,\\Delta\\times(\\Delta\\times d),
+              \\quad a = |\\Delta| ,
+
+    the exact solution of ``ḋ = d × ω`` for a constant ``ω = Δ/Δt``.
+    ``d``, ``delta`` shape (..., 3) (rad).
+    """
+    sa, ca = _rodrigues_coefficients(_dot(delta, delta))
+    c1 = _cross(delta, d)
+    c2 = _cross(delta, c1)
+    return d - sa[..., None] * c1 + ca[..., None] * c2
+
+
+def _normalize(v: np.ndarray) -> np.ndarray:
+    """Renormalise a vector of norm ``1 + O(eps)``: ``v (3 - |v|²)/2`` (a Newton
+    step for ``1/|v|``; rotations preserve the norm, this only removes rounding drift)."""
+    return v * (1.5 - 0.5 * _dot(v, v))[..., None]
+
+
+def _rotation_vector(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Rotation vector ``angle·unit(a × b)`` of the shortest rotation taking unit ``a`` to ``b``.
+
+    ``exp([ρ×]) a = b``.  Zero where ``a × b = 0`` (parallel or antiparallel).
+    """
+    c = _cross(a, b)
+    s = np.sqrt(_dot(c, c))
+    ang = np.arctan2(s, _dot(a, b))
+    scale = np.where(s > 0.0, ang / np.where(s > 0.0, s, 1.0), 0.0)
+    return c * scale[..., None]
+
+
+# --- the per-sample filters (DF2T per component; chain of trapezoid integrators) ---
+
+def _df2t_step(b: np.ndarray, a: np.ndarray, z: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """One transposed-direct-form-II step; ``z`` shape (L-1, R, 3) updated in place."""
+    y = b[0] * x + (z[0] if z.shape[0] else 0.0)
+    L = b.size
+    for i in range(L - 1):
+        z[i] = b[i + 1] * x - a[i + 1] * y + (z[i + 1] if i + 1 < L - 1 else 0.0)
+    return y
+
+
+def _chain_free(k: np.ndarray, I: np.ndarray, e_prev: np.ndarray, h: float) -> np.ndarray:
+    """Output of the integrator chain for a zero input (the state's contribution)."""
+    out = np.zeros_like(e_prev)
+    x_prev = e_prev
+    x_new = np.zeros_like(e_prev)
+    for j in range(k.size):
+        Ij = I[j] + h * (x_prev + x_new)
+        out = out + k[j] * Ij
+        x_prev, x_new = I[j], Ij
+    return out
+
+
+def _chain_step(k: np.ndarray, I: np.ndarray, e_prev: np.ndarray, e: np.ndarray,
+                h: float) -> np.ndarray:
+    """Advance the chain with input ``e`` (``I`` updated in place); return ``Σ k_j I_j``."""
+    out = np.zeros_like(e)
+    x_prev = e_prev
+    x_new = e
+    for j in range(k.size):
+        old = I[j].copy()
+        I[j] = old + h * (x_prev + x_new)
+        out = out + k[j] * I[j]
+        x_prev, x_new = old, I[j]
+    return out
+
+
+def _chain_value(k: np.ndarray, I: np.ndarray) -> np.ndarray:
+    out = np.zeros(I.shape[1:])
+    for j in range(k.size):
+        out = out + k[j] * I[j]
+    return out
+
+
+# --- input checks and the plan shared by both engines ------------------------
+
+@dataclass(frozen=True)
+class _Plan:
+    config: Level1Config
+    dt: float
+    lead: tuple
+    gyro: np.ndarray      # (R, n, 3)
+    f: np.ndarray         # (R, n, 3) specific force after the external correction
+    d0: np.ndarray        # (R, 3)
+    b0: np.ndarray        # (R, 3)
+    corr: discretize.DiscreteCorrection | None
+    comp: discretize.DiscreteTF | None
+
+
+def _finite(name: str, value) -> np.ndarray:
+    """``finite_array`` with a fast path: a finite sum implies finite elements."""
+    a = np.asarray(value, dtype=float)
+    if a.size and np.isfinite(a.sum()):
+        return a
+    return finite_array(name, a)
+
+
+def _uniform_dt(t: np.ndarray, rtol: float) -> float:
+    """Mean sample interval of a strictly increasing, uniform time vector (s)."""
+    if t.ndim != 1:
+        raise ValueError(f"t must have 1 dimension(s), got shape {t.shape}")
+    if t.size < 2:
+        raise ValueError(f"t must have at least 2 samples, got {t.size}")
+    d = np.diff(t)
+    if np.any(d <= 0):
+        i = int(np.argmax(d <= 0))
+        raise ValueError(f"t must be strictly increasing; sample {i + 1} ({t[i + 1]!r} s) "
+                         f"does not follow sample {i} ({t[i]!r} s)")
+    dt = (t[-1] - t[0]) / (t.size - 1)
+    dev = np.abs(d - dt)
+    if np.any(dev > rtol * dt):
+        i = int(np.argmax(dev > rtol * dt))
+        raise ValueError(
+            f"t must be uniformly sampled (within {rtol:g} of dt={dt:.6g} s); interval "
+            f"{i}->{i + 1} is {t[i + 1] - t[i]:.6g} s (resample or split the recording)")
+    return float(dt)
+
+
+def _check_av(t: np.ndarray, bad: np.ndarray) -> None:
+    """Raise if the (corrected) specific force vanished: ``bad`` = first such sample per run or -1."""
+    if np.any(bad >= 0):
+        i = int(bad[bad >= 0].min())
+        raise ValueError(f"accel (after accel_correction) has zero norm at sample {i} "
+                         f"(t={t[i]:.6g} s): the accelerometer vertical is undefined")
+
+
+def _broadcast(name: str, value, shape: tuple) -> np.ndarray:
+    a = finite_array(name, value)
+    try:
+        return np.broadcast_to(a, shape)
+    except ValueError:
+        raise ValueError(f"{name} with shape {a.shape} does not broadcast to {shape}") from None
+
+
+def _plan(t, gyro, accel, config: Level1Config, accel_correction, initial_down,
+          initial_bias, time_rtol: float) -> tuple[np.ndarray, _Plan]:
+    cfg = config.validated()
+    t = _finite("t", t)
+    dt = _uniform_dt(t, positive("time_rtol", time_rtol))
+    n = t.size
+    gyro = _finite("gyro", gyro)
+    accel = _finite("accel", accel)
+    for name, a in (("gyro", gyro), ("accel", accel)):
+        if a.ndim < 2 or a.shape[-2:] != (n, 3):
+            raise ValueError(f"{name} must have shape (..., n, 3) with n = len(t) = {n}, "
+                             f"got {a.shape}")
+    if gyro.shape != accel.shape:
+        raise ValueError(f"gyro and accel must have the same shape, got {gyro.shape} and "
+                         f"{accel.shape}")
+    lead = gyro.shape[:-2]
+    f = accel
+    if accel_correction is not None:
+        f = accel - _broadcast("accel_correction", accel_correction, accel.shape)
+    R = int(np.prod(lead)) if lead else 1
+    G = np.ascontiguousarray(gyro.reshape(R, n, 3))
+    Fz = np.ascontiguousarray(f.reshape(R, n, 3))
+    if initial_down is None:
+        _check_av(t, np.where(np.einsum("ri,ri->r", Fz[:, 0], Fz[:, 0]) < ZERO_F2, 0, -1))
+        d0 = down_from_specific_force(Fz[:, 0, :])
+    else:
+        d0 = _broadcast("initial_down", initial_down, lead + (3,)).reshape(R, 3)
+        nd = np.linalg.norm(d0, axis=-1)
+        if np.any(nd < 1e-12):
+            raise ValueError("initial_down must be a non-zero vector")
+        d0 = d0 / nd[:, None]
+    if initial_bias is None:
+        b0 = np.zeros((R, 3))
+    else:
+        b0 = np.array(_broadcast("initial_bias", initial_bias, lead + (3,)).reshape(R, 3))
+    corr = discretize.correction(cfg.filter, cfg.T, dt) if cfg.gv_correction else None
+    comp = None if cfg.gv_correction else discretize.compensation(cfg.filter, cfg.T, dt)
+    return t, _Plan(cfg, dt, lead, G, Fz, np.ascontiguousarray(d0), np.ascontiguousarray(b0),
+                    corr, comp)
+
+
+def config_from_scenario(scenario: dict, **overrides) -> Level1Config:
+    """Level-1 options from a loaded scenario (``[level1]``, ``[level1.calibration]``,
+    ``[level1.turns]``), with keyword overrides."""
+    l1 = scenario.get("level1", {})
+    cal = l1.get("calibration", {})
+    turns = l1.get("turns", {})
+    thr = None
+    if turns.get("enabled", False):
+        thr = float(np.deg2rad(turns["yaw_rate_threshold_dps"]))
+    kw = dict(filter=l1.get("filter", "paper3"), T=float(l1.get("T", 1.0)),
+              gv_correction=bool(l1.get("gv_correction", True)),
+              calibration=bool(cal.get("enabled", False)),
+              calibration_tau=float(cal.get("tau", 20.0)), turn_threshold=thr)
+    kw.update(overrides)
+    return Level1Config(**kw).validated()
+
+
+# --- the estimator --------------------------------------------------------
+
+def estimate(t, gyro, accel, config: Level1Config | None = None, *,
+             accel_correction=None, initial_down=None, initial_bias=None,
+             engine: str = "fast", time_rtol: float = 1e-3, diagnostics: bool = True,
+             **options) -> Level1Result:
+    """Run the level-1 estimator (any orientation) on gyro and accelerometer data.
+
+    Parameters
+    ----------
+    t : array_like, shape (n,)
+        Sample times (s), uniform within ``time_rtol`` of the mean interval.
+    gyro : array_like, shape (..., n, 3)
+        Angular rate (rad/s) in the sensor axes; leading axes are Monte Carlo runs.
+    accel : array_like, shape (..., n, 3)
+        Specific force (m/s²) in the same axes (≈ (0, 0, -g) level at rest, FRD).
+    config : Level1Config, optional
+        Options; keyword ``options`` (``filter=``, ``T=``, ``gv_correction=``,
+        ``calibration=``, ``calibration_tau=``, ``turn_threshold=``) override it.
+    accel_correction : array_like, broadcastable to accel, optional
+        External acceleration estimate (m/s², sensor axes) subtracted from
+        ``accel`` before forming the AV.
+    initial_down : array_like, shape (3,) or (..., 3), optional
+        Initial vertical; default the AV at the first sample.
+    initial_bias : array_like, shape (3,) or (..., 3), optional
+        Initial gyro-bias estimate (rad/s); default zero.
+    engine : {"fast", "reference"}
+        Compiled core or this module's per-sample loop (same recursion).
+    time_rtol : float
+        Allowed relative deviation of any sample interval from the mean.
+    diagnostics : bool
+        Also return the GV-alone and AV-alone vertical (``gv_down``,
+        ``av_down``; None when False, which saves time in long runs).
+
+    Returns
+    -------
+    Level1Result
+        See the module docstring for the equations.
+
+    Raises
+    ------
+    ValueError
+        Naming the bad input: non-finite or mis-shaped arrays, non-uniform
+        time, ``T <= 0``, unknown filter or engine, unstable calibration.
+    """
+    choice("engine", engine, ENGINES)
+    cfg = replace(config or Level1Config(), **options) if options else (config or Level1Config())
+    t, plan = _plan(t, gyro, accel, cfg, accel_correction, initial_down, initial_bias, time_rtol)
+    if engine == "fast":
+        from workbench.simulation import _level1_fast
+        down, bias, turn, gv, av, bad = _level1_fast.run(plan, diagnostics)
+        _check_av(t, bad)
+    else:
+        f2 = np.einsum("rni,rni->rn", plan.f, plan.f)
+        small = f2 < ZERO_F2
+        _check_av(t, np.where(small.any(axis=1), np.argmax(small, axis=1), -1))
+        down, bias, turn, gv = _run_reference(plan)
+        av = down_from_specific_force(plan.f) if diagnostics else None
+        gv = gv if diagnostics else None
+    n = t.size
+    shp = plan.lead + (n, 3)
+    return Level1Result(t=t, down=down.reshape(shp), gyro_bias=bias.reshape(shp),
+                        turning=turn.reshape(plan.lead + (n,)),
+                        gv_down=None if gv is None else gv.reshape(shp),
+                        av_down=None if av is None else av.reshape(shp), config=plan.config)
+
+
+def _run_reference(plan: _Plan):
+    """The recursion of the module docstring, one sample at a time, all runs at once."""
+    cfg, dt = plan.config, plan.dt
+    G, Fz = plan.gyro, plan.f
+    R, n, _ = G.shape
+    h = 0.5 * dt
+    dav = down_from_specific_force(Fz)
+    thr = cfg.turn_threshold
+    cal = cfg.calibration
+    kcal = dt / cfg.calibration_tau
+
+    down = np.empty((R, n, 3))
+    bias = np.empty((R, n, 3))
+    gv = np.empty((R, n, 3))
+    turn = np.zeros((R, n), dtype=bool)
+
+    d = plan.d0.copy()
+    dg = plan.d0.copy()             # GV alone (raw gyro)
+    b = plan.b0.copy()              # calibration state
+    if cfg.gv_correction:
+        C = plan.corr
+        I = np.zeros((C.k.size, R, 3))            # integrator-chain outputs
+        e_prev = np.zeros((R, 3))                 # last error fed to the chain
+        z0 = np.zeros((C.b0.size - 1, R, 3))      # C0_d states
+        u = np.zeros((R, 3))                      # last correction rate
+        uI = np.zeros((R, 3))                     # its integrating part
+    else:
+        Fd = plan.comp
+        zF = np.zeros((Fd.b.size - 1, R, 3))
+        y = np.zeros((R, 3))
+        dc = plan.d0.copy()                       # calibrated free GV
+
+    down[:, 0], gv[:, 0], bias[:, 0] = d, dg, b
+    if thr is not None:
+        turn[:, 0] = np.abs(_dot(G[:, 0] - b, d)) > thr
+
+    for k in range(1, n):
+        wbar = 0.5 * (G[:, k - 1] + G[:, k])
+        dg = _normalize(rotate(dg, dt * wbar))
+        wc = wbar - b
+        on = np.ones(R, dtype=bool) if thr is None else np.abs(_dot(wc, d)) <= thr
+        m = on[:, None]
+        if cfg.gv_correction:
+            # connected: the loop step;  turning: gyro + held integrating correction
+            known = dt * wc + h * np.where(m, u, 2.0 * uI)
+            dm = rotate(d, known)
+            em = _cross(dav[:, k], dm)
+            s = (z0[0] if z0.shape[0] else 0.0) + _chain_free(C.k, I, e_prev, h)
+            s_perp = s - _dot(s, dm)[:, None] * dm
+            e = (em - h * s_perp) / (1.0 + C.feedthrough * h)
+            I_new = I.copy()
+            z0_new = z0.copy()
+            uI_new = _chain_step(C.k, I_new, e_prev, e, h)
+            u_new = uI_new + _df2t_step(C.b0, C.a0, z0_new, e)
+            rate_diff = -0.5 * (u + u_new)             # ω_g - b̂ - ω̂ = -ū
+            I = np.where(m[None], I_new, I)
+            z0 = np.where(m[None], z0_new, z0)
+            e_prev = np.where(m, e, e_prev)
+            uI = np.where(m, uI_new, uI)
+            u = np.where(m, u_new, uI)
+            d = _normalize(np.where(m, rotate(d, known + h * u), dm))
+        else:
+            dc = _normalize(rotate(dc, dt * wc))
+            delta = _rotation_vector(dc, dav[:, k])     # x_GV - x_AV
+            zF_new = zF.copy()
+            y_new = _df2t_step(Fd.b, Fd.a, zF_new, delta)
+            rate_diff = (y_new - y) / dt                # GV rate - rate of the estimate
+            zF = np.where(m[None], zF_new, zF)
+            y = np.where(m, y_new, y)
+            d = _normalize(rotate(dc, -y))
+        if cal:
+            # (calibrated gyro rate) - (rate of the estimate), projected on the tilt plane
+            rd = rate_diff - _dot(rate_diff, d)[:, None] * d
+            b = np.where(m, b + kcal * rd, b)
+        down[:, k] = d
+        gv[:, k] = dg
+        bias[:, k] = b - uI if cfg.gv_correction else b
+        turn[:, k] = ~on
+    return down, bias, turn, gv
+
+
+# --- the paper's Euler-angle form (small-angle reference) --------------------
+
+def _euler_rates(phi, theta, w):
+    """``φ̇ = p + tanθ (q sinφ + r cosφ)``, ``θ̇ = q cosφ - r sinφ``; w shape (R, 3)."""
+    sf, cf = np.sin(phi), np.cos(phi)
+    tq = np.tan(theta)
+    return (w[:, 0] + tq * (w[:, 1] * sf + w[:, 2] * cf),
+            w[:, 1] * cf - w[:, 2] * sf)
+
+
+def _heun(phi, theta, w, dt):
+    f1 = _euler_rates(phi, theta, w)
+    p2, t2 = phi + dt * f1[0], theta + dt * f1[1]
+    f2 = _euler_rates(p2, t2, w)
+    return phi + 0.5 * dt * (f1[0] + f2[0]), theta + 0.5 * dt * (f1[1] + f2[1])
+
+
+def _wrap(a):
+    return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def estimate_euler(t, gyro, accel, config: Level1Config | None = None, *,
+                   accel_correction=None, initial_bias=None, time_rtol: float = 1e-3,
+                   pitch_limit: float = np.deg2rad(85.0), **options) -> Level1Result:
+    """The paper's Euler-angle form: ``x̂ = x_GV - F_d (x_GV - x_AV)`` on (φ, θ).
+
+    GV: ``φ̇ = ω_x + tanθ (ω_y sinφ + ω_z cosφ)``, ``θ̇ = ω_y cosφ - ω_z sinφ``
+    (calibrated gyro, Heun steps with the interval-mean rate); AV:
+    ``φ = atan2(-f_y, -f_z)``, ``θ = atan2(f_x, sqrt(f_y²+f_z²))``; ``F_d``
+    the Tustin image of F; the GV runs free (open-loop form, ``gv_correction``
+    is ignored).  Calibration: the paper's ``ω̂_x ≈ dφ̂/dt``,
+    ``ω̂_y ≈ dθ̂/dt cos φ̂`` linearise the exact inverse used here,
+    ``Δω_y = Δθ̇/cos φ̂``, ``Δω_x = Δφ̇ - sin φ̂ tan θ̂ Δω_y`` (yaw-axis bias
+    unobservable, kept): ``b̂ ← b̂ + (1/τ) M⁻¹(φ̂, θ̂) Δy`` where ``Δy`` is the
+    step of the GV-minus-estimate difference.  Turn disconnection as in
+    :func:`estimate`.
+
+    Raises
+    ------
+    ValueError
+        Besides the input checks of :func:`estimate`, if the GV or the estimate
+        reaches ``|θ| > pitch_limit`` (the Euler kinematics are singular at ±90°;
+        use :func:`estimate` there), naming the sample.
+    """
+    cfg = replace(config or Level1Config(), **options) if options else (config or Level1Config())
+    cfg = replace(cfg, gv_correction=False)
+    t, plan = _plan(t, gyro, accel, cfg, accel_correction, None, initial_bias, time_rtol)
+    cfg, dt = plan.config, plan.dt
+    G, Fz = plan.gyro, plan.f
+    R, n, _ = G.shape
+    Fd = plan.comp
+    thr = cfg.turn_threshold
+    lim = positive("pitch_limit", pitch_limit)
+    av_phi = np.arctan2(-Fz[..., 1], -Fz[..., 2])
+    av_th = np.arctan2(Fz[..., 0], np.hypot(Fz[..., 1], Fz[..., 2]))
+
+    phi = np.empty((R, n))
+    th = np.empty((R, n))
+    gphi = np.empty((R, n))
+    gth = np.empty((R, n))
+    bias = np.empty((R, n, 3))
+    turn = np.zeros((R, n), dtype=bool)
+    b = plan.b0.copy()
+    xg = [av_phi[:, 0].copy(), av_th[:, 0].copy()]     # calibrated GV
+    xr = [av_phi[:, 0].copy(), av_th[:, 0].copy()]     # raw GV
+    zF = np.zeros((Fd.b.size - 1, R, 2))
+    y = np.zeros((R, 2))
+    phi[:, 0], th[:, 0] = xg
+    gphi[:, 0], gth[:, 0] = xr
+    bias[:, 0] = b
+
+    def guard(theta, what, k):
+        bad = np.abs(theta) > lim
+        if np.any(bad):
+            raise ValueError(
+                f"Euler form: {what} pitch {np.rad2deg(theta[bad][0]):.2f} deg at sample {k} "
+                f"(t={t[k]:.6g} s) exceeds pitch_limit={np.rad2deg(lim):.1f} deg; the Euler "
+                f"kinematics are singular at +-90 deg, use level1.estimate (vector form)")
+
+    if thr is not None:
+        d = down_from_roll_pitch(phi[:, 0], th[:, 0])
+        turn[:, 0] = np.abs(_dot(G[:, 0] - b, d)) > thr
+    for k in range(1, n):
+        wbar = 0.5 * (G[:, k - 1] + G[:, k])
+        wc = wbar - b
+        xr = list(_heun(xr[0], xr[1], wbar, dt))
+        xg = list(_heun(xg[0], xg[1], wc, dt))
+        guard(xg[1], "GV", k)
+        if thr is None:
+            on = np.ones(R, dtype=bool)
+        else:
+            d = down_from_roll_pitch(phi[:, k - 1], th[:, k - 1])
+            on = np.abs(_dot(wc, d)) <= thr
+        m = on[:, None]
+        delta = np.stack([_wrap(xg[0] - av_phi[:, k]), xg[1] - av_th[:, k]], axis=-1)
+        zF_new = zF.copy()
+        y_new = _df2t_step(Fd.b, Fd.a, zF_new, delta)
+        dy = np.where(m, y_new - y, 0.0)
+        zF = np.where(m[None], zF_new, zF)
+        y = np.where(m, y_new, y)
+        phi[:, k] = _wrap(xg[0] - y[:, 0])
+        th[:, k] = xg[1] - y[:, 1]
+        guard(th[:, k], "estimated", k)
+        if cfg.calibration:
+            dq = dy[:, 1] / np.cos(phi[:, k])
+            dp = dy[:, 0] - np.sin(phi[:, k]) * np.tan(th[:, k]) * dq
+            b = b.copy()
+            b[:, 0] += dp / cfg.calibration_tau
+            b[:, 1] += dq / cfg.calibration_tau
+        gphi[:, k], gth[:, k] = xr
+        bias[:, k] = b
+        turn[:, k] = ~on
+    lead = plan.lead
+    shp = lead + (n, 3)
+    return Level1Result(t=t, down=down_from_roll_pitch(phi, th).reshape(shp),
+                        gyro_bias=bias.reshape(shp), turning=turn.reshape(lead + (n,)),
+                        gv_down=down_from_roll_pitch(gphi, gth).reshape(shp),
+                        av_down=down_from_specific_force(Fz).reshape(shp), config=cfg)
