@@ -157,7 +157,10 @@ def test_stationary_leg_is_steady_without_turbulence(truths, profile):
 
 def test_turbulence_rms_and_determinism(truths, profile):
     det, tur = truths[(200.0, False)], truths[(200.0, True)]
-    s = tur.stationary
+    # a 210 s turbulent window (climb to the calm roll-out before the stationary leg)
+    s = (tur.time >= 35.0) & (tur.time < 245.0)
+    # the stationary leg is flown in calm air (scenario default)
+    np.testing.assert_array_equal(tur.acceleration[tur.stationary], det.acceleration[tur.stationary])
     # attitude perturbation: roll deviation RMS = configured sigma (16 sinusoids, 240 s window)
     droll = tur.attitude[s, 0] - det.attitude[s, 0]
     assert np.sqrt(np.mean(droll**2)) == pytest.approx(profile.turbulence.attitude_sigma, rel=0.15)
@@ -215,7 +218,7 @@ def test_turbulence_components_reconstruct_the_perturbation(truths, profile):
     np.testing.assert_allclose(np.sum(tc["amplitude"] ** 2 / 2, axis=1),
                                [profile.turbulence.attitude_sigma**2] * 3
                                + [profile.turbulence.accel_sigma**2] * 3, rtol=1e-12)
-    s = tur.stationary
+    s = (tur.time >= 35.0) & (tur.time < 245.0)  # a turbulent window (the stationary leg is calm)
     t = tur.time[s]
     arg = 2 * np.pi * tc["freq_hz"][3:, None, :] * t[None, :, None] + tc["phase"][3:, None, :]
     da = np.einsum("ctk,ck->tc", np.sin(arg), tc["amplitude"][3:])
