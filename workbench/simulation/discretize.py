@@ -241,7 +241,8 @@ def _parts_cached(name: str, T: float, key: tuple) -> CorrectionParts:
     N, D = filters.exact_polynomials(name, T)
     M = D - N
     if M.is_zero:
-        raise ValueError(f"filter {name!r}: 1 - F(p) is identically zero, no correction loop exists")
+        raise ValueError(f"filter {name!r}: 1 - F(p) is identically zero, "
+                         f"no correction loop exists")
     coeffs = M.all_coeffs()
     r = 0
     while sp.simplify(coeffs[-1 - r]) == 0:

@@ -463,7 +463,10 @@ def _uniform_dt(t: np.ndarray, rtol: float) -> float:
 
 
 def _check_av(t: np.ndarray, bad: np.ndarray) -> None:
-    """Raise if the (corrected) specific force vanished: ``bad`` = first such sample per run or -1."""
+    """Raise if the (corrected) specific force vanished.
+
+    ``bad`` holds the first such sample of each run, or -1.
+    """
     if np.any(bad >= 0):
         i = int(bad[bad >= 0].min())
         raise ValueError(f"accel (after accel_correction) has zero norm at sample {i} "

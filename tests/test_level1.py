@@ -1,0 +1,419 @@
+"""Level-1 estimator (reference and API): truth, statistics, equivalences, turns, bad input."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+import scipy.signal
+from scipy.spatial.transform import Rotation
+
+from workbench.analysis import exact
+from workbench.models import filters
+from workbench.simulation import discretize, level1
+
+G = 9.80665
+FILTERS = filters.names()
+ORIENTATIONS = {
+    "level": [0.0, 0.0, 1.0],
+    "upside_down": [0.0, 0.0, -1.0],         # tilt 180 deg
+    "pitch_up_90": [-1.0, 0.0, 0.0],          # nose straight up
+    "pitch_down_90": [1.0, 0.0, 0.0],
+    "oblique": [0.48, -0.6, -0.64],
+}
+
+
+def _unit(v):
+    v = np.asarray(v, float)
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def constant_rate_truth(d0, w, t):
+    """Exact down vector for a constant body rate: d(t) = exp(-[w t x]) d0 (scipy Rotation)."""
+    return Rotation.from_rotvec(-np.outer(t, w)).apply(_unit(d0))
+
+
+def tilt_error(d_ref, d_est):
+    """Small-angle tilt error vector d_ref x d_est (rad), shape (..., 3)."""
+    return np.cross(d_ref, d_est)
+
+
+def euler_truth(t, A, yaw_rate=0.1):
+    """Small-angle Euler trajectory phi = A sin, theta = A sin, psi' const; body rates, down."""
+    w1, w2 = 2 * np.pi * 0.3, 2 * np.pi * 0.17
+    phi, th = A * np.sin(w1 * t), A * np.sin(w2 * t + 1.0)
+    dphi, dth = A * w1 * np.cos(w1 * t), A * w2 * np.cos(w2 * t + 1.0)
+    dpsi = yaw_rate
+    p = dphi - dpsi * np.sin(th)
+    q = dth * np.cos(phi) + dpsi * np.sin(phi) * np.cos(th)
+    r = -dth * np.sin(phi) + dpsi * np.cos(phi) * np.cos(th)
+    return np.stack([p, q, r], -1), level1.down_from_roll_pitch(phi, th)
+
+
+# --- error-free sensors -------------------------------------------------------
+
+@pytest.mark.parametrize("where", list(ORIENTATIONS))
+@pytest.mark.parametrize("w", [[0.3, -0.2, 0.5], [3.0, 1.0, -2.0]])
+def test_error_free_constant_rate_reproduces_truth(where, w):
+    dt, n = 0.005, 1200
+    t = np.arange(n) * dt
+    d = constant_rate_truth(ORIENTATIONS[where], w, t)
+    gyro = np.tile(w, (n, 1))
+    accel = -G * d
+    for name in FILTERS:
+        for gvc in (True, False):
+            for cal in (False, True):
+                r = level1.estimate(t, gyro, accel, filter=name, T=0.5, gv_correction=gvc,
+                                    calibration=cal, calibration_tau=5.0)
+                assert np.max(np.abs(r.down - d)) < 1e-10, (name, gvc, cal)
+                assert np.max(np.abs(r.gyro_bias)) < 1e-10
+                assert np.max(np.abs(r.gv_down - d)) < 1e-10
+
+
+def test_error_free_sine_motion_within_trapezoid_bound():
+    """Fixed-axis sine rotation: the only error is the trapezoid rule's, dt^3 A Ω^3/12 per step.
+
+    The GV accumulates it (<= n steps' worth); the loop forgets errors older than ~T, so
+    the estimate stays below about (T/dt) steps' worth (times a margin of 2 for |1-F| > 1)."""
+    dt, n, A, Om = 0.005, 4000, 0.8, 2 * np.pi * 0.5
+    t = np.arange(n) * dt
+    axis = _unit([0.3, -0.5, 0.8])
+    alpha = A * np.sin(Om * t)
+    gyro = (A * Om * np.cos(Om * t))[:, None] * axis
+    d0 = _unit([0.2, 0.3, -0.9])
+    d = Rotation.from_rotvec(-alpha[:, None] * axis).apply(d0)
+    local = dt**3 * A * Om**3 / 12
+    Tv = 0.5
+    for name in ("aperiodic", "paper3", "astatic3"):
+        r = level1.estimate(t, gyro, -G * d, filter=name, T=Tv)
+        assert np.max(np.abs(r.gv_down - d)) <= n * local
+        assert np.max(np.abs(r.down - d)) <= 2 * (Tv / dt) * local
+
+
+# --- statistics at any orientation ------------------------------------------------
+
+@pytest.mark.parametrize("where", ["upside_down", "pitch_up_90", "oblique"])
+@pytest.mark.parametrize("gvc", [True, False])
+def test_static_tilt_noise_matches_filtered_av_noise(where, gvc):
+    """Static, accel white noise sigma_f: each tilt component has var (sigma_f/g)^2 sum h_k^2."""
+    dt, n, R, Tv, sig = 0.01, 1001, 64, 0.3, 0.2
+    t = np.arange(n) * dt
+    d = _unit(ORIENTATIONS[where])
+    rng = np.random.default_rng(7)
+    accel = -G * d + sig * rng.standard_normal((R, n, 3))
+    gyro = np.zeros((R, n, 3))
+    r = level1.estimate(t, gyro, accel, filter="paper3", T=Tv, gv_correction=gvc,
+                        initial_down=d)
+    F = discretize.compensation("paper3", Tv, dt)
+    h = scipy.signal.lfilter(F.b, F.a, np.r_[1.0, np.zeros(2000)])
+    var = (sig / G) ** 2 * np.sum(h**2)
+    idx = [400, 600, 800, 1000]                       # > 10 correlation times apart
+    e = tilt_error(d, r.down[:, idx, :])              # (R, 4, 3), ⊥ d
+    # two tangent components per sample
+    u1 = _unit(np.cross(d, [0.3, 0.7, 0.1]))
+    u2 = np.cross(d, u1)
+    x = np.concatenate([e @ u1, e @ u2]).ravel()
+    N = x.size
+    assert abs(x.mean()) < 4 * np.sqrt(var / N)
+    assert np.var(x) / var == pytest.approx(1.0, abs=4 * np.sqrt(2 / N))
+    assert np.max(np.abs(e @ d)) < 1e-12                # error is a tilt
+
+
+# --- gyro bias ----------------------------------------------------------------
+
+def _slowest_time_constant(name, T, tau, cal):
+    poly = (level1.calibration_characteristic(name, T, tau) if cal
+            else filters.coefficients(name, T)[1])
+    return 1.0 / np.min(np.abs(np.roots(poly).real))
+
+
+def _res(name, k, Tv):
+    r = exact.residual(name, k, Tv if filters.get(name).parametric else None)
+    return r.value if r.bounded else np.inf
+
+
+@pytest.mark.parametrize("name", FILTERS)
+@pytest.mark.parametrize("gvc", [True, False])
+@pytest.mark.parametrize("cal", [False, True])
+def test_constant_bias_noise_free(name, gvc, cal):
+    """Constant gyro bias b, static tilt, no noise.
+
+    * loop form with an integrator (astatism >= 2) or with calibration: the bias estimate
+      converges to b⊥ (the tilt-plane part; the heading part is unobservable) and the tilt
+      error to zero;
+    * loop form, astatism 1, no calibration: tilt error -> the ramp residual c_1/D(0)·b⊥;
+    * open-loop form: the free GV cones about b, d_GV(t) = exp(-[b t×]) d, so besides the
+      ramp term (residual c_1/D(0)) its second and third derivatives a_2 = |b×(b×d)|,
+      a_3 = |b×(b×(b×d))| leave the residuals of a parabola and a cubic;
+      with calibration the GV settles y_∞ = τ b⊥ away from the AV and the bias estimate
+      is b⊥ referred to the GV's vertical: |b̂ - b⊥| <= 2 τ |b·d| |b⊥|.
+    """
+    Tv, tau, dt = 0.5, 4.0, 0.01
+    t_end = 30 * _slowest_time_constant(name, Tv, tau, cal)
+    t = np.arange(int(t_end / dt) + 1) * dt
+    n = t.size
+    d = _unit([0.3, -0.2, 0.93])
+    b = np.array([0.004, -0.006, 0.005])
+    bperp = b - (b @ d) * d
+    r = level1.estimate(t, np.tile(b, (n, 1)), np.tile(-G * d, (n, 1)), filter=name, T=Tv,
+                        gv_correction=gvc, calibration=cal, calibration_tau=tau)
+    order = exact.astatism_order(name)
+    tilt = np.max(np.abs(tilt_error(d, r.down[-1])))
+    a2 = np.linalg.norm(np.cross(b, np.cross(b, d)))
+    a3 = np.linalg.norm(np.cross(b, np.cross(b, np.cross(b, d))))
+    eps = _res(name, 1, Tv) * bperp if order == 1 else np.zeros(3)
+    if gvc and (cal or order >= 2):
+        # tilt-plane part exact; the unobservable part along d picks up at most |b| times
+        # the largest tilt error of the transient (the increments are ⊥ d̂(t), not ⊥ d)
+        err = r.gyro_bias[-1] - bperp
+        np.testing.assert_allclose(err - (err @ d) * d, 0.0, atol=1e-6 * np.abs(b).max())
+        tilt_max = np.max(np.linalg.norm(tilt_error(d, r.down), axis=-1))
+        assert abs(err @ d) <= 2 * np.linalg.norm(b) * tilt_max
+        assert tilt < 1e-8
+    elif gvc:
+        assert np.all(r.gyro_bias == 0.0)
+        assert np.max(np.abs(r.down[-1] - level1.rotate(d, eps))) < 3 * np.dot(eps, eps)
+    elif cal:
+        assert tilt < 1e-8
+        assert np.max(np.abs(r.gyro_bias[-1] - bperp)) <= 2 * tau * abs(b @ d) * \
+            np.linalg.norm(bperp)
+    else:
+        assert np.all(r.gyro_bias == 0.0)
+        if order == 1:
+            bound = 3 * np.dot(eps, eps) + 2 * _res(name, 1, Tv) * a2 * t_end
+        else:
+            bound = 2 * (_res(name, 2, Tv) * a2 + (_res(name, 3, Tv) * a3 if order == 3 else 0))
+        assert np.max(np.abs(r.down[-1] - level1.rotate(d, eps))) < bound
+
+
+def test_bias_estimate_statistics_match_closed_form():
+    """aperiodic + calibration, level, gyro and accel white noise.
+
+    Linearised: β = b - b̂ obeys β (Tτp² + τp + 1) = p ξ_AV - n_g (C = 1/T), so
+    Var β = S_a/(2 τ² T) + S_g/(2 τ) with S = σ² dt (two-sided PSD of a sampled white noise).
+    """
+    dt, Tv, tau, R = 0.01, 1.0, 10.0, 128
+    sig_g, sig_f = 0.005, 0.1
+    t = np.arange(int(250 / dt) + 1) * dt
+    n = t.size
+    d = np.array([0.0, 0.0, 1.0])
+    b = np.array([0.01, -0.02, 0.03])
+    rng = np.random.default_rng(3)
+    gyro = b + sig_g * rng.standard_normal((R, n, 3))
+    accel = -G * d + sig_f * rng.standard_normal((R, n, 3))
+    r = level1.estimate(t, gyro, accel, filter="aperiodic", T=Tv, calibration=True,
+                        calibration_tau=tau, diagnostics=False)
+    S_a, S_g = (sig_f / G) ** 2 * dt, sig_g**2 * dt
+    var = S_a / (2 * tau**2 * Tv) + S_g / (2 * tau)
+    beta = (b - r.gyro_bias[:, [-1, -1 - int(60 / dt)], :])[..., :2].ravel()  # x, y; 60 s apart
+    N = beta.size
+    assert abs(beta.mean()) < 4 * np.sqrt(var / N)
+    assert np.var(beta) / var == pytest.approx(1.0, abs=4 * np.sqrt(2 / N))
+    # heading-axis component is unobservable at level: kept near its initial value 0
+    assert np.max(np.abs(r.gyro_bias[:, -1, 2])) < 0.1 * b[2]
+
+
+# --- equivalences ---------------------------------------------------------------
+
+@pytest.mark.parametrize("name", ["aperiodic", "paper3", "astatic3", "butter2", "kf2"])
+def test_planar_roll_equals_scalar_scheme(name):
+    """Roll about x only (rotations commute): the open-loop form is exactly
+    x̂ = x_GV - F_d (x_GV - x_AV); the loop form differs by O(e^3) (sin e vs e)."""
+    dt, n, Tv = 0.005, 3000, 0.4
+    t = np.arange(n) * dt
+    rng = np.random.default_rng(11)
+    phi = 0.6 * np.sin(2 * np.pi * 0.4 * t)
+    p = 0.6 * 2 * np.pi * 0.4 * np.cos(2 * np.pi * 0.4 * t) + 0.02 + 0.01 * rng.standard_normal(n)
+    gyro = np.stack([p, 0 * p, 0 * p], -1)
+    noise = 0.1 * rng.standard_normal(n)
+    accel = -G * level1.down_from_roll_pitch(phi, 0 * phi)
+    accel[:, 1] += noise
+    x_av = np.arctan2(-accel[:, 1], -accel[:, 2])
+    x_gv = x_av[0] + np.r_[0.0, np.cumsum(0.5 * (p[1:] + p[:-1]) * dt)]
+    F = discretize.compensation(name, Tv, dt)
+    x_hat = x_gv - scipy.signal.lfilter(F.b, F.a, x_gv - x_av)
+    off = level1.estimate(t, gyro, accel, filter=name, T=Tv, gv_correction=False)
+    on = level1.estimate(t, gyro, accel, filter=name, T=Tv, gv_correction=True)
+    assert np.max(np.abs(np.unwrap(off.roll) - x_hat)) < 1e-10
+    e_max = np.max(np.abs(x_av - x_hat))
+    assert np.max(np.abs(np.unwrap(on.roll) - x_hat)) < e_max**3
+
+
+@pytest.mark.parametrize("cal", [False, True])
+def test_small_angle_equivalence_vector_euler_and_forms(cal):
+    """Vector loop form, vector open-loop form and the Euler form agree to second order.
+
+    Every small quantity scales with A: attitude, GV error (bias ∝ A), AV error (disturbing
+    acceleration ∝ A g) and the yaw rate (ψ' = 5A rad/s).  The neglected terms are products
+    of two of them -- angle², and ψ' T × error (the loop form's C and the open-loop form's
+    F act on body-axis components that turn with the heading, differently) -- so the
+    differences are <= 2 (A² + ψ' T A) and shrink at least 4-fold when A halves.
+    (The bias outputs are not compared: the loop's includes its integrator, -u_I, which
+    follows the AV error at first order; the open-loop forms report the calibration only.)
+    """
+    dt, n, Tv = 0.01, 3000, 0.5
+    t = np.arange(n) * dt
+    diffs = []
+    for A in (0.02, 0.04):
+        w, d = euler_truth(t, A, yaw_rate=5 * A)
+        gyro = w + A * np.array([0.2, -0.1, 0.15])           # bias ∝ A (rad/s)
+        accel = -G * d
+        accel[:, 1] += A * G * np.sin(2 * np.pi * 1.3 * t)    # AV disturbance ∝ A
+        accel[:, 0] += A * G * 0.5 * np.cos(2 * np.pi * 2.1 * t)
+        kw = dict(filter="paper3", T=Tv, calibration=cal, calibration_tau=3.0)
+        eu = level1.estimate_euler(t, gyro, accel, **kw)
+        on = level1.estimate(t, gyro, accel, gv_correction=True, **kw)
+        off = level1.estimate(t, gyro, accel, gv_correction=False, **kw)
+        ang = lambda r: np.stack([r.roll, r.pitch])  # noqa: E731
+        dd = [np.max(np.abs(ang(on) - ang(eu))), np.max(np.abs(ang(off) - ang(eu))),
+              np.max(np.abs(ang(on) - ang(off)))]
+        tol = 2 * (A**2 + 5 * A * Tv * A)
+        assert max(dd) < tol, (A, dd, tol)
+        err = np.max(np.abs(ang(on) - np.stack(level1.roll_pitch(d))))
+        assert err > 0.1 * A                                   # the problem is not trivial
+        diffs.append(dd)
+    for a, b in zip(*diffs):
+        assert b / a > 3.0                                     # order >= 2 in A
+# --- turns and the external acceleration ---------------------------------------
+
+def _turn_case(bias=(0.0, 0.0, 0.0)):
+    dt, n = 0.01, 1000
+    t = np.arange(n) * dt
+    inturn = (t >= 3.0) & (t < 6.0)
+    gyro = np.zeros((n, 3))
+    gyro[inturn, 2] = 0.5
+    gyro += np.asarray(bias)
+    d = np.array([0.0, 0.0, 1.0])
+    a_lat = np.zeros((n, 3))
+    a_lat[inturn, 1] = 2.0                                    # centripetal acceleration, body y
+    accel = -G * d + a_lat
+    return t, gyro, accel, a_lat, d, inturn
+
+
+@pytest.mark.parametrize("gvc", [True, False])
+def test_turn_disconnection_ignores_av_during_turn(gvc):
+    t, gyro, accel, a_lat, d, inturn = _turn_case()
+    on = level1.estimate(t, gyro, accel, filter="paper3", T=0.5, gv_correction=gvc,
+                         turn_threshold=0.2)
+    flag = np.zeros_like(inturn)
+    flag[np.flatnonzero(inturn)[0]:np.flatnonzero(inturn)[-1] + 2] = True
+    np.testing.assert_array_equal(on.turning, flag)
+    assert np.max(np.abs(on.down - d)) < 1e-12
+    off = level1.estimate(t, gyro, accel, filter="paper3", T=0.5, gv_correction=gvc)
+    assert not off.turning.any()
+    assert np.max(np.abs(tilt_error(d, off.down))) > 0.05
+    # the level-2 acceleration estimate removes the disturbance instead
+    corr = level1.estimate(t, gyro, accel, filter="paper3", T=0.5, gv_correction=gvc,
+                           accel_correction=a_lat)
+    assert np.max(np.abs(corr.down - d)) < 1e-12
+
+
+@pytest.mark.parametrize("gvc", [True, False])
+def test_turn_holds_bias_and_filter_states(gvc):
+    t, gyro, accel, a_lat, d, inturn = _turn_case(bias=(0.01, -0.01, 0.0))
+    r = level1.estimate(t, gyro, accel, filter="paper3", T=0.5, gv_correction=gvc,
+                        calibration=True, calibration_tau=2.0, turn_threshold=0.2)
+    k = np.flatnonzero(r.turning)
+    assert k.size > 250
+    held = r.gyro_bias[k[0] - 1]
+    np.testing.assert_array_equal(r.gyro_bias[k], np.broadcast_to(held, (k.size, 3)))
+    assert np.linalg.norm(held[:2]) > 0.005                   # calibration had converged partly
+    if gvc:
+        # the estimate runs on the gyro minus the held bias estimate, nothing else
+        ref = r.down[k[0] - 1]
+        dt = t[1] - t[0]
+        for i in k:
+            ref = level1.rotate(ref, dt * (0.5 * (gyro[i - 1] + gyro[i]) - held))
+            assert np.max(np.abs(r.down[i] - ref)) < 1e-12
+
+
+# --- shapes, conventions, checks ------------------------------------------------
+
+def test_leading_axes_are_independent_runs():
+    dt, n = 0.01, 500
+    t = np.arange(n) * dt
+    rng = np.random.default_rng(5)
+    gyro = 0.01 * rng.standard_normal((2, 3, n, 3))
+    accel = np.array([0.5, -1.0, -G]) + 0.1 * rng.standard_normal((2, 3, n, 3))
+    r = level1.estimate(t, gyro, accel, calibration=True, turn_threshold=0.02)
+    assert r.down.shape == (2, 3, n, 3) and r.roll.shape == (2, 3, n)
+    assert r.turning.shape == (2, 3, n) and r.turning.dtype == bool
+    one = level1.estimate(t, gyro[1, 2], accel[1, 2], calibration=True, turn_threshold=0.02)
+    np.testing.assert_array_equal(one.down, r.down[1, 2])
+    np.testing.assert_array_equal(one.gyro_bias, r.gyro_bias[1, 2])
+
+
+def test_roll_pitch_conventions():
+    rng = np.random.default_rng(0)
+    f = rng.standard_normal((100, 3)) * 5
+    roll, pitch = level1.roll_pitch(level1.down_from_specific_force(f))
+    np.testing.assert_allclose(roll, np.arctan2(-f[:, 1], -f[:, 2]), atol=1e-14)
+    np.testing.assert_allclose(pitch, np.arctan2(f[:, 0], np.hypot(f[:, 1], f[:, 2])), atol=1e-14)
+    d = level1.down_from_roll_pitch(roll, pitch)
+    np.testing.assert_allclose(d, level1.down_from_specific_force(f), atol=1e-14)
+    # FRD: right wing down (roll > 0) puts gravity towards +y; nose up puts it towards -x
+    assert level1.down_from_roll_pitch(0.1, 0.0)[1] > 0
+    assert level1.down_from_roll_pitch(0.0, 0.1)[0] < 0
+
+
+def test_euler_form_guards_pitch_90():
+    dt, n = 0.01, 400
+    t = np.arange(n) * dt
+    w = np.array([0.0, 0.5, 0.0])                            # pitch up at 0.5 rad/s
+    d = constant_rate_truth([0.0, 0.0, 1.0], w, t)
+    with pytest.raises(ValueError, match=r"sample \d+ .*exceeds pitch_limit"):
+        level1.estimate_euler(t, np.tile(w, (n, 1)), -G * d)
+    # the vector form passes through pitch 90 (t = pi s) without trouble
+    r = level1.estimate(t, np.tile(w, (n, 1)), -G * d)
+    assert np.max(np.abs(r.down - d)) < 1e-10
+
+
+def test_short_time_constant_warns():
+    t = np.arange(100) * 0.01
+    with pytest.warns(RuntimeWarning, match="sample periods"):
+        level1.estimate(t, np.zeros((100, 3)), np.tile([0, 0, -G], (100, 1)), T=0.02)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        level1.estimate(t, np.zeros((100, 3)), np.tile([0, 0, -G], (100, 1)), T=1.0)
+
+
+@pytest.mark.parametrize("mutate, match", [
+    (lambda a: a["gyro"].__setitem__((5, 1), np.nan), "gyro contains 1 non-finite"),
+    (lambda a: a["accel"].__setitem__((7, 2), np.inf), "accel contains 1 non-finite"),
+    (lambda a: a.__setitem__("gyro", a["gyro"][:, :2]), "gyro must have shape"),
+    (lambda a: a.__setitem__("accel", a["accel"][:-1]), r"accel must have shape .*n = len\(t\)"),
+    (lambda a: a.__setitem__("accel", np.stack([a["accel"]] * 2)), "same shape"),
+    (lambda a: a["t"].__setitem__(50, a["t"][50] + 0.004), "uniformly sampled"),
+    (lambda a: a["t"].__setitem__(50, a["t"][48]), "strictly increasing"),
+    (lambda a: a.__setitem__("t", a["t"][:1]), "at least 2 samples|must have shape"),
+    (lambda a: a["accel"].__setitem__(30, 0.0), "zero norm at sample 30"),
+    (lambda a: a.__setitem__("T", 0.0), "T must be positive"),
+    (lambda a: a.__setitem__("T", -1.0), "T must be positive"),
+    (lambda a: a.__setitem__("filter", "paper4"), "unknown filter 'paper4'.*did you mean 'paper3'"),
+    (lambda a: a.__setitem__("engine", "slow"), "unknown engine 'slow'"),
+    (lambda a: a.__setitem__("turn_threshold", -0.1), "turn_threshold must be positive"),
+    (lambda a: a.update(calibration=True, calibration_tau=0.2), "calibration_tau=0.2 .*unstable"),
+    (lambda a: a.update(calibration=True, calibration_tau=0.0), "calibration_tau must be positive"),
+    (lambda a: a.__setitem__("accel_correction", np.zeros((3, 3))), "accel_correction"),
+    (lambda a: a.__setitem__("gv_correction", "yes"), "gv_correction must be True or False"),
+])
+@pytest.mark.parametrize("engine", ["fast", "reference"])
+def test_bad_input_raises_value_error_naming_it(mutate, match, engine):
+    n = 100
+    args = dict(t=np.arange(n) * 0.01, gyro=np.zeros((n, 3)),
+                accel=np.tile([0.0, 0.0, -G], (n, 1)), filter="paper3", T=0.5, engine=engine)
+    mutate(args)
+    with pytest.raises(ValueError, match=match):
+        level1.estimate(**args)
+
+
+def test_config_from_scenario():
+    from workbench.scenario import load_scenario
+
+    cfg = level1.config_from_scenario(load_scenario())
+    assert cfg.filter in filters.names() and cfg.T > 0
+    assert cfg.calibration_tau > 0
+    if cfg.turn_threshold is not None:
+        assert cfg.turn_threshold < 1.0                       # rad/s, converted from deg/s
+    assert level1.config_from_scenario(load_scenario(), T=2.0).T == 2.0

@@ -1,0 +1,86 @@
+"""The numba core equals the reference recursion (max abs difference <= 1e-9 rad)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from workbench.models import filters
+from workbench.simulation import level1
+
+G = 9.80665
+TOL = 1e-9
+
+
+@pytest.fixture(scope="module")
+def motion():
+    """Two noisy runs through large attitudes, fast and slow rates, yaw rate crossing 0.6 rad/s."""
+    dt, n = 0.005, 800
+    t = np.arange(n) * dt
+    rng = np.random.default_rng(2024)
+    w = np.stack([1.5 * np.sin(2 * np.pi * 0.7 * t),                # up to 0.0075 rad/step
+                  8.0 * np.sin(2 * np.pi * 0.25 * t) ** 3,          # trig branch of Rodrigues
+                  0.6 + 0.5 * np.sin(2 * np.pi * 0.5 * t)], -1)     # turns on and off
+    # truth down vector by exact small steps, then sensors with bias, noise, disturbance
+    d = np.empty((n, 3))
+    d[0] = [0.2, -0.3, 0.93]
+    d[0] /= np.linalg.norm(d[0])
+    for k in range(1, n):
+        d[k] = level1.rotate(d[k - 1], 0.5 * dt * (w[k - 1] + w[k]))
+    gyro = w + np.array([0.02, -0.03, 0.01]) + 0.01 * rng.standard_normal((2, n, 3))
+    accel = -G * d + 0.3 * rng.standard_normal((2, n, 3))
+    accel[..., 0] += 1.5 * np.sin(2 * np.pi * 1.1 * t)            # linear acceleration
+    return t, gyro, accel
+
+
+@pytest.mark.parametrize("name", filters.names())
+@pytest.mark.parametrize("gvc", [True, False])
+@pytest.mark.parametrize("cal", [False, True])
+@pytest.mark.parametrize("thr", [None, 0.6])
+def test_fast_equals_reference(motion, name, gvc, cal, thr):
+    t, gyro, accel = motion
+    kw = dict(filter=name, T=0.4, gv_correction=gvc, calibration=cal, calibration_tau=3.0,
+              turn_threshold=thr)
+    fast = level1.estimate(t, gyro, accel, engine="fast", **kw)
+    ref = level1.estimate(t, gyro, accel, engine="reference", **kw)
+    assert np.max(np.abs(fast.down - ref.down)) <= TOL
+    assert np.max(np.abs(fast.gyro_bias - ref.gyro_bias)) <= TOL
+    np.testing.assert_array_equal(fast.turning, ref.turning)
+    assert np.max(np.abs(fast.gv_down - ref.gv_down)) <= TOL
+    assert np.max(np.abs(fast.av_down - ref.av_down)) <= 1e-15
+    if thr is not None:
+        assert 0.05 < ref.turning.mean() < 0.95                 # both regimes exercised
+    if cal:
+        assert np.max(np.abs(ref.gyro_bias)) > 1e-3             # calibration did something
+
+
+def test_fast_with_external_correction_and_initial_state(motion):
+    t, gyro, accel = motion
+    corr = 0.5 * np.ones_like(accel)
+    kw = dict(filter="paper3", T=0.4, calibration=True, calibration_tau=3.0,
+              accel_correction=corr, initial_bias=[0.01, 0.0, -0.01],
+              initial_down=[0.0, 0.0, 1.0])
+    fast = level1.estimate(t, gyro, accel, engine="fast", **kw)
+    ref = level1.estimate(t, gyro, accel, engine="reference", **kw)
+    assert np.max(np.abs(fast.down - ref.down)) <= TOL
+    assert np.max(np.abs(fast.gyro_bias - ref.gyro_bias)) <= TOL
+
+
+def test_parallel_runs_equal_serial(motion):
+    """R > 1 uses the prange kernel, R = 1 the serial one: identical per-run numbers."""
+    t, gyro, accel = motion
+    both = level1.estimate(t, gyro, accel, calibration=True, turn_threshold=0.6)
+    for r in range(2):
+        one = level1.estimate(t, gyro[r], accel[r], calibration=True, turn_threshold=0.6)
+        np.testing.assert_array_equal(one.down, both.down[r])
+        np.testing.assert_array_equal(one.gyro_bias, both.gyro_bias[r])
+
+
+def test_diagnostics_off_skips_gv_and_av(motion):
+    t, gyro, accel = motion
+    r = level1.estimate(t, gyro, accel, diagnostics=False)
+    assert r.gv_down is None and r.av_down is None
+    full = level1.estimate(t, gyro, accel)
+    np.testing.assert_array_equal(r.down, full.down)
+    with pytest.raises(ValueError, match="diagnostics=True"):
+        r.gv_roll
