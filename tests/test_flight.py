@@ -41,8 +41,8 @@ def test_default_mission_shape(truths):
     assert tr.position.shape == tr.velocity.shape == tr.acceleration.shape == (tr.n, 3)
     assert tr.dcm.shape == (tr.n, 3, 3) and tr.quaternion.shape == (tr.n, 4)
     assert tr.stationary.dtype == bool and tr.turning.dtype == bool
-    # the stationary leg: 240 s = 48000 samples, never turning
-    assert tr.stationary.sum() == 48000
+    # the stationary leg: 200 s = 40000 samples, never turning
+    assert tr.stationary.sum() == 40000
     assert not np.any(tr.stationary & tr.turning)
 
 
@@ -210,8 +210,6 @@ def test_turbulence_needs_a_seed(profile):
         generate_flight(profile, 200.0, turbulence=True)
 
 
-@pytest.mark.xfail(strict=True, reason="open: the window now spans the envelope switch-off before "
-                   "the calm stationary leg; the reconstruction ignores the envelope")
 def test_turbulence_components_reconstruct_the_perturbation(truths, profile):
     det, tur = truths[(200.0, False)], truths[(200.0, True)]
     tc = turbulence_components(profile, 11)
@@ -220,7 +218,7 @@ def test_turbulence_components_reconstruct_the_perturbation(truths, profile):
     np.testing.assert_allclose(np.sum(tc["amplitude"] ** 2 / 2, axis=1),
                                [profile.turbulence.attitude_sigma**2] * 3
                                + [profile.turbulence.accel_sigma**2] * 3, rtol=1e-12)
-    s = (tur.time >= 35.0) & (tur.time < 245.0)  # a turbulent window (the stationary leg is calm)
+    s = (tur.time >= 60.0) & (tur.time < 230.0)  # inside the envelope (the stationary leg is calm)
     t = tur.time[s]
     arg = 2 * np.pi * tc["freq_hz"][3:, None, :] * t[None, :, None] + tc["phase"][3:, None, :]
     da = np.einsum("ctk,ck->tc", np.sin(arg), tc["amplitude"][3:])
