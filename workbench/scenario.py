@@ -4,19 +4,38 @@ A user file may set any key that the default scenario has and no other: an
 unknown key raises ``ValueError`` naming it and suggesting the closest valid
 key (``imu.gyro.noise_densty_dps_rthz`` → did you mean
 ``imu.gyro.noise_density_dps_rthz``?).  Values must have the default's type
-(an int is accepted where a float is expected).
+(an int is accepted where a float is expected).  Every number must be finite
+(TOML allows ``nan`` and ``inf``), and rates, time constants, correlation times
+and Monte Carlo sizes must be positive (:data:`POSITIVE_KEYS`), noise
+magnitudes non-negative (:data:`NONNEGATIVE_KEYS`): a violation raises
+``ValueError`` naming the key and the value when the file is loaded, before any
+computation.
 """
 
 from __future__ import annotations
 
 import copy
 import difflib
+import math
+import re
 import tomllib
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
-__all__ = ["load_scenario", "default_scenario", "flatten"]
+__all__ = ["load_scenario", "default_scenario", "flatten", "check_values", "POSITIVE_KEYS",
+           "NONNEGATIVE_KEYS"]
+
+#: Flattened keys (regular expressions, full match) whose value must be > 0.
+POSITIVE_KEYS = (r"(.*\.)?rate_hz", r".*correlation_time_s", r".*_tau_s", r"level1\.T",
+                 r"level2\.T_\w+", r"level1\.calibration\.tau",
+                 r"level1\.turns\.yaw_rate_threshold_dps", r"montecarlo\.(runs|chunk_runs)",
+                 r"flight\.transition_s", r"flight\.turbulence\.(corner_hz|components)")
+#: Flattened keys whose value must be >= 0 (0 switches the source off).
+NONNEGATIVE_KEYS = (r".*noise_density\w*", r".*bias_instability\w*", r".*turn_on_bias\w*",
+                    r".*scale_factor_ppm", r".*sigma\w*", r"gnss\.latency_s",
+                    r"montecarlo\.seed", r"level2\.accel_error_psd",
+                    r"flight\.(initial_speed_mps|turning_threshold_deg)")
 
 
 def _read_toml(path: Path) -> dict:
@@ -91,7 +110,41 @@ def load_scenario(path: str | Path | None = None) -> dict:
     user = _read_toml(Path(path))
     valid = list(flatten(scenario)) + list(_tables(scenario))
     _merge(scenario, user, "", valid)
+    check_values(scenario)
     return scenario
+
+
+def _numbers(key: str, v):
+    """(key, number) pairs of a value, descending into lists and tables."""
+    if isinstance(v, bool) or isinstance(v, str):
+        return
+    if isinstance(v, (int, float)):
+        yield key, v
+    elif isinstance(v, dict):
+        for k, x in v.items():
+            yield from _numbers(f"{key}.{k}", x)
+    elif isinstance(v, list):
+        for i, x in enumerate(v):
+            yield from _numbers(f"{key}[{i}]", x)
+
+
+def check_values(scenario: dict) -> None:
+    """Raise ``ValueError`` for a non-finite number or an out-of-range rate/intensity.
+
+    Every number (also inside lists such as ``flight.segments``) must be finite;
+    keys matching :data:`POSITIVE_KEYS` must be > 0, keys matching
+    :data:`NONNEGATIVE_KEYS` >= 0.  The message names the key and the value.
+    """
+    for key, v in flatten(scenario).items():
+        for k, x in _numbers(key, v):
+            if not math.isfinite(x):
+                raise ValueError(f"scenario key {k!r} must be finite, got {x!r}")
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            continue
+        if any(re.fullmatch(rx, key) for rx in POSITIVE_KEYS) and not v > 0:
+            raise ValueError(f"scenario key {key!r} must be positive, got {v!r}")
+        if any(re.fullmatch(rx, key) for rx in NONNEGATIVE_KEYS) and not v >= 0:
+            raise ValueError(f"scenario key {key!r} must be non-negative, got {v!r}")
 
 
 def _tables(d: dict, prefix: str = ""):

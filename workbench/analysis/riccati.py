@@ -132,15 +132,23 @@ def steady_state_kalman(A, G, Q, H, R) -> KalmanSolution:
         if _rank_deficient(np.hstack([M, Gn]), scale):
             raise ValueError(f"the model is not stabilisable: the mode at {lam.real:+.3g}"
                              f"{lam.imag:+.3g}j is not driven by the process noise G Q G^T")
+    # Measurement balancing: with D = diag(R_ii^-1/2), H' = D H and R' = D R D have a unit
+    # diagonal; P is invariant and K = P H'^T R'^-1 D.  Without it, measurement intensities
+    # 1e16 apart (e.g. R_x = 1e-4, R_v = 1e12) make R numerically singular for the solver.
+    D = np.diag(1.0 / np.sqrt(np.diag(R)))
+    Hs, Rs = D @ H, D @ R @ D
+    what = f"Q = {np.diag(Q).tolist()}, R = {np.diag(R).tolist()}"
     try:
-        P = scipy.linalg.solve_continuous_are(A.T, H.T, G @ Q @ G.T, R)
+        P = scipy.linalg.solve_continuous_are(A.T, Hs.T, G @ Q @ G.T, 0.5 * (Rs + Rs.T))
     except (np.linalg.LinAlgError, ValueError) as exc:  # pragma: no cover - PBH guards this
-        raise ValueError(f"the Riccati equation has no stabilising solution: {exc}") from None
+        raise ValueError(f"the Riccati equation has no stabilising solution for {what}: "
+                         f"{exc}") from None
     P = 0.5 * (P + P.T)
-    K = P @ H.T @ np.linalg.inv(R)
+    K = P @ Hs.T @ np.linalg.solve(Rs, D)
     poles = np.linalg.eigvals(A - K @ H)
-    if not np.all(np.isfinite(P)) or np.max(poles.real) >= 0:  # pragma: no cover
-        raise ValueError("the Riccati solution is not stabilising (ill-conditioned model)")
+    if not np.all(np.isfinite(P)) or not np.all(np.isfinite(K)) or np.max(poles.real) >= 0:
+        raise ValueError(f"the Riccati solution is not stabilising for {what} "
+                         f"(noise ratios beyond double precision)")
     return KalmanSolution(K=K, P=P, poles=poles[np.argsort(poles.real, kind="stable")])
 
 

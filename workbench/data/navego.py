@@ -22,6 +22,8 @@ NED positions are exact tangent-plane coordinates about the first reference
 
 from __future__ import annotations
 
+import struct
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -39,9 +41,119 @@ _ERROR_FIELDS = ("arw", "vrw", "arrw", "vrrw", "gb_sta", "ab_sta", "gb_dyn", "ab
                  "ini_align_err", "freq")
 
 
+_MI_SIZE = {1: 1, 2: 1, 3: 2, 4: 2, 5: 4, 6: 4, 7: 4, 9: 8, 12: 8, 13: 8, 16: 1, 17: 2, 18: 4}
+_MI_MATRIX, _MI_COMPRESSED = 14, 15
+
+
+class _Corrupt(Exception):
+    pass
+
+
+def _tag(buf: bytes, pos: int, end: int, e: str) -> tuple[int, int, int, int]:
+    """(type, nbytes, data start, next element) of the MAT v5 element at ``pos``."""
+    if pos + 8 > end:
+        raise _Corrupt(f"element tag at byte {pos} runs past its container")
+    first, second = struct.unpack_from(e + "II", buf, pos)
+    if first >> 16:                                   # small data element
+        typ, nb = first & 0xFFFF, first >> 16
+        if nb > 4:
+            raise _Corrupt(f"small element at byte {pos} claims {nb} bytes")
+        return typ, nb, pos + 4, pos + 8
+    nb = second
+    nxt = pos + 8 + nb + (-nb % 8)
+    if pos + 8 + nb > end:
+        raise _Corrupt(f"element at byte {pos} claims {nb} bytes, past its container")
+    return first, nb, pos + 8, min(nxt, end)
+
+
+def _check_matrix(buf: bytes, pos: int, end: int, e: str, depth: int = 0) -> None:
+    """Check an miMATRIX's sub-elements (flags, dims, name, data) are self-consistent."""
+    if depth > 32:
+        raise _Corrupt("MAT arrays nested deeper than 32 levels")
+    t, nb, p, q = _tag(buf, pos, end, e)          # array flags
+    if t != 6 or nb != 8:
+        raise _Corrupt(f"array flags at byte {pos} malformed")
+    flags = struct.unpack_from(e + "I", buf, p)[0]
+    cls, cplx = flags & 0xFF, bool(flags & 0x0800)
+    t, nb, p, q = _tag(buf, q, end, e)            # dimensions
+    if t != 5 or nb < 8 or nb % 4:
+        raise _Corrupt(f"dimensions at byte {p} malformed")
+    dims = struct.unpack_from(e + f"{nb // 4}i", buf, p)
+    if min(dims) < 0:
+        raise _Corrupt(f"negative dimension {dims} at byte {p}")
+    count = int(np.prod(np.asarray(dims, dtype=np.int64)))
+    t, nb, p, q = _tag(buf, q, end, e)            # name
+    if t not in (1, 2):
+        raise _Corrupt(f"array name at byte {p} malformed")
+    if cls in (2, 3):                             # struct, object
+        if cls == 3:
+            _, _, _, q = _tag(buf, q, end, e)     # class name
+        t, nb, p, q = _tag(buf, q, end, e)
+        if t != 5 or nb != 4:
+            raise _Corrupt(f"field-name length at byte {p} malformed")
+        flen = struct.unpack_from(e + "i", buf, p)[0]
+        t, nb, p, q = _tag(buf, q, end, e)
+        if flen <= 0 or nb % flen:
+            raise _Corrupt(f"field names at byte {p} malformed")
+        count *= nb // flen
+        cls = 1
+    if cls == 1:                                  # cell (or struct fields)
+        for _ in range(count):
+            t, nb, p, nxt = _tag(buf, q, end, e)
+            if t != _MI_MATRIX:
+                raise _Corrupt(f"element at byte {q} should be an array")
+            if nb:
+                _check_matrix(buf, p, p + nb, e, depth + 1)
+            q = nxt
+        return
+    if cls == 5:                                  # sparse: ir, jc, pr (, pi): sizes vary
+        return
+    for _ in range(2 if cplx else 1):             # char and numeric: real (and imag) part
+        t, nb, p, q = _tag(buf, q, end, e)
+        size = _MI_SIZE.get(t)
+        if size is None or nb != count * size:
+            raise _Corrupt(f"data at byte {p} has {nb} bytes for {dims} elements of type {t}")
+
+
+def _check_structure(path: Path) -> None:
+    """Walk a MAT v5 file's element tree before scipy parses it.
+
+    A corrupt uncompressed file can crash ``scipy.io.loadmat`` (a segmentation
+    fault, found by the fuzz test of issue 8): every element's size must fit in
+    its container and match its dimensions.  Compressed elements are inflated
+    here (zlib checks their Adler-32 checksum) and checked the same way.
+    """
+    buf = path.read_bytes()
+    if len(buf) < 128:
+        raise ValueError(f"{path}: not a MATLAB file (only {len(buf)} bytes)")
+    if not buf.startswith(b"MATLAB 5.0"):
+        return  # v4 / v7.3 (HDF5): scipy refuses them with a clear error
+    e = {b"IM": "<", b"MI": ">"}.get(buf[126:128])
+    if e is None:
+        raise ValueError(f"{path}: corrupt MATLAB header (endian indicator {buf[126:128]!r})")
+    pos = 128
+    try:
+        while pos < len(buf):
+            t, nb, p, nxt = _tag(buf, pos, len(buf), e)
+            if t == _MI_COMPRESSED:
+                try:
+                    el = zlib.decompress(buf[p:p + nb])
+                except zlib.error as exc:
+                    raise _Corrupt(f"compressed element at byte {pos}: {exc}") from None
+                t2, nb2, p2, _ = _tag(el, 0, len(el), e)
+                if t2 == _MI_MATRIX and nb2:
+                    _check_matrix(el, p2, p2 + nb2, e)
+            elif t == _MI_MATRIX and nb:
+                _check_matrix(buf, p, p + nb, e)
+            pos = nxt
+    except (_Corrupt, struct.error) as exc:
+        raise ValueError(f"{path}: corrupt MATLAB file ({exc})") from None
+
+
 def _load(path: Path) -> dict:
     import scipy.io
 
+    _check_structure(path)
     try:
         m = scipy.io.loadmat(str(path), squeeze_me=True, struct_as_record=False)
     except Exception as e:  # scipy raises ValueError/OSError/TypeError/zlib errors

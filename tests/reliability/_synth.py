@@ -1,0 +1,81 @@
+"""Synthetic ideal IMU data and schema-CSV recordings for the reliability tests.
+
+A sensor rotating about its centre (no translation) in FRD axes: the gravity
+direction in the sensor axes ``d`` obeys ``dd/dt = d × ω`` and an ideal
+accelerometer measures the specific force ``f = -g·d`` (m/s²).  A rotation about
+the body x axis at rate ``φ̇`` gives ``d = (0, sin φ, cos φ)``; about body y at
+``θ̇`` gives ``d = (-sin θ, 0, cos θ)`` (:func:`workbench.data.down_from_euler`).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+G = 9.80665
+COLUMNS = ("time_s", "gyro_x_rad_s", "gyro_y_rad_s", "gyro_z_rad_s",
+           "accel_x_m_s2", "accel_y_m_s2", "accel_z_m_s2")
+
+
+def single_axis_sweep(axis: int, knots_deg, rate_hz: float = 100.0, hold_s: float = 10.0):
+    """Ideal rotation about body ``axis`` (0 roll, 1 pitch) through angle knots.
+
+    The angle is piecewise linear in time between ``knots_deg`` (one knot every
+    ``hold_s`` seconds); the rate is the exact piecewise-constant derivative.
+
+    Returns
+    -------
+    t : ndarray, shape (n,)  time (s)
+    gyro : ndarray, shape (n, 3)  rad/s
+    accel : ndarray, shape (n, 3)  m/s², ``-g·d``
+    down : ndarray, shape (n, 3)  the true gravity direction in sensor axes
+    angle : ndarray, shape (n,)  rad
+    """
+    knots = np.deg2rad(np.asarray(knots_deg, float))
+    tk = hold_s * np.arange(knots.size)
+    t = np.arange(0.0, tk[-1], 1.0 / rate_hz)
+    ang = np.interp(t, tk, knots)
+    seg = np.clip(np.searchsorted(tk, t, side="right") - 1, 0, knots.size - 2)
+    rate = (knots[seg + 1] - knots[seg]) / hold_s
+    gyro = np.zeros((t.size, 3))
+    gyro[:, axis] = rate
+    s, c = np.sin(ang), np.cos(ang)
+    z = np.zeros_like(ang)
+    down = np.stack([z, s, c], 1) if axis == 0 else np.stack([-s, z, c], 1)
+    return t, gyro, -G * down, down, ang
+
+
+def write_csv(path: Path, t, gyro, accel, down=None, extra: dict | None = None,
+              header: list[str] | None = None, frd: bool = True) -> Path:
+    """Write a recording in the schema of :mod:`workbench.data.csvlog`.
+
+    ``down`` adds the ``ref_down_*`` reference columns; ``extra`` maps further
+    column names to (n,) arrays (e.g. ``accel_clipped``); ``header`` replaces
+    the column names (to declare wrong units).  NaN is written as ``nan``.
+    """
+    cols = [np.asarray(t)[:, None], np.asarray(gyro), np.asarray(accel)]
+    names = list(COLUMNS)
+    if down is not None:
+        cols.append(np.asarray(down))
+        names += ["ref_down_x", "ref_down_y", "ref_down_z"]
+    for k, v in (extra or {}).items():
+        cols.append(np.asarray(v, float)[:, None])
+        names.append(k)
+    data = np.concatenate(cols, axis=1)
+    lines = (["# sensor_frame: FRD"] if frd else []) + [",".join(header or names)]
+    lines += [",".join(repr(float(x)) for x in row) for row in data]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def static_recording(rate_hz: float = 100.0, duration_s: float = 30.0, seed: int = 0,
+                     noise: float = 0.0):
+    """A level sensor at rest (FRD): gyro 0, accel (0, 0, -g), plus optional white noise."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(0.0, duration_s, 1.0 / rate_hz)
+    n = t.size
+    gyro = noise * 0.01 * rng.standard_normal((n, 3))
+    accel = np.tile([0.0, 0.0, -G], (n, 1)) + noise * rng.standard_normal((n, 3))
+    down = np.tile([0.0, 0.0, 1.0], (n, 1))
+    return t, gyro, accel, down
