@@ -328,6 +328,125 @@ def test_turn_holds_bias_and_filter_states(gvc):
             assert np.max(np.abs(r.down[i] - ref)) < 1e-12
 
 
+# --- the acceleration-disturbance gate -------------------------------------------
+
+def _accel_case(a_body, bias=(0.0, 0.0, 0.0)):
+    """Level, non-rotating sensor; specific force disturbed by ``a_body`` on [3, 6) s."""
+    dt, n = 0.01, 1000
+    t = np.arange(n) * dt
+    hit = (t >= 3.0) & (t < 6.0)
+    d = np.array([0.0, 0.0, 1.0])
+    accel = np.tile(-G * d, (n, 1))
+    accel[hit] += np.asarray(a_body, float)
+    gyro = np.zeros((n, 3)) + np.asarray(bias)
+    return t, gyro, accel, d, hit
+
+
+@pytest.mark.parametrize("gvc", [True, False])
+def test_accel_gate_cuts_av_where_norm_departs_from_g(gvc):
+    # |f| - g = sqrt(2² + (G+2)²) - G ≈ 2.2 m/s² > 1 on the disturbed interval, 0 elsewhere
+    t, gyro, accel, d, hit = _accel_case((2.0, 0.0, -2.0))
+    r = level1.estimate(t, gyro, accel, filter="paper3", T=0.5, gv_correction=gvc,
+                        accel_gate=1.0)
+    np.testing.assert_array_equal(r.gated, hit)
+    assert not r.turning.any()
+    assert np.max(np.abs(r.down - d)) < 1e-12                 # states held: truth throughout
+    off = level1.estimate(t, gyro, accel, filter="paper3", T=0.5, gv_correction=gvc)
+    assert not off.gated.any() and np.max(np.abs(tilt_error(d, off.down))) > 0.05
+
+
+@pytest.mark.parametrize("gvc", [True, False])
+def test_angle_gate_catches_horizontal_acceleration(gvc):
+    # horizontal 2 m/s²: |f| - g ≈ a²/(2g) = 0.2 m/s² (second order), AV tilt atan(2/G) = 11.5°
+    t, gyro, accel, d, hit = _accel_case((2.0, 0.0, 0.0))
+    mag = level1.estimate(t, gyro, accel, filter="paper3", T=0.5, gv_correction=gvc,
+                          accel_gate=0.25)
+    assert not mag.gated.any()
+    ang = level1.estimate(t, gyro, accel, filter="paper3", T=0.5, gv_correction=gvc,
+                          angle_gate=np.deg2rad(10.0))
+    np.testing.assert_array_equal(ang.gated, hit)
+    assert np.max(np.abs(ang.down - d)) < 1e-12
+
+
+@pytest.mark.parametrize("gvc", [True, False])
+def test_gate_holds_calibration_like_a_turn(gvc):
+    t, gyro, accel, d, hit = _accel_case((0.0, 0.0, -3.0), bias=(0.01, -0.01, 0.0))
+    r = level1.estimate(t, gyro, accel, filter="paper3", T=0.5, gv_correction=gvc,
+                        calibration=True, calibration_tau=2.0, accel_gate=1.0)
+    k = np.flatnonzero(r.gated)
+    np.testing.assert_array_equal(r.gated, hit)
+    held = r.gyro_bias[k[0] - 1]
+    np.testing.assert_array_equal(r.gyro_bias[k], np.broadcast_to(held, (k.size, 3)))
+    assert np.linalg.norm(held[:2]) > 0.005
+    if gvc:
+        ref = r.down[k[0] - 1]
+        for i in k:
+            ref = level1.rotate(ref, 0.01 * (0.5 * (gyro[i - 1] + gyro[i]) - held))
+            assert np.max(np.abs(r.down[i] - ref)) < 1e-12
+
+
+def test_gate_timeout_recovers_from_lock_out_with_calibration_frozen():
+    """A 30° wrong start and a 10° angle gate lock the AV out for good; the timeout
+    reconnects after N samples, the estimate converges, and the calibration state
+    (open-loop form: the reported bias) stays frozen while the gate condition holds."""
+    t, gyro, accel, d, _ = _accel_case((0.0, 0.0, 0.0))
+    d0 = level1.down_from_roll_pitch(np.deg2rad(30.0), 0.0)
+    kw = dict(filter="paper3", T=0.5, gv_correction=False, calibration=True,
+              calibration_tau=2.0, angle_gate=np.deg2rad(10.0), initial_down=d0)
+    locked = level1.estimate(t, gyro, accel, **kw)
+    assert locked.gated[1:].all()
+    assert np.max(np.abs(locked.down - d0)) < 1e-12
+    r = level1.estimate(t, gyro, accel, gate_timeout=0.5, **kw)
+    N = 50
+    np.testing.assert_array_equal(r.gated[1:N + 1], True)
+    assert not r.gated[N + 1] and not r.gated[-300:].any()
+    err = tilt_error(d, r.down)
+    assert np.max(np.abs(err[-100:])) < 0.01 < np.deg2rad(10.0) < np.abs(err[N + 1]).max()
+    # the bias state moves only once the estimate is back within the gate
+    inside = np.argmax(np.rad2deg(np.linalg.norm(err, axis=-1)) < 10.0)
+    assert inside > N + 1
+    np.testing.assert_array_equal(r.gyro_bias[:inside], 0.0)
+    assert np.max(np.abs(r.gyro_bias[inside + 1:])) > 1e-4
+
+
+def test_gate_signal_follows_rotation_and_averages_vibration():
+    """Under pure rotation f̄ = f (rotation-compensated low-pass): no gate fires even
+    with tight gates; a 50 Hz vibration fires the raw gate but not the filtered one."""
+    dt, n = 0.005, 2000
+    t = np.arange(n) * dt
+    w = np.stack([3.0 * np.sin(2 * np.pi * 0.5 * t), 2.0 * np.cos(2 * np.pi * 0.3 * t),
+                  1.0 + 0 * t], -1)
+    d = np.empty((n, 3))
+    d[0] = [0.3, 0.1, 0.95]
+    d[0] /= np.linalg.norm(d[0])
+    for k in range(1, n):
+        d[k] = level1.rotate(d[k - 1], 0.5 * dt * (w[k - 1] + w[k]))
+    accel = -G * d
+    r = level1.estimate(t, w, accel, filter="paper3", T=0.5, accel_gate=1e-6,
+                        angle_gate=1e-5, gate_tau=1.0)
+    assert not r.gated.any()
+    vib = accel.copy()
+    vib[:, 2] += 3.0 * np.sin(2 * np.pi * 50.0 * t)
+    raw = level1.estimate(t, w, vib, filter="paper3", T=0.5, accel_gate=1.0)
+    assert raw.gated.mean() > 0.3
+    lp = level1.estimate(t, w, vib, filter="paper3", T=0.5, accel_gate=1.0, gate_tau=0.2)
+    assert not lp.gated.any()
+
+
+def test_gate_validation_and_euler_form():
+    t, gyro, accel, d, _ = _accel_case((0.0, 0.0, 0.0))
+    for kw, match in ((dict(accel_gate=-1.0), "accel_gate must be positive"),
+                      (dict(angle_gate=4.0), "angle_gate must be below pi"),
+                      (dict(gate_timeout=0.0), "gate_timeout must be positive"),
+                      (dict(gate_tau=np.nan), "gate_tau"),
+                      (dict(gravity=0.0), "gravity must be positive")):
+        with pytest.raises(ValueError, match=match):
+            level1.estimate(t, gyro, accel, **kw)
+    with pytest.raises(ValueError, match="accel_gate=1.0: the gates"):
+        level1.estimate_euler(t, gyro, accel, accel_gate=1.0)
+    assert level1.Level1Config().accel_gate is None                 # off by default
+
+
 # --- shapes, conventions, checks ------------------------------------------------
 
 def test_leading_axes_are_independent_runs():
@@ -417,3 +536,10 @@ def test_config_from_scenario():
     if cfg.turn_threshold is not None:
         assert cfg.turn_threshold < 1.0                       # rad/s, converted from deg/s
     assert level1.config_from_scenario(load_scenario(), T=2.0).T == 2.0
+    sc = {"level1": {"T": 2.0, "gate": {"enabled": True, "accel_gate_mps2": 1.5,
+                                        "angle_gate_deg": 20.0, "timeout_s": 5.0}}}
+    g = level1.config_from_scenario(sc)
+    assert g.accel_gate == 1.5 and g.angle_gate == pytest.approx(np.deg2rad(20.0))
+    assert g.gate_timeout == 5.0 and g.gate_tau is None
+    sc["level1"]["gate"]["enabled"] = False
+    assert level1.config_from_scenario(sc).accel_gate is None

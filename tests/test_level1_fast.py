@@ -54,6 +54,28 @@ def test_fast_equals_reference(motion, name, gvc, cal, thr):
         assert np.max(np.abs(ref.gyro_bias)) > 1e-3             # calibration did something
 
 
+@pytest.mark.parametrize("gate", [dict(accel_gate=0.5), dict(angle_gate=0.1),
+                                  dict(accel_gate=0.5, gate_tau=0.1),
+                                  dict(angle_gate=0.05, accel_gate=1.0, gate_tau=0.05,
+                                       gate_timeout=0.2)])
+@pytest.mark.parametrize("gvc", [True, False])
+@pytest.mark.parametrize("thr", [None, 0.6])
+def test_fast_equals_reference_with_gates(motion, gate, gvc, thr):
+    t, gyro, accel = motion
+    kw = dict(filter="paper3", T=0.4, gv_correction=gvc, calibration=True, calibration_tau=3.0,
+              turn_threshold=thr, **gate)
+    fast = level1.estimate(t, gyro, accel, engine="fast", **kw)
+    ref = level1.estimate(t, gyro, accel, engine="reference", **kw)
+    assert np.max(np.abs(fast.down - ref.down)) <= TOL
+    assert np.max(np.abs(fast.gyro_bias - ref.gyro_bias)) <= TOL
+    np.testing.assert_array_equal(fast.gated, ref.gated)
+    np.testing.assert_array_equal(fast.turning, ref.turning)
+    assert 0.05 < ref.gated.mean() < 0.95                       # both regimes exercised
+    if "gate_timeout" in gate:                                  # the timeout reconnected
+        c = ref.gated.astype(int)
+        assert not np.all(c[1:] >= c[:-1])
+
+
 def test_fast_with_external_correction_and_initial_state(motion):
     t, gyro, accel = motion
     corr = 0.5 * np.ones_like(accel)

@@ -41,7 +41,8 @@ def test_replay_json_keys_and_values(capsys, data_dir, rel, kind, rate, ref):
     assert d["rate_hz"] == pytest.approx(rate, rel=1e-4)
     rec = read_recording(data_dir / rel)
     assert d["duration_s"] == pytest.approx(rec.time[-1] + 1 / rec.rate_hz, rel=1e-6)
-    for name in ("paper3_cal", "paper3", "aperiodic", "astatic3", "kf2", "av"):
+    for name in ("paper3_cal", "paper3_cal_nogate", "paper3", "aperiodic", "astatic3", "kf2",
+                 "av"):
         assert np.isfinite(d["estimators"][name]["rms_inclination_deg"])
     assert "vqf" in d["peers"]
     av = _av_rms_deg(data_dir / rel)          # the raw AV, computed here, not by replay
@@ -120,7 +121,13 @@ def test_broad_settings_are_the_tuning_result_on_training_trials(data_dir):
     t = replay.tune_level1(recs)
     c = replay.BROAD_CONFIG
     assert t["T"] == c.T and t["calibration_tau"] == c.calibration_tau
-    assert t["turn_threshold_dps"] == pytest.approx(np.rad2deg(c.turn_threshold))
+    deg = (lambda x: None if x is None else pytest.approx(np.rad2deg(x)))
+    assert t["turn_threshold_dps"] == deg(c.turn_threshold)
+    assert t["accel_gate"] == c.accel_gate and t["gate_tau"] == c.gate_tau
+    assert t["angle_gate_deg"] == deg(c.angle_gate) and c.gate_timeout is None
+    # the paper's scheme without the gate, tuned the same way, is not better on training
+    nogate = replay.tune_level1(recs, {"accel_gate": (None,), "angle_gate_deg": (None,)})
+    assert t["cost_deg"] <= nogate["cost_deg"]
 
 
 def _synthetic(n=4000, rate=100.0, accel_n=(0.5, -0.3, 0.0)):

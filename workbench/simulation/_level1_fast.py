@@ -53,11 +53,14 @@ def _unit(x, y, z):
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
 def _one(r, G, Fz, d0, b0, dt, loop, cal, kcal, thr, k, cb, ca, c0, fb, fa, diag,
-         down, bias, turn, gv, av, bad):
+         agate, grav, cgate, nmax, alpha, down, bias, turn, gv, av, bad, gated):
     """Run run ``r``.  Arrays: G, Fz (R, n, 3); d0, b0 (R, 3); outputs down, bias,
-    gv, av (R, n, 3) and turn (R, n) filled in place (gv, av only if ``diag``).
-    ``thr < 0`` disables turn disconnection.  ``bad[r]`` is set to the first
-    sample whose specific force is (numerically) zero, else -1."""
+    gv, av (R, n, 3) and turn, gated (R, n) filled in place (gv, av only if ``diag``).
+    ``thr < 0`` disables turn disconnection, ``agate < 0`` the accelerometer gate
+    ``| |f| - grav | > agate``, ``cgate < -1`` the angle gate ``d_AV . d- < cgate``
+    (cosine of the gate angle), ``nmax < 0`` the gate timeout (samples).
+    ``bad[r]`` is set to the first sample whose specific force is (numerically)
+    zero, else -1."""
     n = G.shape[1]
     m = k.size
     L0 = cb.size
@@ -91,6 +94,11 @@ def _one(r, G, Fz, d0, b0, dt, loop, cal, kcal, thr, k, cb, ca, c0, fb, fa, diag
                          + (G[r, 0, 2] - bz) * dz) > thr
     else:
         turn[r, 0] = False
+    gated[r, 0] = False
+    count = 0
+    gating = agate >= 0.0 or cgate >= -1.0
+    hx, hy, hz = Fz[r, 0, 0], Fz[r, 0, 1], Fz[r, 0, 2]
+    hn = 0.0
     for i in range(1, n):
         wx = 0.5 * (G[r, i - 1, 0] + G[r, i, 0])
         wy = 0.5 * (G[r, i - 1, 1] + G[r, i, 1])
@@ -99,9 +107,9 @@ def _one(r, G, Fz, d0, b0, dt, loop, cal, kcal, thr, k, cb, ca, c0, fb, fa, diag
             gx, gy, gz = _rot(gx, gy, gz, dt * wx, dt * wy, dt * wz)
             gx, gy, gz = _unit(gx, gy, gz)
         wcx, wcy, wcz = wx - bx, wy - by, wz - bz
-        on = True
+        turn_on = True
         if thr >= 0.0:
-            on = abs(wcx * dx + wcy * dy + wcz * dz) <= thr
+            turn_on = abs(wcx * dx + wcy * dy + wcz * dz) <= thr
         # accelerometer vertical
         fx, fy, fz = Fz[r, i, 0], Fz[r, i, 1], Fz[r, i, 2]
         f2 = fx * fx + fy * fy + fz * fz
@@ -109,6 +117,38 @@ def _one(r, G, Fz, d0, b0, dt, loop, cal, kcal, thr, k, cb, ca, c0, fb, fa, diag
             bad[r] = i
         s = -1.0 / math.sqrt(f2)
         ax, ay, az = fx * s, fy * s, fz * s
+        # acceleration-disturbance gate on the rotation-compensated low-passed f
+        cond = False
+        if gating:
+            if alpha < 1.0:
+                gx_, gy_, gz_ = _rot(hx, hy, hz, dt * wcx, dt * wcy, dt * wcz)
+                hx = (1.0 - alpha) * gx_ + alpha * fx
+                hy = (1.0 - alpha) * gy_ + alpha * fy
+                hz = (1.0 - alpha) * gz_ + alpha * fz
+            else:
+                hx, hy, hz = fx, fy, fz
+            hn = math.sqrt(hx * hx + hy * hy + hz * hz)
+        if agate >= 0.0:
+            cond = abs(hn - grav) > agate
+        if cgate >= -1.0:
+            if loop:
+                px, py, pz = _rot(dx, dy, dz, dt * wcx + h * u[0], dt * wcy + h * u[1],
+                                  dt * wcz + h * u[2])
+            else:
+                px, py, pz = _rot(cx, cy, cz, dt * wcx, dt * wcy, dt * wcz)
+                px, py, pz = _unit(px, py, pz)
+                px, py, pz = _rot(px, py, pz, -y[0], -y[1], -y[2])
+            if -(hx * px + hy * py + hz * pz) < cgate * hn:
+                cond = True
+        cut = cond
+        if nmax >= 0 and count >= nmax:
+            cut = False
+        if cond:
+            count += 1
+        else:
+            count = 0
+        on = turn_on and not cut
+        gated[r, i] = cut
         rx = 0.0
         ry = 0.0
         rz = 0.0
@@ -225,7 +265,7 @@ def _one(r, G, Fz, d0, b0, dt, loop, cal, kcal, thr, k, cb, ca, c0, fb, fa, diag
                 y[0], y[1], y[2] = y0, y1, y2
             dx, dy, dz = _rot(cx, cy, cz, -y[0], -y[1], -y[2])
             dx, dy, dz = _unit(dx, dy, dz)
-        if cal and on:
+        if cal and turn_on and not cond:
             # (calibrated gyro rate - rate of the estimate), projected on the tilt plane
             wd = rx * dx + ry * dy + rz * dz
             bx += kcal * (rx - wd * dx)
@@ -241,29 +281,29 @@ def _one(r, G, Fz, d0, b0, dt, loop, cal, kcal, thr, k, cb, ca, c0, fb, fa, diag
         if diag:
             gv[r, i, 0], gv[r, i, 1], gv[r, i, 2] = gx, gy, gz
             av[r, i, 0], av[r, i, 1], av[r, i, 2] = ax, ay, az
-        turn[r, i] = not on
+        turn[r, i] = not turn_on
 
 
 @numba.njit(cache=True, parallel=True)
 def core(G, Fz, d0, b0, dt, loop, cal, kcal, thr, k, cb, ca, c0, fb, fa, diag,
-         down, bias, turn, gv, av, bad):
+         agate, grav, cgate, nmax, alpha, down, bias, turn, gv, av, bad, gated):
     """All runs, distributed over threads (``numba.prange``); see :func:`_one`."""
     for r in numba.prange(G.shape[0]):
         _one(r, G, Fz, d0, b0, dt, loop, cal, kcal, thr, k, cb, ca, c0, fb, fa, diag,
-             down, bias, turn, gv, av, bad)
+             agate, grav, cgate, nmax, alpha, down, bias, turn, gv, av, bad, gated)
 
 
 @numba.njit(cache=True)
 def core_serial(G, Fz, d0, b0, dt, loop, cal, kcal, thr, k, cb, ca, c0, fb, fa, diag,
-                down, bias, turn, gv, av, bad):
+                agate, grav, cgate, nmax, alpha, down, bias, turn, gv, av, bad, gated):
     """All runs in the calling thread; see :func:`_one`."""
     for r in range(G.shape[0]):
         _one(r, G, Fz, d0, b0, dt, loop, cal, kcal, thr, k, cb, ca, c0, fb, fa, diag,
-             down, bias, turn, gv, av, bad)
+             agate, grav, cgate, nmax, alpha, down, bias, turn, gv, av, bad, gated)
 
 
 def run(plan, diagnostics: bool = True):
-    """Run :func:`core` for a ``level1._Plan``; returns (down, bias, turn, gv, av, bad).
+    """Run :func:`core` for a ``level1._Plan``; returns (down, bias, turn, gv, av, bad, gated).
 
     With ``diagnostics=False`` the GV-alone and AV-alone outputs are not
     computed (``gv``, ``av`` are None).
@@ -276,6 +316,7 @@ def run(plan, diagnostics: bool = True):
     gv = np.empty(shape)
     av = np.empty(shape)
     turn = np.empty((R, n), dtype=np.bool_)
+    gated = np.empty((R, n), dtype=np.bool_)
     bad = np.empty(R, dtype=np.int64)
     empty = np.zeros(1)
     if cfg.gv_correction:
@@ -288,13 +329,18 @@ def run(plan, diagnostics: bool = True):
         k, cb, ca, c0 = np.zeros(0), empty, empty, 0.0
         fb, fa = plan.comp.b, plan.comp.a
     thr = -1.0 if cfg.turn_threshold is None else float(cfg.turn_threshold)
+    agate = -1.0 if cfg.accel_gate is None else float(cfg.accel_gate)
+    cgate = -2.0 if cfg.angle_gate is None else float(np.cos(cfg.angle_gate))
+    nmax = -1 if cfg.gate_timeout is None else max(1, int(round(cfg.gate_timeout / plan.dt)))
+    alpha = 1.0 if cfg.gate_tau is None else float(-np.expm1(-plan.dt / cfg.gate_tau))
     kernel = core if R > 1 else core_serial
     kernel(plan.gyro, plan.f, plan.d0, plan.b0, float(plan.dt), bool(cfg.gv_correction),
          bool(cfg.calibration), float(plan.dt / cfg.calibration_tau), thr,
          np.ascontiguousarray(k, dtype=float), np.ascontiguousarray(cb, dtype=float),
          np.ascontiguousarray(ca, dtype=float), float(c0),
          np.ascontiguousarray(fb, dtype=float), np.ascontiguousarray(fa, dtype=float),
-         bool(diagnostics), down, bias, turn, gv, av, bad)
+         bool(diagnostics), agate, float(cfg.gravity), cgate, int(nmax), alpha,
+         down, bias, turn, gv, av, bad, gated)
     if not diagnostics:
         gv = av = None
-    return down, bias, turn, gv, av, bad
+    return down, bias, turn, gv, av, bad, gated

@@ -111,6 +111,44 @@ Turn disconnection
     held and the estimate runs on the calibrated gyros plus the held integrating
     correction ``u_I`` (open-loop form: ``y`` held).
 
+Acceleration-disturbance gate (off by default)
+    The same disconnection, triggered by the accelerometer instead of the yaw
+    rate (the paper cuts the compensation during manoeuvres; a linear
+    acceleration ``a`` turns the AV by up to ``|a|/g`` rad).  At sample ``k``
+    the gate condition is
+
+    .. math::
+
+        G_k = \\big|\\,|\\bar f_k| - g\\,\\big| > a_{gate}
+              \\;\\lor\\; \\angle(-\\bar f_k, d^-_k) > \\epsilon_{gate},
+
+    where ``f̄`` is ``f`` low-passed in a frame that follows the body
+    (time constant ``τ_g`` = ``gate_tau``; ``f̄ = f`` when None):
+    ``f̄_0 = f_0``, ``f̄_k = (1-α) rotate(f̄_{k-1}, Δt(ω̄_k - b̂_{k-1})) + α f_k``,
+    ``α = 1 - exp(-Δt/τ_g)`` — the rotation keeps gravity in place under fast
+    rotation, so only vibration and linear acceleration are smoothed — and
+    ``d⁻_k`` the a-priori estimate *as if connected* (loop form:
+    ``rotate(d̂_{k-1}, Δt(ω̄_k − b̂) + Δt/2 u_{k-1})``; open-loop form:
+    ``rotate(d_GV,k, −y_{k-1})``), tested as ``−f̄·d⁻ < |f̄| cos ε_gate``.
+    The AV itself stays the raw ``−f_k/|f_k|``.  The magnitude test is second
+    order in a horizontal acceleration (``|f| ≈ g + a_h²/(2g)``), the angle
+    test first order; the angle test alone could lock the AV out for good once
+    the estimate is off by more than ``ε_gate``, hence the optional timeout:
+    with ``N = round(gate_timeout/Δt)`` and ``c_k`` the number of consecutive
+    samples with ``G`` true (``c_k = c_{k-1} + 1`` if ``G_k`` else 0), the AV
+    is gated iff ``G_k ∧ c_{k-1} < N`` — after ``N`` gated samples it is
+    reconnected until ``G`` clears.  Gated samples are treated exactly as turn
+    samples (every state held).  The calibration is frozen whenever ``G_k``
+    holds, also during a forced reconnection (a disturbed AV must not be
+    calibrated into the gyros): ``b̂_c`` is updated iff ``¬turn_k ∧ ¬G_k``.
+    Without gates the recursion is the one above, bit for bit.  A smooth
+    de-weighting (``e`` scaled by a weight ``w ∈ [0, 1]`` falling with the
+    disturbance) is not implemented: ``w → 0`` does not reduce to the paper's
+    hold (C's states keep their free response) and a time-varying ``w``
+    changes ``F`` sample by sample, so the linearised scheme would no longer be
+    ``x̂ = x_GV − F(p)(x_GV − x_AV)``; the low-passed gate signal gives the
+    smoothness instead.
+
 Outputs are down vectors; roll ``φ = atan2(d_y, d_z)`` and pitch
 ``θ = atan2(-d_x, sqrt(d_y² + d_z²))`` (FRD) follow from them (AV:
 ``φ = atan2(-f_y, -f_z)``, ``θ = atan2(f_x, sqrt(f_y²+f_z²))``).
@@ -170,6 +208,22 @@ class Level1Config:
         Time constant ``τ`` (s) of the calibration low-pass.
     turn_threshold : float or None
         Yaw-rate threshold (rad/s) above which the AV is disconnected; None: never.
+    accel_gate : float or None
+        Acceleration-disturbance gate (m/s²): the AV is disconnected while
+        ``| |f| − gravity | > accel_gate``; None: never.
+    angle_gate : float or None
+        Angle gate (rad, in (0, π)): the AV is disconnected while the angle
+        between the AV and the a-priori estimate exceeds it; None: never.
+    gate_timeout : float or None
+        Longest continuous disconnection by the gates (s); after it the AV is
+        reconnected until the gate condition clears (recovery from a wrong
+        estimate, which the angle gate alone would lock out); None: no limit.
+    gate_tau : float or None
+        Time constant (s) of the rotation-compensated low-pass of ``f`` the
+        gate tests look at (vibration averages out, gravity and sustained
+        accelerations do not); None: the raw ``f``.
+    gravity : float
+        Magnitude of gravity (m/s²) the accelerometer gate compares ``|f̄|`` with.
     """
 
     filter: str = "paper3"
@@ -178,6 +232,11 @@ class Level1Config:
     calibration: bool = False
     calibration_tau: float = 20.0
     turn_threshold: float | None = None
+    accel_gate: float | None = None
+    angle_gate: float | None = None
+    gate_timeout: float | None = None
+    gate_tau: float | None = None
+    gravity: float = 9.80665
 
     def validated(self) -> "Level1Config":
         """Return a checked copy (``ValueError`` naming the bad field)."""
@@ -187,11 +246,18 @@ class Level1Config:
         thr = self.turn_threshold
         if thr is not None:
             thr = positive("turn_threshold", thr)
+        gates = {}
+        for name in ("accel_gate", "angle_gate", "gate_timeout", "gate_tau"):
+            v = getattr(self, name)
+            gates[name] = None if v is None else positive(name, v)
+        if gates["angle_gate"] is not None and not gates["angle_gate"] < np.pi:
+            raise ValueError(f"angle_gate must be below pi rad, got {self.angle_gate!r}")
+        gates["gravity"] = positive("gravity", self.gravity)
         for name in ("gv_correction", "calibration"):
             v = getattr(self, name)
             if not isinstance(v, (bool, np.bool_)):
                 raise ValueError(f"{name} must be True or False, got {v!r}")
-        cfg = replace(self, T=T, calibration_tau=tau, turn_threshold=thr)
+        cfg = replace(self, T=T, calibration_tau=tau, turn_threshold=thr, **gates)
         if cfg.calibration:
             roots = np.roots(calibration_characteristic(cfg.filter, T, tau))
             if np.any(roots.real >= 0):
@@ -232,7 +298,7 @@ class Level1Result:
         Gyro-bias estimate (rad/s): calibration state plus the loop's
         integrator (zero where neither is active).
     turning : ndarray of bool, shape (..., n)
-        True where the AV was disconnected (turn).
+        True where the AV was disconnected by the yaw-rate test (turn).
     gv_down : ndarray, shape (..., n, 3), or None
         GV alone: the raw (uncalibrated) gyro integrated from the initial
         vertical (None with ``diagnostics=False``).
@@ -249,6 +315,10 @@ class Level1Result:
     gv_down: np.ndarray | None
     av_down: np.ndarray | None
     config: Level1Config = field(repr=False)
+    gated: np.ndarray | None = None
+    """Bool, shape (..., n): True where the acceleration/angle gate disconnected
+    the AV (all False without gates; None from :func:`estimate_euler`).  The AV
+    was connected where ``~(turning | gated)``."""
 
     @functools.cached_property
     def _rp(self):
@@ -524,17 +594,34 @@ def _plan(t, gyro, accel, config: Level1Config, accel_correction, initial_down,
 
 def config_from_scenario(scenario: dict, **overrides) -> Level1Config:
     """Level-1 options from a loaded scenario (``[level1]``, ``[level1.calibration]``,
-    ``[level1.turns]``), with keyword overrides."""
+    ``[level1.turns]``, ``[level1.gate]``), with keyword overrides.
+
+    ``[level1.gate]``: ``enabled``, ``accel_gate_mps2``, ``angle_gate_deg``,
+    ``timeout_s``, ``gate_tau`` (s) (each optional; absent = off), ``gravity_mps2``.
+    """
     l1 = scenario.get("level1", {})
     cal = l1.get("calibration", {})
     turns = l1.get("turns", {})
+    gate = l1.get("gate", {})
     thr = None
     if turns.get("enabled", False):
         thr = float(np.deg2rad(turns["yaw_rate_threshold_dps"]))
+    gkw = {}
+    if gate.get("enabled", False):
+        if "accel_gate_mps2" in gate:
+            gkw["accel_gate"] = float(gate["accel_gate_mps2"])
+        if "angle_gate_deg" in gate:
+            gkw["angle_gate"] = float(np.deg2rad(gate["angle_gate_deg"]))
+        if "timeout_s" in gate:
+            gkw["gate_timeout"] = float(gate["timeout_s"])
+        if "gate_tau" in gate:
+            gkw["gate_tau"] = float(gate["gate_tau"])
+        if "gravity_mps2" in gate:
+            gkw["gravity"] = float(gate["gravity_mps2"])
     kw = dict(filter=l1.get("filter", "paper3"), T=float(l1.get("T", 1.0)),
               gv_correction=bool(l1.get("gv_correction", True)),
               calibration=bool(cal.get("enabled", False)),
-              calibration_tau=float(cal.get("tau", 20.0)), turn_threshold=thr)
+              calibration_tau=float(cal.get("tau", 20.0)), turn_threshold=thr, **gkw)
     kw.update(overrides)
     return Level1Config(**kw).validated()
 
@@ -557,7 +644,9 @@ def estimate(t, gyro, accel, config: Level1Config | None = None, *,
         Specific force (m/s²) in the same axes (≈ (0, 0, -g) level at rest, FRD).
     config : Level1Config, optional
         Options; keyword ``options`` (``filter=``, ``T=``, ``gv_correction=``,
-        ``calibration=``, ``calibration_tau=``, ``turn_threshold=``) override it.
+        ``calibration=``, ``calibration_tau=``, ``turn_threshold=``,
+        ``accel_gate=``, ``angle_gate=``, ``gate_timeout=``, ``gate_tau=``,
+        ``gravity=``) override it.
     accel_correction : array_like, broadcastable to accel, optional
         External acceleration estimate (m/s², sensor axes) subtracted from
         ``accel`` before forming the AV.
@@ -589,13 +678,13 @@ def estimate(t, gyro, accel, config: Level1Config | None = None, *,
     t, plan = _plan(t, gyro, accel, cfg, accel_correction, initial_down, initial_bias, time_rtol)
     if engine == "fast":
         from workbench.simulation import _level1_fast
-        down, bias, turn, gv, av, bad = _level1_fast.run(plan, diagnostics)
+        down, bias, turn, gv, av, bad, gated = _level1_fast.run(plan, diagnostics)
         _check_av(t, bad)
     else:
         f2 = np.einsum("rni,rni->rn", plan.f, plan.f)
         small = f2 < ZERO_F2
         _check_av(t, np.where(small.any(axis=1), np.argmax(small, axis=1), -1))
-        down, bias, turn, gv = _run_reference(plan)
+        down, bias, turn, gv, gated = _run_reference(plan)
         av = down_from_specific_force(plan.f) if diagnostics else None
         gv = gv if diagnostics else None
     n = t.size
@@ -603,7 +692,8 @@ def estimate(t, gyro, accel, config: Level1Config | None = None, *,
     return Level1Result(t=t, down=down.reshape(shp), gyro_bias=bias.reshape(shp),
                         turning=turn.reshape(plan.lead + (n,)),
                         gv_down=None if gv is None else gv.reshape(shp),
-                        av_down=None if av is None else av.reshape(shp), config=plan.config)
+                        av_down=None if av is None else av.reshape(shp), config=plan.config,
+                        gated=gated.reshape(plan.lead + (n,)))
 
 
 def _run_reference(plan: _Plan):
@@ -641,12 +731,40 @@ def _run_reference(plan: _Plan):
     down[:, 0], gv[:, 0], bias[:, 0] = d, dg, b
     if thr is not None:
         turn[:, 0] = np.abs(_dot(G[:, 0] - b, d)) > thr
+    gated = np.zeros((R, n), dtype=bool)
+    agate, egate = cfg.accel_gate, cfg.angle_gate
+    gating = agate is not None or egate is not None
+    cos_gate = None if egate is None else np.cos(egate)
+    nmax = None if cfg.gate_timeout is None else max(1, int(round(cfg.gate_timeout / dt)))
+    alpha = 1.0 if cfg.gate_tau is None else -np.expm1(-dt / cfg.gate_tau)
+    fbar = Fz[:, 0].copy()                       # gate signal (rotation-compensated low-pass)
+    count = np.zeros(R, dtype=np.int64)          # consecutive samples with the gate condition
 
     for k in range(1, n):
         wbar = 0.5 * (G[:, k - 1] + G[:, k])
         dg = _normalize(rotate(dg, dt * wbar))
         wc = wbar - b
-        on = np.ones(R, dtype=bool) if thr is None else np.abs(_dot(wc, d)) <= thr
+        turn_on = np.ones(R, dtype=bool) if thr is None else np.abs(_dot(wc, d)) <= thr
+        cond = np.zeros(R, dtype=bool)
+        if gating:
+            if alpha < 1.0:
+                fbar = (1.0 - alpha) * rotate(fbar, dt * wc) + alpha * Fz[:, k]
+            else:
+                fbar = Fz[:, k]
+            fn = np.sqrt(_dot(fbar, fbar))
+            if agate is not None:
+                cond |= np.abs(fn - cfg.gravity) > agate
+            if cos_gate is not None:
+                if cfg.gv_correction:
+                    prior = rotate(d, dt * wc + h * u)
+                else:
+                    prior = rotate(_normalize(rotate(dc, dt * wc)), -y)
+                cond |= -_dot(fbar, prior) < cos_gate * fn
+        cut = cond if nmax is None else cond & (count < nmax)
+        count = np.where(cond, count + 1, 0)
+        on = turn_on & ~cut
+        upd = turn_on & ~cond                    # calibration frozen while the gate holds
+        gated[:, k] = cut
         m = on[:, None]
         if cfg.gv_correction:
             # connected: the loop step;  turning: gyro + held integrating correction
@@ -679,12 +797,12 @@ def _run_reference(plan: _Plan):
         if cal:
             # (calibrated gyro rate) - (rate of the estimate), projected on the tilt plane
             rd = rate_diff - _dot(rate_diff, d)[:, None] * d
-            b = np.where(m, b + kcal * rd, b)
+            b = np.where(upd[:, None], b + kcal * rd, b)
         down[:, k] = d
         gv[:, k] = dg
         bias[:, k] = b - uI if cfg.gv_correction else b
-        turn[:, k] = ~on
-    return down, bias, turn, gv
+        turn[:, k] = ~turn_on
+    return down, bias, turn, gv, gated
 
 
 # --- the paper's Euler-angle form (small-angle reference) --------------------
@@ -733,6 +851,10 @@ def estimate_euler(t, gyro, accel, config: Level1Config | None = None, *,
     """
     cfg = replace(config or Level1Config(), **options) if options else (config or Level1Config())
     cfg = replace(cfg, gv_correction=False)
+    for name in ("accel_gate", "angle_gate"):
+        if getattr(cfg, name) is not None:
+            raise ValueError(f"{name}={getattr(cfg, name)!r}: the gates are implemented in "
+                             f"level1.estimate only, not in the Euler form (set it to None)")
     t, plan = _plan(t, gyro, accel, cfg, accel_correction, None, initial_bias, time_rtol)
     cfg, dt = plan.config, plan.dt
     G, Fz = plan.gyro, plan.f

@@ -33,6 +33,25 @@ def _fig(results):
     return fig
 
 
+def _settings(c) -> str:
+    """One-line description of a Level1Config's time constants, threshold and gates."""
+    out = [f"T = {c.T:g} s", f"tau = {c.calibration_tau:g} s",
+           "no yaw-rate threshold" if c.turn_threshold is None
+           else f"threshold {np.rad2deg(c.turn_threshold):.0f} deg/s"]
+    if c.accel_gate is None and c.angle_gate is None:
+        out.append("no acceleration gate")
+    else:
+        g = []
+        if c.accel_gate is not None:
+            g.append(f"| |f| - g | > {c.accel_gate:g} m/s²")
+        if c.angle_gate is not None:
+            g.append(f"AV-estimate angle > {np.rad2deg(c.angle_gate):.0f} deg")
+        out.append("AV cut while " + " or ".join(g) +
+                   ("" if c.gate_tau is None else f" (f low-passed, {c.gate_tau:g} s)") +
+                   ("" if c.gate_timeout is None else f", at most {c.gate_timeout:g} s"))
+    return ", ".join(out)
+
+
 def section_recordings(opts, progress):
     """Replay every recording of the shared data folder; table, figures, findings."""
     from workbench.data import read_recording
@@ -56,13 +75,11 @@ def section_recordings(opts, progress):
         "Inclination error (angle between the estimated and the reference gravity direction, "
         "heading excluded), RMS over the scored samples (BROAD: 'movement' with optical truth; "
         "NaveGo: simulator truth; PX4: the flight controller's EKF2, not ground truth). "
-        f"Level-1 settings: BROAD T = {lib.BROAD_CONFIG.T:g} s, tau = "
-        f"{lib.BROAD_CONFIG.calibration_tau:g} s, threshold "
-        f"{np.rad2deg(lib.BROAD_CONFIG.turn_threshold):.0f} deg/s, tuned on the rotation trials "
+        f"Level-1 settings: BROAD {_settings(lib.BROAD_CONFIG)}, tuned on the rotation trials "
         f"{', '.join(lib.BROAD_TRAINING)} only (marked *); the translation and disturbed trials are "
-        f"test data. Flight recordings: T = {lib.FLIGHT_CONFIG.T:g} s, tau = "
-        f"{lib.FLIGHT_CONFIG.calibration_tau:g} s, threshold "
-        f"{np.rad2deg(lib.FLIGHT_CONFIG.turn_threshold):.0f} deg/s, a priori."))
+        f"test data. Flight recordings: {_settings(lib.FLIGHT_CONFIG)}, a priori. "
+        "paper3_cal_nogate is paper3_cal with the acceleration gate off (the AV is then cut "
+        "only by the yaw rate, as in the paper)."))
     names = [n for n in lib.ESTIMATORS if any(n in r.estimators for r in results)]
     peers = [n for n in PEERS if any(n in r.peers for r in results)]
     head = ["recording", *names, *(f"{p} (peer)" for p in peers)]
