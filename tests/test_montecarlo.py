@@ -1,4 +1,4 @@
-"""Monte Carlo of both levels: reproducibility and the frequency-separation check."""
+"""Monte Carlo of both levels: reproducibility, error-free sensors, the frequency-separation check."""
 
 from __future__ import annotations
 
@@ -8,14 +8,16 @@ import numpy as np
 import pytest
 
 from workbench.scenario import load_scenario
+from workbench.shell.jsonout import dumps
+from workbench.simulation import level2 as l2
 from workbench.simulation import montecarlo as mc
 
 
 @pytest.fixture(scope="module")
 def quiet_scenario(tmp_path_factory):
     # No turn-on biases and no scale-factor errors (per-run constants that are not part
-    # of the spectral model): the stationary-leg errors are then driven by the stochastic
-    # sources only, so N_eff is large and the comparison with the analysis is sharp.
+    # of the spectral model): the errors are then driven by the stochastic sources only,
+    # so N_eff is large (thousands) and the comparison with the analysis is sharp.
     p = tmp_path_factory.mktemp("sc") / "quiet.toml"
     p.write_text("[imu.gyro]\nturn_on_bias_dps = 0.0\nscale_factor_ppm = 0.0\n"
                  "[imu.accel]\nturn_on_bias_mg = 0.0\nbias_instability_ug = 0.0\n"
@@ -28,15 +30,24 @@ def level1_quiet(quiet_scenario):
     return mc.simulate_level1(quiet_scenario, 4, 7)
 
 
-@pytest.mark.parametrize("name", ["aperiodic", "paper3", "astatic3", "av", pytest.param(
-    "kf2", marks=pytest.mark.xfail(strict=True, reason=(
-        "known open defect: kf2's slowest pole (~53 s) leaves only 60 s of the 240 s "
-        "stationary leg scored, and the MC RMS disagrees with the steady-state prediction")))])
+@pytest.mark.parametrize("name", ["aperiodic", "paper3", "astatic3", "kf2", "paper3_calibrated",
+                                  "av"])
 def test_level1_frequency_separation(level1_quiet, name):
-    e = level1_quiet["estimators"][name]
+    e = level1_quiet["separation"][name]
     for axis in ("roll", "pitch"):
         chk = e[f"check_{axis}"]
         assert chk["ok"], (name, axis, chk)
+        assert chk["n_eff"] > 200  # the bound is a real constraint, not a formality
+
+
+def test_level1_separation_with_default_sensors_includes_the_accelerometer_floor():
+    r = mc.simulate_level1(load_scenario(), 4, 3)
+    for name in ("paper3", "kf2"):
+        row = r["separation"][name]
+        # the per-run constant accelerometer bias dominates: σ_ab/g ≈ 0.29°
+        assert row["predicted_contrib_deg"]["accel_bias"] == pytest.approx(
+            np.degrees(np.hypot(5e-3, 36e-6) * 9.80665 / 9.80665), rel=1e-6)
+        assert row["check_roll"]["ok"] and row["check_pitch"]["ok"]
 
 
 @pytest.fixture(scope="module")
@@ -44,32 +55,49 @@ def level2_run():
     return mc.simulate_level2(load_scenario(), 4, 3, outage_durations=(30.0,), tuned=False)
 
 
-@pytest.mark.parametrize("name", ["kf_full", "mc", pytest.param(
-    "kf_reduced_optimal", marks=pytest.mark.xfail(strict=True, reason=(
-        "known open defect: the velocity RMS is 0.85x the prediction, outside the chi-square "
-        "bound from the estimated N_eff; not yet explained")))])
+@pytest.mark.parametrize("name", ["kf_full", "kf_reduced_optimal", "mc"])
 def test_level2_frequency_separation(level2_run, name):
     s = level2_run["separation"][name]
     assert s["check_x"]["ok"] and s["check_v"]["ok"], s
-    # and they are not vacuous: at least 20 independent samples behind each
-    assert s["check_x"]["n_eff"] > 20
+    assert s["check_x"]["n_eff"] > 100 and s["check_v"]["n_eff"] > 1000
+
+
+def test_level2_discrete_prediction_converges_to_the_continuous_analysis():
+    est = mc.level2_time_estimators(load_scenario(), tuned=False)["kf_reduced_optimal"][0]
+    from workbench.analysis.level2 import level2_error_rms
+    from workbench.models.errormodels import noise_model
+    n = noise_model(load_scenario()).level2
+    red = mc.level2_time_estimators(load_scenario(), tuned=False)["kf_reduced_optimal"][1]
+    cont = level2_error_rms("kf_reduced_optimal", red, n)
+    errs = []
+    for dt in (0.02, 0.01):
+        P = l2.discrete_error_covariance(l2.discretize(est, dt), n.S_a, n.R_x, n.R_v)
+        errs.append(abs(np.sqrt(P[1, 1]) - cont["rms_v_mps"]))
+    assert errs[1] < errs[0] and errs[1] / cont["rms_v_mps"] < 0.01
 
 
 def test_level2_full_kf_is_best_on_the_design_model(level2_run):
     sep = level2_run["separation"]
-    # the optimal filter's Monte Carlo error is the smallest, within the MC spread
     kf = sep["kf_full"]["check_x"]
     for name in ("kf_reduced_optimal", "mc"):
         assert sep[name]["rms_x_m"] > kf["lower"]
 
 
+def test_error_free_sensors_reproduce_the_truth(quiet_scenario):
+    r = mc.simulate_level1(quiet_scenario, 2, 5, ideal=True)
+    rows = {k: v for k, v in r["separation"].items() if isinstance(v, dict)}
+    assert len(rows) == 7
+    for name, row in rows.items():  # steady cruise: no linear acceleration
+        assert row["rms_roll_deg"] < 1e-9 and row["rms_pitch_deg"] < 1e-9, name
+
+
 def test_same_seed_same_numbers_different_seed_different(quiet_scenario):
-    a = mc.simulate_level1(quiet_scenario, 2, 11)
-    b = mc.simulate_level1(quiet_scenario, 2, 11)
-    c = mc.simulate_level1(quiet_scenario, 2, 12)
-    assert json.dumps(a, sort_keys=True, default=str) == json.dumps(b, sort_keys=True, default=str)
-    ra = a["estimators"]["paper3"]["rms_roll_deg"]
-    assert ra != c["estimators"]["paper3"]["rms_roll_deg"]
+    a = dumps(mc.simulate_level1(quiet_scenario, 2, 11, separation=False))
+    b = dumps(mc.simulate_level1(quiet_scenario, 2, 11, separation=False))
+    c = json.loads(dumps(mc.simulate_level1(quiet_scenario, 2, 12, separation=False)))
+    assert a == b
+    assert json.loads(a)["estimators"]["paper3"]["rms_roll_deg"] != \
+        c["estimators"]["paper3"]["rms_roll_deg"]
 
 
 def test_bad_runs():
@@ -80,11 +108,10 @@ def test_bad_runs():
 
 
 def test_design_model_sampler_has_the_exact_covariance():
-    # Var ΔV(t) = S_a t³/3 for ΔV̇ = Δa, Δȧ = ξ from rest
+    # Var ΔV(t) = S_a t³/3 and Var ΔX(t) = S_a t⁵/20 for ΔV̇ = Δa, Δȧ = ξ from rest
     S_a, dt, m = 2.0, 0.5, 40
     x, v = mc._design_model_errors(5, np.arange(400), m, dt, S_a)
     t = m * dt
-    var_v = np.var(v[..., -1])
     rel = np.sqrt(2 / v[..., -1].size)  # relative std of a variance estimate
-    assert var_v == pytest.approx(S_a * t**3 / 3, rel=4 * rel)
+    assert np.var(v[..., -1]) == pytest.approx(S_a * t**3 / 3, rel=4 * rel)
     assert np.var(x[..., -1]) == pytest.approx(S_a * t**5 / 20, rel=4 * rel)

@@ -53,8 +53,8 @@ def _num(cell: str) -> float:
 
 
 def test_registered_after_level1_filters():
-    assert build._SECTION_BUILDERS[:3] == [build._section_level1_filters, sa.section_riccati,
-                                          sa.section_covariance]
+    assert [build._resolve(r) for r in build.SECTION_BUILDERS[:3]] == [
+        build._section_level1_filters, sa.section_riccati, sa.section_covariance]
 
 
 def test_titles(riccati_section, covariance_section):

@@ -44,6 +44,7 @@ import scipy.linalg
 
 from workbench.models import errormodels, filters
 from workbench.models.errormodels import DEG, Level1Noise, TruthModel
+from workbench.validate import positive
 
 __all__ = [
     "LinearEstimator",
@@ -219,17 +220,42 @@ def rms_or_none(variance: float, scale: float = 1.0) -> float | None:
 
 # --- level 1 ---------------------------------------------------------------
 
-def level1_estimator(filter_name: str, T: float | None = None) -> LinearEstimator:
+def calibrated_coefficients(num, den, tau: float) -> tuple[np.ndarray, np.ndarray]:
+    """Closed-loop filter of the scheme with in-flight gyro calibration of time constant τ.
+
+    Calibration adds integral action on the correction, ``C_eff = C (1 + 1/(τp))``
+    with ``C = pN/(D − N)``, hence
+
+    .. math:: F_{eff}(p) = \\frac{N(p)(\\tau p + 1)}{\\tau p D(p) + N(p)},
+              \\qquad 1 - F_{eff} = \\frac{\\tau p (D - N)}{\\tau p D + N},
+
+    one astatism order more than F (see :mod:`workbench.simulation.level1`).
+    """
+    tau = positive("calibration_tau", tau)
+    num, den = np.asarray(num, float), np.asarray(den, float)
+    n_eff = np.polymul(num, [tau, 1.0])
+    d_eff = np.concatenate([tau * den, [0.0]])
+    d_eff[d_eff.size - num.size:] += num
+    return n_eff, d_eff
+
+
+def level1_estimator(filter_name: str, T: float | None = None,
+                     calibration_tau: float | None = None) -> LinearEstimator:
     """The level-1 scheme's GV-error estimator ``ξ̂1 = F(p)(x_GV − x_AV)`` as state space.
 
-    ``T`` (s) is ignored (may be ``None``) for non-parametric filters such as ``kf2``.
+    ``T`` (s) is ignored (may be ``None``) for non-parametric filters such as ``kf2``;
+    with ``calibration_tau`` the filter is the calibrated closed loop
+    (:func:`calibrated_coefficients`).
     """
     spec = filters.get(filter_name)
     num, den = filters.coefficients(filter_name, T if spec.parametric else 1.0)
+    if calibration_tau is not None:
+        num, den = calibrated_coefficients(num, den, calibration_tau)
     return estimator_from_tf(num, den, name=filter_name)
 
 
-def level1_error_rms(filter_name: str, T: float | None, noise: Level1Noise) -> dict:
+def level1_error_rms(filter_name: str, T: float | None, noise: Level1Noise,
+                     calibration_tau: float | None = None) -> dict:
     """Analytic steady-state RMS angle error of the level-1 scheme with filter ``F``.
 
     ``e = x̂ − x = [1 − F(p)] ξ1 + F(p) n_a`` with ``ξ̇1 = b + n_g`` and the drift
@@ -248,6 +274,9 @@ def level1_error_rms(filter_name: str, T: float | None, noise: Level1Noise) -> d
     T : float or None
         Time constant, s (ignored for non-parametric filters).
     noise : Level1Noise
+    calibration_tau : float, optional
+        In-flight calibration time constant (s): analyse the calibrated loop
+        (its complement has astatism ≥ 2, so a turn-on bias leaves no residual).
 
     Returns
     -------
@@ -258,9 +287,12 @@ def level1_error_rms(filter_name: str, T: float | None, noise: Level1Noise) -> d
     from workbench.analysis.exact import residual
 
     spec = filters.get(filter_name)
-    budget = error_budget(errormodels.level1_truth(noise), level1_estimator(filter_name, T))
+    budget = error_budget(errormodels.level1_truth(noise),
+                          level1_estimator(filter_name, T, calibration_tau))
     var = {s: budget.variance("angle", s) for s in budget.contributions}
-    if noise.sigma_b0 > 0:
+    if calibration_tau is not None:
+        var["gyro_turn_on_bias"] = 0.0
+    elif noise.sigma_b0 > 0:
         rho = residual(filter_name, 1, T if spec.parametric else None).value
         var["gyro_turn_on_bias"] = np.inf if rho is None else (noise.sigma_b0 * rho) ** 2
     else:

@@ -38,7 +38,7 @@ import scipy.linalg
 import scipy.signal
 
 from workbench.models import filters
-from workbench.validate import finite_array, positive
+from workbench.validate import choice, finite_array, positive
 
 __all__ = [
     "Level2Estimator",
@@ -49,6 +49,7 @@ __all__ = [
     "run_estimator",
     "ERROR_MODEL_A",
     "ERROR_MODEL_H",
+    "ENGINES",
 ]
 
 #: Triple-integrator error model ΔẊ = ΔV, ΔV̇ = Δa, Δȧ = ξ (state [ΔX, ΔV, Δa]).
@@ -227,8 +228,12 @@ def discretize(est: Level2Estimator, dt: float, coast_with_accel: bool = True) -
     return DiscreteLevel2(est.name, dt, Phi, Gamma, Phi_c, est.C.copy())
 
 
+#: Engines of :func:`run_estimator`.
+ENGINES = ("fast", "loop")
+
+
 def run_estimator(disc: DiscreteLevel2, z: np.ndarray, valid: np.ndarray | None = None,
-                  x0: np.ndarray | None = None) -> np.ndarray:
+                  x0: np.ndarray | None = None, engine: str = "fast") -> np.ndarray:
     """Run a discretised estimator over GNSS epochs, vectorised over leading axes.
 
     Parameters
@@ -242,30 +247,41 @@ def run_estimator(disc: DiscreteLevel2, z: np.ndarray, valid: np.ndarray | None 
         measurements only if both are valid; otherwise the estimator coasts.
     x0 : ndarray, shape (..., n), optional
         State at epoch 0 (default zero).
+    engine : {"fast", "loop"}
+        ``fast``: the compiled per-run loop of
+        :mod:`workbench.simulation._level2_fast`; ``loop``: a per-epoch Python
+        loop vectorised over runs.  Same recursion (equal to 1e-9).
 
     Returns
     -------
     ndarray, shape (..., m, 3)
         ``[ΔX̂, ΔV̂, Δâ]`` at each epoch (index 0 is the initial state).
     """
+    choice("engine", engine, ENGINES)
     z = np.asarray(z, dtype=float)
     if z.ndim < 2 or z.shape[-1] != 2:
         raise ValueError(f"z must have shape (..., m, 2), got {z.shape}")
     lead, m = z.shape[:-2], z.shape[-2]
     zz = z.reshape(-1, m, 2)
-    if valid is None:
-        valid = np.ones(m, dtype=bool)
-    valid = np.broadcast_to(np.asarray(valid, dtype=bool), lead + (m,)).reshape(-1, m)
-    if np.any(valid & ~np.all(np.isfinite(zz), axis=-1)):
-        raise ValueError("z contains non-finite values at epochs marked valid")
-    zz = np.where(valid[..., None], zz, 0.0)
+    if valid is None or bool(np.all(valid)):      # no outage: one cheap check, no copy
+        if not bool(np.isfinite(zz).all()):
+            raise ValueError("z contains non-finite values at epochs marked valid")
+        valid = np.ones((zz.shape[0], m), dtype=bool)
+    else:
+        valid = np.broadcast_to(np.asarray(valid, dtype=bool), lead + (m,)).reshape(-1, m)
+        if np.any(valid & ~np.all(np.isfinite(zz), axis=-1)):
+            raise ValueError("z contains non-finite values at epochs marked valid")
+        zz = np.where(valid[..., None], zz, 0.0)
     n = disc.Phi.shape[0]
     x = np.zeros((zz.shape[0], n)) if x0 is None else np.array(
         np.broadcast_to(x0, lead + (n,)), dtype=float).reshape(-1, n)
+    step_ok = valid[:, :-1] & valid[:, 1:]
+    if engine == "fast":
+        from workbench.simulation import _level2_fast
+        return _level2_fast.run(disc, zz, step_ok, x).reshape(lead + (m, 3))
     PhiT, GamT, PhicT = disc.Phi.T, disc.Gamma.T, disc.Phi_coast.T
     states = np.empty((zz.shape[0], m, n))
     states[:, 0] = x
-    step_ok = valid[:, :-1] & valid[:, 1:]
     all_ok = bool(np.all(step_ok))
     zsum = zz[:, :-1] + zz[:, 1:]
     for k in range(m - 1):
@@ -274,3 +290,67 @@ def run_estimator(disc: DiscreteLevel2, z: np.ndarray, valid: np.ndarray | None 
         states[:, k + 1] = x
     est = states @ disc.output.T
     return est.reshape(lead + (m, 3))
+
+
+def design_model_discrete(dt: float, S_a: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact sampling of ΔẊ = ΔV, ΔV̇ = Δa, Δȧ = ξ (E[ξξ'] = S_a δ) at period ``dt``.
+
+    Returns
+    -------
+    Phi, Q : ndarray, shape (3, 3)
+        ``x[k+1] = Φ x[k] + w[k]``, ``Cov w = Q = S_a [[dt⁵/20, dt⁴/8, dt³/6],
+        [dt⁴/8, dt³/3, dt²/2], [dt³/6, dt²/2, dt]]``.
+    """
+    dt = positive("dt", dt)
+    S_a = positive("S_a", S_a)
+    Phi = np.array([[1.0, dt, dt**2 / 2], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
+    Q = S_a * np.array([[dt**5 / 20, dt**4 / 8, dt**3 / 6],
+                        [dt**4 / 8, dt**3 / 3, dt**2 / 2],
+                        [dt**3 / 6, dt**2 / 2, dt]])
+    return Phi, Q
+
+
+def discrete_error_covariance(disc: DiscreteLevel2, S_a: float, R_x: float,
+                              R_v: float) -> np.ndarray | None:
+    """Exact steady-state error covariance of the *discretised* estimator.
+
+    The truth is the exactly sampled design model (:func:`design_model_discrete`)
+    and the GNSS noise is white with per-fix variances ``R_x/dt`` and ``R_v/dt``
+    (``σ² = R f``).  The estimator state tracks ``M x`` for noise-free truth,
+    with ``M Φ − Φ_e M = Γ H (I + Φ)`` (a Sylvester equation, unique because Φ_e
+    is stable and Φ has its eigenvalues at 1); the deviation ``ε = s − M x``
+    obeys
+
+    .. math:: ε_{k+1} = Φ_e ε_k + (Γ H − M) w_k − Γ ζ_k − Γ ζ_{k+1},
+
+    stationary with the noise ``ζ_k`` as an extra state, so its covariance is a
+    discrete Lyapunov solution.  The estimation error is ``C ε + (C M − I) x``;
+    it is bounded iff ``C M = I`` (exact tracking of the sampled polynomial
+    truth, the discrete astatism).
+
+    Returns
+    -------
+    ndarray, shape (3, 3) or None
+        Covariance of ``[ΔX̂ − ΔX, ΔV̂ − ΔV, Δâ − Δa]``; None if unbounded.
+    """
+    dt = disc.dt
+    Phi, Q = design_model_discrete(dt, S_a)
+    Pe, G, C = disc.Phi, disc.Gamma, disc.output
+    if np.max(np.abs(np.linalg.eigvals(Pe))) >= 1.0:
+        return None
+    H = ERROR_MODEL_H
+    # M Φ − Pe M = G H (I + Φ)  →  solve_sylvester(A, B, Q): A X + X B = Q with A = −Pe, B = Φ
+    M = scipy.linalg.solve_sylvester(-Pe, Phi, G @ H @ (np.eye(3) + Phi))
+    if not np.allclose(C @ M, np.eye(3), atol=1e-6):  # Sylvester residual ~1e-7 for slow poles
+        return None
+    n = Pe.shape[0]
+    A = np.zeros((n + 2, n + 2))
+    A[:n, :n] = Pe
+    A[:n, n:] = -G
+    B = np.zeros((n + 2, 5))
+    B[:n, :3] = G @ H - M
+    B[:n, 3:] = -G
+    B[n:, 3:] = np.eye(2)
+    W = scipy.linalg.block_diag(Q, np.diag([R_x / dt, R_v / dt]))
+    P = scipy.linalg.solve_discrete_lyapunov(A, B @ W @ B.T)
+    return C @ P[:n, :n] @ C.T

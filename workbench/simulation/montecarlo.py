@@ -3,35 +3,42 @@
 One seed fixes everything (streams in :mod:`workbench.simulation`).  Runs are
 processed in chunks (``montecarlo.chunk_runs``) so memory grows with the chunk,
 not with the run count; a chunk's runs are identical to the same runs of a
-one-shot Monte Carlo.
+one-shot Monte Carlo.  All errors are estimate minus truth.
 
-Level 1
-    The flight truth feeds the IMU model; every level-1 estimator runs on the
-    same measurements; roll/pitch errors are scored over the stationary leg
-    (calm straight level cruise), skipping its first ``SETTLE_S`` seconds so
-    that the transients of the preceding turn are over.  The prediction is the
-    covariance analysis of :func:`workbench.analysis.covariance.level1_error_rms`
-    for the scenario's noise spectra, plus the accelerometer-bias floor
-    ``σ_ab/g`` (a constant AV error passes F(0) = 1 unchanged).
+Level 1 (:func:`simulate_level1`)
+    The mission truth feeds the IMU model; every level-1 estimator runs on the
+    same measurements.  ``estimators`` scores roll/pitch over the mission's
+    stationary leg (calm straight level cruise) after each estimator's settling
+    time (5 × its slowest closed-loop time constant, capped so that 60 s stay
+    scored): this is the flight as flown, transients of the preceding turn
+    included.  ``separation`` is the frequency-separation check proper: the same
+    sensors on a steady cruise long enough for every estimator to settle,
+    against the covariance analysis of
+    :func:`workbench.analysis.covariance.level1_error_rms` for the same noise
+    spectra, plus the accelerometer-bias floor ``σ_ab/g`` (a constant AV error
+    passes F(0) = 1 unchanged) — the per-run constants that are not part of the
+    spectral model (scale factors) are outside it.
 
-Level 2
+Level 2 (:func:`simulate_level2`)
     Strapdown in NED with the level-1 attitude (paper's scheme with in-flight
-    calibration, true yaw), GNSS differences ``Z1 = X_INS − X_SNS``,
-    ``Z2 = V_INS − V_SNS`` per horizontal axis at the GNSS epochs, and the
-    estimators of :mod:`workbench.simulation.level2`.  The error is
-    ``ΔX̂ − ΔX`` with ``ΔX = X_INS − X``.  Two truths are scored:
-
-    * the full system (real Δa from attitude errors through gravity, sensor
-      biases, scale factors), reported as ``rms_*``;
-    * the design error model (``Δȧ = ξ`` with the scenario's ``S_a`` and the
-      same GNSS noise), reported under ``separation``: this is the check that
-      the analysis and the simulation describe the same system.
+    calibration and turn disconnection; true yaw), GNSS differences
+    ``Z1 = X_INS − X_SNS`` and ``Z2 = V_INS − V_SNS`` per horizontal axis at the
+    GNSS epochs, and the estimators of :mod:`workbench.simulation.level2`.  The
+    error is ``ΔX̂ − ΔX`` with ``ΔX = X_INS − X``.  ``estimators`` is the full
+    system (Δa from attitude errors through gravity, sensor biases, scale
+    factors) over the stationary leg; ``separation`` runs the same discrete
+    estimators on the design error model (``Δȧ = ξ`` with the scenario's
+    ``S_a``, white GNSS noise of the scenario's σ) long enough to settle, against
+    :func:`workbench.analysis.level2.level2_error_rms`.
 
 Autonomy
-    GNSS outages of the given lengths start in the stationary leg; during an
-    outage every estimator coasts on the model.  "Calibrated" = level 1 with
-    in-flight gyro calibration and level 2 coasting on its Δâ (accelerometer
-    error estimate); "uncalibrated" = level 1 without calibration and no Δâ.
+    GNSS outages of the given lengths start 5 s before the first turn after the
+    stationary leg (the paper's case: during a turn the AV is disconnected and
+    the GV runs on the gyros alone).  During an outage every estimator coasts on
+    the model.  "Calibrated" = level 1 with in-flight gyro calibration and
+    level 2 coasting on its Δâ; "uncalibrated" = level 1 without calibration
+    and no Δâ.  ``autonomy_s`` is the median over runs of the time until the
+    horizontal error first exceeds the threshold (the outage length if never).
 """
 
 from __future__ import annotations
@@ -44,13 +51,14 @@ import numpy as np
 from workbench.analysis import covariance
 from workbench.analysis import level2 as l2a
 from workbench.analysis import riccati, tuning
-from workbench.models import errormodels
+from workbench.models import errormodels, filters
 from workbench.simulation import chunks, generator, stats
 from workbench.simulation import level1 as l1
 from workbench.simulation import level2 as l2
-from workbench.simulation.flight import flight_from_scenario
-from workbench.simulation.gnss import gnss_params_from_scenario, simulate_gnss
-from workbench.simulation.sensors import imu_params_from_scenario, simulate_imu
+from workbench.simulation.flight import (FlightProfile, Segment, Turbulence, flight_from_scenario,
+                                         generate_flight)
+from workbench.simulation.gnss import GnssParams, gnss_params_from_scenario, simulate_gnss
+from workbench.simulation.sensors import ImuParams, imu_params_from_scenario, simulate_imu
 from workbench.simulation.strapdown import G0, strapdown_ned
 from workbench.validate import positive
 
@@ -60,14 +68,19 @@ __all__ = [
     "simulate_level1",
     "simulate_level2",
     "level2_time_estimators",
-    "SETTLE_S",
+    "steady_cruise",
+    "Envelope",
 ]
 
-#: Seconds of the stationary leg skipped before scoring (transient of the preceding turn).
+#: Minimum settling time skipped at the start of a scored window (s).
 SETTLE_S = 30.0
-#: Default yaw-rate threshold of the turn disconnection (rad/s): 3 °/s.
-TURN_THRESHOLD = np.deg2rad(3.0)
-#: Default calibration low-pass time constant (s).
+#: Length of the scored window of the separation check after settling (s).
+SEPARATION_WINDOW_S = 600.0
+#: Cap of the level-2 separation settling time (s); a slower estimator is flagged by its N_eff.
+MAX_SETTLE_L2_S = 2000.0
+#: Default yaw-rate threshold of the turn disconnection (rad/s) when the scenario has none.
+TURN_THRESHOLD = np.deg2rad(5.0)
+#: Default calibration low-pass time constant (s) when the scenario has none.
 CALIBRATION_TAU = 20.0
 
 LEVEL1_ESTIMATORS = ("aperiodic", "paper3", "astatic3", "kf2", "paper3_calibrated")
@@ -79,14 +92,28 @@ def _no_progress(msg: str, done: int, total: int) -> None:
     pass
 
 
+def _check_runs(runs) -> int:
+    if isinstance(runs, bool) or int(runs) != runs or runs < 1:
+        raise ValueError(f"runs must be at least 1, got {runs!r}")
+    return int(runs)
+
+
 def level1_configs(scenario: dict) -> dict[str, l1.Level1Config]:
-    """The level-1 estimators compared in the simulation, by name."""
+    """The level-1 estimators compared in the simulation, by name.
+
+    The plain filters run without calibration and without turn disconnection
+    (the paper's Fig. 2); ``paper3_calibrated`` is filter (1) with in-flight
+    calibration, GV correction and turn disconnection (Fig. 3), with the
+    scenario's ``[level1.calibration]`` and ``[level1.turns]`` settings.
+    """
     T = positive("level1.T", scenario["level1"]["T"])
     base = l1.config_from_scenario(scenario, T=T, calibration=False, turn_threshold=None)
     cal = scenario["level1"].get("calibration", {})
     turns = scenario["level1"].get("turns", {})
     thr = np.deg2rad(turns["yaw_rate_threshold_dps"]) if "yaw_rate_threshold_dps" in turns \
         else TURN_THRESHOLD
+    if not turns.get("enabled", True):
+        thr = None
     tau = float(cal.get("tau", CALIBRATION_TAU))
     return {
         "aperiodic": replace(base, filter="aperiodic"),
@@ -98,127 +125,262 @@ def level1_configs(scenario: dict) -> dict[str, l1.Level1Config]:
     }
 
 
-def _scored_mask(truth, settle_s: float = SETTLE_S) -> np.ndarray:
-    t = truth.time
+def _slowest_time_constant(cfg: l1.Level1Config) -> float:
+    num, den = filters.coefficients(cfg.filter, cfg.T)
+    if cfg.calibration:
+        num, den = covariance.calibrated_coefficients(num, den, cfg.calibration_tau)
+    return float(1.0 / np.min(np.abs(np.roots(den).real)))
+
+
+def _settle(tau_slow: float) -> float:
+    return max(SETTLE_S, 5.0 * tau_slow)
+
+
+def _stationary_window(truth) -> tuple[float, float]:
     st = truth.stationary
     if not np.any(st):
         raise ValueError("the scenario's flight has no segment marked stationary")
-    t0 = t[np.argmax(st)]
-    return st & (t >= t0 + settle_s)
+    t = truth.time
+    return float(t[np.argmax(st)]), float(t[len(st) - 1 - np.argmax(st[::-1])])
 
 
-def _settle_time(cfg: l1.Level1Config) -> float:
-    """Seconds to skip: 5 × the slowest closed-loop time constant, within [SETTLE_S, 180 s]."""
-    from workbench.models import filters
-
-    _, den = filters.coefficients(cfg.filter, cfg.T)
-    slow = 1.0 / np.min(np.abs(np.roots(den).real))
-    return float(np.clip(5.0 * slow, SETTLE_S, 180.0))
+def _mission_mask(truth, settle_s: float, min_window_s: float = 60.0) -> np.ndarray:
+    t0, t1 = _stationary_window(truth)
+    start = min(t0 + settle_s, t1 - min_window_s)
+    return truth.stationary & (truth.time >= start)
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
     return (a + np.pi) % (2 * np.pi) - np.pi
 
 
-def _level1_prediction(name: str, cfg: l1.Level1Config, noise: errormodels.NoiseModel,
+def steady_cruise(scenario: dict, duration_s: float) -> FlightProfile:
+    """A calm straight level cruise at the speed of the scenario's stationary leg."""
+    truth = flight_from_scenario(scenario, 0, turbulence=False)
+    t0, _ = _stationary_window(truth)
+    V = float(truth.speed[np.searchsorted(truth.time, t0)])
+    return FlightProfile(segments=(Segment("steady-cruise", positive("duration_s", duration_s),
+                                           speed=V, climb=0.0, bank=0.0, stationary=True),),
+                         initial_speed=V, turbulence=Turbulence(enabled=False))
+
+
+class Envelope:
+    """Running mean and standard deviation over runs of errors sampled on a time grid."""
+
+    def __init__(self, n: int):
+        self.count = 0
+        self.s1 = np.zeros(n)
+        self.s2 = np.zeros(n)
+
+    def add(self, x: np.ndarray) -> None:
+        self.count += x.shape[0]
+        self.s1 += x.sum(axis=0)
+        self.s2 += (x**2).sum(axis=0)
+
+    def result(self) -> dict:
+        mean = self.s1 / self.count
+        var = np.maximum(self.s2 / self.count - mean**2, 0.0)
+        return {"mean": mean, "std": np.sqrt(var), "rms": np.sqrt(self.s2 / self.count)}
+
+
+def _imu_params(scenario: dict, ideal: bool) -> ImuParams:
+    return ImuParams.ideal() if ideal else imu_params_from_scenario(scenario)
+
+
+def _accel_floor(params: ImuParams) -> float:
+    """1-σ per-run constant accelerometer bias (turn-on and slow drift), m/s²."""
+    return float(np.hypot(np.ravel(params.accel.turn_on_sigma)[0],
+                          np.ravel(params.accel.drift_sigma)[0]))
+
+
+def _level1_prediction(cfg: l1.Level1Config, noise: errormodels.NoiseModel,
                        accel_bias_sigma: float) -> dict:
     """Analytic RMS (rad) of one tilt axis, with the accelerometer-bias floor added."""
-    if cfg.calibration:
-        return {"rms_rad": None, "contrib_rad": {}}
-    r = covariance.level1_error_rms(cfg.filter, cfg.T, noise.level1)
+    r = covariance.level1_error_rms(cfg.filter, cfg.T, noise.level1,
+                                    calibration_tau=cfg.calibration_tau if cfg.calibration else None)
     contrib = dict(r["contrib_rad"])
     contrib["accel_bias"] = accel_bias_sigma / G0
     total = None if r["rms_rad"] is None else float(np.hypot(r["rms_rad"], contrib["accel_bias"]))
     return {"rms_rad": total, "contrib_rad": contrib}
 
 
+def _av_prediction(noise: errormodels.NoiseModel, rate_hz: float, floor: float) -> dict:
+    """The AV alone: white accelerometer noise per sample (σ = sqrt(S f)) and the bias floor."""
+    white = float(np.sqrt(noise.level1.S_av * rate_hz))
+    return {"rms_rad": float(np.hypot(white, floor / G0)),
+            "contrib_rad": {"accel_noise": white, "accel_bias": floor / G0}}
+
+
+def _rms_rows(er: np.ndarray, ep: np.ndarray, pred: dict | None) -> dict:
+    row = {"rms_roll_deg": float(np.degrees(stats.rms(er))),
+           "rms_pitch_deg": float(np.degrees(stats.rms(ep)))}
+    p = None if pred is None else pred["rms_rad"]
+    row["predicted_rms_roll_deg"] = None if p is None else float(np.degrees(p))
+    row["predicted_rms_pitch_deg"] = row["predicted_rms_roll_deg"]
+    if pred is not None:
+        row["predicted_contrib_deg"] = {k: (None if v is None else float(np.degrees(v)))
+                                        for k, v in pred["contrib_rad"].items()}
+    if p is not None:
+        # per-run constants (accelerometer bias, turn-on gyro bias) are one sample per run:
+        # with a variance share c of them N_eff ≤ R/c² (Gaussian mean-square variance);
+        # the data alone cannot see this when few runs happen to draw small constants
+        const = sum((v or 0.0) ** 2 for k, v in pred["contrib_rad"].items()
+                    if k in ("accel_bias", "gyro_turn_on_bias")) / p**2
+        for axis, e in (("roll", er), ("pitch", ep)):
+            n_eff = stats.n_eff_from_data(e)
+            if const > 0:
+                n_eff = min(n_eff, e.shape[0] / const**2)
+            row[f"check_{axis}"] = stats.rms_check(stats.rms(e), p, n_eff).as_dict()
+    return row
+
+
+def _level1_pass(truth, imu, cfgs, masks, diagnostics_from: str | None):
+    """Run every configuration on one chunk; errors (roll, pitch) restricted to each mask."""
+    out, full = {}, {}
+    for name, cfg in cfgs.items():
+        res = l1.estimate(truth.time, imu.gyro, imu.accel, cfg,
+                          diagnostics=(name == diagnostics_from))
+        er = _wrap(res.roll - truth.attitude[:, 0])
+        ep = _wrap(res.pitch - truth.attitude[:, 1])
+        full[name] = (er, ep, res)
+        if name == diagnostics_from:
+            for meter, d in (("gv", res.gv_down), ("av", res.av_down)):
+                r_, p_ = l1.roll_pitch(d)
+                full[meter] = (_wrap(r_ - truth.attitude[:, 0]), _wrap(p_ - truth.attitude[:, 1]),
+                               None)
+    for name, (er, ep, _) in full.items():
+        m = masks[name]
+        out[name] = (er[:, m], ep[:, m])
+    return out, full
+
+
 def simulate_level1(scenario: dict, runs: int, seed: int, *, progress: Progress = _no_progress,
-                    keep_traces: bool = False) -> dict:
-    """Monte Carlo of the level-1 estimators on the scenario's flight.
+                    keep_traces: bool = False, ideal: bool = False,
+                    separation: bool = True) -> dict:
+    """Monte Carlo of the level-1 estimators (see the module docstring).
+
+    Parameters
+    ----------
+    scenario : dict
+        A loaded scenario.
+    runs, seed : int
+        Monte Carlo size and root seed.
+    keep_traces : bool
+        Also return time histories for the figures (``traces``): mean/σ/RMS
+        envelopes of every estimator's roll and pitch error, the first run's
+        errors, and the calibrated estimator's bias estimate with the true bias.
+    ideal : bool
+        Error-free sensors (the estimators keep the scenario's design model).
+    separation : bool
+        Also run the steady-cruise frequency-separation check.
 
     Returns
     -------
     dict
-        ``runs``, ``seed``, ``estimators``: {name: {``rms_roll_deg``,
-        ``rms_pitch_deg``, ``predicted_rms_roll_deg``, ``predicted_rms_pitch_deg``,
-        ``check_roll``, ``check_pitch`` (see :func:`stats.rms_check`)}} over the
-        scored stationary samples, plus ``gv`` and ``av`` (the meters alone);
-        with ``keep_traces`` also ``traces`` (time, errors of every estimator,
-        bias estimates and true biases of the calibrated estimator).
+        ``runs``, ``seed``, ``estimators`` (mission stationary leg):
+        {name: {``rms_roll_deg``, ``rms_pitch_deg``, ``predicted_rms_roll_deg``,
+        ``predicted_rms_pitch_deg``, ``predicted_contrib_deg``, ``check_roll``,
+        ``check_pitch``, ``settle_s``, ``rms_roll_deg_flight``,
+        ``rms_pitch_deg_flight`` (whole flight after ``SETTLE_S``)}} incl. ``gv`` and ``av`` (the meters
+        alone); ``separation``: the same rows on the steady cruise.
     """
-    runs = int(runs)
-    if runs < 1:
-        raise ValueError(f"runs must be at least 1, got {runs}")
+    runs = _check_runs(runs)
     truth = flight_from_scenario(scenario, seed)
-    params = imu_params_from_scenario(scenario)
+    params = _imu_params(scenario, ideal)
     noise = errormodels.noise_model(scenario)
     cfgs = level1_configs(scenario)
-    mask = _scored_mask(truth)
+    taus = {k: _slowest_time_constant(c) for k, c in cfgs.items()}
+    settle = {k: _settle(v) for k, v in taus.items()} | {"gv": SETTLE_S, "av": SETTLE_S}
+    masks = {k: _mission_mask(truth, s) for k, s in settle.items()}
     chunk = int(scenario.get("montecarlo", {}).get("chunk_runs", 10))
-    errs_roll: dict[str, list] = {k: [] for k in [*cfgs, "gv", "av"]}
-    errs_pitch: dict[str, list] = {k: [] for k in errs_roll}
-    traces: dict = {"bias_est": [], "bias_true": []}
+    floor = _accel_floor(params)
+    acc = {k: ([], []) for k in [*cfgs, "gv", "av"]}
+    flight = truth.time >= SETTLE_S
+    flight_ms = {k: np.zeros(3) for k in acc}
+    env = {k: (Envelope(truth.n), Envelope(truth.n)) for k in acc} if keep_traces else None
+    first: dict = {}
     done = 0
     for ids in chunks(runs, chunk):
         imu = simulate_imu(truth, params, seed, ids)
-        for name, cfg in cfgs.items():
-            res = l1.estimate(truth.time, imu.gyro, imu.accel, cfg,
-                              diagnostics=(name == "paper3"))
-            er = _wrap(res.roll - truth.attitude[:, 0])
-            ep = _wrap(res.pitch - truth.attitude[:, 1])
-            m_ = _scored_mask(truth, _settle_time(cfg))
-            errs_roll[name].append(er if keep_traces else er[:, m_])
-            errs_pitch[name].append(ep if keep_traces else ep[:, m_])
-            if name == "paper3":
-                for meter, d in (("gv", res.gv_down), ("av", res.av_down)):
-                    r_, p_ = l1.roll_pitch(d)
-                    er = _wrap(r_ - truth.attitude[:, 0])
-                    ep = _wrap(p_ - truth.attitude[:, 1])
-                    errs_roll[meter].append(er if keep_traces else er[:, mask])
-                    errs_pitch[meter].append(ep if keep_traces else ep[:, mask])
-            if name == "paper3_calibrated" and keep_traces:
-                traces["bias_est"].append(res.gyro_bias)
-                traces["bias_true"].append(imu.errors.gyro_bias)
+        scored, full = _level1_pass(truth, imu, cfgs, masks, diagnostics_from="paper3")
+        for k, (er, ep) in scored.items():
+            acc[k][0].append(er)
+            acc[k][1].append(ep)
+            er_f, ep_f = full[k][0][:, flight], full[k][1][:, flight]
+            flight_ms[k] += np.array([np.sum(er_f**2), np.sum(ep_f**2), er_f.size])
+        if keep_traces:
+            for k, (er, ep, res) in full.items():
+                env[k][0].add(er)
+                env[k][1].add(ep)
+                if not first.get(k):
+                    first[k] = (er[0], ep[0])
+            if "bias" not in first:
+                res = full["paper3_calibrated"][2]
+                first["bias"] = (res.gyro_bias[0], imu.errors.gyro_bias[0], res.turning[0])
+        del full
         done += len(ids)
         progress("level 1", done, runs)
-    acc_sigma = float(np.hypot(np.ravel(params.accel.turn_on_sigma)[0],
-                               np.ravel(params.accel.drift_sigma)[0]))
-    out = {"runs": runs, "seed": seed, "estimators": {}}
-    for name in errs_roll:
-        er = np.concatenate(errs_roll[name])
-        ep = np.concatenate(errs_pitch[name])
-        scored = (_scored_mask(truth, _settle_time(cfgs[name])) if name in cfgs else mask) \
-            if keep_traces else slice(None)
-        ers, eps = er[:, scored], ep[:, scored]
-        row = {"rms_roll_deg": float(np.degrees(stats.rms(ers))),
-               "rms_pitch_deg": float(np.degrees(stats.rms(eps)))}
+    out = {"runs": runs, "seed": seed, "ideal": bool(ideal), "estimators": {}}
+    for name, (lr, lp) in acc.items():
+        er, ep = np.concatenate(lr), np.concatenate(lp)
         if name in cfgs:
-            pred = _level1_prediction(name, cfgs[name], noise, acc_sigma)
+            pred = _level1_prediction(cfgs[name], noise, floor)
         elif name == "av":
-            s = np.hypot(np.sqrt(noise.level1.S_av * truth.rate_hz), acc_sigma / G0)
-            pred = {"rms_rad": float(s), "contrib_rad": {}}
+            pred = _av_prediction(noise, truth.rate_hz, floor)
         else:
-            pred = {"rms_rad": None, "contrib_rad": {}}
-        p = pred["rms_rad"]
-        row["predicted_rms_roll_deg"] = None if p is None else float(np.degrees(p))
-        row["predicted_rms_pitch_deg"] = row["predicted_rms_roll_deg"]
-        row["predicted_contrib_deg"] = {k: (None if v is None else float(np.degrees(v)))
-                                        for k, v in pred["contrib_rad"].items()}
-        if p is not None:
-            for axis, e in (("roll", ers), ("pitch", eps)):
-                n_eff = stats.n_eff_from_data(e)
-                row[f"check_{axis}"] = stats.rms_check(stats.rms(e), p, n_eff).as_dict()
+            pred = None
+        row = _rms_rows(er, ep, None if ideal else pred)
+        sr, sp, cnt = flight_ms[name]
+        row["rms_roll_deg_flight"] = float(np.degrees(np.sqrt(sr / cnt)))
+        row["rms_pitch_deg_flight"] = float(np.degrees(np.sqrt(sp / cnt)))
+        row["settle_s"] = settle[name]
         out["estimators"][name] = row
-        if keep_traces:
-            traces.setdefault("roll_err", {})[name] = er
-            traces.setdefault("pitch_err", {})[name] = ep
+    if separation:
+        out["separation"] = _separation_level1(scenario, runs, seed, params, noise, cfgs, taus,
+                                               floor, ideal, progress)
     if keep_traces:
-        traces["time"] = truth.time
-        traces["scored"] = mask
-        traces["turning"] = truth.turning
-        traces["bias_est"] = np.concatenate(traces["bias_est"])
-        traces["bias_true"] = np.concatenate(traces["bias_true"])
-        out["traces"] = traces
+        out["traces"] = {
+            "time": truth.time, "turning": truth.turning, "stationary": truth.stationary,
+            "roll": {k: v[0].result() for k, v in env.items()},
+            "pitch": {k: v[1].result() for k, v in env.items()},
+            "first_run": {k: v for k, v in first.items() if k != "bias"},
+            "bias_est": first["bias"][0], "bias_true": first["bias"][1],
+            "bias_turning": first["bias"][2],
+            "truth_attitude": truth.attitude,
+        }
+    return out
+
+
+def _separation_level1(scenario, runs, seed, params, noise, cfgs, taus, floor, ideal, progress):
+    duration = max(_settle(t) for t in taus.values()) + SEPARATION_WINDOW_S
+    profile = steady_cruise(scenario, duration)
+    truth = generate_flight(profile, float(scenario["imu"]["rate_hz"]), turbulence=False)
+    masks = {k: truth.time >= _settle(t) for k, t in taus.items()}
+    masks["gv"] = masks["av"] = truth.time >= SETTLE_S
+    chunk = int(scenario.get("montecarlo", {}).get("chunk_runs", 10))
+    acc = {k: ([], []) for k in [*cfgs, "gv", "av"]}
+    done = 0
+    for ids in chunks(runs, chunk):
+        # an independent stream: runs offset so the check never reuses the mission's noise
+        imu = simulate_imu(truth, params, seed, [int(i) + 1_000_000 for i in ids])
+        # start at the true vertical and bias estimate zero
+        scored, _ = _level1_pass(truth, imu, cfgs, masks, diagnostics_from="paper3")
+        for k, (er, ep) in scored.items():
+            acc[k][0].append(er)
+            acc[k][1].append(ep)
+        done += len(ids)
+        progress("level 1 separation check", done, runs)
+    out = {"duration_s": duration}
+    for name, (lr, lp) in acc.items():
+        er, ep = np.concatenate(lr), np.concatenate(lp)
+        if name in cfgs:
+            pred = _level1_prediction(cfgs[name], noise, floor)
+        elif name == "av":
+            pred = _av_prediction(noise, truth.rate_hz, floor)
+        else:
+            pred = None
+        out[name] = _rms_rows(er, ep, None if ideal else pred)
+        out[name]["settle_s"] = _settle(taus[name]) if name in taus else SETTLE_S
     return out
 
 
@@ -230,7 +392,10 @@ def level2_time_estimators(scenario: dict, tuned: bool = True) -> dict[str, tupl
     Returns
     -------
     dict
-        name -> (Level2Estimator, params for :func:`l2a.level2_error_rms`).
+        name -> (Level2Estimator, params for :func:`l2a.level2_error_rms`):
+        ``kf_full``, ``kf_reduced`` (the paper's: gains from the full Riccati
+        solution), ``kf_reduced_optimal``, ``mc`` (cascade at the scenario's T's)
+        and, with ``tuned``, ``mc_tuned``.
     """
     noise = errormodels.noise_model(scenario).level2
     sol = riccati.level2_kalman(noise.S_a, noise.R_x, noise.R_v)
@@ -256,6 +421,17 @@ def level2_time_estimators(scenario: dict, tuned: bool = True) -> dict[str, tupl
 def _predicted_level2(name: str, params, noise) -> dict:
     key = "mc" if name.startswith("mc") else name
     return l2a.level2_error_rms(key, params, noise)
+
+
+def _est_time_constant(est: l2.Level2Estimator) -> float:
+    return float(1.0 / np.min(np.abs(np.linalg.eigvals(est.A).real)))
+
+
+def _first_exceed(err: np.ndarray, thr: float, dt: float) -> np.ndarray:
+    """Time (s) until ``err`` (runs, m) first exceeds ``thr``; the window length if never."""
+    over = err > thr
+    idx = np.where(over.any(axis=1), np.argmax(over, axis=1), err.shape[1])
+    return idx * dt
 
 
 def _design_model_errors(seed: int, ids, m: int, dt: float, S_a: float):
@@ -284,145 +460,190 @@ def _design_model_errors(seed: int, ids, m: int, dt: float, S_a: float):
     return out[..., 0], out[..., 1]
 
 
-def _first_exceed(err: np.ndarray, thr: float, dt: float) -> np.ndarray:
-    """Time (s) until ``err`` (runs, m) first exceeds ``thr``; the window length if never."""
-    over = err > thr
-    idx = np.where(over.any(axis=1), np.argmax(over, axis=1), err.shape[1])
-    return idx * dt
+def _ins_errors(truth, imu, gn, cfg: l1.Level1Config):
+    """INS with the level-1 attitude: ΔX, ΔV (R, 2, m) and z = [Z1, Z2] (R, 2, m, 2)."""
+    idx = gn.imu_index
+    att = l1.estimate(truth.time, imu.gyro, imu.accel, cfg, diagnostics=False)
+    euler = np.stack([att.roll, att.pitch,
+                      np.broadcast_to(truth.attitude[:, 2], att.roll.shape)], -1)
+    r, v = strapdown_ned(truth.dt, imu.accel, euler, truth.position[0], truth.velocity[0])
+    dX = r[:, idx, :2] - truth.position[idx, :2]
+    dV = v[:, idx, :2] - truth.velocity[idx, :2]
+    # Z1 = X_INS − X_SNS = ΔX − ζx  (X_SNS = X + ζx), Z2 likewise
+    z = np.stack([r[:, idx, :2] - gn.pos[:, :, :2], v[:, idx, :2] - gn.vel[:, :, :2]], -1)
+    return np.moveaxis(dX, -1, 1), np.moveaxis(dV, -1, 1), np.moveaxis(z, 2, 1)
 
 
 def simulate_level2(scenario: dict, runs: int, seed: int, *, progress: Progress = _no_progress,
                     outage_durations=(30.0, 60.0, 120.0), outage_start: float | None = None,
                     threshold_m: float = 20.0, keep_traces: bool = False,
-                    tuned: bool = True) -> dict:
+                    tuned: bool = True, ideal: bool = False, separation: bool = True) -> dict:
     """Monte Carlo of level 2 (see the module docstring).
 
     Returns
     -------
     dict
         ``runs``, ``seed``, ``estimators``: {name: {``rms_x_m``, ``rms_v_mps``,
-        ``predicted_rms_x_m``, ``predicted_rms_v_mps``}}, ``separation``:
-        {name: {``rms_x_m``, ``rms_v_mps``, predicted, checks}} on the design
-        error model, ``outage``: {``duration_s``, ``calibrated``/``uncalibrated``:
-        {``final_error_m``, ``autonomy_s``}} for the longest outage and
-        ``outages`` for every duration.
+        ``predicted_rms_x_m``, ``predicted_rms_v_mps``, ``params``}} (full system,
+        stationary leg), ``separation``: {name: {``rms_x_m``, ``rms_v_mps``,
+        predicted, ``check_x``, ``check_v``}} (design error model), ``outage``:
+        {``duration_s``, ``start_s``, ``threshold_m``, ``calibrated``/
+        ``uncalibrated``: {``final_error_m``, ``autonomy_s``}} for the paper's
+        cascade and the longest outage, and ``outages``: {estimator: {duration:
+        {...}}} for every estimator coasted and every duration.
     """
-    runs = int(runs)
-    if runs < 1:
-        raise ValueError(f"runs must be at least 1, got {runs}")
+    runs = _check_runs(runs)
     threshold_m = positive("threshold_m", threshold_m)
     truth = flight_from_scenario(scenario, seed)
-    imu_p = imu_params_from_scenario(scenario)
+    imu_p = _imu_params(scenario, ideal)
     gnss_p = gnss_params_from_scenario(scenario)
+    if ideal:
+        gnss_p = GnssParams.ideal(gnss_p.rate)
     noise = errormodels.noise_model(scenario)
     cfgs = level1_configs(scenario)
+    cal_cfg = cfgs["paper3_calibrated"]
+    uncal_cfg = replace(cal_cfg, calibration=False)
     ests = level2_time_estimators(scenario, tuned=tuned)
     dt_g = 1.0 / gnss_p.rate
     discs = {k: l2.discretize(e, dt_g) for k, (e, _) in ests.items()}
-    disc_uncal = l2.discretize(ests["mc"][0], dt_g, coast_with_accel=False)
+    coasted = ("mc", "kf_full")
+    discs_uncal = {k: l2.discretize(ests[k][0], dt_g, coast_with_accel=False) for k in coasted}
     chunk = int(scenario.get("montecarlo", {}).get("chunk_runs", 10))
-    st = truth.stationary
-    t_st0 = truth.time[np.argmax(st)]
-    t_st1 = truth.time[len(st) - 1 - np.argmax(st[::-1])]
-    if outage_start is None:
-        outage_start = t_st0 + 2 * SETTLE_S
+    t_st0, t_st1 = _stationary_window(truth)
     durations = [positive("outage duration", d) for d in outage_durations]
-    if outage_start + max(durations) > t_st1:
+    if outage_start is None:
+        after = truth.turning & (truth.time > t_st1)
+        if not np.any(after):
+            raise ValueError("the flight has no turn after its stationary leg to place the outages")
+        outage_start = float(truth.time[np.argmax(after)]) - 5.0
+    t_end = float(truth.time[-1])
+    if outage_start < 0 or outage_start + max(durations) > t_end:
         raise ValueError(f"outages of up to {max(durations):g} s from {outage_start:g} s do not fit "
-                         f"in the stationary leg ending at {t_st1:g} s")
-    acc_x = {k: [] for k in ests}
-    acc_v = {k: [] for k in ests}
-    sep_x = {k: [] for k in ests}
-    sep_v = {k: [] for k in ests}
-    outage_err = {d: {"calibrated": [], "uncalibrated": []} for d in durations}
-    tr = {"err_x": {k: [] for k in ests}, "meas_x": []}
+                         f"in the flight ending at {t_end:g} s")
+    settle = {k: _settle(_est_time_constant(e)) for k, (e, _) in ests.items()}
+    acc = {k: ([], []) for k in ests}
+    outage_err = {k: {d: {"calibrated": [], "uncalibrated": []} for d in durations}
+                  for k in coasted}
+    env = None
+    traces_first = None
     done = 0
     for ids in chunks(runs, chunk):
         imu = simulate_imu(truth, imu_p, seed, ids)
         gn = simulate_gnss(truth, gnss_p, seed, ids, invalid_fill=None)
-        idx = gn.imu_index
         tg = gn.time
-        scored = _scored_mask(truth)[np.minimum(idx, truth.n - 1)]
-        ins = {}
-        for variant, cfg in (("calibrated", cfgs["paper3_calibrated"]),
-                             ("uncalibrated", replace(cfgs["paper3_calibrated"],
-                                                      calibration=False))):
-            att = l1.estimate(truth.time, imu.gyro, imu.accel, cfg, diagnostics=False)
-            euler = np.stack([att.roll, att.pitch,
-                              np.broadcast_to(truth.attitude[:, 2], att.roll.shape)], -1)
-            r, v = strapdown_ned(truth.dt, imu.accel, euler, truth.position[0], truth.velocity[0])
-            dX = r[:, idx, :2] - truth.position[idx, :2]
-            dV = v[:, idx, :2] - truth.velocity[idx, :2]
-            # Z1 = X_INS − X_SNS = ΔX − ζx (X_SNS = X + ζx)
-            z = np.stack([r[:, idx, :2] - gn.pos[:, :, :2], v[:, idx, :2] - gn.vel[:, :, :2]], -1)
-            ins[variant] = (np.moveaxis(dX, -1, 1), np.moveaxis(dV, -1, 1),
-                            np.moveaxis(z, 2, 1))  # (R, 2 axes, m[, 2])
-            del r, v, att
+        t_imu = truth.time[np.minimum(gn.imu_index, truth.n - 1)]
+        ins = {"calibrated": _ins_errors(truth, imu, gn, cal_cfg),
+               "uncalibrated": _ins_errors(truth, imu, gn, uncal_cfg)}
         dX, dV, z = ins["calibrated"]
         valid = gn.valid
+        if keep_traces and env is None:
+            env = {k: (Envelope(tg.size), Envelope(tg.size)) for k in ests}
         for name, disc in discs.items():
             y = l2.run_estimator(disc, z, valid)
             ex, ev = y[..., 0] - dX, y[..., 1] - dV
-            acc_x[name].append(ex[..., scored].reshape(-1, int(scored.sum())))
-            acc_v[name].append(ev[..., scored].reshape(-1, int(scored.sum())))
+            start = min(t_st0 + settle[name], t_st1 - 60.0)
+            scored = (t_imu >= start) & (t_imu <= t_st1)
+            acc[name][0].append(ex[..., scored].reshape(-1, int(scored.sum())))
+            acc[name][1].append(ev[..., scored].reshape(-1, int(scored.sum())))
             if keep_traces:
-                tr["err_x"][name].append(ex[:, 0])
-        if keep_traces:
-            tr["meas_x"].append(z[:, 0, :, 0] - dX[:, 0])
-        # the design error model: Δȧ = ξ (S_a), same GNSS noise, same epochs
-        x_, v_ = _design_model_errors(seed, ids, tg.size, dt_g, noise.level2.S_a)
-        zeta_x = np.moveaxis(gn.pos_noise[..., :2], -1, 1)
-        zeta_v = np.moveaxis(gn.vel_noise[..., :2], -1, 1)
-        zm = np.stack([x_ - zeta_x, v_ - zeta_v], -1)
-        for name, disc in discs.items():
-            y = l2.run_estimator(disc, zm)
-            sep_x[name].append((y[..., 0] - x_)[..., scored].reshape(-1, int(scored.sum())))
-            sep_v[name].append((y[..., 1] - v_)[..., scored].reshape(-1, int(scored.sum())))
-        # outages, paper's cascade (mc): calibrated vs uncalibrated
-        disc = discs["mc"]
-        for d in durations:
-            win = (tg >= outage_start) & (tg < outage_start + d)
-            vmask = valid & ~win
-            for variant in ("calibrated", "uncalibrated"):
-                dXv, _, zv = ins[variant]
-                dd = disc if variant == "calibrated" else disc_uncal
-                y = l2.run_estimator(dd, zv, vmask)
-                e = np.linalg.norm(y[..., win, 0] - dXv[..., win], axis=1)  # horizontal (R, w)
-                outage_err[d][variant].append(e)
+                env[name][0].add(ex.reshape(-1, tg.size))
+                env[name][1].add(ev.reshape(-1, tg.size))
+                if traces_first is None:
+                    traces_first = {"dX": dX[0, 0], "Z1": z[0, 0, :, 0], "est": {}}
+                traces_first["est"].setdefault(name, y[0, 0, :, 0])
+        for name in coasted:
+            for d in durations:
+                win = (tg >= outage_start) & (tg < outage_start + d)
+                vmask = valid & ~win
+                for variant in ("calibrated", "uncalibrated"):
+                    dXv, _, zv = ins[variant]
+                    dd = discs[name] if variant == "calibrated" else discs_uncal[name]
+                    y = l2.run_estimator(dd, zv, vmask)
+                    e = np.linalg.norm(y[..., win, 0] - dXv[..., win], axis=1)  # (R, w) horizontal
+                    outage_err[name][d][variant].append(e)
+        del ins, z, dX, dV
         done += len(ids)
         progress("level 2", done, runs)
-    out = {"runs": runs, "seed": seed, "estimators": {}, "separation": {}}
+    out = {"runs": runs, "seed": seed, "ideal": bool(ideal), "estimators": {}}
     for name, (_, params) in ests.items():
         pred = _predicted_level2(name, params, noise.level2)
-        ex, ev = np.concatenate(acc_x[name]), np.concatenate(acc_v[name])
+        ex, ev = np.concatenate(acc[name][0]), np.concatenate(acc[name][1])
         out["estimators"][name] = {
             "rms_x_m": stats.rms(ex), "rms_v_mps": stats.rms(ev),
             "predicted_rms_x_m": pred["rms_x_m"], "predicted_rms_v_mps": pred["rms_v_mps"],
-            "params": params}
-        sx, sv = np.concatenate(sep_x[name]), np.concatenate(sep_v[name])
-        row = {"rms_x_m": stats.rms(sx), "rms_v_mps": stats.rms(sv),
-               "predicted_rms_x_m": pred["rms_x_m"], "predicted_rms_v_mps": pred["rms_v_mps"]}
-        for key, e, p in (("x", sx, pred["rms_x_m"]), ("v", sv, pred["rms_v_mps"])):
+            "predicted_gnss_noise_x_m": pred["gnss_noise"]["x_m"],
+            "settle_s": settle[name], "params": params}
+    if separation:
+        out["separation"] = _separation_level2(ests, discs, noise.level2, gnss_p, runs, seed,
+                                               settle, dt_g, progress)
+    outs: dict = {}
+    for name in coasted:
+        outs[name] = {}
+        for d in durations:
+            row = {}
+            for variant in ("calibrated", "uncalibrated"):
+                e = np.concatenate(outage_err[name][d][variant])
+                aut = _first_exceed(e, threshold_m, dt_g)
+                row[variant] = {"final_error_m": float(np.sqrt(np.mean(e[:, -1] ** 2))),
+                                "autonomy_s": float(np.median(aut)),
+                                "autonomy_capped": bool(np.median(aut) >= e.shape[1] * dt_g)}
+            outs[name][f"{d:g}"] = row
+    longest = f"{max(durations):g}"
+    out["outage"] = {"duration_s": max(durations), "start_s": outage_start,
+                     "threshold_m": threshold_m, "estimator": "mc", **outs["mc"][longest]}
+    out["outages"] = outs
+    if keep_traces:
+        out["traces"] = {"time": tg, "stationary": (t_imu >= t_st0) & (t_imu <= t_st1),
+                         "x": {k: v[0].result() for k, v in env.items()},
+                         "v": {k: v[1].result() for k, v in env.items()},
+                         "first_run": traces_first, "outage_start": outage_start,
+                         "outage_curves": {
+                             (name, variant): (np.arange(e.shape[1]) * dt_g,
+                                               np.sqrt(np.mean(e**2, axis=0)))
+                             for name in coasted for variant in ("calibrated", "uncalibrated")
+                             for e in [np.concatenate(outage_err[name][max(durations)][variant])]}}
+    return out
+
+
+def _separation_level2(ests, discs, noise: errormodels.Level2Noise, gnss_p: GnssParams, runs: int,
+                       seed: int, settle: dict, dt_g: float, progress) -> dict:
+    settle = {k: min(v, MAX_SETTLE_L2_S) for k, v in settle.items()}
+    duration = max(settle.values()) + SEPARATION_WINDOW_S
+    m = int(round(duration / dt_g)) + 1
+    sx = np.sqrt(noise.R_x / dt_g)  # σ = sqrt(R f)
+    sv = np.sqrt(noise.R_v / dt_g)
+    acc = {k: ([], []) for k in ests}
+    t = np.arange(m) * dt_g
+    done = 0
+    for ids in chunks(runs, 10):
+        x, v = _design_model_errors(seed, ids, m, dt_g, noise.S_a)
+        zeta = np.stack([generator(seed, "estimator", int(r), 1).standard_normal((2, m, 2))
+                         for r in ids]) * np.array([sx, sv])
+        z = np.stack([x, v], -1) - zeta  # Z = ΔX − ζ
+        for name, disc in discs.items():
+            y = l2.run_estimator(disc, z)
+            m_ = t >= settle[name]
+            acc[name][0].append((y[..., 0] - x)[..., m_].reshape(-1, int(m_.sum())))
+            acc[name][1].append((y[..., 1] - v)[..., m_].reshape(-1, int(m_.sum())))
+        done += len(ids)
+        progress("level 2 separation check", done, runs)
+    out = {"duration_s": duration}
+    for name, (_, params) in ests.items():
+        pred = _predicted_level2(name, params, noise)
+        Pd = l2.discrete_error_covariance(discs[name], noise.S_a, noise.R_x, noise.R_v)
+        dx, dv = (None, None) if Pd is None else (float(np.sqrt(Pd[0, 0])), float(np.sqrt(Pd[1, 1])))
+        ex, ev = np.concatenate(acc[name][0]), np.concatenate(acc[name][1])
+        row = {"rms_x_m": stats.rms(ex), "rms_v_mps": stats.rms(ev),
+               "predicted_rms_x_m": pred["rms_x_m"], "predicted_rms_v_mps": pred["rms_v_mps"],
+               "predicted_discrete_rms_x_m": dx, "predicted_discrete_rms_v_mps": dv,
+               "settle_s": settle[name]}
+        # the check is against the exact discrete prediction; the continuous analysis
+        # (compare) differs from it by the 5 Hz sampling, shown by the ratio below
+        for key, e, p, pc in (("x", ex, dx, pred["rms_x_m"]), ("v", ev, dv, pred["rms_v_mps"])):
             if p is not None:
                 row[f"check_{key}"] = stats.rms_check(stats.rms(e), p,
                                                       stats.n_eff_from_data(e)).as_dict()
-        out["separation"][name] = row
-    outs = {}
-    for d in durations:
-        outs[f"{d:g}"] = {}
-        for variant in ("calibrated", "uncalibrated"):
-            e = np.concatenate(outage_err[d][variant])
-            outs[f"{d:g}"][variant] = {
-                "final_error_m": float(np.sqrt(np.mean(e[:, -1] ** 2))),
-                "autonomy_s": float(np.median(_first_exceed(e, threshold_m, dt_g))),
-                "autonomy_capped": bool(np.median(_first_exceed(e, threshold_m, dt_g)) >= d - dt_g),
-            }
-    longest = f"{max(durations):g}"
-    out["outage"] = {"duration_s": max(durations), "start_s": outage_start,
-                     "threshold_m": threshold_m, **outs[longest]}
-    out["outages"] = outs
-    if keep_traces:
-        out["traces"] = {"time": gn.time, "scored": scored,
-                         "err_x": {k: np.concatenate(v) for k, v in tr["err_x"].items()},
-                         "meas_x": np.concatenate(tr["meas_x"])}
+            if p is not None and pc is not None:
+                row[f"discrete_over_continuous_{key}"] = p / pc
+        out[name] = row
     return out

@@ -47,25 +47,41 @@ def _g(x):
     return "—" if x is None else f"{x:.4g}"
 
 
+def _chk(row: dict, key: str) -> str:
+    c = row.get(key)
+    return "—" if not c else f"{c['ratio']:.3f} {'ok' if c['ok'] else 'OUTSIDE'}"
+
+
 def render(r: dict) -> str:
-    lines = [f"{r['level']}: {r['runs']} runs, seed {r['seed']} "
-             "(RMS over the stationary leg; predicted = covariance analysis, same spectra)", ""]
+    lines = [f"{r['level']}: {r['runs']} runs, seed {r['seed']}", ""]
     if r["level"] == "level1":
-        rows = [[k, _g(e["rms_roll_deg"]), _g(e["predicted_rms_roll_deg"]),
-                 _g(e["rms_pitch_deg"]), _g(e["predicted_rms_pitch_deg"])]
-                for k, e in r["estimators"].items()]
-        lines.append(text_table(["estimator", "roll deg", "predicted", "pitch deg", "predicted"],
-                                rows))
+        rows = [[k, _g(e["rms_roll_deg_flight"]), _g(e["rms_roll_deg"]), _g(e["rms_pitch_deg"]),
+                 _g(e["predicted_rms_roll_deg"])] for k, e in r["estimators"].items()]
+        lines += ["Mission (deg): whole flight and the stationary leg, predicted = covariance analysis",
+                  text_table(["estimator", "roll flight", "roll stationary", "pitch stationary",
+                              "predicted"], rows), ""]
+        sep = {k: v for k, v in r["separation"].items() if isinstance(v, dict)}
+        rows = [[k, _g(e["rms_roll_deg"]), _g(e["rms_pitch_deg"]), _g(e["predicted_rms_roll_deg"]),
+                 _chk(e, "check_roll"), _chk(e, "check_pitch")] for k, e in sep.items()]
+        lines += [f"Frequency-separation check, steady cruise of {r['separation']['duration_s']:.0f} s "
+                  "(MC/predicted within the chi-square bound from the run count and correlation)",
+                  text_table(["estimator", "roll deg", "pitch deg", "predicted", "roll MC/pred",
+                              "pitch MC/pred"], rows)]
     else:
-        rows = [[k, _g(e["rms_x_m"]), _g(e["rms_v_mps"]), _g(s["rms_x_m"]), _g(s["rms_v_mps"]),
-                 _g(e["predicted_rms_x_m"]), _g(e["predicted_rms_v_mps"])]
-                for (k, e), s in zip(r["estimators"].items(), r["separation"].values())]
-        lines.append(text_table(["estimator", "x m (system)", "v m/s (system)",
-                                 "x m (model)", "v m/s (model)", "predicted x", "predicted v"],
-                                rows))
+        rows = [[k, _g(e["rms_x_m"]), _g(e["rms_v_mps"]), _g(e["predicted_rms_x_m"]),
+                 _g(e["predicted_rms_v_mps"])] for k, e in r["estimators"].items()]
+        lines += ["Full system over the stationary leg (predicted = design model, continuous)",
+                  text_table(["estimator", "x m", "v m/s", "predicted x", "predicted v"], rows), ""]
+        sep = {k: v for k, v in r["separation"].items() if isinstance(v, dict)}
+        rows = [[k, _g(e["rms_x_m"]), _g(e.get("predicted_discrete_rms_x_m")), _chk(e, "check_x"),
+                 _g(e["rms_v_mps"]), _g(e.get("predicted_discrete_rms_v_mps")), _chk(e, "check_v")]
+                for k, e in sep.items()]
+        lines += ["Frequency-separation check on the design error model (discrete-time prediction)",
+                  text_table(["estimator", "x m", "predicted", "MC/pred", "v m/s", "predicted",
+                              "MC/pred"], rows)]
         o = r["outage"]
         lines += ["", f"GNSS outage of {o['duration_s']:g} s from {o['start_s']:g} s "
-                      f"(threshold {o['threshold_m']:g} m):"]
+                      f"({o['estimator']}, threshold {o['threshold_m']:g} m):"]
         for v in ("calibrated", "uncalibrated"):
             lines.append(f"  {v:12s} final error {o[v]['final_error_m']:.3g} m, "
                          f"autonomy {o[v]['autonomy_s']:.3g} s")

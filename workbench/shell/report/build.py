@@ -169,8 +169,41 @@ def _section_reproducibility(opts: ReportOptions, elapsed_s: float) -> Section:
 
 # --------------------------------------------------------------------------- assembly
 
+#: Section builders in report order, as "module:function" (picklable, so that a slow
+#: section can run in a worker process).  Each returns ``(Section, [Finding])``.
+SECTION_BUILDERS: tuple[str, ...] = (
+    "workbench.shell.report.build:_section_level1_filters",
+    "workbench.shell.report.sections_analysis:section_riccati",
+    "workbench.shell.report.sections_analysis:section_covariance",
+    "workbench.shell.report.sections_simulation:section_simulation",
+    "workbench.shell.report.sections_simulation:section_autonomy",
+    "workbench.shell.report.sections_recordings:section_recordings",
+)
+#: Builders run in a second process while the others run here (the machine has 2 cores).
+PARALLEL_BUILDERS = ("workbench.shell.report.sections_recordings:section_recordings",)
+
+
+def _resolve(ref: str) -> Callable:
+    import importlib
+
+    mod, fn = ref.split(":")
+    return getattr(importlib.import_module(mod), fn)
+
+
+def _stderr_progress(msg: str) -> None:
+    import sys
+
+    sys.stderr.write(f"[report worker] {msg}\n")
+    sys.stderr.flush()
+
+
+def _run_builder(ref: str, opts: "ReportOptions", progress=_stderr_progress):
+    return _resolve(ref)(opts, progress)
+
+
 def build_document(opts: ReportOptions,
-                   progress: Callable[[str], None] = lambda msg: None) -> Document:
+                   progress: Callable[[str], None] = lambda msg: None,
+                   parallel: bool = True) -> Document:
     """Compute every section of the report.
 
     Parameters
@@ -179,14 +212,33 @@ def build_document(opts: ReportOptions,
         Run count, seed, scenario file and level-1 time constant.
     progress : callable
         Called with a short message as each part starts (the CLI prints it on stderr).
+    parallel : bool
+        Run :data:`PARALLEL_BUILDERS` in a worker process alongside the others.
+        The content does not depend on it.
     """
+    import concurrent.futures
+    import multiprocessing
+
     t0 = time.perf_counter()
-    sections: list[Section] = []
-    findings: list[Finding] = []
-    for fn in _SECTION_BUILDERS:
-        sec, fnd = fn(opts, progress)
-        sections.append(sec)
-        findings.extend(fnd)
+    results: dict[str, tuple] = {}
+    pool = None
+    futures = {}
+    try:
+        if parallel:
+            pool = concurrent.futures.ProcessPoolExecutor(
+                max_workers=1, mp_context=multiprocessing.get_context("spawn"))
+            futures = {ref: pool.submit(_run_builder, ref, opts) for ref in PARALLEL_BUILDERS}
+        for ref in SECTION_BUILDERS:
+            if ref not in futures:
+                results[ref] = _run_builder(ref, opts, progress)
+        for ref, fut in futures.items():
+            progress(f"waiting for {ref.split(':')[1]}")
+            results[ref] = fut.result()
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
+    sections = [results[ref][0] for ref in SECTION_BUILDERS]
+    findings = [f for ref in SECTION_BUILDERS for f in results[ref][1]]
     head = Section(SECTION_TITLES[0])
     head.add(Paragraph(
         "Each claim of the paper with the paper's words, the workbench's figure and a verdict "
@@ -200,10 +252,3 @@ def build_document(opts: ReportOptions,
         subtitle=("Level-1 attitude compensation (GV/AV) and level-2 INS/GNSS error estimation "
                   "of Filyashkin et al., reproduced, checked and extended by the workbench."),
         sections=[head, *sections, tail])
-
-
-from workbench.shell.report import sections_analysis as _sa  # noqa: E402
-
-_SECTION_BUILDERS: list[Callable] = [_section_level1_filters,
-                                     _sa.section_riccati, _sa.section_covariance]
-_SECTION_BUILDERS.append(importlib.import_module("workbench.shell.report.sections_recordings").section_recordings)  # noqa: E501

@@ -81,6 +81,10 @@ def render_pdf(doc: Document) -> bytes:
             elif isinstance(b, Figure):
                 if pdf.get_y() > pdf.h - 90:
                     pdf.add_page()
+                # SVG elements without an explicit fill (Matplotlib's glyphs) take the
+                # document's current fill colour: reset it, or text comes out grey
+                pdf.set_fill_color(0, 0, 0)
+                pdf.set_draw_color(0, 0, 0)
                 pdf.image(io.BytesIO(b.svg), w=min(width, 175))
                 if b.caption:
                     pdf.set_font("dv", size=8)
