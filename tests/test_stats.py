@@ -128,3 +128,17 @@ def test_rms_check_rejects_a_wrong_prediction():
     neff = 20 * 1000
     assert not stats.rms_check(stats.rms(x), 1.0, neff).ok
     assert stats.rms_check(stats.rms(x), 1.1, neff).ok
+
+
+def test_mean_square_accumulator_equals_one_shot_statistics():
+    from workbench.simulation.stats import MeanSquareAccumulator, n_eff_from_data, rms
+
+    rng = np.random.default_rng(4)
+    x = scipy.signal.lfilter([1.0], [1.0, -0.9], rng.normal(size=(7, 500)), axis=1) + 0.3
+    acc = MeanSquareAccumulator()
+    for a, b in ((0, 3), (3, 4), (4, 7)):
+        acc.add(x[a:b])
+    assert acc.rms() == pytest.approx(rms(x), rel=1e-12)
+    assert acc.n_eff() == pytest.approx(n_eff_from_data(x), rel=1e-9)
+    with pytest.raises(ValueError, match="samples per run"):
+        acc.add(x[:, :10])

@@ -211,9 +211,14 @@ def _av_prediction(noise: errormodels.NoiseModel, rate_hz: float, floor: float) 
             "contrib_rad": {"accel_noise": white, "accel_bias": floor / G0}}
 
 
-def _rms_rows(er: np.ndarray, ep: np.ndarray, pred: dict | None) -> dict:
-    row = {"rms_roll_deg": float(np.degrees(stats.rms(er))),
-           "rms_pitch_deg": float(np.degrees(stats.rms(ep)))}
+def _acc_pair() -> tuple[stats.MeanSquareAccumulator, stats.MeanSquareAccumulator]:
+    return stats.MeanSquareAccumulator(), stats.MeanSquareAccumulator()
+
+
+def _rms_rows(er: stats.MeanSquareAccumulator, ep: stats.MeanSquareAccumulator,
+              pred: dict | None) -> dict:
+    row = {"rms_roll_deg": float(np.degrees(er.rms())),
+           "rms_pitch_deg": float(np.degrees(ep.rms()))}
     p = None if pred is None else pred["rms_rad"]
     row["predicted_rms_roll_deg"] = None if p is None else float(np.degrees(p))
     row["predicted_rms_pitch_deg"] = row["predicted_rms_roll_deg"]
@@ -227,10 +232,10 @@ def _rms_rows(er: np.ndarray, ep: np.ndarray, pred: dict | None) -> dict:
         const = sum((v or 0.0) ** 2 for k, v in pred["contrib_rad"].items()
                     if k in ("accel_bias", "gyro_turn_on_bias")) / p**2
         for axis, e in (("roll", er), ("pitch", ep)):
-            n_eff = stats.n_eff_from_data(e)
+            n_eff = e.n_eff()
             if const > 0:
-                n_eff = min(n_eff, e.shape[0] / const**2)
-            row[f"check_{axis}"] = stats.rms_check(stats.rms(e), p, n_eff).as_dict()
+                n_eff = min(n_eff, e.R / const**2)
+            row[f"check_{axis}"] = stats.rms_check(e.rms(), p, n_eff).as_dict()
     return row
 
 
@@ -294,7 +299,7 @@ def simulate_level1(scenario: dict, runs: int, seed: int, *, progress: Progress 
     masks = {k: _mission_mask(truth, s) for k, s in settle.items()}
     chunk = int(scenario.get("montecarlo", {}).get("chunk_runs", 10))
     floor = _accel_floor(params)
-    acc = {k: ([], []) for k in [*cfgs, "gv", "av"]}
+    acc = {k: _acc_pair() for k in [*cfgs, "gv", "av"]}
     flight = truth.time >= SETTLE_S
     flight_ms = {k: np.zeros(3) for k in acc}
     env = {k: (Envelope(truth.n), Envelope(truth.n)) for k in acc} if keep_traces else None
@@ -304,8 +309,8 @@ def simulate_level1(scenario: dict, runs: int, seed: int, *, progress: Progress 
         imu = simulate_imu(truth, params, seed, ids)
         scored, full = _level1_pass(truth, imu, cfgs, masks, diagnostics_from="paper3")
         for k, (er, ep) in scored.items():
-            acc[k][0].append(er)
-            acc[k][1].append(ep)
+            acc[k][0].add(er)
+            acc[k][1].add(ep)
             er_f, ep_f = full[k][0][:, flight], full[k][1][:, flight]
             flight_ms[k] += np.array([np.sum(er_f**2), np.sum(ep_f**2), er_f.size])
         if keep_traces:
@@ -321,8 +326,7 @@ def simulate_level1(scenario: dict, runs: int, seed: int, *, progress: Progress 
         done += len(ids)
         progress("level 1", done, runs)
     out = {"runs": runs, "seed": seed, "ideal": bool(ideal), "estimators": {}}
-    for name, (lr, lp) in acc.items():
-        er, ep = np.concatenate(lr), np.concatenate(lp)
+    for name, (er, ep) in acc.items():
         if name in cfgs:
             pred = _level1_prediction(cfgs[name], noise, floor)
         elif name == "av":
@@ -358,7 +362,7 @@ def _separation_level1(scenario, runs, seed, params, noise, cfgs, taus, floor, i
     masks = {k: truth.time >= _settle(t) for k, t in taus.items()}
     masks["gv"] = masks["av"] = truth.time >= SETTLE_S
     chunk = int(scenario.get("montecarlo", {}).get("chunk_runs", 10))
-    acc = {k: ([], []) for k in [*cfgs, "gv", "av"]}
+    acc = {k: _acc_pair() for k in [*cfgs, "gv", "av"]}
     done = 0
     for ids in chunks(runs, chunk):
         # an independent stream: runs offset so the check never reuses the mission's noise
@@ -366,13 +370,12 @@ def _separation_level1(scenario, runs, seed, params, noise, cfgs, taus, floor, i
         # start at the true vertical and bias estimate zero
         scored, _ = _level1_pass(truth, imu, cfgs, masks, diagnostics_from="paper3")
         for k, (er, ep) in scored.items():
-            acc[k][0].append(er)
-            acc[k][1].append(ep)
+            acc[k][0].add(er)
+            acc[k][1].add(ep)
         done += len(ids)
         progress("level 1 separation check", done, runs)
     out = {"duration_s": duration}
-    for name, (lr, lp) in acc.items():
-        er, ep = np.concatenate(lr), np.concatenate(lp)
+    for name, (er, ep) in acc.items():
         if name in cfgs:
             pred = _level1_prediction(cfgs[name], noise, floor)
         elif name == "av":
@@ -521,7 +524,7 @@ def simulate_level2(scenario: dict, runs: int, seed: int, *, progress: Progress 
         raise ValueError(f"outages of up to {max(durations):g} s from {outage_start:g} s do not fit "
                          f"in the flight ending at {t_end:g} s")
     settle = {k: _settle(_est_time_constant(e)) for k, (e, _) in ests.items()}
-    acc = {k: ([], []) for k in ests}
+    acc = {k: _acc_pair() for k in ests}
     outage_err = {k: {d: {"calibrated": [], "uncalibrated": []} for d in durations}
                   for k in coasted}
     env = None
@@ -543,8 +546,8 @@ def simulate_level2(scenario: dict, runs: int, seed: int, *, progress: Progress 
             ex, ev = y[..., 0] - dX, y[..., 1] - dV
             start = min(t_st0 + settle[name], t_st1 - 60.0)
             scored = (t_imu >= start) & (t_imu <= t_st1)
-            acc[name][0].append(ex[..., scored].reshape(-1, int(scored.sum())))
-            acc[name][1].append(ev[..., scored].reshape(-1, int(scored.sum())))
+            acc[name][0].add(ex[..., scored].reshape(-1, int(scored.sum())))
+            acc[name][1].add(ev[..., scored].reshape(-1, int(scored.sum())))
             if keep_traces:
                 env[name][0].add(ex.reshape(-1, tg.size))
                 env[name][1].add(ev.reshape(-1, tg.size))
@@ -567,9 +570,9 @@ def simulate_level2(scenario: dict, runs: int, seed: int, *, progress: Progress 
     out = {"runs": runs, "seed": seed, "ideal": bool(ideal), "estimators": {}}
     for name, (_, params) in ests.items():
         pred = _predicted_level2(name, params, noise.level2)
-        ex, ev = np.concatenate(acc[name][0]), np.concatenate(acc[name][1])
+        ex, ev = acc[name]
         out["estimators"][name] = {
-            "rms_x_m": stats.rms(ex), "rms_v_mps": stats.rms(ev),
+            "rms_x_m": ex.rms(), "rms_v_mps": ev.rms(),
             "predicted_rms_x_m": pred["rms_x_m"], "predicted_rms_v_mps": pred["rms_v_mps"],
             "predicted_gnss_noise_x_m": pred["gnss_noise"]["x_m"],
             "settle_s": settle[name], "params": params}
@@ -612,7 +615,7 @@ def _separation_level2(ests, discs, noise: errormodels.Level2Noise, gnss_p: Gnss
     m = int(round(duration / dt_g)) + 1
     sx = np.sqrt(noise.R_x / dt_g)  # σ = sqrt(R f)
     sv = np.sqrt(noise.R_v / dt_g)
-    acc = {k: ([], []) for k in ests}
+    acc = {k: _acc_pair() for k in ests}
     t = np.arange(m) * dt_g
     done = 0
     for ids in chunks(runs, 10):
@@ -623,8 +626,8 @@ def _separation_level2(ests, discs, noise: errormodels.Level2Noise, gnss_p: Gnss
         for name, disc in discs.items():
             y = l2.run_estimator(disc, z)
             m_ = t >= settle[name]
-            acc[name][0].append((y[..., 0] - x)[..., m_].reshape(-1, int(m_.sum())))
-            acc[name][1].append((y[..., 1] - v)[..., m_].reshape(-1, int(m_.sum())))
+            acc[name][0].add((y[..., 0] - x)[..., m_].reshape(-1, int(m_.sum())))
+            acc[name][1].add((y[..., 1] - v)[..., m_].reshape(-1, int(m_.sum())))
         done += len(ids)
         progress("level 2 separation check", done, runs)
     out = {"duration_s": duration}
@@ -632,8 +635,8 @@ def _separation_level2(ests, discs, noise: errormodels.Level2Noise, gnss_p: Gnss
         pred = _predicted_level2(name, params, noise)
         Pd = l2.discrete_error_covariance(discs[name], noise.S_a, noise.R_x, noise.R_v)
         dx, dv = (None, None) if Pd is None else (float(np.sqrt(Pd[0, 0])), float(np.sqrt(Pd[1, 1])))
-        ex, ev = np.concatenate(acc[name][0]), np.concatenate(acc[name][1])
-        row = {"rms_x_m": stats.rms(ex), "rms_v_mps": stats.rms(ev),
+        ex, ev = acc[name]
+        row = {"rms_x_m": ex.rms(), "rms_v_mps": ev.rms(),
                "predicted_rms_x_m": pred["rms_x_m"], "predicted_rms_v_mps": pred["rms_v_mps"],
                "predicted_discrete_rms_x_m": dx, "predicted_discrete_rms_v_mps": dv,
                "settle_s": settle[name]}
@@ -641,8 +644,7 @@ def _separation_level2(ests, discs, noise: errormodels.Level2Noise, gnss_p: Gnss
         # (compare) differs from it by the 5 Hz sampling, shown by the ratio below
         for key, e, p, pc in (("x", ex, dx, pred["rms_x_m"]), ("v", ev, dv, pred["rms_v_mps"])):
             if p is not None:
-                row[f"check_{key}"] = stats.rms_check(stats.rms(e), p,
-                                                      stats.n_eff_from_data(e)).as_dict()
+                row[f"check_{key}"] = stats.rms_check(e.rms(), p, e.n_eff()).as_dict()
             if p is not None and pc is not None:
                 row[f"discrete_over_continuous_{key}"] = p / pc
         out[name] = row

@@ -330,3 +330,57 @@ def rms_check(simulated_rms: float, predicted_rms: float, n_eff: float, k: float
     s = float(simulated_rms)
     return RmsCheck(s, float(predicted_rms), s / float(predicted_rms), lo, hi, float(n_eff),
                     bool(lo <= s <= hi))
+
+
+class MeanSquareAccumulator:
+    """Mean square and pooled autocorrelation of (runs, samples) windows, chunk by chunk.
+
+    Adding the runs of a Monte Carlo in chunks gives exactly :func:`rms` and
+    :func:`n_eff_from_data` of the concatenated array (same pooled
+    autocorrelation about zero, summed over runs in the frequency domain), while
+    memory stays that of one chunk.
+    """
+
+    def __init__(self) -> None:
+        self.N: int | None = None
+        self.R = 0
+        self.ss = 0.0
+        self._power: np.ndarray | None = None
+        self._nfft = 0
+
+    def add(self, x) -> None:
+        """Add runs ``x`` of shape (R, N) (every chunk must have the same N)."""
+        a = _runs_samples("x", x)
+        if a.ndim != 2:
+            raise ValueError(f"x must have shape (runs, samples), got {a.shape}")
+        R, N = a.shape
+        if self.N is None:
+            self.N = N
+            self._nfft = 1 << int(np.ceil(np.log2(2 * max(N, 1))))
+            self._power = np.zeros(self._nfft // 2 + 1)
+        elif N != self.N:
+            raise ValueError(f"every chunk must have {self.N} samples per run, got {N}")
+        self.R += R
+        self.ss += float(np.sum(a * a))
+        F = np.fft.rfft(a, self._nfft, axis=1)
+        self._power += np.sum(F.real**2 + F.imag**2, axis=0)
+
+    def _check(self):
+        if not self.R:
+            raise ValueError("no runs were added")
+
+    def rms(self) -> float:
+        """Root mean square over every run and sample added."""
+        self._check()
+        return float(np.sqrt(self.ss / (self.R * self.N)))
+
+    def n_eff(self) -> float:
+        """Effective number of independent samples (as :func:`n_eff_from_data`)."""
+        self._check()
+        N = self.N
+        acov = np.fft.irfft(self._power, self._nfft)[:N] / (self.R * (N - np.arange(N)))
+        rho = acov / acov[0]
+        nonpos = np.flatnonzero(rho <= 0)
+        if nonpos.size:
+            rho = rho[:nonpos[0]]
+        return n_eff_from_autocorrelation(rho, N, self.R)
