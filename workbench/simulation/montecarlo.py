@@ -46,6 +46,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import replace
 
+import numba
 import numpy as np
 
 from workbench.analysis import covariance
@@ -154,6 +155,40 @@ def _wrap(a: np.ndarray) -> np.ndarray:
     return (a + np.pi) % (2 * np.pi) - np.pi
 
 
+@numba.njit(cache=True)
+def _tilt_errors_kernel(down, roll_t, pitch_t):  # pragma: no cover - compiled
+    R, n = down.shape[0], down.shape[1]
+    er = np.empty((R, n))
+    ep = np.empty((R, n))
+    for r in range(R):
+        for k in range(n):
+            dx, dy, dz = down[r, k, 0], down[r, k, 1], down[r, k, 2]
+            a = np.arctan2(dy, dz) - roll_t[k]
+            b = np.arctan2(-dx, np.sqrt(dy * dy + dz * dz)) - pitch_t[k]
+            if a > np.pi:
+                a -= 2 * np.pi
+            elif a < -np.pi:
+                a += 2 * np.pi
+            if b > np.pi:
+                b -= 2 * np.pi
+            elif b < -np.pi:
+                b += 2 * np.pi
+            er[r, k] = a
+            ep[r, k] = b
+    return er, ep
+
+
+def _tilt_errors(down: np.ndarray, attitude: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Wrapped roll and pitch errors (rad, (R, n)) of down vectors (R, n, 3) vs the truth.
+
+    Same as ``wrap(roll_pitch(down) - truth)`` (:func:`workbench.simulation.level1.roll_pitch`),
+    in one compiled pass.
+    """
+    d = np.ascontiguousarray(down, dtype=float)
+    return _tilt_errors_kernel(d, np.ascontiguousarray(attitude[:, 0]),
+                               np.ascontiguousarray(attitude[:, 1]))
+
+
 def steady_cruise(scenario: dict, duration_s: float) -> FlightProfile:
     """A calm straight level cruise at the speed of the scenario's stationary leg."""
     truth = flight_from_scenario(scenario, 0, turbulence=False)
@@ -245,14 +280,11 @@ def _level1_pass(truth, imu, cfgs, masks, diagnostics_from: str | None):
     for name, cfg in cfgs.items():
         res = l1.estimate(truth.time, imu.gyro, imu.accel, cfg,
                           diagnostics=(name == diagnostics_from))
-        er = _wrap(res.roll - truth.attitude[:, 0])
-        ep = _wrap(res.pitch - truth.attitude[:, 1])
+        er, ep = _tilt_errors(res.down, truth.attitude)
         full[name] = (er, ep, res)
         if name == diagnostics_from:
             for meter, d in (("gv", res.gv_down), ("av", res.av_down)):
-                r_, p_ = l1.roll_pitch(d)
-                full[meter] = (_wrap(r_ - truth.attitude[:, 0]), _wrap(p_ - truth.attitude[:, 1]),
-                               None)
+                full[meter] = (*_tilt_errors(d, truth.attitude), None)
     for name, (er, ep, _) in full.items():
         m = masks[name]
         out[name] = (er[:, m], ep[:, m])

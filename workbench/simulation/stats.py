@@ -44,6 +44,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.fft
 import scipy.stats
 
 from workbench.validate import finite_array, positive
@@ -356,13 +357,13 @@ class MeanSquareAccumulator:
         R, N = a.shape
         if self.N is None:
             self.N = N
-            self._nfft = 1 << int(np.ceil(np.log2(2 * max(N, 1))))
+            self._nfft = scipy.fft.next_fast_len(2 * max(N, 1), real=True)
             self._power = np.zeros(self._nfft // 2 + 1)
         elif N != self.N:
             raise ValueError(f"every chunk must have {self.N} samples per run, got {N}")
         self.R += R
         self.ss += float(np.sum(a * a))
-        F = np.fft.rfft(a, self._nfft, axis=1)
+        F = scipy.fft.rfft(a, self._nfft, axis=1)
         self._power += np.sum(F.real**2 + F.imag**2, axis=0)
 
     def _check(self):
@@ -378,7 +379,7 @@ class MeanSquareAccumulator:
         """Effective number of independent samples (as :func:`n_eff_from_data`)."""
         self._check()
         N = self.N
-        acov = np.fft.irfft(self._power, self._nfft)[:N] / (self.R * (N - np.arange(N)))
+        acov = scipy.fft.irfft(self._power, self._nfft)[:N] / (self.R * (N - np.arange(N)))
         rho = acov / acov[0]
         nonpos = np.flatnonzero(rho <= 0)
         if nonpos.size:
