@@ -179,8 +179,12 @@ SECTION_BUILDERS: tuple[str, ...] = (
     "workbench.shell.report.sections_simulation:section_autonomy",
     "workbench.shell.report.sections_recordings:section_recordings",
 )
-#: Builders run in a second process while the others run here (the machine has 2 cores).
-PARALLEL_BUILDERS = ("workbench.shell.report.sections_recordings:section_recordings",)
+#: Builders whose module splits the work into independent jobs (``jobs(opts)``,
+#: ``run_job(arg)``, ``assemble(opts, results, progress, why)``): the jobs run in worker
+#: processes while the other sections are computed here (the machine has 2 cores).
+SPLIT_BUILDERS = ("workbench.shell.report.sections_recordings:section_recordings",)
+#: Worker processes for the split jobs.
+WORKERS = 2
 
 
 def _resolve(ref: str) -> Callable:
@@ -213,27 +217,32 @@ def build_document(opts: ReportOptions,
     progress : callable
         Called with a short message as each part starts (the CLI prints it on stderr).
     parallel : bool
-        Run :data:`PARALLEL_BUILDERS` in a worker process alongside the others.
-        The content does not depend on it.
+        Run the jobs of :data:`SPLIT_BUILDERS` in :data:`WORKERS` worker processes
+        alongside the other sections.  The content does not depend on it.
     """
     import concurrent.futures
+    import importlib
     import multiprocessing
 
     t0 = time.perf_counter()
     results: dict[str, tuple] = {}
+    split = {ref: importlib.import_module(ref.split(":")[0])
+             for ref in SECTION_BUILDERS if ref in SPLIT_BUILDERS} if parallel else {}
     pool = None
-    futures = {}
+    pending: dict[str, tuple] = {}
     try:
-        if parallel:
+        if split:
             pool = concurrent.futures.ProcessPoolExecutor(
-                max_workers=1, mp_context=multiprocessing.get_context("spawn"))
-            futures = {ref: pool.submit(_run_builder, ref, opts) for ref in PARALLEL_BUILDERS}
+                max_workers=WORKERS, mp_context=multiprocessing.get_context("spawn"))
+            for ref, mod in split.items():
+                args, why = mod.jobs(opts)
+                pending[ref] = ([pool.submit(mod.run_job, a) for a in args], why)
         for ref in SECTION_BUILDERS:
-            if ref not in futures:
+            if ref not in pending:
                 results[ref] = _run_builder(ref, opts, progress)
-        for ref, fut in futures.items():
-            progress(f"waiting for {ref.split(':')[1]}")
-            results[ref] = fut.result()
+        for ref, (futs, why) in pending.items():
+            progress(f"waiting for the {len(futs)} jobs of {ref.split(':')[1]}")
+            results[ref] = split[ref].assemble(opts, [f.result() for f in futs], progress, why)
     finally:
         if pool is not None:
             pool.shutdown(wait=True, cancel_futures=True)

@@ -52,25 +52,46 @@ def _settings(c) -> str:
     return ", ".join(out)
 
 
+def jobs(opts) -> tuple[list[str], str | None]:
+    """The recordings to replay (paths), or an empty list and the reason."""
+    try:
+        folder = lib.data_dir()
+    except ValueError as e:
+        return [], str(e)
+    return [str(p) for p in lib.recordings_in(folder)], None
+
+
+def run_job(path: str):
+    """Replay one recording with every estimator and peer; None if it has no reference."""
+    from workbench.data import read_recording
+    from workbench.peers import PEERS
+
+    rec = read_recording(path)
+    if rec.reference is None:
+        return None
+    return lib.replay(rec, peers=tuple(PEERS))
+
+
 def section_recordings(opts, progress):
     """Replay every recording of the shared data folder; table, figures, findings."""
-    from workbench.data import read_recording
+    paths, why = jobs(opts)
+    results = []
+    for p in paths:
+        progress(f"real recordings: {p}")
+        results.append(run_job(p))
+    return assemble(opts, results, progress, why)
+
+
+def assemble(opts, results, progress, why: str | None = None):
+    """The section from the replay results of :func:`run_job` (in :func:`jobs` order)."""
     from workbench.peers import PEERS
     from workbench.shell.report.build import SECTION_TITLES, Finding
 
     s = Section(SECTION_TITLES[6])
-    try:
-        folder = lib.data_dir()
-    except ValueError as e:
-        s.add(Paragraph(f"Not computed: {e}."))
+    if why is not None:
+        s.add(Paragraph(f"Not computed: {why}."))
         return s, []
-    results = []
-    for p in lib.recordings_in(folder):
-        progress(f"real recordings: {p.name}")
-        rec = read_recording(p)
-        if rec.reference is None:
-            continue
-        results.append(lib.replay(rec, peers=tuple(PEERS)))
+    results = [r for r in results if r is not None]
     s.add(Paragraph(
         "Inclination error (angle between the estimated and the reference gravity direction, "
         "heading excluded), RMS over the scored samples (BROAD: 'movement' with optical truth; "
