@@ -79,3 +79,20 @@ def static_recording(rate_hz: float = 100.0, duration_s: float = 30.0, seed: int
     accel = np.tile([0.0, 0.0, -G], (n, 1)) + noise * rng.standard_normal((n, 3))
     down = np.tile([0.0, 0.0, 1.0], (n, 1))
     return t, gyro, accel, down
+
+
+#: Scenario overlay: a 25 s flight (ground, cruise, stationary leg), calm air.  Enough for
+#: level 1; level 2 needs a turn after the stationary leg (:data:`SHORT_MISSION`).
+SHORT_FLIGHT = ('[flight]\nsegments = [{ label = "ground", duration_s = 5.0, speed_mps = 0.0 },\n'
+                '  { label = "cruise", duration_s = 10.0, speed_mps = 20.0, transition_s = 3.0 },\n'
+                '  { label = "stat", duration_s = 10.0, stationary = true }]\n'
+                '[flight.turbulence]\nenabled = false\n')
+
+#: Scenario overlay: a 165 s mission with a turn after a 20 s stationary leg and a 120 s
+#: level leg, so that the level-2 GNSS outages (30, 60, 120 s, from 5 s before the turn) fit.
+SHORT_MISSION = ('[flight]\nsegments = [{ label = "ground", duration_s = 5.0, speed_mps = 0.0 },\n'
+                 '  { label = "cruise", duration_s = 10.0, speed_mps = 20.0, transition_s = 3.0 },\n'
+                 '  { label = "stat", duration_s = 20.0, stationary = true },\n'
+                 '  { label = "turn", duration_s = 10.0, bank_deg = 20.0, transition_s = 3.0 },\n'
+                 '  { label = "level", duration_s = 120.0, bank_deg = 0.0, transition_s = 3.0 }]\n'
+                 '[flight.turbulence]\nenabled = false\n')

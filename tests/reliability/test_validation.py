@@ -25,10 +25,7 @@ import pytest
 import _synth as S
 from workbench.shell.cli import main
 
-SHORT_FLIGHT = ('[flight]\nsegments = [{ label = "ground", duration_s = 5.0, speed_mps = 0.0 },\n'
-                '  { label = "cruise", duration_s = 10.0, speed_mps = 20.0, transition_s = 3.0 },\n'
-                '  { label = "stat", duration_s = 10.0, stationary = true }]\n'
-                '[flight.turbulence]\nenabled = false\n')
+SHORT_FLIGHT = S.SHORT_FLIGHT
 
 
 def _check_refusal(code, out, err, *needles):

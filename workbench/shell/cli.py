@@ -51,8 +51,16 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _interrupted(prog: str) -> int:
+    sys.stderr.write(f"{prog}: interrupted; nothing was written, previous outputs are intact\n")
+    return 130
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    try:  # importing the command modules takes seconds: a Ctrl-C here is no traceback either
+        parser = build_parser()
+    except KeyboardInterrupt:
+        return _interrupted("workbench")
     args = parser.parse_args(argv)
     mod = args._module
     prog = f"workbench {mod.NAME}"
@@ -66,8 +74,7 @@ def main(argv: list[str] | None = None) -> int:
         sys.stdout.flush()
         return 0
     except KeyboardInterrupt:
-        sys.stderr.write(f"{prog}: interrupted; nothing was written, previous outputs are intact\n")
-        return 130
+        return _interrupted(prog)
     except ValueError as exc:
         sys.stderr.write(f"{prog}: error: {exc}\n")
         return 2

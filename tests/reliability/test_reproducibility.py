@@ -1,0 +1,199 @@
+"""Issue 8, item 4: the same seed and inputs give byte-identical results.
+
+Two fresh interpreters (different ``PYTHONHASHSEED``, so set/dict ordering that
+depends on string hashing would show) each run ``analyze``, ``riccati``,
+``compare``, ``simulate level1``, ``simulate level2`` (a short mission overlay,
+``--runs 2``) and ``replay`` (a BROAD recording, ``--peers none``) through
+:func:`workbench.shell.cli.main` — the console script's own entry point — and
+build the report's findings with
+:func:`workbench.shell.report.build.build_document`.  The JSON stdout of every
+command and every table of the report must be identical byte for byte.
+
+The two interpreters run concurrently (the commands share one interpreter each
+so the ~3 s import cost is paid twice, not twelve times).  The report is built
+*without* its real-recordings section (``SECTION_BUILDERS`` patched in the
+child): that section replays every shared file (~1 min) and its replay path is
+covered by the ``replay`` command here.  A fresh process per build matters: a
+second build in the same process could reuse cached tunings and prove nothing.
+
+A Monte Carlo must not depend on how its runs are chunked either
+(``montecarlo.chunk_runs`` 1 vs 2 for 2 runs; the analogue of 1 vs several
+workers — the sweep tests cover worker processes): the per-run random streams
+are derived from the seed and the run index, not from the chunk.  Today a few
+statistics differ in the last digit (per-chunk partial sums): that byte-identity
+test is a strict xfail naming the defect, and a live test bounds the difference
+to rounding (1e-12 relative).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import _synth as S
+from workbench.scenario import load_scenario
+from workbench.shell.jsonout import dumps
+from workbench.simulation import montecarlo
+
+BROAD = "broad/02_undisturbed_slow_rotation_B.hdf5"
+
+COMMANDS = {
+    "analyze": ["analyze", "--T", "0.7", "--json"],
+    "riccati": ["riccati", "--sa", "1e-4", "--rx", "1.25", "--rv", "5e-4", "--json"],
+    "compare": ["compare", "--scenario", "{mission}", "--json"],
+    "simulate_level1": ["simulate", "level1", "--runs", "2", "--seed", "5", "--scenario",
+                        "{mission}", "--json"],
+    "simulate_level2": ["simulate", "level2", "--runs", "2", "--seed", "5", "--scenario",
+                        "{mission}", "--json"],
+    "replay": ["replay", "{broad}", "--peers", "none", "--json"],
+}
+
+#: Child program: run every command in-process, write stdout/exit code per command,
+#: then build the report (without the recordings section) and dump every table.
+CHILD = r"""
+import contextlib, io, json, sys
+from pathlib import Path
+from workbench.shell.cli import main
+out, mission = Path(sys.argv[1]), sys.argv[2]
+commands = json.loads(sys.argv[3])
+for name, argv in commands.items():
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        code = main(argv)
+    (out / f"{name}.json").write_text(buf.getvalue())
+    (out / f"{name}.rc").write_text(str(code))
+import workbench.shell.report.build as b
+b.SECTION_BUILDERS = tuple(r for r in b.SECTION_BUILDERS if not r.endswith(":section_recordings"))
+doc = b.build_document(b.ReportOptions(runs=2, seed=1, scenario=mission), parallel=False)
+tables = [[s.title, blk.head, blk.rows, blk.caption] for s in doc.sections[:-1]
+          for blk in s.blocks if type(blk).__name__ == "Table"]
+texts = [[s.title, getattr(blk, "text")] for s in doc.sections[:-1] for blk in s.blocks
+         if hasattr(blk, "text")]
+(out / "report_tables.json").write_text(json.dumps({"tables": tables, "texts": texts}))
+"""
+
+
+@pytest.fixture(scope="module")
+def two_runs(tmp_path_factory, data_dir):
+    root = tmp_path_factory.mktemp("repro")
+    mission = root / "mission.toml"
+    mission.write_text(S.SHORT_MISSION)
+    cmds = {k: [a.format(mission=mission, broad=data_dir / BROAD) for a in v]
+            for k, v in COMMANDS.items()}
+    procs, dirs = [], []
+    for i, hashseed in enumerate(("0", "12345")):
+        d = root / f"run{i}"
+        d.mkdir()
+        env = dict(os.environ, PYTHONHASHSEED=hashseed)
+        procs.append(subprocess.Popen([sys.executable, "-c", CHILD, str(d), str(mission),
+                                       json.dumps(cmds)], env=env, stdout=subprocess.PIPE,
+                                      stderr=subprocess.PIPE, text=True))
+        dirs.append(d)
+    for p in procs:
+        _, err = p.communicate(timeout=300)
+        assert p.returncode == 0, err[-3000:]
+    return dirs
+
+
+@pytest.mark.parametrize("name", sorted(COMMANDS))
+def test_json_stdout_is_byte_identical_across_processes(two_runs, name):
+    a, b = ((d / f"{name}.json").read_bytes() for d in two_runs)
+    assert all((d / f"{name}.rc").read_text() == "0" for d in two_runs)
+    doc = json.loads(a)  # one valid JSON document, not empty
+    assert doc
+    assert a == b, f"{name}: JSON differs between two runs with the same seed and inputs"
+
+
+def test_simulate_json_records_its_seed_and_runs(two_runs):
+    for name in ("simulate_level1", "simulate_level2"):
+        doc = json.loads((two_runs[0] / f"{name}.json").read_text())
+        assert doc["runs"] == 2 and doc["seed"] == 5
+
+
+def test_report_findings_are_identical_across_processes(two_runs):
+    a, b = (json.loads((d / "report_tables.json").read_text()) for d in two_runs)
+    fa = next(t for t in a["tables"] if t[0] == "Findings")
+    fb = next(t for t in b["tables"] if t[0] == "Findings")
+    assert len(fa[2]) >= 5  # level-1, Riccati, covariance, simulation, autonomy findings
+    for ra, rb in zip(fa[2], fb[2], strict=True):
+        assert ra == rb
+    # and every other table and paragraph of the report (the reproducibility section,
+    # which states the run time, is excluded in the child)
+    assert a["tables"] == b["tables"]
+    assert a["texts"] == b["texts"]
+
+
+@pytest.fixture(scope="module")
+def mission_scenario(tmp_path_factory):
+    p = tmp_path_factory.mktemp("sc") / "mission.toml"
+    p.write_text(S.SHORT_MISSION)
+    return load_scenario(p)
+
+
+def _with_chunk(sc: dict, n: int) -> dict:
+    return {**sc, "montecarlo": {**sc.get("montecarlo", {}), "chunk_runs": n}}
+
+
+_CHUNKED: dict = {}
+
+
+def _chunked(sc: dict, level: str) -> tuple[str, str]:
+    """JSON of a 2-run simulation (seed 3) in chunks of 1 and of 2 runs (computed once)."""
+    if level not in _CHUNKED:
+        fn = montecarlo.simulate_level1 if level == "level1" else montecarlo.simulate_level2
+        _CHUNKED[level] = tuple(dumps(fn(_with_chunk(sc, n), 2, 3)) for n in (1, 2))
+    return _CHUNKED[level]
+
+
+CHUNK_DEFECT = pytest.mark.xfail(strict=True, reason=(
+    "known defect (since e059962, statistics accumulated chunk by chunk): sums of squared "
+    "errors are formed per chunk and then added (level 1: flight_ms[k] += [np.sum(er_f**2), "
+    "...] -> rms_*_deg_flight; level 2: mc_tuned rms_x_m/rms_v_mps), so the floating-point "
+    "summation order, and the last digit, depends on montecarlo.chunk_runs; per-run row sums "
+    "reduced once at the end would not"))
+
+
+@pytest.mark.parametrize("level", [pytest.param("level1", marks=CHUNK_DEFECT),
+                                   pytest.param("level2", marks=CHUNK_DEFECT)])
+def test_simulate_does_not_depend_on_chunking(mission_scenario, level):
+    one, two = _chunked(mission_scenario, level)
+    assert one == two
+    assert json.loads(one)["runs"] == 2
+
+
+def _numbers(d, pre=""):
+    if isinstance(d, dict):
+        for k, v in d.items():
+            yield from _numbers(v, f"{pre}/{k}")
+    elif isinstance(d, list):
+        for i, v in enumerate(d):
+            yield from _numbers(v, f"{pre}[{i}]")
+    else:
+        yield pre, d
+
+
+@pytest.mark.parametrize("level", ["level1", "level2"])
+def test_simulate_chunking_changes_at_most_the_rounding(mission_scenario, level):
+    """Until the defect above is fixed: the same keys, the same non-numbers, and every
+    number equal to 1e-12 relative (summation order only, never a different draw)."""
+    a, b = (dict(_numbers(json.loads(t))) for t in _chunked(mission_scenario, level))
+    assert a.keys() == b.keys()
+    for k, x in a.items():
+        if isinstance(x, float) and isinstance(b[k], float):
+            assert x == pytest.approx(b[k], rel=1e-12, abs=0.0), k
+        else:
+            assert x == b[k], k
+
+
+def test_a_different_seed_gives_a_different_simulation(two_runs, mission_scenario):
+    """The byte-identity above is not vacuous: the seed does reach the result."""
+    other = dumps(montecarlo.simulate_level1(mission_scenario, 2, 6))
+    ref = (Path(two_runs[0]) / "simulate_level1.json").read_text()
+    a, b = json.loads(ref), json.loads(other)
+    assert a["estimators"].keys() == b["estimators"].keys()
+    assert a["estimators"] != b["estimators"]
