@@ -19,10 +19,8 @@ second build in the same process could reuse cached tunings and prove nothing.
 A Monte Carlo must not depend on how its runs are chunked either
 (``montecarlo.chunk_runs`` 1 vs 2 for 2 runs; the analogue of 1 vs several
 workers — the sweep tests cover worker processes): the per-run random streams
-are derived from the seed and the run index, not from the chunk.  Today a few
-statistics differ in the last digit (per-chunk partial sums): that byte-identity
-test is a strict xfail naming the defect, and a live test bounds the difference
-to rounding (1e-12 relative).
+are derived from the seed and the run index, not from the chunk, and every sum
+is taken run by run, so the JSON is byte-identical.
 """
 
 from __future__ import annotations
@@ -150,44 +148,11 @@ def _chunked(sc: dict, level: str) -> tuple[str, str]:
     return _CHUNKED[level]
 
 
-CHUNK_DEFECT = pytest.mark.xfail(strict=True, reason=(
-    "known defect (since e059962, statistics accumulated chunk by chunk): sums of squared "
-    "errors are formed per chunk and then added (level 1: flight_ms[k] += [np.sum(er_f**2), "
-    "...] -> rms_*_deg_flight; level 2: mc_tuned rms_x_m/rms_v_mps), so the floating-point "
-    "summation order, and the last digit, depends on montecarlo.chunk_runs; per-run row sums "
-    "reduced once at the end would not"))
-
-
-@pytest.mark.parametrize("level", [pytest.param("level1", marks=CHUNK_DEFECT),
-                                   pytest.param("level2", marks=CHUNK_DEFECT)])
+@pytest.mark.parametrize("level", ["level1", "level2"])
 def test_simulate_does_not_depend_on_chunking(mission_scenario, level):
     one, two = _chunked(mission_scenario, level)
     assert one == two
     assert json.loads(one)["runs"] == 2
-
-
-def _numbers(d, pre=""):
-    if isinstance(d, dict):
-        for k, v in d.items():
-            yield from _numbers(v, f"{pre}/{k}")
-    elif isinstance(d, list):
-        for i, v in enumerate(d):
-            yield from _numbers(v, f"{pre}[{i}]")
-    else:
-        yield pre, d
-
-
-@pytest.mark.parametrize("level", ["level1", "level2"])
-def test_simulate_chunking_changes_at_most_the_rounding(mission_scenario, level):
-    """Until the defect above is fixed: the same keys, the same non-numbers, and every
-    number equal to 1e-12 relative (summation order only, never a different draw)."""
-    a, b = (dict(_numbers(json.loads(t))) for t in _chunked(mission_scenario, level))
-    assert a.keys() == b.keys()
-    for k, x in a.items():
-        if isinstance(x, float) and isinstance(b[k], float):
-            assert x == pytest.approx(b[k], rel=1e-12, abs=0.0), k
-        else:
-            assert x == b[k], k
 
 
 def test_a_different_seed_gives_a_different_simulation(two_runs, mission_scenario):

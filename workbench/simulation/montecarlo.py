@@ -209,8 +209,9 @@ class Envelope:
 
     def add(self, x: np.ndarray) -> None:
         self.count += x.shape[0]
-        self.s1 += x.sum(axis=0)
-        self.s2 += (x**2).sum(axis=0)
+        for row in x:  # run by run: independent of the chunk size
+            self.s1 += row
+            self.s2 += row**2
 
     def result(self) -> dict:
         mean = self.s1 / self.count
@@ -344,7 +345,9 @@ def simulate_level1(scenario: dict, runs: int, seed: int, *, progress: Progress 
             acc[k][0].add(er)
             acc[k][1].add(ep)
             er_f, ep_f = full[k][0][:, flight], full[k][1][:, flight]
-            flight_ms[k] += np.array([np.sum(er_f**2), np.sum(ep_f**2), er_f.size])
+            for r in range(er_f.shape[0]):  # run by run on copies: independent of chunking
+                a, b = np.array(er_f[r]), np.array(ep_f[r])
+                flight_ms[k] += np.array([np.dot(a, a), np.dot(b, b), a.size])
         if keep_traces:
             for k, (er, ep, res) in full.items():
                 env[k][0].add(er)

@@ -336,10 +336,11 @@ def rms_check(simulated_rms: float, predicted_rms: float, n_eff: float, k: float
 class MeanSquareAccumulator:
     """Mean square and pooled autocorrelation of (runs, samples) windows, chunk by chunk.
 
-    Adding the runs of a Monte Carlo in chunks gives exactly :func:`rms` and
+    Adding the runs of a Monte Carlo in chunks gives :func:`rms` and
     :func:`n_eff_from_data` of the concatenated array (same pooled
     autocorrelation about zero, summed over runs in the frequency domain), while
-    memory stays that of one chunk.
+    memory stays that of one chunk.  Sums are taken run by run in run order, so
+    the result is bit-for-bit independent of the chunk size.
     """
 
     def __init__(self) -> None:
@@ -362,9 +363,13 @@ class MeanSquareAccumulator:
         elif N != self.N:
             raise ValueError(f"every chunk must have {self.N} samples per run, got {N}")
         self.R += R
-        self.ss += float(np.sum(a * a))
-        F = scipy.fft.rfft(a, self._nfft, axis=1)
-        self._power += np.sum(F.real**2 + F.imag**2, axis=0)
+        for r in range(R):
+            # run by run on a fresh copy: neither the summation order nor the memory
+            # alignment (SIMD paths of dot/FFT) depends on how the runs are chunked
+            row = np.array(a[r])
+            self.ss += float(np.dot(row, row))
+            F = scipy.fft.rfft(row, self._nfft)
+            self._power += F.real**2 + F.imag**2
 
     def _check(self):
         if not self.R:

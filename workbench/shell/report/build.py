@@ -243,6 +243,12 @@ def build_document(opts: ReportOptions,
         for ref, (futs, why) in pending.items():
             progress(f"waiting for the {len(futs)} jobs of {ref.split(':')[1]}")
             results[ref] = split[ref].assemble(opts, [f.result() for f in futs], progress, why)
+    except BaseException:
+        # Ctrl-C or a failing section: stop the workers now rather than wait for their
+        # running jobs (shutdown(wait=True) would finish them first).
+        for proc in list((getattr(pool, "_processes", None) or {}).values()):
+            proc.terminate()
+        raise
     finally:
         if pool is not None:
             pool.shutdown(wait=True, cancel_futures=True)
