@@ -328,6 +328,166 @@ def test_turn_holds_bias_and_filter_states(gvc):
             assert np.max(np.abs(r.down[i] - ref)) < 1e-12
 
 
+def _rollin_case(bias=(0.0, 0.0, 0.0)):
+    """Level, static sensor (truth d = (0,0,1)); a coordinated-turn-like AV error:
+    the AV tilts by atan(2/G) ≈ 11.5° from t = 2 s (roll-in, centripetal acceleration
+    along body y) while the yaw rate about d (body z) only starts at t = 3 s; the turn
+    lasts until t = 6 s and the AV error until 6.5 s (roll-out)."""
+    dt, n = 0.01, 1200
+    t = np.arange(n) * dt
+    d = np.array([0.0, 0.0, 1.0])
+    gyro = np.zeros((n, 3)) + np.asarray(bias, float)
+    gyro[(t >= 3.0) & (t < 6.0), 2] += 0.5
+    accel = np.tile(-G * d, (n, 1))
+    accel[(t >= 2.0) & (t < 6.5), 1] += 2.0
+    return t, gyro, accel, d
+
+
+def _held_propagation(d_start, gyro, b_applied, k0, k1, dt):
+    """Hand recursion of a disconnected stretch: d_k = rotate(d_{k-1}, dt (ω̄_k - b)),
+    k = k0 .. k1 - 1, starting from d_start = d_{k0-1}; returns the list of d_k."""
+    out, ref = [], d_start
+    for i in range(k0, k1):
+        ref = level1.rotate(ref, dt * (0.5 * (gyro[i - 1] + gyro[i]) - b_applied))
+        out.append(ref)
+    return np.array(out)
+
+
+@pytest.mark.parametrize("engine", list(level1.ENGINES))
+def test_turn_with_contaminated_integrator_does_not_drift(engine):
+    """The roll-in's AV error charges the loop integrator u_I before the yaw rate trips.
+
+    Without calibration u_I is the loop's bias estimate and is held in the turn: the
+    estimate turns at ω - b̂ with the reported b̂ = -u_I (hand recursion), so the tilt
+    error grows by |u_I| per second.  With calibration the GV runs on the calibrated
+    gyros alone (b̂_c, τ = 20 s: charged ~10 times less than u_I): the tilt error stays
+    at its value at detection to within |b̂_c| × duration."""
+    t, gyro, accel, d = _rollin_case()
+    dt = t[1] - t[0]
+    kw = dict(filter="paper3", T=0.5, turn_threshold=0.2, engine=engine)
+    res = {}
+    for cal in (False, True):
+        r = level1.estimate(t, gyro, accel, calibration=cal, calibration_tau=20.0, **kw)
+        k = np.flatnonzero(r.turning)
+        assert t[k[0]] == pytest.approx(3.0) and t[k[-1]] == pytest.approx(6.0)
+        held = r.gyro_bias[k[0]]
+        np.testing.assert_array_equal(r.gyro_bias[k], np.broadcast_to(held, (k.size, 3)))
+        ref = _held_propagation(r.down[k[0] - 1], gyro, held, k[0], k[-1] + 1, dt)
+        assert np.max(np.abs(r.down[k] - ref)) < 1e-12
+        err = np.linalg.norm(tilt_error(d, r.down[k]), axis=-1)
+        res[cal] = (held, err, k.size * dt)
+    held, err, dur = res[False]
+    assert np.linalg.norm(held[:2]) > 0.02                     # u_I contaminated: > 1 deg/s
+    assert err[-1] - err[0] > 0.5 * np.linalg.norm(held[:2]) * dur   # ... and integrated
+    held, err, dur = res[True]
+    assert np.max(np.abs(err - err[0])) <= np.linalg.norm(held[:2]) * dur + 1e-12
+    assert np.max(np.abs(err - err[0])) < 0.15 * (res[False][1][-1] - res[False][1][0])
+
+
+@pytest.mark.parametrize("engine", list(level1.ENGINES))
+@pytest.mark.parametrize("gvc", [True, False])
+@pytest.mark.parametrize("cal", [False, True])
+def test_rollback_undoes_the_roll_in(engine, gvc, cal):
+    """Rollback Δ_r = 1.5 s > the 1 s the AV was wrong before detection: at the onset
+    sample k the state is the one after sample k-1-M (M = 150), re-run on the gyros
+    alone -- here the truth exactly (no gyro error), while without rollback the roll-in
+    left a tilt error; the outputs before k are unchanged."""
+    t, gyro, accel, d = _rollin_case()
+    dt = t[1] - t[0]
+    kw = dict(filter="paper3", T=0.5, gv_correction=gvc, calibration=cal,
+              calibration_tau=2.0, turn_threshold=0.2, engine=engine)
+    plain = level1.estimate(t, gyro, accel, **kw)
+    rb = level1.estimate(t, gyro, accel, turn_rollback=1.5, **kw)
+    k = np.flatnonzero(rb.turning)
+    k0, M = k[0], 150
+    np.testing.assert_array_equal(plain.turning, rb.turning)
+    np.testing.assert_array_equal(rb.down[:k0], plain.down[:k0])
+    assert np.max(np.abs(tilt_error(d, plain.down[k0]))) > 0.02
+    b = rb.gyro_bias[k0 - 1 - M]
+    ref = _held_propagation(rb.down[k0 - 1 - M], gyro, b, k0 - M, k[-1] + 1, dt)
+    assert np.max(np.abs(rb.down[k0 - M:k[-1] + 1][M:] - ref[M:])) < 1e-12
+    assert np.max(np.abs(rb.down[k] - d)) < 1e-12
+    np.testing.assert_array_equal(rb.gyro_bias[k], np.broadcast_to(b, (k.size, 3)))
+    # never back into an earlier disconnection: a rollback longer than the connected
+    # stretch before a second turn stops at the end of the first
+    gyro2 = gyro.copy()
+    gyro2[(t >= 7.0) & (t < 8.0), 2] += 0.5
+    rb2 = level1.estimate(t, gyro2, accel, turn_rollback=5.0, **kw)
+    k2 = np.flatnonzero(rb2.turning & (t >= 7.0))[0]
+    last = np.flatnonzero(rb2.turning & (t < 7.0))[-1]       # end of the first turn
+    ref2 = _held_propagation(rb2.down[last], gyro2, rb2.gyro_bias[last], last + 1, k2 + 1, dt)
+    assert np.max(np.abs(rb2.down[k2] - ref2[-1])) < 1e-12
+
+
+@pytest.mark.parametrize("engine", list(level1.ENGINES))
+@pytest.mark.parametrize("gvc", [True, False])
+def test_calibration_frozen_across_disconnection_and_holdoff(engine, gvc):
+    """Gyro bias (0.01, -0.01, 0) rad/s, calibration converging before the turn.  The
+    calibration state is constant from the turn onset until N_h = 100 samples after the
+    reconnection (hold-off 1 s) and moves again on the next sample; without hold-off it
+    moves right at reconnection."""
+    t, gyro, accel, a_lat, d, inturn = _turn_case(bias=(0.01, -0.01, 0.0))
+    kw = dict(filter="paper3", T=0.5, gv_correction=gvc, calibration=True,
+              calibration_tau=2.0, turn_threshold=0.2, engine=engine)
+    r = level1.estimate(t, gyro, accel, calibration_holdoff=1.0, **kw)
+    k = np.flatnonzero(r.turning)
+    on_again = k[-1] + 1                                      # first connected sample
+    frozen = slice(k[0], on_again + 100)
+    held = r.gyro_bias[k[0] - 1]
+    np.testing.assert_array_equal(r.gyro_bias[frozen],
+                                  np.broadcast_to(held, (on_again + 100 - k[0], 3)))
+    assert np.all(r.gyro_bias[on_again + 100, :2] != held[:2])
+    assert np.all(r.gyro_bias[k[0] - 1, :2] != r.gyro_bias[k[0] - 2, :2])   # moving before
+    free = level1.estimate(t, gyro, accel, **kw)
+    assert np.all(free.gyro_bias[on_again, :2] != free.gyro_bias[on_again - 1, :2])
+    np.testing.assert_array_equal(free.down[:on_again], r.down[:on_again])
+    # no hold-off at the start: the calibration moves from the first sample
+    assert np.all(r.gyro_bias[1, :2] != 0.0)
+
+
+@pytest.mark.parametrize("engine", list(level1.ENGINES))
+def test_turn_test_lowpass_and_hysteresis(engine):
+    """Turn flags equal the hand recursion r̄_k = (1-β) r̄_{k-1} + β r_k (β = 1 - e^{-Δt/τ_t}),
+    s_k = |r̄_k| > (r_off if s_{k-1} else r_on), for a level sensor whose yaw rate
+    (= the gyro's z rate, d̂ stays (0,0,1)) is a turn plus 'turbulence' that chatters the
+    raw test across the threshold."""
+    dt, n = 0.01, 1500
+    t = np.arange(n) * dt
+    d = np.array([0.0, 0.0, 1.0])
+    wz = 0.25 * np.clip((t - 3.0) / 2.0, 0.0, 1.0) * (t < 10.0) + 0.12 * np.sin(2 * np.pi * 3 * t)
+    gyro = np.zeros((n, 3))
+    gyro[:, 2] = wz
+    accel = np.tile(-G * d, (n, 1))
+    r_on, r_off, tau = 0.1, 0.05, 0.5
+    raw = level1.estimate(t, gyro, accel, turn_threshold=r_on, engine=engine)
+    assert np.sum(np.diff(raw.turning.astype(int)) == 1) > 10     # chatter
+    r = level1.estimate(t, gyro, accel, turn_threshold=r_on, turn_tau=tau, turn_release=r_off,
+                        engine=engine)
+    beta = -np.expm1(-dt / tau)
+    rbar, s = wz[0], abs(wz[0]) > r_on
+    flags = [s]
+    for k in range(1, n):
+        rbar = (1 - beta) * rbar + beta * 0.5 * (wz[k - 1] + wz[k])
+        s = abs(rbar) > (r_off if s else r_on)
+        flags.append(s)
+    np.testing.assert_array_equal(r.turning, flags)
+    assert np.sum(np.diff(r.turning.astype(int)) == 1) == 1      # one turn
+    assert np.max(np.abs(r.down - d)) < 1e-12
+
+
+def test_turn_options_validation():
+    t, gyro, accel, *_ = _turn_case()
+    for kw, match in ((dict(turn_threshold=0.1, turn_release=0.2), "turn_release must not exceed"),
+                      (dict(turn_tau=0.0), "turn_tau must be positive"),
+                      (dict(turn_rollback=-1.0), "turn_rollback must be non-negative"),
+                      (dict(calibration_holdoff=np.inf), "calibration_holdoff")):
+        with pytest.raises(ValueError, match=match):
+            level1.estimate(t, gyro, accel, **kw)
+    for kw in (dict(turn_tau=0.5), dict(turn_rollback=1.0), dict(calibration_holdoff=1.0)):
+        with pytest.raises(ValueError, match="not in the Euler form"):
+            level1.estimate_euler(t, gyro, accel, **kw)
+
+
 # --- the acceleration-disturbance gate -------------------------------------------
 
 def _accel_case(a_body, bias=(0.0, 0.0, 0.0)):
@@ -370,19 +530,30 @@ def test_angle_gate_catches_horizontal_acceleration(gvc):
 
 @pytest.mark.parametrize("gvc", [True, False])
 def test_gate_holds_calibration_like_a_turn(gvc):
+    """Gate cut: every state held.  Without calibration the estimate runs on the gyro
+    minus the reported (held) bias b̂_0 - u_I (hand recursion); with calibration the
+    reported calibration state is frozen and the applied rate b̂_c - u_I is a held
+    constant: for a constant gyro rate d_i = R d_{i-1} with one rotation R, so every
+    step has the same length |(R - I) R^{i-1} d| = |(R - I) d|."""
     t, gyro, accel, d, hit = _accel_case((0.0, 0.0, -3.0), bias=(0.01, -0.01, 0.0))
-    r = level1.estimate(t, gyro, accel, filter="paper3", T=0.5, gv_correction=gvc,
-                        calibration=True, calibration_tau=2.0, accel_gate=1.0)
-    k = np.flatnonzero(r.gated)
-    np.testing.assert_array_equal(r.gated, hit)
-    held = r.gyro_bias[k[0] - 1]
-    np.testing.assert_array_equal(r.gyro_bias[k], np.broadcast_to(held, (k.size, 3)))
-    assert np.linalg.norm(held[:2]) > 0.005
-    if gvc:
-        ref = r.down[k[0] - 1]
-        for i in k:
-            ref = level1.rotate(ref, 0.01 * (0.5 * (gyro[i - 1] + gyro[i]) - held))
-            assert np.max(np.abs(r.down[i] - ref)) < 1e-12
+    for cal in (True, False):
+        r = level1.estimate(t, gyro, accel, filter="paper3", T=0.5, gv_correction=gvc,
+                            calibration=cal, calibration_tau=2.0, accel_gate=1.0)
+        k = np.flatnonzero(r.gated)
+        np.testing.assert_array_equal(r.gated, hit)
+        held = r.gyro_bias[k[0] - 1]
+        np.testing.assert_array_equal(r.gyro_bias[k], np.broadcast_to(held, (k.size, 3)))
+        if cal or gvc:
+            assert np.linalg.norm(held[:2]) > 0.005
+        if gvc and not cal:
+            ref = r.down[k[0] - 1]
+            for i in k:
+                ref = level1.rotate(ref, 0.01 * (0.5 * (gyro[i - 1] + gyro[i]) - held))
+                assert np.max(np.abs(r.down[i] - ref)) < 1e-12
+        if gvc and cal:
+            step = np.linalg.norm(np.diff(r.down[k[0] - 1:k[-1] + 1], axis=0), axis=-1)
+            assert step[0] > 1e-6
+            assert np.max(np.abs(step - step[0])) < 1e-12
 
 
 def test_gate_timeout_recovers_from_lock_out_with_calibration_frozen():
@@ -543,3 +714,13 @@ def test_config_from_scenario():
     assert g.gate_timeout == 5.0 and g.gate_tau is None
     sc["level1"]["gate"]["enabled"] = False
     assert level1.config_from_scenario(sc).accel_gate is None
+    sc["level1"]["turns"] = {"enabled": True, "yaw_rate_threshold_dps": 5.0, "lowpass_s": 0.5,
+                             "release_dps": 2.5, "rollback_s": 2.0}
+    sc["level1"]["calibration"] = {"enabled": True, "tau": 20.0, "holdoff_s": 10.0}
+    c = level1.config_from_scenario(sc)
+    assert c.turn_threshold == pytest.approx(np.deg2rad(5.0)) and c.turn_tau == 0.5
+    assert c.turn_release == pytest.approx(np.deg2rad(2.5)) and c.turn_rollback == 2.0
+    assert c.calibration and c.calibration_holdoff == 10.0
+    sc["level1"]["turns"]["enabled"] = False
+    c = level1.config_from_scenario(sc)
+    assert c.turn_threshold is None and c.turn_rollback == 0.0 and c.turn_tau is None

@@ -106,3 +106,24 @@ def test_diagnostics_off_skips_gv_and_av(motion):
     np.testing.assert_array_equal(r.down, full.down)
     with pytest.raises(ValueError, match="diagnostics=True"):
         r.gv_roll
+
+
+@pytest.mark.parametrize("name", ["paper3", "astatic3", "butter2"])
+@pytest.mark.parametrize("gvc", [True, False])
+@pytest.mark.parametrize("cal", [False, True])
+@pytest.mark.parametrize("gate", [{}, dict(angle_gate=0.05, accel_gate=1.0, gate_timeout=0.2)])
+def test_fast_equals_reference_turn_options(motion, name, gvc, cal, gate):
+    """Low-passed turn test with hysteresis, rollback at the onsets, calibration hold-off."""
+    t, gyro, accel = motion
+    kw = dict(filter=name, T=0.4, gv_correction=gvc, calibration=cal, calibration_tau=3.0,
+              turn_threshold=0.6, turn_tau=0.1, turn_release=0.4, calibration_holdoff=0.2,
+              **gate)
+    fast = level1.estimate(t, gyro, accel, engine="fast", turn_rollback=0.3, **kw)
+    ref = level1.estimate(t, gyro, accel, engine="reference", turn_rollback=0.3, **kw)
+    assert np.max(np.abs(fast.down - ref.down)) <= TOL
+    assert np.max(np.abs(fast.gyro_bias - ref.gyro_bias)) <= TOL
+    np.testing.assert_array_equal(fast.turning, ref.turning)
+    np.testing.assert_array_equal(fast.gated, ref.gated)
+    assert np.sum(np.diff(ref.turning.astype(int), axis=-1) == 1) >= 2   # several onsets
+    no_rb = level1.estimate(t, gyro, accel, engine="reference", **kw)
+    assert np.max(np.abs(no_rb.down - ref.down)) > 1e-6                  # rollback acted

@@ -51,14 +51,54 @@ def _unit(x, y, z):
     return x * s, y * s, z * s
 
 
+@numba.njit(cache=True, inline="always")
+def _save(row, dx, dy, dz, bx, by, bz, cx, cy, cz, y, e_prev, u, uI, I, z0, zF):
+    """Pack the estimator state into ``row`` (see :func:`_load`)."""
+    row[0], row[1], row[2] = dx, dy, dz
+    row[3], row[4], row[5] = bx, by, bz
+    row[6], row[7], row[8] = cx, cy, cz
+    for c in range(3):
+        row[9 + c] = y[c]
+        row[12 + c] = e_prev[c]
+        row[15 + c] = u[c]
+        row[18 + c] = uI[c]
+    p = 21
+    for A in (I, z0, zF):
+        for q in range(A.shape[0]):
+            for c in range(3):
+                row[p] = A[q, c]
+                p += 1
+
+
+@numba.njit(cache=True, inline="always")
+def _load(row, y, e_prev, u, uI, I, z0, zF):
+    """Unpack a :func:`_save` row: arrays filled in place, (d, b, c) returned."""
+    for c in range(3):
+        y[c] = row[9 + c]
+        e_prev[c] = row[12 + c]
+        u[c] = row[15 + c]
+        uI[c] = row[18 + c]
+    p = 21
+    for A in (I, z0, zF):
+        for q in range(A.shape[0]):
+            for c in range(3):
+                A[q, c] = row[p]
+                p += 1
+    return row[0], row[1], row[2], row[3], row[4], row[5], row[6], row[7], row[8]
+
+
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
 def _one(r, G, Fz, d0, b0, dt, loop, cal, kcal, thr, k, cb, ca, c0, fb, fa, diag,
-         agate, grav, cgate, nmax, alpha, down, bias, turn, gv, av, bad, gated):
+         agate, grav, cgate, nmax, alpha, tbeta, thr_off, nrb, nhold,
+         down, bias, turn, gv, av, bad, gated):
     """Run run ``r``.  Arrays: G, Fz (R, n, 3); d0, b0 (R, 3); outputs down, bias,
     gv, av (R, n, 3) and turn, gated (R, n) filled in place (gv, av only if ``diag``).
     ``thr < 0`` disables turn disconnection, ``agate < 0`` the accelerometer gate
     ``| |f| - grav | > agate``, ``cgate < -1`` the angle gate ``d_AV . d- < cgate``
     (cosine of the gate angle), ``nmax < 0`` the gate timeout (samples).
+    ``tbeta`` is the turn-test low-pass coefficient (1: raw rate), ``thr_off``
+    the release threshold, ``nrb`` the rollback and ``nhold`` the calibration
+    hold-off (samples, 0: off).
     ``bad[r]`` is set to the first sample whose specific force is (numerically)
     zero, else -1."""
     n = G.shape[1]
@@ -89,11 +129,20 @@ def _one(r, G, Fz, d0, b0, dt, loop, cal, kcal, thr, k, cb, ca, c0, fb, fa, diag
         f0x, f0y, f0z = Fz[r, 0, 0], Fz[r, 0, 1], Fz[r, 0, 2]
         s0 = -1.0 / math.sqrt(f0x * f0x + f0y * f0y + f0z * f0z)
         av[r, 0, 0], av[r, 0, 1], av[r, 0, 2] = f0x * s0, f0y * s0, f0z * s0
+    rbar = (G[r, 0, 0] - bx) * dx + (G[r, 0, 1] - by) * dy + (G[r, 0, 2] - bz) * dz
+    turning = False
     if thr >= 0.0:
-        turn[r, 0] = abs((G[r, 0, 0] - bx) * dx + (G[r, 0, 1] - by) * dy
-                         + (G[r, 0, 2] - bz) * dz) > thr
-    else:
-        turn[r, 0] = False
+        turning = abs(rbar) > thr
+    turn[r, 0] = turning
+    # ring of the estimator states after the last nrb + 1 samples (rollback)
+    nI = I.shape[0]
+    n0 = z0.shape[0]
+    nF = zF.shape[0]
+    ring = np.empty((nrb + 1 if nrb > 0 else 1, 21 + 3 * (nI + n0 + nF)))
+    if nrb > 0:
+        _save(ring[0], dx, dy, dz, bx, by, bz, cx, cy, cz, y, e_prev, u, uI, I, z0, zF)
+    streak = 0
+    trusted = nhold
     gated[r, 0] = False
     count = 0
     gating = agate >= 0.0 or cgate >= -1.0
@@ -107,9 +156,20 @@ def _one(r, G, Fz, d0, b0, dt, loop, cal, kcal, thr, k, cb, ca, c0, fb, fa, diag
             gx, gy, gz = _rot(gx, gy, gz, dt * wx, dt * wy, dt * wz)
             gx, gy, gz = _unit(gx, gy, gz)
         wcx, wcy, wcz = wx - bx, wy - by, wz - bz
-        turn_on = True
+        onset = False
         if thr >= 0.0:
-            turn_on = abs(wcx * dx + wcy * dy + wcz * dz) <= thr
+            rk = wcx * dx + wcy * dy + wcz * dz
+            if tbeta < 1.0:
+                rbar = (1.0 - tbeta) * rbar + tbeta * rk
+            else:
+                rbar = rk
+            if turning:
+                now = abs(rbar) > thr_off
+            else:
+                now = abs(rbar) > thr
+            onset = now and not turning
+            turning = now
+        turn_on = not turning
         # accelerometer vertical
         fx, fy, fz = Fz[r, i, 0], Fz[r, i, 1], Fz[r, i, 2]
         f2 = fx * fx + fy * fy + fz * fz
@@ -148,15 +208,49 @@ def _one(r, G, Fz, d0, b0, dt, loop, cal, kcal, thr, k, cb, ca, c0, fb, fa, diag
         else:
             count = 0
         on = turn_on and not cut
+        ok = turn_on and not cond
+        if ok:
+            trusted += 1
+        else:
+            trusted = 0
         gated[r, i] = cut
+        if onset and nrb > 0 and streak > 0:
+            # restore the state before the roll-in and re-run it on the gyros alone
+            M = min(nrb, streak)
+            dx, dy, dz, bx, by, bz, cx, cy, cz = _load(ring[(i - 1 - M) % (nrb + 1)], y,
+                                                        e_prev, u, uI, I, z0, zF)
+            for j in range(i - M, i):
+                vx = 0.5 * (G[r, j - 1, 0] + G[r, j, 0]) - bx
+                vy = 0.5 * (G[r, j - 1, 1] + G[r, j, 1]) - by
+                vz = 0.5 * (G[r, j - 1, 2] + G[r, j, 2]) - bz
+                if loop:
+                    qx, qy, qz = 0.0, 0.0, 0.0
+                    if not cal:
+                        qx, qy, qz = uI[0], uI[1], uI[2]
+                    dx, dy, dz = _rot(dx, dy, dz, dt * vx + 2.0 * h * qx,
+                                      dt * vy + 2.0 * h * qy, dt * vz + 2.0 * h * qz)
+                    dx, dy, dz = _unit(dx, dy, dz)
+                    u[0], u[1], u[2] = qx, qy, qz
+                else:
+                    cx, cy, cz = _rot(cx, cy, cz, dt * vx, dt * vy, dt * vz)
+                    cx, cy, cz = _unit(cx, cy, cz)
+                    dx, dy, dz = _rot(cx, cy, cz, -y[0], -y[1], -y[2])
+                    dx, dy, dz = _unit(dx, dy, dz)
+            wcx, wcy, wcz = wx - bx, wy - by, wz - bz
         rx = 0.0
         ry = 0.0
         rz = 0.0
+        ux = 0.0
+        uy = 0.0
+        uz = 0.0
         if loop:
+            # held correction while disconnected: 0 in a turn with calibration, else u_I
+            if not (cal and turning):
+                ux, uy, uz = uI[0], uI[1], uI[2]
             if on:
                 qx, qy, qz = u[0], u[1], u[2]
             else:
-                qx, qy, qz = 2.0 * uI[0], 2.0 * uI[1], 2.0 * uI[2]
+                qx, qy, qz = 2.0 * ux, 2.0 * uy, 2.0 * uz
             Dx, Dy, Dz = dt * wcx + h * qx, dt * wcy + h * qy, dt * wcz + h * qz
             mx, my, mz = _rot(dx, dy, dz, Dx, Dy, Dz)
             if on:
@@ -228,7 +322,7 @@ def _one(r, G, Fz, d0, b0, dt, loop, cal, kcal, thr, k, cb, ca, c0, fb, fa, diag
                 # one rotation from d_{k-1} by the whole step (no split: exact stationarity)
                 mx, my, mz = _rot(dx, dy, dz, Dx + h * u[0], Dy + h * u[1], Dz + h * u[2])
             else:
-                u[0], u[1], u[2] = uI[0], uI[1], uI[2]
+                u[0], u[1], u[2] = ux, uy, uz
             dx, dy, dz = _unit(mx, my, mz)
         else:
             cx, cy, cz = _rot(cx, cy, cz, dt * wcx, dt * wcy, dt * wcz)
@@ -265,14 +359,21 @@ def _one(r, G, Fz, d0, b0, dt, loop, cal, kcal, thr, k, cb, ca, c0, fb, fa, diag
                 y[0], y[1], y[2] = y0, y1, y2
             dx, dy, dz = _rot(cx, cy, cz, -y[0], -y[1], -y[2])
             dx, dy, dz = _unit(dx, dy, dz)
-        if cal and turn_on and not cond:
+        if cal and ok and trusted > nhold:
             # (calibrated gyro rate - rate of the estimate), projected on the tilt plane
             wd = rx * dx + ry * dy + rz * dz
             bx += kcal * (rx - wd * dx)
             by += kcal * (ry - wd * dy)
             bz += kcal * (rz - wd * dz)
+        if nrb > 0:
+            _save(ring[i % (nrb + 1)], dx, dy, dz, bx, by, bz, cx, cy, cz, y, e_prev, u, uI,
+                  I, z0, zF)
+        if on:
+            streak += 1
+        else:
+            streak = 0
         down[r, i, 0], down[r, i, 1], down[r, i, 2] = dx, dy, dz
-        if loop:
+        if loop and not cal:
             bias[r, i, 0] = bx - uI[0]
             bias[r, i, 1] = by - uI[1]
             bias[r, i, 2] = bz - uI[2]
@@ -281,25 +382,29 @@ def _one(r, G, Fz, d0, b0, dt, loop, cal, kcal, thr, k, cb, ca, c0, fb, fa, diag
         if diag:
             gv[r, i, 0], gv[r, i, 1], gv[r, i, 2] = gx, gy, gz
             av[r, i, 0], av[r, i, 1], av[r, i, 2] = ax, ay, az
-        turn[r, i] = not turn_on
+        turn[r, i] = turning
 
 
 @numba.njit(cache=True, parallel=True)
 def core(G, Fz, d0, b0, dt, loop, cal, kcal, thr, k, cb, ca, c0, fb, fa, diag,
-         agate, grav, cgate, nmax, alpha, down, bias, turn, gv, av, bad, gated):
+         agate, grav, cgate, nmax, alpha, tbeta, thr_off, nrb, nhold,
+         down, bias, turn, gv, av, bad, gated):
     """All runs, distributed over threads (``numba.prange``); see :func:`_one`."""
     for r in numba.prange(G.shape[0]):
         _one(r, G, Fz, d0, b0, dt, loop, cal, kcal, thr, k, cb, ca, c0, fb, fa, diag,
-             agate, grav, cgate, nmax, alpha, down, bias, turn, gv, av, bad, gated)
+             agate, grav, cgate, nmax, alpha, tbeta, thr_off, nrb, nhold,
+             down, bias, turn, gv, av, bad, gated)
 
 
 @numba.njit(cache=True)
 def core_serial(G, Fz, d0, b0, dt, loop, cal, kcal, thr, k, cb, ca, c0, fb, fa, diag,
-                agate, grav, cgate, nmax, alpha, down, bias, turn, gv, av, bad, gated):
+                agate, grav, cgate, nmax, alpha, tbeta, thr_off, nrb, nhold,
+                down, bias, turn, gv, av, bad, gated):
     """All runs in the calling thread; see :func:`_one`."""
     for r in range(G.shape[0]):
         _one(r, G, Fz, d0, b0, dt, loop, cal, kcal, thr, k, cb, ca, c0, fb, fa, diag,
-             agate, grav, cgate, nmax, alpha, down, bias, turn, gv, av, bad, gated)
+             agate, grav, cgate, nmax, alpha, tbeta, thr_off, nrb, nhold,
+             down, bias, turn, gv, av, bad, gated)
 
 
 def run(plan, diagnostics: bool = True):
@@ -333,6 +438,10 @@ def run(plan, diagnostics: bool = True):
     cgate = -2.0 if cfg.angle_gate is None else float(np.cos(cfg.angle_gate))
     nmax = -1 if cfg.gate_timeout is None else max(1, int(round(cfg.gate_timeout / plan.dt)))
     alpha = 1.0 if cfg.gate_tau is None else float(-np.expm1(-plan.dt / cfg.gate_tau))
+    tbeta = 1.0 if cfg.turn_tau is None else float(-np.expm1(-plan.dt / cfg.turn_tau))
+    thr_off = thr if cfg.turn_release is None else float(cfg.turn_release)
+    nrb = int(round(cfg.turn_rollback / plan.dt)) if cfg.turn_threshold is not None else 0
+    nhold = int(round(cfg.calibration_holdoff / plan.dt))
     kernel = core if R > 1 else core_serial
     kernel(plan.gyro, plan.f, plan.d0, plan.b0, float(plan.dt), bool(cfg.gv_correction),
          bool(cfg.calibration), float(plan.dt / cfg.calibration_tau), thr,
@@ -340,7 +449,7 @@ def run(plan, diagnostics: bool = True):
          np.ascontiguousarray(ca, dtype=float), float(c0),
          np.ascontiguousarray(fb, dtype=float), np.ascontiguousarray(fa, dtype=float),
          bool(diagnostics), agate, float(cfg.gravity), cgate, int(nmax), alpha,
-         down, bias, turn, gv, av, bad, gated)
+         tbeta, thr_off, int(nrb), int(nhold), down, bias, turn, gv, av, bad, gated)
     if not diagnostics:
         gv = av = None
     return down, bias, turn, gv, av, bad, gated

@@ -103,13 +103,59 @@ In-flight calibration (the paper's "rate from the differentiated estimate")
     a held along-``d`` integrator state would drive ``b̂_c`` without bound.  It
     is never updated (kept at its initial value); as the sensor changes
     attitude other body axes become horizontal and are estimated.
-    Reported bias: ``b̂ = b̂_c - u_I`` (calibration plus the loop's integrator).
+    Reported bias: with calibration the calibration state ``b̂ = b̂_c`` (what
+    corrects the gyros; the loop's integrator ``u_I`` is then a transient that
+    returns to zero and carries the AV's recent errors); without calibration
+    ``b̂ = b̂_0 - u_I``, the loop's integrator being its bias estimate.
 
 Turn disconnection
-    While the yaw rate about gravity ``|(ω̄_k - b̂)·d̂_{k-1}|`` exceeds the
-    threshold, the AV is cut: every filter, integrator and calibration state is
-    held and the estimate runs on the calibrated gyros plus the held integrating
-    correction ``u_I`` (open-loop form: ``y`` held).
+    Turn test: the yaw rate about gravity ``r_k = (ω̄_k - b̂_{k-1})·d̂_{k-1}``,
+    low-passed with time constant ``τ_t`` (``turn_tau``; ``r̄ = r`` when None),
+
+    .. math::
+
+        \\bar r_0 = (\\omega_0 - \\hat b_0)\\cdot\\hat d_0, \\qquad
+        \\bar r_k = (1-\\beta)\\,\\bar r_{k-1} + \\beta\\, r_k, \\quad
+        \\beta = 1 - e^{-\\Delta t/\\tau_t},
+
+    with hysteresis: a turn starts when ``|r̄_k| > r_on`` (``turn_threshold``)
+    and ends when ``|r̄_k| <= r_off`` (``turn_release``, default ``r_on``):
+    ``s_k = |r̄_k| > (r_off if s_{k-1} else r_on)``.  Turbulence makes the raw
+    yaw rate of a small UAV chatter across any useful threshold (several °/s
+    RMS at 1–5 Hz); a raw test reconnects the wrong AV for single samples in
+    the middle of a turn.  While ``s_k`` the AV is cut: every filter,
+    integrator and calibration state is held and the estimate runs on the
+    calibrated gyros, ``d̂_k = rotate(d̂_{k-1}, Δt(ω̄_k - b̂_c) + Δt u_d)``
+    with the held correction ``u_d = 0`` when calibration is on (the paper:
+    "the GV runs on calibrated gyros alone") and ``u_d = u_I`` (the loop's
+    own bias estimate) without calibration; open-loop form: ``y`` held.  Why
+    not ``u_I`` with calibration: ``u_I`` follows the AV's errors of the last
+    few ``T`` (the roll-in before detection, a preceding acceleration), the
+    calibration averages over ``τ``; integrating a wrong ``u_I`` over a
+    20-s turn is what made the estimate drift by tens of degrees.
+
+    Rollback (``turn_rollback`` = ``Δ_r``, ``N_r = round(Δ_r/Δt)``): a
+    yaw-rate test trips only some way into the roll-in, when the bank (and the
+    AV's error, ≈ the bank in a coordinated turn) is already large.  At the
+    onset sample ``k`` (``s_k ∧ ¬s_{k-1}``) the estimator state — ``d̂``,
+    ``b̂_c``, C's (or F's) states, ``u``, ``u_I`` (open-loop form: ``d_GV``,
+    ``y``) — is restored to the state after sample ``k-1-M``,
+    ``M = min(N_r, c_{k-1})``, ``c`` the number of consecutive connected
+    samples before ``k`` (never back into an earlier disconnection), and the
+    ``M`` samples ``k-M … k-1`` are re-run as disconnected steps (gyros only,
+    held states) before the regular step ``k``.  The outputs already given
+    out are not changed (causal); the estimate jumps back at detection.  The
+    turn test's ``r̄`` and the gate signals are not rolled back.
+
+Calibration hold-off (``calibration_holdoff`` = ``Δ_h``, ``N_h = round(Δ_h/Δt)``)
+    After a disconnection the loop pulls the estimate back to the AV by the
+    angle ``a`` the GV drifted meanwhile; the correction rate integrates to
+    ``∫u dt = a``, which the calibration would take as a bias
+    ``Δb̂_c = -a/τ``.  The calibration is therefore frozen until the AV has
+    been trusted (turn test clear and no gate condition) for ``N_h``
+    consecutive samples: with ``q_k = q_{k-1} + 1`` on a trusted sample and 0
+    otherwise (``q_0 = N_h``: no hold-off at the start), ``b̂_c`` is updated
+    iff the sample is trusted and ``q_k > N_h``.
 
 Acceleration-disturbance gate (off by default)
     The same disconnection, triggered by the accelerometer instead of the yaw
@@ -137,10 +183,16 @@ Acceleration-disturbance gate (off by default)
     with ``N = round(gate_timeout/Δt)`` and ``c_k`` the number of consecutive
     samples with ``G`` true (``c_k = c_{k-1} + 1`` if ``G_k`` else 0), the AV
     is gated iff ``G_k ∧ c_{k-1} < N`` — after ``N`` gated samples it is
-    reconnected until ``G`` clears.  Gated samples are treated exactly as turn
-    samples (every state held).  The calibration is frozen whenever ``G_k``
-    holds, also during a forced reconnection (a disturbed AV must not be
-    calibrated into the gyros): ``b̂_c`` is updated iff ``¬turn_k ∧ ¬G_k``.
+    reconnected until ``G`` clears.  Gated samples are treated as turn
+    samples (every state held), but the held correction is the loop's ``u_I``
+    also with calibration and there is no rollback: a gate cut starts without
+    detection lag (the AV before it passed the gate) and is short (≤ the
+    timeout), and over a short horizon the loop's current total bias estimate
+    ``b̂_c − u_I`` is the better rate (on the BROAD training trials ``u_d = 0``
+    in gate cuts raised the tuned cost from 1.47° to 1.63°).  The calibration is frozen
+    whenever ``G_k`` holds, also during a forced reconnection (a disturbed AV
+    must not be calibrated into the gyros): a sample is trusted iff
+    ``¬turn_k ∧ ¬G_k`` (and the hold-off above counts trusted samples).
     Without gates the recursion is the one above, bit for bit.  A smooth
     de-weighting (``e`` scaled by a weight ``w ∈ [0, 1]`` falling with the
     disturbance) is not implemented: ``w → 0`` does not reduce to the paper's
@@ -165,7 +217,7 @@ import numpy as np
 
 from workbench.models import filters
 from workbench.simulation import discretize
-from workbench.validate import choice, finite_array, positive
+from workbench.validate import choice, finite_array, nonnegative, positive
 
 __all__ = [
     "Level1Config",
@@ -224,6 +276,21 @@ class Level1Config:
         accelerations do not); None: the raw ``f``.
     gravity : float
         Magnitude of gravity (m/s²) the accelerometer gate compares ``|f̄|`` with.
+    turn_tau : float or None
+        Time constant (s) of the low-pass of the yaw rate the turn test looks
+        at (turbulence averages out, a sustained turn does not); None: the raw
+        rate (every sample tested on its own).
+    turn_release : float or None
+        Yaw rate (rad/s, at most ``turn_threshold``) below which a detected
+        turn ends (hysteresis); None: ``turn_threshold``.
+    turn_rollback : float
+        At the onset of a turn the estimator state is restored to the one
+        this many seconds earlier (at most back to the last disconnection) and
+        propagated on the gyros alone: the AV's pull during the roll-in before
+        detection is undone (s, 0: off).
+    calibration_holdoff : float
+        The calibration stays frozen for this long after every reconnection of
+        the AV, while the loop pulls the estimate back to it (s, 0: off).
     """
 
     filter: str = "paper3"
@@ -237,6 +304,10 @@ class Level1Config:
     gate_timeout: float | None = None
     gate_tau: float | None = None
     gravity: float = 9.80665
+    turn_tau: float | None = None
+    turn_release: float | None = None
+    turn_rollback: float = 0.0
+    calibration_holdoff: float = 0.0
 
     def validated(self) -> "Level1Config":
         """Return a checked copy (``ValueError`` naming the bad field)."""
@@ -253,6 +324,18 @@ class Level1Config:
         if gates["angle_gate"] is not None and not gates["angle_gate"] < np.pi:
             raise ValueError(f"angle_gate must be below pi rad, got {self.angle_gate!r}")
         gates["gravity"] = positive("gravity", self.gravity)
+        if self.turn_tau is not None:
+            gates["turn_tau"] = positive("turn_tau", self.turn_tau)
+        rel = self.turn_release
+        if rel is not None:
+            rel = positive("turn_release", rel)
+            if thr is not None and rel > thr:
+                raise ValueError(f"turn_release must not exceed turn_threshold={thr!r} rad/s, "
+                                 f"got {self.turn_release!r}")
+        gates["turn_release"] = rel
+        gates["turn_rollback"] = nonnegative("turn_rollback", self.turn_rollback)
+        gates["calibration_holdoff"] = nonnegative("calibration_holdoff",
+                                                   self.calibration_holdoff)
         for name in ("gv_correction", "calibration"):
             v = getattr(self, name)
             if not isinstance(v, (bool, np.bool_)):
@@ -295,10 +378,12 @@ class Level1Result:
     down : ndarray, shape (..., n, 3)
         Estimated unit vector along gravity in the sensor axes.
     gyro_bias : ndarray, shape (..., n, 3)
-        Gyro-bias estimate (rad/s): calibration state plus the loop's
-        integrator (zero where neither is active).
+        Gyro-bias estimate (rad/s): the calibration state with calibration,
+        else the initial bias minus the loop's integrator ``u_I`` (zero where
+        neither is active).
     turning : ndarray of bool, shape (..., n)
-        True where the AV was disconnected by the yaw-rate test (turn).
+        True where the AV was disconnected by the yaw-rate test (turn: the
+        low-passed rate with hysteresis).
     gv_down : ndarray, shape (..., n, 3), or None
         GV alone: the raw (uncalibrated) gyro integrated from the initial
         vertical (None with ``diagnostics=False``).
@@ -596,6 +681,10 @@ def config_from_scenario(scenario: dict, **overrides) -> Level1Config:
     """Level-1 options from a loaded scenario (``[level1]``, ``[level1.calibration]``,
     ``[level1.turns]``, ``[level1.gate]``), with keyword overrides.
 
+    ``[level1.turns]``: ``enabled``, ``yaw_rate_threshold_dps``, ``lowpass_s``
+    (``turn_tau``), ``release_dps`` (``turn_release``), ``rollback_s``
+    (``turn_rollback``); ``[level1.calibration]``: ``enabled``, ``tau``,
+    ``holdoff_s`` (``calibration_holdoff``).
     ``[level1.gate]``: ``enabled``, ``accel_gate_mps2``, ``angle_gate_deg``,
     ``timeout_s``, ``gate_tau`` (s) (each optional; absent = off), ``gravity_mps2``.
     """
@@ -604,9 +693,17 @@ def config_from_scenario(scenario: dict, **overrides) -> Level1Config:
     turns = l1.get("turns", {})
     gate = l1.get("gate", {})
     thr = None
+    gkw = {}
     if turns.get("enabled", False):
         thr = float(np.deg2rad(turns["yaw_rate_threshold_dps"]))
-    gkw = {}
+        if "lowpass_s" in turns:
+            gkw["turn_tau"] = float(turns["lowpass_s"])
+        if "release_dps" in turns:
+            gkw["turn_release"] = float(np.deg2rad(turns["release_dps"]))
+        if "rollback_s" in turns:
+            gkw["turn_rollback"] = float(turns["rollback_s"])
+    if "holdoff_s" in cal:
+        gkw["calibration_holdoff"] = float(cal["holdoff_s"])
     if gate.get("enabled", False):
         if "accel_gate_mps2" in gate:
             gkw["accel_gate"] = float(gate["accel_gate_mps2"])
@@ -646,7 +743,8 @@ def estimate(t, gyro, accel, config: Level1Config | None = None, *,
         Options; keyword ``options`` (``filter=``, ``T=``, ``gv_correction=``,
         ``calibration=``, ``calibration_tau=``, ``turn_threshold=``,
         ``accel_gate=``, ``angle_gate=``, ``gate_timeout=``, ``gate_tau=``,
-        ``gravity=``) override it.
+        ``gravity=``, ``turn_tau=``, ``turn_release=``, ``turn_rollback=``,
+        ``calibration_holdoff=``) override it.
     accel_correction : array_like, broadcastable to accel, optional
         External acceleration estimate (m/s², sensor axes) subtracted from
         ``accel`` before forming the AV.
@@ -704,6 +802,10 @@ def _run_reference(plan: _Plan):
     h = 0.5 * dt
     dav = down_from_specific_force(Fz)
     thr = cfg.turn_threshold
+    thr_off = thr if cfg.turn_release is None else cfg.turn_release
+    beta = 1.0 if cfg.turn_tau is None else -np.expm1(-dt / cfg.turn_tau)
+    nrb = int(round(cfg.turn_rollback / dt)) if thr is not None else 0
+    nhold = int(round(cfg.calibration_holdoff / dt))
     cal = cfg.calibration
     kcal = dt / cfg.calibration_tau
 
@@ -712,25 +814,48 @@ def _run_reference(plan: _Plan):
     gv = np.empty((R, n, 3))
     turn = np.zeros((R, n), dtype=bool)
 
-    d = plan.d0.copy()
+    st = {"d": plan.d0.copy(), "b": plan.b0.copy()}     # estimator state (rolled back)
     dg = plan.d0.copy()             # GV alone (raw gyro)
-    b = plan.b0.copy()              # calibration state
     if cfg.gv_correction:
         C = plan.corr
-        I = np.zeros((C.k.size, R, 3))            # integrator-chain outputs
-        e_prev = np.zeros((R, 3))                 # last error fed to the chain
-        z0 = np.zeros((C.b0.size - 1, R, 3))      # C0_d states
-        u = np.zeros((R, 3))                      # last correction rate
-        uI = np.zeros((R, 3))                     # its integrating part
+        st["I"] = np.zeros((C.k.size, R, 3))      # integrator-chain outputs
+        st["e_prev"] = np.zeros((R, 3))           # last error fed to the chain
+        st["z0"] = np.zeros((C.b0.size - 1, R, 3))  # C0_d states
+        st["u"] = np.zeros((R, 3))                # last correction rate applied
+        st["uI"] = np.zeros((R, 3))               # its integrating part
     else:
         Fd = plan.comp
-        zF = np.zeros((Fd.b.size - 1, R, 3))
-        y = np.zeros((R, 3))
-        dc = plan.d0.copy()                       # calibrated free GV
+        st["zF"] = np.zeros((Fd.b.size - 1, R, 3))
+        st["y"] = np.zeros((R, 3))
+        st["dc"] = plan.d0.copy()                 # calibrated free GV
 
-    down[:, 0], gv[:, 0], bias[:, 0] = d, dg, b
-    if thr is not None:
-        turn[:, 0] = np.abs(_dot(G[:, 0] - b, d)) > thr
+    def held_rate(s, turning):
+        """Correction rate applied while disconnected: 0 in a turn with calibration, else u_I."""
+        return np.where((cal & turning)[:, None], 0.0, s["uI"])
+
+    def free_step(s, w, idx):
+        """One disconnected (turn) step of run ``idx`` on the interval-mean gyro rate ``w``."""
+        wc = w - s["b"][idx]
+        if cfg.gv_correction:
+            ud = np.zeros(3) if cal else s["uI"][idx]
+            s["d"][idx] = _normalize(rotate(s["d"][idx], dt * wc + 2.0 * h * ud))
+            s["u"][idx] = ud
+        else:
+            s["dc"][idx] = _normalize(rotate(s["dc"][idx], dt * wc))
+            s["d"][idx] = _normalize(rotate(s["dc"][idx], -s["y"][idx]))
+
+    ring = None
+    if nrb > 0:                                   # states after the last nrb + 1 samples
+        ring = {key: np.empty((nrb + 1,) + v.shape) for key, v in st.items()}
+        for key, v in st.items():
+            ring[key][0] = v
+    streak = np.zeros(R, dtype=np.int64)          # consecutive connected samples (k >= 1)
+    trusted = np.full(R, nhold, dtype=np.int64)   # consecutive samples with a trusted AV
+
+    down[:, 0], gv[:, 0], bias[:, 0] = st["d"], dg, st["b"]
+    rbar = _dot(G[:, 0] - st["b"], st["d"])       # turn test signal (low-passed yaw rate)
+    turning = np.zeros(R, dtype=bool) if thr is None else np.abs(rbar) > thr
+    turn[:, 0] = turning
     gated = np.zeros((R, n), dtype=bool)
     agate, egate = cfg.accel_gate, cfg.angle_gate
     gating = agate is not None or egate is not None
@@ -741,10 +866,18 @@ def _run_reference(plan: _Plan):
     count = np.zeros(R, dtype=np.int64)          # consecutive samples with the gate condition
 
     for k in range(1, n):
+        d, b = st["d"], st["b"]
         wbar = 0.5 * (G[:, k - 1] + G[:, k])
         dg = _normalize(rotate(dg, dt * wbar))
         wc = wbar - b
-        turn_on = np.ones(R, dtype=bool) if thr is None else np.abs(_dot(wc, d)) <= thr
+        onset = np.zeros(R, dtype=bool)
+        if thr is not None:
+            rk = _dot(wc, d)
+            rbar = rk if beta == 1.0 else (1.0 - beta) * rbar + beta * rk
+            now = np.where(turning, np.abs(rbar) > thr_off, np.abs(rbar) > thr)
+            onset = now & ~turning
+            turning = now
+        turn_on = ~turning
         cond = np.zeros(R, dtype=bool)
         if gating:
             if alpha < 1.0:
@@ -756,19 +889,34 @@ def _run_reference(plan: _Plan):
                 cond |= np.abs(fn - cfg.gravity) > agate
             if cos_gate is not None:
                 if cfg.gv_correction:
-                    prior = rotate(d, dt * wc + h * u)
+                    prior = rotate(d, dt * wc + h * st["u"])
                 else:
-                    prior = rotate(_normalize(rotate(dc, dt * wc)), -y)
+                    prior = rotate(_normalize(rotate(st["dc"], dt * wc)), -st["y"])
                 cond |= -_dot(fbar, prior) < cos_gate * fn
         cut = cond if nmax is None else cond & (count < nmax)
         count = np.where(cond, count + 1, 0)
         on = turn_on & ~cut
-        upd = turn_on & ~cond                    # calibration frozen while the gate holds
+        ok = turn_on & ~cond                     # AV trusted (calibration frozen otherwise)
+        trusted = np.where(ok, trusted + 1, 0)
+        upd = ok & (trusted > nhold)             # ... and for nhold samples after reconnection
         gated[:, k] = cut
+        if ring is not None:
+            # turn onset: restore the state before the roll-in, re-run it on the gyros alone
+            for r in np.flatnonzero(onset & (streak > 0)):
+                M = int(min(nrb, streak[r]))
+                slot = (k - 1 - M) % (nrb + 1)
+                for key in st:
+                    st[key][..., r, :] = ring[key][slot][..., r, :]
+                for j in range(k - M, k):
+                    free_step(st, 0.5 * (G[r, j - 1] + G[r, j]), r)
+            d, b = st["d"], st["b"]
+            wc = wbar - b
         m = on[:, None]
         if cfg.gv_correction:
-            # connected: the loop step;  turning: gyro + held integrating correction
-            known = dt * wc + h * np.where(m, u, 2.0 * uI)
+            u, uI, I, z0, e_prev = st["u"], st["uI"], st["I"], st["z0"], st["e_prev"]
+            ud = held_rate(st, turning)
+            # connected: the loop step;  disconnected: gyro + held correction ud
+            known = dt * wc + h * np.where(m, u, 2.0 * ud)
             dm = rotate(d, known)
             em = _cross(dav[:, k], dm)
             s = (z0[0] if z0.shape[0] else 0.0) + _chain_free(C.k, I, e_prev, h)
@@ -779,29 +927,36 @@ def _run_reference(plan: _Plan):
             uI_new = _chain_step(C.k, I_new, e_prev, e, h)
             u_new = uI_new + _df2t_step(C.b0, C.a0, z0_new, e)
             rate_diff = -0.5 * (u + u_new)             # ω_g - b̂ - ω̂ = -ū
-            I = np.where(m[None], I_new, I)
-            z0 = np.where(m[None], z0_new, z0)
-            e_prev = np.where(m, e, e_prev)
-            uI = np.where(m, uI_new, uI)
-            u = np.where(m, u_new, uI)
-            d = _normalize(np.where(m, rotate(d, known + h * u), dm))
+            st["I"] = np.where(m[None], I_new, I)
+            st["z0"] = np.where(m[None], z0_new, z0)
+            st["e_prev"] = np.where(m, e, e_prev)
+            st["uI"] = np.where(m, uI_new, uI)
+            st["u"] = np.where(m, u_new, ud)
+            d = _normalize(np.where(m, rotate(d, known + h * st["u"]), dm))
         else:
-            dc = _normalize(rotate(dc, dt * wc))
+            zF, y = st["zF"], st["y"]
+            dc = _normalize(rotate(st["dc"], dt * wc))
             delta = _rotation_vector(dc, dav[:, k])     # x_GV - x_AV
             zF_new = zF.copy()
             y_new = _df2t_step(Fd.b, Fd.a, zF_new, delta)
             rate_diff = (y_new - y) / dt                # GV rate - rate of the estimate
-            zF = np.where(m[None], zF_new, zF)
-            y = np.where(m, y_new, y)
-            d = _normalize(rotate(dc, -y))
+            st["zF"] = np.where(m[None], zF_new, zF)
+            st["y"] = np.where(m, y_new, y)
+            st["dc"] = dc
+            d = _normalize(rotate(dc, -st["y"]))
         if cal:
             # (calibrated gyro rate) - (rate of the estimate), projected on the tilt plane
             rd = rate_diff - _dot(rate_diff, d)[:, None] * d
             b = np.where(upd[:, None], b + kcal * rd, b)
+        st["d"], st["b"] = d, b
+        if ring is not None:
+            for key, v in st.items():
+                ring[key][k % (nrb + 1)] = v
+        streak = np.where(on, streak + 1, 0)
         down[:, k] = d
         gv[:, k] = dg
-        bias[:, k] = b - uI if cfg.gv_correction else b
-        turn[:, k] = ~turn_on
+        bias[:, k] = b - st["uI"] if cfg.gv_correction and not cal else b
+        turn[:, k] = turning
     return down, bias, turn, gv, gated
 
 
@@ -839,8 +994,9 @@ def estimate_euler(t, gyro, accel, config: Level1Config | None = None, *,
     ``ω̂_y ≈ dθ̂/dt cos φ̂`` linearise the exact inverse used here,
     ``Δω_y = Δθ̇/cos φ̂``, ``Δω_x = Δφ̇ - sin φ̂ tan θ̂ Δω_y`` (yaw-axis bias
     unobservable, kept): ``b̂ ← b̂ + (1/τ) M⁻¹(φ̂, θ̂) Δy`` where ``Δy`` is the
-    step of the GV-minus-estimate difference.  Turn disconnection as in
-    :func:`estimate`.
+    step of the GV-minus-estimate difference.  Turn disconnection on the raw
+    yaw rate (no low-pass, hysteresis, rollback or hold-off: those and the
+    gates are in :func:`estimate` only).
 
     Raises
     ------
@@ -855,6 +1011,11 @@ def estimate_euler(t, gyro, accel, config: Level1Config | None = None, *,
         if getattr(cfg, name) is not None:
             raise ValueError(f"{name}={getattr(cfg, name)!r}: the gates are implemented in "
                              f"level1.estimate only, not in the Euler form (set it to None)")
+    for name, off in (("turn_tau", None), ("turn_release", None), ("turn_rollback", 0.0),
+                      ("calibration_holdoff", 0.0)):
+        if getattr(cfg, name) != off:
+            raise ValueError(f"{name}={getattr(cfg, name)!r}: implemented in level1.estimate "
+                             f"only, not in the Euler form (set it to {off!r})")
     t, plan = _plan(t, gyro, accel, cfg, accel_correction, None, initial_bias, time_rtol)
     cfg, dt = plan.config, plan.dt
     G, Fz = plan.gyro, plan.f
