@@ -127,3 +127,25 @@ def test_fast_equals_reference_turn_options(motion, name, gvc, cal, gate):
     assert np.sum(np.diff(ref.turning.astype(int), axis=-1) == 1) >= 2   # several onsets
     no_rb = level1.estimate(t, gyro, accel, engine="reference", **kw)
     assert np.max(np.abs(no_rb.down - ref.down)) > 1e-6                  # rollback acted
+
+
+@pytest.mark.parametrize("gonly", [True, False])
+@pytest.mark.parametrize("cal", [False, True])
+def test_fast_equals_reference_turn_gyros_only(motion, gonly, cal):
+    """Turns on the gyros alone (u_I not applied) or with the held u_I, either engine."""
+    t, gyro, accel = motion
+    kw = dict(filter="paper3", T=0.4, calibration=cal, calibration_tau=3.0, turn_threshold=0.6,
+              turn_tau=0.1, turn_release=0.4, turn_rollback=0.3, turn_gyros_only=gonly)
+    fast = level1.estimate(t, gyro, accel, engine="fast", **kw)
+    ref = level1.estimate(t, gyro, accel, engine="reference", **kw)
+    assert np.max(np.abs(fast.down - ref.down)) <= TOL
+    assert np.max(np.abs(fast.gyro_bias - ref.gyro_bias)) <= TOL
+    other = level1.estimate(t, gyro, accel, engine="reference", **{**kw, "turn_gyros_only": not gonly})
+    assert np.max(np.abs(other.down - ref.down)) > 1e-9  # the option acts in the turns
+
+
+def test_turn_gyros_only_defaults_to_the_calibration_flag():
+    assert level1.Level1Config(calibration=True).validated().turn_gyros_only is True
+    assert level1.Level1Config(calibration=False).validated().turn_gyros_only is False
+    with pytest.raises(ValueError, match="turn_gyros_only"):
+        level1.Level1Config(turn_gyros_only="yes").validated()

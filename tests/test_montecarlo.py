@@ -115,3 +115,41 @@ def test_design_model_sampler_has_the_exact_covariance():
     rel = np.sqrt(2 / v[..., -1].size)  # relative std of a variance estimate
     assert np.var(v[..., -1]) == pytest.approx(S_a * t**3 / 3, rel=4 * rel)
     assert np.var(x[..., -1]) == pytest.approx(S_a * t**5 / 20, rel=4 * rel)
+
+
+def test_calibration_estimates_the_tilt_plane_gyro_bias():
+    """The calibrated scheme's bias estimate converges to the observable part of the true bias.
+
+    Closed-form noise of the estimate (``workbench.simulation.level1``, calibration of time
+    constant τ on filter (1) at T): var = S_av/(2τ²T) + S_g/(2τ).
+    """
+    from workbench.models.errormodels import noise_model
+    from workbench.simulation.level1 import down_from_roll_pitch
+
+    sc = load_scenario()
+    r = mc.simulate_level1(sc, 1, 2, keep_traces=True, separation=False)
+    tr = r["traces"]
+    n = noise_model(sc).level1
+    tau, T = sc["level1"]["calibration"]["tau"], sc["level1"]["T"]
+    sigma = np.sqrt(n.S_av / (2 * tau**2 * T) + n.S_g / (2 * tau))
+    t = tr["time"]
+    k = np.searchsorted(t, 455.0)  # end of the stationary leg, 200 s after the last turn
+    d = down_from_roll_pitch(tr["truth_attitude"][k, 0], tr["truth_attitude"][k, 1])
+    b = tr["bias_true"][k]
+    b_perp = b - np.dot(b, d) * d            # the part the AV can see
+    err = tr["bias_est"][k] - b_perp
+    assert np.all(np.abs(err[:2]) < 5 * sigma), (np.degrees(err), np.degrees(sigma))
+    assert np.max(np.abs(b_perp[:2])) > 10 * sigma  # a real bias was there to be found
+
+
+def test_calibration_extends_autonomy_when_the_gyro_bias_matters(tmp_path):
+    """An outage across a turn with a 0.5 °/s gyro turn-on bias: the uncalibrated GV runs
+    on the raw gyros in the turn and the INS error grows much faster."""
+    p = tmp_path / "bias.toml"
+    p.write_text("[imu.gyro]\nturn_on_bias_dps = 0.5\n")
+    r = mc.simulate_level2(load_scenario(p), 4, 1, outage_durations=(30.0,), tuned=False,
+                           separation=False)
+    for est in ("mc", "kf_full"):
+        row = r["outages"][est]["30"]
+        assert row["calibrated"]["autonomy_s"] > row["uncalibrated"]["autonomy_s"], row
+        assert row["calibrated"]["final_error_m"] < 0.5 * row["uncalibrated"]["final_error_m"]

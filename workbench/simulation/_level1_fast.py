@@ -88,7 +88,7 @@ def _load(row, y, e_prev, u, uI, I, z0, zF):
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
-def _one(r, G, Fz, d0, b0, dt, loop, cal, kcal, thr, k, cb, ca, c0, fb, fa, diag,
+def _one(r, G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fb, fa, diag,
          agate, grav, cgate, nmax, alpha, tbeta, thr_off, nrb, nhold,
          down, bias, turn, gv, av, bad, gated):
     """Run run ``r``.  Arrays: G, Fz (R, n, 3); d0, b0 (R, 3); outputs down, bias,
@@ -225,7 +225,7 @@ def _one(r, G, Fz, d0, b0, dt, loop, cal, kcal, thr, k, cb, ca, c0, fb, fa, diag
                 vz = 0.5 * (G[r, j - 1, 2] + G[r, j, 2]) - bz
                 if loop:
                     qx, qy, qz = 0.0, 0.0, 0.0
-                    if not cal:
+                    if not gonly:
                         qx, qy, qz = uI[0], uI[1], uI[2]
                     dx, dy, dz = _rot(dx, dy, dz, dt * vx + 2.0 * h * qx,
                                       dt * vy + 2.0 * h * qy, dt * vz + 2.0 * h * qz)
@@ -244,8 +244,8 @@ def _one(r, G, Fz, d0, b0, dt, loop, cal, kcal, thr, k, cb, ca, c0, fb, fa, diag
         uy = 0.0
         uz = 0.0
         if loop:
-            # held correction while disconnected: 0 in a turn with calibration, else u_I
-            if not (cal and turning):
+            # held correction while disconnected: 0 in a turn on the gyros alone, else u_I
+            if not (gonly and turning):
                 ux, uy, uz = uI[0], uI[1], uI[2]
             if on:
                 qx, qy, qz = u[0], u[1], u[2]
@@ -386,23 +386,23 @@ def _one(r, G, Fz, d0, b0, dt, loop, cal, kcal, thr, k, cb, ca, c0, fb, fa, diag
 
 
 @numba.njit(cache=True, parallel=True)
-def core(G, Fz, d0, b0, dt, loop, cal, kcal, thr, k, cb, ca, c0, fb, fa, diag,
+def core(G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fb, fa, diag,
          agate, grav, cgate, nmax, alpha, tbeta, thr_off, nrb, nhold,
          down, bias, turn, gv, av, bad, gated):
     """All runs, distributed over threads (``numba.prange``); see :func:`_one`."""
     for r in numba.prange(G.shape[0]):
-        _one(r, G, Fz, d0, b0, dt, loop, cal, kcal, thr, k, cb, ca, c0, fb, fa, diag,
+        _one(r, G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fb, fa, diag,
              agate, grav, cgate, nmax, alpha, tbeta, thr_off, nrb, nhold,
              down, bias, turn, gv, av, bad, gated)
 
 
 @numba.njit(cache=True)
-def core_serial(G, Fz, d0, b0, dt, loop, cal, kcal, thr, k, cb, ca, c0, fb, fa, diag,
+def core_serial(G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fb, fa, diag,
                 agate, grav, cgate, nmax, alpha, tbeta, thr_off, nrb, nhold,
                 down, bias, turn, gv, av, bad, gated):
     """All runs in the calling thread; see :func:`_one`."""
     for r in range(G.shape[0]):
-        _one(r, G, Fz, d0, b0, dt, loop, cal, kcal, thr, k, cb, ca, c0, fb, fa, diag,
+        _one(r, G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fb, fa, diag,
              agate, grav, cgate, nmax, alpha, tbeta, thr_off, nrb, nhold,
              down, bias, turn, gv, av, bad, gated)
 
@@ -444,7 +444,8 @@ def run(plan, diagnostics: bool = True):
     nhold = int(round(cfg.calibration_holdoff / plan.dt))
     kernel = core if R > 1 else core_serial
     kernel(plan.gyro, plan.f, plan.d0, plan.b0, float(plan.dt), bool(cfg.gv_correction),
-         bool(cfg.calibration), float(plan.dt / cfg.calibration_tau), thr,
+         bool(cfg.calibration), bool(cfg.turn_gyros_only), float(plan.dt / cfg.calibration_tau),
+         thr,
          np.ascontiguousarray(k, dtype=float), np.ascontiguousarray(cb, dtype=float),
          np.ascontiguousarray(ca, dtype=float), float(c0),
          np.ascontiguousarray(fb, dtype=float), np.ascontiguousarray(fa, dtype=float),

@@ -291,6 +291,12 @@ class Level1Config:
     calibration_holdoff : float
         The calibration stays frozen for this long after every reconnection of
         the AV, while the loop pulls the estimate back to it (s, 0: off).
+    turn_gyros_only : bool or None
+        In a turn the (calibrated) gyros alone propagate the estimate: the held
+        integrating correction ``u_I`` is not applied.  None (default): only when
+        the calibration is on (then the calibration is the bias estimate);
+        True without calibration is the *uncalibrated* GV of the paper: raw
+        gyros in turns, no bias knowledge at all.
     """
 
     filter: str = "paper3"
@@ -308,6 +314,7 @@ class Level1Config:
     turn_release: float | None = None
     turn_rollback: float = 0.0
     calibration_holdoff: float = 0.0
+    turn_gyros_only: bool | None = None
 
     def validated(self) -> "Level1Config":
         """Return a checked copy (``ValueError`` naming the bad field)."""
@@ -340,6 +347,10 @@ class Level1Config:
             v = getattr(self, name)
             if not isinstance(v, (bool, np.bool_)):
                 raise ValueError(f"{name} must be True or False, got {v!r}")
+        gonly = self.turn_gyros_only
+        if gonly is not None and not isinstance(gonly, (bool, np.bool_)):
+            raise ValueError(f"turn_gyros_only must be True, False or None, got {gonly!r}")
+        gates["turn_gyros_only"] = bool(self.calibration if gonly is None else gonly)
         cfg = replace(self, T=T, calibration_tau=tau, turn_threshold=thr, **gates)
         if cfg.calibration:
             roots = np.roots(calibration_characteristic(cfg.filter, T, tau))
@@ -807,6 +818,7 @@ def _run_reference(plan: _Plan):
     nrb = int(round(cfg.turn_rollback / dt)) if thr is not None else 0
     nhold = int(round(cfg.calibration_holdoff / dt))
     cal = cfg.calibration
+    gonly = bool(cfg.turn_gyros_only)
     kcal = dt / cfg.calibration_tau
 
     down = np.empty((R, n, 3))
@@ -830,14 +842,14 @@ def _run_reference(plan: _Plan):
         st["dc"] = plan.d0.copy()                 # calibrated free GV
 
     def held_rate(s, turning):
-        """Correction rate applied while disconnected: 0 in a turn with calibration, else u_I."""
-        return np.where((cal & turning)[:, None], 0.0, s["uI"])
+        """Correction rate applied while disconnected: 0 in a turn on the gyros alone, else u_I."""
+        return np.where((gonly & turning)[:, None], 0.0, s["uI"])
 
     def free_step(s, w, idx):
         """One disconnected (turn) step of run ``idx`` on the interval-mean gyro rate ``w``."""
         wc = w - s["b"][idx]
         if cfg.gv_correction:
-            ud = np.zeros(3) if cal else s["uI"][idx]
+            ud = np.zeros(3) if gonly else s["uI"][idx]
             s["d"][idx] = _normalize(rotate(s["d"][idx], dt * wc + 2.0 * h * ud))
             s["u"][idx] = ud
         else:

@@ -36,8 +36,8 @@ Autonomy
     stationary leg (the paper's case: during a turn the AV is disconnected and
     the GV runs on the gyros alone).  During an outage every estimator coasts on
     the model.  "Calibrated" = level 1 with in-flight gyro calibration and
-    level 2 coasting on its Δâ; "uncalibrated" = level 1 without calibration
-    and no Δâ.  ``autonomy_s`` is the median over runs of the time until the
+    level 2 coasting on its Δâ; "uncalibrated" = level 1 without calibration,
+    the GV running on the raw gyros in turns, and no Δâ.  ``autonomy_s`` is the median over runs of the time until the
     horizontal error first exceeds the threshold (the outage length if never).
 """
 
@@ -540,7 +540,8 @@ def simulate_level2(scenario: dict, runs: int, seed: int, *, progress: Progress 
     noise = errormodels.noise_model(scenario)
     cfgs = level1_configs(scenario)
     cal_cfg = cfgs["paper3_calibrated"]
-    uncal_cfg = replace(cal_cfg, calibration=False)
+    # uncalibrated: the paper's GV on raw gyros in the turns (no bias knowledge at all)
+    uncal_cfg = replace(cal_cfg, calibration=False, turn_gyros_only=True).validated()
     ests = level2_time_estimators(scenario, tuned=tuned)
     dt_g = 1.0 / gnss_p.rate
     discs = {k: l2.discretize(e, dt_g) for k, (e, _) in ests.items()}
