@@ -149,3 +149,24 @@ def test_turn_gyros_only_defaults_to_the_calibration_flag():
     assert level1.Level1Config(calibration=False).validated().turn_gyros_only is False
     with pytest.raises(ValueError, match="turn_gyros_only"):
         level1.Level1Config(turn_gyros_only="yes").validated()
+
+
+@pytest.mark.parametrize("cal", [False, True])
+def test_av_invalid_samples_are_cut_like_a_gate(motion, cal):
+    """Flagged samples (e.g. a clipped accelerometer) never reach the compensation."""
+    t, gyro, accel = motion
+    bad = np.zeros(t.size, bool)
+    bad[t.size // 3: t.size // 2] = True
+    kw = dict(filter="paper3", T=0.4, calibration=cal, calibration_tau=3.0)
+    fast = level1.estimate(t, gyro, accel, engine="fast", av_invalid=bad, **kw)
+    ref = level1.estimate(t, gyro, accel, engine="reference", av_invalid=bad, **kw)
+    assert np.max(np.abs(fast.down - ref.down)) <= TOL
+    np.testing.assert_array_equal(fast.gated[..., bad], True)
+    np.testing.assert_array_equal(ref.gated[..., bad], True)
+    # garbage accelerometer readings on the flagged samples change nothing
+    junk = accel.copy()
+    junk[..., bad, :] = [50.0, -30.0, 20.0]
+    again = level1.estimate(t, gyro, junk, engine="fast", av_invalid=bad, **kw)
+    np.testing.assert_array_equal(again.down, fast.down)
+    with pytest.raises(ValueError, match="av_invalid"):
+        level1.estimate(t, gyro, accel, av_invalid=bad[:10], **kw)

@@ -197,7 +197,16 @@ def run_level1(rec: Recording, config: Level1Config, accel_correction: np.ndarra
     corr = accel_correction
     if corr is not None and idx is not None:
         corr = np.stack([np.interp(tu, rec.time, corr[:, i]) for i in range(3)], axis=-1)
-    res = level1.estimate(tu, g, a, config, accel_correction=corr, diagnostics=False)
+    # clipped accelerometer samples (reader flags) never reach the compensation: the AV is
+    # cut there as by the gate; on a resampled grid a grid point is cut if its nearest
+    # recorded sample is flagged
+    clipped = np.asarray(rec.accel_clipped, bool)
+    av_invalid = None
+    if clipped.any():
+        av_invalid = clipped if idx is None else clipped[
+            np.clip(np.searchsorted(rec.time, tu), 0, rec.time.size - 1)]
+    res = level1.estimate(tu, g, a, config, accel_correction=corr, diagnostics=False,
+                          av_invalid=av_invalid)
     if idx is None:
         return res
     return dataclasses.replace(res, t=rec.time, down=res.down[idx], gyro_bias=res.gyro_bias[idx],

@@ -59,6 +59,7 @@ from pathlib import Path
 
 import numpy as np
 
+from workbench.processes import ignore_sigint
 from workbench.scenario import flatten, load_scenario
 from workbench.validate import choice, positive
 
@@ -328,7 +329,8 @@ def run_sweep(spec: SweepSpec, workers: int | None = 1, scheduler: str | None = 
             from concurrent.futures import ProcessPoolExecutor, as_completed as cf_completed
 
             ctx = multiprocessing.get_context("spawn")
-            with ProcessPoolExecutor(max_workers=min(n, total), mp_context=ctx) as ex:
+            with ProcessPoolExecutor(max_workers=min(n, total), mp_context=ctx,
+                                     initializer=ignore_sigint) as ex:
                 futs = {ex.submit(run_point, t): i for i, t in enumerate(tasks)}
                 for done, fut in enumerate(cf_completed(futs), 1):
                     results[futs[fut]] = fut.result()

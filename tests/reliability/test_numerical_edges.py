@@ -153,10 +153,6 @@ def test_clipping_flags_are_read_and_reported_by_replay(tmp_path, capsys):
     assert any("accel_clipped" in s for s in doc["issues"])
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "workbench/replay.py ignores Recording.accel_clipped/gyro_clipped: the AV of a saturated "
-    "accelerometer sample still drives the compensation (and clipped samples are scored); "
-    "owner of replay.py/level1.py to fix"))
 def test_replay_honours_accel_clipping(tmp_path):
     """Honoured = the AV is disconnected on flagged samples, as during a turn: a level
     sensor at rest then keeps its vertical although the saturated x reading says 63°."""

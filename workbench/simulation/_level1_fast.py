@@ -89,7 +89,7 @@ def _load(row, y, e_prev, u, uI, I, z0, zF):
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
 def _one(r, G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fb, fa, diag,
-         agate, grav, cgate, nmax, alpha, tbeta, thr_off, nrb, nhold,
+         agate, grav, cgate, nmax, alpha, tbeta, thr_off, nrb, nhold, avbad,
          down, bias, turn, gv, av, bad, gated):
     """Run run ``r``.  Arrays: G, Fz (R, n, 3); d0, b0 (R, 3); outputs down, bias,
     gv, av (R, n, 3) and turn, gated (R, n) filled in place (gv, av only if ``diag``).
@@ -207,6 +207,9 @@ def _one(r, G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fb, f
             count += 1
         else:
             count = 0
+        if avbad[r, i]:  # flagged samples (e.g. clipping): always cut, calibration frozen
+            cut = True
+            cond = True
         on = turn_on and not cut
         ok = turn_on and not cond
         if ok:
@@ -387,23 +390,23 @@ def _one(r, G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fb, f
 
 @numba.njit(cache=True, parallel=True)
 def core(G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fb, fa, diag,
-         agate, grav, cgate, nmax, alpha, tbeta, thr_off, nrb, nhold,
+         agate, grav, cgate, nmax, alpha, tbeta, thr_off, nrb, nhold, avbad,
          down, bias, turn, gv, av, bad, gated):
     """All runs, distributed over threads (``numba.prange``); see :func:`_one`."""
     for r in numba.prange(G.shape[0]):
         _one(r, G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fb, fa, diag,
-             agate, grav, cgate, nmax, alpha, tbeta, thr_off, nrb, nhold,
+             agate, grav, cgate, nmax, alpha, tbeta, thr_off, nrb, nhold, avbad,
              down, bias, turn, gv, av, bad, gated)
 
 
 @numba.njit(cache=True)
 def core_serial(G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fb, fa, diag,
-                agate, grav, cgate, nmax, alpha, tbeta, thr_off, nrb, nhold,
+                agate, grav, cgate, nmax, alpha, tbeta, thr_off, nrb, nhold, avbad,
                 down, bias, turn, gv, av, bad, gated):
     """All runs in the calling thread; see :func:`_one`."""
     for r in range(G.shape[0]):
         _one(r, G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fb, fa, diag,
-             agate, grav, cgate, nmax, alpha, tbeta, thr_off, nrb, nhold,
+             agate, grav, cgate, nmax, alpha, tbeta, thr_off, nrb, nhold, avbad,
              down, bias, turn, gv, av, bad, gated)
 
 
@@ -442,6 +445,7 @@ def run(plan, diagnostics: bool = True):
     thr_off = thr if cfg.turn_release is None else float(cfg.turn_release)
     nrb = int(round(cfg.turn_rollback / plan.dt)) if cfg.turn_threshold is not None else 0
     nhold = int(round(cfg.calibration_holdoff / plan.dt))
+    avbad = plan.av_invalid if plan.av_invalid is not None else np.zeros(plan.gyro.shape[:2], bool)
     kernel = core if R > 1 else core_serial
     kernel(plan.gyro, plan.f, plan.d0, plan.b0, float(plan.dt), bool(cfg.gv_correction),
          bool(cfg.calibration), bool(cfg.turn_gyros_only), float(plan.dt / cfg.calibration_tau),
@@ -450,7 +454,7 @@ def run(plan, diagnostics: bool = True):
          np.ascontiguousarray(ca, dtype=float), float(c0),
          np.ascontiguousarray(fb, dtype=float), np.ascontiguousarray(fa, dtype=float),
          bool(diagnostics), agate, float(cfg.gravity), cgate, int(nmax), alpha,
-         tbeta, thr_off, int(nrb), int(nhold), down, bias, turn, gv, av, bad, gated)
+         tbeta, thr_off, int(nrb), int(nhold), avbad, down, bias, turn, gv, av, bad, gated)
     if not diagnostics:
         gv = av = None
     return down, bias, turn, gv, av, bad, gated

@@ -597,6 +597,7 @@ class _Plan:
     b0: np.ndarray        # (R, 3)
     corr: discretize.DiscreteCorrection | None
     comp: discretize.DiscreteTF | None
+    av_invalid: np.ndarray | None = None  # (R, n) bool: samples whose AV must not be used
 
 
 def _finite(name: str, value) -> np.ndarray:
@@ -648,7 +649,7 @@ def _broadcast(name: str, value, shape: tuple) -> np.ndarray:
 
 
 def _plan(t, gyro, accel, config: Level1Config, accel_correction, initial_down,
-          initial_bias, time_rtol: float) -> tuple[np.ndarray, _Plan]:
+          initial_bias, time_rtol: float, av_invalid=None) -> tuple[np.ndarray, _Plan]:
     cfg = config.validated()
     t = _finite("t", t)
     dt = _uniform_dt(t, positive("time_rtol", time_rtol))
@@ -684,8 +685,18 @@ def _plan(t, gyro, accel, config: Level1Config, accel_correction, initial_down,
         b0 = np.array(_broadcast("initial_bias", initial_bias, lead + (3,)).reshape(R, 3))
     corr = discretize.correction(cfg.filter, cfg.T, dt) if cfg.gv_correction else None
     comp = None if cfg.gv_correction else discretize.compensation(cfg.filter, cfg.T, dt)
+    bad = None
+    if av_invalid is not None:
+        m = np.asarray(av_invalid)
+        if m.dtype != bool:
+            raise ValueError(f"av_invalid must be a boolean array, got dtype {m.dtype}")
+        try:
+            bad = np.ascontiguousarray(np.broadcast_to(m, lead + (n,)).reshape(R, n))
+        except ValueError:
+            raise ValueError(f"av_invalid must broadcast to {lead + (n,)}, got shape {m.shape}") \
+                from None
     return t, _Plan(cfg, dt, lead, G, Fz, np.ascontiguousarray(d0), np.ascontiguousarray(b0),
-                    corr, comp)
+                    corr, comp, bad)
 
 
 def config_from_scenario(scenario: dict, **overrides) -> Level1Config:
@@ -739,7 +750,7 @@ def config_from_scenario(scenario: dict, **overrides) -> Level1Config:
 def estimate(t, gyro, accel, config: Level1Config | None = None, *,
              accel_correction=None, initial_down=None, initial_bias=None,
              engine: str = "fast", time_rtol: float = 1e-3, diagnostics: bool = True,
-             **options) -> Level1Result:
+             av_invalid=None, **options) -> Level1Result:
     """Run the level-1 estimator (any orientation) on gyro and accelerometer data.
 
     Parameters
@@ -770,6 +781,10 @@ def estimate(t, gyro, accel, config: Level1Config | None = None, *,
     diagnostics : bool
         Also return the GV-alone and AV-alone vertical (``gv_down``,
         ``av_down``; None when False, which saves time in long runs).
+    av_invalid : array_like of bool, broadcastable to (..., n), optional
+        Samples whose accelerometer vertical must not be used (e.g. a clipped
+        accelerometer): the AV is cut there exactly as by the gate (states held,
+        calibration frozen), without timeout.
 
     Returns
     -------
@@ -784,7 +799,8 @@ def estimate(t, gyro, accel, config: Level1Config | None = None, *,
     """
     choice("engine", engine, ENGINES)
     cfg = replace(config or Level1Config(), **options) if options else (config or Level1Config())
-    t, plan = _plan(t, gyro, accel, cfg, accel_correction, initial_down, initial_bias, time_rtol)
+    t, plan = _plan(t, gyro, accel, cfg, accel_correction, initial_down, initial_bias, time_rtol,
+                    av_invalid)
     if engine == "fast":
         from workbench.simulation import _level1_fast
         down, bias, turn, gv, av, bad, gated = _level1_fast.run(plan, diagnostics)
@@ -818,6 +834,7 @@ def _run_reference(plan: _Plan):
     nrb = int(round(cfg.turn_rollback / dt)) if thr is not None else 0
     nhold = int(round(cfg.calibration_holdoff / dt))
     cal = cfg.calibration
+    avbad = plan.av_invalid
     gonly = bool(cfg.turn_gyros_only)
     kcal = dt / cfg.calibration_tau
 
@@ -907,6 +924,9 @@ def _run_reference(plan: _Plan):
                 cond |= -_dot(fbar, prior) < cos_gate * fn
         cut = cond if nmax is None else cond & (count < nmax)
         count = np.where(cond, count + 1, 0)
+        if avbad is not None:                    # flagged samples (e.g. clipping): always cut
+            cut = cut | avbad[:, k]
+            cond = cond | avbad[:, k]
         on = turn_on & ~cut
         ok = turn_on & ~cond                     # AV trusted (calibration frozen otherwise)
         trusted = np.where(ok, trusted + 1, 0)

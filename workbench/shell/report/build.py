@@ -220,9 +220,9 @@ def build_document(opts: ReportOptions,
         Run the jobs of :data:`SPLIT_BUILDERS` in :data:`WORKERS` worker processes
         alongside the other sections.  The content does not depend on it.
     """
-    import concurrent.futures
     import importlib
-    import multiprocessing
+
+    from workbench.processes import spawn_pool
 
     t0 = time.perf_counter()
     results: dict[str, tuple] = {}
@@ -232,8 +232,7 @@ def build_document(opts: ReportOptions,
     pending: dict[str, tuple] = {}
     try:
         if split:
-            pool = concurrent.futures.ProcessPoolExecutor(
-                max_workers=WORKERS, mp_context=multiprocessing.get_context("spawn"))
+            pool = spawn_pool(WORKERS)
             for ref, mod in split.items():
                 args, why = mod.jobs(opts)
                 pending[ref] = ([pool.submit(mod.run_job, a) for a in args], why)
