@@ -251,6 +251,15 @@ def _acc_pair() -> tuple[stats.MeanSquareAccumulator, stats.MeanSquareAccumulato
     return stats.MeanSquareAccumulator(), stats.MeanSquareAccumulator()
 
 
+def _prediction_for(name: str, cfgs: dict, noise, rate_hz: float, floor: float) -> dict | None:
+    """The analytic prediction of a level-1 estimator or meter (None for the GV alone)."""
+    if name in cfgs:
+        return _level1_prediction(cfgs[name], noise, floor)
+    if name == "av":
+        return _av_prediction(noise, rate_hz, floor)
+    return None
+
+
 def _rms_rows(er: stats.MeanSquareAccumulator, ep: stats.MeanSquareAccumulator,
               pred: dict | None) -> dict:
     row = {"rms_roll_deg": float(np.degrees(er.rms())),
@@ -362,12 +371,7 @@ def simulate_level1(scenario: dict, runs: int, seed: int, *, progress: Progress 
         progress("level 1", done, runs)
     out = {"runs": runs, "seed": seed, "ideal": bool(ideal), "estimators": {}}
     for name, (er, ep) in acc.items():
-        if name in cfgs:
-            pred = _level1_prediction(cfgs[name], noise, floor)
-        elif name == "av":
-            pred = _av_prediction(noise, truth.rate_hz, floor)
-        else:
-            pred = None
+        pred = _prediction_for(name, cfgs, noise, truth.rate_hz, floor)
         row = _rms_rows(er, ep, None if ideal else pred)
         sr, sp, cnt = flight_ms[name]
         row["rms_roll_deg_flight"] = float(np.degrees(np.sqrt(sr / cnt)))
@@ -402,7 +406,6 @@ def _separation_level1(scenario, runs, seed, params, noise, cfgs, taus, floor, i
     for ids in chunks(runs, chunk):
         # an independent stream: runs offset so the check never reuses the mission's noise
         imu = simulate_imu(truth, params, seed, [int(i) + 1_000_000 for i in ids])
-        # start at the true vertical and bias estimate zero
         scored, _ = _level1_pass(truth, imu, cfgs, masks, diagnostics_from="paper3")
         for k, (er, ep) in scored.items():
             acc[k][0].add(er)
@@ -411,12 +414,7 @@ def _separation_level1(scenario, runs, seed, params, noise, cfgs, taus, floor, i
         progress("level 1 separation check", done, runs)
     out = {"duration_s": duration}
     for name, (er, ep) in acc.items():
-        if name in cfgs:
-            pred = _level1_prediction(cfgs[name], noise, floor)
-        elif name == "av":
-            pred = _av_prediction(noise, truth.rate_hz, floor)
-        else:
-            pred = None
+        pred = _prediction_for(name, cfgs, noise, truth.rate_hz, floor)
         out[name] = _rms_rows(er, ep, None if ideal else pred)
         out[name]["settle_s"] = _settle(taus[name]) if name in taus else SETTLE_S
     return out
