@@ -146,8 +146,11 @@ def _local_position(lp: dict, t0_us: float, issues: list) -> Track | None:
     t = (np.asarray(lp["timestamp"], dtype=float) - t0_us) * 1e-6
     pos = np.stack([np.asarray(lp[k], dtype=float) for k in ("x", "y", "z")], axis=1)
     vel = np.stack([np.asarray(lp[k], dtype=float) for k in ("vx", "vy", "vz")], axis=1)
-    for cols, flag in (((0, 1), "xy_valid"), ((2,), "z_valid")):
-        if flag in lp:
+    for arr, checks in ((pos, (((0, 1), "xy_valid"), ((2,), "z_valid"))),
+                        (vel, (((0, 1), "v_xy_valid"), ((2,), "v_z_valid")))):
+        for cols, flag in checks:
+            if flag not in lp:
+                continue
             bad = np.asarray(lp[flag]) == 0
             if bad.any():
                 issues.append(ReaderIssue(
@@ -155,17 +158,7 @@ def _local_position(lp: dict, t0_us: float, issues: list) -> Track | None:
                     f"vehicle_local_position: {int(bad.sum())} of "
                     f"{bad.size} sample(s) with {flag} false", "set to NaN", int(bad.sum())))
                 for c in cols:
-                    pos[bad, c] = np.nan
-    for cols, flag in (((0, 1), "v_xy_valid"), ((2,), "v_z_valid")):
-        if flag in lp:
-            bad = np.asarray(lp[flag]) == 0
-            if bad.any():
-                issues.append(ReaderIssue(
-                    "invalid_reference", "reference",
-                    f"vehicle_local_position: {int(bad.sum())} of "
-                    f"{bad.size} sample(s) with {flag} false", "set to NaN", int(bad.sum())))
-                for c in cols:
-                    vel[bad, c] = np.nan
+                    arr[bad, c] = np.nan
     idx, iss = clean_time(t, "reference", report_gaps=False)
     issues += iss
     origin = None
