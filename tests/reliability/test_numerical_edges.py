@@ -161,3 +161,12 @@ def test_replay_honours_accel_clipping(tmp_path):
     f, _ = _clipped_recording(tmp_path, True)
     res = replay.replay(read_recording(f), estimators=["paper3"], peers=(), level2=False)
     assert res.to_dict()["estimators"]["paper3"]["max_inclination_deg"] < 1.0
+
+
+@pytest.mark.parametrize("T", [1e2, 1e3])
+def test_coefficient_form_dc_gain_loss_is_not_silent(T):
+    with pytest.warns(RuntimeWarning, match="DC gain"):
+        discretize.compensation("paper3", T, 1.0 / 200.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        discretize.compensation("paper3", 1.0, 1.0 / 200.0)  # a normal T: no warning

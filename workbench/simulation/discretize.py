@@ -204,6 +204,14 @@ def compensation(name: str, T: float, dt: float) -> DiscreteTF:
     dt = positive("dt", dt)
     check_sample_period(name, T, dt)
     b, a = tustin(num, den, dt)
+    dc = float(np.sum(b) / np.sum(a)) if np.sum(a) != 0 else np.inf
+    if not abs(dc - 1.0) <= 1e-6:
+        # the coefficient form cannot hold the poles near z = 1 (T ≫ dt): say so, never silently
+        warnings.warn(
+            f"filter {name!r} at T={T!r} s, dt={dt:.4g} s: the (b, a) coefficient form of F_d has "
+            f"DC gain {dc:.6g} instead of 1 (poles too close to z = 1 for double precision); "
+            f"use the correction-loop form (gv_correction=True) or a shorter T/dt",
+            RuntimeWarning, stacklevel=2)
     return DiscreteTF(b, a, dt)
 
 
