@@ -284,21 +284,42 @@ def _rms_rows(er: stats.MeanSquareAccumulator, ep: stats.MeanSquareAccumulator,
     return row
 
 
-def _level1_pass(truth, imu, cfgs, masks, diagnostics_from: str | None):
-    """Run every configuration on one chunk; errors (roll, pitch) restricted to each mask."""
-    out, full = {}, {}
+def _flight_sums(er: np.ndarray, ep: np.ndarray, flight: np.ndarray) -> np.ndarray:
+    """[Σ roll², Σ pitch², count] over the flight mask, run by run on copies (chunk-invariant)."""
+    out = np.zeros(3)
+    for r in range(er.shape[0]):
+        a, b = np.array(er[r, flight]), np.array(ep[r, flight])
+        out += np.array([np.dot(a, a), np.dot(b, b), a.size])
+    return out
+
+
+def _level1_pass(truth, imu, cfgs, masks, diagnostics_from: str | None,
+                 flight: np.ndarray | None = None, keep_full: bool = False):
+    """Run every configuration on one chunk.
+
+    Returns ``scored`` {name: (roll err, pitch err) restricted to ``masks[name]``},
+    ``sums`` {name: :func:`_flight_sums`} (if ``flight``) and, with ``keep_full``,
+    ``full`` {name: (roll err, pitch err, result)} — otherwise each estimator's
+    full-length arrays are dropped as soon as they are scored.
+    """
+    scored, sums, full = {}, {}, {}
+
+    def take(name, er, ep, res):
+        scored[name] = (er[:, masks[name]], ep[:, masks[name]])
+        if flight is not None:
+            sums[name] = _flight_sums(er, ep, flight)
+        if keep_full:
+            full[name] = (er, ep, res)
+
     for name, cfg in cfgs.items():
         res = l1.estimate(truth.time, imu.gyro, imu.accel, cfg,
                           diagnostics=(name == diagnostics_from))
-        er, ep = _tilt_errors(res.down, truth.attitude)
-        full[name] = (er, ep, res)
+        take(name, *_tilt_errors(res.down, truth.attitude), res)
         if name == diagnostics_from:
             for meter, d in (("gv", res.gv_down), ("av", res.av_down)):
-                full[meter] = (*_tilt_errors(d, truth.attitude), None)
-    for name, (er, ep, _) in full.items():
-        m = masks[name]
-        out[name] = (er[:, m], ep[:, m])
-    return out, full
+                take(meter, *_tilt_errors(d, truth.attitude), None)
+        del res
+    return scored, sums, (full if keep_full else None)
 
 
 def simulate_level1(scenario: dict, runs: int, seed: int, *, progress: Progress = _no_progress,
@@ -349,14 +370,13 @@ def simulate_level1(scenario: dict, runs: int, seed: int, *, progress: Progress 
     done = 0
     for ids in chunks(runs, chunk):
         imu = simulate_imu(truth, params, seed, ids)
-        scored, full = _level1_pass(truth, imu, cfgs, masks, diagnostics_from="paper3")
+        scored, sums, full = _level1_pass(truth, imu, cfgs, masks, diagnostics_from="paper3",
+                                          flight=flight, keep_full=keep_traces)
         for k, (er, ep) in scored.items():
             acc[k][0].add(er)
             acc[k][1].add(ep)
-            er_f, ep_f = full[k][0][:, flight], full[k][1][:, flight]
-            for r in range(er_f.shape[0]):  # run by run on copies: independent of chunking
-                a, b = np.array(er_f[r]), np.array(ep_f[r])
-                flight_ms[k] += np.array([np.dot(a, a), np.dot(b, b), a.size])
+            flight_ms[k] += sums[k]
+        del scored
         if keep_traces:
             for k, (er, ep, res) in full.items():
                 env[k][0].add(er)
@@ -366,7 +386,7 @@ def simulate_level1(scenario: dict, runs: int, seed: int, *, progress: Progress 
             if "bias" not in first:
                 res = full["paper3_calibrated"][2]
                 first["bias"] = (res.gyro_bias[0], imu.errors.gyro_bias[0], res.turning[0])
-        del full
+        del full, imu
         done += len(ids)
         progress("level 1", done, runs)
     out = {"runs": runs, "seed": seed, "ideal": bool(ideal), "estimators": {}}
@@ -406,10 +426,11 @@ def _separation_level1(scenario, runs, seed, params, noise, cfgs, taus, floor, i
     for ids in chunks(runs, chunk):
         # an independent stream: runs offset so the check never reuses the mission's noise
         imu = simulate_imu(truth, params, seed, [int(i) + 1_000_000 for i in ids])
-        scored, _ = _level1_pass(truth, imu, cfgs, masks, diagnostics_from="paper3")
+        scored = _level1_pass(truth, imu, cfgs, masks, diagnostics_from="paper3")[0]
         for k, (er, ep) in scored.items():
             acc[k][0].add(er)
             acc[k][1].add(ep)
+        del scored, imu
         done += len(ids)
         progress("level 1 separation check", done, runs)
     out = {"duration_s": duration}
