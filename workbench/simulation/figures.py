@@ -17,6 +17,15 @@ import numpy as np  # noqa: E402
 __all__ = ["fig2_level1", "fig3_calibration", "fig5_level2", "autonomy_figure"]
 
 
+#: Points drawn per curve: time series are thinned to about this many (by striding), which
+#: keeps the vector figures small; the statistics are computed on every sample.
+MAX_POINTS = 4000
+
+
+def _stride(n: int) -> slice:
+    return slice(None, None, max(1, n // MAX_POINTS))
+
+
 def _traces(result: dict) -> dict:
     if "traces" not in result:
         raise ValueError("the result has no traces: run the simulation with keep_traces=True")
@@ -40,11 +49,12 @@ def fig2_level1(result: dict, names=("gv", "av", "aperiodic", "paper3", "astatic
     """
     tr = _traces(result)
     t = tr["time"]
+    k = _stride(t.size)
     fig, axes = plt.subplots(2, 1, figsize=(7.5, 6.5), sharex=True)
     for ax, key in zip(axes, ("roll", "pitch")):
         _shade(ax, t, tr["turning"], "turning")
         for name in names:
-            ax.semilogy(t, np.degrees(tr[key][name]["rms"]) + 1e-6, lw=0.8, label=name)
+            ax.semilogy(t[k], np.degrees(tr[key][name]["rms"][k]) + 1e-6, lw=0.8, label=name)
         ax.set_ylabel(f"{key} error RMS (deg)")
         ax.set_ylim(1e-3, 100)
         ax.grid(True, which="both", alpha=0.3)
@@ -65,19 +75,21 @@ def fig3_calibration(result: dict):
     """
     tr = _traces(result)
     t = tr["time"]
+    k = _stride(t.size)
     fig, axes = plt.subplots(2, 1, figsize=(7.5, 6.5), sharex=True)
     _shade(axes[0], t, tr["turning"], "turning")
     for name in ("paper3", "paper3_calibrated"):
-        axes[0].semilogy(t, np.degrees(tr["roll"][name]["rms"]) + 1e-6, lw=0.8, label=name)
+        axes[0].semilogy(t[k], np.degrees(tr["roll"][name]["rms"][k]) + 1e-6, lw=0.8,
+                         label=name)
     axes[0].set_ylabel("roll error RMS (deg)")
     axes[0].set_ylim(1e-3, 100)
     axes[0].legend(fontsize=8)
     axes[0].grid(True, which="both", alpha=0.3)
     _shade(axes[1], t, tr["bias_turning"], "AV disconnected")
     for i, c in zip(range(2), ("C0", "C1")):
-        axes[1].plot(t, np.degrees(tr["bias_true"][:, i]), c, lw=1.5, alpha=0.5,
+        axes[1].plot(t[k], np.degrees(tr["bias_true"][k, i]), c, lw=1.5, alpha=0.5,
                      label=f"true bias {'xy'[i]}")
-        axes[1].plot(t, np.degrees(tr["bias_est"][:, i]), c, lw=0.8, ls="--",
+        axes[1].plot(t[k], np.degrees(tr["bias_est"][k, i]), c, lw=0.8, ls="--",
                      label=f"estimate {'xy'[i]}")
     lim = 4 * np.degrees(np.max(np.abs(tr["bias_true"][:, :2]))) + 1e-3
     axes[1].set_ylim(-lim, lim)

@@ -22,7 +22,8 @@ def _fig(results):
         for name in _SHOWN:
             if name in res.down:
                 e = np.where(m, res.error_deg(name), np.nan)
-                ax.plot(rec.time, e, lw=0.6, label=name.replace("peer:", ""))
+                k = slice(None, None, max(1, rec.time.size // 4000))  # thinned for drawing
+                ax.plot(rec.time[k], e[k], lw=0.6, label=name.replace("peer:", ""))
         ax.set_ylabel("deg")
         ax.set_yscale("log")
         ax.set_ylim(1e-2, 90)
