@@ -44,9 +44,10 @@ def test_level1_separation_with_default_sensors_includes_the_accelerometer_floor
     r = mc.simulate_level1(load_scenario(), 4, 3)
     for name in ("paper3", "kf2"):
         row = r["separation"][name]
-        # the per-run constant accelerometer bias dominates: σ_ab/g ≈ 0.29°
+        # the per-run constant accelerometer bias dominates: σ_ab/g with σ_ab = hypot(5 mg,
+        # 36 µg) (turn-on and in-run bias of the scenario), i.e. hypot(5e-3, 36e-6) rad ≈ 0.29°
         assert row["predicted_contrib_deg"]["accel_bias"] == pytest.approx(
-            np.degrees(np.hypot(5e-3, 36e-6) * 9.80665 / 9.80665), rel=1e-6)
+            np.degrees(np.hypot(5e-3, 36e-6)), rel=1e-6)
         assert row["check_roll"]["ok"] and row["check_pitch"]["ok"]
 
 

@@ -87,6 +87,29 @@ def _load(row, y, e_prev, u, uI, I, z0, zF):
     return row[0], row[1], row[2], row[3], row[4], row[5], row[6], row[7], row[8]
 
 
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=True)
+def _df2t3(b, a, z, x0, x1, x2):
+    """One transposed direct-form-II step of ``b/a`` on three channels; ``z`` (L-1, 3) in place."""
+    L = b.size
+    y0 = b[0] * x0
+    y1 = b[0] * x1
+    y2 = b[0] * x2
+    if L > 1:
+        y0 += z[0, 0]
+        y1 += z[0, 1]
+        y2 += z[0, 2]
+        for q in range(L - 1):
+            n0 = 0.0
+            n1 = 0.0
+            n2 = 0.0
+            if q + 1 < L - 1:
+                n0, n1, n2 = z[q + 1, 0], z[q + 1, 1], z[q + 1, 2]
+            z[q, 0] = b[q + 1] * x0 - a[q + 1] * y0 + n0
+            z[q, 1] = b[q + 1] * x1 - a[q + 1] * y1 + n1
+            z[q, 2] = b[q + 1] * x2 - a[q + 1] * y2 + n2
+    return y0, y1, y2
+
+
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
 def _one(r, G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fb, fa, diag,
          agate, grav, cgate, nmax, alpha, tbeta, thr_off, nrb, nhold, avbad,
@@ -300,22 +323,7 @@ def _one(r, G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fb, f
                     xp0, xp1, xp2 = o0, o1, o2
                     xn0, xn1, xn2 = I[j, 0], I[j, 1], I[j, 2]
                 # C0_d (DF2T)
-                y0 = cb[0] * ex
-                y1 = cb[0] * ey
-                y2 = cb[0] * ez
-                if L0 > 1:
-                    y0 += z0[0, 0]
-                    y1 += z0[0, 1]
-                    y2 += z0[0, 2]
-                    for q in range(L0 - 1):
-                        n0 = 0.0
-                        n1 = 0.0
-                        n2 = 0.0
-                        if q + 1 < L0 - 1:
-                            n0, n1, n2 = z0[q + 1, 0], z0[q + 1, 1], z0[q + 1, 2]
-                        z0[q, 0] = cb[q + 1] * ex - ca[q + 1] * y0 + n0
-                        z0[q, 1] = cb[q + 1] * ey - ca[q + 1] * y1 + n1
-                        z0[q, 2] = cb[q + 1] * ez - ca[q + 1] * y2 + n2
+                y0, y1, y2 = _df2t3(cb, ca, z0, ex, ey, ez)
                 e_prev[0], e_prev[1], e_prev[2] = ex, ey, ez
                 uI[0], uI[1], uI[2] = ui0, ui1, ui2
                 u[0], u[1], u[2] = ui0 + y0, ui1 + y1, ui2 + y2
@@ -340,22 +348,7 @@ def _one(r, G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fb, f
                 if sn > 0.0:
                     sc = math.atan2(sn, cx * ax + cy * ay + cz * az) / sn
                 x0, x1, x2 = vx * sc, vy * sc, vz * sc
-                y0 = fb[0] * x0
-                y1 = fb[0] * x1
-                y2 = fb[0] * x2
-                if LF > 1:
-                    y0 += zF[0, 0]
-                    y1 += zF[0, 1]
-                    y2 += zF[0, 2]
-                    for q in range(LF - 1):
-                        n0 = 0.0
-                        n1 = 0.0
-                        n2 = 0.0
-                        if q + 1 < LF - 1:
-                            n0, n1, n2 = zF[q + 1, 0], zF[q + 1, 1], zF[q + 1, 2]
-                        zF[q, 0] = fb[q + 1] * x0 - fa[q + 1] * y0 + n0
-                        zF[q, 1] = fb[q + 1] * x1 - fa[q + 1] * y1 + n1
-                        zF[q, 2] = fb[q + 1] * x2 - fa[q + 1] * y2 + n2
+                y0, y1, y2 = _df2t3(fb, fa, zF, x0, x1, x2)
                 rx = (y0 - y[0]) * rdt
                 ry = (y1 - y[1]) * rdt
                 rz = (y2 - y[2]) * rdt
