@@ -182,6 +182,55 @@ def test_ctrl_c_while_loading_the_commands_is_exit_130(monkeypatch, capsys):
     assert "interrupted" in _one_line(capsys.readouterr().err)
 
 
+def _interrupt_inside_compiled_code():
+    """What CPython raises when SIGINT lands while a C/numba function is returning:
+    ``SystemError: <function> returned a result with an exception set``, caused by
+    the KeyboardInterrupt (the defect CI met once in the subprocess test below)."""
+    try:
+        raise KeyboardInterrupt
+    except KeyboardInterrupt as ki:
+        raise SystemError("<function kernel> returned a result with an exception set") from ki
+
+
+def test_caused_by_interrupt_follows_the_chain():
+    from workbench.processes import caused_by_interrupt
+    with pytest.raises(SystemError) as info:
+        _interrupt_inside_compiled_code()
+    assert caused_by_interrupt(info.value)
+    assert caused_by_interrupt(KeyboardInterrupt())
+    assert not caused_by_interrupt(ValueError("bad T"))
+    a, b = RuntimeError("a"), RuntimeError("b")
+    a.__context__, b.__context__ = b, a          # a cycle must not hang
+    assert not caused_by_interrupt(a)
+
+
+def test_ctrl_c_inside_compiled_code_is_exit_130_not_internal_error(monkeypatch, capsys):
+    from workbench.shell.commands import analyze
+    monkeypatch.setattr(analyze, "run", lambda args: _interrupt_inside_compiled_code())
+    assert main(["analyze"]) == 130
+    line = _one_line(capsys.readouterr().err)
+    assert "interrupted" in line and "internal error" not in line
+
+
+@pytest.mark.parametrize("reader, target, rel", [
+    ("workbench.data.broad:read_broad", "h5py:File", "broad/02_undisturbed_slow_rotation_B.hdf5"),
+    ("workbench.data.navego:read_navego", "scipy.io:loadmat", "navego/imu1.mat"),
+    ("workbench.data.ulog:read_ulog", "pyulog:ULog", "px4/sample.ulg"),
+], ids=["broad", "navego", "ulog"])
+def test_readers_pass_ctrl_c_through_not_as_bad_input(monkeypatch, data_dir, reader,
+                                                        target, rel):
+    """A reader turns its library's exceptions into ValueError (exit 2), but a Ctrl-C
+    inside h5py/scipy/pyulog must stay an interruption (exit 130)."""
+    import importlib
+    mod_name, attr = target.split(":")
+    monkeypatch.setattr(importlib.import_module(mod_name), attr,
+                        lambda *a, **k: _interrupt_inside_compiled_code())
+    rmod, rfun = reader.split(":")
+    read = getattr(importlib.import_module(rmod), rfun)
+    with pytest.raises(KeyboardInterrupt):
+        read(data_dir / rel)
+
+
 # ------------------------------------------------------------------ SIGINT, subprocess
 class _Child:
     """The console script in its own session, stderr collected by a thread."""

@@ -24,6 +24,7 @@ import numpy as np
 from workbench.data.recording import (
     ReaderIssue, Recording, Reference, Track, implausible_rows, nan_rows,
 )
+from workbench.processes import reraise_interrupt
 
 __all__ = ["read_broad"]
 
@@ -67,6 +68,7 @@ def read_broad(path: str | Path) -> Recording:
     except ValueError:
         raise
     except Exception as e:  # h5py raises OSError/KeyError/RuntimeError on damaged files
+        reraise_interrupt(e)
         raise ValueError(f"{path}: not a readable HDF5 file ({type(e).__name__}: {e})") from None
 
     if not (np.isfinite(rate) and rate > 0):

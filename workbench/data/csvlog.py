@@ -55,6 +55,7 @@ from workbench.data.recording import (
     ReaderIssue, Recording, Reference, Track, clean_time, down_from_euler,
     down_from_quaternion, geodetic_to_ned, implausible_rows, nan_rows, quaternion_from_euler,
 )
+from workbench.processes import reraise_interrupt
 
 __all__ = ["read_csv", "REQUIRED_COLUMNS", "OPTIONAL_COLUMNS", "STANDARD_GRAVITY"]
 
@@ -195,6 +196,7 @@ def read_csv(path: str | Path, convert_units: bool = False) -> Recording:
             data = np.genfromtxt(io.StringIO(body), delimiter=",", dtype=float,
                                  invalid_raise=False, ndmin=2) if body.strip() else np.empty((0, 0))
     except Exception as e:
+        reraise_interrupt(e)
         raise ValueError(f"{path}: cannot parse the data rows ({type(e).__name__}: {e})") from None
     if data.size == 0 or data.shape[0] < 2:
         raise ValueError(f"{path}: fewer than 2 data rows")

@@ -32,6 +32,7 @@ from workbench.data.recording import (
     ReaderIssue, Recording, Reference, Track, clean_time, down_from_euler, geodetic_to_ned,
     implausible_rows, nan_rows, quaternion_from_euler,
 )
+from workbench.processes import reraise_interrupt
 
 __all__ = ["read_navego"]
 
@@ -157,6 +158,7 @@ def _load(path: Path) -> dict:
     try:
         m = scipy.io.loadmat(str(path), squeeze_me=True, struct_as_record=False)
     except Exception as e:  # scipy raises ValueError/OSError/TypeError/zlib errors
+        reraise_interrupt(e)
         raise ValueError(f"{path}: not a readable MATLAB file ({type(e).__name__}: {e})") from None
     return {k: v for k, v in m.items() if not k.startswith("__")}
 

@@ -36,6 +36,7 @@ from workbench.data.recording import (
     ReaderIssue, Recording, Reference, Track, clean_time, down_from_quaternion,
     geodetic_to_ned, implausible_rows, nan_rows,
 )
+from workbench.processes import reraise_interrupt
 
 __all__ = ["read_ulog", "ulog_integrity"]
 
@@ -213,6 +214,7 @@ def read_ulog(path: str | Path, allow_truncated: bool = False) -> Recording:
         with contextlib.redirect_stdout(chatter), contextlib.redirect_stderr(chatter):
             ulog = ULog(str(path))  # pyulog prints its warnings: keep them off stdout
     except Exception as e:  # pyulog raises many types on corrupt input
+        reraise_interrupt(e)
         raise ValueError(f"{path}: not a readable ULog file ({type(e).__name__}: {e})") from None
     if getattr(ulog, "file_corruption", False):
         said = "; ".join(sorted({ln.strip() for ln in chatter.getvalue().splitlines()

@@ -14,6 +14,7 @@ import pkgutil
 import sys
 import traceback
 
+from workbench.processes import caused_by_interrupt
 from workbench.shell import commands as _commands
 from workbench.shell.jsonout import dumps
 
@@ -81,6 +82,8 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:  # pragma: no cover - e.g. `workbench analyze | head`
         return 0
     except Exception as exc:  # noqa: BLE001 - last line of defence: never a bare traceback
+        if caused_by_interrupt(exc):  # Ctrl-C while a compiled function was returning
+            return _interrupted(prog)
         if os.environ.get("WORKBENCH_DEBUG"):
             traceback.print_exc()
         sys.stderr.write(f"{prog}: internal error: {type(exc).__name__}: {exc} "
