@@ -10,7 +10,8 @@ Recordings with *repairable* defects (unsorted, duplicate or gapped time
 stamps, NaN/inf samples) are not refused: the reader repairs them and the
 replay reports each repair in its ``issues`` (tested below); a recording that
 cannot be read correctly (a unit the schema does not use, no valid rows) is
-refused with exit 2.
+refused with exit 2.  ``replay --strict`` refuses the repairable ones too:
+exit 2 and one line naming the defect.
 """
 
 from __future__ import annotations
@@ -272,3 +273,27 @@ def test_repairable_recording_defect_is_reported_by_replay(capsys, tmp_path, kin
     # the repaired recording is still scored correctly: a level sensor at rest with
     # 0.01 m/s^2 accelerometer noise, T = 1 s: the error is ~0.01/9.81/sqrt(4 T fs) rad
     assert doc["estimators"]["paper3"]["rms_inclination_deg"] < 0.05
+
+
+@pytest.mark.parametrize("kind", sorted(REPAIRS))
+def test_strict_replay_refuses_a_repaired_recording(capsys, tmp_path, kind):
+    """``--strict``: the same defects are exit 2, one line naming the defect's code."""
+    t, g, a, d = _defective(kind)
+    f = S.write_csv(tmp_path / f"{kind}.csv", t, g, a, down=d)
+    code, _ = REPAIRS[kind]
+    refused_inproc(capsys, ["replay", str(f), "--strict", "--peers", "none", "--no-level2",
+                            "--json"], f"{kind}.csv", "--strict", code)
+
+
+def test_strict_replay_accepts_a_clean_recording_and_ignores_reference_gaps(capsys, tmp_path,
+                                                                          data_dir):
+    """A clean CSV passes ``--strict``; so does BROAD, whose only issues are optical-truth
+    gaps (they restrict the scoring, not the estimators' input)."""
+    t, g, a, d = _defective("none")
+    f = S.write_csv(tmp_path / "clean.csv", t, g, a, down=d)
+    assert main(["replay", str(f), "--strict", "--peers", "none", "--no-level2",
+                 "--estimator", "paper3", "--json"]) == 0
+    capsys.readouterr()
+    from workbench.data import read_recording
+    rec = read_recording(data_dir / "broad" / "02_undisturbed_slow_rotation_B.hdf5")
+    assert {i.code for i in rec.issues} == {"reference_gap"} and rec.repairs() == []

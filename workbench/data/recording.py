@@ -44,6 +44,7 @@ __all__ = [
     "Recording",
     "KINDS",
     "GAP_FACTOR",
+    "REPAIR_CODES",
     "down_from_quaternion",
     "down_from_euler",
     "quaternion_from_euler",
@@ -56,6 +57,11 @@ __all__ = [
 
 #: Recording kinds the readers produce.
 KINDS = ("ulog", "broad", "navego", "csv")
+#: Reader issues that mean the IMU/GNSS samples were not clean as recorded: bad or
+#: gapped time stamps, NaN rows, a truncated file.  ``replay --strict`` refuses them
+#: (exit 2) instead of repairing and reporting them.
+REPAIR_CODES = frozenset({"time_gap", "duplicate_time", "non_monotonic_time", "nan_rows",
+                          "truncated"})
 #: A step longer than ``GAP_FACTOR`` times the median sample period is a gap.
 GAP_FACTOR = 1.5
 #: WGS-84 semi-major axis (m) and first eccentricity squared.
@@ -303,6 +309,15 @@ class Recording:
     gyro_clipped: np.ndarray | None = None
     issues: tuple = ()
     metadata: dict[str, Any] = field(default_factory=dict)
+
+    def repairs(self) -> list[ReaderIssue]:
+        """The issues of :data:`REPAIR_CODES` concerning the IMU, GNSS or the whole file.
+
+        Reference-side issues (optical-truth gaps, an invalid EKF estimate) are
+        excluded: they restrict the scoring, not the estimators' input.
+        """
+        return [i for i in self.issues
+                if i.code in REPAIR_CODES and i.series in ("imu", "gnss", "file")]
 
     def __post_init__(self):
         t = np.asarray(self.time, dtype=float)

@@ -27,6 +27,10 @@ def add_arguments(p) -> None:
     p.add_argument("--no-level2", action="store_true", help="skip level 2 even with GNSS")
     p.add_argument("--export", default=None, metavar="OUT.csv",
                    help="write time_s,down_x,down_y,down_z,... of the chosen estimator")
+    p.add_argument("--strict", action="store_true",
+                   help="refuse (exit 2) a recording the reader had to repair: gapped, "
+                        "duplicate or unsorted IMU/GNSS time stamps, NaN rows, a truncated "
+                        "file (default: repair, run, and list each repair under 'issues')")
 
 
 def _peers(spec: str):
@@ -62,6 +66,10 @@ def run(args) -> dict:
     from workbench.shell.report.write import write_atomic
 
     rec = read_recording(args.file, kind=args.kind)
+    if getattr(args, "strict", False) and rec.repairs():
+        found = "; ".join(f"{i.series} {i.code}: {i.message}" for i in rec.repairs())
+        raise ValueError(f"{args.file}: --strict: the recording is not clean as recorded "
+                         f"({found})")
     est = [args.estimator] if args.estimator else None
     peers = _peers(args.peers)
     total = (len(est) if est else len(lib.ESTIMATORS)) + len(peers) + (
