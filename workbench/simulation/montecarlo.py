@@ -155,12 +155,12 @@ def _wrap(a: np.ndarray) -> np.ndarray:
     return (a + np.pi) % (2 * np.pi) - np.pi
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, parallel=True)
 def _tilt_errors_kernel(down, roll_t, pitch_t):  # pragma: no cover - compiled
     R, n = down.shape[0], down.shape[1]
     er = np.empty((R, n))
     ep = np.empty((R, n))
-    for r in range(R):
+    for r in numba.prange(R):  # element-wise: the same numbers on any number of threads
         for k in range(n):
             dx, dy, dz = down[r, k, 0], down[r, k, 1], down[r, k, 2]
             a = np.arctan2(dy, dz) - roll_t[k]
