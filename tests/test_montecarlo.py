@@ -154,3 +154,21 @@ def test_calibration_extends_autonomy_when_the_gyro_bias_matters(tmp_path):
         row = r["outages"][est]["30"]
         assert row["calibrated"]["autonomy_s"] > row["uncalibrated"]["autonomy_s"], row
         assert row["calibrated"]["final_error_m"] < 0.5 * row["uncalibrated"]["final_error_m"]
+
+
+def test_tilt_error_kernel_equals_wrapped_roll_pitch_difference():
+    """The compiled scorer is ``wrap(roll_pitch(down) − truth)``, roll through ±180° included."""
+    from workbench.simulation.level1 import down_from_roll_pitch, roll_pitch
+    from workbench.simulation.montecarlo import _tilt_errors
+    rng = np.random.default_rng(5)
+    n = 4000
+    truth = np.column_stack([rng.uniform(-np.pi, np.pi, n), rng.uniform(-1.5, 1.5, n),
+                             np.zeros(n)])
+    est = truth[:, :2] + rng.normal(0.0, 0.3, (3, n, 2))            # errors wrap near ±180°
+    down = down_from_roll_pitch(est[..., 0], est[..., 1])
+    er, ep = _tilt_errors(down, truth)
+    r, p = roll_pitch(down)
+    wrap = lambda a: (a + np.pi) % (2 * np.pi) - np.pi              # noqa: E731
+    np.testing.assert_allclose(er, wrap(r - truth[:, 0]), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(ep, wrap(p - truth[:, 1]), rtol=0, atol=1e-12)
+    assert np.abs(er).max() <= np.pi and np.abs(er).max() > 0.5
