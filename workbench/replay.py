@@ -29,6 +29,13 @@ Level-1 estimators (names)
     from a first ``paper3_cal`` pass (causal) and ``ψ`` the reference yaw
     (the paper's level 1 has no heading).  Since ``f = C_nbᵀ(a_n − g_n)``,
     ``f − â_b = −C_nbᵀ g_n`` when ``â_n = a_n``: the AV becomes the vertical.
+``paper3_inertial``
+    The paper's formula ``x̂ = x_GV − F(p)(x_GV − x_AV)`` with the same ``F``
+    and ``T`` as ``paper3_cal``, evaluated on gravity vectors in the
+    gyro-propagated frame of the first sample, where the GV is constant
+    (:mod:`workbench.simulation.level1_inertial`); the gyro bias of the initial
+    rest (if the recording starts with one) is removed first.  No turn
+    disconnection, no in-flight calibration, no gate.
 ``av``
     The accelerometer vertical ``−f/|f|`` alone (the baseline every scheme filters).
 
@@ -73,7 +80,7 @@ from workbench.validate import choice, positive
 __all__ = [
     "BROAD_TRAINING", "BROAD_CONFIG", "FLIGHT_CONFIG", "ESTIMATORS", "DEFAULT_ESTIMATOR",
     "FAST_PEERS", "ReplayResult", "data_dir", "recordings_in", "level1_configs",
-    "run_level1", "gnss_acceleration_ned", "body_from_ned", "double_deck_correction",
+    "run_level1", "run_inertial", "gnss_acceleration_ned", "body_from_ned", "double_deck_correction",
     "level2_replay", "realised_biases", "error_budget", "tune_level1", "replay",
     "export_columns",
 ]
@@ -95,7 +102,7 @@ TUNING_GRID = {"T": (2.0, 4.0, 8.0), "calibration_tau": (30.0, 100.0),
                "turn_threshold_dps": (None, 60.0), "accel_gate": (None, 0.5, 1.0, 2.0),
                "angle_gate_deg": (None, 10.0, 20.0), "gate_tau": (None, 0.05)}
 ESTIMATORS = ("paper3_cal", "paper3_cal_nogate", "paper3", "aperiodic", "astatic3", "kf2",
-              "av", "paper3_cal_dd")
+              "paper3_inertial", "av", "paper3_cal_dd")
 DEFAULT_ESTIMATOR = "paper3_cal"
 #: Peers cheap enough for an interactive replay (the ahrs Mahony/Madgwick loops run
 #: at ~40-50 µs/sample; the report runs every peer).
@@ -211,6 +218,26 @@ def run_level1(rec: Recording, config: Level1Config, accel_correction: np.ndarra
         return res
     return dataclasses.replace(res, t=rec.time, down=res.down[idx], gyro_bias=res.gyro_bias[idx],
                                turning=res.turning[idx], gated=res.gated[idx])
+
+
+#: Rest detection for the start-up gyro bias of ``paper3_inertial``: rate below
+#: ``gyro_tol`` (rad/s) over 1 s windows; the specific-force test is loose (BROAD's
+#: accelerometer noise spans ±0.25 m/s² at rest).
+REST_GYRO_TOL, REST_ACCEL_TOL = 0.02, 1.0
+
+
+def run_inertial(rec: Recording, config: Level1Config) -> tuple[np.ndarray, list | None]:
+    """``paper3_inertial`` on a recording: down (n, 3) at ``rec.time`` and the start-up
+    gyro bias removed (deg/s, None if the recording does not start at rest)."""
+    from workbench.data.recording import static_mask
+    from workbench.simulation.level1_inertial import estimate_inertial, initial_rest_bias
+
+    tu, g, a, idx = _uniform(rec)
+    rest = static_mask(g, a, rec.rate_hz, gyro_tol=REST_GYRO_TOL, accel_tol=REST_ACCEL_TOL)
+    bias = initial_rest_bias(g, rest, rec.rate_hz)
+    d = estimate_inertial(tu, g, a, filter=config.filter, T=config.T, gyro_bias=bias)
+    return (d if idx is None else d[idx]), (None if bias is None
+                                            else [float(x) for x in np.rad2deg(bias)])
 
 
 # ------------------------------------------------------------------------------ double deck
@@ -647,6 +674,9 @@ def replay(rec: Recording, estimators: Iterable[str] | None = None,
         progress(f"level 1: {n}")
         if n == "av":
             res.down[n] = rec.accel_down
+            continue
+        if n == "paper3_inertial":
+            res.down[n], res.tuning["inertial_gyro_bias_dps"] = run_inertial(rec, base)
             continue
         r1 = run_level1(rec, cfgs[n])
         res.down[n] = r1.down

@@ -57,6 +57,7 @@ __all__ = [
     "tustin",
     "check_sample_period",
     "compensation",
+    "compensation_sos",
     "complement",
     "correction_parts",
     "correction",
@@ -213,6 +214,32 @@ def compensation(name: str, T: float, dt: float) -> DiscreteTF:
             f"use the correction-loop form (gv_correction=True) or a shorter T/dt",
             RuntimeWarning, stacklevel=2)
     return DiscreteTF(b, a, dt)
+
+
+def compensation_sos(name: str, T: float, dt: float) -> np.ndarray:
+    """Tustin image of ``F(p)`` as second-order sections (``scipy.signal.sosfilt`` form).
+
+    Built from the zeros and poles of ``F(p)`` (``bilinear_zpk``) rather than from
+    the expanded ``(b, a)``, so poles near ``z = 1`` (``T ≫ dt``) keep their
+    distance from 1 to relative precision; the gain is then set so that
+    ``F_d(1) = F(0)`` exactly (the numerical roots of a multiple pole carry a
+    relative error of order ``eps**(1/m)``, which would otherwise show in the
+    DC gain).  Same transfer function as :func:`compensation` where that one is
+    accurate.
+
+    Returns
+    -------
+    ndarray, shape (n_sections, 6)
+    """
+    num, den = filters.coefficients(name, T)
+    dt = positive("dt", dt)
+    check_sample_period(name, T, dt)
+    z, p, k = scipy.signal.tf2zpk(num, den)
+    zd, pd, kd = scipy.signal.bilinear_zpk(z, p, k, 1.0 / dt)
+    sos = scipy.signal.zpk2sos(zd, pd, kd)
+    dc = np.prod(np.sum(sos[:, :3], axis=1) / np.sum(sos[:, 3:], axis=1))
+    sos[0, :3] *= (num[-1] / den[-1]) / dc
+    return sos
 
 
 def complement(name: str, T: float, dt: float) -> DiscreteTF:

@@ -101,7 +101,11 @@ def assemble(opts, results, progress, why: str | None = None):
         f"{', '.join(lib.BROAD_TRAINING)} only (marked *); the translation and disturbed trials are "
         f"test data. Flight recordings: {_settings(lib.FLIGHT_CONFIG)}, a priori. "
         "paper3_cal_nogate is paper3_cal with the acceleration gate off (the AV is then cut "
-        "only by the yaw rate, as in the paper)."))
+        "only by the yaw rate, as in the paper). paper3_inertial is the paper's formula "
+        "x̂ = x_GV − F(p)(x_GV − x_AV) with the same F and T, applied to gravity vectors in the "
+        "frame of the first sample propagated by the gyros, where the GV is constant — the "
+        "linear filter then never mixes components as the sensor turns; start-up rest gyro "
+        "bias removed, no turn disconnection, no calibration."))
     names = [n for n in lib.ESTIMATORS if any(n in r.estimators for r in results)]
     peers = [n for n in PEERS if any(n in r.peers for r in results)]
     head = ["recording", *names, *(f"{p} (peer)" for p in peers)]
@@ -169,6 +173,25 @@ def assemble(opts, results, progress, why: str | None = None):
             f"paper3_cal below Mahony, Madgwick, Complementary and imufusion on {len(wins)} of "
             f"{len(broad)} BROAD trials",
             "confirmed" if len(wins) == len(broad) else f"partly ({len(wins)}/{len(broad)})"))
+        if all("paper3_inertial" in r.estimators for r in broad):
+            def rms(r, n):
+                return r.estimators[n]["rms_inclination_deg"]
+            wins_i = [r for r in broad if all(rms(r, "paper3_inertial") <
+                                              r.peers[p]["rms_inclination_deg"]
+                                              for p in general if p in r.peers)]
+            vq = [r for r in broad if "vqf" in r.peers]
+            near = [r for r in vq if rms(r, "paper3_inertial") <= 1.25 * r.peers["vqf"][
+                "rms_inclination_deg"]]
+            findings.append(Finding(
+                "The paper's formula in a non-rotating frame beats general-purpose filters on BROAD",
+                "(issue target, not the paper's claim)",
+                f"paper3_inertial below Mahony, Madgwick, Complementary and imufusion on "
+                f"{len(wins_i)} of {len(broad)} trials; within 25 % of VQF on {len(near)} of "
+                f"{len(vq)} (" + ", ".join(
+                    f"{r.recording.name[:2]} {rms(r, 'paper3_inertial'):.2f}° vs "
+                    f"{r.peers['vqf']['rms_inclination_deg']:.2f}°" for r in vq) + ")",
+                "confirmed" if len(wins_i) == len(broad) else
+                f"partly ({len(wins_i)}/{len(broad)})"))
     nav = [r for r in results if r.budget]
     for r in nav:
         e = r.estimators

@@ -1,0 +1,156 @@
+"""The paper's formula in the gyro-propagated frame (:mod:`workbench.simulation.level1_inertial`).
+
+* A sensor that does not rotate: the frame never turns, and the estimate is the
+  paper's linear formula ``x̂ = x_GV − F(x_GV − x_AV)`` per component, exactly
+  (against ``scipy.signal.lfilter`` of the Tustin ``F``).
+* A sinusoidal horizontal acceleration ``A sin ωt`` while the sensor spins about
+  the vertical at Ω: the tilt error is ``|F(jω)|·A/g`` (small angle) whatever Ω —
+  the filter acts in a frame that does not turn — while a body-frame filter sees
+  the disturbance at ω ± Ω.
+* Gyro bias: a known constant is removed exactly; the start-up rest estimate is
+  the mean over the rest.
+* The SOS discretisation keeps ``F_d(1) = 1`` where the coefficient form loses it.
+* BROAD: the form beats the body-frame scheme on the trials where the sensor turns
+  while it is accelerated (10, 27).
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+import scipy.signal
+
+from workbench.models import filters
+from workbench.simulation import discretize
+from workbench.simulation.level1_inertial import estimate_inertial, initial_rest_bias
+
+G = 9.80665
+
+
+def _tilted_static(n, dt, roll=0.3, pitch=-0.2):
+    d = np.array([-np.sin(pitch), np.sin(roll) * np.cos(pitch), np.cos(roll) * np.cos(pitch)])
+    return np.arange(n) * dt, d
+
+
+def test_non_rotating_sensor_gives_the_papers_linear_formula_exactly():
+    rng = np.random.default_rng(1)
+    n, dt, T = 6000, 0.01, 1.5
+    t, d = _tilted_static(n, dt)
+    f = -G * d + rng.normal(0.0, 0.3, (n, 3))             # AV noise, m/s²
+    est = estimate_inertial(t, np.zeros((n, 3)), f, filter="paper3", T=T)
+    F = discretize.compensation("paper3", T, dt)
+    x_av = -f
+    x = x_av[0] - scipy.signal.lfilter(F.b, F.a, x_av[0] - x_av, axis=0)
+    np.testing.assert_allclose(est, x / np.linalg.norm(x, axis=1, keepdims=True),
+                               rtol=0, atol=1e-10)
+
+
+@pytest.mark.parametrize("spin_dps", [0.0, 90.0, 360.0])
+def test_error_from_a_horizontal_oscillation_is_F_of_jw_whatever_the_spin(spin_dps):
+    """Level sensor spinning about the vertical at Ω; world acceleration A sin ωt north.
+
+    Small-angle tilt error ≈ |F(jω)|·A/g in steady state: the same for every Ω."""
+    dt, T, A, w = 0.005, 1.0, 0.5, 2 * np.pi * 0.5
+    n = int(60.0 / dt)
+    t = np.arange(n) * dt
+    Om = np.deg2rad(spin_dps)
+    psi = Om * t
+    a_n = np.column_stack([A * np.sin(w * t), np.zeros(n), np.zeros(n)])
+    # body = yaw psi about down; f_b = C_bn (a_n - g_n), g_n = [0, 0, G]
+    c, s = np.cos(psi), np.sin(psi)
+    fx = c * a_n[:, 0] + s * a_n[:, 1]
+    fy = -s * a_n[:, 0] + c * a_n[:, 1]
+    f = np.column_stack([fx, fy, -G * np.ones(n)])
+    gyro = np.column_stack([np.zeros(n), np.zeros(n), Om * np.ones(n)])
+    est = estimate_inertial(t, gyro, f, filter="paper3", T=T)
+    err = np.arccos(np.clip(est[:, 2], -1, 1))            # truth: down = +z in the body
+    tail = t > 30.0
+    num, den = filters.coefficients("paper3", T)
+    gain = abs(np.polyval(num, 1j * w) / np.polyval(den, 1j * w))
+    predicted_rms = gain * A / G / np.sqrt(2)
+    assert np.sqrt(np.mean(err[tail] ** 2)) == pytest.approx(predicted_rms, rel=0.03)
+    if spin_dps == 360.0:
+        # the body-frame scheme (same F, T) does not keep |F(jω)|: it filters at ω ± Ω
+        from workbench.simulation import level1
+        cfg = level1.Level1Config(filter="paper3", T=T, gv_correction=True,
+                                  calibration=False).validated()
+        body = level1.estimate(t, gyro, f, cfg).down.reshape(n, 3)
+        e_body = np.arccos(np.clip(body[:, 2], -1, 1))
+        assert abs(np.sqrt(np.mean(e_body[tail] ** 2)) / predicted_rms - 1) > 0.2
+
+
+def test_known_gyro_bias_is_removed_and_rest_bias_is_the_rest_mean():
+    rng = np.random.default_rng(2)
+    n, dt, T = 4000, 0.01, 2.0
+    t, d = _tilted_static(n, dt)
+    f = np.tile(-G * d, (n, 1))
+    b = np.deg2rad([0.5, -0.3, 0.2])
+    gyro = b + rng.normal(0.0, 1e-3, (n, 3))
+    rest = np.zeros(n, bool)
+    rest[:1000] = True
+    est_b = initial_rest_bias(gyro, rest, 1 / dt)
+    np.testing.assert_allclose(est_b, gyro[:1000].mean(0), rtol=0, atol=1e-15)
+    assert initial_rest_bias(gyro, np.zeros(n, bool), 1 / dt) is None
+    exact = estimate_inertial(t, gyro, f, T=T, gyro_bias=b)
+    none = estimate_inertial(t, np.full((n, 3), 0.0), f, T=T)
+    # with the bias removed, the residual rate noise (1e-3 rad/s) leaves a tiny tilt
+    assert np.degrees(np.arccos(np.clip(exact @ d, -1, 1))).max() < 0.05
+    assert np.abs(none - d).max() < 1e-12
+    # an unremoved 0.5 deg/s bias is a ramp in frame I: filter (1) (astatism 2) rejects it
+    # in steady state, the aperiodic filter (astatism 1) keeps a lag ~ T * bias
+    drift_p3 = estimate_inertial(t, gyro, f, filter="paper3", T=T)
+    drift_ap = estimate_inertial(t, gyro, f, filter="aperiodic", T=T)
+    e3 = np.degrees(np.arccos(np.clip(drift_p3[-500:] @ d, -1, 1))).mean()
+    ea = np.degrees(np.arccos(np.clip(drift_ap[-500:] @ d, -1, 1))).mean()
+    lag = np.degrees(T * np.linalg.norm(b[:2]))            # tilt-axis part of the bias
+    assert e3 < 0.1 * lag and ea == pytest.approx(lag, rel=0.15)
+
+
+@pytest.mark.parametrize("T", [10.0, 100.0, 1000.0])
+def test_sos_form_keeps_unit_dc_gain_where_the_coefficient_form_loses_it(T):
+    dt = 0.005
+    sos = discretize.compensation_sos("paper3", T, dt)
+    dc = np.prod(np.sum(sos[:, :3], axis=1) / np.sum(sos[:, 3:], axis=1))
+    assert dc == pytest.approx(1.0, abs=1e-12)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        F = discretize.compensation("paper3", min(T, 10.0), dt)
+    if T == 10.0:   # where (b, a) is still usable, both are the same filter
+        w = np.linspace(1e-4, np.pi, 400)
+        h_sos = scipy.signal.sosfreqz(sos, worN=w)[1]
+        h_ba = scipy.signal.freqz(F.b, F.a, worN=w)[1]
+        assert np.abs(h_sos - h_ba).max() < 1e-5
+
+
+@pytest.mark.parametrize("kw, needle", [
+    ({"T": 0.0}, "T"),
+    ({"t": np.r_[0.0, 0.01, 0.005, 0.03]}, "uniformly"),
+    ({"gyro": np.zeros((3, 3))}, "same number"),
+    ({"accel": np.zeros((4, 3))}, "zero"),
+    ({"gyro_bias": np.zeros(2)}, "gyro_bias"),
+    ({"filter": "nope"}, "nope"),
+])
+def test_bad_input_names_the_problem(kw, needle):
+    args = {"t": np.arange(4) * 0.01, "gyro": np.zeros((4, 3)),
+            "accel": np.tile([0.0, 0.0, -G], (4, 1)), "T": 1.0} | kw
+    t, g, a = args.pop("t"), args.pop("gyro"), args.pop("accel")
+    with pytest.raises(ValueError, match=needle):
+        estimate_inertial(t, g, a, **args)
+
+
+@pytest.mark.parametrize("trial", ["10", "27"])
+def test_broad_turning_while_accelerated_beats_the_body_frame_scheme(data_dir, trial):
+    """Trials where the sensor turns while it is accelerated: the frame matters.
+
+    Same F, same T (tuned on the rotation trials 02/07 for the body-frame scheme)."""
+    from workbench import replay as R
+    from workbench.data import read_recording
+    path = next((data_dir / "broad").glob(f"{trial}_*.hdf5"))
+    rec = read_recording(path)
+    res = R.replay(rec, estimators=["paper3_inertial", "paper3_cal_nogate", "av"], peers=(),
+                   level2=False)
+    e = {k: v["rms_inclination_deg"] for k, v in res.estimators.items()}
+    assert e["paper3_inertial"] < 0.5 * e["paper3_cal_nogate"] < e["av"], e
+    assert res.tuning["inertial_gyro_bias_dps"] is not None     # the trials start at rest
