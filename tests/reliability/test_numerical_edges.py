@@ -89,7 +89,21 @@ def test_discretisation_warns_when_T_nears_the_sample_period(T, name):
 _ILL = pytest.mark.xfail(strict=True, reason=(
     "F_d(1) = sum(b)/sum(a) loses digits in the coefficient (b, a) form when T/dt >= 2e4: "
     "1.0025 for paper3 at T = 100 s, dt = 5 ms (poles z = 0.99995, triple); "
-    "discretize.py should offer second-order sections / state space for long T"))
+    "discretize.compensation_sos (zeros/poles, SOS) keeps F_d(1) = 1 there and is what "
+    "level1_inertial uses; the body-frame level-1 core's open-loop path (gv_correction=False) "
+    "still runs the (b, a) form"))
+
+
+@pytest.mark.parametrize("T", [1e-2, 1e-1, 1e3])
+def test_sos_form_dc_gain_is_one_across_time_constants(T):
+    """The SOS form has F_d(1) = 1 from T = 10 ms to 1000 s at 200 Hz (issue 8 range)."""
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)   # the short-T warping warning
+        sos = discretize.compensation_sos("paper3", T, 1.0 / 200.0)
+    dc = np.prod(np.sum(sos[:, :3], axis=1) / np.sum(sos[:, 3:], axis=1))
+    assert dc == pytest.approx(1.0, abs=1e-12)
+    assert np.all(np.abs(np.roots([1.0, *sos[0, 4:]])) < 1.0)   # stable poles
 
 
 @pytest.mark.parametrize("T", [1e-2, 1e-1, 1.0, 1e1, pytest.param(1e2, marks=_ILL),
