@@ -14,9 +14,26 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["run", "core", "core_serial"]
+__all__ = ["run", "core", "core_serial", "time_check"]
 
 _SERIES_A2 = 1e-3  # must equal level1.SERIES_A2
+
+
+@numba.njit(cache=True)
+def time_check(t, rtol):  # pragma: no cover - compiled
+    """One pass each over ``t``: ``(code, i, dt)`` with code 0 ok, 1 ``t[i+1] <= t[i]``
+    (first such i), 2 ``|t[i+1] - t[i] - dt| > rtol*dt`` (first such i; only if
+    code 1 does not apply); ``dt = (t[-1] - t[0]) / (n - 1)``."""
+    n = t.size
+    for i in range(n - 1):
+        if not t[i + 1] > t[i]:
+            return 1, i, 0.0
+    dt = (t[n - 1] - t[0]) / (n - 1)
+    tol = rtol * dt
+    for i in range(n - 1):
+        if abs((t[i + 1] - t[i]) - dt) > tol:
+            return 2, i, dt
+    return 0, -1, dt
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy", fastmath=True)

@@ -614,15 +614,13 @@ def _uniform_dt(t: np.ndarray, rtol: float) -> float:
         raise ValueError(f"t must have 1 dimension(s), got shape {t.shape}")
     if t.size < 2:
         raise ValueError(f"t must have at least 2 samples, got {t.size}")
-    d = np.diff(t)
-    if np.any(d <= 0):
-        i = int(np.argmax(d <= 0))
+    from workbench.simulation._level1_fast import time_check
+
+    code, i, dt = time_check(np.ascontiguousarray(t, dtype=float), float(rtol))  # one pass each
+    if code == 1:
         raise ValueError(f"t must be strictly increasing; sample {i + 1} ({t[i + 1]!r} s) "
                          f"does not follow sample {i} ({t[i]!r} s)")
-    dt = (t[-1] - t[0]) / (t.size - 1)
-    dev = np.abs(d - dt)
-    if np.any(dev > rtol * dt):
-        i = int(np.argmax(dev > rtol * dt))
+    if code == 2:
         raise ValueError(
             f"t must be uniformly sampled (within {rtol:g} of dt={dt:.6g} s); interval "
             f"{i}->{i + 1} is {t[i + 1] - t[i]:.6g} s (resample or split the recording)")
