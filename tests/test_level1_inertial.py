@@ -154,3 +154,79 @@ def test_broad_turning_while_accelerated_beats_the_body_frame_scheme(data_dir, t
     e = {k: v["rms_inclination_deg"] for k, v in res.estimators.items()}
     assert e["paper3_inertial"] < 0.5 * e["paper3_cal_nogate"] < e["av"], e
     assert res.tuning["inertial_gyro_bias_dps"] is not None     # the trials start at rest
+
+
+# ------------------------------------------------------------------ the whole scheme in frame I
+from workbench.simulation.level1_inertial import estimate_inertial_scheme  # noqa: E402
+
+
+def test_scheme_without_calibration_or_turns_is_the_formula():
+    """The sequential kernel with both options off equals the vectorised formula."""
+    rng = np.random.default_rng(3)
+    n, dt = 20000, 0.01
+    t, d = _tilted_static(n, dt)
+    f = -G * d + rng.normal(0.0, 0.3, (n, 3))
+    g = np.array([0.3, -0.5, 1.0]) + rng.normal(0.0, 0.01, (n, 3))   # turning all the time
+    a = estimate_inertial(t, g, f, T=1.5)
+    b, bias, turning = estimate_inertial_scheme(t, g, f, T=1.5)
+    np.testing.assert_allclose(b, a, rtol=0, atol=1e-9)
+    assert not turning.any() and np.all(bias == 0.0)
+
+
+def test_calibration_converges_to_the_bias_across_the_vertical():
+    """Static tilted sensor, gyro bias b: the estimate tends to b − (b·d)d (the part the
+    vertical can see); the component along gravity is unobservable and stays at 0."""
+    rng = np.random.default_rng(4)
+    n, dt, tau = 30000, 0.01, 20.0
+    t, d = _tilted_static(n, dt)
+    b = np.deg2rad([0.5, -0.3, 0.2])
+    g = b + rng.normal(0.0, 1e-3, (n, 3))
+    f = -G * d + rng.normal(0.0, 0.05, (n, 3))
+    down, bias, _ = estimate_inertial_scheme(t, g, f, T=1.0, calibration_tau=tau)
+    b_perp = b - (b @ d) * d
+    tail = bias[-3000:].mean(0)
+    np.testing.assert_allclose(tail, b_perp, rtol=0, atol=np.deg2rad(0.01))
+    assert abs(tail @ d) < np.deg2rad(0.01)
+    # and the vertical is right to the noise level
+    assert np.degrees(np.arccos(np.clip(down[-3000:] @ d, -1, 1))).mean() < 0.05
+
+
+def test_turn_disconnection_holds_the_vertical_through_a_coordinated_turn():
+    """Level sensor in a 20 s turn at 20 °/s with the centripetal force tilting the AV by
+    atan(a_c/g) = 20°: the formula alone follows the AV, the scheme keeps the vertical."""
+    n, dt, T = 8000, 0.005, 1.0
+    t = np.arange(n) * dt
+    rate = np.where((t > 10.0) & (t < 30.0), np.deg2rad(20.0), 0.0)
+    ac = G * np.tan(np.deg2rad(20.0)) * (rate > 0)                   # body y, m/s²
+    f = np.column_stack([np.zeros(n), ac, -G * np.ones(n)])
+    gyro = np.column_stack([np.zeros(n), np.zeros(n), rate])
+    plain = estimate_inertial(t, gyro, f, T=T)
+    down, _, turning = estimate_inertial_scheme(t, gyro, f, T=T,
+                                                turn_threshold=np.deg2rad(10.0))
+    err = lambda x: np.degrees(np.arccos(np.clip(x[:, 2], -1, 1)))   # noqa: E731
+    in_turn = (t > 12.0) & (t < 30.0)
+    assert turning[in_turn].all() and not turning[t < 10.0].any()
+    assert err(down)[in_turn].max() < 1e-6
+    assert err(plain)[in_turn].max() > 15.0
+
+
+def test_scheme_bad_options_name_the_field():
+    t, g, f = np.arange(4) * 0.01, np.zeros((4, 3)), np.tile([0.0, 0.0, -G], (4, 1))
+    with pytest.raises(ValueError, match="calibration_tau"):
+        estimate_inertial_scheme(t, g, f, calibration_tau=0.0)
+    with pytest.raises(ValueError, match="turn_threshold"):
+        estimate_inertial_scheme(t, g, f, turn_threshold=-1.0)
+
+
+def test_navego_turns_need_the_disconnection_in_frame_I_too(data_dir):
+    """Coordinated turns: the formula alone in frame I is no better than the AV; with the
+    paper's disconnection and calibration it matches the body-frame scheme."""
+    from workbench import replay as R
+    from workbench.data import read_recording
+    rec = read_recording(data_dir / "navego" / "imu1.mat")
+    res = R.replay(rec, estimators=["paper3_inertial", "paper3_inertial_cal", "paper3_cal",
+                                    "av"], peers=(), level2=False, budget=False)
+    e = {k: v["rms_inclination_deg"] for k, v in res.estimators.items()}
+    assert e["paper3_inertial"] > 0.9 * e["av"], e
+    assert e["paper3_inertial_cal"] < 0.5 * e["paper3_inertial"], e
+    assert e["paper3_inertial_cal"] < 1.1 * e["paper3_cal"], e

@@ -102,7 +102,7 @@ TUNING_GRID = {"T": (2.0, 4.0, 8.0), "calibration_tau": (30.0, 100.0),
                "turn_threshold_dps": (None, 60.0), "accel_gate": (None, 0.5, 1.0, 2.0),
                "angle_gate_deg": (None, 10.0, 20.0), "gate_tau": (None, 0.05)}
 ESTIMATORS = ("paper3_cal", "paper3_cal_nogate", "paper3", "aperiodic", "astatic3", "kf2",
-              "paper3_inertial", "av", "paper3_cal_dd")
+              "paper3_inertial", "paper3_inertial_cal", "av", "paper3_cal_dd")
 DEFAULT_ESTIMATOR = "paper3_cal"
 #: Peers cheap enough for an interactive replay (the ahrs Mahony/Madgwick loops run
 #: at ~40-50 µs/sample; the report runs every peer).
@@ -226,16 +226,31 @@ def run_level1(rec: Recording, config: Level1Config, accel_correction: np.ndarra
 REST_GYRO_TOL, REST_ACCEL_TOL = 0.02, 1.0
 
 
-def run_inertial(rec: Recording, config: Level1Config) -> tuple[np.ndarray, list | None]:
-    """``paper3_inertial`` on a recording: down (n, 3) at ``rec.time`` and the start-up
-    gyro bias removed (deg/s, None if the recording does not start at rest)."""
+def run_inertial(rec: Recording, config: Level1Config, scheme: bool = False,
+                 ) -> tuple[np.ndarray, list | None]:
+    """``paper3_inertial`` (or, with ``scheme``, ``paper3_inertial_cal``) on a recording.
+
+    Returns the down vector (n, 3) at ``rec.time`` and the start-up gyro bias removed
+    (deg/s; None if the recording does not start at rest).  ``config`` gives F, T and,
+    for the scheme, the turn threshold and the calibration time constant.
+    """
     from workbench.data.recording import static_mask
-    from workbench.simulation.level1_inertial import estimate_inertial, initial_rest_bias
+    from workbench.simulation.level1_inertial import (
+        estimate_inertial,
+        estimate_inertial_scheme,
+        initial_rest_bias,
+    )
 
     tu, g, a, idx = _uniform(rec)
     rest = static_mask(g, a, rec.rate_hz, gyro_tol=REST_GYRO_TOL, accel_tol=REST_ACCEL_TOL)
     bias = initial_rest_bias(g, rest, rec.rate_hz)
-    d = estimate_inertial(tu, g, a, filter=config.filter, T=config.T, gyro_bias=bias)
+    if scheme:
+        d = estimate_inertial_scheme(
+            tu, g, a, filter=config.filter, T=config.T, gyro_bias=bias,
+            calibration_tau=config.calibration_tau if config.calibration else None,
+            turn_threshold=config.turn_threshold)[0]
+    else:
+        d = estimate_inertial(tu, g, a, filter=config.filter, T=config.T, gyro_bias=bias)
     return (d if idx is None else d[idx]), (None if bias is None
                                             else [float(x) for x in np.rad2deg(bias)])
 
@@ -675,8 +690,9 @@ def replay(rec: Recording, estimators: Iterable[str] | None = None,
         if n == "av":
             res.down[n] = rec.accel_down
             continue
-        if n == "paper3_inertial":
-            res.down[n], res.tuning["inertial_gyro_bias_dps"] = run_inertial(rec, base)
+        if n in ("paper3_inertial", "paper3_inertial_cal"):
+            res.down[n], res.tuning["inertial_gyro_bias_dps"] = run_inertial(
+                rec, base, scheme=n == "paper3_inertial_cal")
             continue
         r1 = run_level1(rec, cfgs[n])
         res.down[n] = r1.down

@@ -31,14 +31,32 @@ Gyro drift rotates ``I`` slowly against the world, so the true vertical in ``I``
 drifts; for a constant rate about a fixed axis that is a ramp in each small-angle
 component, which filter (1) rejects in steady state (``1 − F`` has a double zero
 at ``p = 0``).  A constant gyro bias known from an initial rest (``gyro_bias``)
-is removed first.  There is no turn disconnection and no in-flight calibration in
-this form; the linearised transfer function from AV error to estimate is ``F(p)``,
-as in the paper's scheme (tested for a non-rotating sensor, where the two forms
-coincide exactly).
+is removed first.  The linearised transfer function from AV error to estimate is
+``F(p)``, as in the paper's scheme (tested for a non-rotating sensor, where the two
+forms coincide exactly).
+
+:func:`estimate_inertial` is the plain formula (vectorised: ``sosfilt``).
+:func:`estimate_inertial_scheme` adds the rest of the paper's level 1, run sample by
+sample (numba):
+
+* **turn disconnection** — while the calibrated rate about the estimated vertical
+  exceeds the threshold, the filter is not stepped and ``x̂_I`` is held: the
+  vertical is then carried by the gyros alone (in ``I`` a held ``x̂_I`` *is* the
+  gyro-propagated vertical), and the filter resumes from its frozen state;
+* **in-flight gyro calibration** — with a residual bias ``b`` the frame ``I``
+  turns at ``b`` against the world, so the vertical seen in ``I`` moves as
+  ``ḋ_I = b_I × d_I``; the bias across the vertical is ``d_I × ḋ_I``, estimated
+  from the filtered vertical's rate and fed back to the gyros through a
+  first-order low-pass of time constant ``τ`` (``b̂ += (dt/τ)·Cᵀ(d̂_I × Δd̂_I/dt)``),
+  the analogue of the paper's ``ω̂ ≈ dϑ̂/dt``; frozen in turns.  The bias
+  component along gravity is unobservable from the vertical and stays as it is.
 """
 
 from __future__ import annotations
 
+import math
+
+import numba
 import numpy as np
 import scipy.signal
 
@@ -46,7 +64,7 @@ from workbench.simulation import discretize
 from workbench.simulation.kinematics import integrate_body_rates, quat_to_dcm
 from workbench.validate import finite_array, positive
 
-__all__ = ["estimate_inertial", "initial_rest_bias"]
+__all__ = ["estimate_inertial", "estimate_inertial_scheme", "initial_rest_bias"]
 
 
 def estimate_inertial(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray, *,
@@ -116,3 +134,156 @@ def initial_rest_bias(gyro: np.ndarray, rest: np.ndarray, rate_hz: float,
     if m.sum() < min_s * rate_hz:
         return None
     return g[:k][m].mean(axis=0)
+
+
+def _check_inputs(t, gyro, accel):
+    t = finite_array("t", t, ndim=1)
+    n = t.size
+    g = finite_array("gyro", gyro, ndim=2, shape_tail=(3,))
+    f = finite_array("accel", accel, ndim=2, shape_tail=(3,))
+    if g.shape[0] != n or f.shape[0] != n or n < 2:
+        raise ValueError(f"t {t.shape}, gyro {g.shape} and accel {f.shape} must have the same "
+                         f"number (>= 2) of samples")
+    d = np.diff(t)
+    dt = float((t[-1] - t[0]) / (n - 1))
+    if not np.all(d > 0) or np.abs(d - dt).max() > 1e-3 * dt:
+        raise ValueError("t must be uniformly spaced and increasing")
+    if np.any(np.einsum("ij,ij->i", f, f) < 1e-12):
+        raise ValueError("accel is (numerically) zero on some samples: no accelerometer vertical")
+    return t, g, f, dt
+
+
+def estimate_inertial_scheme(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray, *,
+                             filter: str = "paper3", T: float = 1.0,
+                             gyro_bias: np.ndarray | None = None,
+                             calibration_tau: float | None = None,
+                             turn_threshold: float | None = None,
+                             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The paper's level 1 in frame ``I``: formula, turn disconnection, calibration.
+
+    Parameters
+    ----------
+    t, gyro, accel, filter, T
+        As :func:`estimate_inertial` (s, rad/s, m/s², name, s).
+    gyro_bias : ndarray, shape (3,), optional
+        Initial gyro bias estimate (rad/s), e.g. :func:`initial_rest_bias`.
+    calibration_tau : float, optional
+        Time constant of the in-flight calibration (s); None: no calibration.
+    turn_threshold : float, optional
+        Disconnection threshold on the calibrated rate about the estimated vertical
+        (rad/s); None: never disconnected.
+
+    Returns
+    -------
+    down : ndarray, shape (n, 3)
+        Unit vector along gravity in the sensor axes.
+    bias : ndarray, shape (n, 3)
+        Gyro bias estimate (rad/s) after each sample.
+    turning : ndarray, shape (n,), bool
+        Samples where the scheme was disconnected.
+    """
+    t, g, f, dt = _check_inputs(t, gyro, accel)
+    positive("T", T)
+    b0 = np.zeros(3) if gyro_bias is None else \
+        finite_array("gyro_bias", gyro_bias, ndim=1, shape_tail=(3,))
+    kcal = 0.0 if calibration_tau is None else \
+        -math.expm1(-dt / positive("calibration_tau", calibration_tau))
+    thr = -1.0 if turn_threshold is None else positive("turn_threshold", turn_threshold)
+    sos = np.ascontiguousarray(discretize.compensation_sos(filter, T, dt))
+    return _scheme_kernel(np.ascontiguousarray(g), np.ascontiguousarray(f), dt, sos,
+                          np.array(b0, dtype=float), kcal, thr)
+
+
+@numba.njit(cache=True)
+def _qmul_rotvec(q, rx, ry, rz):  # pragma: no cover - compiled
+    """``q ⊗ exp(r)`` normalised (series of sin(a/2)/a below 1e-4, as rotvec_to_quat)."""
+    a2 = rx * rx + ry * ry + rz * rz
+    a = math.sqrt(a2)
+    k = 0.5 - a2 / 48.0 if a < 1e-4 else math.sin(a / 2) / a
+    w1, x1, y1, z1 = math.cos(a / 2), k * rx, k * ry, k * rz
+    w0, x0, y0, z0 = q[0], q[1], q[2], q[3]
+    w = w0 * w1 - x0 * x1 - y0 * y1 - z0 * z1
+    x = w0 * x1 + x0 * w1 + y0 * z1 - z0 * y1
+    y = w0 * y1 - x0 * z1 + y0 * w1 + z0 * x1
+    z = w0 * z1 + x0 * y1 - y0 * x1 + z0 * w1
+    s = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
+    q[0], q[1], q[2], q[3] = w * s, x * s, y * s, z * s
+
+
+@numba.njit(cache=True)
+def _dcm(q, C):  # pragma: no cover - compiled
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    C[0, 0] = 1 - 2 * (y * y + z * z)
+    C[0, 1] = 2 * (x * y - w * z)
+    C[0, 2] = 2 * (x * z + w * y)
+    C[1, 0] = 2 * (x * y + w * z)
+    C[1, 1] = 1 - 2 * (x * x + z * z)
+    C[1, 2] = 2 * (y * z - w * x)
+    C[2, 0] = 2 * (x * z - w * y)
+    C[2, 1] = 2 * (y * z + w * x)
+    C[2, 2] = 1 - 2 * (x * x + y * y)
+
+
+@numba.njit(cache=True)
+def _scheme_kernel(G, F, dt, sos, b0, kcal, thr):  # pragma: no cover - compiled
+    n = G.shape[0]
+    ns = sos.shape[0]
+    down = np.empty((n, 3))
+    bias = np.empty((n, 3))
+    turning = np.zeros(n, dtype=np.bool_)
+    z = np.zeros((ns, 2, 3))
+    q = np.array([1.0, 0.0, 0.0, 0.0])
+    C = np.eye(3)
+    b = b0.copy()
+    xgv = np.empty(3)
+    xh = np.empty(3)
+    dI = np.empty(3)
+    for j in range(3):
+        xgv[j] = -F[0, j]
+        xh[j] = xgv[j]
+    nx = math.sqrt(xh[0] ** 2 + xh[1] ** 2 + xh[2] ** 2)
+    for j in range(3):
+        dI[j] = xh[j] / nx
+        down[0, j] = dI[j]
+        bias[0, j] = b[j]
+    for k in range(1, n):
+        w0x, w0y, w0z = G[k - 1, 0] - b[0], G[k - 1, 1] - b[1], G[k - 1, 2] - b[2]
+        w1x, w1y, w1z = G[k, 0] - b[0], G[k, 1] - b[1], G[k, 2] - b[2]
+        h2 = dt * dt / 12.0
+        rx = 0.5 * (w0x + w1x) * dt + (w0y * w1z - w0z * w1y) * h2
+        ry = 0.5 * (w0y + w1y) * dt + (w0z * w1x - w0x * w1z) * h2
+        rz = 0.5 * (w0z + w1z) * dt + (w0x * w1y - w0y * w1x) * h2
+        _qmul_rotvec(q, rx, ry, rz)
+        _dcm(q, C)
+        # turn test: calibrated rate about the last estimated vertical (sensor axes)
+        turn = False
+        if thr >= 0.0:
+            r = w1x * down[k - 1, 0] + w1y * down[k - 1, 1] + w1z * down[k - 1, 2]
+            turn = abs(r) > thr
+        turning[k] = turn
+        if not turn:
+            for j in range(3):
+                u = xgv[j] + (C[j, 0] * F[k, 0] + C[j, 1] * F[k, 1] + C[j, 2] * F[k, 2])
+                # u = x_GV - x_AV with x_AV = -C f; y = F(u) by DF2T sections
+                x = u
+                for s in range(ns):
+                    y = sos[s, 0] * x + z[s, 0, j]
+                    z[s, 0, j] = sos[s, 1] * x - sos[s, 4] * y + z[s, 1, j]
+                    z[s, 1, j] = sos[s, 2] * x - sos[s, 5] * y
+                    x = y
+                xh[j] = xgv[j] - x
+        nx = math.sqrt(xh[0] ** 2 + xh[1] ** 2 + xh[2] ** 2)
+        px, py, pz = dI[0], dI[1], dI[2]
+        dI[0], dI[1], dI[2] = xh[0] / nx, xh[1] / nx, xh[2] / nx
+        if kcal > 0.0 and not turn:
+            # residual bias across the vertical, in I: d x (dd/dt); to sensor axes: C^T
+            vx, vy, vz = (dI[0] - px) / dt, (dI[1] - py) / dt, (dI[2] - pz) / dt
+            cx = dI[1] * vz - dI[2] * vy
+            cy = dI[2] * vx - dI[0] * vz
+            cz = dI[0] * vy - dI[1] * vx
+            for j in range(3):
+                b[j] += kcal * (C[0, j] * cx + C[1, j] * cy + C[2, j] * cz)
+        for j in range(3):
+            down[k, j] = C[0, j] * dI[0] + C[1, j] * dI[1] + C[2, j] * dI[2]
+            bias[k, j] = b[j]
+    return down, bias, turning

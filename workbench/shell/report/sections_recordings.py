@@ -105,7 +105,10 @@ def assemble(opts, results, progress, why: str | None = None):
         "x̂ = x_GV − F(p)(x_GV − x_AV) with the same F and T, applied to gravity vectors in the "
         "frame of the first sample propagated by the gyros, where the GV is constant — the "
         "linear filter then never mixes components as the sensor turns; start-up rest gyro "
-        "bias removed, no turn disconnection, no calibration."))
+        "bias removed, no turn disconnection, no calibration. paper3_inertial_cal is the paper's "
+        "whole level 1 in that frame: the same plus turn disconnection (filter frozen, vertical "
+        "carried by the gyros) and in-flight calibration (the bias across the vertical from the "
+        "rate of the filtered vertical), with paper3_cal's threshold and τ."))
     names = [n for n in lib.ESTIMATORS if any(n in r.estimators for r in results)]
     peers = [n for n in PEERS if any(n in r.peers for r in results)]
     head = ["recording", *names, *(f"{p} (peer)" for p in peers)]
@@ -203,6 +206,10 @@ def assemble(opts, results, progress, why: str | None = None):
             f"{e['paper3_cal']['rms_inclination_deg']:.2f}°, double deck "
             f"{e.get('paper3_cal_dd', {}).get('rms_inclination_deg', float('nan')):.2f}°, "
             f"VQF {r.peers.get('vqf', {}).get('rms_inclination_deg', float('nan')):.2f}°; "
+            f"in frame I: formula alone "
+            f"{e.get('paper3_inertial', {}).get('rms_inclination_deg', float('nan')):.2f}°, "
+            f"whole scheme "
+            f"{e.get('paper3_inertial_cal', {}).get('rms_inclination_deg', float('nan')):.2f}°; "
             f"accelerometer-bias floor {r.budget['accel_bias_floor_deg']:.2f}°",
             "confirmed" if e["paper3_cal"]["rms_inclination_deg"] <
             0.6 * e["av"]["rms_inclination_deg"] else "not confirmed"))
