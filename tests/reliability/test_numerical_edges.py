@@ -86,14 +86,6 @@ def test_discretisation_warns_when_T_nears_the_sample_period(T, name):
     assert np.all(np.abs((1 + p * dt / 2) / (1 - p * dt / 2)) < 1.0)
 
 
-_ILL = pytest.mark.xfail(strict=True, reason=(
-    "F_d(1) = sum(b)/sum(a) loses digits in the coefficient (b, a) form when T/dt >= 2e4: "
-    "1.0025 for paper3 at T = 100 s, dt = 5 ms (poles z = 0.99995, triple); "
-    "discretize.compensation_sos (zeros/poles, SOS) keeps F_d(1) = 1 there and is what "
-    "level1_inertial uses; the body-frame level-1 core's open-loop path (gv_correction=False) "
-    "still runs the (b, a) form"))
-
-
 @pytest.mark.parametrize("T", [1e-2, 1e-1, 1e3])
 def test_sos_form_dc_gain_is_one_across_time_constants(T):
     """The SOS form has F_d(1) = 1 from T = 10 ms to 1000 s at 200 Hz (issue 8 range)."""
@@ -106,12 +98,35 @@ def test_sos_form_dc_gain_is_one_across_time_constants(T):
     assert np.all(np.abs(np.roots([1.0, *sos[0, 4:]])) < 1.0)   # stable poles
 
 
-@pytest.mark.parametrize("T", [1e-2, 1e-1, 1.0, 1e1, pytest.param(1e2, marks=_ILL),
-                               pytest.param(1e3, marks=_ILL)])
+@pytest.mark.parametrize("T", [1e-2, 1e-1, 1.0, 1e1])
 @pytest.mark.parametrize("name", ["paper3"])
 def test_discrete_dc_gain_is_one(T, name):
+    """The (b, a) form keeps F_d(1) = F(0) up to T/dt = 2e3; beyond (T/dt >= ~2e4) it
+    cannot and warns (test_coefficient_form_dc_gain_loss_is_not_silent) — which is
+    why the estimators run the SOS form."""
     F = discretize.compensation(name, T, 1.0 / 200.0)
     assert np.sum(F.b) / np.sum(F.a) == pytest.approx(1.0, rel=1e-5)         # F_d(1) = F(0)
+
+
+@pytest.mark.parametrize("T, engine", [(1e2, "fast"), (1e3, "fast"), (1e2, "reference")])
+def test_open_loop_estimator_keeps_unit_dc_gain_for_long_T(T, engine):
+    """GV correction off (F_d as a filter), T/dt = 2e4 and 2e5: a 5° GV error step (a wrong
+    initial vertical) is removed completely, F_d(1) = 1 — the (b, a) form would leave
+    (1 − 1.0025)·5° at T = 100 s and diverge at 1000 s."""
+    dt, T = 1.0 / 200.0, float(T)
+    n = int(20 * T / dt) if engine == "fast" else int(T / dt)
+    t = np.arange(n) * dt
+    accel = np.tile([0.0, 0.0, -9.80665], (n, 1))
+    d0 = np.array([np.sin(np.radians(5.0)), 0.0, np.cos(np.radians(5.0))])
+    cfg = level1.Level1Config(filter="aperiodic" if engine == "reference" else "paper3", T=T,
+                              gv_correction=False, calibration=False).validated()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)         # no DC-gain warning any more
+        r = level1.estimate(t, np.zeros((n, 3)), accel, cfg, initial_down=d0, engine=engine)
+    err = np.degrees(np.arccos(np.clip(r.down.reshape(n, 3)[-1, 2], -1, 1)))
+    # paper3 after 20 T: residual ~ (20)^2 e^-20 of 5°; aperiodic after 1 T: e^-1 of 5°
+    expected = 0.0 if engine == "fast" else 5.0 * np.exp(-1.0)
+    assert err == pytest.approx(expected, abs=1e-3)   # (b, a) would be off by ~0.008° here
 
 
 SWEEPS = {"roll": (0, [0, 200, -200, 0]), "pitch": (1, [0, 100, -100, 0])}

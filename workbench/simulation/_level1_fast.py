@@ -127,8 +127,25 @@ def _df2t3(b, a, z, x0, x1, x2):
     return y0, y1, y2
 
 
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=True)
+def _sos3(sos, z, x0, x1, x2):
+    """One step of second-order sections (DF2T) on three channels; ``z`` (2·n_s, 3)."""
+    for s in range(sos.shape[0]):
+        y0 = sos[s, 0] * x0 + z[2 * s, 0]
+        y1 = sos[s, 0] * x1 + z[2 * s, 1]
+        y2 = sos[s, 0] * x2 + z[2 * s, 2]
+        z[2 * s, 0] = sos[s, 1] * x0 - sos[s, 4] * y0 + z[2 * s + 1, 0]
+        z[2 * s, 1] = sos[s, 1] * x1 - sos[s, 4] * y1 + z[2 * s + 1, 1]
+        z[2 * s, 2] = sos[s, 1] * x2 - sos[s, 4] * y2 + z[2 * s + 1, 2]
+        z[2 * s + 1, 0] = sos[s, 2] * x0 - sos[s, 5] * y0
+        z[2 * s + 1, 1] = sos[s, 2] * x1 - sos[s, 5] * y1
+        z[2 * s + 1, 2] = sos[s, 2] * x2 - sos[s, 5] * y2
+        x0, x1, x2 = y0, y1, y2
+    return x0, x1, x2
+
+
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
-def _one(r, G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fb, fa, diag,
+def _one(r, G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fsos, diag,
          agate, grav, cgate, nmax, alpha, tbeta, thr_off, nrb, nhold, avbad,
          down, bias, turn, gv, av, bad, gated):
     """Run run ``r``.  Arrays: G, Fz (R, n, 3); d0, b0 (R, 3); outputs down, bias,
@@ -144,7 +161,7 @@ def _one(r, G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fb, f
     n = G.shape[1]
     m = k.size
     L0 = cb.size
-    LF = fb.size
+    LF = 2 * fsos.shape[0] + 1  # state rows of the sections + 1
     h = 0.5 * dt
     den = 1.0 / (1.0 + c0 * h)
     rdt = 1.0 / dt
@@ -365,7 +382,7 @@ def _one(r, G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fb, f
                 if sn > 0.0:
                     sc = math.atan2(sn, cx * ax + cy * ay + cz * az) / sn
                 x0, x1, x2 = vx * sc, vy * sc, vz * sc
-                y0, y1, y2 = _df2t3(fb, fa, zF, x0, x1, x2)
+                y0, y1, y2 = _sos3(fsos, zF, x0, x1, x2)
                 rx = (y0 - y[0]) * rdt
                 ry = (y1 - y[1]) * rdt
                 rz = (y2 - y[2]) * rdt
@@ -399,23 +416,23 @@ def _one(r, G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fb, f
 
 
 @numba.njit(cache=True, parallel=True)
-def core(G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fb, fa, diag,
+def core(G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fsos, diag,
          agate, grav, cgate, nmax, alpha, tbeta, thr_off, nrb, nhold, avbad,
          down, bias, turn, gv, av, bad, gated):
     """All runs, distributed over threads (``numba.prange``); see :func:`_one`."""
     for r in numba.prange(G.shape[0]):
-        _one(r, G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fb, fa, diag,
+        _one(r, G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fsos, diag,
              agate, grav, cgate, nmax, alpha, tbeta, thr_off, nrb, nhold, avbad,
              down, bias, turn, gv, av, bad, gated)
 
 
 @numba.njit(cache=True)
-def core_serial(G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fb, fa, diag,
+def core_serial(G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fsos, diag,
                 agate, grav, cgate, nmax, alpha, tbeta, thr_off, nrb, nhold, avbad,
                 down, bias, turn, gv, av, bad, gated):
     """All runs in the calling thread; see :func:`_one`."""
     for r in range(G.shape[0]):
-        _one(r, G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fb, fa, diag,
+        _one(r, G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fsos, diag,
              agate, grav, cgate, nmax, alpha, tbeta, thr_off, nrb, nhold, avbad,
              down, bias, turn, gv, av, bad, gated)
 
@@ -440,12 +457,12 @@ def run(plan, diagnostics: bool = True):
     if cfg.gv_correction:
         C = plan.corr
         k, cb, ca, c0 = C.k.astype(float), C.b0, C.a0, C.feedthrough
-        fb, fa = empty, empty
+        fsos = np.zeros((0, 6))
         if k.size == 0:
             k = np.zeros(0)
     else:
         k, cb, ca, c0 = np.zeros(0), empty, empty, 0.0
-        fb, fa = plan.comp.b, plan.comp.a
+        fsos = plan.comp
     thr = -1.0 if cfg.turn_threshold is None else float(cfg.turn_threshold)
     agate = -1.0 if cfg.accel_gate is None else float(cfg.accel_gate)
     cgate = -2.0 if cfg.angle_gate is None else float(np.cos(cfg.angle_gate))
@@ -462,7 +479,7 @@ def run(plan, diagnostics: bool = True):
          thr,
          np.ascontiguousarray(k, dtype=float), np.ascontiguousarray(cb, dtype=float),
          np.ascontiguousarray(ca, dtype=float), float(c0),
-         np.ascontiguousarray(fb, dtype=float), np.ascontiguousarray(fa, dtype=float),
+         np.ascontiguousarray(fsos, dtype=float),
          bool(diagnostics), agate, float(cfg.gravity), cgate, int(nmax), alpha,
          tbeta, thr_off, int(nrb), int(nhold), avbad, down, bias, turn, gv, av, bad, gated)
     if not diagnostics:

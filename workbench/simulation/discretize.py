@@ -210,8 +210,8 @@ def compensation(name: str, T: float, dt: float) -> DiscreteTF:
         # the coefficient form cannot hold the poles near z = 1 (T ≫ dt): say so, never silently
         warnings.warn(
             f"filter {name!r} at T={T!r} s, dt={dt:.4g} s: the (b, a) coefficient form of F_d has "
-            f"DC gain {dc:.6g} instead of 1 (poles too close to z = 1 for double precision); "
-            f"use the correction-loop form (gv_correction=True) or a shorter T/dt",
+            f"DC gain {dc:.10g} instead of 1 (poles too close to z = 1 for double precision); "
+            f"use compensation_sos (what the estimators run) or a shorter T/dt",
             RuntimeWarning, stacklevel=2)
     return DiscreteTF(b, a, dt)
 

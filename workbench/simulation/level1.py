@@ -551,6 +551,18 @@ def _df2t_step(b: np.ndarray, a: np.ndarray, z: np.ndarray, x: np.ndarray) -> np
     return y
 
 
+def _sos_step(sos: np.ndarray, z: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """One step of second-order sections (DF2T each); ``z`` shape (2·n_sections, R, c)
+    updated in place (rows 2s, 2s+1 belong to section s)."""
+    for i in range(sos.shape[0]):
+        b0, b1, b2, _, a1, a2 = sos[i]
+        y = b0 * x + z[2 * i]
+        z[2 * i] = b1 * x - a1 * y + z[2 * i + 1]
+        z[2 * i + 1] = b2 * x - a2 * y
+        x = y
+    return x
+
+
 def _chain_free(k: np.ndarray, I: np.ndarray, e_prev: np.ndarray, h: float) -> np.ndarray:
     """Output of the integrator chain for a zero input (the state's contribution)."""
     out = np.zeros_like(e_prev)
@@ -596,7 +608,7 @@ class _Plan:
     d0: np.ndarray        # (R, 3)
     b0: np.ndarray        # (R, 3)
     corr: discretize.DiscreteCorrection | None
-    comp: discretize.DiscreteTF | None
+    comp: np.ndarray | None  # F_d as second-order sections (n_sections, 6), open loop only
     av_invalid: np.ndarray | None = None  # (R, n) bool: samples whose AV must not be used
 
 
@@ -682,7 +694,9 @@ def _plan(t, gyro, accel, config: Level1Config, accel_correction, initial_down,
     else:
         b0 = np.array(_broadcast("initial_bias", initial_bias, lead + (3,)).reshape(R, 3))
     corr = discretize.correction(cfg.filter, cfg.T, dt) if cfg.gv_correction else None
-    comp = None if cfg.gv_correction else discretize.compensation(cfg.filter, cfg.T, dt)
+    # the open-loop filter runs as second-order sections: the expanded (b, a) form loses
+    # F_d(1) = 1 when T/dt >= ~2e4 (poles too close to z = 1)
+    comp = None if cfg.gv_correction else discretize.compensation_sos(cfg.filter, cfg.T, dt)
     bad = None
     if av_invalid is not None:
         m = np.asarray(av_invalid)
@@ -852,7 +866,7 @@ def _run_reference(plan: _Plan):
         st["uI"] = np.zeros((R, 3))               # its integrating part
     else:
         Fd = plan.comp
-        st["zF"] = np.zeros((Fd.b.size - 1, R, 3))
+        st["zF"] = np.zeros((2 * Fd.shape[0], R, 3))
         st["y"] = np.zeros((R, 3))
         st["dc"] = plan.d0.copy()                 # calibrated free GV
 
@@ -968,7 +982,7 @@ def _run_reference(plan: _Plan):
             dc = _normalize(rotate(st["dc"], dt * wc))
             delta = _rotation_vector(dc, dav[:, k])     # x_GV - x_AV
             zF_new = zF.copy()
-            y_new = _df2t_step(Fd.b, Fd.a, zF_new, delta)
+            y_new = _sos_step(Fd, zF_new, delta)
             rate_diff = (y_new - y) / dt                # GV rate - rate of the estimate
             st["zF"] = np.where(m[None], zF_new, zF)
             st["y"] = np.where(m, y_new, y)
@@ -1065,7 +1079,7 @@ def estimate_euler(t, gyro, accel, config: Level1Config | None = None, *,
     b = plan.b0.copy()
     xg = [av_phi[:, 0].copy(), av_th[:, 0].copy()]     # calibrated GV
     xr = [av_phi[:, 0].copy(), av_th[:, 0].copy()]     # raw GV
-    zF = np.zeros((Fd.b.size - 1, R, 2))
+    zF = np.zeros((2 * Fd.shape[0], R, 2))
     y = np.zeros((R, 2))
     phi[:, 0], th[:, 0] = xg
     gphi[:, 0], gth[:, 0] = xr
@@ -1096,7 +1110,7 @@ def estimate_euler(t, gyro, accel, config: Level1Config | None = None, *,
         m = on[:, None]
         delta = np.stack([_wrap(xg[0] - av_phi[:, k]), xg[1] - av_th[:, k]], axis=-1)
         zF_new = zF.copy()
-        y_new = _df2t_step(Fd.b, Fd.a, zF_new, delta)
+        y_new = _sos_step(Fd, zF_new, delta)
         dy = np.where(m, y_new - y, 0.0)
         zF = np.where(m[None], zF_new, zF)
         y = np.where(m, y_new, y)
