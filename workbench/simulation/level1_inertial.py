@@ -67,6 +67,24 @@ from workbench.validate import finite_array, positive
 __all__ = ["estimate_inertial", "estimate_inertial_scheme", "initial_rest_bias"]
 
 
+def _check_inputs(t, gyro, accel):
+    """Checked (t, gyro, accel, dt): finite, (n, 3), uniform increasing time, non-zero f."""
+    t = finite_array("t", t, ndim=1)
+    n = t.size
+    g = finite_array("gyro", gyro, ndim=2, shape_tail=(3,))
+    f = finite_array("accel", accel, ndim=2, shape_tail=(3,))
+    if g.shape[0] != n or f.shape[0] != n or n < 2:
+        raise ValueError(f"t {t.shape}, gyro {g.shape} and accel {f.shape} must have the same "
+                         f"number (>= 2) of samples")
+    d = np.diff(t)
+    dt = float((t[-1] - t[0]) / (n - 1))
+    if not np.all(d > 0) or np.abs(d - dt).max() > 1e-3 * dt:
+        raise ValueError("t must be uniformly spaced and increasing")
+    if np.any(np.einsum("ij,ij->i", f, f) < 1e-12):
+        raise ValueError("accel is (numerically) zero on some samples: no accelerometer vertical")
+    return t, g, f, dt
+
+
 def estimate_inertial(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray, *,
                       filter: str = "paper3", T: float = 1.0,
                       gyro_bias: np.ndarray | None = None) -> np.ndarray:
@@ -92,22 +110,10 @@ def estimate_inertial(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray, *,
     ndarray, shape (n, 3)
         Unit vector along gravity (down) in the sensor axes.
     """
-    t = finite_array("t", t, ndim=1)
-    n = t.size
-    g = finite_array("gyro", gyro, ndim=2, shape_tail=(3,))
-    f = finite_array("accel", accel, ndim=2, shape_tail=(3,))
-    if g.shape[0] != n or f.shape[0] != n or n < 2:
-        raise ValueError(f"t {t.shape}, gyro {g.shape} and accel {f.shape} must have the same "
-                         f"number (>= 2) of samples")
-    d = np.diff(t)
-    dt = float((t[-1] - t[0]) / (n - 1))
-    if not np.all(d > 0) or np.abs(d - dt).max() > 1e-3 * dt:
-        raise ValueError("t must be uniformly spaced and increasing")
+    t, g, f, dt = _check_inputs(t, gyro, accel)
     positive("T", T)
     if gyro_bias is not None:
         g = g - finite_array("gyro_bias", gyro_bias, ndim=1, shape_tail=(3,))
-    if np.any(np.einsum("ij,ij->i", f, f) < 1e-12):
-        raise ValueError("accel is (numerically) zero on some samples: no accelerometer vertical")
     C = quat_to_dcm(integrate_body_rates(np.array([1.0, 0.0, 0.0, 0.0]), g, dt))  # sensor -> I
     x_av = -np.einsum("nij,nj->ni", C, f)
     x_gv = x_av[0]
@@ -134,23 +140,6 @@ def initial_rest_bias(gyro: np.ndarray, rest: np.ndarray, rate_hz: float,
     if m.sum() < min_s * rate_hz:
         return None
     return g[:k][m].mean(axis=0)
-
-
-def _check_inputs(t, gyro, accel):
-    t = finite_array("t", t, ndim=1)
-    n = t.size
-    g = finite_array("gyro", gyro, ndim=2, shape_tail=(3,))
-    f = finite_array("accel", accel, ndim=2, shape_tail=(3,))
-    if g.shape[0] != n or f.shape[0] != n or n < 2:
-        raise ValueError(f"t {t.shape}, gyro {g.shape} and accel {f.shape} must have the same "
-                         f"number (>= 2) of samples")
-    d = np.diff(t)
-    dt = float((t[-1] - t[0]) / (n - 1))
-    if not np.all(d > 0) or np.abs(d - dt).max() > 1e-3 * dt:
-        raise ValueError("t must be uniformly spaced and increasing")
-    if np.any(np.einsum("ij,ij->i", f, f) < 1e-12):
-        raise ValueError("accel is (numerically) zero on some samples: no accelerometer vertical")
-    return t, g, f, dt
 
 
 def estimate_inertial_scheme(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray, *,
@@ -246,10 +235,10 @@ def _scheme_kernel(G, F, dt, sos, b0, kcal, thr):  # pragma: no cover - compiled
         dI[j] = xh[j] / nx
         down[0, j] = dI[j]
         bias[0, j] = b[j]
+    h2 = dt * dt / 12.0
     for k in range(1, n):
         w0x, w0y, w0z = G[k - 1, 0] - b[0], G[k - 1, 1] - b[1], G[k - 1, 2] - b[2]
         w1x, w1y, w1z = G[k, 0] - b[0], G[k, 1] - b[1], G[k, 2] - b[2]
-        h2 = dt * dt / 12.0
         rx = 0.5 * (w0x + w1x) * dt + (w0y * w1z - w0z * w1y) * h2
         ry = 0.5 * (w0y + w1y) * dt + (w0z * w1x - w0x * w1z) * h2
         rz = 0.5 * (w0z + w1z) * dt + (w0x * w1y - w0y * w1x) * h2
