@@ -104,8 +104,9 @@ def test_known_gyro_bias_is_removed_and_rest_bias_is_the_rest_mean():
     drift_ap = estimate_inertial(t, gyro, f, filter="aperiodic", T=T)
     e3 = np.degrees(np.arccos(np.clip(drift_p3[-500:] @ d, -1, 1))).mean()
     ea = np.degrees(np.arccos(np.clip(drift_ap[-500:] @ d, -1, 1))).mean()
-    lag = np.degrees(T * np.linalg.norm(b[:2]))            # tilt-axis part of the bias
-    assert e3 < 0.1 * lag and ea == pytest.approx(lag, rel=0.15)
+    # the vertical seen in I turns at |b_⊥| (the bias across gravity): a ramp of that rate
+    lag = np.degrees(T * np.linalg.norm(b - (b @ d) * d))   # velocity error T·rate of 1/(Tp+1)
+    assert e3 < 0.1 * lag and ea == pytest.approx(lag, rel=0.02)
 
 
 @pytest.mark.parametrize("T", [10.0, 100.0, 1000.0])
