@@ -5,7 +5,8 @@
   (against ``scipy.signal.lfilter`` of the Tustin ``F``).
 * A sinusoidal horizontal acceleration ``A sin ωt`` while the sensor spins about
   the vertical at Ω: the tilt error is ``|F(jω)|·A/g`` (small angle) whatever Ω —
-  the filter acts in a frame that does not turn — while a body-frame filter sees
+  the filter acts in a frame that does not turn (to 1e-3: Tustin warping and the small-angle
+  approximation) — while a body-frame filter sees
   the disturbance at ω ± Ω.
 * Gyro bias: a known constant is removed exactly; the start-up rest estimate is
   the mean over the rest.
@@ -70,7 +71,7 @@ def test_error_from_a_horizontal_oscillation_is_F_of_jw_whatever_the_spin(spin_d
     num, den = filters.coefficients("paper3", T)
     gain = abs(np.polyval(num, 1j * w) / np.polyval(den, 1j * w))
     predicted_rms = gain * A / G / np.sqrt(2)
-    assert np.sqrt(np.mean(err[tail] ** 2)) == pytest.approx(predicted_rms, rel=0.03)
+    assert np.sqrt(np.mean(err[tail] ** 2)) == pytest.approx(predicted_rms, rel=1e-3)
     if spin_dps == 360.0:
         # the body-frame scheme (same F, T) does not keep |F(jω)|: it filters at ω ± Ω
         from workbench.simulation import level1
