@@ -48,6 +48,9 @@ GV correction off: the open-loop paper form
     (``x_GV - x_AV``, exact angle), ``y = F(p) δ`` per body axis and
     ``d̂ = exp([y×]) d_GV`` (``x̂ = x_GV - y``).  Valid while the GV error stays
     moderate (it grows without bound without calibration, as in Fig. 2).
+    ``F_d`` runs as second-order sections
+    (:func:`workbench.simulation.discretize.compensation_sos`), which keep
+    ``F_d(1) = 1`` for any ``T/Δt``.
 
 Discretisation (sample period ``Δt``, sample ``k``)
     ``ω̄_k = (ω_{k-1} + ω_k)/2`` (trapezoid).  Loop form::

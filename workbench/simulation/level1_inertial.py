@@ -47,7 +47,8 @@ sample (numba):
   turns at ``b`` against the world, so the vertical seen in ``I`` moves as
   ``ḋ_I = b_I × d_I``; the bias across the vertical is ``d_I × ḋ_I``, estimated
   from the filtered vertical's rate and fed back to the gyros through a
-  first-order low-pass of time constant ``τ`` (``b̂ += (dt/τ)·Cᵀ(d̂_I × Δd̂_I/dt)``),
+  first-order low-pass of time constant ``τ`` (``b̂ += κ·Cᵀ(d̂_I × Δd̂_I/dt)``,
+  ``κ = 1 − e^{−dt/τ}``),
   the analogue of the paper's ``ω̂ ≈ dϑ̂/dt``; frozen in turns.  The bias
   component along gravity is unobservable from the vertical and stays as it is.
 """
