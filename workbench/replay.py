@@ -383,13 +383,14 @@ def level2_replay(rec: Recording, down: np.ndarray, outage_windows: Iterable = (
     roll, pitch = metrics.roll_pitch_from_down(down)
     yaw = _reference_yaw(rec)
     tu, _, a, idx = _uniform(rec)
-    if idx is not None:
-        raise ValueError(f"{rec.name}: level 2 needs a uniformly sampled IMU")
+    att = np.stack([roll, pitch, yaw], -1)
+    if idx is not None:   # gapped/jittered IMU: strapdown on the level-1 grid (as level 1 runs)
+        att = _interp_rows(tu, rec.time, np.unwrap(att, axis=0))
     dt = float((tu[-1] - tu[0]) / (tu.size - 1))
     r0 = _interp_rows([rec.time[0]], tg, xg)[0]
     v0 = _interp_rows([rec.time[0]], tg, vg)[0]
-    r_ins, v_ins = strapdown_ned(dt, rec.accel, np.stack([roll, pitch, yaw], -1), r0, v0)
-    xi, vi = _interp_rows(tg, rec.time, r_ins), _interp_rows(tg, rec.time, v_ins)
+    r_ins, v_ins = strapdown_ned(dt, a, att, r0, v0)
+    xi, vi = _interp_rows(tg, tu, r_ins), _interp_rows(tg, tu, v_ins)
     x_ref, v_ref = _interp_rows(tg, tr.time, tr.position_ned), _interp_rows(tg, tr.time,
                                                                             tr.velocity_ned)
     # per horizontal axis: z[axis, epoch, (Z1, Z2)]
@@ -585,7 +586,7 @@ class ReplayResult:
         """The CLI.md ``replay`` document (plus extras)."""
         rec = self.recording
         out = {"kind": rec.kind, "name": rec.name, "duration_s": rec.duration_s,
-               "rate_hz": rec.rate_hz,
+               "rate_hz": rec.rate_hz, "time_origin_s": rec.time_origin_s,
                "reference": None if rec.reference is None else rec.reference.source,
                "samples": rec.n, "scored_samples": int(rec.scored_mask.sum()),
                "estimators": self.estimators, "peers": self.peers}
@@ -599,6 +600,8 @@ class ReplayResult:
                                      for k, d in self.level2_outages.items()}
         if self.budget:
             out["error_budget"] = self.budget
+        if "ardupilot" in rec.metadata:
+            out["ardupilot"] = rec.metadata["ardupilot"]
         out["tuning"] = self.tuning
         out["issues"] = [str(i) for i in rec.issues]
         return out
@@ -727,6 +730,10 @@ def replay(rec: Recording, estimators: Iterable[str] | None = None,
         mid = 0.5 * (rec.time[0] + rec.time[-1])
         for L in outages_s:
             L = positive("outage length", L)
+            if not rec.gnss.time[0] < mid - L / 2 < mid + L / 2 < rec.gnss.time[-1]:
+                res.tuning.setdefault("outages_skipped", []).append(
+                    f"{L:g} s: longer than the GNSS record allows (fixes needed on both sides)")
+                continue
             progress(f"level 2 with a {L:g} s GNSS outage")
             d = level2_replay(rec, res.down[att], [(mid - L / 2, mid + L / 2)])
             d["window_s"] = [mid - L / 2, mid + L / 2]

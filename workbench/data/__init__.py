@@ -1,7 +1,7 @@
 """Readers of real recordings, all returning one :class:`Recording` type.
 
 ``read_recording(path, kind="auto")`` dispatches on ``kind`` (``ulog``,
-``broad``, ``navego``, ``csv``) or, for ``auto``, on the file suffix and then the
+``broad``, ``navego``, ``csv``, ``ardupilot``) or, for ``auto``, on the file suffix and then the
 file's magic bytes.  Every reader keeps the sensor's own axes, converts the
 reference to the gravity direction in those axes, and reports (never hides) time
 gaps, duplicate or non-monotonic time stamps, NaN rows and clipping in
@@ -45,6 +45,8 @@ def detect_kind(path: str | Path) -> str:
         return "broad"
     if head.startswith(b"MATLAB"):
         return "navego"
+    if head.startswith(b"\xa3\x95\x80") or head.lstrip().startswith(b"FMT,"):
+        return "ardupilot"   # binary DataFlash (an FMT record first) or its text form
     if b"time_s" in head:
         return "csv"
     raise ValueError(f"{path}: cannot tell the recording kind from suffix {path.suffix!r} or "
@@ -52,17 +54,17 @@ def detect_kind(path: str | Path) -> str:
 
 
 def read_recording(path: str | Path, kind: str = "auto", **options) -> Recording:
-    """Read a PX4 ULog, BROAD HDF5, NaveGo MAT or schema CSV file.
+    """Read a PX4 ULog, BROAD HDF5, NaveGo MAT, schema CSV or ArduPilot DataFlash file.
 
     Parameters
     ----------
     path : str or Path
         The recording.
-    kind : {'auto', 'ulog', 'broad', 'navego', 'csv'}
+    kind : {'auto', 'ulog', 'broad', 'navego', 'csv', 'ardupilot'}
         Reader to use; ``auto`` detects it (see :func:`detect_kind`).
     **options
         Passed to the reader (``allow_truncated`` for ULog, ``convert_units`` for
-        CSV, ``gnss``/``ref`` for NaveGo).
+        CSV, ``gnss``/``ref`` for NaveGo, ``imu`` (instance) for ArduPilot).
 
     Raises
     ------
@@ -81,6 +83,8 @@ def read_recording(path: str | Path, kind: str = "auto", **options) -> Recording
         from workbench.data.broad import read_broad as reader
     elif kind == "navego":
         from workbench.data.navego import read_navego as reader
+    elif kind == "ardupilot":
+        from workbench.data.ardupilot import read_ardupilot as reader
     else:
         from workbench.data.csvlog import read_csv as reader
     try:

@@ -56,7 +56,7 @@ __all__ = [
 ]
 
 #: Recording kinds the readers produce.
-KINDS = ("ulog", "broad", "navego", "csv")
+KINDS = ("ulog", "broad", "navego", "csv", "ardupilot")
 #: Reader issues that mean the IMU/GNSS samples were not clean as recorded: bad or
 #: gapped time stamps, NaN rows, a truncated file.  ``replay --strict`` refuses them
 #: (exit 2) instead of repairing and reporting them.
@@ -261,7 +261,7 @@ class Recording:
     name : str
         Short name (file stem).
     kind : str
-        ``ulog``, ``broad``, ``navego`` or ``csv``.
+        ``ulog``, ``broad``, ``navego``, ``csv`` or ``ardupilot``.
     time : ndarray, shape (n,)
         Seconds since the first IMU sample, strictly increasing (the readers sort
         and de-duplicate; gaps are kept and reported).
@@ -375,12 +375,23 @@ class Recording:
         """The accelerometer vertical ``-accel/|accel|``, shape (n, 3)."""
         return -self.accel / np.linalg.norm(self.accel, axis=1, keepdims=True)
 
+    @property
+    def time_origin_s(self) -> float:
+        """The recording's own time stamp (s) of ``time = 0``: ``metadata['time_origin_s']``
+        (or ``time_origin_us`` x 1e-6; PX4 and ArduPilot: the boot time), else 0."""
+        m = self.metadata
+        if "time_origin_s" in m:
+            return float(m["time_origin_s"])
+        if "time_origin_us" in m:
+            return float(m["time_origin_us"]) * 1e-6
+        return 0.0
+
     def summary(self) -> dict:
         """JSON-ready summary (kind, duration, rate, counts, issues)."""
         return {
             "name": self.name, "kind": self.kind, "samples": self.n,
             "duration_s": self.duration_s, "rate_hz": self.rate_hz,
-            "sensor_frame": self.sensor_frame,
+            "time_origin_s": self.time_origin_s, "sensor_frame": self.sensor_frame,
             "reference": None if self.reference is None else self.reference.source,
             "gnss_fixes": 0 if self.gnss is None else int(self.gnss.time.size),
             "scored_samples": int(self.scored_mask.sum()),

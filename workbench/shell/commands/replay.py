@@ -12,12 +12,16 @@ from workbench.shell.tables import text_table
 
 NAME = "replay"
 HELP = ("run the level-1 (and level-2) estimators and peer libraries on a real recording "
-        "(PX4 .ulg, BROAD .hdf5, NaveGo .mat, schema CSV) and score them against its reference")
+        "(PX4 .ulg, BROAD .hdf5, NaveGo .mat, schema CSV, ArduPilot .bin) and score them against its reference")
 
 
 def add_arguments(p) -> None:
     p.add_argument("file", metavar="FILE", help="the recording")
-    p.add_argument("--kind", default="auto", help="auto|ulog|broad|navego|csv (default auto)")
+    p.add_argument("--kind", default="auto",
+                   help="auto|ulog|broad|navego|csv|ardupilot (default auto)")
+    p.add_argument("--imu", type=int, default=None, metavar="N",
+                   help="IMU instance of an ArduPilot log (default: the primary EKF core's IMU, "
+                        "else 0)")
     p.add_argument("--estimator", default=None, metavar="NAME",
                    help=f"run only this level-1 estimator (one of {', '.join(lib.ESTIMATORS)}); "
                         f"also the one --export writes (default {lib.DEFAULT_ESTIMATOR})")
@@ -65,7 +69,8 @@ def run(args) -> dict:
     from workbench.data import read_recording
     from workbench.shell.report.write import write_atomic
 
-    rec = read_recording(args.file, kind=args.kind)
+    opts = {} if getattr(args, "imu", None) is None else {"imu": args.imu}
+    rec = read_recording(args.file, kind=args.kind, **opts)
     if getattr(args, "strict", False) and rec.repairs():
         found = "; ".join(f"{i.series} {i.code}: {i.message}" for i in rec.repairs())
         raise ValueError(f"{args.file}: --strict: the recording is not clean as recorded "
