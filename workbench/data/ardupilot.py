@@ -97,7 +97,7 @@ def _params(df: DataFlash) -> dict:
     p = df.read("PARM")
     if not p or "Name" not in p or "Value" not in p:
         return {}
-    return {str(k): float(v) for k, v in zip(p["Name"], p["Value"]) if np.isfinite(v)}
+    return {str(k): float(v) for k, v in zip(p["Name"], p["Value"], strict=True) if np.isfinite(v)}
 
 
 def _instance_rows(df: DataFlash, names: tuple, field_name: str, k: int) -> tuple[dict, str]:
@@ -107,7 +107,8 @@ def _instance_rows(df: DataFlash, names: tuple, field_name: str, k: int) -> tupl
     if first in df and field_name in df.columns(first):
         c = df.read(first)
         m = c[field_name] == k
-        return ({key: v[m] for key, v in c.items()} if m.any() else {}), f"{first}[{field_name}={k}]"
+        rows = {key: v[m] for key, v in c.items()} if m.any() else {}
+        return rows, f"{first}[{field_name}={k}]"
     if k < len(names) and names[k] in df:
         return df.read(names[k]), names[k]
     return {}, ""
@@ -136,7 +137,7 @@ def _core_imu(params: dict, prefix: str) -> tuple[int, int, str] | None:
 
 
 def _ekf_prefix(df: DataFlash, params: dict) -> str | None:
-    for name, euler, _, prefix, _ in REFERENCE_ORDER:
+    for _name, euler, _, prefix, _ in REFERENCE_ORDER:
         if prefix and any(e in df for e in euler):
             return prefix
     return None
@@ -402,10 +403,10 @@ def _arm_events(df: DataFlash) -> list[tuple[float, bool]]:
     ev = []
     a = df.read("ARM")
     if a and "ArmState" in a and _time_s(a) is not None:
-        ev += [(float(t), bool(s)) for t, s in zip(_time_s(a), a["ArmState"])]
+        ev += [(float(t), bool(s)) for t, s in zip(_time_s(a), a["ArmState"], strict=True)]
     e = df.read("EV")
     if e and "Id" in e and _time_s(e) is not None:
-        ev += [(float(t), i == _EV_ARMED) for t, i in zip(_time_s(e), e["Id"])
+        ev += [(float(t), i == _EV_ARMED) for t, i in zip(_time_s(e), e["Id"], strict=True)
                if i in (_EV_ARMED, _EV_DISARMED)]
     return sorted(ev)
 

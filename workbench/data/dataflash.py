@@ -83,7 +83,7 @@ class MessageFormat:
         """Packed little-endian structured dtype of the payload."""
         return np.dtype([(c, FORMAT_CHARS[f][0], (FORMAT_CHARS[f][2],))
                          if FORMAT_CHARS[f][2] > 1 else (c, FORMAT_CHARS[f][0])
-                         for c, f in zip(self.columns, self.format)])
+                         for c, f in zip(self.columns, self.format, strict=True)])
 
 
 def _decode_fmt(body: bytes) -> tuple[MessageFormat | None, str]:
@@ -167,7 +167,7 @@ class DataFlash:
         raw = b"".join(self.data[o + 3:o + 3 + plen] for o in self.offsets[name].tolist())
         rec = np.frombuffer(raw, dtype=mf.dtype)
         out = {}
-        for col, ch in zip(mf.columns, mf.format):
+        for col, ch in zip(mf.columns, mf.format, strict=True):
             v = rec[col]
             if ch in "nNZ":
                 out[col] = np.array([s.rstrip(b"\0").decode("ascii", "replace") for s in v],
@@ -292,10 +292,8 @@ def parse_dataflash(data: bytes, path: str = "<bytes>") -> DataFlash:
                 f"different layouts ({', '.join(m.name for m in versions)})",
                 f"kept the {counts[v]} record(s) of layout {mf.name} {mf.format!r}, dropped "
                 f"{sum(counts) - counts[v]}", sum(counts) - counts[v]))
-        if mf.name in by_name:
-            # two type ids with one name: keep the one with more records
-            if counts[v] <= offs_by_name[mf.name].size:
-                continue
+        if mf.name in by_name and counts[v] <= offs_by_name[mf.name].size:
+            continue        # two type ids with one name: keep the one with more records
         by_name[mf.name] = mf
         offs_by_name[mf.name] = np.asarray(offsets.get((t, v), ()), dtype=np.int64)
     return DataFlash(path=path, data=data, formats=by_name, offsets=offs_by_name, issues=issues)
@@ -314,7 +312,9 @@ def is_text_dataflash(head: bytes) -> bool:
 def read_dataflash(path: str | Path, max_bytes: int = 2 ** 31) -> DataFlash:
     """Read and index a binary DataFlash file (see :func:`parse_dataflash`).
 
-    Raises ``ValueError`` for a missing, unreadable, empty, oversized or text file.
+    A text (``.log``) file is converted by :func:`text_to_binary` first (a
+    ``converted_format`` issue says so).  Raises ``ValueError`` for a missing,
+    unreadable, empty or oversized file.
     """
     path = Path(path)
     try:
@@ -328,7 +328,47 @@ def read_dataflash(path: str | Path, max_bytes: int = 2 ** 31) -> DataFlash:
     if not data:
         raise ValueError(f"{path}: empty file")
     if is_text_dataflash(data[:64]):
-        raise ValueError(f"{path}: a text DataFlash log; convert it to binary first with "
-                         f"pymavlink, 'mavlogdump.py -o {path.stem}.bin {path.name}', and read "
-                         f"the .bin")
+        df = parse_dataflash(text_to_binary(path), str(path))
+        df.issues.insert(0, ReaderIssue(
+            "converted_format", "file", "text DataFlash log", "converted to binary records "
+            "with pymavlink's DFReader_text (as 'mavlogdump.py -o out.bin' does)", 0))
+        return df
     return parse_dataflash(data, str(path))
+
+
+def text_to_binary(path: str | Path) -> bytes:
+    """The binary records of a text DataFlash log, through ``pymavlink.DFReader.DFReader_text``.
+
+    Each message (``FMT`` included) is re-packed by pymavlink's ``get_msgbuf``;
+    messages it cannot pack are dropped.  Raises ``ValueError`` if pymavlink is
+    missing or cannot parse the file.
+    """
+    import contextlib
+    import io
+
+    from workbench.processes import reraise_interrupt
+
+    hint = (f"convert it to binary with pymavlink, 'mavlogdump.py -o {Path(path).stem}.bin "
+            f"{Path(path).name}', and read the .bin")
+    try:
+        from pymavlink import DFReader
+    except ImportError:
+        raise ValueError(f"{path}: a text DataFlash log needs pymavlink to be read (pip install "
+                         f"'workbench[data]'), or {hint}") from None
+    out = []
+    chatter = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(chatter), contextlib.redirect_stderr(chatter):
+            r = DFReader.DFReader_text(str(path))
+            while (m := r.recv_msg()) is not None:
+                b = m.get_msgbuf()
+                if b:
+                    out.append(b)
+    except Exception as e:  # pymavlink raises many types on malformed text
+        reraise_interrupt(e)
+        raise ValueError(f"{path}: unreadable text DataFlash log ({type(e).__name__}: {e}); "
+                         f"{hint}") from None
+    data = b"".join(out)
+    if not is_dataflash(data[:3]):
+        raise ValueError(f"{path}: no FMT records in the text DataFlash log; {hint}")
+    return data

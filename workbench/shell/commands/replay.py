@@ -12,7 +12,8 @@ from workbench.shell.tables import text_table
 
 NAME = "replay"
 HELP = ("run the level-1 (and level-2) estimators and peer libraries on a real recording "
-        "(PX4 .ulg, BROAD .hdf5, NaveGo .mat, schema CSV, ArduPilot .bin) and score them against its reference")
+        "(PX4 .ulg, BROAD .hdf5, NaveGo .mat, schema CSV, ArduPilot .bin) and score them "
+        "against its reference")
 
 
 def add_arguments(p) -> None:
