@@ -126,6 +126,47 @@ def euler_of_dcm(c: np.ndarray) -> tuple[float, float, float]:
             float(np.arctan2(c[1, 0], c[0, 0])))
 
 
+def _declared(layout, messages, imus, cores, extras) -> list[str]:
+    names = [m for m in messages if m in layout] + ["PARM"]
+    if "IMU" in messages and "I" not in layout["IMU"][1].split(","):
+        names += [n for n in ("IMU2", "IMU3")[:imus - 1] if n in layout]
+    if cores > 1:
+        names += [m[:3] + "6" for m in names if m in ("XKF1", "NKF1") and m[:3] + "6" in layout]
+        names += [m[:-1] + "2" for m in names if m in ("XKQ1", "NKQ1") and m[:-1] + "2" in layout]
+    names += [e for e, on in extras if on and e in layout]
+    return list(dict.fromkeys(names))
+
+
+def _has_c(layout, m) -> bool:
+    return "C" in layout[m][1].split(",")
+
+
+def _write_imus(w, layout, base, imus, f):
+    for k in range(imus):
+        vals = dict(base, GyrX=0.01 * (k + 1), GyrY=0.0, GyrZ=0.0, AccX=f[0], AccY=f[1],
+                    AccZ=f[2])
+        if "I" in layout["IMU"][1].split(","):
+            w.record("IMU", I=k, **vals)
+        else:
+            w.record(("IMU", "IMU2", "IMU3")[k], **vals)
+
+
+def _write_references(w, layout, base, att, r_trim, aekf):
+    """Euler messages carry the vehicle attitude, quaternions the board's; core 1 goes to
+    the C field or to the XKF6/XKQ2-style second-core types."""
+    for core, c in att.items():
+        r, pt, y = np.degrees(euler_of_dcm(c @ r_trim.T))
+        q = quat_of_dcm(c)
+        for m in ("XKF1", "NKF1", "EKF1", "ATT"):
+            name = m if (core == 0 or (m in w.types and _has_c(layout, m))) else m[:3] + "6"
+            if name in w.types and not (m == "ATT" and core):
+                w.record(name, **base, C=core, Roll=r, Pitch=pt, Yaw=y % 360, AEKF=aekf)
+        for m in ("XKQ", "NKQ", "XKQ1", "NKQ1"):
+            name = m if (core == 0 or (m in w.types and _has_c(layout, m))) else m[:-1] + "2"
+            if name in w.types:
+                w.record(name, **base, C=core, Q1=q[0], Q2=q[1], Q3=q[2], Q4=q[3])
+
+
 def static_log(layout: dict = MODERN, *, messages=("IMU", "XKF1", "XKQ", "ATT"),
                imus: int = 3, rate_hz: float = 50.0, duration_s: float = 4.0,
                board=(0.1, -0.05, 0.3), trim=(0.0, 0.0), params: dict | None = None,
@@ -137,28 +178,19 @@ def static_log(layout: dict = MODERN, *, messages=("IMU", "XKF1", "XKQ", "ATT"),
     ``trim`` (AHRS_TRIM_X, _Y): the Euler messages (XKF1, EKF1, ATT) carry the *vehicle*
     attitude ``C_board R(trim)^T``, the quaternions the board's.  ``gap`` = (start, end)
     seconds after ``t0_s`` without IMU records.  ``core_attitude``: board Euler angles
-    of core 1 (the second core), to tell which core was read.
+    of core 1 (the second core), to tell which core was read.  ``gps``: 5 Hz fixes at
+    one point (the first without a fix) and an ORGN there; ``vibe_clip_at``: VIBE Clip
+    rises from 0 to 5 at that time (s); ``arm_events``: ``(t_s, state)`` ARM records.
     """
     w = Writer()
     us = "TimeUS" in layout["IMU"][1]
-    names = [m for m in messages if m in layout] + ["PARM"]
-    if "IMU" in messages and "I" not in layout["IMU"][1].split(","):
-        names += [n for n in ("IMU2", "IMU3")[:imus - 1] if n in layout]
-    if cores > 1:
-        names += [m[:3] + "6" for m in names if m in ("XKF1", "NKF1") and m[:3] + "6" in layout]
-        names += [m[:-1] + "2" for m in names if m in ("XKQ1", "NKQ1") and m[:-1] + "2" in layout]
-    for extra, on in (("GPS", gps), ("ORGN", gps), ("VIBE", vibe_clip_at is not None),
-                      ("ARM", bool(arm_events))):
-        if on and extra in layout:
-            names.append(extra)
-    for n in dict.fromkeys(names):
+    for n in _declared(layout, messages, imus, cores,
+                       (("GPS", gps), ("ORGN", gps), ("VIBE", vibe_clip_at is not None),
+                        ("ARM", bool(arm_events)))):
         w.declare(n, *layout[n])
 
     def stamp(t):
         return {"TimeUS": int(round(t * 1e6))} if us else {"TimeMS": int(round(t * 1e3))}
-
-    def has_c(m):
-        return "C" in layout[m][1].split(",")
 
     p = {"AHRS_TRIM_X": trim[0], "AHRS_TRIM_Y": trim[1], **(params or {})}
     for k, v in p.items():
@@ -167,40 +199,24 @@ def static_log(layout: dict = MODERN, *, messages=("IMU", "XKF1", "XKQ", "ATT"),
     att = {0: euler_dcm(*board)}
     if core_attitude is not None:
         att[1] = euler_dcm(*core_attitude)
-    n = int(round(duration_s * rate_hz))
+    aekf = 3 if "XKF1" in messages else 2 if "NKF1" in messages else 0
     f = -G * att[0][2, :]                      # specific force at rest, board frame
-    for i in range(n):
+    for i in range(int(round(duration_s * rate_hz))):
         t = t0_s + i / rate_hz
         if gap is not None and gap[0] <= t - t0_s < gap[1]:
             continue
         base = stamp(t)
-        for k in range(imus if "IMU" in messages else 0):
-            vals = dict(base, GyrX=0.01 * (k + 1), GyrY=0.0, GyrZ=0.0, AccX=f[0],
-                        AccY=f[1], AccZ=f[2])
-            if has_c("IMU") or "I" in layout["IMU"][1].split(","):
-                w.record("IMU", I=k, **vals)
-            else:
-                w.record(("IMU", "IMU2", "IMU3")[k], **vals)
+        _write_imus(w, layout, base, imus if "IMU" in messages else 0, f)
         if i % max(int(rate_hz // 25), 1) == 0:          # references at 25 Hz
-            for core, c in att.items():
-                r, pt, y = np.degrees(euler_of_dcm(c @ r_trim.T))
-                q = quat_of_dcm(c)
-                for m in ("XKF1", "NKF1", "EKF1", "ATT"):
-                    name = m if (core == 0 or (m in w.types and has_c(m))) else m[:3] + "6"
-                    if name in w.types and not (m == "ATT" and core):
-                        w.record(name, **base, C=core, Roll=r, Pitch=pt, Yaw=y % 360, AEKF=3)
-                for m in ("XKQ", "NKQ", "XKQ1", "NKQ1"):
-                    name = m if (core == 0 or (m in w.types and has_c(m))) else m[:-1] + "2"
-                    if name in w.types:
-                        w.record(name, **base, C=core, Q1=q[0], Q2=q[1], Q3=q[2], Q4=q[3])
-        if gps and i % max(int(rate_hz // 5), 1) == 0 and "GPS" in w.types:
+            _write_references(w, layout, base, att, r_trim, aekf)
+        if gps and i % max(int(rate_hz // 5), 1) == 0:
             w.record("GPS", **base, I=0, Status=3 if i else 1, GMS=12345000 + i, GWk=2378,
-                     NSats=12, Lat=5.5 + 1e-6 * i, Lng=95.3, Alt=14.0, Spd=0.0, GCrs=0.0, VZ=0.0)
-        if vibe_clip_at is not None and i % 2 == 0 and "VIBE" in w.types:
+                     NSats=12, Lat=5.5, Lng=95.3, Alt=14.0, Spd=0.0, GCrs=0.0, VZ=0.0)
+        if vibe_clip_at is not None and i % 2 == 0:
             for k in range(imus):
                 w.record("VIBE", **base, IMU=k, VibeX=0.1, VibeY=0.1, VibeZ=0.2,
                          Clip=0 if t - t0_s < vibe_clip_at else 5)
-    if gps and "ORGN" in w.types:
+    if gps:
         w.record("ORGN", **stamp(t0_s), Type=0, Lat=5.5, Lng=95.3, Alt=14.0)
     for t, state in arm_events:
         w.record("ARM", **stamp(t0_s + t), ArmState=int(state))

@@ -146,7 +146,7 @@ def _ekf_prefix(df: DataFlash, params: dict) -> str | None:
 def _choose_imu(df: DataFlash, params: dict, imu: int | None) -> tuple[int, str]:
     have = _imu_instances(df)
     if not have:
-        present = ", ".join(sorted(df.offsets)[:30])
+        present = ", ".join(sorted(n for n in df.offsets if n in df)[:30])
         raise ValueError(f"{df.path}: no IMU records (message types present: {present or 'none'})")
     if imu is not None:
         if int(imu) not in have:

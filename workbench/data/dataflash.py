@@ -173,7 +173,8 @@ class DataFlash:
                 out[col] = np.array([s.rstrip(b"\0").decode("ascii", "replace") for s in v],
                                     dtype=object)
                 continue
-            v = v.astype(float)
+            with np.errstate(invalid="ignore", over="ignore"):
+                v = v.astype(float)
             div = FORMAT_CHARS[ch][1]
             out[col] = v / div if div else v
         self._cache[name] = out
