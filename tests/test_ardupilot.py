@@ -365,3 +365,9 @@ def test_replay_json_keys(tmp_path, capsys):
     assert d["scored_samples"] < d["samples"]
     assert d["estimators"]["av"]["rms_inclination_deg"] < 0.01
     assert "level2" in d
+
+
+def test_shared_log_is_a_replayable_recording(data_dir):
+    from workbench.replay import recordings_in
+
+    assert "sample.bin" in [p.name for p in recordings_in(data_dir)]

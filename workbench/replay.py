@@ -132,13 +132,14 @@ def data_dir(root: str | Path | None = None) -> Path:
 
 
 def recordings_in(folder: str | Path) -> list[Path]:
-    """Every replayable recording in ``folder``: ``*/*.hdf5``, ``*/*.ulg``, NaveGo IMU files.
+    """Every replayable recording in ``folder``: ``*/*.hdf5``, ``*/*.ulg``, ``*/*.bin``
+    (ArduPilot DataFlash), NaveGo IMU files.
 
     NaveGo ``gnss.mat``/``ref.mat`` are companions, not recordings.  Sorted by path.
     """
     folder = Path(folder)
     out = [p for p in folder.rglob("*") if p.is_file() and (
-        p.suffix.lower() in (".hdf5", ".h5", ".ulg", ".csv") or
+        p.suffix.lower() in (".hdf5", ".h5", ".ulg", ".csv", ".bin") or
         (p.suffix.lower() == ".mat" and p.stem not in ("gnss", "ref")))]
     return sorted(out)
 

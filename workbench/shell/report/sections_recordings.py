@@ -96,7 +96,10 @@ def assemble(opts, results, progress, why: str | None = None):
     s.add(Paragraph(
         "Inclination error (angle between the estimated and the reference gravity direction, "
         "heading excluded), RMS over the scored samples (BROAD: 'movement' with optical truth; "
-        "NaveGo: simulator truth; PX4: the flight controller's EKF2, not ground truth). "
+        "NaveGo: simulator truth; PX4: the flight controller's EKF2, not ground truth; "
+        "ArduPilot: the flight controller's EKF3 attitude of the IMU board (XKQ), scored while "
+        "armed, before the impact and while the EKF is the active AHRS — the hand-held wait "
+        "before the launch included — again not ground truth). "
         f"Level-1 settings: BROAD {_settings(lib.BROAD_CONFIG)}, tuned on the rotation trials "
         f"{', '.join(lib.BROAD_TRAINING)} only (marked *); the translation and disturbed trials are "
         f"test data. Flight recordings: {_settings(lib.FLIGHT_CONFIG)}, a priori. "
