@@ -102,6 +102,7 @@ COPTER35 = {
     "XKQ2": ("Qffff", "TimeUS,Q1,Q2,Q3,Q4"),
     "ATT": ("QccccCCCC", "TimeUS,DesRoll,Roll,DesPitch,Pitch,DesYaw,Yaw,ErrRP,ErrYaw"),
     "PARM": ("QNf", "TimeUS,Name,Value"),
+    "VIBE": ("QfffIII", "TimeUS,VibeX,VibeY,VibeZ,Clip0,Clip1,Clip2"),
 }
 
 
@@ -213,9 +214,12 @@ def static_log(layout: dict = MODERN, *, messages=("IMU", "XKF1", "XKQ", "ATT"),
             w.record("GPS", **base, I=0, Status=3 if i else 1, GMS=12345000 + i, GWk=2378,
                      NSats=12, Lat=5.5, Lng=95.3, Alt=14.0, Spd=0.0, GCrs=0.0, VZ=0.0)
         if vibe_clip_at is not None and i % 2 == 0:
-            for k in range(imus):
-                w.record("VIBE", **base, IMU=k, VibeX=0.1, VibeY=0.1, VibeZ=0.2,
-                         Clip=0 if t - t0_s < vibe_clip_at else 5)
+            clip = 0 if t - t0_s < vibe_clip_at else 5
+            if "IMU" in layout["VIBE"][1].split(","):
+                for k in range(imus):
+                    w.record("VIBE", **base, IMU=k, VibeX=0.1, VibeY=0.1, VibeZ=0.2, Clip=clip)
+            else:   # old layout: one record, Clip0..Clip2 (only IMU 1 clips)
+                w.record("VIBE", **base, VibeX=0.1, VibeY=0.1, VibeZ=0.2, Clip1=clip)
     if gps:
         w.record("ORGN", **stamp(t0_s), Type=0, Lat=5.5, Lng=95.3, Alt=14.0)
     for t, state in arm_events:

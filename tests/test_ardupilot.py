@@ -371,3 +371,35 @@ def test_shared_log_is_a_replayable_recording(data_dir):
     from workbench.replay import recordings_in
 
     assert "sample.bin" in [p.name for p in recordings_in(data_dir)]
+
+
+@pytest.mark.parametrize("layout, messages", [
+    (D.MODERN, ("IMU", "XKF1", "XKQ", "ATT")),
+    (D.COPTER35, ("IMU", "XKF1", "XKQ1", "ATT")),
+])
+def test_vibe_clip_increments_flag_samples(tmp_path, layout, messages):
+    """Clip rises between the VIBE records at 1.96 s (0) and 2.00 s (5; 25 Hz): the 50 Hz
+    IMU samples after the first and up to the second (1.98, 2.00 s) are flagged, no other."""
+    p = _write(tmp_path, D.static_log(layout, messages=messages, vibe_clip_at=2.0))
+    rec = read_ardupilot(p, imu=1)
+    flagged = rec.time[rec.accel_clipped]
+    np.testing.assert_allclose(flagged, [1.98, 2.0], atol=1e-9)
+    assert rec.metadata["ardupilot"]["vibration"]["clip_count"] == 5
+    assert "clipping" in _codes(rec)
+
+
+def test_time_origin_in_replay_json_for_every_reader(data_dir, sample):
+    """``time_origin_s``: the recording's own stamp of ``time = 0`` (PX4: boot time of the
+    first IMU sample; BROAD: sample index / rate, so 0)."""
+    from workbench.replay import ReplayResult
+
+    px4 = read_recording(data_dir / "px4" / "sample.ulg")
+    assert px4.time_origin_s == pytest.approx(px4.metadata["time_origin_us"] * 1e-6)
+    assert px4.time_origin_s > 0
+    broad = read_recording(data_dir / "broad" / "02_undisturbed_slow_rotation_B.hdf5")
+    assert broad.time_origin_s == 0.0
+    for rec in (px4, broad, sample):
+        d = ReplayResult(rec).to_dict()
+        assert d["time_origin_s"] == rec.time_origin_s
+        assert rec.summary()["time_origin_s"] == rec.time_origin_s
+    assert ReplayResult(sample).to_dict()["kind"] == "ardupilot"

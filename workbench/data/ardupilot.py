@@ -368,10 +368,11 @@ def _gnss(df: DataFlash, t0: float, origin, issues: list) -> tuple[Track | None,
 
 def _clipping(df: DataFlash, k: int, t_boot: np.ndarray, issues: list):
     """``accel_clipped`` from VIBE ``Clip`` increments, and the vibration levels."""
-    v, label = _instance_rows(df, ("VIBE",), "IMU", k)
-    clip_col = "Clip"
-    if not v and "VIBE" in df:          # old layout: one record, Clip0..Clip2
-        v, label, clip_col = df.read("VIBE"), "VIBE", f"Clip{k}"
+    if "IMU" in df.columns("VIBE"):
+        v, label = _instance_rows(df, ("VIBE",), "IMU", k)
+    else:                               # old layout: one record for all IMUs, Clip0..Clip2
+        v, label = df.read("VIBE"), "VIBE"
+    clip_col = "Clip" if "Clip" in v else f"Clip{k}"
     tv = _time_s(v) if v else None
     if tv is None or tv.size == 0:
         return None, {}
