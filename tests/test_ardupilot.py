@@ -121,8 +121,14 @@ def test_sample_instances_clipping_phases(sample, data_dir):
     assert ph["armed_s"][0][1] + sample.time_origin_s == pytest.approx(444.0588, abs=1e-3)
     assert 444.3 <= ph["impact_s"] + sample.time_origin_s <= 444.5
     t = sample.time + sample.time_origin_s
-    assert not sample.score[t > 444.06].any() and sample.score[t < 444.0].all()
+    # scored while flying (STAT.isFlying from 440.96 s) and armed (disarmed at 444.06 s)
+    assert ph["flying_s"][0][0] + sample.time_origin_s == pytest.approx(440.96, abs=0.01)
+    flying = (t > 440.97) & (t < 444.05)
+    assert sample.score[flying].all() and not sample.score[~flying & ((t < 440.95) |
+                                                                      (t > 444.06))].any()
     assert np.linalg.norm(sample.accel[t < 444.3], axis=1).max() < IMPACT_SPECIFIC_FORCE
+    armed = read_ardupilot(sample.path, score_phase="armed")
+    assert armed.score[t < 444.0].all() and not armed.score[t > 444.06].any()
 
 
 def test_numpy_decoding_equals_pymavlink(data_dir):
@@ -362,7 +368,8 @@ def test_replay_json_keys(tmp_path, capsys):
     assert d["kind"] == "ardupilot" and d["reference"] == "ekf3"
     assert d["time_origin_s"] == pytest.approx(321.0)
     assert d["ardupilot"]["phases"]["armed_s"][0][1] == pytest.approx(5.5, abs=1e-6)
-    assert d["scored_samples"] < d["samples"]
+    assert d["scored_samples"] == 276         # armed 0-5.5 s at 50 Hz (no STAT: armed = flying)
+    assert any("no STAT.isFlying" in i for i in d["issues"])
     assert d["estimators"]["av"]["rms_inclination_deg"] < 0.01
     assert "level2" in d
 
@@ -403,3 +410,16 @@ def test_time_origin_in_replay_json_for_every_reader(data_dir, sample):
         assert d["time_origin_s"] == rec.time_origin_s
         assert rec.summary()["time_origin_s"] == rec.time_origin_s
     assert ReplayResult(sample).to_dict()["kind"] == "ardupilot"
+
+
+def test_arming_windows(tmp_path):
+    """Disarmed at the start, armed 1-2 s, disarmed, armed again from 3 s to the end."""
+    rec = read_ardupilot(_write(tmp_path, D.static_log(
+        arm_events=[(1.0, 1), (2.0, 0), (3.0, 1)])))
+    assert rec.metadata["ardupilot"]["phases"]["armed_s"] == [
+        [pytest.approx(1.0), pytest.approx(2.0)], [pytest.approx(3.0), pytest.approx(3.98)]]
+    t = rec.time
+    np.testing.assert_array_equal(rec.score, ((t >= 1.0 - 1e-9) & (t <= 2.0 + 1e-9)) |
+                                  (t >= 3.0 - 1e-9))
+    with pytest.raises(ValueError, match="score_phase"):
+        read_ardupilot(_write(tmp_path, D.static_log(), "x.bin"), score_phase="landed")

@@ -38,13 +38,18 @@ Messages used
     Arming (``ArmState`` 1, event 10) and disarming (``ArmState`` 0, event 11).
     A log whose first event is a disarm was armed from its start.
 
+``STAT``
+    ``isFlying``: ArduPlane's own flying estimate (a probability filter: on the
+    shared log it switches on 1.7 s after the hand launch).
+
 Scoring window
 --------------
-``score`` is true while armed and before the impact (the first IMU sample with
-``|f| >= IMPACT_SPECIFIC_FORCE`` after which the vehicle is wrecked); the
-reference must also be valid (see above).  Without ``ARM``/``EV`` records the
-arming state is unknown and every sample before an impact is scored (an issue
-says so).
+``score`` is true while flying (``STAT.isFlying`` and armed; ``score_phase=
+'armed'``: while armed) and before the impact (the first IMU sample with
+``|f| >= IMPACT_SPECIFIC_FORCE``, after which the vehicle is wrecked); the
+reference must also be valid (see above).  Without ``STAT`` the armed time is
+scored as flight; without ``ARM``/``EV`` records the vehicle is taken as armed
+throughout (issues say so).
 
 Times are seconds since the first sample of the chosen IMU; its boot time stamp
 (s) is ``metadata['time_origin_s']``.  Gaps are reported, never filled.
@@ -412,37 +417,73 @@ def _arm_events(df: DataFlash) -> list[tuple[float, bool]]:
     return sorted(ev)
 
 
-def _phases(df: DataFlash, t_boot: np.ndarray, accel: np.ndarray, t0: float, issues: list):
-    """``score`` mask (armed and before the impact) and the phase times (s)."""
+def _windows(t: np.ndarray, on: np.ndarray, t_end: float) -> list[tuple[float, float]]:
+    """(start, end) times (s) of the runs of ``on`` (a state sampled at times ``t``)."""
+    out, start = [], None
+    for ti, v in zip(t, on, strict=True):
+        if v and start is None:
+            start = ti
+        elif not v and start is not None:
+            out.append((start, ti))
+            start = None
+    if start is not None:
+        out.append((start, t_end))
+    return out
+
+
+def _armed(df: DataFlash, t_boot: np.ndarray, issues: list):
     ev = _arm_events(df)
     armed = np.zeros(t_boot.size, bool)
-    windows = []
     if not ev:
-        armed[:] = True
         issues.append(ReaderIssue("no_arming_state", "imu", "no ARM/EV records: arming state "
-                                  "unknown", "every sample before an impact is scored", 0))
-    else:
-        state, start = (not ev[0][1]), t_boot[0]   # first event a disarm: armed from the start
-        for t, s in ev + [(np.inf, not state)]:
-            if s != state:
-                if state:
-                    windows.append((start, min(t, t_boot[-1])))
-                state, start = s, t
-        for a, b in windows:
-            armed |= (t_boot >= a) & (t_boot <= b)
+                                  "unknown", "taken as armed throughout", 0))
+        return np.ones(t_boot.size, bool), [(t_boot[0], t_boot[-1])]
+    # a log whose first event is a disarm was armed from its start
+    t = np.array([min(t_boot[0], ev[0][0])] + [e[0] for e in ev])
+    on = np.array([not ev[0][1]] + [e[1] for e in ev])
+    windows = _windows(t, on, t_boot[-1])
+    for a, b in windows:
+        armed |= (t_boot >= a) & (t_boot <= b)
+    return armed, windows
+
+
+def _flying(df: DataFlash, t_boot: np.ndarray):
+    """``STAT.isFlying`` (ArduPlane's own flying estimate) at the IMU samples, or None."""
+    s = df.read("STAT")
+    ts = _time_s(s) if s else None
+    if ts is None or ts.size == 0 or "isFlying" not in s:
+        return None, []
+    j = np.searchsorted(ts, t_boot, side="right") - 1
+    fly = np.zeros(t_boot.size, bool)
+    fly[j >= 0] = s["isFlying"][j[j >= 0]] > 0
+    return fly, _windows(ts, s["isFlying"] > 0, t_boot[-1])
+
+
+def _phases(df: DataFlash, t_boot: np.ndarray, accel: np.ndarray, t0: float, issues: list,
+            score_phase: str = "flying"):
+    """``score`` mask (flying -- or armed -- and before the impact) and the phase times (s)."""
+    armed, windows = _armed(df, t_boot, issues)
+    fly, fly_windows = _flying(df, t_boot)
+    if score_phase == "flying" and fly is None:
+        issues.append(ReaderIssue("no_flying_state", "imu", "no STAT.isFlying records",
+                                  "the armed time is scored as flight", 0))
+    phase = armed & fly if score_phase == "flying" and fly is not None else armed
     big = np.flatnonzero(np.linalg.norm(accel, axis=1) >= IMPACT_SPECIFIC_FORCE)
     impact = None if big.size == 0 else float(t_boot[big[0]])
-    score = armed if impact is None else armed & (t_boot < impact)
+    score = phase if impact is None else phase & (t_boot < impact)
     if impact is not None:
         issues.append(ReaderIssue(
             "impact", "imu", f"|specific force| >= {IMPACT_SPECIFIC_FORCE:.4g} m/s^2 (impact) "
             f"from {impact - t0:.3f} s ({big.size} sample(s))",
             "samples from the impact on are not scored", int(t_boot.size - big[0])))
+    what = "flying (STAT.isFlying) and armed" if score_phase == "flying" and fly is not None \
+        else "armed"
     info = {"armed_s": [[float(a - t0), float(b - t0)] for a, b in windows],
+            "flying_s": [[float(a - t0), float(b - t0)] for a, b in fly_windows],
             "impact_s": None if impact is None else impact - t0,
             "scored_s": ([float(t_boot[score][0] - t0), float(t_boot[score][-1] - t0)]
                          if score.any() else None),
-            "scoring": "armed, before the impact, reference valid (EKF the active AHRS)"}
+            "scoring": f"{what}, before the impact, reference valid (EKF the active AHRS)"}
     return score, info
 
 
@@ -483,7 +524,8 @@ def _imu(df: DataFlash, k: int, issues: list):
     return tb[sel], gyro[sel], accel[sel], label
 
 
-def read_ardupilot(path: str | Path, imu: int | None = None) -> Recording:
+def read_ardupilot(path: str | Path, imu: int | None = None,
+                   score_phase: str = "flying") -> Recording:
     """Read an ArduPilot DataFlash ``.bin`` log into a :class:`Recording`.
 
     Parameters
@@ -492,6 +534,9 @@ def read_ardupilot(path: str | Path, imu: int | None = None) -> Recording:
         The binary log (a text ``.log`` is refused with the conversion command).
     imu : int, optional
         IMU instance (0, 1, 2); default the primary EKF core's IMU, else 0.
+    score_phase : {'flying', 'armed'}
+        Samples scored: while flying (``STAT.isFlying``, where logged, and armed)
+        or while armed -- both only before an impact.
 
     Returns
     -------
@@ -500,7 +545,7 @@ def read_ardupilot(path: str | Path, imu: int | None = None) -> Recording:
         (n, 3) rad/s, ``accel`` (n, 3) m/s^2 specific force, board FRD axes;
         reference ``ekf3``/``ekf2``/``ekf1``/``dcm`` as the down vector in the
         board (IMU) frame; GNSS (3-D fixes); ``accel_clipped`` from ``VIBE``;
-        ``score`` = armed and before an impact.  ``metadata['time_origin_s']``
+        ``score`` = flying (or armed) and before an impact.  ``metadata['time_origin_s']``
         is the boot time (s) of ``time = 0``; ``metadata['ardupilot']`` holds the
         IMU choice, reference, trim, phases and vibration levels.
 
@@ -512,6 +557,8 @@ def read_ardupilot(path: str | Path, imu: int | None = None) -> Recording:
         refused ``FMT`` definitions are skipped and listed in ``issues``.
     """
     path = Path(path)
+    if score_phase not in ("flying", "armed"):
+        raise ValueError(f"score_phase must be 'flying' or 'armed', got {score_phase!r}")
     if not path.is_file():
         raise ValueError(f"{path}: file not found")
     df = read_dataflash(path)
@@ -525,7 +572,7 @@ def read_ardupilot(path: str | Path, imu: int | None = None) -> Recording:
     gnss, ginfo = _gnss(df, t0, origin if reference is not None and reference.track is not None
                         else None, issues)
     clipped, vinfo = _clipping(df, k, tb, issues)
-    score, pinfo = _phases(df, tb, accel, t0, issues)
+    score, pinfo = _phases(df, tb, accel, t0, issues, score_phase)
     time = tb - t0
     rate = 1.0 / float(np.median(np.diff(time)))
     meta = {"imu_instance": k, "imu_instances": _imu_instances(df), "imu_message": label,
