@@ -423,3 +423,21 @@ def test_arming_windows(tmp_path):
                                   (t >= 3.0 - 1e-9))
     with pytest.raises(ValueError, match="score_phase"):
         read_ardupilot(_write(tmp_path, D.static_log(), "x.bin"), score_phase="landed")
+
+
+def test_primary_core_not_logged_falls_back_to_core_0(tmp_path):
+    rec = read_ardupilot(_write(tmp_path, D.static_log(
+        params={"EK3_PRIMARY": 1, "EK3_IMU_MASK": 3})))
+    assert rec.metadata["ardupilot"]["ekf_core"] == 0 and "missing_core" in _codes(rec)
+    assert rec.metadata["ardupilot"]["reference_attitude"].startswith("XKQ[C=0]")
+    assert np.nanmax(_incl_deg(rec.accel_down, rec.reference_down_imu)) < 1e-3
+
+
+def test_text_typed_numeric_column_is_refused(tmp_path):
+    """An FMT that is self-consistent but declares the time stamp as text."""
+    w = D.Writer()
+    w.declare("IMU", "NBffffff", "TimeUS,I,GyrX,GyrY,GyrZ,AccX,AccY,AccZ")
+    for i in range(5):
+        w.record("IMU", TimeUS=str(i), I=0, AccZ=-D.G)
+    with pytest.raises(ValueError, match="malformed DataFlash log"):
+        read_ardupilot(_write(tmp_path, bytes(w)))

@@ -228,25 +228,33 @@ def _aekf_invalid(df: DataFlash, t_ref_boot: np.ndarray, aekf: int | None) -> np
     return bad
 
 
-def _euler_rows(df: DataFlash, euler: tuple, core: int):
-    rows, label = _instance_rows(df, euler, "C", core)
-    if not rows and core != 0:
-        rows, label = _instance_rows(df, euler, "C", 0)
-    return rows, label
+def _primary_core(params: dict, prefix: str | None) -> int:
+    if prefix is None:
+        return 0
+    ci = _core_imu(params, prefix)
+    return ci[0] if ci else max(int(params.get(f"{prefix}_PRIMARY", 0)), 0)
 
 
-def _find_reference(df: DataFlash, params: dict):
-    """First source of :data:`REFERENCE_ORDER` with Roll/Pitch/Yaw and a time stamp."""
+def _find_reference(df: DataFlash, params: dict, issues: list):
+    """First source of :data:`REFERENCE_ORDER` with Roll/Pitch/Yaw and a time stamp.
+
+    The primary core's records; if that core is not logged, core 0's (an issue says so).
+    """
     for source, euler, quat, prefix, aekf in REFERENCE_ORDER:
-        ci = _core_imu(params, prefix) if prefix else None
-        core = ci[0] if ci else max(int(params.get(f"{prefix}_PRIMARY", 0)), 0) if prefix else 0
-        rows, label = _euler_rows(df, euler, core)
+        core = _primary_core(params, prefix)
+        rows, label = _instance_rows(df, euler, "C", core)
+        if not rows and core != 0:
+            rows, label = _instance_rows(df, euler, "C", 0)
+            if rows:
+                issues.append(ReaderIssue(
+                    "missing_core", "reference", f"{source.upper()} primary core {core} not "
+                    f"logged", f"core 0 used ({label})", 0))
+                core = 0
         if not rows or not {"Roll", "Pitch", "Yaw"} <= set(rows) or _time_s(rows) is None:
             continue
-        qrows, qlabel = ({}, "")
+        qrows, qlabel = {}, ""
         if quat:
-            qrows, qlabel = _instance_rows(df, quat, "C", core) if quat[0] in df else \
-                _instance_rows(df, quat[1:], "C", core)
+            qrows, qlabel = _instance_rows(df, quat if quat[0] in df else quat[1:], "C", core)
             if not qrows or not {"Q1", "Q2", "Q3", "Q4"} <= set(qrows) or \
                     _time_s(qrows) is None:
                 qrows, qlabel = {}, ""
@@ -255,7 +263,7 @@ def _find_reference(df: DataFlash, params: dict):
 
 
 def _reference(df: DataFlash, params: dict, t0: float, origin, issues: list):
-    found = _find_reference(df, params)
+    found = _find_reference(df, params, issues)
     info: dict = {}
     if found is None:
         issues.append(ReaderIssue(
@@ -562,6 +570,15 @@ def read_ardupilot(path: str | Path, imu: int | None = None,
     if not path.is_file():
         raise ValueError(f"{path}: file not found")
     df = read_dataflash(path)
+    try:
+        return _recording(path, df, imu, score_phase)
+    except (TypeError, KeyError, IndexError, ArithmeticError) as e:
+        # a column of an unexpected type (e.g. a time stamp declared as text in FMT)
+        raise ValueError(f"{path}: malformed DataFlash log, a message does not have the "
+                         f"expected columns ({type(e).__name__}: {e})") from None
+
+
+def _recording(path: Path, df: DataFlash, imu: int | None, score_phase: str) -> Recording:
     issues: list[ReaderIssue] = list(df.issues)
     params = _params(df)
     k, why = _choose_imu(df, params, imu)
