@@ -579,6 +579,7 @@ def read_ardupilot(path: str | Path, imu: int | None = None,
 
 
 def _recording(path: Path, df: DataFlash, imu: int | None, score_phase: str) -> Recording:
+    """The :class:`Recording` of an indexed log (see :func:`read_ardupilot`)."""
     issues: list[ReaderIssue] = list(df.issues)
     params = _params(df)
     k, why = _choose_imu(df, params, imu)

@@ -104,6 +104,11 @@ def _f(x, spec=".3f"):
 def render(r: dict) -> str:
     lines = [f"{r['name']} ({r['kind']}): {r['duration_s']:.1f} s at {r['rate_hz']:.3f} Hz, "
              f"reference {r['reference']}, {r['scored_samples']} scored samples", ""]
+    ap = r.get("ardupilot")
+    if ap:
+        lines[-1:-1] = [f"IMU {ap['imu_instance']} of {ap['imu_instances']} ({ap['imu_choice']}); "
+                        f"reference {ap.get('reference_attitude')}; scored while "
+                        f"{ap['phases']['scoring']}"]
     rows = [[n, _f(s["rms_inclination_deg"]), _f(s["max_inclination_deg"], ".2f"),
              _f(s.get("rms_roll_deg")), _f(s.get("rms_pitch_deg"))]
             for n, s in r["estimators"].items()]
