@@ -1,0 +1,230 @@
+"""Parameter records of the estimators the C exporter writes.
+
+A record holds everything the generated code needs and nothing else: the
+discrete coefficients (computed here exactly as the Python engines compute
+them), the sample period and the provenance.  The exporter never reads a
+scenario itself; :func:`inertial_design` and :func:`level2_designs` turn a
+loaded scenario into records, and any other record (another estimator
+configuration, another rate) can be exported the same way.
+
+Level 1 — the any-orientation estimators of
+:mod:`workbench.simulation.level1_inertial` (:data:`LEVEL1_ESTIMATORS`):
+
+* ``paper3_inertial_cal``: :func:`~workbench.simulation.level1_inertial.estimate_inertial_scheme`
+  with the scenario's ``F``, ``T``, calibration time constant (``[level1.calibration]``)
+  and yaw-rate threshold (``[level1.turns]``);
+* ``paper3_inertial``: the plain formula
+  (:func:`~workbench.simulation.level1_inertial.estimate_inertial`), i.e. the same
+  recursion with no calibration and no disconnection.
+
+Level 2 — one horizontal channel at the GNSS rate: the compensation cascade
+``mc`` at the scenario's ``T_accel``, ``T_velocity``, ``T_position`` and the
+steady-state Kalman filter ``kf_full`` of ``ΔẊ = ΔV, ΔV̇ = Δa, Δȧ = ξ``
+(two-sided intensities: ``S_a`` from ``level2.accel_error_psd``;
+``R_x = σ_x²/f``, ``R_v = σ_v²/f`` from the GNSS one-sigma errors at the GNSS
+rate ``f``), both Tustin-discretised by
+:func:`workbench.simulation.level2.discretize` (``x[k+1] = Φ x[k] + Γ(z[k] + z[k+1])``,
+coasting ``x[k+1] = Φ_c x[k]``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from workbench.validate import choice, positive
+
+__all__ = ["InertialDesign", "Level2Design", "Provenance", "LEVEL1_ESTIMATORS",
+           "scenario_provenance", "inertial_design", "level2_designs"]
+
+#: Any-orientation level-1 forms the exporter supports (replay names).
+LEVEL1_ESTIMATORS = ("paper3_inertial_cal", "paper3_inertial")
+
+
+@dataclass(frozen=True)
+class Provenance:
+    """Where a design came from: scenario path and SHA-256, workbench version."""
+
+    scenario_path: str
+    scenario_sha256: str
+    version: str
+
+
+@dataclass(frozen=True)
+class InertialDesign:
+    """The gyro-propagated-frame level-1 estimator, ready for code generation.
+
+    Attributes
+    ----------
+    name : str
+        Estimator name (one of :data:`LEVEL1_ESTIMATORS` for the scenario designs).
+    filter : str
+        Registered compensation filter ``F(p)``.
+    T : float
+        Its time constant (s).
+    rate_hz : float
+        IMU sample rate the code runs at (Hz); ``dt = 1/rate_hz``.
+    sos : ndarray, shape (n_sections, 6)
+        Tustin image of ``F(p)`` at ``dt``
+        (:func:`workbench.simulation.discretize.compensation_sos`), DF2T form.
+    calibration_tau : float or None
+        In-flight calibration time constant ``τ`` (s); None: off.
+    calibration_gain : float
+        ``κ = 1 − exp(−dt/τ)`` (0 when off), as the engine computes it.
+    turn_threshold : float or None
+        Disconnection threshold on the calibrated rate about the estimated
+        vertical (rad/s); None: never disconnected.
+    provenance : Provenance
+    """
+
+    name: str
+    filter: str
+    T: float
+    rate_hz: float
+    sos: np.ndarray
+    calibration_tau: float | None
+    calibration_gain: float
+    turn_threshold: float | None
+    provenance: Provenance = field(compare=False)
+
+    @property
+    def dt(self) -> float:
+        """Sample period (s)."""
+        return 1.0 / self.rate_hz
+
+    def engine_kwargs(self) -> dict:
+        """Keyword arguments of ``estimate_inertial_scheme`` that reproduce this design."""
+        return {"filter": self.filter, "T": self.T, "calibration_tau": self.calibration_tau,
+                "turn_threshold": self.turn_threshold}
+
+
+@dataclass(frozen=True)
+class Level2Design:
+    """A discretised level-2 estimator of one horizontal channel.
+
+    Attributes
+    ----------
+    name : str
+        ``mc`` (cascade) or ``kf_full``.
+    rate_hz : float
+        GNSS rate (Hz).
+    Phi, Gamma, Phi_coast, output : ndarray
+        Of :class:`workbench.simulation.level2.DiscreteLevel2` (shapes (n, n), (n, 2),
+        (n, n), (3, n)).
+    description : str
+        One line: the continuous design (time constants or noise intensities).
+    provenance : Provenance
+    """
+
+    name: str
+    rate_hz: float
+    Phi: np.ndarray
+    Gamma: np.ndarray
+    Phi_coast: np.ndarray
+    output: np.ndarray
+    description: str
+    provenance: Provenance = field(compare=False)
+
+    def discrete(self):
+        """The :class:`~workbench.simulation.level2.DiscreteLevel2` to run in Python."""
+        from workbench.simulation.level2 import DiscreteLevel2
+        return DiscreteLevel2(self.name, 1.0 / self.rate_hz, self.Phi, self.Gamma,
+                              self.Phi_coast, self.output)
+
+
+def scenario_provenance(scenario: dict, path: str | Path | None) -> Provenance:
+    """Provenance of a loaded scenario.
+
+    The hash is the SHA-256 of the loaded scenario (default overlaid by the user's
+    file) as canonical JSON (sorted keys), so it identifies the values that were
+    designed for, not the file's formatting.
+    """
+    from workbench import __version__
+    text = json.dumps(scenario, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    where = "(default scenario)" if path is None else str(Path(path).resolve())
+    return Provenance(where, hashlib.sha256(text.encode()).hexdigest(), __version__)
+
+
+def _rate(name: str, value) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(v) or v <= 0:
+        raise ValueError(f"{name} must be positive and finite, got {value!r}")
+    return v
+
+
+def inertial_design(scenario: dict, estimator: str = "paper3_inertial_cal",
+                    rate_hz: float | None = None, path: str | Path | None = None,
+                    ) -> InertialDesign:
+    """The level-1 any-orientation estimator designed for a scenario.
+
+    Parameters
+    ----------
+    scenario : dict
+        A loaded scenario (:func:`workbench.scenario.load_scenario`).
+    estimator : str
+        One of :data:`LEVEL1_ESTIMATORS`.
+    rate_hz : float, optional
+        Export rate (Hz); default the scenario's ``imu.rate_hz``.
+    path : str or Path, optional
+        The scenario file (provenance only).
+    """
+    from workbench.simulation import discretize
+    from workbench.simulation.level1 import config_from_scenario
+
+    choice("estimator", estimator, LEVEL1_ESTIMATORS)
+    rate = _rate("rate_hz", scenario["imu"]["rate_hz"] if rate_hz is None else rate_hz)
+    cfg = config_from_scenario(scenario)
+    dt = 1.0 / rate
+    sos = np.ascontiguousarray(discretize.compensation_sos(cfg.filter, cfg.T, dt))
+    scheme = estimator == "paper3_inertial_cal"
+    tau = cfg.calibration_tau if scheme and cfg.calibration else None
+    thr = cfg.turn_threshold if scheme else None
+    kcal = 0.0 if tau is None else -math.expm1(-dt / positive("calibration_tau", tau))
+    return InertialDesign(estimator, cfg.filter, float(cfg.T), rate, sos, tau, kcal, thr,
+                          scenario_provenance(scenario, path))
+
+
+def level2_designs(scenario: dict, gnss_rate_hz: float | None = None,
+                   path: str | Path | None = None) -> tuple[Level2Design, Level2Design]:
+    """The cascade ``mc`` and the steady-state KF ``kf_full`` at the GNSS rate.
+
+    Parameters
+    ----------
+    scenario : dict
+        A loaded scenario.
+    gnss_rate_hz : float, optional
+        Default the scenario's ``gnss.rate_hz``.  The KF's ``R_x = σ_x²/f`` and
+        ``R_v = σ_v²/f`` use this rate.
+    path : str or Path, optional
+        The scenario file (provenance only).
+    """
+    from workbench.analysis import riccati
+    from workbench.simulation import level2
+
+    f = _rate("gnss_rate_hz", scenario["gnss"]["rate_hz"] if gnss_rate_hz is None
+              else gnss_rate_hz)
+    l2 = scenario["level2"]
+    S_a = positive("level2.accel_error_psd", float(l2["accel_error_psd"]))
+    R_x = positive("R_x", float(scenario["gnss"]["position_sigma_m"]) ** 2 / f)
+    R_v = positive("R_v", float(scenario["gnss"]["velocity_sigma_mps"]) ** 2 / f)
+    K = riccati.level2_kalman(S_a, R_x, R_v).K
+    Ta, Tv, Tp = (float(l2[k]) for k in ("T_accel", "T_velocity", "T_position"))
+    prov = scenario_provenance(scenario, path)
+    out = []
+    for est, text in (
+            (level2.cascade_estimator(Ta, Tv, Tp, name="mc"),
+             f"cascade: F = paper3 (T_accel = {Ta!r} s), F2 = butter2 (T_velocity = {Tv!r} s), "
+             f"F1 = butter2 (T_position = {Tp!r} s)"),
+            (level2.kalman_estimator(K, "kf_full"),
+             f"steady-state KF: S_a = {S_a!r} m^2/s^5, R_x = {R_x!r} m^2 s, R_v = {R_v!r} m^2/s")):
+        d = level2.discretize(est, 1.0 / f)
+        out.append(Level2Design(est.name, f, d.Phi, d.Gamma, d.Phi_coast, d.output, text, prov))
+    return out[0], out[1]
