@@ -39,8 +39,8 @@ import numpy as np
 from workbench.export.codegen import generate_c
 from workbench.export.design import InertialDesign, Level2Design
 
-__all__ = ["CheckResult", "find_compiler", "CFLAGS", "check_export", "simulated_imu",
-           "level2_inputs", "CHECK_FLIGHT_S", "run_c_level1"]
+__all__ = ["CheckResult", "HarnessOutput", "find_compiler", "CFLAGS", "check_export",
+           "simulated_imu", "level2_inputs", "CHECK_FLIGHT_S", "compile_export", "run_harness"]
 
 #: Flags every export must compile with.
 CFLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-O2")
@@ -70,6 +70,8 @@ class CheckResult:
         Largest |C − Python| over the cascade's and the KF's [ΔX̂, ΔV̂, Δâ].
     level2_max_abs_diff_by_estimator : dict
         ``{"mc": .., "kf_full": ..}``.
+    level2_max_abs_value : float
+        Largest |Python estimate| (the scale of the differences).
     """
 
     compiler: str
@@ -82,6 +84,7 @@ class CheckResult:
     level2_epochs: int
     level2_max_abs_diff: float
     level2_max_abs_diff_by_estimator: dict
+    level2_max_abs_value: float
 
 
 def find_compiler() -> str:
@@ -101,7 +104,7 @@ _HARNESS = r"""
 #include "workbench_filters.h"
 
 /* harness L1IN L1OUT L2IN L2OUT: inputs and outputs as raw little-endian doubles.
- * L1IN: n, bias[3], then n x (gyro[3], accel[3]); L1OUT: n x down[3], then ns/sample.
+ * L1IN: n, bias[3], then n x (gyro[3], accel[3]); L1OUT: n x (down[3], bias[3]), ns/sample.
  * L2IN: m, then m x (z1, z2, fix); L2OUT: m x (mc[3], kf[3]). */
 static double now_s(void)
 {
@@ -149,7 +152,8 @@ static void run_level1(const double *in, long n, double *out)
         }
         wb_level1_step(&s, g, a, d);
         for (j = 0; j < 3; j++) {
-            out[3 * k + j] = (double)d[j];
+            out[6 * k + j] = (double)d[j];
+            out[6 * k + 3 + j] = (double)s.bias[j];
         }
     }
 }
@@ -164,7 +168,7 @@ int main(int argc, char **argv)
         return 2;
     }
     in = read_all(argv[1], &n);
-    out = (double *)malloc(sizeof(double) * (size_t)(3 * n + 1));
+    out = (double *)malloc(sizeof(double) * (size_t)(6 * n + 1));
     if (out == NULL) {
         return 4;
     }
@@ -175,9 +179,9 @@ int main(int argc, char **argv)
         reps++;
         t1 = now_s();
     }
-    out[3 * n] = 1e9 * (t1 - t0) / ((double)reps * (double)n);
+    out[6 * n] = 1e9 * (t1 - t0) / ((double)reps * (double)n);
     fp = fopen(argv[2], "wb");
-    if (fp == NULL || fwrite(out, sizeof(double), (size_t)(3 * n + 1), fp) != (size_t)(3 * n + 1)) {
+    if (fp == NULL || fwrite(out, sizeof(double), (size_t)(6 * n + 1), fp) != (size_t)(6 * n + 1)) {
         return 6;
     }
     fclose(fp);
@@ -227,7 +231,18 @@ def _compiler_version(cc: str) -> str:
     return first[0] if first else cc
 
 
-def _compile(cc: str, folder: Path, precision: str) -> Path:
+def compile_export(files: dict[str, str], folder: str | Path, precision: str,
+                   cc: str | None = None) -> Path:
+    """Write ``files`` and the check harness into ``folder`` and compile them.
+
+    Flags :data:`CFLAGS` (``-DWB_FLOAT32`` for float).  Returns the harness executable;
+    ``RuntimeError`` with the compiler's messages if the export does not compile.
+    """
+    folder = Path(folder)
+    cc = find_compiler() if cc is None else cc
+    for name, text in files.items():
+        (folder / name).write_text(text, encoding="ascii")
+    (folder / "harness.c").write_text(_HARNESS, encoding="ascii")
     exe = folder / "harness"
     cmd = [cc, *CFLAGS, *(["-DWB_FLOAT32"] if precision == "float" else []),
            "-o", str(exe), "harness.c", "workbench_filters.c", "-lm"]
@@ -290,9 +305,38 @@ def _write(path: Path, arrays: list[np.ndarray], count: int) -> None:
     data.astype("<f8").tofile(path)
 
 
-def run_c_level1(folder: Path, exe: Path, gyro, accel, bias, z, valid
-                 ) -> tuple[np.ndarray, float, np.ndarray]:
-    """Run a compiled harness; (down (n, 3), ns per level-1 sample, level 2 (m, 6))."""
+@dataclass(frozen=True)
+class HarnessOutput:
+    """What the compiled C returned: ``down``, ``bias`` (n, 3), ``ns_per_sample``,
+    ``level2`` (m, 6): the cascade's then the KF's [ΔX̂, ΔV̂, Δâ]."""
+
+    down: np.ndarray
+    bias: np.ndarray
+    ns_per_sample: float
+    level2: np.ndarray
+
+
+def run_harness(exe: str | Path, gyro, accel, bias=None, z=None, valid=None) -> HarnessOutput:
+    """Run a harness from :func:`compile_export` on IMU samples (and level-2 inputs).
+
+    Parameters
+    ----------
+    exe : path
+        The harness; its folder receives the input and output files.
+    gyro, accel : ndarray, shape (n, 3)
+        rad/s and m/s², body FRD, one row per ``wb_level1_step``.
+    bias : ndarray, shape (3,), optional
+        Written into ``wb_level1_t.bias`` after ``wb_level1_init`` (rad/s).
+    z, valid : ndarray, shape (m, 2) and (m,), optional
+        ``[Z1, Z2]`` and the fix flags for ``wb_level2_step`` (default: two epochs of zeros).
+    """
+    exe = Path(exe)
+    folder = exe.parent
+    gyro = np.asarray(gyro, float)
+    accel = np.asarray(accel, float)
+    bias = np.zeros(3) if bias is None else np.asarray(bias, float)
+    z = np.zeros((2, 2)) if z is None else np.asarray(z, float)
+    valid = np.ones(z.shape[0], bool) if valid is None else np.asarray(valid, bool)
     n, m = gyro.shape[0], z.shape[0]
     _write(folder / "l1.in", [np.asarray(bias, float),
                               np.concatenate([gyro, accel], axis=1)], n)
@@ -304,7 +348,8 @@ def run_c_level1(folder: Path, exe: Path, gyro, accel, bias, z, valid
         raise RuntimeError(f"the check harness failed (exit {p.returncode}): {p.stderr}")
     o1 = np.fromfile(folder / "l1.out", dtype="<f8")
     o2 = np.fromfile(folder / "l2.out", dtype="<f8")
-    return o1[:3 * n].reshape(n, 3), float(o1[3 * n]), o2.reshape(m, 6)
+    rows = o1[:6 * n].reshape(n, 6)
+    return HarnessOutput(rows[:, :3], rows[:, 3:], float(o1[6 * n]), o2.reshape(m, 6))
 
 
 def _python_level1(design: InertialDesign, t, gyro, accel, bias) -> tuple[np.ndarray, float]:
@@ -368,22 +413,21 @@ def check_export(level1: InertialDesign, level2: Level2Design, level2_kf: Level2
         source = str(Path(recording).resolve())
     z, valid = level2_inputs(scenario, level2.rate_hz, seed, duration_s)
     with tempfile.TemporaryDirectory(prefix="wb_export_check_") as tmp:
-        folder = Path(tmp)
-        for name, text in generate_c(level1, level2, level2_kf, precision).items():
-            (folder / name).write_text(text, encoding="ascii")
-        (folder / "harness.c").write_text(_HARNESS, encoding="ascii")
-        exe = _compile(cc, folder, precision)
-        d_c, ns_c, l2_c = run_c_level1(folder, exe, g, a, bias, z, valid)
+        exe = compile_export(generate_c(level1, level2, level2_kf, precision), tmp, precision, cc)
+        h = run_harness(exe, g, a, bias, z, valid)
+        d_c, ns_c, l2_c = h.down, h.ns_per_sample, h.level2
     d_py, ns_py = _python_level1(level1, t, g, a, None if not np.any(bias) else bias)
-    by = {}
+    by, scale = {}, 0.0
     for i, des in enumerate((level2, level2_kf)):
         ref = run_estimator(des.discrete(), z, valid)
         by[des.name] = float(np.max(np.abs(l2_c[:, 3 * i:3 * i + 3] - ref)))
+        scale = max(scale, float(np.max(np.abs(ref))))
     return CheckResult(
         compiler=version, precision=precision, source=source, samples=int(t.size),
         max_angle_diff_rad=float(np.max(_angle(d_c, d_py))), ns_per_sample_c=ns_c,
         ns_per_sample_python=ns_py, level2_epochs=int(z.shape[0]),
-        level2_max_abs_diff=max(by.values()), level2_max_abs_diff_by_estimator=by)
+        level2_max_abs_diff=max(by.values()), level2_max_abs_diff_by_estimator=by,
+        level2_max_abs_value=scale)
 
 
 def _recording_inputs(level1: InertialDesign, scenario: dict, path):

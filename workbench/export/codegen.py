@@ -27,8 +27,10 @@ float32 forms (used whenever ``WB_FLOAT32`` is defined):
 
 from __future__ import annotations
 
+import os
 from fractions import Fraction
 from importlib import resources
+from pathlib import Path
 from string import Template
 
 import numpy as np
@@ -36,7 +38,8 @@ import numpy as np
 from workbench.export.design import InertialDesign, Level2Design, Provenance
 from workbench.validate import choice
 
-__all__ = ["PRECISIONS", "FILES", "generate_c", "c_literal", "delta_sections"]
+__all__ = ["PRECISIONS", "FILES", "generate_c", "c_literal", "delta_sections",
+           "write_files"]
 
 PRECISIONS = ("double", "float")
 FILES = ("workbench_filters.h", "workbench_filters.c")
@@ -193,3 +196,26 @@ def generate_c(level1: InertialDesign, level2: Level2Design, level2_kf: Level2De
         l2_coefficients=_level2_block("wb_l2", level2, precision) + "\n\n"
         + _level2_block("wb_l2kf", level2_kf, precision))
     return {"workbench_filters.h": h, "workbench_filters.c": c}
+
+
+def write_files(files: dict[str, str], out_dir: str | Path) -> list[Path]:
+    """Write the generated files into ``out_dir`` (created if missing), each atomically.
+
+    Raises ``ValueError`` when ``out_dir`` exists and is not a folder or cannot be written.
+    """
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} exists and is not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        paths = []
+        for name in sorted(files):
+            path = out / name
+            tmp = out / f".{name}.tmp"
+            with open(tmp, "w", encoding="ascii", newline="\n") as fh:
+                fh.write(files[name])
+            os.replace(tmp, path)
+            paths.append(path)
+    except OSError as exc:
+        raise ValueError(f"cannot write into {out}: {exc.strerror}") from None
+    return paths
