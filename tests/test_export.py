@@ -5,8 +5,6 @@ from __future__ import annotations
 import json
 import math
 import shutil
-import subprocess
-import sys
 
 import control
 import numpy as np
@@ -193,16 +191,30 @@ def test_same_scenario_same_bytes(designs, scenario, tmp_path):
         f["workbench_filters.c"]
 
 
-def _cli(*args, env=None):
-    return subprocess.run([sys.executable, "-c",
-                           "import sys; from workbench.shell.cli import main; sys.exit(main())",
-                           "export", *args], capture_output=True, text=True, env=env,
-                          timeout=300)
+class _Done:
+    def __init__(self, returncode, stdout, stderr):
+        self.returncode, self.stdout, self.stderr = returncode, stdout, stderr
 
 
-def test_cli_writes_deterministic_files(tmp_path):
+@pytest.fixture
+def cli(capsys):
+    """Run ``workbench export ARGS`` in this process: (exit code, stdout, stderr)."""
+    from workbench.shell.cli import main
+
+    def run(*args):
+        capsys.readouterr()
+        try:
+            rc = main(["export", *args])
+        except SystemExit as exc:           # argparse usage errors
+            rc = exc.code
+        out = capsys.readouterr()
+        return _Done(rc, out.out, out.err)
+    return run
+
+
+def test_cli_writes_deterministic_files(tmp_path, cli):
     for out in ("a", "b"):
-        p = _cli("--target", "c", "--out", str(tmp_path / out), "--json")
+        p = cli("--target", "c", "--out", str(tmp_path / out), "--json")
         assert p.returncode == 0, p.stderr
         r = json.loads(p.stdout)
         assert r["estimator"] == "paper3_inertial_cal" and len(r["files"]) == 2
@@ -210,8 +222,8 @@ def test_cli_writes_deterministic_files(tmp_path):
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()
 
 
-def test_cli_check_json_layout(tmp_path):
-    p = _cli("--target", "c", "--check", "--json", "--duration-s", "20", "--precision", "float")
+def test_cli_check_json_layout(cli):
+    p = cli("--target", "c", "--check", "--json", "--duration-s", "20", "--precision", "float")
     assert p.returncode == 0, p.stderr
     r = json.loads(p.stdout)
     assert r["precision"] == "float" and r["compiler"]
@@ -229,19 +241,18 @@ def test_cli_check_json_layout(tmp_path):
     (("--target", "c", "--out", "X", "--estimator", "paper3_cal"), "paper3_inertial_cal"),
     (("--target", "c"), "--out"),
 ])
-def test_cli_bad_input_exit_2(tmp_path, args, word):
+def test_cli_bad_input_exit_2(tmp_path, cli, args, word):
     args = tuple(str(tmp_path / a) if a == "X" else a for a in args)
-    p = _cli(*args)
+    p = cli(*args)
     assert p.returncode == 2
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and word in lines[0]
     assert not (tmp_path / "X").exists()
 
 
-def test_cli_no_compiler_exit_2(tmp_path):
-    import os
-    env = dict(os.environ, CC=str(tmp_path / "no-such-cc"))
-    p = _cli("--target", "c", "--check", env=env)
+def test_cli_no_compiler_exit_2(tmp_path, cli, monkeypatch):
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
+    p = cli("--target", "c", "--check")
     assert p.returncode == 2
     lines = p.stderr.strip().splitlines()
     assert "no C compiler" in lines[-1] and "Traceback" not in p.stderr
