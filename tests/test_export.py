@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import shutil
+import subprocess
 
 import control
 import numpy as np
@@ -256,3 +257,23 @@ def test_cli_no_compiler_exit_2(tmp_path, cli, monkeypatch):
     assert p.returncode == 2
     lines = p.stderr.strip().splitlines()
     assert "no C compiler" in lines[-1] and "Traceback" not in p.stderr
+
+
+def test_example_program_builds_and_runs(designs, tmp_path):
+    """examples/c_export/minimal.c against a fresh export: -Werror clean, tilt recovered."""
+    import re
+    from pathlib import Path
+
+    from workbench.export.codegen import write_files
+
+    l1s, mc, kf = designs
+    write_files(generate_c(l1s["paper3_inertial_cal"], mc, kf, "double"), tmp_path)
+    src = Path(__file__).resolve().parents[1] / "examples" / "c_export" / "minimal.c"
+    exe = tmp_path / "minimal"
+    p = subprocess.run(["cc", "-std=c99", "-Wall", "-Wextra", "-Werror", f"-I{tmp_path}",
+                        str(src), str(tmp_path / "workbench_filters.c"), "-lm", "-o", str(exe)],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    out = subprocess.run([str(exe)], capture_output=True, text=True, timeout=60).stdout
+    roll = float(re.search(r"roll (\S+) deg", out).group(1))
+    assert roll == pytest.approx(10.0, abs=0.05)
