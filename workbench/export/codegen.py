@@ -136,6 +136,9 @@ def _level1_block(d: InertialDesign, precision: str) -> str:
     if cal:
         out.append(f"#define WB_L1_KCAL {lit(d.calibration_gain)}  /* 1 - exp(-dt/tau), "
                    f"tau = {d.calibration_tau!r} s */")
+    out.append("/* Turn disconnection: the AV is cut on every sample where |(w - b) . d| exceeds")
+    out.append(" * the threshold (raw calibrated rate, no low-pass, no hysteresis) and there is no")
+    out.append(" * acceleration gate: exactly the engine's estimate_inertial_scheme. */")
     out.append(f"#define WB_L1_TURNS {int(turns)}")
     if turns:
         out.append(f"#define WB_L1_TURN_THRESHOLD {lit(d.turn_threshold)}  /* rad/s "

@@ -183,7 +183,12 @@ def inertial_design(scenario: dict, estimator: str = "paper3_inertial_cal",
     rate = _rate("rate_hz", scenario["imu"]["rate_hz"] if rate_hz is None else rate_hz)
     cfg = config_from_scenario(scenario)
     dt = 1.0 / rate
-    sos = np.ascontiguousarray(discretize.compensation_sos(cfg.filter, cfg.T, dt))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sos = np.ascontiguousarray(discretize.compensation_sos(cfg.filter, cfg.T, dt))
+        dc = np.prod(np.sum(sos[:, :3], axis=1) / np.sum(sos[:, 3:], axis=1))
+    if not (np.all(np.isfinite(sos)) and np.isfinite(dc) and abs(dc - 1.0) <= 1e-6):
+        raise ValueError(f"rate_hz {rate!r} is too high for T = {cfg.T!r} s: the poles of the "
+                         f"discrete F(p) round to z = 1 in double precision")
     scheme = estimator == "paper3_inertial_cal"
     tau = cfg.calibration_tau if scheme and cfg.calibration else None
     thr = cfg.turn_threshold if scheme else None
