@@ -50,11 +50,13 @@ def harness(designs, tmp_path_factory):
 
 # ------------------------------------------------------------------ the --check comparison
 
-@pytest.mark.parametrize("precision", ["double", "float"])
-def test_check_short_flight_meets_target(designs, scenario, precision):
+@pytest.mark.parametrize("precision, duration", [("double", 60.0), ("float", 600.0)])
+def test_check_flight_meets_target(designs, scenario, precision, duration):
+    """double on a short flight; float over the whole 600 s mission (its target's span)."""
     l1s, mc, kf = designs
-    r = check_export(l1s["paper3_inertial_cal"], mc, kf, precision, scenario, duration_s=60.0)
-    assert r.samples == 12001
+    r = check_export(l1s["paper3_inertial_cal"], mc, kf, precision, scenario,
+                     duration_s=duration)
+    assert r.samples == min(int(duration * 200) + 1, 120000)
     assert r.max_angle_diff_rad <= TARGET[precision]
     # level 2: rounding of the increment form only (double) / of float32 (float), relative
     # to the size of the estimates
