@@ -279,3 +279,29 @@ def test_example_program_builds_and_runs(designs, tmp_path):
     out = subprocess.run([str(exe)], capture_output=True, text=True, timeout=60).stdout
     roll = float(re.search(r"roll (\S+) deg", out).group(1))
     assert roll == pytest.approx(10.0, abs=0.05)
+
+
+def test_float_export_has_no_hidden_double_arithmetic(designs, tmp_path):
+    """Single-precision FPUs: the float export compiles clean with -Wdouble-promotion,
+    -Wconversion and -pedantic (no implicit double arithmetic or narrowing)."""
+    from workbench.export.codegen import write_files
+
+    l1s, mc, kf = designs
+    write_files(generate_c(l1s["paper3_inertial_cal"], mc, kf, "float"), tmp_path)
+    p = subprocess.run(["cc", "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic",
+                        "-Wdouble-promotion", "-Wconversion", "-Wshadow", "-c",
+                        str(tmp_path / "workbench_filters.c"), "-o", str(tmp_path / "f.o")],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+
+
+def test_start_waits_for_a_specific_force(harness):
+    """Zero specific force defines no vertical: the output stays (0, 0, 1) and the gyro
+    vertical is taken from the first sample with one."""
+    n = 50
+    accel = np.tile(-G * np.array([np.sin(0.2), 0.0, np.cos(0.2)]), (n, 1))
+    accel[:5] = 0.0
+    d = run_harness(harness["paper3_inertial", "double"], np.zeros((n, 3)), accel).down
+    np.testing.assert_array_equal(d[:5], np.tile([0.0, 0.0, 1.0], (5, 1)))
+    np.testing.assert_allclose(d[5:], np.tile([-np.sin(0.2), 0.0, np.cos(0.2)], (n - 5, 1)),
+                               atol=1e-12)
