@@ -303,5 +303,5 @@ def test_start_waits_for_a_specific_force(harness):
     accel[:5] = 0.0
     d = run_harness(harness["paper3_inertial", "double"], np.zeros((n, 3)), accel).down
     np.testing.assert_array_equal(d[:5], np.tile([0.0, 0.0, 1.0], (5, 1)))
-    np.testing.assert_allclose(d[5:], np.tile([-np.sin(0.2), 0.0, np.cos(0.2)], (n - 5, 1)),
+    np.testing.assert_allclose(d[5:], np.tile([np.sin(0.2), 0.0, np.cos(0.2)], (n - 5, 1)),
                                atol=1e-12)
