@@ -390,8 +390,9 @@ def check_export(level1: InertialDesign, level2: Level2Design, level2_kf: Level2
     duration_s : float
         Length of the simulated flight (s) and of the level-2 run.
     recording : path, optional
-        Run level 1 on this recording instead (the design is re-made at the
-        recording's rate if it differs from the export rate).
+        Run level 1 on this recording instead, with the configuration ``replay`` uses
+        for it (:func:`workbench.replay.level1_configs`) at the recording's rate, so the
+        compared down vectors are those of ``replay --export``.
 
     Raises
     ------
@@ -410,7 +411,9 @@ def check_export(level1: InertialDesign, level2: Level2Design, level2_kf: Level2
         source = f"simulated flight, {t[-1] - t[0]:.6g} s at {level1.rate_hz:g} Hz, seed {seed}"
     else:
         level1, t, g, a, bias = _recording_inputs(level1, scenario, recording)
-        source = str(Path(recording).resolve())
+        source = (f"{Path(recording).resolve()} ({level1.rate_hz:.6g} Hz, replay's "
+                  f"configuration: T = {level1.T:g} s, tau = {level1.calibration_tau}, "
+                  f"threshold = {level1.turn_threshold})")
     z, valid = level2_inputs(scenario, level2.rate_hz, seed, duration_s)
     with tempfile.TemporaryDirectory(prefix="wb_export_check_") as tmp:
         exe = compile_export(generate_c(level1, level2, level2_kf, precision), tmp, precision, cc)
@@ -434,8 +437,8 @@ def _recording_inputs(level1: InertialDesign, scenario: dict, path):
     """(design at the recording's rate, t, gyro, accel, start-up bias) as ``replay`` runs it."""
     from workbench.data import read_recording
     from workbench.data.recording import static_mask
-    from workbench.export.design import inertial_design
-    from workbench.replay import REST_ACCEL_TOL, REST_GYRO_TOL
+    from workbench.export.design import design_from_config
+    from workbench.replay import REST_ACCEL_TOL, REST_GYRO_TOL, level1_configs
     from workbench.simulation.level1_inertial import initial_rest_bias
 
     rec = read_recording(path)
@@ -452,9 +455,9 @@ def _recording_inputs(level1: InertialDesign, scenario: dict, path):
         g = np.stack([np.interp(tu, t, rec.gyro[:, i]) for i in range(3)], axis=-1)
         a = np.stack([np.interp(tu, t, rec.accel[:, i]) for i in range(3)], axis=-1)
         t = tu
-    if level1.name in ("paper3_inertial_cal", "paper3_inertial") and \
-            not math.isclose(rate, level1.rate_hz, rel_tol=1e-12):
-        level1 = inertial_design(scenario, level1.name, rate)
+    # replay's configuration for this recording (what `replay --export` writes), at its rate
+    level1 = design_from_config(level1_configs(rec)["paper3_cal"], level1.name, rate,
+                                level1.provenance)
     rest = static_mask(g, a, rate, gyro_tol=REST_GYRO_TOL, accel_tol=REST_ACCEL_TOL)
     bias = initial_rest_bias(g, rest, rate)
     return level1, t, g, a, np.zeros(3) if bias is None else bias

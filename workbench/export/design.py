@@ -40,7 +40,7 @@ import numpy as np
 from workbench.validate import choice, positive
 
 __all__ = ["InertialDesign", "Level2Design", "Provenance", "LEVEL1_ESTIMATORS",
-           "scenario_provenance", "inertial_design", "level2_designs"]
+           "scenario_provenance", "inertial_design", "design_from_config", "level2_designs"]
 
 #: Any-orientation level-1 forms the exporter supports (replay names).
 LEVEL1_ESTIMATORS = ("paper3_inertial_cal", "paper3_inertial")
@@ -168,7 +168,8 @@ def inertial_design(scenario: dict, estimator: str = "paper3_inertial_cal",
     Parameters
     ----------
     scenario : dict
-        A loaded scenario (:func:`workbench.scenario.load_scenario`).
+        A loaded scenario (:func:`workbench.scenario.load_scenario`); its ``[level1]``
+        tables give the configuration (:func:`workbench.simulation.level1.config_from_scenario`).
     estimator : str
         One of :data:`LEVEL1_ESTIMATORS`.
     rate_hz : float, optional
@@ -176,12 +177,33 @@ def inertial_design(scenario: dict, estimator: str = "paper3_inertial_cal",
     path : str or Path, optional
         The scenario file (provenance only).
     """
-    from workbench.simulation import discretize
     from workbench.simulation.level1 import config_from_scenario
 
-    choice("estimator", estimator, LEVEL1_ESTIMATORS)
     rate = _rate("rate_hz", scenario["imu"]["rate_hz"] if rate_hz is None else rate_hz)
-    cfg = config_from_scenario(scenario)
+    return design_from_config(config_from_scenario(scenario), estimator, rate,
+                              scenario_provenance(scenario, path))
+
+
+def design_from_config(config, estimator: str, rate_hz: float,
+                       provenance: Provenance) -> InertialDesign:
+    """The any-orientation form ``estimator`` of a level-1 configuration at ``rate_hz``.
+
+    Parameters
+    ----------
+    config : workbench.simulation.level1.Level1Config
+        ``filter``, ``T``, ``calibration``/``calibration_tau`` and ``turn_threshold`` are
+        used (what the engine takes; ``paper3_inertial`` uses only ``filter`` and ``T``).
+    estimator : str
+        One of :data:`LEVEL1_ESTIMATORS`.
+    rate_hz : float
+        Export rate (Hz).
+    provenance : Provenance
+    """
+    from workbench.simulation import discretize
+
+    choice("estimator", estimator, LEVEL1_ESTIMATORS)
+    rate = _rate("rate_hz", rate_hz)
+    cfg = config
     dt = 1.0 / rate
     with np.errstate(divide="ignore", invalid="ignore"):
         sos = np.ascontiguousarray(discretize.compensation_sos(cfg.filter, cfg.T, dt))
@@ -194,7 +216,7 @@ def inertial_design(scenario: dict, estimator: str = "paper3_inertial_cal",
     thr = cfg.turn_threshold if scheme else None
     kcal = 0.0 if tau is None else -math.expm1(-dt / positive("calibration_tau", tau))
     return InertialDesign(estimator, cfg.filter, float(cfg.T), rate, sos, tau, kcal, thr,
-                          scenario_provenance(scenario, path))
+                          provenance)
 
 
 def level2_designs(scenario: dict, gnss_rate_hz: float | None = None,
