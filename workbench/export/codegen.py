@@ -108,8 +108,12 @@ def _provenance(prov: Provenance, l1: InertialDesign, l2: tuple[Level2Design, ..
         f"precision: {precision}",
         f"level 1: {l1.name}, F = {l1.filter}, T = {l1.T!r} s, rate = {l1.rate_hz!r} Hz "
         f"(dt = {l1.dt!r} s)",
+        "  calibration tau = " + ("off" if l1.calibration_tau is None
+                                  else f"{l1.calibration_tau!r} s")
+        + ", turn threshold = " + ("off" if l1.turn_threshold is None
+                                   else f"{l1.turn_threshold!r} rad/s"),
         f"level 2: rate = {l2[0].rate_hz!r} Hz (dt = {1.0 / l2[0].rate_hz!r} s)",
-    ]
+    ] + [f"  {d.name}: {d.description}" for d in l2]
     return "\n".join(f" * {s}" for s in lines)
 
 
@@ -127,7 +131,7 @@ def _level1_block(d: InertialDesign, precision: str) -> str:
         "#else",
         "/* float32 form: the same sections in the delta operator w = z - 1 (n2 m1 m0 d1 d0),",
         " * exact rewrite of the coefficients above (workbench.export.codegen.delta_sections) */",
-        _table("wb_l1_delta", delta_sections(d.sos), precision, per_line=5),
+        _table("wb_l1_delta", delta_sections(d.sos), precision),
         "#endif",
         f"#define WB_L1_DT {lit(d.dt)}                /* s */",
         f"#define WB_L1_H2 {lit(d.dt * d.dt / 12.0)}  /* dt^2/12, coning term (s^2) */",
@@ -142,7 +146,7 @@ def _level1_block(d: InertialDesign, precision: str) -> str:
     out.append(f"#define WB_L1_TURNS {int(turns)}")
     if turns:
         out.append(f"#define WB_L1_TURN_THRESHOLD {lit(d.turn_threshold)}  /* rad/s "
-                   f"({np.rad2deg(d.turn_threshold)!r} deg/s) about the vertical */")
+                   f"({float(np.rad2deg(d.turn_threshold))!r} deg/s) about the vertical */")
     return "\n".join(out)
 
 
