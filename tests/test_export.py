@@ -305,3 +305,28 @@ def test_start_waits_for_a_specific_force(harness):
     np.testing.assert_array_equal(d[:5], np.tile([0.0, 0.0, 1.0], (5, 1)))
     np.testing.assert_allclose(d[5:], np.tile([np.sin(0.2), 0.0, np.cos(0.2)], (n - 5, 1)),
                                atol=1e-12)
+
+
+@pytest.mark.parametrize("precision", ["double", "float"])
+def test_level2_tracks_a_velocity_error_ramp_and_coasts(harness, designs, precision):
+    """Noise-free ramp ΔX = v t, ΔV = v: both estimators track it without steady-state
+    error (astatism survives Tustin), and through an outage ΔX̂ coasts on ΔV̂ exactly."""
+    mc = designs[1]
+    m = int(200 * mc.rate_hz)
+    t = np.arange(m) / mc.rate_hz
+    v = 0.3
+    z = np.column_stack([v * t, np.full(m, v)])
+    valid = np.ones(m, bool)
+    valid[int(150 * mc.rate_hz):int(160 * mc.rate_hz)] = False
+    out = run_harness(harness["paper3_inertial_cal", precision], np.zeros((2, 3)),
+                      np.tile([0.0, 0.0, -G], (2, 1)), z=z, valid=valid).level2
+    # tolerances: decayed transients (slowest KF pole) in double; float32 rounding of
+    # positions of 30-50 m (ulp 4e-6 m) accumulated over the run in float
+    tx, tv = {"double": (1e-5, 1e-9), "float": (1e-3, 1e-6)}[precision]
+    for est in (out[:, :3], out[:, 3:]):                    # cascade, KF
+        settled = (t > 100) & (t < 150)
+        np.testing.assert_allclose(est[settled, 0], v * t[settled], atol=tx)
+        np.testing.assert_allclose(est[settled, 1], v, atol=tv)
+        np.testing.assert_allclose(est[settled, 2], 0.0, atol=tv)
+        gap = (t >= 150) & (t < 160)
+        np.testing.assert_allclose(est[gap, 0], v * t[gap], atol=tx)
