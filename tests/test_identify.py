@@ -18,7 +18,7 @@ from workbench.simulation.sensors import gauss_markov, random_walk, white_sigma
 G = 9.80665
 F = 100.0                      # Hz
 N_ONE_HOUR = 360_000           # one hour at 100 Hz
-N_G, K_G = 1e-4, 3e-5          # gyro white (rad/s/√Hz), rate random walk (rad/s/√s): crossover √3N/K = 5.8 s
+N_G, K_G = 1e-4, 3e-5          # gyro white (rad/s/√Hz), rate RW (rad/s/√s): √3N/K = 5.8 s
 N_A, K_A = 2e-3, 6e-4          # accel white (m/s²/√Hz) and random walk (m/s²/√s)
 # Over 30 seeds the fitted K scatters by 4.5 % (1σ), so the 20 % bound is 4σ per channel.
 

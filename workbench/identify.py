@@ -31,7 +31,6 @@ import json
 import math
 import warnings
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
@@ -305,7 +304,8 @@ class IdentifyResult:
                                     kind=self.kind, segment_s=[float(x) for x in self.segment_s])
         return sc, setk
 
-    def scenario_toml(self, base: dict | None = None, base_name: str = "the shipped scenario") -> str:
+    def scenario_toml(self, base: dict | None = None,
+                      base_name: str = "the shipped scenario") -> str:
         """The scenario as TOML text, with the conventions and provenance in comments."""
         sc, setk = self.scenario(base)
         head = [
@@ -313,12 +313,12 @@ class IdentifyResult:
             f"({self.kind}),",
             f"# rest segment {self.segment_s[0]:.3f}-{self.segment_s[1]:.3f} s "
             f"({self.duration_s:.1f} s at {self.rate_hz:.6g} Hz); other keys from {base_name}.",
-            "# PSD convention: two-sided, E[w(t)w(t')] = S delta(t-t'); a density N gives S = N**2.",
+            "# PSD convention: two-sided, E[w(t)w(t')] = S delta(t-t'); a density N is S = N**2.",
             "# noise_density_* = the Allan white-noise coefficient (sigma_A(tau) = N/sqrt(tau),",
             "#   read at tau = 1 s), quadratic mean over the identified axes: S = N**2 directly.",
             "# bias_instability_* = the stationary sigma of the fitted first-order Gauss-Markov",
-            "#   drift db/dt = -b/tau + w, E[w w'] = (2 sigma**2/tau) delta, tau = bias_correlation_",
-            "#   time_s (the drift model the scenario and the Kalman filters use).",
+            "#   drift db/dt = -b/tau + w, E[w w'] = (2 sigma**2/tau) delta, with",
+            "#   tau = bias_correlation_time_s (the drift model of the scenario and the KFs).",
             "# Identified here: " + ", ".join(setk) + ".",
         ]
         for line in self.not_identifiable:

@@ -122,7 +122,7 @@ class AllanCurve:
     rate_hz: float
 
     def edf(self, alpha: np.ndarray | int = 0) -> np.ndarray:
-        """Greenhall's equivalent degrees of freedom of each point for noise exponent(s) ``alpha``."""
+        """Greenhall's equivalent degrees of freedom of each point for noise exponent ``alpha``."""
         import allantools
 
         a = np.broadcast_to(np.asarray(alpha, dtype=int), self.tau.shape)
@@ -131,7 +131,7 @@ class AllanCurve:
             warnings.simplefilter("ignore")
             out = [allantools.edf_greenhall(alpha=int(ai), d=2, m=int(mi), N=self.n,
                                             overlapping=True, modified=False)
-                   for ai, mi in zip(a, m)]
+                   for ai, mi in zip(a, m, strict=True)]
         return np.maximum(np.asarray(out, dtype=float), 1.0)
 
     def interval(self, alpha: np.ndarray | int = 0, ci: float = 0.6826894921370859):
@@ -140,7 +140,7 @@ class AllanCurve:
 
         edf = self.edf(alpha)
         lo, hi = np.empty_like(self.adev), np.empty_like(self.adev)
-        for i, (d, e) in enumerate(zip(self.adev, edf)):
+        for i, (d, e) in enumerate(zip(self.adev, edf, strict=True)):
             lo[i], hi[i] = allantools.confidence_interval(float(d), float(e), ci=ci)
         return lo, hi
 
@@ -345,7 +345,7 @@ def fit_allan(curve: AllanCurve, ci: float = 0.6826894921370859, min_points: int
         parts = _basis(tau) * c
         total = np.maximum(parts.sum(axis=1), 1e-300)
         share = (parts / total[:, None]).T
-    coef = {t: float(math.sqrt(max(v, 0.0))) for t, v in zip(TERMS, c)}
+    coef = {t: float(math.sqrt(max(v, 0.0))) for t, v in zip(TERMS, c, strict=True)}
     lo, hi = curve.interval(alpha, ci=ci)
     interval = {}
     for j, t in enumerate(TERMS):
