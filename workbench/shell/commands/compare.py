@@ -19,7 +19,12 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> dict:
-    return compare_result(load_scenario(args.scenario), tune=args.tune)
+    from workbench.analysis.design_card import design_card
+
+    scenario = load_scenario(args.scenario)
+    out = compare_result(scenario, tune=args.tune)
+    out["design_card"] = design_card(out, scenario)
+    return out
 
 
 def _f(x, spec=".4g") -> str:
@@ -57,4 +62,23 @@ def render(r: dict) -> str:
         f"  verdict: {pc['verdict']}", "",
         "Level 1, the paper's 'not even worse than optimal Kalman filtration':",
         f"  {r['level1']['paper_claim']['verdict']}",
-    ])
+    ] + _card(r))
+
+
+def _card(r: dict) -> list[str]:
+    from workbench.analysis.design_card import card_rows
+
+    card = r.get("design_card")
+    if not card:
+        return []
+    head, rows = card_rows(card)
+    l2 = card["level2"]
+    sx = l2["share_x"]
+    pct = lambda x: "—" if x is None else f"{100 * x:.0f}%"  # noqa: E731
+    return ["", "Design card" + (" (T tuned)" if r["tuned"] else " (T of the scenario)")
+            + ": level-1 filters, share of each source in the error variance, discrete F",
+            "", text_table(head, rows), "",
+            f"Level 2 cascade: T = {l2['T']:.4g}, T2 = {l2['T2']:.4g}, T1 = {l2['T1']:.4g} s; "
+            f"RMS x {_f(l2['rms_x_m'])} m, v {_f(l2['rms_v_mps'])} m/s; position variance "
+            + ", ".join(f"{k} {pct(v)}" for k, v in sx.items())
+            + f"; discrete at {l2['rate_hz']:g} Hz in the JSON (design_card.level2.sos)"]
