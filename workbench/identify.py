@@ -31,6 +31,7 @@ import json
 import math
 import warnings
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -300,7 +301,8 @@ class IdentifyResult:
         sc["imu"]["rate_hz"] = float(self.rate_hz)
         setk.append("imu.rate_hz")
         if "provenance" in sc:
-            sc["provenance"].update(source="identify", recording=self.path or "",
+            rec_path = str(Path(self.path).resolve()) if self.path else ""
+            sc["provenance"].update(source="identify", recording=rec_path,
                                     kind=self.kind, segment_s=[float(x) for x in self.segment_s])
         return sc, setk
 

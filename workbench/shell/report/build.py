@@ -172,6 +172,7 @@ def _section_reproducibility(opts: ReportOptions, elapsed_s: float) -> Section:
 #: Section builders in report order, as "module:function" (picklable, so that a slow
 #: section can run in a worker process).  Each returns ``(Section, [Finding])``.
 SECTION_BUILDERS: tuple[str, ...] = (
+    "workbench.shell.report.sections_sensor:section_sensor",   # None unless identified
     "workbench.shell.report.build:_section_level1_filters",
     "workbench.shell.report.sections_analysis:section_riccati",
     "workbench.shell.report.sections_analysis:section_covariance",
@@ -251,7 +252,8 @@ def build_document(opts: ReportOptions,
     finally:
         if pool is not None:
             pool.shutdown(wait=True, cancel_futures=True)
-    sections = [results[ref][0] for ref in SECTION_BUILDERS]
+    sections = [results[ref][0] for ref in SECTION_BUILDERS
+                if results[ref][0] is not None]        # "Your sensor" only when identified
     findings = [f for ref in SECTION_BUILDERS for f in results[ref][1]]
     head = Section(SECTION_TITLES[0])
     head.add(Paragraph(
