@@ -172,13 +172,13 @@ def _section_reproducibility(opts: ReportOptions, elapsed_s: float) -> Section:
 #: Section builders in report order, as "module:function" (picklable, so that a slow
 #: section can run in a worker process).  Each returns ``(Section, [Finding])``.
 SECTION_BUILDERS: tuple[str, ...] = (
-    "workbench.shell.report.sections_sensor:section_sensor",   # None unless identified
     "workbench.shell.report.build:_section_level1_filters",
     "workbench.shell.report.sections_analysis:section_riccati",
     "workbench.shell.report.sections_analysis:section_covariance",
     "workbench.shell.report.sections_simulation:section_simulation",
     "workbench.shell.report.sections_simulation:section_autonomy",
     "workbench.shell.report.sections_recordings:section_recordings",
+    "workbench.shell.report.sections_sensor:section_sensor",   # None unless identified
 )
 #: Builders whose module splits the work into independent jobs (``jobs(opts)``,
 #: ``run_job(arg)``, ``assemble(opts, results, progress, why)``): the jobs run in worker
