@@ -432,14 +432,14 @@ def identify(rec: Recording, segment: tuple[float, float] | None = None,
                                 window_s=window_s, gyro_tol=gyro_tol, accel_tol=accel_tol)
     f = rec.rate_hz
     n = i1 - i0
-    T = n / f
+    dur = n / f
     warn: list[str] = []
     lo, hi = tau_range
     if lo is not None and lo < 1.0 / f * (1 - 1e-9):
         warn.append(f"rate {f:.4g} Hz is too low for tau_min = {lo:g} s: the Allan deviation "
                     f"starts at one sample period, {1 / f:.4g} s")
     if hi is not None and hi > n // 4 / f * (1 + 1e-9):
-        warn.append(f"segment of {T:.1f} s is too short for tau_max = {hi:g} s: the curve stops "
+        warn.append(f"segment of {dur:.1f} s is too short for tau_max = {hi:g} s: the curve stops "
                     f"at a quarter of it, {n // 4 / f:.4g} s")
     if f < 20.0:
         warn.append(f"rate {f:.4g} Hz: below 20 Hz the white-noise asymptote is seen only from "
@@ -449,7 +449,7 @@ def identify(rec: Recording, segment: tuple[float, float] | None = None,
     taus = allan.default_taus(n, f, tau_range=(lo, hi))
     if taus.size < 3:
         raise ValueError(f"tau range {lo}:{hi} s leaves {taus.size} averaging time(s) on a "
-                         f"{T:.1f} s segment at {f:.4g} Hz (need 3)")
+                         f"{dur:.1f} s segment at {f:.4g} Hz (need 3)")
     fits = {}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
@@ -465,13 +465,17 @@ def identify(rec: Recording, segment: tuple[float, float] | None = None,
     for triad, keys in names.items():
         for term, key in keys.items():
             miss = [_AXES[k] for k, fit in enumerate(fits[triad]) if not fit.identified[term]]
-            if miss:
-                ni.append(f"{triad}.{key} ({','.join(miss)}): not identifiable from {T:.0f} s "
+            if miss and term == "white" and dur >= min_rest_s:
+                ni.append(f"{triad}.{key} ({','.join(miss)}): not identifiable from this "
+                          f"{dur:.0f} s rest: no tau range where white noise (slope -1/2) "
+                          "dominates the Allan curve (a tone, filter or drift covers it)")
+            elif miss:
+                ni.append(f"{triad}.{key} ({','.join(miss)}): not identifiable from {dur:.0f} s "
                           f"at rest (needs {NEEDS[term]})")
         miss = [_AXES[k] for k, fit in enumerate(fits[triad]) if fit.gm_sigma is None]
         if miss:
             ni.append(f"{triad}.gm_sigma/gm_tau ({','.join(miss)}): not identifiable from "
-                      f"{T:.0f} s at rest (needs {NEEDS['gauss_markov']}: the drift's Allan "
+                      f"{dur:.0f} s at rest (needs {NEEDS['gauss_markov']}: the drift's Allan "
                       "bump must lie inside the tau range)")
     return IdentifyResult(
         name=rec.name, kind=rec.kind, path=rec.path, rate_hz=f,

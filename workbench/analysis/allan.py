@@ -276,6 +276,31 @@ def _nnls_cols(tau, avar, rel, cols, iterations: int = 3):
     return c
 
 
+def _robust(tau, avar, rel, c0, cols=None):
+    """Refit ``c ≥ 0`` on ``log(model/σ_A²)/rel`` with a soft-L1 loss, from ``c0``.
+
+    A tone or a filter resonance lifts a few points of the curve far above every
+    power law; the robust loss lets them go instead of bending the fit.
+    """
+    cols = np.ones(len(TERMS), dtype=bool) if cols is None else cols
+    Bn = _basis(tau)[:, cols] / avar[:, None]         # model/σ_A² = Bn @ c
+    colmax = Bn.max(axis=0)
+    Bs = Bn / colmax                                  # c' = c·colmax is O(1) at most
+    th0 = np.sqrt(np.maximum(c0[cols] * colmax, 0.0))
+    if not np.any(th0 > 0):
+        return c0
+    th0 = np.maximum(th0, 1e-4 * th0.max())
+
+    def res(th):
+        return np.log(np.maximum(Bs @ th**2, 1e-300)) / rel
+
+    sol = scipy.optimize.least_squares(res, th0, bounds=(0.0, np.inf), loss="soft_l1",
+                                       f_scale=2.0)
+    c = np.zeros(len(TERMS))
+    c[cols] = sol.x**2 / colmax
+    return c
+
+
 def _fit_gm(curve: AllanCurve, white: float, quant: float, weight: np.ndarray):
     """(σ, τ_c) of the Gauss–Markov drift fitted with white + quantisation terms, or None."""
     tau, avar = curve.tau, curve.adev**2
@@ -325,7 +350,7 @@ def fit_allan(curve: AllanCurve, ci: float = 0.6826894921370859, min_points: int
     parts = _basis(tau) * c
     alpha = np.array([_ALPHA[TERMS[j]] for j in np.argmax(parts, axis=1)])
     rel = np.sqrt(2.0 / curve.edf(alpha))
-    c = _nnls(tau, avar, rel)
+    c = _robust(tau, avar, rel, _nnls(tau, avar, rel))
     parts = _basis(tau) * c
     total = np.maximum(parts.sum(axis=1), 1e-300)
     share = (parts / total[:, None]).T
@@ -340,8 +365,7 @@ def fit_allan(curve: AllanCurve, ci: float = 0.6826894921370859, min_points: int
     if not keep.any():
         keep[1] = True                  # nothing dominates anywhere: keep white noise alone
     if not keep.all():   # refit on the terms the data show
-        c = np.zeros(len(TERMS))
-        c[keep] = _nnls_cols(tau, avar, rel, keep)
+        c = _robust(tau, avar, rel, np.where(keep, c, 0.0), keep)
         parts = _basis(tau) * c
         total = np.maximum(parts.sum(axis=1), 1e-300)
         share = (parts / total[:, None]).T
