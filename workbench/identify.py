@@ -209,8 +209,6 @@ class IdentifyResult:
 
     def table(self) -> str:
         """The identified figures as a plain-text table."""
-        from workbench.shell.tables import text_table  # plain formatting helper, no CLI state
-
         d = self.to_dict()
 
         def f(v):
@@ -225,7 +223,7 @@ class IdentifyResult:
                                        "gm_tau_s"))):
             for k in keys:
                 rows.append([f"{triad}.{k}", *[f(v) for v in d[triad][k]]])
-        return text_table(["parameter", "x", "y", "z"], rows)
+        return _text_table(["parameter", "x", "y", "z"], rows)
 
     def plot(self):
         """Figure: Allan deviation per axis with the fitted asymptotes and the 68 % band."""
@@ -328,6 +326,16 @@ class IdentifyResult:
         return scenario_to_toml(sc, head)
 
 
+def _text_table(head: list[str], rows: list[list[str]]) -> str:
+    """Left-aligned fixed-width table with a rule under the header."""
+    w = [max(len(str(r[i])) for r in [head, *rows]) for i in range(len(head))]
+
+    def line(r):
+        return "  ".join(str(c).ljust(k) for c, k in zip(r, w, strict=True)).rstrip()
+
+    return "\n".join([line(head), "  ".join("-" * k for k in w), *map(line, rows)])
+
+
 # ------------------------------------------------------------------------------ TOML writer
 def _toml_scalar(v) -> str:
     if isinstance(v, bool):
@@ -399,16 +407,17 @@ def _select(rec: Recording, segment, min_rest_s: float, **rest_kw):
     return (i0, i1), longest
 
 
-def identify(rec: Recording, segment: tuple[float, float] | None = None,
+def identify(rec: Recording | str | Path, segment: tuple[float, float] | None = None,
              tau_range: tuple[float | None, float | None] = (None, None),
              min_rest_s: float = MIN_REST_S, window_s: float = 1.0, gyro_tol: float = 0.05,
-             accel_tol: float = 0.5) -> IdentifyResult:
+             accel_tol: float = 0.5, kind: str = "auto") -> IdentifyResult:
     """Identify the noise of a recording's gyros and accelerometers on a rest segment.
 
     Parameters
     ----------
-    rec : Recording
-        Any recording the readers produce.
+    rec : Recording or path
+        Any recording the readers produce, or a file for
+        :func:`workbench.data.read_recording` (with ``kind``).
     segment : (start, end), optional
         Rest segment on the recording's time axis (s); default the longest rest found
         by :func:`rest_segments` (``window_s``, ``gyro_tol`` rad/s, ``accel_tol`` m/s²).
@@ -428,6 +437,10 @@ def identify(rec: Recording, segment: tuple[float, float] | None = None,
         No rest segment of ``min_rest_s``; a segment outside the recording,
         reversed, too short or with a time gap.
     """
+    if not isinstance(rec, Recording):
+        from workbench.data import read_recording
+
+        rec = read_recording(rec, kind=kind)
     (i0, i1), longest = _select(rec, segment, positive("min_rest_s", min_rest_s),
                                 window_s=window_s, gyro_tol=gyro_tol, accel_tol=accel_tol)
     f = rec.rate_hz

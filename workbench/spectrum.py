@@ -125,9 +125,15 @@ class SpectrumResult:
                                "replayed_tilt_rms_deg": v["replayed_deg"]}
                            for k, v in self.estimators.items()},
             "vibration": self.vibration,
-            "psd": {"f_hz": self.f_hz, "gyro_rad2_s2_per_hz": self.gyro_psd,
-                    "av_tilt_rad2_per_hz": self.tilt_psd},
+            "psd": self._psd_summary(),
         }
+
+    def _psd_summary(self, bins: int = 200) -> dict:
+        """The PSDs at up to ``bins`` log-spaced frequencies (the JSON stays small)."""
+        f = self.f_hz
+        idx = np.unique(np.round(np.logspace(0, np.log10(f.size - 1), bins)).astype(int))
+        return {"f_hz": f[idx], "gyro_rad2_s2_per_hz": self.gyro_psd[idx],
+                "av_tilt_rad2_per_hz": self.tilt_psd[idx]}
 
     def plot(self):
         """Figure: gyro PSDs and the AV-tilt PSD with |F|² of each filter."""
