@@ -192,3 +192,37 @@ def test_cli_bad_input_exit_2(data_dir):
         p = _cli("identify", ulg, "--segment", seg, "--json")
         assert p.returncode == 2 and p.stdout == ""
         assert len(p.stderr.strip().splitlines()) == 1
+
+
+def test_cli_json_layout_and_scenario(data_dir, tmp_path, capsys):
+    import json
+
+    from workbench.scenario import load_scenario
+    from workbench.shell.cli import main
+
+    out = tmp_path / "px4.toml"
+    assert main(["identify", str(data_dir / "px4" / "sample.ulg"), "--out", str(out),
+                 "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert set(d["gyro"]) >= {"noise_density_dps_rthz", "bias_instability_dph",
+                              "rate_random_walk_dps_per_rts", "gm_sigma_dps", "gm_tau_s"}
+    assert set(d["accel"]) >= {"noise_density_ug_rthz", "bias_instability_ug",
+                               "accel_random_walk_ug_per_rts"}
+    assert d["scenario"] == str(out) and len(d["segment_s"]) == 2
+    listed = {"gyro": ("noise_density_dps_rthz", "bias_instability_dph",
+                       "rate_random_walk_dps_per_rts"),
+              "accel": ("noise_density_ug_rthz", "bias_instability_ug",
+                        "accel_random_walk_ug_per_rts")}
+    for triad, keys in listed.items():
+        for key in keys:
+            if None in d[triad][key]:    # every null of the interface is named
+                assert any(x.startswith(f"{triad}.{key}") for x in d["not_identifiable"])
+        if None in d[triad]["gm_tau_s"]:
+            assert any(x.startswith(f"{triad}.gm_sigma/gm_tau") for x in d["not_identifiable"])
+    sc = load_scenario(out)
+    assert sc["provenance"]["segment_s"] == pytest.approx(d["segment_s"])
+    assert main(["spectrum", str(data_dir / "px4" / "sample.ulg"), "--no-replay",
+                 "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert set(s["estimators"]["paper3"]) >= {"predicted_tilt_rms_deg", "replayed_tilt_rms_deg"}
+    assert set(s["vibration"]) >= {"accel_peak_mps2", "accel_p99_mps2", "clipping"}
