@@ -170,10 +170,18 @@ def test_px4_rest_gyro_within_factor_2_of_the_published_density(data_dir):
     MPU-6000/6050 datasheet density 0.005 °/s/√Hz."""
     from workbench.data import read_recording
 
-    res = identify(read_recording(data_dir / "px4" / "sample.ulg"))
+    rec = read_recording(data_dir / "px4" / "sample.ulg")
+    res = identify(rec)
     assert res.segment_s[0] > 5.0 and res.duration_s > 30.0
     dens = [v for v in res.to_dict()["gyro"]["noise_density_dps_rthz"] if v is not None]
     assert dens
+    for v in dens:
+        assert 0.5 < v / 0.005 < 2.0
+    # the x and y gyros carry a tone (Allan nulls at τ = k/6 Hz) below 0.5 s: above it every
+    # axis shows its white noise
+    res = identify(rec, tau_range=(0.5, None))
+    dens = res.to_dict()["gyro"]["noise_density_dps_rthz"]
+    assert None not in dens
     for v in dens:
         assert 0.5 < v / 0.005 < 2.0
 

@@ -252,11 +252,13 @@ class IdentifyResult:
                               lw=0.6)
             ax.set_xlabel("averaging time τ (s)")
             ax.set_ylabel(f"Allan deviation ({unit})")
-            ax.set_title(f"{triad}: slopes −½ white, 0 bias instability, +½ random walk")
+            ax.set_title(f"{triad}", fontsize=10)
             ax.grid(True, which="both", alpha=0.3)
             ax.legend(fontsize=8)
         fig.suptitle(f"{self.name}: rest {self.segment_s[0]:.1f}–{self.segment_s[1]:.1f} s "
-                     f"at {self.rate_hz:.4g} Hz (band: 68 % interval)", fontsize=10)
+                     f"at {self.rate_hz:.4g} Hz; band 68 % interval; thin: fitted model; black: "
+                     "asymptotes −½ white (:), 0 bias instability (--), +½ random walk (-.)",
+                     fontsize=9)
         fig.tight_layout()
         return fig
 

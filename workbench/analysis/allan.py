@@ -25,10 +25,12 @@ random walk ``K``          ``K² τ/3``                  +½           rad/s/√
 The fit is a non-negative least-squares fit of the Allan *variance*, each point
 weighted by its relative uncertainty (from the equivalent degrees of freedom),
 so it is linear in ``Q², N², B², K²``.  A term counts as identified only where
-it carries more than half of the fitted variance at two or more τ of the curve
-(otherwise the data do not show its asymptote), quantisation moreover only where
+it carries more than half of the fitted variance, and the fitted model matches the
+curve (within 3σ of the point or 25 %), at three or more τ (otherwise the data do
+not show its asymptote), quantisation moreover only where
 the measured curve falls at least as steeply as τ^(−3/4) at its short end; the
-model is then refitted with the identified terms alone.  The equivalent first-order
+model is then refitted without the terms that carry less than a quarter of the
+variance at every τ.  The equivalent first-order
 Gauss–Markov drift ``ḃ = −b/τ_c + w``, ``E[w w'] = (2σ²/τ_c) δ`` — the drift model
 of the scenario and of the Kalman filters — has the Allan variance
 
@@ -325,7 +327,7 @@ def _fit_gm(curve: AllanCurve, white: float, quant: float, weight: np.ndarray):
     return float(s), float(tc)
 
 
-def fit_allan(curve: AllanCurve, ci: float = 0.6826894921370859, min_points: int = 2) -> AllanFit:
+def fit_allan(curve: AllanCurve, ci: float = 0.6826894921370859, min_points: int = 3) -> AllanFit:
     """Fit quantisation, white noise, bias instability and random walk to an Allan curve.
 
     Parameters
@@ -361,14 +363,27 @@ def fit_allan(curve: AllanCurve, ci: float = 0.6826894921370859, min_points: int
     k = min(3, tau.size - 1)
     slope0 = math.log(curve.adev[k] / curve.adev[0]) / math.log(tau[k] / tau[0])
     identified["quantization"] &= bool(slope0 <= -0.75)
-    keep = np.array([identified[t] for t in TERMS])
+    # refit without the terms that matter nowhere (max share < 1/4) or are not quantisation;
+    # a term that matters but dominates at fewer than min_points τ stays in the model (it
+    # shapes the curve) and is reported as not identified
+    keep = np.array([share[j].max() >= 0.25 and c[j] > 0 for j in range(len(TERMS))])
+    keep[0] &= identified["quantization"]
     if not keep.any():
-        keep[1] = True                  # nothing dominates anywhere: keep white noise alone
-    if not keep.all():   # refit on the terms the data show
+        keep[1] = True                  # nothing matters anywhere: keep white noise alone
+    if not np.array_equal(keep, c > 0):
         c = _robust(tau, avar, rel, np.where(keep, c, 0.0), keep)
         parts = _basis(tau) * c
         total = np.maximum(parts.sum(axis=1), 1e-300)
         share = (parts / total[:, None]).T
+        ident_q = identified["quantization"]
+        identified = {t: bool(np.sum(share[j] > 0.5) >= min_points and c[j] > 0)
+                      for j, t in enumerate(TERMS)}
+        identified["quantization"] &= ident_q
+    # ... and only where the fitted model also matches the curve there (within 3 σ of the
+    # point or 25 %): a single power law laid through a curve it does not follow shows nothing
+    fits_here = np.abs(np.log(np.maximum(total, 1e-300) / avar)) <= np.maximum(3 * rel, 0.25)
+    for j, t in enumerate(TERMS):
+        identified[t] &= bool(np.sum((share[j] > 0.5) & fits_here) >= min_points)
     coef = {t: float(math.sqrt(max(v, 0.0))) for t, v in zip(TERMS, c, strict=True)}
     lo, hi = curve.interval(alpha, ci=ci)
     interval = {}
