@@ -178,6 +178,7 @@ SECTION_BUILDERS: tuple[str, ...] = (
     "workbench.shell.report.sections_simulation:section_simulation",
     "workbench.shell.report.sections_simulation:section_autonomy",
     "workbench.shell.report.sections_recordings:section_recordings",
+    "workbench.shell.report.sections_sensor:section_sensor",   # None unless identified
 )
 #: Builders whose module splits the work into independent jobs (``jobs(opts)``,
 #: ``run_job(arg)``, ``assemble(opts, results, progress, why)``): the jobs run in worker
@@ -251,7 +252,8 @@ def build_document(opts: ReportOptions,
     finally:
         if pool is not None:
             pool.shutdown(wait=True, cancel_futures=True)
-    sections = [results[ref][0] for ref in SECTION_BUILDERS]
+    sections = [results[ref][0] for ref in SECTION_BUILDERS
+                if results[ref][0] is not None]        # "Your sensor" only when identified
     findings = [f for ref in SECTION_BUILDERS for f in results[ref][1]]
     head = Section(SECTION_TITLES[0])
     head.add(Paragraph(
