@@ -14,7 +14,6 @@ computation.
 
 from __future__ import annotations
 
-import copy
 import difflib
 import math
 import re
@@ -152,8 +151,3 @@ def _tables(d: dict, prefix: str = ""):
         if isinstance(v, dict):
             yield f"{prefix}{k}"
             yield from _tables(v, f"{prefix}{k}.")
-
-
-def copy_scenario(s: dict) -> dict:
-    """Deep copy (scenarios are plain nested dicts)."""
-    return copy.deepcopy(s)

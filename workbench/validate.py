@@ -18,7 +18,6 @@ __all__ = [
     "nonnegative",
     "finite_array",
     "choice",
-    "sorted_time",
 ]
 
 
@@ -82,17 +81,3 @@ def choice(name: str, value: str, options: Iterable[str]) -> str:
     close = difflib.get_close_matches(str(value), opts, n=1)
     hint = f" (did you mean {close[0]!r}?)" if close else ""
     raise ValueError(f"unknown {name} {value!r}{hint}; choose from {', '.join(opts)}")
-
-
-def sorted_time(name: str, t) -> np.ndarray:
-    """Check a time vector is finite, 1-D and strictly increasing."""
-    a = finite_array(name, t, ndim=1)
-    if a.size >= 2:
-        d = np.diff(a)
-        if np.any(d <= 0):
-            i = int(np.argmax(d <= 0))
-            raise ValueError(
-                f"{name} must be strictly increasing; sample {i + 1} ({a[i + 1]!r} s) "
-                f"does not follow sample {i} ({a[i]!r} s)"
-            )
-    return a

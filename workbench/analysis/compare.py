@@ -1,6 +1,11 @@
 """The ``compare`` result: analytic steady-state error of every estimator on one noise model.
 
-Level 1: every registered compensation filter (``kf2`` included) against the
+Every estimator is designed from the noise of the scenario passed in, at each
+call: ``kf2`` and the level-2 Kalman filters are never taken from the shipped
+scenario.  The result is a :class:`CompareResult` in SI units (radians);
+the CLI's document with degrees is built in :mod:`workbench.shell`.
+
+Level 1: every registered compensation filter (and ``kf2``) against the
 single-axis truth of :func:`workbench.models.errormodels.level1_truth`, with the
 gyro drift of the scenario's ``level1.bias_model``; each result also says
 whether the error would stay bounded under a random-walk drift.
@@ -22,14 +27,18 @@ total-RMS ratio ≤ 1 + ``NOT_INFERIOR_TOL`` in both position and velocity;
 from __future__ import annotations
 
 import dataclasses
+from dataclasses import dataclass, field
 
-from workbench.analysis import level2, tuning
-from workbench.analysis.covariance import level1_error_rms
+from workbench.analysis import designs, level2, riccati, tuning
+from workbench.analysis.covariance import AngleErrorRMS, level1_error_rms
 from workbench.analysis.exact import astatism_order
-from workbench.models import errormodels, filters
+from workbench.models import errormodels
+from workbench.models.filters import FilterLike
 from workbench.validate import positive
 
-__all__ = ["compare_result", "paper_claim_level1", "paper_claim_level2", "NOT_INFERIOR_TOL"]
+__all__ = ["CompareResult", "Level1Row", "Level2Design", "Level2Row", "compare_estimators",
+           "level2_designs", "paper_claim_level1", "paper_claim_level2", "NOT_INFERIOR_TOL",
+           "REDUCED_VARIANT", "COST"]
 
 #: Relative excess of RMS error still read as "not inferior" (5 %).
 NOT_INFERIOR_TOL = 0.05
@@ -39,34 +48,196 @@ REDUCED_VARIANT = (
     "its coefficients 'can be obtained as constants from steady-state Riccati equations'; "
     "variant b (gains minimising the reduced filter's own error) is kf_reduced_optimal")
 
+#: The cost every level-2 estimator is tuned for.
+COST = "J = var_x/P*_xx + var_v/P*_vv (P* of the full KF; J >= 2)"
 
-def _level1(scenario: dict, noise: errormodels.Level1Noise, tune: bool) -> dict:
-    T0 = positive("level1.T", scenario["level1"]["T"])
+
+@dataclass(frozen=True)
+class Level1Row:
+    """One level-1 estimator in :class:`CompareResult` (SI: rad, s).
+
+    Attributes
+    ----------
+    name : str
+    T : float or None
+        Time constant used (s); None for non-parametric filters (``kf2``).
+    error : AngleErrorRMS
+        RMS angle error (rad) with the scenario's gyro drift, per source.
+    rms_random_walk_bias : float or None
+        RMS angle error (rad) had the drift been a random walk (None: unbounded).
+    astatism_order : int
+    tuned : bool
+        ``T`` was chosen to minimise the error.
+    T_at_search_bound : bool
+    """
+
+    name: str
+    T: float | None
+    error: AngleErrorRMS
+    rms_random_walk_bias: float | None
+    astatism_order: int
+    tuned: bool
+    T_at_search_bound: bool
+
+    @property
+    def rms(self) -> float | None:
+        """Total RMS angle error (rad)."""
+        return self.error.rms
+
+    def to_dict(self) -> dict:
+        """SI entry: ``rms_angle_rad``, ``T``, ``contrib_rad``, ``astatism_order``, ..."""
+        return {"rms_angle_rad": self.error.rms, "T": self.T,
+                "contrib_rad": dict(self.error.contrib), "astatism_order": self.astatism_order,
+                "rms_angle_rad_random_walk_bias": self.rms_random_walk_bias,
+                "tuned": self.tuned, "T_at_search_bound": self.T_at_search_bound}
+
+
+@dataclass(frozen=True)
+class Level2Design:
+    """One level-2 estimator to compare: how to build it and what to show beside its errors.
+
+    Attributes
+    ----------
+    name : str
+        Estimator name (a key of :data:`workbench.analysis.level2.ESTIMATORS`
+        or any label when ``estimator`` is given).
+    params : dict or None
+        Parameters of :func:`workbench.analysis.level2.level2_estimator`.
+    extras : dict
+        JSON-ready facts shown with the errors (gains, variant, time constants).
+    estimator : LinearEstimator, optional
+        A ready-built estimator (used instead of ``name``/``params``).
+    """
+
+    name: str
+    params: dict | None = None
+    extras: dict = field(default_factory=dict)
+    estimator: object | None = None
+
+
+@dataclass(frozen=True)
+class Level2Row:
+    """One level-2 estimator in :class:`CompareResult`: its errors and its design facts."""
+
+    name: str
+    error: level2.Level2ErrorRMS
+    extras: dict
+
+    def to_dict(self) -> dict:
+        """``rms_x_m``, ``rms_v_mps``, ``rms_a_mps2``, ``contrib``, ``gnss_noise``, ``cost_J`` + extras."""
+        return {**self.error.to_dict(), **self.extras}
+
+
+def _level2_row(design: Level2Design, noise: errormodels.Level2Noise) -> Level2Row:
+    est = design.estimator if design.estimator is not None else design.name
+    return Level2Row(design.name, level2.level2_error_rms(est, design.params, noise),
+                     dict(design.extras))
+
+
+@dataclass(frozen=True)
+class CompareResult:
+    """The ``compare`` result: analytic steady-state errors of both levels (SI).
+
+    Attributes
+    ----------
+    tuned : bool
+    noise : NoiseModel
+        The scenario's noise intensities every estimator was designed from.
+    level1 : dict
+        name -> :class:`Level1Row`.
+    level1_claim : dict
+        :func:`paper_claim_level1`.
+    level2 : dict
+        name -> :class:`Level2Row`.
+    level2_claim : dict
+        :func:`paper_claim_level2` (always with the tuned cascade).
+    """
+
+    tuned: bool
+    noise: errormodels.NoiseModel
+    level1: dict
+    level1_claim: dict
+    level2: dict
+    level2_claim: dict
+    reduced_variant: str = REDUCED_VARIANT
+    cost: str = COST
+
+    def to_dict(self) -> dict:
+        """The whole result as nested dicts in SI (angles in rad)."""
+        return {
+            "tuned": self.tuned,
+            "noise": self.noise.as_dict(),
+            "level1": {"bias_model": self.noise.level1.bias_model,
+                       "estimators": {n: r.to_dict() for n, r in self.level1.items()},
+                       "paper_claim": self.level1_claim},
+            "level2": {"estimators": {n: r.to_dict() for n, r in self.level2.items()},
+                       "reduced_variant": self.reduced_variant,
+                       "cost": self.cost,
+                       "paper_claim": self.level2_claim},
+        }
+
+    def table(self, level: int = 2):
+        """pandas DataFrame of one level: level 1 in rad (total and per source), level 2 in m, m/s."""
+        import pandas as pd
+
+        if level == 1:
+            rows = {n: {"T": r.T, "rms_rad": r.rms, **{f"{k}_rad": v for k, v in r.error.contrib.items()},
+                        "rms_rad_random_walk_bias": r.rms_random_walk_bias}
+                    for n, r in self.level1.items()}
+        elif level == 2:
+            rows = {n: {"rms_x_m": r.error.rms_x, "rms_v_mps": r.error.rms_v,
+                        "gnss_noise_x_m": r.error.gnss_noise["x"],
+                        "gnss_noise_v_mps": r.error.gnss_noise["v"], "cost_J": r.error.cost_J}
+                    for n, r in self.level2.items()}
+        else:
+            raise ValueError(f"level must be 1 or 2, got {level!r}")
+        return pd.DataFrame.from_dict(rows, orient="index").rename_axis("estimator")
+
+    def plot(self):
+        """Bar charts of the RMS errors of both levels (a matplotlib Figure, not shown)."""
+        import math
+
+        import matplotlib.pyplot as plt
+
+        fig, axes = plt.subplots(1, 3, figsize=(11.0, 3.6))
+        l1 = {n: r.rms for n, r in self.level1.items() if r.rms is not None}
+        axes[0].bar(list(l1), [math.degrees(v) for v in l1.values()])
+        axes[0].set_ylabel("RMS angle error (deg)")
+        axes[0].set_title("level 1")
+        l2 = self.level2
+        for ax, key, unit in ((axes[1], "x", "m"), (axes[2], "v", "m/s")):
+            vals = {n: getattr(r.error, f"rms_{key}") for n, r in l2.items()}
+            vals = {n: v for n, v in vals.items() if v is not None}
+            ax.bar(list(vals), list(vals.values()))
+            ax.set_ylabel(f"RMS {key} error ({unit})")
+            ax.set_title(f"level 2, {'position' if key == 'x' else 'velocity'}")
+        for ax in axes:
+            ax.tick_params(axis="x", labelrotation=45)
+            ax.grid(True, axis="y", alpha=0.3)
+        fig.tight_layout()
+        return fig
+
+
+def _level1(T0: float, noise: errormodels.Level1Noise, tune: bool,
+            estimators: list[FilterLike] | None) -> dict:
     rw = dataclasses.replace(noise, bias_model="random_walk")
     out: dict = {}
-    for name in filters.names():
-        spec = filters.get(name)
+    for name, spec in designs.level1_filters(noise, estimators).items():
         T = T0 if spec.parametric else None
         at_bound = False
         if tune and spec.parametric:
-            t = tuning.tune_level1(name, noise)
-            T, at_bound = (t["T"] if t["T"] is not None else T0), t["at_bound"]
-        r = level1_error_rms(name, T, noise)
-        r_rw = level1_error_rms(name, T, rw)
-        out[name] = {
-            "rms_angle_deg": r["rms_deg"],
-            "T": T,
-            "contrib_deg": r["contrib_deg"],
-            "astatism_order": astatism_order(name),
-            "rms_angle_deg_random_walk_bias": r_rw["rms_deg"],
-            "tuned": bool(tune and spec.parametric),
-            "T_at_search_bound": at_bound,
-        }
+            t = tuning.tune_filter_T(spec, noise)
+            T, at_bound = (t.T if t.T is not None else T0), t.at_bound
+        out[name] = Level1Row(
+            name=name, T=T, error=level1_error_rms(spec, T, noise),
+            rms_random_walk_bias=level1_error_rms(spec, T, rw).rms,
+            astatism_order=astatism_order(spec), tuned=bool(tune and spec.parametric),
+            T_at_search_bound=at_bound)
     return out
 
 
 def paper_claim_level2(est: dict) -> dict:
-    """Ratios and verdict of the paper's level-2 claim from the ``level2.estimators`` dict."""
+    """Ratios and verdict of the paper's level-2 claim from the ``level2.estimators`` dicts."""
     mc = est["mc"]
 
     def ratio(a, b):
@@ -114,11 +285,16 @@ def paper_claim_level1(est: dict) -> dict:
 
     The paper: filter (1) gives accuracy "not even worse than the scheme of
     optimal Kalman filtration"; read as ratio ≤ 1 + ``NOT_INFERIOR_TOL``.
+
+    Parameters
+    ----------
+    est : dict
+        name -> :class:`Level1Row`, with ``paper3`` and ``kf2``.
     """
-    a, b = est["paper3"]["rms_angle_deg"], est["kf2"]["rms_angle_deg"]
+    a, b = est["paper3"].rms, est["kf2"].rms
     ratio = None if a is None or b is None else a / b
     ok = ratio is not None and ratio <= 1 + NOT_INFERIOR_TOL
-    T = est["paper3"]["T"]
+    T = est["paper3"].T
     return {"rms_ratio_paper3_to_kf2": ratio, "paper3_T": T, "not_inferior": ok,
             "verdict": ("unbounded error" if ratio is None else
                         f"paper3 at T = {T:.3g} s has {ratio:.3g} x the RMS angle error of kf2: "
@@ -126,63 +302,69 @@ def paper_claim_level1(est: dict) -> dict:
                         + f" (tolerance {NOT_INFERIOR_TOL:.0%})")}
 
 
-def _level2_entry(name: str, params: dict | None, noise) -> dict:
-    r = level2.level2_error_rms(name, params, noise)
-    r["contrib"] = {s: {"x_m": c["x_m"], "v_mps": c["v_mps"], "a_mps2": c["a_mps2"]}
-                    for s, c in r["contrib"].items()}
-    return r
+def level2_designs(noise: errormodels.Level2Noise, cascade: dict, tuned: bool) -> list[Level2Design]:
+    """The level-2 estimators compared, each designed from ``noise``.
+
+    Parameters
+    ----------
+    noise : Level2Noise
+        The scenario's level-2 intensities.
+    cascade : dict
+        ``T``, ``T2``, ``T1`` (s) of the compensation cascade ``mc``.
+    tuned : bool
+        Whether the cascade's time constants were tuned.
+    """
+    sol = riccati.level2_kalman(noise.S_a, noise.R_x, noise.R_v)
+    ga = riccati.reduced_gains_from_full(sol.K)
+    gb = level2.reduced_gains_optimal(noise)
+    return [
+        Level2Design("kf_full", None, {"gain": sol.K.tolist()}),
+        Level2Design("kf_reduced", ga, {"gains": ga, "stable": riccati.reduced_is_stable(**ga),
+                                        "variant": "a"}),
+        Level2Design("kf_reduced_optimal", gb,
+                     {"gains": gb, "stable": riccati.reduced_is_stable(**gb), "variant": "b"}),
+        Level2Design("mc", dict(cascade),
+                     {**cascade, "tuned": tuned,
+                      "filters": {"acceleration": "paper3", "velocity": "butter2",
+                                  "position": "butter2"}}),
+    ]
 
 
-def compare_result(scenario: dict, tune: bool = False) -> dict:
-    """The ``workbench compare`` document (keys of ``shared/CLI.md`` plus extras).
+def compare_estimators(scenario: dict, tune: bool = False,
+                       level1: list[FilterLike] | None = None) -> CompareResult:
+    """Analytic steady-state error of every estimator of both levels on one scenario.
 
     Parameters
     ----------
     scenario : dict
-        From :func:`workbench.scenario.load_scenario`.
+        From :func:`workbench.scenario.load_scenario`; every estimator is
+        designed from its noise (:func:`workbench.models.errormodels.noise_model`).
     tune : bool
         Choose each estimator's time constants to minimise its analytic error
         (level 1: total angle variance; level 2: the normalised cost ``J``).
-        The ``paper_claim`` always uses the tuned cascade.
+        The ``level2_claim`` always uses the tuned cascade.
+    level1 : list, optional
+        Level-1 filters (names, specs or TFs); default every registered filter and ``kf2``.
+
+    Returns
+    -------
+    CompareResult
     """
     noise = errormodels.noise_model(scenario)
     l2 = scenario["level2"]
     T_sc = {"T": positive("level2.T_accel", l2["T_accel"]),
             "T2": positive("level2.T_velocity", l2["T_velocity"]),
             "T1": positive("level2.T_position", l2["T_position"])}
+    T0 = positive("level1.T", scenario["level1"]["T"])
     tuned = tuning.tune_cascade(noise.level2, start=(T_sc["T"], T_sc["T2"], T_sc["T1"]))
-    from workbench.analysis import riccati
-
-    sol = riccati.level2_kalman(noise.level2.S_a, noise.level2.R_x, noise.level2.R_v)
-    ga = riccati.reduced_gains_from_full(sol.K)
-    gb = level2.reduced_gains_optimal(noise.level2)
-    est: dict = {
-        "kf_full": _level2_entry("kf_full", None, noise.level2),
-        "kf_reduced": _level2_entry("kf_reduced", ga, noise.level2),
-        "kf_reduced_optimal": _level2_entry("kf_reduced_optimal", gb, noise.level2),
-    }
-    est["kf_full"]["gain"] = sol.K.tolist()
-    est["kf_reduced"].update(gains=ga, stable=riccati.reduced_is_stable(**ga), variant="a")
-    est["kf_reduced_optimal"].update(gains=gb, stable=riccati.reduced_is_stable(**gb),
-                                     variant="b")
-    mc_T = {k: tuned[k] for k in ("T", "T2", "T1")} if tune else T_sc
-    est["mc"] = _level2_entry("mc", mc_T, noise.level2)
-    est["mc"].update(mc_T, tuned=tune, filters={"acceleration": "paper3", "velocity": "butter2",
-                                                "position": "butter2"})
-    claim_est = dict(est)
+    mc_T = tuned.time_constants if tune else T_sc
+    est = {d.name: _level2_row(d, noise.level2)
+           for d in level2_designs(noise.level2, mc_T, tune)}
+    claim_est = {n: r.to_dict() for n, r in est.items()}
     if not tune:
-        claim_est["mc"] = _level2_entry("mc", {k: tuned[k] for k in ("T", "T2", "T1")},
-                                        noise.level2)
-        claim_est["mc"].update({k: tuned[k] for k in ("T", "T2", "T1")})
-    l1 = _level1(scenario, noise.level1, tune)
-    return {
-        "tuned": bool(tune),
-        "noise": noise.as_dict(),
-        "level1": {"bias_model": noise.level1.bias_model,
-                   "estimators": l1,
-                   "paper_claim": paper_claim_level1(l1)},
-        "level2": {"estimators": est,
-                   "reduced_variant": REDUCED_VARIANT,
-                   "cost": "J = var_x/P*_xx + var_v/P*_vv (P* of the full KF; J >= 2)",
-                   "paper_claim": paper_claim_level2(claim_est)},
-    }
+        mc = level2.level2_error_rms("mc", tuned.time_constants, noise.level2).to_dict()
+        claim_est["mc"] = {**mc, **tuned.time_constants}
+    l1 = _level1(T0, noise.level1, tune, level1)
+    return CompareResult(tuned=bool(tune), noise=noise, level1=l1,
+                         level1_claim=paper_claim_level1(l1), level2=est,
+                         level2_claim=paper_claim_level2(claim_est))

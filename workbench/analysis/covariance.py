@@ -42,8 +42,10 @@ import control
 import numpy as np
 import scipy.linalg
 
+from workbench.analysis import designs
 from workbench.models import errormodels, filters
-from workbench.models.errormodels import DEG, Level1Noise, TruthModel
+from workbench.models.errormodels import Level1Noise, TruthModel
+from workbench.models.filters import FilterLike
 from workbench.validate import positive
 
 __all__ = [
@@ -54,6 +56,7 @@ __all__ = [
     "error_budget",
     "level1_estimator",
     "level1_error_rms",
+    "AngleErrorRMS",
     "rms_or_none",
 ]
 
@@ -239,23 +242,58 @@ def calibrated_coefficients(num, den, tau: float) -> tuple[np.ndarray, np.ndarra
     return n_eff, d_eff
 
 
-def level1_estimator(filter_name: str, T: float | None = None,
+def level1_estimator(filter_name: FilterLike, T: float | None = None,
                      calibration_tau: float | None = None) -> LinearEstimator:
     """The level-1 scheme's GV-error estimator ``ξ̂1 = F(p)(x_GV − x_AV)`` as state space.
 
-    ``T`` (s) is ignored (may be ``None``) for non-parametric filters such as ``kf2``;
-    with ``calibration_tau`` the filter is the calibrated closed loop
-    (:func:`calibrated_coefficients`).
+    ``filter_name`` is a registered name, a :class:`FilterSpec` or a
+    ``control.TransferFunction``; ``T`` (s) is ignored (may be ``None``) for
+    non-parametric filters such as ``kf2``; with ``calibration_tau`` the filter
+    is the calibrated closed loop (:func:`calibrated_coefficients`).
     """
-    spec = filters.get(filter_name)
-    num, den = filters.coefficients(filter_name, T if spec.parametric else 1.0)
+    spec = filters.resolve(filter_name)
+    num, den = filters.coefficients(spec, T if spec.parametric else 1.0)
     if calibration_tau is not None:
         num, den = calibrated_coefficients(num, den, calibration_tau)
-    return estimator_from_tf(num, den, name=filter_name)
+    return estimator_from_tf(num, den, name=spec.name)
 
 
-def level1_error_rms(filter_name: str, T: float | None, noise: Level1Noise,
-                     calibration_tau: float | None = None) -> dict:
+@dataclass(frozen=True)
+class AngleErrorRMS:
+    """Analytic steady-state RMS angle error of one level-1 scheme (SI: rad).
+
+    Attributes
+    ----------
+    filter : str
+        Name of the compensation filter.
+    T : float or None
+        Its time constant (s); None for non-parametric filters.
+    rms : float or None
+        Total RMS angle error (rad); None if unbounded.
+    contrib : dict
+        source -> RMS contribution (rad) or None if unbounded; the sources are
+        independent, so ``rms² = Σ contrib²``.
+    """
+
+    filter: str
+    T: float | None
+    rms: float | None
+    contrib: dict
+
+    def to_dict(self) -> dict:
+        """``{"rms_rad": ..., "contrib_rad": {source: ...}}`` (SI, JSON-ready)."""
+        return {"rms_rad": self.rms, "contrib_rad": dict(self.contrib)}
+
+    def table(self):
+        """pandas DataFrame: one row per source, column ``rms_rad``, plus ``total``."""
+        import pandas as pd
+
+        rows = {**self.contrib, "total": self.rms}
+        return pd.DataFrame({"rms_rad": list(rows.values())}, index=pd.Index(list(rows), name="source"))
+
+
+def level1_error_rms(filter_name: FilterLike, T: float | None, noise: Level1Noise,
+                     calibration_tau: float | None = None) -> AngleErrorRMS:
     """Analytic steady-state RMS angle error of the level-1 scheme with filter ``F``.
 
     ``e = x̂ − x = [1 − F(p)] ξ1 + F(p) n_a`` with ``ξ̇1 = b + n_g`` and the drift
@@ -269,38 +307,35 @@ def level1_error_rms(filter_name: str, T: float | None, noise: Level1Noise,
 
     Parameters
     ----------
-    filter_name : str
-        Registered filter.
+    filter_name : str, FilterSpec or control.TransferFunction
+        The filter; ``"kf2"`` is designed from ``noise``
+        (:func:`workbench.analysis.designs.level1_filter`).
     T : float or None
         Time constant, s (ignored for non-parametric filters).
     noise : Level1Noise
+        Two-sided PSDs of the level-1 noise sources.
     calibration_tau : float, optional
         In-flight calibration time constant (s): analyse the calibrated loop
         (its complement has astatism ≥ 2, so a turn-on bias leaves no residual).
 
     Returns
     -------
-    dict
-        ``rms_rad`` (float or None), ``contrib_rad`` {source: float or None},
-        ``rms_deg``, ``contrib_deg`` likewise in degrees.
+    AngleErrorRMS
+        Total and per-source RMS angle error (rad), None where unbounded.
     """
     from workbench.analysis.exact import residual
 
-    spec = filters.get(filter_name)
+    spec = designs.level1_filter(filter_name, noise)
     budget = error_budget(errormodels.level1_truth(noise),
-                          level1_estimator(filter_name, T, calibration_tau))
+                          level1_estimator(spec, T, calibration_tau))
     var = {s: budget.variance("angle", s) for s in budget.contributions}
     if calibration_tau is not None:
         var["gyro_turn_on_bias"] = 0.0
     elif noise.sigma_b0 > 0:
-        rho = residual(filter_name, 1, T if spec.parametric else None).value
+        rho = residual(spec, 1, T if spec.parametric else None).value
         var["gyro_turn_on_bias"] = np.inf if rho is None else (noise.sigma_b0 * rho) ** 2
     else:
         var["gyro_turn_on_bias"] = 0.0
     total = float(sum(var.values()))
-    return {
-        "rms_rad": rms_or_none(total),
-        "contrib_rad": {s: rms_or_none(v) for s, v in var.items()},
-        "rms_deg": rms_or_none(total, DEG),
-        "contrib_deg": {s: rms_or_none(v, DEG) for s, v in var.items()},
-    }
+    return AngleErrorRMS(filter=spec.name, T=T if spec.parametric else None,
+                         rms=rms_or_none(total), contrib={s: rms_or_none(v) for s, v in var.items()})

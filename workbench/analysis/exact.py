@@ -67,7 +67,7 @@ def astatism_order(name: str) -> int:
     symbolic time constant ``T`` (or the filter's fixed coefficients), so it
     holds for every ``T > 0``.
     """
-    spec = filters.get(name)
+    spec = filters.resolve(name)
     T = T_SYMBOL if spec.parametric else sp.Rational(1)
     num_c, den = complement_polynomials(name, T)
     if sp.simplify(den.eval(0)) == 0:
@@ -115,7 +115,7 @@ def residual(name: str, k: int, T: float | None = None) -> Residual:
     """
     if int(k) != k or k < 0:
         raise ValueError(f"k must be a non-negative integer, got {k!r}")
-    spec = filters.get(name)
+    spec = filters.resolve(name)
     Ts = T_SYMBOL if spec.parametric else sp.Rational(1)
     num_c, den = complement_polynomials(name, Ts)
     r = _zero_multiplicity(num_c)
@@ -162,7 +162,7 @@ def paper_claim_check() -> dict:
         c, d = complement_polynomials(n, T)
         return c.as_expr() / d.as_expr()
 
-    matches = [n for n in filters.names() if filters.get(n).parametric
+    matches = [n for n in filters.names() if filters.resolve(n).parametric
                and sp.simplify(complement_expr(n) - claimed) == 0]
     order = astatism_order("paper3")
     par = residual("paper3", 2)

@@ -178,7 +178,7 @@ def bode_data(name: str, T: float, f_hz: np.ndarray | None = None) -> dict[str, 
         }
 
 
-def bode_figure(T: float, names: list[str] | None = None) -> "matplotlib.figure.Figure":
+def bode_figure(T: float, names: "list[filters.FilterLike] | None" = None) -> "matplotlib.figure.Figure":
     """Figure of |F|, |1 - F| (dB) and the phase of F for the given filters (Hz axis).
 
     The figure is returned, never shown.
@@ -187,9 +187,10 @@ def bode_figure(T: float, names: list[str] | None = None) -> "matplotlib.figure.
     fig, axes = plt.subplots(3, 1, figsize=(7.5, 8.0), sharex=True)
     for name in names:
         d = bode_data(name, T)
-        axes[0].semilogx(d["f_hz"], d["mag_F_db"], label=name)
-        axes[1].semilogx(d["f_hz"], d["mag_1mF_db"], label=name)
-        axes[2].semilogx(d["f_hz"], d["phase_F_deg"], label=name)
+        label = filters.resolve(name).name
+        axes[0].semilogx(d["f_hz"], d["mag_F_db"], label=label)
+        axes[1].semilogx(d["f_hz"], d["mag_1mF_db"], label=label)
+        axes[2].semilogx(d["f_hz"], d["phase_F_deg"], label=label)
     axes[0].set_ylabel("|F| (dB)")
     axes[0].set_ylim(-80, 10)
     axes[1].set_ylabel("|1 - F| (dB)")

@@ -50,6 +50,8 @@ reported beside it as the best the reduced structure can do.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import scipy.linalg
 import scipy.optimize
@@ -77,7 +79,10 @@ __all__ = [
     "reduced_gains_optimal",
     "level2_estimator",
     "level2_error_rms",
+    "Level2ErrorRMS",
     "normalised_cost",
+    "RiccatiResult",
+    "riccati_analysis",
 ]
 
 #: Level-2 estimators known by name.
@@ -263,29 +268,190 @@ def level2_estimator(estimator: str, params: dict | None, noise: Level2Noise) ->
     return kf_reduced_estimator(name=estimator, **g)
 
 
+_OUT_KEYS = {"x": "x_m", "v": "v_mps", "a": "a_mps2"}
+
+
+@dataclass(frozen=True)
+class Level2ErrorRMS:
+    """Analytic steady-state RMS errors of one level-2 estimator (SI), total and per source.
+
+    Attributes
+    ----------
+    estimator : str
+        Estimator name.
+    rms_x, rms_v, rms_a : float or None
+        RMS error of ΔX̂ (m), ΔV̂ (m/s), Δâ (m/s²); None if unbounded.
+    contrib : dict
+        source -> {"x", "v", "a"} RMS contributions (m, m/s, m/s²) of the
+        independent sources ``accel_error``, ``gnss_pos_noise``, ``gnss_vel_noise``.
+    gnss_noise : dict
+        {"x", "v"}: RMS of both GNSS sources together (m, m/s).
+    cost_J : float or None
+        ``J = σ_x²/P*_xx + σ_v²/P*_vv`` (:func:`normalised_cost`); None if unbounded.
+    """
+
+    estimator: str
+    rms_x: float | None
+    rms_v: float | None
+    rms_a: float | None
+    contrib: dict
+    gnss_noise: dict
+    cost_J: float | None
+
+    def to_dict(self) -> dict:
+        """``rms_x_m``, ``rms_v_mps``, ``rms_a_mps2``, ``contrib``, ``gnss_noise``, ``cost_J``."""
+        return {
+            "rms_x_m": self.rms_x, "rms_v_mps": self.rms_v, "rms_a_mps2": self.rms_a,
+            "contrib": {s: {u: c[o] for o, u in _OUT_KEYS.items()} for s, c in self.contrib.items()},
+            "gnss_noise": {u: self.gnss_noise[o] for o, u in _OUT_KEYS.items() if o != "a"},
+            "cost_J": self.cost_J,
+        }
+
+    def table(self):
+        """pandas DataFrame: rows = sources, ``gnss_noise`` and ``total``; columns x_m, v_mps, a_mps2."""
+        import pandas as pd
+
+        rows = {s: [c[o] for o in _OUT_KEYS] for s, c in self.contrib.items()}
+        rows["gnss_noise"] = [self.gnss_noise["x"], self.gnss_noise["v"], None]
+        rows["total"] = [self.rms_x, self.rms_v, self.rms_a]
+        return pd.DataFrame.from_dict(rows, orient="index", columns=list(_OUT_KEYS.values()))
+
+
 def level2_error_rms(estimator: str | LinearEstimator, params: dict | None,
-                     noise: Level2Noise) -> dict:
+                     noise: Level2Noise) -> Level2ErrorRMS:
     """Analytic steady-state RMS errors of a level-2 estimator, total and per source.
+
+    Parameters
+    ----------
+    estimator : str or LinearEstimator
+        A name of :data:`ESTIMATORS` (built by :func:`level2_estimator`) or an estimator.
+    params : dict or None
+        Parameters of a named estimator (see :func:`level2_estimator`).
+    noise : Level2Noise
+        Intensities (two-sided PSDs) of the truth model.
 
     Returns
     -------
-    dict
-        ``rms_x_m``, ``rms_v_mps``, ``rms_a_mps2`` (float or None if unbounded),
-        ``contrib``: {source: {"x_m", "v_mps", "a_mps2"}} with sources
-        ``accel_error``, ``gnss_pos_noise``, ``gnss_vel_noise``;
-        ``gnss_noise``: {"x_m", "v_mps"} the RMS of both GNSS sources together;
-        ``cost_J`` (:func:`normalised_cost`).
+    Level2ErrorRMS
+        From the error covariance of :func:`workbench.analysis.covariance.error_budget`.
     """
     est = estimator if isinstance(estimator, LinearEstimator) else \
         level2_estimator(estimator, params, noise)
     b = error_budget(errormodels.level2_truth(noise), est)
-    keys = {"x": "x_m", "v": "v_mps", "a": "a_mps2"}
-    out = {f"rms_{u}": rms_or_none(b.variance(o)) for o, u in keys.items()}
-    out["contrib"] = {s: {u: rms_or_none(b.variance(o, s)) for o, u in keys.items()}
-                      for s in b.contributions}
-    out["gnss_noise"] = {u: rms_or_none(b.variance(o, "gnss_pos_noise")
-                                        + b.variance(o, "gnss_vel_noise"))
-                         for o, u in keys.items() if o != "a"}
+    rms = {o: rms_or_none(b.variance(o)) for o in _OUT_KEYS}
+    contrib = {s: {o: rms_or_none(b.variance(o, s)) for o in _OUT_KEYS} for s in b.contributions}
+    gnss = {o: rms_or_none(b.variance(o, "gnss_pos_noise") + b.variance(o, "gnss_vel_noise"))
+            for o in ("x", "v")}
     J = normalised_cost(b, noise)
-    out["cost_J"] = float(J) if np.isfinite(J) else None
-    return out
+    name = est.name or (estimator if isinstance(estimator, str) else "")
+    return Level2ErrorRMS(estimator=name, rms_x=rms["x"], rms_v=rms["v"], rms_a=rms["a"],
+                          contrib=contrib, gnss_noise=gnss,
+                          cost_J=float(J) if np.isfinite(J) else None)
+
+
+# --- the ``riccati`` analysis ------------------------------------------------
+
+@dataclass(frozen=True)
+class RiccatiResult:
+    """Steady-state KF of the level-2 error model and the paper's reduced gains (SI).
+
+    Attributes
+    ----------
+    S_a : float
+        Acceleration-error drive intensity (m²/s⁵).
+    R_x : float
+        GNSS position noise intensity (m²·s).
+    R_v : float or None
+        GNSS velocity noise intensity (m²/s); None for position only.
+    solution : KalmanSolution
+        ``K`` (3, m), ``P`` (3, 3), ``poles`` (3,).
+    omega : float or None
+        Position only: ``ω = (S_a/R_x)^{1/6}`` (1/s) of the closed form.
+    reduced : dict or None
+        Both measurements: variant (a) gains ``K1, K2, K3`` (entries of ``K``).
+    reduced_optimal : dict or None
+        Both measurements: variant (b) gains minimising the reduced filter's ``J``.
+    """
+
+    S_a: float
+    R_x: float
+    R_v: float | None
+    solution: riccati.KalmanSolution
+    omega: float | None = None
+    reduced: dict | None = None
+    reduced_optimal: dict | None = None
+
+    @property
+    def K(self) -> np.ndarray:
+        """Steady-state gain (3, m)."""
+        return self.solution.K
+
+    @property
+    def P(self) -> np.ndarray:
+        """Steady-state error covariance (3, 3), m², m²/s², m²/s⁴."""
+        return self.solution.P
+
+    @property
+    def rms_x(self) -> float:
+        """``√P_xx`` (m)."""
+        return float(np.sqrt(self.solution.P[0, 0]))
+
+    @property
+    def rms_v(self) -> float:
+        """``√P_vv`` (m/s)."""
+        return float(np.sqrt(self.solution.P[1, 1]))
+
+    def to_dict(self) -> dict:
+        """The ``workbench riccati`` document (keys of ``shared/CLI.md`` plus extras)."""
+        sol = self.solution
+        out: dict = {
+            "S_a": float(self.S_a), "R_x": float(self.R_x),
+            "R_v": None if self.R_v is None else float(self.R_v),
+            "measurements": ["x"] if self.R_v is None else ["x", "v"],
+            "gain_full": sol.K.tolist(),
+            "P": sol.P.tolist(),
+            "poles": [[float(p.real), float(p.imag)] for p in sol.poles],
+            "rms_x_m": self.rms_x,
+            "rms_v_mps": self.rms_v,
+        }
+        if self.omega is not None:
+            w = self.omega
+            out["closed_form"] = {"omega": w, "gain": [2 * w, 2 * w**2, w**3],
+                                  "P": (self.R_x * np.array([[2 * w, 2 * w**2, w**3],
+                                                             [2 * w**2, 3 * w**3, 2 * w**4],
+                                                             [w**3, 2 * w**4, 2 * w**5]])).tolist()}
+        if self.reduced is not None:
+            ga, gb = self.reduced, self.reduced_optimal
+            out["gain_reduced"] = ga
+            out["gain_reduced_stable"] = riccati.reduced_is_stable(**ga)
+            out["gain_reduced_variant"] = "a: entries K11, K22, K31 of the full steady-state gain"
+            out["gain_reduced_optimal"] = gb
+            out["gain_reduced_optimal_stable"] = riccati.reduced_is_stable(**gb)
+        return out
+
+    def table(self):
+        """pandas DataFrame of the gains: rows dX, dV, da; a column per measurement
+        (full KF) and, with both measurements, the reduced variants (a) and (b)."""
+        import pandas as pd
+
+        cols = ["x"] if self.R_v is None else ["x", "v"]
+        df = pd.DataFrame(self.solution.K, index=["dX", "dV", "da"], columns=[f"K_{c}" for c in cols])
+        if self.reduced is not None:
+            df["reduced_a"] = [self.reduced[k] for k in ("K1", "K2", "K3")]
+            df["reduced_b"] = [self.reduced_optimal[k] for k in ("K1", "K2", "K3")]
+        return df
+
+
+def riccati_analysis(S_a: float, R_x: float, R_v: float | None = None) -> RiccatiResult:
+    """Steady-state KF of the level-2 error model, with the reduced gains when ``R_v`` is given.
+
+    ``reduced`` is variant (a) (:func:`workbench.analysis.riccati.reduced_gains_from_full`);
+    ``reduced_optimal`` is variant (b) (:func:`reduced_gains_optimal`).
+    """
+    sol = riccati.level2_kalman(S_a, R_x, R_v)
+    if R_v is None:
+        return RiccatiResult(float(S_a), float(R_x), None, sol, omega=(S_a / R_x) ** (1.0 / 6.0))
+    noise = errormodels.Level2Noise(S_a=S_a, R_x=R_x, R_v=R_v)
+    return RiccatiResult(float(S_a), float(R_x), float(R_v), sol,
+                         reduced=riccati.reduced_gains_from_full(sol.K),
+                         reduced_optimal=reduced_gains_optimal(noise))

@@ -13,8 +13,9 @@ control problem: ``a = Aᵀ, b = Hᵀ``).  A stabilising solution exists iff
 by the PBH rank test first, so an unsuitable model gives a ``ValueError`` that
 names the failing property, never a ``LinAlgError``.
 
-Importing this module registers ``kf2``, the level-1 steady-state Kalman filter
-written as a compensation filter (:func:`level1_kf_coefficients`).
+:func:`level1_kf_filter` writes the level-1 steady-state Kalman filter as the
+compensation filter ``kf2`` for the noise it is given; nothing is designed at
+import.
 """
 
 from __future__ import annotations
@@ -33,11 +34,11 @@ __all__ = [
     "level2_kalman",
     "level1_kalman",
     "level1_kf_coefficients",
+    "level1_kf_filter",
     "reduced_gains_from_full",
     "reduced_characteristic_polynomial",
     "reduced_is_stable",
     "reduced_gain_matrix",
-    "riccati_result",
 ]
 
 
@@ -240,58 +241,30 @@ def reduced_is_stable(K1: float, K2: float, K3: float) -> bool:
     return bool(a2 > 0 and a1 > 0 and a0 > 0 and a2 * a1 > a0)
 
 
-def riccati_result(S_a: float, R_x: float, R_v: float | None = None) -> dict:
-    """The ``workbench riccati`` result (keys of ``shared/CLI.md`` plus extras).
+def level1_kf_filter(noise: errormodels.Level1Noise, name: str = "kf2") -> filters.FilterSpec:
+    """The level-1 steady-state KF for ``noise`` as a compensation filter ``F(p)``.
 
-    ``gain_reduced`` is variant (a) (:func:`reduced_gains_from_full`);
-    ``gain_reduced_optimal`` is variant (b), the gains minimising the reduced
-    filter's own steady-state error (:func:`workbench.analysis.level2.reduced_gains_optimal`).
+    Parameters
+    ----------
+    noise : Level1Noise
+        Noise intensities (two-sided PSDs) of the scenario in use.
+    name : str
+        Name of the returned spec (default ``"kf2"``).
+
+    Returns
+    -------
+    FilterSpec
+        Non-parametric (``T`` is ignored):
+        ``F_kf(p) = (k1 p + k2)/(p² + k1 p + k2)`` with ``(k1, k2)`` from
+        :func:`level1_kf_coefficients`, i.e. from the Riccati solution of the
+        level-1 design model.
     """
-    sol = level2_kalman(S_a, R_x, R_v)
-    out: dict = {
-        "S_a": float(S_a), "R_x": float(R_x), "R_v": None if R_v is None else float(R_v),
-        "measurements": ["x"] if R_v is None else ["x", "v"],
-        "gain_full": sol.K.tolist(),
-        "P": sol.P.tolist(),
-        "poles": [[float(p.real), float(p.imag)] for p in sol.poles],
-        "rms_x_m": float(np.sqrt(sol.P[0, 0])),
-        "rms_v_mps": float(np.sqrt(sol.P[1, 1])),
-    }
-    if R_v is None:
-        w = (S_a / R_x) ** (1.0 / 6.0)
-        out["closed_form"] = {"omega": w, "gain": [2 * w, 2 * w**2, w**3],
-                              "P": (R_x * np.array([[2 * w, 2 * w**2, w**3],
-                                                    [2 * w**2, 3 * w**3, 2 * w**4],
-                                                    [w**3, 2 * w**4, 2 * w**5]])).tolist()}
-    else:
-        from workbench.analysis import level2  # local: level2 imports this module
-
-        ga = reduced_gains_from_full(sol.K)
-        out["gain_reduced"] = ga
-        out["gain_reduced_stable"] = reduced_is_stable(**ga)
-        out["gain_reduced_variant"] = "a: entries K11, K22, K31 of the full steady-state gain"
-        noise = errormodels.Level2Noise(S_a=S_a, R_x=R_x, R_v=R_v)
-        gb = level2.reduced_gains_optimal(noise)
-        out["gain_reduced_optimal"] = gb
-        out["gain_reduced_optimal_stable"] = reduced_is_stable(**gb)
-    return out
-
-
-# --- kf2: the level-1 Kalman filter as a compensation filter F(p) --------
-
-def _register_kf2() -> None:
-    from workbench.scenario import default_scenario
-
-    noise = errormodels.noise_model(default_scenario()).level1
     k1, k2 = level1_kf_coefficients(noise)
-    filters.register(filters.FilterSpec(
-        name="kf2",
+    return filters.FilterSpec(
+        name=name,
         formula=f"(k1p+k2)/(p^2+k1p+k2), k1={k1:.4g}/s, k2={k2:.4g}/s^2",
         description="level-1 steady-state Kalman filter (angle + random-walk gyro bias, "
-                    "default MPU-6050 noise) written as a compensation filter",
+                    "the scenario's noise) written as a compensation filter",
         build=lambda T: ([k1, k2], [1.0, k1, k2]),
         parametric=False,
-    ), replace=True)
-
-
-_register_kf2()
+    )

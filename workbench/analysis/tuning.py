@@ -14,17 +14,20 @@ tuned for the same figure of merit, whose minimum 2 is reached by the full KF.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.optimize
 
-from workbench.analysis import level2
+from workbench.analysis import designs, level2, riccati
 from workbench.analysis.covariance import error_budget, level1_error_rms
-from workbench.models import errormodels, filters
+from workbench.models import errormodels
 from workbench.models.errormodels import Level1Noise, Level2Noise
+from workbench.models.filters import FilterLike
 from workbench.validate import positive
 
-__all__ = ["T_BOUNDS", "tune_level1", "tune_cascade", "cascade_cost"]
+__all__ = ["T_BOUNDS", "FilterTuning", "CascadeTuning", "tune_filter_T", "tune_cascade",
+           "cascade_cost"]
 
 #: Search interval of every time constant (s).
 T_BOUNDS = (1e-2, 1e3)
@@ -37,37 +40,79 @@ def _check_bounds(bounds):
     return lo, hi
 
 
-def tune_level1(filter_name: str, noise: Level1Noise, bounds=T_BOUNDS) -> dict:
-    """``T`` (s) minimising the level-1 RMS angle error of filter ``filter_name``.
+@dataclass(frozen=True)
+class FilterTuning:
+    """The time constant minimising one level-1 filter's analytic RMS angle error.
+
+    Attributes
+    ----------
+    filter : str
+        Filter name.
+    T : float or None
+        Optimal time constant (s); None for non-parametric filters, or when the
+        error is unbounded for every T in the bounds.
+    rms : float or None
+        RMS angle error at ``T`` (rad); None if unbounded.
+    at_bound : bool
+        True if the optimum sits on a bound of the search.
+    """
+
+    filter: str
+    T: float | None
+    rms: float | None
+    at_bound: bool
+
+    def to_dict(self) -> dict:
+        """``T``, ``rms_rad``, ``at_bound`` (SI, JSON-ready)."""
+        return {"T": self.T, "rms_rad": self.rms, "at_bound": self.at_bound}
+
+    def table(self):
+        """pandas DataFrame with one row (the filter)."""
+        import pandas as pd
+
+        return pd.DataFrame([self.to_dict()], index=pd.Index([self.filter], name="filter"))
+
+
+def tune_filter_T(filter_name: FilterLike, noise: Level1Noise, bounds=T_BOUNDS) -> FilterTuning:
+    """``T`` (s) minimising the level-1 RMS angle error of one compensation filter.
+
+    Parameters
+    ----------
+    filter_name : str, FilterSpec or control.TransferFunction
+        The filter (``"kf2"`` is designed from ``noise``).
+    noise : Level1Noise
+        Level-1 noise intensities (two-sided PSDs).
+    bounds : (float, float)
+        Search interval of ``T`` (s).
 
     Returns
     -------
-    dict
-        ``T`` (None for non-parametric filters, or when the error is unbounded
-        for every T in the bounds), ``rms_rad`` at that T (None if unbounded),
-        ``at_bound`` (True if the optimum sits on a bound of the search).
+    FilterTuning
+        ``T* = argmin_T σ²(T)`` with ``σ`` from
+        :func:`workbench.analysis.covariance.level1_error_rms` (bounded scalar
+        search on ``log T`` after a 25-point grid).
     """
     lo, hi = _check_bounds(bounds)
-    if not filters.get(filter_name).parametric:
-        return {"T": None, "rms_rad": level1_error_rms(filter_name, None, noise)["rms_rad"],
-                "at_bound": False}
+    spec = designs.level1_filter(filter_name, noise)
+    if not spec.parametric:
+        return FilterTuning(spec.name, None, level1_error_rms(spec, None, noise).rms, False)
 
     def var(logT):
-        r = level1_error_rms(filter_name, math.exp(logT), noise)["rms_rad"]
+        r = level1_error_rms(spec, math.exp(logT), noise).rms
         return np.inf if r is None else r**2
 
     grid = np.linspace(math.log(lo), math.log(hi), 25)
     vals = np.array([var(x) for x in grid])
     if not np.any(np.isfinite(vals)):
-        return {"T": None, "rms_rad": None, "at_bound": False}
+        return FilterTuning(spec.name, None, None, False)
     i = int(np.argmin(vals))
     a, b = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]
     res = scipy.optimize.minimize_scalar(var, bounds=(a, b), method="bounded",
                                          options={"xatol": 1e-6})
     x = res.x if res.fun <= vals[i] else grid[i]
     T = float(math.exp(x))
-    return {"T": T, "rms_rad": float(math.sqrt(var(x))),
-            "at_bound": bool(abs(x - grid[0]) < 1e-3 or abs(x - grid[-1]) < 1e-3)}
+    return FilterTuning(spec.name, T, float(math.sqrt(var(x))),
+                        bool(abs(x - grid[0]) < 1e-3 or abs(x - grid[-1]) < 1e-3))
 
 
 def cascade_cost(Ts, noise: Level2Noise, P_star=None, **filters_kw) -> float:
@@ -75,14 +120,49 @@ def cascade_cost(Ts, noise: Level2Noise, P_star=None, **filters_kw) -> float:
     est = level2.cascade_estimator(*Ts, **filters_kw)
     b = error_budget(errormodels.level2_truth(noise), est)
     if P_star is None:
-        from workbench.analysis import riccati
-
         P_star = riccati.level2_kalman(noise.S_a, noise.R_x, noise.R_v).P
     return float(b.variance("x") / P_star[0, 0] + b.variance("v") / P_star[1, 1])
 
 
+@dataclass(frozen=True)
+class CascadeTuning:
+    """Time constants of the level-2 cascade minimising the normalised cost ``J``.
+
+    Attributes
+    ----------
+    T, T2, T1 : float
+        Acceleration, velocity and coordinate filter time constants (s).
+    cost_J : float
+        ``J = σ_x²/P*_xx + σ_v²/P*_vv`` at the optimum (``J ≥ 2``).
+    at_bound : list of str
+        Names of the time constants that sit on a bound of the search.
+    """
+
+    T: float
+    T2: float
+    T1: float
+    cost_J: float
+    at_bound: list = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        """``T``, ``T2``, ``T1`` (s), ``cost_J``, ``at_bound`` (JSON-ready)."""
+        return {"T": self.T, "T2": self.T2, "T1": self.T1, "cost_J": self.cost_J,
+                "at_bound": list(self.at_bound)}
+
+    @property
+    def time_constants(self) -> dict:
+        """``{"T": .., "T2": .., "T1": ..}`` (s)."""
+        return {"T": self.T, "T2": self.T2, "T1": self.T1}
+
+    def table(self):
+        """pandas DataFrame with one row."""
+        import pandas as pd
+
+        return pd.DataFrame([self.to_dict()], index=pd.Index(["mc"], name="estimator"))
+
+
 def tune_cascade(noise: Level2Noise, start=(1.0, 2.0, 5.0), bounds=T_BOUNDS,
-                 **filters_kw) -> dict:
+                 **filters_kw) -> CascadeTuning:
     """``(T, T2, T1)`` minimising the cascade's normalised cost ``J``.
 
     Parameters
@@ -96,11 +176,9 @@ def tune_cascade(noise: Level2Noise, start=(1.0, 2.0, 5.0), bounds=T_BOUNDS,
 
     Returns
     -------
-    dict
-        ``T``, ``T2``, ``T1`` (s), ``cost_J``, ``at_bound`` (list of names on a bound).
+    CascadeTuning
+        ``argmin J(T, T2, T1)`` with ``J`` of :func:`cascade_cost`.
     """
-    from workbench.analysis import riccati
-
     lo, hi = _check_bounds(bounds)
     P_star = riccati.level2_kalman(noise.S_a, noise.R_x, noise.R_v).P
     poles = np.abs(riccati.level2_kalman(noise.S_a, noise.R_x, noise.R_v).poles)
@@ -127,7 +205,7 @@ def tune_cascade(noise: Level2Noise, start=(1.0, 2.0, 5.0), bounds=T_BOUNDS,
     if best_x is None or not np.isfinite(best_f):
         raise ValueError("no time constants in the bounds give the cascade a bounded error")
     names = ("T", "T2", "T1")
-    out = {n: float(math.exp(v)) for n, v in zip(names, best_x)}
-    out["cost_J"] = float(best_f)
-    out["at_bound"] = [n for n, v in zip(names, best_x) if min(v - lb, ub - v) < 1e-3]
-    return out
+    Ts = [float(math.exp(v)) for v in best_x]
+    return CascadeTuning(*Ts, cost_J=float(best_f),
+                         at_bound=[n for n, v in zip(names, best_x, strict=True)
+                                   if min(v - lb, ub - v) < 1e-3])

@@ -15,9 +15,13 @@ and ``F`` the one from the AV error.  Every filter here has ``F(0) = 1``.
 Each registered :class:`FilterSpec` gives its coefficients as a function of
 the time constant ``T``; the function is called with a ``sympy`` symbol for
 exact analysis and with a float for numerics, so one definition serves both.
-Later modules extend the registry with :func:`register` (the level-1 Kalman
-filter ``kf2`` is registered by :mod:`workbench.analysis.riccati`) without the
-analysis code knowing about them.
+Users extend the registry with :func:`register`.  Wherever a filter is named,
+a registered name, a :class:`FilterSpec` or a python-control
+``TransferFunction`` is accepted (:func:`resolve`).
+
+This module is pure: nothing is designed, registered from elsewhere or read
+at import.  Filters designed from a scenario's noise (the level-1 Kalman
+filter ``kf2``) are built on request by :mod:`workbench.analysis.designs`.
 """
 
 from __future__ import annotations
@@ -34,7 +38,10 @@ from workbench.validate import choice, positive
 
 __all__ = [
     "FilterSpec",
+    "FilterLike",
     "register",
+    "resolve",
+    "from_transfer_function",
     "get",
     "names",
     "exact_polynomials",
@@ -79,6 +86,9 @@ class FilterSpec:
 
 _REGISTRY: dict[str, FilterSpec] = {}
 
+#: Anything that names a compensation filter: a registered name, a spec or a TF.
+FilterLike = str | FilterSpec | control.TransferFunction
+
 
 def register(spec: FilterSpec, *, replace: bool = False) -> FilterSpec:
     """Add a filter to the registry and return it.
@@ -94,25 +104,77 @@ def register(spec: FilterSpec, *, replace: bool = False) -> FilterSpec:
     return spec
 
 
-def _load_extensions() -> None:
-    # Filters defined outside this module register themselves on import.
-    try:
-        import workbench.analysis.riccati  # noqa: F401  (registers kf2)
-    except ImportError:  # pragma: no cover - only while the module does not exist
-        pass
-
-
 def names() -> list[str]:
     """Names of all registered filters, in registration order."""
-    _load_extensions()
     return list(_REGISTRY)
 
 
 def get(name: str) -> FilterSpec:
     """Return the spec of ``name``; ``ValueError`` (with a suggestion) if unknown."""
-    _load_extensions()
     choice("filter", name, _REGISTRY)
     return _REGISTRY[name]
+
+
+def from_transfer_function(tf: control.TransferFunction, name: str | None = None,
+                           description: str = "user transfer function") -> FilterSpec:
+    """A fixed (non-parametric) :class:`FilterSpec` from a SISO python-control TF.
+
+    Parameters
+    ----------
+    tf : control.TransferFunction
+        Continuous-time, single input and output, with ``F(0) = 1`` for a
+        compensation filter (not checked here: the analyses report what it gives).
+    name : str, optional
+        Name used in tables (default ``"tf"``).
+
+    Raises
+    ------
+    ValueError
+        A discrete-time or MIMO transfer function.
+    """
+    if not isinstance(tf, control.TransferFunction):
+        raise ValueError(f"expected a control.TransferFunction, got {type(tf).__name__}")
+    if tf.ninputs != 1 or tf.noutputs != 1:
+        raise ValueError(f"the filter must be SISO, got {tf.noutputs}x{tf.ninputs}")
+    if tf.dt not in (0, None):
+        raise ValueError(f"the filter must be continuous-time, got dt={tf.dt!r}")
+    num = np.trim_zeros(np.asarray(tf.num[0][0], dtype=float), "f")
+    den = np.trim_zeros(np.asarray(tf.den[0][0], dtype=float), "f")
+    if not num.size:
+        num = np.zeros(1)
+    if not np.all(np.isfinite(num)) or not np.all(np.isfinite(den)) or not den.size:
+        raise ValueError("the transfer function has non-finite or empty coefficients")
+    if num.size > den.size:
+        raise ValueError("the filter must be proper (numerator degree <= denominator degree)")
+    n, d = tuple(float(c) for c in num), tuple(float(c) for c in den)
+    label = name or "tf"
+    return FilterSpec(name=label, formula=f"({_poly_text(n)})/({_poly_text(d)})",
+                      description=description, build=lambda T: (n, d), parametric=False)
+
+
+def _poly_text(c: Sequence[float]) -> str:
+    deg = len(c) - 1
+    terms = [f"{x:.4g}" + ("" if deg - i == 0 else "p" if deg - i == 1 else f"p^{deg - i}")
+             for i, x in enumerate(c) if x != 0]
+    return "+".join(terms).replace("+-", "-") or "0"
+
+
+def resolve(f: FilterLike) -> FilterSpec:
+    """The :class:`FilterSpec` of a registered name, a spec or a ``TransferFunction``.
+
+    Raises
+    ------
+    ValueError
+        An unknown name (with a suggestion) or anything else.
+    """
+    if isinstance(f, FilterSpec):
+        return f
+    if isinstance(f, str):
+        return get(f)
+    if isinstance(f, control.TransferFunction):
+        return from_transfer_function(f)
+    raise ValueError(f"a filter is a registered name, a FilterSpec or a control.TransferFunction, "
+                     f"got {type(f).__name__}")
 
 
 def _check_T(T) -> Any:
@@ -121,7 +183,7 @@ def _check_T(T) -> Any:
     return positive("T", T)
 
 
-def exact_polynomials(name: str, T=T_SYMBOL) -> tuple[sp.Poly, sp.Poly]:
+def exact_polynomials(name: FilterLike, T=T_SYMBOL) -> tuple[sp.Poly, sp.Poly]:
     """Numerator and denominator of F(p) as exact sympy polynomials in ``p``.
 
     Floats are converted to rationals exactly (``sympy.Rational(float)`` keeps
@@ -129,12 +191,12 @@ def exact_polynomials(name: str, T=T_SYMBOL) -> tuple[sp.Poly, sp.Poly]:
 
     Parameters
     ----------
-    name : str
-        Registered filter name.
+    name : str, FilterSpec or control.TransferFunction
+        The filter (:func:`resolve`).
     T : float or sympy.Expr
         Time constant in s, or the symbol ``T`` for closed forms.
     """
-    spec = get(name)
+    spec = resolve(name)
     T = _check_T(T)
     if isinstance(T, float):
         T = sp.Rational(T)
@@ -147,9 +209,12 @@ def exact_polynomials(name: str, T=T_SYMBOL) -> tuple[sp.Poly, sp.Poly]:
     return to_poly(num), to_poly(den)
 
 
-def coefficients(name: str, T: float) -> tuple[np.ndarray, np.ndarray]:
-    """Float coefficients ``(num, den)`` of F(p), descending powers of ``p``."""
-    spec = get(name)
+def coefficients(name: FilterLike, T: float) -> tuple[np.ndarray, np.ndarray]:
+    """Float coefficients ``(num, den)`` of F(p), descending powers of ``p``.
+
+    ``T`` (s) is checked but ignored by non-parametric filters.
+    """
+    spec = resolve(name)
     T = positive("T", T)
     num, den = spec.build(T)
     return np.asarray(num, dtype=float), np.asarray(den, dtype=float)
@@ -161,13 +226,13 @@ def _complement_coefficients(num: np.ndarray, den: np.ndarray) -> np.ndarray:
     return den - n
 
 
-def transfer_function(name: str, T: float) -> control.TransferFunction:
+def transfer_function(name: FilterLike, T: float) -> control.TransferFunction:
     """F(p) of filter ``name`` at time constant ``T`` (s) as a python-control TF."""
     num, den = coefficients(name, T)
     return control.tf(num, den)
 
 
-def complement(name: str, T: float) -> control.TransferFunction:
+def complement(name: FilterLike, T: float) -> control.TransferFunction:
     """1 - F(p) as a python-control TF, numerator ``den - num`` formed coefficient-wise.
 
     Forming ``den - num`` directly (rather than ``1 - F`` by TF algebra) keeps

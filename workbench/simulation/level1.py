@@ -218,7 +218,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from workbench.models import filters
+from workbench.analysis import designs
+from workbench.models import errormodels, filters
 from workbench.simulation import discretize
 from workbench.validate import choice, finite_array, nonnegative, positive
 
@@ -251,8 +252,10 @@ class Level1Config:
 
     Attributes
     ----------
-    filter : str
-        Registered compensation filter F(p) (``workbench.models.filters.names()``).
+    filter : str or FilterSpec
+        Compensation filter F(p): a registered name (``workbench.models.filters.names()``)
+        or a spec, e.g. ``kf2`` designed from a scenario's noise by
+        :func:`workbench.analysis.designs.level1_filter`.
     T : float
         Its time constant (s).
     gv_correction : bool
@@ -321,7 +324,7 @@ class Level1Config:
 
     def validated(self) -> "Level1Config":
         """Return a checked copy (``ValueError`` naming the bad field)."""
-        filters.get(self.filter)
+        filters.resolve(self.filter)
         T = positive("T", self.T)
         tau = positive("calibration_tau", self.calibration_tau)
         thr = self.turn_threshold
@@ -592,13 +595,6 @@ def _chain_step(k: np.ndarray, I: np.ndarray, e_prev: np.ndarray, e: np.ndarray,
     return out
 
 
-def _chain_value(k: np.ndarray, I: np.ndarray) -> np.ndarray:
-    out = np.zeros(I.shape[1:])
-    for j in range(k.size):
-        out = out + k[j] * I[j]
-    return out
-
-
 # --- input checks and the plan shared by both engines ------------------------
 
 @dataclass(frozen=True)
@@ -752,7 +748,10 @@ def config_from_scenario(scenario: dict, **overrides) -> Level1Config:
             gkw["gate_tau"] = float(gate["gate_tau"])
         if "gravity_mps2" in gate:
             gkw["gravity"] = float(gate["gravity_mps2"])
-    kw = dict(filter=l1.get("filter", "paper3"), T=float(l1.get("T", 1.0)),
+    filt = l1.get("filter", "paper3")
+    if filt in designs.designed_names():
+        filt = designs.level1_filter(filt, errormodels.noise_model(scenario).level1)
+    kw = dict(filter=filt, T=float(l1.get("T", 1.0)),
               gv_correction=bool(l1.get("gv_correction", True)),
               calibration=bool(cal.get("enabled", False)),
               calibration_tau=float(cal.get("tau", 20.0)), turn_threshold=thr, **gkw)

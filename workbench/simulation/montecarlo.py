@@ -49,7 +49,7 @@ from dataclasses import replace
 import numba
 import numpy as np
 
-from workbench.analysis import covariance
+from workbench.analysis import covariance, designs
 from workbench.analysis import level2 as l2a
 from workbench.analysis import riccati, tuning
 from workbench.models import errormodels, filters
@@ -65,7 +65,7 @@ from workbench.validate import positive
 
 __all__ = [
     "LEVEL1_ESTIMATORS",
-    "level1_configs",
+    "level1_estimator_configs",
     "simulate_level1",
     "simulate_level2",
     "level2_time_estimators",
@@ -120,7 +120,8 @@ def level1_configs(scenario: dict) -> dict[str, l1.Level1Config]:
         "aperiodic": replace(base, filter="aperiodic"),
         "paper3": replace(base, filter="paper3"),
         "astatic3": replace(base, filter="astatic3"),
-        "kf2": replace(base, filter="kf2"),
+        "kf2": replace(base, filter=designs.level1_filter(
+            "kf2", errormodels.noise_model(scenario).level1)),
         "paper3_calibrated": replace(base, filter="paper3", calibration=True,
                                      calibration_tau=tau, turn_threshold=thr).validated(),
     }
@@ -234,9 +235,9 @@ def _level1_prediction(cfg: l1.Level1Config, noise: errormodels.NoiseModel,
     """Analytic RMS (rad) of one tilt axis, with the accelerometer-bias floor added."""
     r = covariance.level1_error_rms(cfg.filter, cfg.T, noise.level1,
                                     calibration_tau=cfg.calibration_tau if cfg.calibration else None)
-    contrib = dict(r["contrib_rad"])
+    contrib = dict(r.contrib)
     contrib["accel_bias"] = accel_bias_sigma / G0
-    total = None if r["rms_rad"] is None else float(np.hypot(r["rms_rad"], contrib["accel_bias"]))
+    total = None if r.rms is None else float(np.hypot(r.rms, contrib["accel_bias"]))
     return {"rms_rad": total, "contrib_rad": contrib}
 
 
@@ -356,7 +357,7 @@ def simulate_level1(scenario: dict, runs: int, seed: int, *, progress: Progress 
     truth = flight_from_scenario(scenario, seed)
     params = _imu_params(scenario, ideal)
     noise = errormodels.noise_model(scenario)
-    cfgs = level1_configs(scenario)
+    cfgs = level1_estimator_configs(scenario)
     taus = {k: _slowest_time_constant(c) for k, c in cfgs.items()}
     settle = {k: _settle(v) for k, v in taus.items()} | {"gv": SETTLE_S, "av": SETTLE_S}
     masks = {k: _mission_mask(truth, s) for k, s in settle.items()}
@@ -470,14 +471,14 @@ def level2_time_estimators(scenario: dict, tuned: bool = True) -> dict[str, tupl
     }
     if tuned:
         t = tuning.tune_cascade(noise, start=(mc["T"], mc["T2"], mc["T1"]))
-        p = {"T": t["T"], "T2": t["T2"], "T1": t["T1"]}
+        p = t.time_constants
         out["mc_tuned"] = (l2.cascade_estimator(p["T"], p["T2"], p["T1"], name="mc_tuned"), p)
     return out
 
 
 def _predicted_level2(name: str, params, noise) -> dict:
     key = "mc" if name.startswith("mc") else name
-    return l2a.level2_error_rms(key, params, noise)
+    return l2a.level2_error_rms(key, params, noise).to_dict()
 
 
 def _est_time_constant(est: l2.Level2Estimator) -> float:
@@ -557,7 +558,7 @@ def simulate_level2(scenario: dict, runs: int, seed: int, *, progress: Progress 
     if ideal:
         gnss_p = GnssParams.ideal(gnss_p.rate)
     noise = errormodels.noise_model(scenario)
-    cfgs = level1_configs(scenario)
+    cfgs = level1_estimator_configs(scenario)
     cal_cfg = cfgs["paper3_calibrated"]
     # uncalibrated: the paper's GV on raw gyros in the turns (no bias knowledge at all)
     uncal_cfg = replace(cal_cfg, calibration=False, turn_gyros_only=True).validated()

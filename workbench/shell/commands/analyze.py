@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 from workbench.analysis.level1_filters import analyze_filters
+from workbench.models.errormodels import noise_model
+from workbench.scenario import load_scenario
 from workbench.shell.tables import text_table
 
 NAME = "analyze"
@@ -12,10 +14,13 @@ HELP = "frequency-domain analysis of the level-1 compensation filters F(p) at ti
 def add_arguments(p) -> None:
     p.add_argument("--T", type=float, default=1.0, metavar="SECONDS",
                    help="time constant T of the filters (s), default 1.0")
+    p.add_argument("--scenario", default=None, metavar="FILE",
+                   help="scenario TOML overlaid on the default; kf2 is designed from its noise")
 
 
 def run(args) -> dict:
-    return analyze_filters(args.T)
+    noise = noise_model(load_scenario(args.scenario)).level1
+    return analyze_filters(args.T, noise=noise).to_dict()
 
 
 def _fmt(x, spec=".4g"):

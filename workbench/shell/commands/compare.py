@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-from workbench.analysis.compare import compare_result
+from workbench.analysis.compare import compare_estimators
 from workbench.scenario import load_scenario
+from workbench.shell.documents import compare_document
 from workbench.shell.tables import text_table
 
 NAME = "compare"
@@ -19,7 +20,7 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> dict:
-    return compare_result(load_scenario(args.scenario), tune=args.tune)
+    return compare_document(compare_estimators(load_scenario(args.scenario), tune=args.tune))
 
 
 def _f(x, spec=".4g") -> str:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from workbench.analysis.riccati import riccati_result
+from workbench.analysis.level2 import riccati_analysis
 from workbench.shell.tables import text_table
 
 NAME = "riccati"
@@ -20,7 +20,7 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> dict:
-    return riccati_result(args.sa, args.rx, args.rv)
+    return riccati_analysis(args.sa, args.rx, args.rv).to_dict()
 
 
 def _row(v) -> str:
