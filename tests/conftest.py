@@ -9,6 +9,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -28,3 +29,59 @@ def data_dir() -> Path:
 def _close_figures():
     yield
     plt.close("all")
+
+
+@pytest.fixture
+def filter_registry():
+    """The filter registry, restored to its state before the test whatever the test adds."""
+    from workbench.models import filters
+
+    saved = dict(filters._REGISTRY)
+    yield filters
+    filters._REGISTRY.clear()
+    filters._REGISTRY.update(saved)
+
+
+@pytest.fixture(scope="session")
+def default_filter():
+    """``name -> FilterSpec``: registered filters, and ``kf2`` designed from the default scenario."""
+    from workbench.analysis import designs
+    from workbench.models.errormodels import noise_model
+    from workbench.scenario import default_scenario
+
+    noise = noise_model(default_scenario()).level1
+    return lambda name: designs.level1_filter(name, noise)
+
+
+def _tf_coefficients(sys) -> tuple[np.ndarray, np.ndarray]:
+    import control
+
+    if isinstance(sys, tuple):
+        num, den = (np.trim_zeros(np.atleast_1d(np.asarray(c, float)), "f") for c in sys)
+    else:
+        tf = control.tf(sys)
+        num = np.trim_zeros(np.asarray(tf.num[0][0], float), "f")
+        den = np.trim_zeros(np.asarray(tf.den[0][0], float), "f")
+    return num / den[0], den / den[0]
+
+
+def assert_tf_close(a, b, rtol: float = 1e-9, atol: float = 0.0) -> None:
+    """Assert two SISO transfer functions are equal coefficient-wise (monic denominators).
+
+    ``a`` and ``b`` are python-control systems or ``(num, den)`` pairs (descending
+    powers of p).  Leading zeros are dropped; both are scaled so that the
+    denominator's leading coefficient is 1, so ``2/(2p+2)`` equals ``1/(p+1)``.
+    """
+    na, da = _tf_coefficients(a)
+    nb, db = _tf_coefficients(b)
+    assert da.shape == db.shape, f"denominator degrees differ: {da} vs {db}"
+    np.testing.assert_allclose(da, db, rtol=rtol, atol=atol, err_msg="denominators differ")
+    n = max(na.size, nb.size)
+    na, nb = np.pad(na, (n - na.size, 0)), np.pad(nb, (n - nb.size, 0))
+    np.testing.assert_allclose(na, nb, rtol=rtol, atol=atol, err_msg="numerators differ")
+
+
+@pytest.fixture(scope="session")
+def tf_close():
+    """The :func:`assert_tf_close` helper as a fixture."""
+    return assert_tf_close

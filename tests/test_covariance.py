@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from workbench.analysis import covariance, level2, riccati
+from workbench.analysis import covariance, designs, level2, riccati
 from workbench.analysis.exact import astatism_order
 from workbench.analysis.frequency import h2_norm_squared
 from workbench.models import errormodels, filters
@@ -50,37 +50,37 @@ def test_level1_kf_lyapunov_variance_equals_riccati_P():
     b = covariance.error_budget(errormodels.level1_truth(L1_RW), est)
     assert b.variance("angle") == pytest.approx(sol.P[0, 0], rel=1e-9)
     r = covariance.level1_error_rms("kf2", None, L1_RW)
-    assert r["rms_rad"] == pytest.approx(math.sqrt(sol.P[0, 0]), rel=1e-9)
+    assert r.rms == pytest.approx(math.sqrt(sol.P[0, 0]), rel=1e-9)
 
 
 @pytest.mark.parametrize("T", [0.1, 1.0, 7.0])
 def test_level1_closed_forms(T):
     """Variances from the textbook H2 norms of the error transfer functions."""
     Sg, Sb, Sav, a = L1_GM.S_g, L1_GM.S_b, L1_GM.S_av, 1 / L1_GM.tau_b
-    r = covariance.level1_error_rms("aperiodic", T, L1_GM)["contrib_rad"]
+    r = covariance.level1_error_rms("aperiodic", T, L1_GM).contrib
     assert r["accel_noise"] ** 2 == pytest.approx(Sav / (2 * T), rel=1e-9)  # F = 1/(Tp+1)
     assert r["gyro_noise"] ** 2 == pytest.approx(Sg * T / 2, rel=1e-9)  # (1-F)/p = T/(Tp+1)
     # drift: T/((Tp+1)(p+a)) = 1/((p+1/T)(p+a)), H2^2 = 1/(2 (1/T) a (1/T + a))
     assert r["gyro_bias_drift"] ** 2 == pytest.approx(Sb / (2 * a / T * (1 / T + a)), rel=1e-8)
-    r3 = covariance.level1_error_rms("paper3", T, L1_GM)["contrib_rad"]
+    r3 = covariance.level1_error_rms("paper3", T, L1_GM).contrib
     assert r3["accel_noise"] ** 2 == pytest.approx(Sav * 3 / (4 * T), rel=1e-9)  # 2*NEB = 3/(4T)
     # turn-on bias: aperiodic leaves T*b0 (ramp residual T), paper3 leaves nothing
     n0 = dataclasses.replace(L1_GM, sigma_b0=1e-3)
-    assert covariance.level1_error_rms("aperiodic", T, n0)["contrib_rad"]["gyro_turn_on_bias"] \
+    assert covariance.level1_error_rms("aperiodic", T, n0).contrib["gyro_turn_on_bias"] \
         == pytest.approx(1e-3 * T, rel=1e-12)
-    assert covariance.level1_error_rms("paper3", T, n0)["contrib_rad"]["gyro_turn_on_bias"] == 0.0
+    assert covariance.level1_error_rms("paper3", T, n0).contrib["gyro_turn_on_bias"] == 0.0
 
 
 @pytest.mark.parametrize("name", ["aperiodic", "paper3", "astatic3", "butter2", "kf2"])
 def test_random_walk_drift_bounded_iff_astatism_at_least_two(name):
     r = covariance.level1_error_rms(name, 1.0, L1_RW)
-    order = astatism_order(name)
-    assert (r["contrib_rad"]["gyro_bias_drift"] is None) == (order < 2)
-    assert (r["rms_rad"] is None) == (order < 2)
+    order = astatism_order(designs.level1_filter(name, L1_RW))
+    assert (r.contrib["gyro_bias_drift"] is None) == (order < 2)
+    assert (r.rms is None) == (order < 2)
     # white gyro noise enters through (1-F)/p: bounded for every order >= 1
-    assert r["contrib_rad"]["gyro_noise"] is not None
+    assert r.contrib["gyro_noise"] is not None
     # a Gauss-Markov drift is stationary: bounded for every filter
-    assert covariance.level1_error_rms(name, 1.0, L1_GM)["rms_rad"] is not None
+    assert covariance.level1_error_rms(name, 1.0, L1_GM).rms is not None
 
 
 def _strip_p(num):
@@ -132,12 +132,12 @@ def test_white_feedthrough_is_unbounded_not_a_number():
     # p*F with an aperiodic F = 1/(Tp+1) has the direct term 1/T: the GNSS velocity noise
     # reaches da_hat white (unbounded), while dV_hat and dX_hat stay finite
     r = level2.level2_error_rms("mc", {"T": 1.0, "T2": 2.0, "T1": 5.0,
-                                       "acc_filter": "aperiodic"}, n2)
+                                       "acc_filter": "aperiodic"}, n2).to_dict()
     assert r["rms_a_mps2"] is None and r["contrib"]["gnss_vel_noise"]["a_mps2"] is None
     assert r["rms_x_m"] is not None and r["rms_v_mps"] is not None
 def test_unstable_estimator_is_unbounded():
     n2 = NOISE.level2
-    r = level2.level2_error_rms("kf_reduced", {"K1": 1.0, "K2": 1.0, "K3": 5.0}, n2)
+    r = level2.level2_error_rms("kf_reduced", {"K1": 1.0, "K2": 1.0, "K3": 5.0}, n2).to_dict()
     assert not riccati.reduced_is_stable(1.0, 1.0, 5.0)
     assert r["rms_x_m"] is None and r["rms_v_mps"] is None and r["cost_J"] is None
 
@@ -152,4 +152,4 @@ def test_no_level1_filter_beats_the_kalman_filter(Sg, Sb, Sav, T, name):
     noise = errormodels.Level1Noise(S_g=Sg, S_b=Sb, S_av=Sav, bias_model="random_walk")
     P = riccati.level1_kalman(noise).P
     r = covariance.level1_error_rms(name, T, noise)
-    assert r["rms_rad"] ** 2 >= P[0, 0] * (1 - 1e-9)
+    assert r.rms ** 2 >= P[0, 0] * (1 - 1e-9)

@@ -10,11 +10,14 @@ import pytest
 import scipy.signal
 import sympy as sp
 
-from workbench.analysis import exact
+from workbench.analysis import designs, exact
 from workbench.models import filters
+from workbench.models.errormodels import noise_model
+from workbench.scenario import default_scenario
 from workbench.simulation import discretize
 
-FILTERS = filters.names()
+#: Every level-1 filter, kf2 designed from the default scenario's noise.
+FILTERS = list(designs.level1_filters(noise_model(default_scenario()).level1).values())
 DT = 0.005
 T = 0.8
 
@@ -38,14 +41,14 @@ def _symbolic_tustin(name: str, T_: sp.Rational, dt: sp.Rational):
     return q, sub(N), sub(D)
 
 
-@pytest.mark.parametrize("name", FILTERS)
+@pytest.mark.parametrize("name", FILTERS, ids=lambda s: s.name)
 def test_tustin_keeps_unit_dc_gain(name):
     F = discretize.compensation(name, T, DT)
     assert F.a[0] == 1.0
     assert abs(F.b.sum() - F.a.sum()) <= 1e-12 * np.abs(F.a).sum()
 
 
-@pytest.mark.parametrize("name", FILTERS)
+@pytest.mark.parametrize("name", FILTERS, ids=lambda s: s.name)
 def test_symbolic_tustin_keeps_astatism_exactly(name):
     # 1 - F_d = (A - B)/A has the factor (1 - q)^r exactly, r = continuous astatism order
     r = exact.astatism_order(name)
@@ -63,18 +66,18 @@ def test_symbolic_tustin_keeps_astatism_exactly(name):
     np.testing.assert_allclose(F.b, b / a[0], rtol=1e-10, atol=1e-13)
 
 
-@pytest.mark.parametrize("name", FILTERS)
+@pytest.mark.parametrize("name", FILTERS, ids=lambda s: s.name)
 def test_numeric_discrete_astatism_equals_continuous(name):
     F = discretize.compensation(name, T, DT)
     assert discretize.discrete_astatism_order(F.b, F.a) == exact.astatism_order(name)
 
 
-@pytest.mark.parametrize("name", FILTERS)
+@pytest.mark.parametrize("name", FILTERS, ids=lambda s: s.name)
 @pytest.mark.parametrize("k", [0, 1, 2])
 def test_sampled_polynomial_leaves_the_continuous_residual(name, k):
     """1 - F_d on a sampled t^k/k! GV error tends to lim (D-N)/(p^k D) (final-value theorem)."""
     C = discretize.complement(name, T, DT)
-    spec = filters.get(name)
+    spec = filters.resolve(name)
     # long enough for the slowest pole of F to die out (e^-30)
     poles = np.roots(filters.coefficients(name, T)[1])
     t_end = 30.0 / np.min(np.abs(poles.real))
@@ -94,7 +97,7 @@ def test_sampled_polynomial_leaves_the_continuous_residual(name, k):
         assert out[-1] / half == pytest.approx(2.0 ** (k - r), rel=0.05)
 
 
-@pytest.mark.parametrize("name", FILTERS)
+@pytest.mark.parametrize("name", FILTERS, ids=lambda s: s.name)
 def test_correction_parts_reconstruct_C(name):
     parts = discretize.correction_parts(name, T)
     num, den = filters.coefficients(name, T)
@@ -120,13 +123,14 @@ def test_correction_closed_forms():
         assert got == pytest.approx(C, rel=1e-12)
     a3 = discretize.correction_parts("astatic3", Tv)
     np.testing.assert_allclose(a3.k, [3 / Tv**2, 1 / Tv**3], rtol=1e-13)
-    num, _ = filters.coefficients("kf2", 1.0)        # F = (k1 p + k2)/(p^2 + k1 p + k2)
-    kf = discretize.correction_parts("kf2", 1.0)     # C = k1 + k2/p (PI)
+    kf2 = designs.level1_filter("kf2", noise_model(default_scenario()).level1)
+    num, _ = filters.coefficients(kf2, 1.0)          # F = (k1 p + k2)/(p^2 + k1 p + k2)
+    kf = discretize.correction_parts(kf2, 1.0)       # C = k1 + k2/p (PI)
     assert kf.k[0] == pytest.approx(num[1], rel=1e-12)
     assert np.polyval(kf.num0, 0) / np.polyval(kf.den0, 0) == pytest.approx(num[0], rel=1e-12)
 
 
-@pytest.mark.parametrize("name", FILTERS)
+@pytest.mark.parametrize("name", FILTERS, ids=lambda s: s.name)
 def test_discrete_loop_closes_to_tustin_F(name):
     """Trapezoid integrator I(z) and C_d(z): I C_d / (1 + I C_d) = F_d(z) on the unit circle."""
     F = discretize.compensation(name, T, DT)

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import math
 
+import control
 import numpy as np
 import pytest
 import sympy as sp
 
-from workbench.analysis import exact
+from workbench.analysis import designs, exact
 from workbench.models import filters
 
 T = sp.Symbol("T", positive=True)
@@ -71,17 +72,33 @@ def test_paper_claim_is_checked_exactly():
     assert c["verdict"].startswith("wrong")
 
 
-def test_float_coefficients_cancel_exactly():
+def test_float_coefficients_cancel_exactly(filter_registry):
     # A filter given by floats (as kf2 is) keeps its exact astatism: den - num is exact.
     spec = filters.FilterSpec("tmp_float", "x", "x",
                               build=lambda T: ([0.1 * 3, 0.1], [1.0, 0.1 * 3, 0.1]),
                               parametric=False)
-    filters.register(spec)
-    try:
-        assert exact.astatism_order("tmp_float") == 2
-        assert exact.residual("tmp_float", 2).value == pytest.approx(1 / 0.1, rel=1e-15)
-    finally:
-        filters._REGISTRY.pop("tmp_float")
+    filter_registry.register(spec)
+    assert exact.astatism_order("tmp_float") == 2
+    assert exact.residual("tmp_float", 2).value == pytest.approx(1 / 0.1, rel=1e-15)
+    # the same filter as a spec or as a control.TransferFunction, unregistered
+    assert exact.astatism_order(spec) == 2
+    tf = control.tf([0.1 * 3, 0.1], [1.0, 0.1 * 3, 0.1])
+    assert exact.astatism_order(tf) == 2
+    assert exact.residual(tf, 2).value == pytest.approx(1 / 0.1, rel=1e-15)
+
+
+def test_filters_are_pure_at_import():
+    # kf2 is designed from a noise model on request, never registered at import
+    assert "kf2" not in filters.names()
+    with pytest.raises(ValueError, match="designed from a scenario's noise"):
+        designs.level1_filter("kf2")
+
+
+@pytest.mark.parametrize("bad", [control.tf([1], [1, 1], 0.1), control.tf([[[1], [1]]], [[[1, 1], [1, 2]]]),
+                                 control.tf([1, 0, 0], [1, 1]), 3.0])
+def test_bad_filter_objects_are_value_errors(bad):
+    with pytest.raises(ValueError):
+        filters.resolve(bad)
 
 
 @pytest.mark.parametrize("bad", [0.0, -1.0, math.nan, math.inf, -math.inf, "x"])

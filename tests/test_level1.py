@@ -9,12 +9,15 @@ import pytest
 import scipy.signal
 from scipy.spatial.transform import Rotation
 
-from workbench.analysis import exact
+from workbench.analysis import designs, exact
 from workbench.models import filters
+from workbench.models.errormodels import noise_model
+from workbench.scenario import default_scenario
 from workbench.simulation import discretize, level1
 
 G = 9.80665
-FILTERS = filters.names()
+#: Every level-1 filter, kf2 designed from the default scenario's noise.
+FILTERS = list(designs.level1_filters(noise_model(default_scenario()).level1).values())
 ORIENTATIONS = {
     "level": [0.0, 0.0, 1.0],
     "upside_down": [0.0, 0.0, -1.0],         # tilt 180 deg
@@ -129,11 +132,11 @@ def _slowest_time_constant(name, T, tau, cal):
 
 
 def _res(name, k, Tv):
-    r = exact.residual(name, k, Tv if filters.get(name).parametric else None)
+    r = exact.residual(name, k, Tv if filters.resolve(name).parametric else None)
     return r.value if r.bounded else np.inf
 
 
-@pytest.mark.parametrize("name", FILTERS)
+@pytest.mark.parametrize("name", FILTERS, ids=lambda s: s.name)
 @pytest.mark.parametrize("gvc", [True, False])
 @pytest.mark.parametrize("cal", [False, True])
 def test_constant_bias_noise_free(name, gvc, cal):
@@ -216,7 +219,7 @@ def test_bias_estimate_statistics_match_closed_form():
 
 # --- equivalences ---------------------------------------------------------------
 
-@pytest.mark.parametrize("name", ["aperiodic", "paper3", "astatic3", "butter2", "kf2"])
+@pytest.mark.parametrize("name", FILTERS, ids=lambda s: s.name)
 def test_planar_roll_equals_scalar_scheme(name):
     """Roll about x only (rotations commute): the open-loop form is exactly
     x̂ = x_GV - F_d (x_GV - x_AV); the loop form differs by O(e^3) (sin e vs e)."""
@@ -702,7 +705,7 @@ def test_config_from_scenario():
     from workbench.scenario import load_scenario
 
     cfg = level1.config_from_scenario(load_scenario())
-    assert cfg.filter in filters.names() and cfg.T > 0
+    assert filters.resolve(cfg.filter).name in designs.level1_names() and cfg.T > 0
     assert cfg.calibration_tau > 0
     if cfg.turn_threshold is not None:
         assert cfg.turn_threshold < 1.0                       # rad/s, converted from deg/s

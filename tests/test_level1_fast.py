@@ -5,10 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from workbench.analysis import designs
 from workbench.models import filters
+from workbench.models.errormodels import noise_model
+from workbench.scenario import default_scenario
 from workbench.simulation import level1
 
 G = 9.80665
+#: Every level-1 filter, kf2 designed from the default scenario's noise.
+FILTERS = list(designs.level1_filters(noise_model(default_scenario()).level1).values())
 TOL = 1e-9
 
 
@@ -33,7 +38,7 @@ def motion():
     return t, gyro, accel
 
 
-@pytest.mark.parametrize("name", filters.names())
+@pytest.mark.parametrize("name", FILTERS, ids=lambda s: s.name)
 @pytest.mark.parametrize("gvc", [True, False])
 @pytest.mark.parametrize("cal", [False, True])
 @pytest.mark.parametrize("thr", [None, 0.6])

@@ -64,7 +64,7 @@ def test_noise_free_errors_vanish_with_astatism_4_in_x_and_3_in_v(Ts):
     assert ex0 / (2 * 3 * T1 * T2 * T**2 * s0**4) == pytest.approx(1.0, rel=1e-2)
     assert ev0 / (np.sqrt(2) * 3 * T2 * T**2 * s0**3) == pytest.approx(1.0, rel=1e-2)
     # the error is bounded for every source: the analysis finds the astatism
-    r = level2.level2_error_rms(est, None, NOISE2)
+    r = level2.level2_error_rms(est, None, NOISE2).to_dict()
     assert all(v is not None for c in r["contrib"].values() for v in c.values())
 
 
@@ -85,14 +85,14 @@ def test_reduced_variant_b_is_stable_and_stationary():
             x[i] += step
             assert level2.reduced_cost(np.exp(x), NOISE2) >= J0 * (1 - 1e-9)
     # J computed by the reduced filter's Lyapunov equation agrees with the generic budget
-    r = level2.level2_error_rms("kf_reduced", gb, NOISE2)
+    r = level2.level2_error_rms("kf_reduced", gb, NOISE2).to_dict()
     assert r["cost_J"] == pytest.approx(J0, rel=1e-9)
 
 
 def test_tuning_lowers_the_cascade_cost_and_stays_inside_bounds():
     P = riccati.level2_kalman(NOISE2.S_a, NOISE2.R_x, NOISE2.R_v).P
     start = (1.0, 2.0, 5.0)
-    t = tuning.tune_cascade(NOISE2, start=start)
+    t = tuning.tune_cascade(NOISE2, start=start).to_dict()
     assert t["cost_J"] < tuning.cascade_cost(start, NOISE2, P)
     assert t["cost_J"] >= 2.0
     assert t["at_bound"] == []
@@ -117,7 +117,7 @@ def test_no_estimator_beats_the_full_kf_and_b_never_worse_than_a(S_a, R_x, R_v, 
     assert Jb >= 2.0 * (1 - 1e-9)
     for name, params in (("mc", {"T": T, "T2": T2, "T1": T1}), ("kf_reduced", ga),
                          ("kf_reduced_optimal", gb), ("kf_full", None)):
-        r = level2.level2_error_rms(name, params, noise)
+        r = level2.level2_error_rms(name, params, noise).to_dict()
         for key, j in (("rms_x_m", 0), ("rms_v_mps", 1), ("rms_a_mps2", 2)):
             if r[key] is not None:  # None = unbounded, trivially not better
                 assert r[key] ** 2 >= P[j, j] * (1 - 1e-7), (name, key)

@@ -69,7 +69,7 @@ def test_level2_discrete_prediction_converges_to_the_continuous_analysis():
     from workbench.models.errormodels import noise_model
     n = noise_model(load_scenario()).level2
     red = mc.level2_time_estimators(load_scenario(), tuned=False)["kf_reduced_optimal"][1]
-    cont = level2_error_rms("kf_reduced_optimal", red, n)
+    cont = level2_error_rms("kf_reduced_optimal", red, n).to_dict()
     errs = []
     for dt in (0.02, 0.01):
         P = l2.discrete_error_covariance(l2.discretize(est, dt), n.S_a, n.R_x, n.R_v)

@@ -50,13 +50,10 @@ def test_astatism_equals_leading_zero_coefficients(taus, r, bump):
     spec = filters.FilterSpec("tmp_prop", "x", "x", parametric=False,
                               build=lambda T: ([float(c) for c in N.all_coeffs()],
                                                [float(c) for c in D.all_coeffs()]))
-    filters.register(spec, replace=True)
-    try:
-        num_c, _ = exact.complement_polynomials("tmp_prop")
-        ascending = list(reversed(num_c.all_coeffs()))
-        leading_zeros = next(i for i, c in enumerate(ascending) if c != 0)
-        assert exact.astatism_order("tmp_prop") == leading_zeros
-        want = r if r < len(asc) - 1 else len(asc) - 1
-        assert leading_zeros == want
-    finally:
-        filters._REGISTRY.pop("tmp_prop", None)
+    # a spec is analysed without registering it
+    num_c, _ = exact.complement_polynomials(spec)
+    ascending = list(reversed(num_c.all_coeffs()))
+    leading_zeros = next(i for i, c in enumerate(ascending) if c != 0)
+    assert exact.astatism_order(spec) == leading_zeros
+    want = r if r < len(asc) - 1 else len(asc) - 1
+    assert leading_zeros == want

@@ -127,7 +127,7 @@ def test_reduced_riccati_finding_follows_ratio(riccati_section, noise):
     n2 = noise.level2
     P = riccati.level2_kalman(n2.S_a, n2.R_x, n2.R_v).P
     ga = riccati.reduced_gains_from_full(riccati.level2_kalman(n2.S_a, n2.R_x, n2.R_v).K)
-    r = level2.level2_error_rms("kf_reduced", ga, n2)
+    r = level2.level2_error_rms("kf_reduced", ga, n2).to_dict()
     rx, rv = r["rms_x_m"] / math.sqrt(P[0, 0]), r["rms_v_mps"] / math.sqrt(P[1, 1])
     (f,) = riccati_section[1]
     ok = rx <= 1 + NOT_INFERIOR_TOL and rv <= 1 + NOT_INFERIOR_TOL
@@ -150,14 +150,14 @@ def test_level1_tables_equal_library(covariance_section, scenario, noise):
     sc_rows = _rows(_table(covariance_section[0], "filter", 0))
     for name in ("aperiodic", "paper3", "astatic3", "butter2"):
         r = level1_error_rms(name, T0, noise.level1)
-        assert _num(sc_rows[name][2]) == pytest.approx(r["rms_deg"], rel=1e-3)
+        assert _num(sc_rows[name][2]) == pytest.approx(math.degrees(r.rms), rel=1e-3)
         # the contributions add in variance to the total
         c = [_num(x) for x in sc_rows[name][3:7]]
-        assert math.sqrt(sum(x * x for x in c)) == pytest.approx(r["rms_deg"], rel=5e-3)
+        assert math.sqrt(sum(x * x for x in c)) == pytest.approx(math.degrees(r.rms), rel=5e-3)
     tuned = _rows(_table(covariance_section[0], "filter", 1))
-    t = tuning.tune_level1("paper3", noise.level1)
-    assert _num(tuned["paper3"][1]) == pytest.approx(t["T"], rel=1e-2)
-    assert _num(tuned["paper3"][2]) == pytest.approx(math.degrees(t["rms_rad"]), rel=1e-3)
+    t = tuning.tune_filter_T("paper3", noise.level1)
+    assert _num(tuned["paper3"][1]) == pytest.approx(t.T, rel=1e-2)
+    assert _num(tuned["paper3"][2]) == pytest.approx(math.degrees(t.rms), rel=1e-3)
     # astatism 1 against a random-walk drift is unbounded; the RW column says so
     assert sc_rows["aperiodic"][7] == "unbounded" and sc_rows["paper3"][7] != "unbounded"
 
@@ -182,9 +182,9 @@ def test_figures_present(covariance_section):
 
 
 def test_level1_finding_follows_ratio(covariance_section, noise):
-    t = tuning.tune_level1("paper3", noise.level1)
-    kf = level1_error_rms("kf2", None, noise.level1)["rms_rad"]
-    ratio = t["rms_rad"] / kf
+    t = tuning.tune_filter_T("paper3", noise.level1)
+    kf = level1_error_rms("kf2", None, noise.level1).rms
+    ratio = t.rms / kf
     f = covariance_section[1][0]
     assert f.verdict.startswith("confirmed") == (ratio <= 1 + NOT_INFERIOR_TOL)
     assert f.verdict.startswith("not confirmed") == (ratio > 1 + NOT_INFERIOR_TOL)
@@ -193,7 +193,7 @@ def test_level1_finding_follows_ratio(covariance_section, noise):
 
 
 def test_level2_finding_follows_ratios(covariance_section, scenario):
-    claim = compare.compare_result(scenario, tune=True)["level2"]["paper_claim"]
+    claim = compare.compare_estimators(scenario, tune=True).level2_claim
 
     def holds(d):
         return (d["rms_x_ratio"] <= 1 + NOT_INFERIOR_TOL and d["rms_v_ratio"] <= 1 + NOT_INFERIOR_TOL

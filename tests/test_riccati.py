@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import control
 import numpy as np
 import pytest
 
-from workbench.analysis import riccati
+from workbench.analysis import compare, designs, riccati
 from workbench.analysis.exact import astatism_order, residual
 from workbench.analysis.level1_filters import analyze_filters
 from workbench.models import errormodels, filters
@@ -98,21 +100,37 @@ def test_level1_kf_closed_form_and_sign_of_bias_gain():
     assert k1 == pytest.approx(np.sqrt(noise.S_g / noise.S_av + 2 * k2_cf), rel=1e-9)
 
 
-def test_kf2_is_registered_and_analysed():
-    assert "kf2" in filters.names()
-    spec = filters.get("kf2")
-    assert not spec.parametric
+def test_kf2_is_designed_from_the_noise_it_is_given(tf_close):
+    assert "kf2" not in filters.names()               # nothing is registered at import
     noise = errormodels.noise_model(default_scenario()).level1
+    spec = designs.level1_filter("kf2", noise)
+    assert spec.name == "kf2" and not spec.parametric
     k1, k2 = riccati.level1_kf_coefficients(noise)
-    num, den = filters.coefficients("kf2", 3.0)  # T is ignored
+    num, den = filters.coefficients(spec, 3.0)  # T is ignored
     np.testing.assert_allclose(num, [k1, k2], rtol=1e-15)
     np.testing.assert_allclose(den, [1.0, k1, k2], rtol=1e-15)
-    assert astatism_order("kf2") == 2
-    assert residual("kf2", 2).value == pytest.approx(1 / k2, rel=1e-12)  # 1-F = p^2/den
-    doc = analyze_filters(1.0)
-    assert doc["filters"]["kf2"]["astatism_order"] == 2
+    assert astatism_order(spec) == 2
+    assert residual(spec, 2).value == pytest.approx(1 / k2, rel=1e-12)  # 1-F = p^2/den
+    res = analyze_filters(1.0, noise=noise)
+    assert res["kf2"].astatism_order == 2
     # NEB of (k1 p + k2)/(p^2 + k1 p + k2): (k1^2 + k2)/(4 k1) in Hz
-    assert doc["filters"]["kf2"]["neb_hz"] == pytest.approx((k1**2 + k2) / (4 * k1), rel=1e-10)
+    assert res["kf2"].frequency.neb_hz == pytest.approx((k1**2 + k2) / (4 * k1), rel=1e-10)
+    # another noise gives another filter: k2 = sqrt(S_b/S_av) scales as 1/sqrt(S_av)
+    loud = dataclasses.replace(noise, S_av=100 * noise.S_av)
+    k1l, k2l = riccati.level1_kf_coefficients(loud)
+    assert k2l == pytest.approx(k2 / 10, rel=1e-9)
+    tf_close(filters.transfer_function(designs.level1_filter("kf2", loud), 1.0),
+             ([k1l, k2l], [1.0, k1l, k2l]), rtol=1e-12)
+
+
+def test_kf2_wins_on_a_noisier_accelerometer():
+    """On its own model the steady-state KF beats every linear filter at its tuned T."""
+    sc = default_scenario()
+    sc["imu"]["accel"]["noise_density_ug_rthz"] = 4000.0
+    res = compare.compare_estimators(sc, tune=True)
+    kf = res.level1["kf2"].rms
+    others = {n: r.rms for n, r in res.level1.items() if n != "kf2" and r.rms is not None}
+    assert others and all(kf <= v * (1 + 1e-9) for v in others.values()), (kf, others)
 
 
 def test_reduced_characteristic_polynomial_and_routh_hurwitz():

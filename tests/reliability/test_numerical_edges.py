@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import _synth as S
-from workbench.analysis import covariance, riccati
+from workbench.analysis import covariance, designs, riccati
 from workbench.models import errormodels
 from workbench.scenario import default_scenario
 from workbench.simulation import discretize, level1
@@ -137,7 +137,7 @@ SWEEPS = {"roll": (0, [0, 200, -200, 0]), "pitch": (1, [0, 100, -100, 0])}
 def test_level1_through_vertical_pitch_and_inverted_roll(axis, filt, cal):
     ax, knots = SWEEPS[axis]
     t, g, a, d, ang = S.single_axis_sweep(ax, knots)
-    r = level1.estimate(t, g, a, filter=filt, T=1.0, calibration=cal)
+    r = level1.estimate(t, g, a, filter=designs.level1_filter(filt, L1), T=1.0, calibration=cal)
     err = np.degrees(np.arccos(np.clip(np.sum(r.down * d, axis=1), -1, 1)))
     # ideal data: the only error is the one-sample ambiguity of which rate applies at a
     # rate step (|delta rate| * dt = 40 deg/s * 0.01 s = 0.4 deg for roll), then decays

@@ -37,12 +37,16 @@ import scipy.signal
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from workbench.analysis import covariance, level2, riccati
+from workbench.analysis import covariance, designs, level2, riccati
 from workbench.analysis.frequency import h2_norm_squared
 from workbench.models import errormodels, filters
+from workbench.scenario import default_scenario
 from workbench.simulation import discretize
 
 INF = float("inf")
+#: Every level-1 filter, kf2 designed from the default scenario's noise.
+FILTERS = list(designs.level1_filters(
+    errormodels.noise_model(default_scenario()).level1).values())
 SETTINGS = settings(max_examples=30, deadline=None, derandomize=True)
 
 
@@ -61,15 +65,16 @@ def _v(x):
        T=log_uniform(-1, 1), T2=log_uniform(-1, 1.5), T1=log_uniform(-0.5, 2))
 def test_no_level2_estimator_beats_the_full_kalman_filter(S_a, R_x, R_v, T, T2, T1):
     noise = errormodels.Level2Noise(S_a=S_a, R_x=R_x, R_v=R_v)
-    kf = level2.level2_error_rms("kf_full", None, noise)
+    kf = level2.level2_error_rms("kf_full", None, noise).to_dict()
     # the bound itself is the Riccati P (Lyapunov of the KF = its Riccati solution)
     P = riccati.level2_kalman(S_a, R_x, R_v).P
     assert kf["rms_x_m"] ** 2 == pytest.approx(P[0, 0], rel=1e-6)
     assert kf["rms_v_mps"] ** 2 == pytest.approx(P[1, 1], rel=1e-6)
     others = {
-        "mc": level2.level2_error_rms("mc", {"T": T, "T2": T2, "T1": T1}, noise),
-        "kf_reduced": level2.level2_error_rms("kf_reduced", None, noise),
-        "kf_reduced_optimal": level2.level2_error_rms("kf_reduced_optimal", None, noise),
+        "mc": level2.level2_error_rms("mc", {"T": T, "T2": T2, "T1": T1}, noise).to_dict(),
+        "kf_reduced": level2.level2_error_rms("kf_reduced", None, noise).to_dict(),
+        "kf_reduced_optimal": level2.level2_error_rms("kf_reduced_optimal", None,
+                                                      noise).to_dict(),
     }
     for name, r in others.items():
         for key in ("rms_x_m", "rms_v_mps"):
@@ -101,9 +106,9 @@ def test_no_level1_filter_or_calibrated_loop_beats_the_kalman_filter(Sg, Sb, Sav
     bound = _level1_kf_variance(noise)
     assert bound == pytest.approx(riccati.level1_kalman(noise).P[0, 0], rel=1e-6)
     tau = tau_ratio * T  # calibration time constant, 1..100 T (stable loops; None if not)
-    for name in filters.names():
-        plain = covariance.level1_error_rms(name, T, noise)["rms_rad"]
-        cal = covariance.level1_error_rms(name, T, noise, calibration_tau=tau)["rms_rad"]
+    for name in designs.level1_names():        # kf2 is designed from this noise: the bound
+        plain = covariance.level1_error_rms(name, T, noise).rms
+        cal = covariance.level1_error_rms(name, T, noise, calibration_tau=tau).rms
         assert _v(plain) ** 2 >= bound * (1 - 1e-7), (name, plain, bound)
         assert _v(cal) ** 2 >= bound * (1 - 1e-7), (name, "calibrated", tau, cal, bound)
 
@@ -113,8 +118,8 @@ def test_calibrated_loop_of_a_first_order_filter_is_bounded_under_a_random_walk(
     aperiodic filter (unbounded alone against a random-walk drift) gives a finite
     error that the property above really compares."""
     noise = errormodels.Level1Noise(S_g=1e-8, S_b=1e-11, S_av=1e-6, bias_model="random_walk")
-    assert covariance.level1_error_rms("aperiodic", 1.0, noise)["rms_rad"] is None
-    cal = covariance.level1_error_rms("aperiodic", 1.0, noise, calibration_tau=20.0)["rms_rad"]
+    assert covariance.level1_error_rms("aperiodic", 1.0, noise).rms is None
+    cal = covariance.level1_error_rms("aperiodic", 1.0, noise, calibration_tau=20.0).rms
     assert cal is not None and cal**2 > _level1_kf_variance(noise)
 
 
@@ -147,7 +152,7 @@ def _mc_vs_analytic(name: str, T: float, r: float, sigma: float, seed: int) -> d
 
 
 @settings(max_examples=15, deadline=None, derandomize=True)
-@given(name=st.sampled_from(filters.names()), T=log_uniform(-1, 0.7), r=st.floats(200, 300),
+@given(name=st.sampled_from(FILTERS), T=log_uniform(-1, 0.7), r=st.floats(200, 300),
        sigma=log_uniform(-3, 1), seed=st.integers(0, 2**31))
 def test_white_noise_variance_through_F_matches_monte_carlo(name, T, r, sigma, seed):
     res = _mc_vs_analytic(name, T, r, sigma, seed)

@@ -63,8 +63,12 @@ def _section_level1_filters(opts: ReportOptions, progress) -> tuple[Section, lis
     from workbench.analysis.exact import pretty
     from workbench.analysis.level1_filters import analyze_filters
 
+    from workbench.models.errormodels import noise_model
+    from workbench.scenario import load_scenario
+
     progress("level-1 filter analysis")
-    a = analyze_filters(opts.T)
+    result = analyze_filters(opts.T, noise=noise_model(load_scenario(opts.scenario)).level1)
+    a = result.to_dict()
     s = Section(SECTION_TITLES[1])
     s.add(Paragraph(
         "The compensation scheme x̂ = x_GV − F(p)(x_GV − x_AV) has the estimation error "
@@ -90,8 +94,9 @@ def _section_level1_filters(opts: ReportOptions, progress) -> tuple[Section, lis
                  "HF slope F (dB/dec)", "LF slope 1−F (dB/dec)"], rows,
                 caption="One-sided noise-equivalent bandwidth ∫₀^∞|F(j2πf)|²df = ½‖F‖₂² (Lyapunov), "
                         "half-power bandwidth, peak gain and asymptotic slopes."))
-    s.add(Figure(figure_svg(frequency.bode_figure(opts.T)),
-                 caption=f"Bode diagrams of F and 1 − F of every registered filter, T = {opts.T:g} s."))
+    s.add(Figure(figure_svg(result.plot()),
+                 caption=f"Bode diagrams of F and 1 − F of every filter (kf2 designed from the "
+                         f"scenario's noise), T = {opts.T:g} s."))
 
     c = a["paper_claim"]
     s.add(Paragraph("The paper's claim about filter (1), side by side with the exact result:"))

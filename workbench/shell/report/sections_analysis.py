@@ -129,7 +129,7 @@ def section_riccati(opts: "ReportOptions", progress) -> tuple[Section, list["Fin
     """Section 3: steady-state gains of both levels with their closed-form cross-checks."""
     import control
 
-    from workbench.analysis import level2, riccati
+    from workbench.analysis import designs, level2, riccati
     from workbench.analysis.compare import NOT_INFERIOR_TOL, REDUCED_VARIANT
     from workbench.models import errormodels, filters
     from workbench.shell.report.build import SECTION_TITLES, Finding
@@ -203,7 +203,7 @@ def section_riccati(opts: "ReportOptions", progress) -> tuple[Section, list["Fin
         poly = riccati.reduced_characteristic_polynomial(**g)
         roots = np.sort_complex(np.roots(poly))
         J = level2.reduced_cost((g["K1"], g["K2"], g["K3"]), n2)
-        r = level2.level2_error_rms(est, g, n2)
+        r = level2.level2_error_rms(est, g, n2).to_dict()
         red[est] = r
         rows.append([lab, f"{g['K1']:.4g}", f"{g['K2']:.4g}", f"{g['K3']:.4g}",
                      _poles_text(roots), "yes" if riccati.reduced_is_stable(**g) else "NO",
@@ -220,7 +220,7 @@ def section_riccati(opts: "ReportOptions", progress) -> tuple[Section, list["Fin
     k1, k2 = riccati.level1_kf_coefficients(n1)
     k2c = math.sqrt(n1.S_b / n1.S_av)
     k1c = math.sqrt(n1.S_g / n1.S_av + 2 * k2c)
-    num_reg, den_reg = filters.coefficients("kf2", 1.0)
+    num_reg, den_reg = filters.coefficients(designs.level1_filter("kf2", n1), 1.0)
     p1 = np.sort_complex(riccati.level1_kalman(n1).poles)
     s.add(Paragraph(
         "Level 1: the steady-state KF of the single-axis model θ̇ = ω_gyro − b − n_g, ḃ = n_b, "
@@ -228,14 +228,13 @@ def section_riccati(opts: "ReportOptions", progress) -> tuple[Section, list["Fin
         f"S_av = {n1.S_av:.4g} rad²·s) written as the compensation filter kf2."))
     s.add(Equation("F_kf(p) = (k1 p + k2)/(p² + k1 p + k2),  k2 = √(S_b/S_av),  "
                    "k1 = √(S_g/S_av + 2 k2),  1 − F_kf = p²/(p² + k1 p + k2)"))
-    s.add(Table(["coefficient", "Riccati", "closed form", "relative difference", "registered kf2"], [
+    s.add(Table(["coefficient", "Riccati", "closed form", "relative difference", "kf2 used"], [
         ["k1 (1/s)", f"{k1:.6g}", f"{k1c:.6g}", f"{_rel(k1, k1c):.1e}", f"{den_reg[1]:.6g}"],
         ["k2 (1/s²)", f"{k2:.6g}", f"{k2c:.6g}", f"{_rel(k2, k2c):.1e}", f"{den_reg[2]:.6g}"],
         ["poles (1/s)", _poles_text(p1), _poles_text(np.sort_complex(np.roots([1, k1c, k2c]))),
          "", ""]],
         caption=(f"ω_n = √k2 = {math.sqrt(k2):.4g} rad/s, ζ = k1/(2√k2) = {k1 / (2 * math.sqrt(k2)):.3g}. "
-                 "The registered kf2 (used by the level-1 analyses) is computed from the shipped "
-                 "default scenario's noise.")))
+                 "The kf2 used by the level-1 analyses is designed from this scenario's noise.")))
 
     rx = red["kf_reduced"]["rms_x_m"]
     rv = red["kf_reduced"]["rms_v_mps"]
@@ -288,28 +287,29 @@ def covariance_data(opts: "ReportOptions") -> dict:
     Returns
     -------
     dict
-        ``compare`` (the :func:`workbench.analysis.compare.compare_result` document
+        ``compare`` (the :func:`workbench.shell.documents.compare_document` document
         with ``tune=True``), ``level1_scenario_T`` {filter: entry like compare's},
         ``level2_rows`` {label: level-2 entry}, ``T_scenario`` {"level1", "level2"}.
     """
-    from workbench.analysis import compare, level2
+    from workbench.analysis import compare, designs, level2
     from workbench.analysis.covariance import level1_error_rms
-    from workbench.models import filters
+    from workbench.shell.documents import compare_document, to_deg
 
     sc, noise = _noise(opts)
-    cmp = compare.compare_result(sc, tune=True)
+    cmp = compare_document(compare.compare_estimators(sc, tune=True))
     T0 = float(sc["level1"]["T"])
     rw = dataclasses.replace(noise.level1, bias_model="random_walk")
     l1 = {}
-    for name in filters.names():
-        T = T0 if filters.get(name).parametric else None
-        r = level1_error_rms(name, T, noise.level1)
-        l1[name] = {"T": T, "rms_angle_deg": r["rms_deg"], "contrib_deg": r["contrib_deg"],
-                    "rms_angle_deg_random_walk_bias": level1_error_rms(name, T, rw)["rms_deg"]}
+    for name, spec in designs.level1_filters(noise.level1).items():
+        T = T0 if spec.parametric else None
+        r = level1_error_rms(spec, T, noise.level1)
+        l1[name] = {"T": T, "rms_angle_deg": to_deg(r.rms),
+                    "contrib_deg": {k: to_deg(v) for k, v in r.contrib.items()},
+                    "rms_angle_deg_random_walk_bias": to_deg(level1_error_rms(spec, T, rw).rms)}
     Tsc = {"T": float(sc["level2"]["T_accel"]), "T2": float(sc["level2"]["T_velocity"]),
            "T1": float(sc["level2"]["T_position"])}
     est = cmp["level2"]["estimators"]
-    mc_sc = level2.level2_error_rms("mc", Tsc, noise.level2)
+    mc_sc = level2.level2_error_rms("mc", Tsc, noise.level2).to_dict()
     rows = {"kf_full": est["kf_full"], "kf_reduced (a)": est["kf_reduced"],
             "kf_reduced_optimal (b)": est["kf_reduced_optimal"],
             "mc, scenario T": mc_sc, "mc, tuned T": est["mc"]}
