@@ -143,8 +143,17 @@ def recordings_in(folder: str | Path) -> list[Path]:
     return sorted(out)
 
 
-def level1_configs(rec: Recording) -> dict[str, Level1Config]:
-    """Level-1 configuration of each estimator for this recording (see module docstring)."""
+def level1_configs(rec: Recording, scenario: dict | None = None) -> dict[str, Level1Config]:
+    """Level-1 configuration of each estimator for this recording (see module docstring).
+
+    ``kf2`` is designed from the level-1 noise of ``scenario`` (default: the
+    shipped scenario, loaded at this call).
+    """
+    from workbench.analysis import designs
+    from workbench.models.errormodels import noise_model
+    from workbench.scenario import load_scenario
+
+    kf2 = designs.level1_filter("kf2", noise_model(scenario or load_scenario()).level1)
     base = BROAD_CONFIG if rec.kind == "broad" else FLIGHT_CONFIG
     nocal = dataclasses.replace(base, calibration=False)
     nogate = dataclasses.replace(base, accel_gate=None, angle_gate=None, gate_timeout=None,
@@ -152,7 +161,7 @@ def level1_configs(rec: Recording) -> dict[str, Level1Config]:
     return {"paper3_cal": base, "paper3_cal_nogate": nogate, "paper3": nocal,
             "aperiodic": dataclasses.replace(nocal, filter="aperiodic"),
             "astatic3": dataclasses.replace(nocal, filter="astatic3"),
-            "kf2": dataclasses.replace(nocal, filter="kf2")}
+            "kf2": dataclasses.replace(nocal, filter=kf2)}
 
 
 # ------------------------------------------------------------------------------ level 1

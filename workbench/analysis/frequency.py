@@ -18,16 +18,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import control
-import matplotlib
+import matplotlib.figure
+import matplotlib.pyplot as plt
+import numpy as np
+import scipy.linalg
+import scipy.optimize
 
-matplotlib.use("Agg", force=False)
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import scipy.linalg  # noqa: E402
-import scipy.optimize  # noqa: E402
-
-from workbench.models import filters  # noqa: E402
-from workbench.validate import positive  # noqa: E402
+from workbench.models import filters
+from workbench.validate import positive
 
 __all__ = [
     "h2_norm_squared",
@@ -178,7 +176,8 @@ def bode_data(name: str, T: float, f_hz: np.ndarray | None = None) -> dict[str, 
         }
 
 
-def bode_figure(T: float, names: "list[filters.FilterLike] | None" = None) -> "matplotlib.figure.Figure":
+def bode_figure(T: float, names: "list[filters.FilterLike] | None" = None
+                ) -> "matplotlib.figure.Figure":
     """Figure of |F|, |1 - F| (dB) and the phase of F for the given filters (Hz axis).
 
     The figure is returned, never shown.

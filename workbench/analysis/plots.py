@@ -8,11 +8,9 @@ from __future__ import annotations
 
 import math
 
-import matplotlib
-
-matplotlib.use("Agg", force=False)
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.figure
+import matplotlib.pyplot as plt
+import numpy as np
 
 __all__ = ["variance_shares", "total_rms", "variance_share_figure"]
 

@@ -58,6 +58,9 @@ def _interrupted(prog: str) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    import matplotlib
+
+    matplotlib.use("Agg")  # the CLI writes figures to files and never shows them
     try:  # importing the command modules takes seconds: a Ctrl-C here is no traceback either
         parser = build_parser()
     except KeyboardInterrupt:

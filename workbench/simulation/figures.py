@@ -8,11 +8,8 @@ displayed in degrees, time in seconds.
 
 from __future__ import annotations
 
-import matplotlib
-
-matplotlib.use("Agg", force=False)
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
 __all__ = ["fig2_level1", "fig3_calibration", "fig5_level2", "autonomy_figure"]
 

@@ -99,8 +99,11 @@ def _check_runs(runs) -> int:
     return int(runs)
 
 
-def level1_configs(scenario: dict) -> dict[str, l1.Level1Config]:
+def level1_estimator_configs(scenario: dict) -> dict[str, l1.Level1Config]:
     """The level-1 estimators compared in the simulation, by name.
+
+    ``kf2`` is designed from this scenario's level-1 noise
+    (:func:`workbench.analysis.designs.level1_filter`).
 
     The plain filters run without calibration and without turn disconnection
     (the paper's Fig. 2); ``paper3_calibrated`` is filter (1) with in-flight
