@@ -8,8 +8,9 @@ inner one, never of an outer one::
     2 analysis    frequency-domain, Riccati and covariance analysis
     3 simulation  time-domain flight, sensors, estimators; metrics
     4 data        readers, replay, peers, bench, sweep
-    5 api         the public facade
-    6 shell       CLI and report (nothing in the library imports it)
+    5 front ends  workbench.api (the public facade) and workbench.shell (CLI and
+                  report); nothing in the library (layers 0-4) imports either, and
+                  the facade uses the shell only to write the report
 
 Imports inside functions count: a deferred import is still a dependency.
 """
@@ -32,7 +33,7 @@ LAYERS = {
     "workbench.data": 4, "workbench.replay": 4, "workbench.peers": 4,
     "workbench.bench": 4, "workbench.sweep": 4,
     "workbench.api": 5,
-    "workbench.shell": 6,
+    "workbench.shell": 5,
 }
 
 
@@ -126,10 +127,14 @@ def test_imports_point_inwards():
     assert not bad, "\n".join(bad)
 
 
-def test_library_never_imports_shell():
-    bad = [(m, t) for m, ts in GRAPH.items() if not m.startswith("workbench.shell")
-           for t in ts if t.startswith("workbench.shell")]
+def test_library_never_imports_the_front_ends():
+    bad = [(m, t) for m, ts in GRAPH.items() if layer(m) < 5 for t in ts if layer(t) == 5]
     assert not bad
+    # the facade reaches the shell only for the report writer
+    assert {t for t in GRAPH["workbench.api"] if t.startswith("workbench.shell")} <= {
+        "workbench.shell.report.build", "workbench.shell.report.write",
+        "workbench.shell.report.html", "workbench.shell.report.pdf"}
+    assert not any(t == "workbench.api" for m, ts in GRAPH.items() if layer(m) < 5 for t in ts)
 
 
 @pytest.mark.parametrize("graph,expect", [
