@@ -44,7 +44,7 @@ def filter_registry():
 
 @pytest.fixture(scope="session")
 def default_filter():
-    """``name -> FilterSpec``: registered filters, and ``kf2`` designed from the default scenario."""
+    """``name -> FilterSpec``: registered filters; ``kf2`` designed from the default scenario."""
     from workbench.analysis import designs
     from workbench.models.errormodels import noise_model
     from workbench.scenario import default_scenario

@@ -94,7 +94,8 @@ def test_filters_are_pure_at_import():
         designs.level1_filter("kf2")
 
 
-@pytest.mark.parametrize("bad", [control.tf([1], [1, 1], 0.1), control.tf([[[1], [1]]], [[[1, 1], [1, 2]]]),
+@pytest.mark.parametrize("bad", [control.tf([1], [1, 1], 0.1),
+                                 control.tf([[[1], [1]]], [[[1, 1], [1, 2]]]),
                                  control.tf([1, 0, 0], [1, 1]), 3.0])
 def test_bad_filter_objects_are_value_errors(bad):
     with pytest.raises(ValueError):

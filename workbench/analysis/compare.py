@@ -124,7 +124,7 @@ class Level2Row:
     extras: dict
 
     def to_dict(self) -> dict:
-        """``rms_x_m``, ``rms_v_mps``, ``rms_a_mps2``, ``contrib``, ``gnss_noise``, ``cost_J`` + extras."""
+        """The errors of :meth:`Level2ErrorRMS.to_dict` followed by the design extras."""
         return {**self.error.to_dict(), **self.extras}
 
 
@@ -177,11 +177,12 @@ class CompareResult:
         }
 
     def table(self, level: int = 2):
-        """pandas DataFrame of one level: level 1 in rad (total and per source), level 2 in m, m/s."""
+        """pandas DataFrame of one level: level 1 in rad (total, per source), level 2 in m, m/s."""
         import pandas as pd
 
         if level == 1:
-            rows = {n: {"T": r.T, "rms_rad": r.rms, **{f"{k}_rad": v for k, v in r.error.contrib.items()},
+            rows = {n: {"T": r.T, "rms_rad": r.rms,
+                        **{f"{k}_rad": v for k, v in r.error.contrib.items()},
                         "rms_rad_random_walk_bias": r.rms_random_walk_bias}
                     for n, r in self.level1.items()}
         elif level == 2:
@@ -244,7 +245,8 @@ def paper_claim_level2(est: dict) -> dict:
         return None if a is None or b is None or b == 0 else a / b
 
     out: dict = {"statement": "the compensation scheme is not inferior to optimal Kalman "
-                              "filtering in accuracy and even exceeds it in filtering the SNS noise",
+                              "filtering in accuracy and even exceeds it in filtering the SNS "
+                              "noise",
                  "not_inferior_tolerance": NOT_INFERIOR_TOL,
                  "cascade_time_constants": {k: mc.get(k) for k in ("T", "T2", "T1")}}
     verdicts = []
@@ -258,7 +260,8 @@ def paper_claim_level2(est: dict) -> dict:
         }
         acc = [d["rms_x_ratio"], d["rms_v_ratio"]]
         gn = [d["gnss_noise_x_ratio"], d["gnss_noise_v_ratio"]]
-        d["not_inferior_in_accuracy"] = all(x is not None and x <= 1 + NOT_INFERIOR_TOL for x in acc)
+        d["not_inferior_in_accuracy"] = all(x is not None and x <= 1 + NOT_INFERIOR_TOL
+                                            for x in acc)
         d["exceeds_in_gnss_noise_filtering"] = {
             "x": gn[0] is not None and gn[0] < 1, "v": gn[1] is not None and gn[1] < 1}
         out[f"vs_{ref}"] = d
@@ -302,7 +305,8 @@ def paper_claim_level1(est: dict) -> dict:
                         + f" (tolerance {NOT_INFERIOR_TOL:.0%})")}
 
 
-def level2_designs(noise: errormodels.Level2Noise, cascade: dict, tuned: bool) -> list[Level2Design]:
+def level2_designs(noise: errormodels.Level2Noise, cascade: dict,
+                   tuned: bool) -> list[Level2Design]:
     """The level-2 estimators compared, each designed from ``noise``.
 
     Parameters

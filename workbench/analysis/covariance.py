@@ -289,7 +289,8 @@ class AngleErrorRMS:
         import pandas as pd
 
         rows = {**self.contrib, "total": self.rms}
-        return pd.DataFrame({"rms_rad": list(rows.values())}, index=pd.Index(list(rows), name="source"))
+        return pd.DataFrame({"rms_rad": list(rows.values())},
+                            index=pd.Index(list(rows), name="source"))
 
 
 def level1_error_rms(filter_name: FilterLike, T: float | None, noise: Level1Noise,
@@ -338,4 +339,5 @@ def level1_error_rms(filter_name: FilterLike, T: float | None, noise: Level1Nois
         var["gyro_turn_on_bias"] = 0.0
     total = float(sum(var.values()))
     return AngleErrorRMS(filter=spec.name, T=T if spec.parametric else None,
-                         rms=rms_or_none(total), contrib={s: rms_or_none(v) for s, v in var.items()})
+                         rms=rms_or_none(total),
+                         contrib={s: rms_or_none(v) for s, v in var.items()})

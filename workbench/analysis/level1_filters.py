@@ -155,7 +155,7 @@ class FiltersAnalysis:
                 "paper_claim": self.paper_claim}
 
     def table(self):
-        """pandas DataFrame, one row per filter: formula, astatism, residuals, NEB, bandwidth, peak."""
+        """pandas DataFrame, one row per filter: formula, astatism, residuals, NEB, peak."""
         import pandas as pd
 
         rows = {n: {"formula": a.formula, "astatism_order": a.astatism_order,

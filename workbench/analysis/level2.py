@@ -302,13 +302,14 @@ class Level2ErrorRMS:
         """``rms_x_m``, ``rms_v_mps``, ``rms_a_mps2``, ``contrib``, ``gnss_noise``, ``cost_J``."""
         return {
             "rms_x_m": self.rms_x, "rms_v_mps": self.rms_v, "rms_a_mps2": self.rms_a,
-            "contrib": {s: {u: c[o] for o, u in _OUT_KEYS.items()} for s, c in self.contrib.items()},
+            "contrib": {s: {u: c[o] for o, u in _OUT_KEYS.items()}
+                        for s, c in self.contrib.items()},
             "gnss_noise": {u: self.gnss_noise[o] for o, u in _OUT_KEYS.items() if o != "a"},
             "cost_J": self.cost_J,
         }
 
     def table(self):
-        """pandas DataFrame: rows = sources, ``gnss_noise`` and ``total``; columns x_m, v_mps, a_mps2."""
+        """pandas DataFrame: rows sources, ``gnss_noise``, ``total``; columns x_m, v_mps, a_mps2."""
         import pandas as pd
 
         rows = {s: [c[o] for o in _OUT_KEYS] for s, c in self.contrib.items()}
@@ -435,7 +436,8 @@ class RiccatiResult:
         import pandas as pd
 
         cols = ["x"] if self.R_v is None else ["x", "v"]
-        df = pd.DataFrame(self.solution.K, index=["dX", "dV", "da"], columns=[f"K_{c}" for c in cols])
+        df = pd.DataFrame(self.solution.K, index=["dX", "dV", "da"],
+                          columns=[f"K_{c}" for c in cols])
         if self.reduced is not None:
             df["reduced_a"] = [self.reduced[k] for k in ("K1", "K2", "K3")]
             df["reduced_b"] = [self.reduced_optimal[k] for k in ("K1", "K2", "K3")]

@@ -39,10 +39,10 @@ class MonteCarloResult:
         return {**self.document, "level": self.level}
 
     def rows(self, part: str = "estimators") -> dict:
-        """The per-estimator entries of ``part`` (``"estimators"``, ``"separation"``, ``"outage"``)."""
+        """The per-estimator entries of ``part`` (``estimators``, ``separation``, ``outage``)."""
         if part not in self.document:
-            raise ValueError(f"no part {part!r} in this result; choose from "
-                             f"{', '.join(k for k, v in self.document.items() if isinstance(v, dict))}")
+            parts = [k for k, v in self.document.items() if isinstance(v, dict)]
+            raise ValueError(f"no part {part!r} in this result; choose from {', '.join(parts)}")
         return {k: v for k, v in self.document[part].items() if isinstance(v, dict)}
 
     def check(self, estimator: str, part: str = "separation") -> bool:
