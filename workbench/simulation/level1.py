@@ -324,7 +324,7 @@ class Level1Config:
 
     def validated(self) -> "Level1Config":
         """Return a checked copy (``ValueError`` naming the bad field)."""
-        filters.resolve(self.filter)
+        designs.level1_filter(self.filter)  # a designed name (kf2) needs its noise: a spec
         T = positive("T", self.T)
         tau = positive("calibration_tau", self.calibration_tau)
         thr = self.turn_threshold
