@@ -11,8 +11,13 @@ Architecture (dependencies point inwards only)::
     workbench.models      transfer-function and state-space models (pure)
     workbench.analysis    exact / frequency-domain / covariance analysis (pure)
     workbench.simulation  flight, sensors and estimators in the time domain
-    workbench.data        readers of real recordings
+    workbench.data        readers of real recordings; workbench.replay runs them
+    workbench.api         the public facade: result objects in SI units
     workbench.shell       CLI and report (calls the library, never the reverse)
+
+``tests/test_layers.py`` checks this order and the absence of import circles.
+Nothing is computed, designed or read at import: filters designed from a
+scenario's noise (``kf2``) are built at each call from the scenario in use.
 
 Conventions (written once, here)
 --------------------------------

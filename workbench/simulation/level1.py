@@ -361,8 +361,9 @@ class Level1Config:
         if cfg.calibration:
             roots = np.roots(calibration_characteristic(cfg.filter, T, tau))
             if np.any(roots.real >= 0):
+                name = filters.resolve(cfg.filter).name
                 raise ValueError(
-                    f"calibration_tau={tau!r} s makes the calibrated loop with {cfg.filter!r} "
+                    f"calibration_tau={tau!r} s makes the calibrated loop with {name!r} "
                     f"at T={T!r} s unstable (roots of tau*p*D+N: {np.round(roots, 4).tolist()}); "
                     f"increase calibration_tau")
         return cfg
