@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from workbench.analysis import designs
-from workbench.models import filters
 from workbench.models.errormodels import noise_model
 from workbench.scenario import default_scenario
 from workbench.simulation import level1
