@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 import scipy.signal
 
-from workbench.analysis.compare import compare_result
-from workbench.analysis.design_card import card_rows, design_card
+from workbench.analysis.compare import compare_estimators
+from workbench.shell.documents import compare_document
+from workbench.design_card import card_rows, design_card
 from workbench.models import filters
 from workbench.scenario import load_scenario
 
@@ -15,12 +16,12 @@ from workbench.scenario import load_scenario
 @pytest.fixture(scope="module")
 def card():
     sc = load_scenario(None)
-    return design_card(compare_result(sc, tune=False), sc), sc
+    return design_card(compare_document(compare_estimators(sc, tune=False)), sc), sc
 
 
 def test_shares_add_to_one_and_rms_is_compare_s(card):
     c, sc = card
-    cmp_ = compare_result(sc)["level1"]["estimators"]
+    cmp_ = compare_document(compare_estimators(sc))["level1"]["estimators"]
     for name, e in c["level1"].items():
         assert sum(e["share"].values()) == pytest.approx(1.0, rel=1e-12)
         assert e["rms_angle_deg"] == cmp_[name]["rms_angle_deg"]

@@ -130,7 +130,12 @@ def test_no_rest_names_the_longest_rest():
 
 
 def test_identified_scenario_round_trips_through_compare(tmp_path):
-    from workbench.analysis.compare import compare_result
+    from workbench.analysis.compare import compare_estimators
+    from workbench.shell.documents import compare_document
+
+    def compare_result(sc):
+        return compare_document(compare_estimators(sc))
+
     from workbench.scenario import load_scenario
 
     res = identify(_static(4, n=600 * int(F)))

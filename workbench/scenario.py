@@ -15,6 +15,7 @@ computation.
 from __future__ import annotations
 
 import copy
+
 import difflib
 import math
 import re

@@ -207,7 +207,7 @@ def spectrum(rec: Recording, estimators=FILTER_ESTIMATORS, replay_errors: bool =
     out = {}
     for k in names:
         cfg = configs[k]
-        out[k] = {"T": float(cfg.T), "filter": cfg.filter,
+        out[k] = {"T": float(cfg.T), "filter": getattr(cfg.filter, "name", cfg.filter),
                   "predicted_rad": predicted_tilt_rms(f, S_tilt, cfg.filter, cfg.T),
                   "replayed_deg": replayed.get(k)}
     return SpectrumResult(name=rec.name, kind=rec.kind, rate_hz=rec.rate_hz, down_source=source,

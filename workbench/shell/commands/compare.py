@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-from workbench.analysis.compare import compare_result
+from workbench.analysis.compare import compare_estimators
 from workbench.scenario import load_scenario
+from workbench.shell.documents import compare_document
 from workbench.shell.tables import text_table
 
 NAME = "compare"
@@ -19,10 +20,10 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> dict:
-    from workbench.analysis.design_card import design_card
+    from workbench.design_card import design_card
 
     scenario = load_scenario(args.scenario)
-    out = compare_result(scenario, tune=args.tune)
+    out = compare_document(compare_estimators(scenario, tune=args.tune))
     out["design_card"] = design_card(out, scenario)
     return out
 
@@ -66,7 +67,7 @@ def render(r: dict) -> str:
 
 
 def _card(r: dict) -> list[str]:
-    from workbench.analysis.design_card import card_rows
+    from workbench.design_card import card_rows
 
     card = r.get("design_card")
     if not card:

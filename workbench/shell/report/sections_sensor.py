@@ -33,8 +33,8 @@ def section_sensor(opts: "ReportOptions", progress) -> tuple[Section | None, lis
     if prov.get("source") != "identify":
         return None, []
     progress("your sensor: identification")
-    from workbench.analysis.compare import compare_result
-    from workbench.analysis.design_card import card_rows, design_card
+    from workbench.analysis.compare import compare_estimators
+    from workbench.design_card import card_rows, design_card
     from workbench.data import read_recording
     from workbench.identify import identify
 
@@ -68,7 +68,9 @@ def section_sensor(opts: "ReportOptions", progress) -> tuple[Section | None, lis
             s.add(Paragraph("Not identifiable from this segment: "
                             + "; ".join(res.not_identifiable) + "."))
     progress("your sensor: design card")
-    cmp_ = compare_result(sc, tune=True)
+    from workbench.shell.documents import compare_document
+
+    cmp_ = compare_document(compare_estimators(sc, tune=True))
     card = design_card(cmp_, sc)
     head, rows = card_rows(card)
     s.add(Table(head, rows, caption=(

@@ -1,6 +1,6 @@
 """The design card: tuned time constants, predicted error with its shares, discrete filters.
 
-From a ``compare`` document (:func:`workbench.analysis.compare.compare_result`, best
+From a ``compare`` document (:func:`workbench.shell.documents.compare_document` of :func:`workbench.analysis.compare.compare_estimators`, best
 with ``tune=True``) and its scenario:
 
 * level 1, every parametric compensation filter at its (tuned) T: the predicted RMS
@@ -41,7 +41,7 @@ def design_card(compare: dict, scenario: dict) -> dict:
     f_gnss = float(scenario["gnss"]["rate_hz"])
     l1 = {}
     for name, e in compare["level1"]["estimators"].items():
-        if not filters.get(name).parametric or e["T"] is None:
+        if name not in filters.names() or not filters.get(name).parametric or e["T"] is None:
             continue
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
