@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from workbench.scenario import load_scenario
-from workbench.simulation import kinematics as kin
+from workbench import geometry as kin
 from workbench.simulation.flight import (G_NED, GRAVITY, FlightProfile, Segment, Turbulence,
                                          flight_from_scenario, generate_flight,
                                          profile_from_scenario, smoothstep7,

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from workbench.simulation import kinematics as kin
+from workbench import geometry as kin
 
 
 @pytest.fixture

@@ -296,7 +296,7 @@ def _reference_yaw(rec: Recording) -> np.ndarray:
 def body_from_ned(v_ned: np.ndarray, roll: np.ndarray, pitch: np.ndarray,
                   yaw: np.ndarray) -> np.ndarray:
     """``v_b = C_nbᵀ v_n`` with ``C_nb = R_z(ψ) R_y(θ) R_x(φ)``; shapes (n, 3) and (n,)."""
-    from workbench.simulation.kinematics import euler_to_dcm
+    from workbench.geometry import euler_to_dcm
 
     C = euler_to_dcm(np.stack([roll, pitch, yaw], axis=-1))
     return np.einsum("nji,nj->ni", C, v_ned)
@@ -432,7 +432,7 @@ def realised_biases(rec: Recording) -> tuple[np.ndarray, np.ndarray]:
     ``f = C_nbᵀ(a_n − g_n)`` with ``a_n`` the central difference of the reference
     NED velocity; biases = mean of measured minus true (rad/s, m/s²), shape (3,) each.
     """
-    from workbench.simulation import kinematics as kin
+    from workbench import geometry as kin
     from workbench.simulation.strapdown import G0
 
     ref = rec.reference

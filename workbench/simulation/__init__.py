@@ -2,8 +2,8 @@
 
 Modules
 -------
-kinematics
-    Euler 3-2-1 / DCM / quaternion conversions, body rates ↔ Euler rates.
+level1
+    Level-1 estimator (GV/AV compensation), reference and compiled engines.
 flight
     Smooth flight profiles (flat-Earth local NED) and their exact truth.
 sensors

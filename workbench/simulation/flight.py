@@ -66,7 +66,7 @@ import numpy as np
 from scipy.integrate import cumulative_simpson
 
 from workbench.simulation import SeedLike, generator
-from workbench.simulation import kinematics as kin
+from workbench import geometry as kin
 from workbench.validate import finite, nonnegative, positive
 
 __all__ = [

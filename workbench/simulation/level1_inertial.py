@@ -9,7 +9,7 @@ components as the body rotates (a disturbance at ω appears at ω ± Ω, and the
 filter state points the wrong way after a fast rotation).
 
 Frame ``I`` is the sensor frame at the first sample, propagated by the gyros:
-``q_k`` (sensor → I) from :func:`workbench.simulation.kinematics.integrate_body_rates`
+``q_k`` (sensor → I) from :func:`workbench.geometry.integrate_body_rates`
 (coning-corrected, O(dt²)).  In ``I`` the gyro vertical is *constant* — that is
 what integrating the gyros means — so with gravity vectors (m/s², pointing down)
 
@@ -62,7 +62,7 @@ import numpy as np
 import scipy.signal
 
 from workbench.simulation import discretize
-from workbench.simulation.kinematics import integrate_body_rates, quat_to_dcm
+from workbench.geometry import integrate_body_rates, quat_to_dcm
 from workbench.validate import finite_array, positive
 
 __all__ = ["estimate_inertial", "estimate_inertial_scheme", "initial_rest_bias"]

@@ -1,10 +1,17 @@
-"""Compiled core of the level-1 estimator: one numba loop.
+"""Compiled engine of the level-1 estimator: the recursion as one numba loop per run.
 
-Implements exactly the recursion of :mod:`workbench.simulation.level1` (see its
-module docstring for the equations) sample by sample with scalar arithmetic;
-runs are distributed over threads with ``numba.prange``.  Tested against the
-reference implementation to ``1e-9`` rad (tests/test_level1_fast.py).
-Call it through ``level1.estimate(..., engine="fast")``.
+Implements exactly the recursion of
+:mod:`workbench.simulation.level1.reference` (equations in ``docs/level1.md``)
+sample by sample with scalar arithmetic, reading the same
+:class:`~workbench.simulation.level1.plan.Level1Params`; runs are distributed
+over threads with ``numba.prange``.  Tested against the reference engine to
+``1e-9`` rad (tests/test_level1_fast.py).  Call it through
+``level1.estimate(..., engine="fast")``.
+
+The sample step is split into small ``inline="always"`` functions (turn test,
+gate, rollback, loop step, open-loop step); numba inlines them into the loop,
+so the split costs no speed (``workbench bench``).  The vector states are
+kept as scalar triples, not arrays, so that they stay in registers.
 """
 
 from __future__ import annotations
@@ -16,7 +23,14 @@ import numpy as np
 
 __all__ = ["run", "core", "core_serial", "time_check"]
 
-_SERIES_A2 = 1e-3  # must equal level1.SERIES_A2
+#: Below this squared rotation angle (rad²) Rodrigues' coefficients use their series.
+_SERIES_A2 = 1e-3
+
+#: Specific force with a squared norm below this (m²/s⁴) leaves the AV undefined
+#: (``plan.ZERO_F2``).
+_ZERO_F2 = 1e-12
+
+_FAST = dict(cache=True, inline="always", error_model="numpy", fastmath=True)
 
 
 @numba.njit(cache=True)
@@ -36,7 +50,7 @@ def time_check(t, rtol):  # pragma: no cover - compiled
     return 0, -1, dt
 
 
-@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=True)
+@numba.njit(**_FAST)
 def _coef(a2):
     if a2 < _SERIES_A2:
         sa = 1.0 - a2 / 6.0 * (1.0 - a2 / 20.0 * (1.0 - a2 / 42.0))
@@ -48,7 +62,7 @@ def _coef(a2):
     return sa, ca
 
 
-@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=True)
+@numba.njit(**_FAST)
 def _rot(dx, dy, dz, wx, wy, wz):
     """exp(-[w×]) d (Rodrigues)."""
     sa, ca = _coef(wx * wx + wy * wy + wz * wz)
@@ -61,7 +75,7 @@ def _rot(dx, dy, dz, wx, wy, wz):
     return dx - sa * c1x + ca * c2x, dy - sa * c1y + ca * c2y, dz - sa * c1z + ca * c2z
 
 
-@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=True)
+@numba.njit(**_FAST)
 def _unit(x, y, z):
     """Renormalise a vector of norm 1 + O(eps): v (3 - |v|^2)/2 (Newton step for 1/|v|)."""
     s = 1.5 - 0.5 * (x * x + y * y + z * z)
@@ -69,7 +83,7 @@ def _unit(x, y, z):
 
 
 @numba.njit(cache=True, inline="always")
-def _save(row, dx, dy, dz, bx, by, bz, cx, cy, cz, y, e_prev, u, uI, I, z0, zF):
+def _save(row, dx, dy, dz, bx, by, bz, cx, cy, cz, y, e_prev, u, uI, chain, z0, zF):
     """Pack the estimator state into ``row`` (see :func:`_load`)."""
     row[0], row[1], row[2] = dx, dy, dz
     row[3], row[4], row[5] = bx, by, bz
@@ -80,7 +94,7 @@ def _save(row, dx, dy, dz, bx, by, bz, cx, cy, cz, y, e_prev, u, uI, I, z0, zF):
         row[15 + c] = u[c]
         row[18 + c] = uI[c]
     p = 21
-    for A in (I, z0, zF):
+    for A in (chain, z0, zF):
         for q in range(A.shape[0]):
             for c in range(3):
                 row[p] = A[q, c]
@@ -88,7 +102,7 @@ def _save(row, dx, dy, dz, bx, by, bz, cx, cy, cz, y, e_prev, u, uI, I, z0, zF):
 
 
 @numba.njit(cache=True, inline="always")
-def _load(row, y, e_prev, u, uI, I, z0, zF):
+def _load(row, y, e_prev, u, uI, chain, z0, zF):
     """Unpack a :func:`_save` row: arrays filled in place, (d, b, c) returned."""
     for c in range(3):
         y[c] = row[9 + c]
@@ -96,7 +110,7 @@ def _load(row, y, e_prev, u, uI, I, z0, zF):
         u[c] = row[15 + c]
         uI[c] = row[18 + c]
     p = 21
-    for A in (I, z0, zF):
+    for A in (chain, z0, zF):
         for q in range(A.shape[0]):
             for c in range(3):
                 A[q, c] = row[p]
@@ -104,7 +118,7 @@ def _load(row, y, e_prev, u, uI, I, z0, zF):
     return row[0], row[1], row[2], row[3], row[4], row[5], row[6], row[7], row[8]
 
 
-@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=True)
+@numba.njit(**_FAST)
 def _df2t3(b, a, z, x0, x1, x2):
     """One transposed direct-form-II step of ``b/a`` on three channels; ``z`` (L-1, 3) in place."""
     L = b.size
@@ -127,7 +141,7 @@ def _df2t3(b, a, z, x0, x1, x2):
     return y0, y1, y2
 
 
-@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=True)
+@numba.njit(**_FAST)
 def _sos3(sos, z, x0, x1, x2):
     """One step of second-order sections (DF2T) on three channels; ``z`` (2·n_s, 3)."""
     for s in range(sos.shape[0]):
@@ -144,33 +158,220 @@ def _sos3(sos, z, x0, x1, x2):
     return x0, x1, x2
 
 
-@numba.njit(cache=True, error_model="numpy", fastmath=True)
-def _one(r, G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fsos, diag,
-         agate, grav, cgate, nmax, alpha, tbeta, thr_off, nrb, nhold, avbad,
-         down, bias, turn, gv, av, bad, gated):
-    """Run run ``r``.  Arrays: G, Fz (R, n, 3); d0, b0 (R, 3); outputs down, bias,
-    gv, av (R, n, 3) and turn, gated (R, n) filled in place (gv, av only if ``diag``).
-    ``thr < 0`` disables turn disconnection, ``agate < 0`` the accelerometer gate
-    ``| |f| - grav | > agate``, ``cgate < -1`` the angle gate ``d_AV . d- < cgate``
-    (cosine of the gate angle), ``nmax < 0`` the gate timeout (samples).
-    ``tbeta`` is the turn-test low-pass coefficient (1: raw rate), ``thr_off``
-    the release threshold, ``nrb`` the rollback and ``nhold`` the calibration
-    hold-off (samples, 0: off).
-    ``bad[r]`` is set to the first sample whose specific force is (numerically)
-    zero, else -1."""
-    n = G.shape[1]
-    m = k.size
-    L0 = cb.size
-    LF = 2 * fsos.shape[0] + 1  # state rows of the sections + 1
+@numba.njit(**_FAST)
+def _chain_free3(k, chain, e_prev, h, fr0, fr1, fr2):
+    """``fr`` plus the output of the integrator chain for a zero input (its state's part)."""
+    xp0, xp1, xp2 = e_prev[0], e_prev[1], e_prev[2]
+    xn0 = 0.0
+    xn1 = 0.0
+    xn2 = 0.0
+    for j in range(k.size):
+        i0 = chain[j, 0] + h * (xp0 + xn0)
+        i1 = chain[j, 1] + h * (xp1 + xn1)
+        i2 = chain[j, 2] + h * (xp2 + xn2)
+        fr0 += k[j] * i0
+        fr1 += k[j] * i1
+        fr2 += k[j] * i2
+        xp0, xp1, xp2 = chain[j, 0], chain[j, 1], chain[j, 2]
+        xn0, xn1, xn2 = i0, i1, i2
+    return fr0, fr1, fr2
+
+
+@numba.njit(**_FAST)
+def _chain_step3(k, chain, e_prev, ex, ey, ez, h):
+    """Advance the chain with input ``e`` (``I`` in place); return ``Σ k_j I_j``."""
+    ui0 = 0.0
+    ui1 = 0.0
+    ui2 = 0.0
+    xp0, xp1, xp2 = e_prev[0], e_prev[1], e_prev[2]
+    xn0, xn1, xn2 = ex, ey, ez
+    for j in range(k.size):
+        o0, o1, o2 = chain[j, 0], chain[j, 1], chain[j, 2]
+        chain[j, 0] = o0 + h * (xp0 + xn0)
+        chain[j, 1] = o1 + h * (xp1 + xn1)
+        chain[j, 2] = o2 + h * (xp2 + xn2)
+        ui0 += k[j] * chain[j, 0]
+        ui1 += k[j] * chain[j, 1]
+        ui2 += k[j] * chain[j, 2]
+        xp0, xp1, xp2 = o0, o1, o2
+        xn0, xn1, xn2 = chain[j, 0], chain[j, 1], chain[j, 2]
+    return ui0, ui1, ui2
+
+
+@numba.njit(**_FAST)
+def _turn_test(p, rbar, turning, wcx, wcy, wcz, dx, dy, dz):
+    """Low-passed yaw rate about the estimated vertical with hysteresis: (r̄, s, onset)."""
+    rk = wcx * dx + wcy * dy + wcz * dz
+    if p.turn_beta < 1.0:
+        rbar = (1.0 - p.turn_beta) * rbar + p.turn_beta * rk
+    else:
+        rbar = rk
+    if turning:
+        now = abs(rbar) > p.turn_off
+    else:
+        now = abs(rbar) > p.turn_on
+    return rbar, now, now and not turning
+
+
+@numba.njit(**_FAST)
+def _gate_signal(p, hx, hy, hz, fx, fy, fz, wcx, wcy, wcz):
+    """Rotation-compensated low-pass ``f̄`` of the specific force and its norm."""
+    if p.gate_alpha < 1.0:
+        a = p.gate_alpha
+        dt = p.dt
+        gx_, gy_, gz_ = _rot(hx, hy, hz, dt * wcx, dt * wcy, dt * wcz)
+        hx = (1.0 - a) * gx_ + a * fx
+        hy = (1.0 - a) * gy_ + a * fy
+        hz = (1.0 - a) * gz_ + a * fz
+    else:
+        hx, hy, hz = fx, fy, fz
+    return hx, hy, hz, math.sqrt(hx * hx + hy * hy + hz * hz)
+
+
+@numba.njit(**_FAST)
+def _prior(p, dx, dy, dz, cx, cy, cz, wcx, wcy, wcz, u, y):
+    """A-priori estimate as if connected (for the angle gate)."""
+    dt = p.dt
     h = 0.5 * dt
-    den = 1.0 / (1.0 + c0 * h)
-    rdt = 1.0 / dt
+    if p.loop:
+        return _rot(dx, dy, dz, dt * wcx + h * u[0], dt * wcy + h * u[1], dt * wcz + h * u[2])
+    px, py, pz = _rot(cx, cy, cz, dt * wcx, dt * wcy, dt * wcz)
+    px, py, pz = _unit(px, py, pz)
+    return _rot(px, py, pz, -y[0], -y[1], -y[2])
+
+
+@numba.njit(**_FAST)
+def _rerun_free(p, G, r, i, M, dx, dy, dz, bx, by, bz, cx, cy, cz, u, uI, y):
+    """Re-run samples ``i-M … i-1`` as disconnected steps (gyros only, held states)."""
+    dt = p.dt
+    for j in range(i - M, i):
+        vx = 0.5 * (G[r, j - 1, 0] + G[r, j, 0]) - bx
+        vy = 0.5 * (G[r, j - 1, 1] + G[r, j, 1]) - by
+        vz = 0.5 * (G[r, j - 1, 2] + G[r, j, 2]) - bz
+        if p.loop:
+            qx, qy, qz = 0.0, 0.0, 0.0
+            if not p.gyros_only:
+                qx, qy, qz = uI[0], uI[1], uI[2]
+            dx, dy, dz = _rot(dx, dy, dz, dt * vx + dt * qx, dt * vy + dt * qy,
+                              dt * vz + dt * qz)
+            dx, dy, dz = _unit(dx, dy, dz)
+            u[0], u[1], u[2] = qx, qy, qz
+        else:
+            cx, cy, cz = _rot(cx, cy, cz, dt * vx, dt * vy, dt * vz)
+            cx, cy, cz = _unit(cx, cy, cz)
+            dx, dy, dz = _rot(cx, cy, cz, -y[0], -y[1], -y[2])
+            dx, dy, dz = _unit(dx, dy, dz)
+    return dx, dy, dz, cx, cy, cz
+
+
+@numba.njit(**_FAST)
+def _loop_step(p, on, turning, dx, dy, dz, wcx, wcy, wcz, ax, ay, az,
+               e_prev, u, uI, chain, z0):
+    """Correction-loop step: new ``d̂`` and ``ω_g - b̂ - ω̂ = -ū`` (C_d states in place)."""
+    dt = p.dt
+    h = 0.5 * dt
+    ux = 0.0
+    uy = 0.0
+    uz = 0.0
+    # held correction while disconnected: 0 in a turn on the gyros alone, else u_I
+    if not (p.gyros_only and turning):
+        ux, uy, uz = uI[0], uI[1], uI[2]
+    if on:
+        qx, qy, qz = u[0], u[1], u[2]
+    else:
+        qx, qy, qz = 2.0 * ux, 2.0 * uy, 2.0 * uz
+    Dx, Dy, Dz = dt * wcx + h * qx, dt * wcy + h * qy, dt * wcz + h * qz
+    mx, my, mz = _rot(dx, dy, dz, Dx, Dy, Dz)
+    if not on:
+        u[0], u[1], u[2] = ux, uy, uz
+        mx, my, mz = _unit(mx, my, mz)
+        return mx, my, mz, 0.0, 0.0, 0.0
+    emx = ay * mz - az * my
+    emy = az * mx - ax * mz
+    emz = ax * my - ay * mx
+    # free response of C_d
+    fr0 = 0.0
+    fr1 = 0.0
+    fr2 = 0.0
+    if p.cb.size > 1:
+        fr0, fr1, fr2 = z0[0, 0], z0[0, 1], z0[0, 2]
+    fr0, fr1, fr2 = _chain_free3(p.k, chain, e_prev, h, fr0, fr1, fr2)
+    sd = fr0 * mx + fr1 * my + fr2 * mz
+    den = 1.0 / (1.0 + p.c0 * h)
+    ex = (emx - h * (fr0 - sd * mx)) * den
+    ey = (emy - h * (fr1 - sd * my)) * den
+    ez = (emz - h * (fr2 - sd * mz)) * den
+    ui0, ui1, ui2 = _chain_step3(p.k, chain, e_prev, ex, ey, ez, h)
+    y0, y1, y2 = _df2t3(p.cb, p.ca, z0, ex, ey, ez)       # C0_d (DF2T)
+    e_prev[0], e_prev[1], e_prev[2] = ex, ey, ez
+    uI[0], uI[1], uI[2] = ui0, ui1, ui2
+    u[0], u[1], u[2] = ui0 + y0, ui1 + y1, ui2 + y2
+    # one rotation from d_{k-1} by the whole step (no split: exact stationarity)
+    mx, my, mz = _rot(dx, dy, dz, Dx + h * u[0], Dy + h * u[1], Dz + h * u[2])
+    mx, my, mz = _unit(mx, my, mz)
+    return mx, my, mz, -0.5 * (qx + u[0]), -0.5 * (qy + u[1]), -0.5 * (qz + u[2])
+
+
+@numba.njit(**_FAST)
+def _open_step(p, on, cx, cy, cz, wcx, wcy, wcz, ax, ay, az, y, zF):
+    """Open-loop step: free GV, ``y = F_d δ``; returns (d_GV, d̂, GV rate - estimate rate)."""
+    dt = p.dt
+    cx, cy, cz = _rot(cx, cy, cz, dt * wcx, dt * wcy, dt * wcz)
+    cx, cy, cz = _unit(cx, cy, cz)
+    rx = 0.0
+    ry = 0.0
+    rz = 0.0
+    if on:
+        # delta = angle * unit(dc x dav)
+        vx = cy * az - cz * ay
+        vy = cz * ax - cx * az
+        vz = cx * ay - cy * ax
+        sn = math.sqrt(vx * vx + vy * vy + vz * vz)
+        sc = 0.0
+        if sn > 0.0:
+            sc = math.atan2(sn, cx * ax + cy * ay + cz * az) / sn
+        y0, y1, y2 = _sos3(p.sos, zF, vx * sc, vy * sc, vz * sc)
+        rdt = 1.0 / dt
+        rx = (y0 - y[0]) * rdt
+        ry = (y1 - y[1]) * rdt
+        rz = (y2 - y[2]) * rdt
+        y[0], y[1], y[2] = y0, y1, y2
+    dx, dy, dz = _rot(cx, cy, cz, -y[0], -y[1], -y[2])
+    dx, dy, dz = _unit(dx, dy, dz)
+    return cx, cy, cz, dx, dy, dz, rx, ry, rz
+
+
+@numba.njit(**_FAST)
+def _av(Fz, r, i):
+    """AV ``-f/|f|`` at sample ``i`` and whether ``f`` is (numerically) zero."""
+    fx, fy, fz = Fz[r, i, 0], Fz[r, i, 1], Fz[r, i, 2]
+    f2 = fx * fx + fy * fy + fz * fz
+    s = -1.0 / math.sqrt(f2)
+    return fx * s, fy * s, fz * s, f2 < _ZERO_F2
+
+
+@numba.njit(**_FAST)
+def _put3(a, r, i, x, y, z):
+    a[r, i, 0] = x
+    a[r, i, 1] = y
+    a[r, i, 2] = z
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
+def _one(r, inputs, p, diag, out):
+    """Run run ``r``.  ``inputs = (G, Fz, d0, b0, avbad)``: G, Fz (R, n, 3); d0, b0 (R, 3);
+    avbad (R, n) bool.  ``out = (down, bias, turn, gv, av, bad, gated)``: down, bias, gv,
+    av (R, n, 3), turn, gated (R, n) filled in place (gv, av only if ``diag``);
+    ``bad[r]`` is set to the first sample whose specific force is (numerically) zero,
+    else -1.  ``p`` is the :class:`~workbench.simulation.level1.plan.Level1Params`."""
+    G, Fz, d0, b0, avbad = inputs
+    down, bias, turn, gv, av, bad, gated = out
+    n = G.shape[1]
+    dt = p.dt
     bad[r] = -1
-    if Fz[r, 0, 0] ** 2 + Fz[r, 0, 1] ** 2 + Fz[r, 0, 2] ** 2 < 1e-12:
-        bad[r] = 0
-    I = np.zeros((max(m, 1), 3))
-    z0 = np.zeros((max(L0 - 1, 1), 3))
-    zF = np.zeros((max(LF - 1, 1), 3))
+    chain = np.zeros((max(p.k.size, 1), 3))
+    z0 = np.zeros((max(p.cb.size - 1, 1), 3))
+    zF = np.zeros((max(2 * p.sos.shape[0], 1), 3))
     e_prev = np.zeros(3)
     u = np.zeros(3)
     uI = np.zeros(3)
@@ -179,30 +380,27 @@ def _one(r, G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fsos,
     gx, gy, gz = dx, dy, dz
     cx, cy, cz = dx, dy, dz
     bx, by, bz = b0[r, 0], b0[r, 1], b0[r, 2]
-    down[r, 0, 0], down[r, 0, 1], down[r, 0, 2] = dx, dy, dz
-    bias[r, 0, 0], bias[r, 0, 1], bias[r, 0, 2] = bx, by, bz
+    _put3(down, r, 0, dx, dy, dz)
+    _put3(bias, r, 0, bx, by, bz)
+    ax, ay, az, zero = _av(Fz, r, 0)
+    if zero:
+        bad[r] = 0
     if diag:
-        gv[r, 0, 0], gv[r, 0, 1], gv[r, 0, 2] = gx, gy, gz
-        f0x, f0y, f0z = Fz[r, 0, 0], Fz[r, 0, 1], Fz[r, 0, 2]
-        s0 = -1.0 / math.sqrt(f0x * f0x + f0y * f0y + f0z * f0z)
-        av[r, 0, 0], av[r, 0, 1], av[r, 0, 2] = f0x * s0, f0y * s0, f0z * s0
+        _put3(gv, r, 0, gx, gy, gz)
+        _put3(av, r, 0, ax, ay, az)
     rbar = (G[r, 0, 0] - bx) * dx + (G[r, 0, 1] - by) * dy + (G[r, 0, 2] - bz) * dz
-    turning = False
-    if thr >= 0.0:
-        turning = abs(rbar) > thr
+    turning = p.turn and abs(rbar) > p.turn_on
     turn[r, 0] = turning
-    # ring of the estimator states after the last nrb + 1 samples (rollback)
-    nI = I.shape[0]
-    n0 = z0.shape[0]
-    nF = zF.shape[0]
-    ring = np.empty((nrb + 1 if nrb > 0 else 1, 21 + 3 * (nI + n0 + nF)))
+    # ring of the estimator states after the last N_r + 1 samples (rollback)
+    nrb = p.rollback
+    ring = np.empty((nrb + 1 if nrb > 0 else 1, 21 + 3 * (chain.shape[0] + z0.shape[0] + zF.shape[0])))
     if nrb > 0:
-        _save(ring[0], dx, dy, dz, bx, by, bz, cx, cy, cz, y, e_prev, u, uI, I, z0, zF)
+        _save(ring[0], dx, dy, dz, bx, by, bz, cx, cy, cz, y, e_prev, u, uI, chain, z0, zF)
     streak = 0
-    trusted = nhold
+    trusted = p.holdoff
     gated[r, 0] = False
     count = 0
-    gating = agate >= 0.0 or cgate >= -1.0
+    gating = p.accel_gate or p.angle_gate
     hx, hy, hz = Fz[r, 0, 0], Fz[r, 0, 1], Fz[r, 0, 2]
     hn = 0.0
     for i in range(1, n):
@@ -214,274 +412,95 @@ def _one(r, G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fsos,
             gx, gy, gz = _unit(gx, gy, gz)
         wcx, wcy, wcz = wx - bx, wy - by, wz - bz
         onset = False
-        if thr >= 0.0:
-            rk = wcx * dx + wcy * dy + wcz * dz
-            if tbeta < 1.0:
-                rbar = (1.0 - tbeta) * rbar + tbeta * rk
-            else:
-                rbar = rk
-            if turning:
-                now = abs(rbar) > thr_off
-            else:
-                now = abs(rbar) > thr
-            onset = now and not turning
-            turning = now
-        turn_on = not turning
-        # accelerometer vertical
-        fx, fy, fz = Fz[r, i, 0], Fz[r, i, 1], Fz[r, i, 2]
-        f2 = fx * fx + fy * fy + fz * fz
-        if f2 < 1e-12 and bad[r] < 0:
+        if p.turn:
+            rbar, turning, onset = _turn_test(p, rbar, turning, wcx, wcy, wcz, dx, dy, dz)
+        ax, ay, az, zero = _av(Fz, r, i)
+        if zero and bad[r] < 0:
             bad[r] = i
-        s = -1.0 / math.sqrt(f2)
-        ax, ay, az = fx * s, fy * s, fz * s
         # acceleration-disturbance gate on the rotation-compensated low-passed f
         cond = False
         if gating:
-            if alpha < 1.0:
-                gx_, gy_, gz_ = _rot(hx, hy, hz, dt * wcx, dt * wcy, dt * wcz)
-                hx = (1.0 - alpha) * gx_ + alpha * fx
-                hy = (1.0 - alpha) * gy_ + alpha * fy
-                hz = (1.0 - alpha) * gz_ + alpha * fz
-            else:
-                hx, hy, hz = fx, fy, fz
-            hn = math.sqrt(hx * hx + hy * hy + hz * hz)
-        if agate >= 0.0:
-            cond = abs(hn - grav) > agate
-        if cgate >= -1.0:
-            if loop:
-                px, py, pz = _rot(dx, dy, dz, dt * wcx + h * u[0], dt * wcy + h * u[1],
-                                  dt * wcz + h * u[2])
-            else:
-                px, py, pz = _rot(cx, cy, cz, dt * wcx, dt * wcy, dt * wcz)
-                px, py, pz = _unit(px, py, pz)
-                px, py, pz = _rot(px, py, pz, -y[0], -y[1], -y[2])
-            if -(hx * px + hy * py + hz * pz) < cgate * hn:
+            hx, hy, hz, hn = _gate_signal(p, hx, hy, hz, Fz[r, i, 0], Fz[r, i, 1], Fz[r, i, 2],
+                                          wcx, wcy, wcz)
+        if p.accel_gate:
+            cond = abs(hn - p.gravity) > p.accel_limit
+        if p.angle_gate:
+            px, py, pz = _prior(p, dx, dy, dz, cx, cy, cz, wcx, wcy, wcz, u, y)
+            if -(hx * px + hy * py + hz * pz) < p.cos_angle * hn:
                 cond = True
-        cut = cond
-        if nmax >= 0 and count >= nmax:
-            cut = False
-        if cond:
-            count += 1
-        else:
-            count = 0
+        cut = cond and not (p.timeout and count >= p.timeout_samples)
+        count = count + 1 if cond else 0
         if avbad[r, i]:  # flagged samples (e.g. clipping): always cut, calibration frozen
             cut = True
             cond = True
-        on = turn_on and not cut
-        ok = turn_on and not cond
-        if ok:
-            trusted += 1
-        else:
-            trusted = 0
+        on = not turning and not cut
+        ok = not turning and not cond
+        trusted = trusted + 1 if ok else 0
         gated[r, i] = cut
         if onset and nrb > 0 and streak > 0:
             # restore the state before the roll-in and re-run it on the gyros alone
             M = min(nrb, streak)
             dx, dy, dz, bx, by, bz, cx, cy, cz = _load(ring[(i - 1 - M) % (nrb + 1)], y,
-                                                        e_prev, u, uI, I, z0, zF)
-            for j in range(i - M, i):
-                vx = 0.5 * (G[r, j - 1, 0] + G[r, j, 0]) - bx
-                vy = 0.5 * (G[r, j - 1, 1] + G[r, j, 1]) - by
-                vz = 0.5 * (G[r, j - 1, 2] + G[r, j, 2]) - bz
-                if loop:
-                    qx, qy, qz = 0.0, 0.0, 0.0
-                    if not gonly:
-                        qx, qy, qz = uI[0], uI[1], uI[2]
-                    dx, dy, dz = _rot(dx, dy, dz, dt * vx + 2.0 * h * qx,
-                                      dt * vy + 2.0 * h * qy, dt * vz + 2.0 * h * qz)
-                    dx, dy, dz = _unit(dx, dy, dz)
-                    u[0], u[1], u[2] = qx, qy, qz
-                else:
-                    cx, cy, cz = _rot(cx, cy, cz, dt * vx, dt * vy, dt * vz)
-                    cx, cy, cz = _unit(cx, cy, cz)
-                    dx, dy, dz = _rot(cx, cy, cz, -y[0], -y[1], -y[2])
-                    dx, dy, dz = _unit(dx, dy, dz)
+                                                        e_prev, u, uI, chain, z0, zF)
+            dx, dy, dz, cx, cy, cz = _rerun_free(p, G, r, i, M, dx, dy, dz, bx, by, bz,
+                                                 cx, cy, cz, u, uI, y)
             wcx, wcy, wcz = wx - bx, wy - by, wz - bz
-        rx = 0.0
-        ry = 0.0
-        rz = 0.0
-        ux = 0.0
-        uy = 0.0
-        uz = 0.0
-        if loop:
-            # held correction while disconnected: 0 in a turn on the gyros alone, else u_I
-            if not (gonly and turning):
-                ux, uy, uz = uI[0], uI[1], uI[2]
-            if on:
-                qx, qy, qz = u[0], u[1], u[2]
-            else:
-                qx, qy, qz = 2.0 * ux, 2.0 * uy, 2.0 * uz
-            Dx, Dy, Dz = dt * wcx + h * qx, dt * wcy + h * qy, dt * wcz + h * qz
-            mx, my, mz = _rot(dx, dy, dz, Dx, Dy, Dz)
-            if on:
-                emx = ay * mz - az * my
-                emy = az * mx - ax * mz
-                emz = ax * my - ay * mx
-                # free response of C_d
-                fr0 = 0.0
-                fr1 = 0.0
-                fr2 = 0.0
-                if L0 > 1:
-                    fr0, fr1, fr2 = z0[0, 0], z0[0, 1], z0[0, 2]
-                xp0, xp1, xp2 = e_prev[0], e_prev[1], e_prev[2]
-                xn0 = 0.0
-                xn1 = 0.0
-                xn2 = 0.0
-                for j in range(m):
-                    i0 = I[j, 0] + h * (xp0 + xn0)
-                    i1 = I[j, 1] + h * (xp1 + xn1)
-                    i2 = I[j, 2] + h * (xp2 + xn2)
-                    fr0 += k[j] * i0
-                    fr1 += k[j] * i1
-                    fr2 += k[j] * i2
-                    xp0, xp1, xp2 = I[j, 0], I[j, 1], I[j, 2]
-                    xn0, xn1, xn2 = i0, i1, i2
-                sd = fr0 * mx + fr1 * my + fr2 * mz
-                ex = (emx - h * (fr0 - sd * mx)) * den
-                ey = (emy - h * (fr1 - sd * my)) * den
-                ez = (emz - h * (fr2 - sd * mz)) * den
-                # integrator chain step
-                ui0 = 0.0
-                ui1 = 0.0
-                ui2 = 0.0
-                xp0, xp1, xp2 = e_prev[0], e_prev[1], e_prev[2]
-                xn0, xn1, xn2 = ex, ey, ez
-                for j in range(m):
-                    o0, o1, o2 = I[j, 0], I[j, 1], I[j, 2]
-                    I[j, 0] = o0 + h * (xp0 + xn0)
-                    I[j, 1] = o1 + h * (xp1 + xn1)
-                    I[j, 2] = o2 + h * (xp2 + xn2)
-                    ui0 += k[j] * I[j, 0]
-                    ui1 += k[j] * I[j, 1]
-                    ui2 += k[j] * I[j, 2]
-                    xp0, xp1, xp2 = o0, o1, o2
-                    xn0, xn1, xn2 = I[j, 0], I[j, 1], I[j, 2]
-                # C0_d (DF2T)
-                y0, y1, y2 = _df2t3(cb, ca, z0, ex, ey, ez)
-                e_prev[0], e_prev[1], e_prev[2] = ex, ey, ez
-                uI[0], uI[1], uI[2] = ui0, ui1, ui2
-                u[0], u[1], u[2] = ui0 + y0, ui1 + y1, ui2 + y2
-                rx = -0.5 * (qx + u[0])
-                ry = -0.5 * (qy + u[1])
-                rz = -0.5 * (qz + u[2])
-                # one rotation from d_{k-1} by the whole step (no split: exact stationarity)
-                mx, my, mz = _rot(dx, dy, dz, Dx + h * u[0], Dy + h * u[1], Dz + h * u[2])
-            else:
-                u[0], u[1], u[2] = ux, uy, uz
-            dx, dy, dz = _unit(mx, my, mz)
+        if p.loop:
+            dx, dy, dz, rx, ry, rz = _loop_step(p, on, turning, dx, dy, dz, wcx, wcy, wcz,
+                                                ax, ay, az, e_prev, u, uI, chain, z0)
         else:
-            cx, cy, cz = _rot(cx, cy, cz, dt * wcx, dt * wcy, dt * wcz)
-            cx, cy, cz = _unit(cx, cy, cz)
-            if on:
-                # delta = angle * unit(dc x dav)
-                vx = cy * az - cz * ay
-                vy = cz * ax - cx * az
-                vz = cx * ay - cy * ax
-                sn = math.sqrt(vx * vx + vy * vy + vz * vz)
-                sc = 0.0
-                if sn > 0.0:
-                    sc = math.atan2(sn, cx * ax + cy * ay + cz * az) / sn
-                x0, x1, x2 = vx * sc, vy * sc, vz * sc
-                y0, y1, y2 = _sos3(fsos, zF, x0, x1, x2)
-                rx = (y0 - y[0]) * rdt
-                ry = (y1 - y[1]) * rdt
-                rz = (y2 - y[2]) * rdt
-                y[0], y[1], y[2] = y0, y1, y2
-            dx, dy, dz = _rot(cx, cy, cz, -y[0], -y[1], -y[2])
-            dx, dy, dz = _unit(dx, dy, dz)
-        if cal and ok and trusted > nhold:
+            cx, cy, cz, dx, dy, dz, rx, ry, rz = _open_step(p, on, cx, cy, cz, wcx, wcy, wcz,
+                                                            ax, ay, az, y, zF)
+        if p.calibration and ok and trusted > p.holdoff:
             # (calibrated gyro rate - rate of the estimate), projected on the tilt plane
             wd = rx * dx + ry * dy + rz * dz
-            bx += kcal * (rx - wd * dx)
-            by += kcal * (ry - wd * dy)
-            bz += kcal * (rz - wd * dz)
+            bx += p.kcal * (rx - wd * dx)
+            by += p.kcal * (ry - wd * dy)
+            bz += p.kcal * (rz - wd * dz)
         if nrb > 0:
             _save(ring[i % (nrb + 1)], dx, dy, dz, bx, by, bz, cx, cy, cz, y, e_prev, u, uI,
-                  I, z0, zF)
-        if on:
-            streak += 1
+                  chain, z0, zF)
+        streak = streak + 1 if on else 0
+        _put3(down, r, i, dx, dy, dz)
+        if p.loop and not p.calibration:
+            _put3(bias, r, i, bx - uI[0], by - uI[1], bz - uI[2])
         else:
-            streak = 0
-        down[r, i, 0], down[r, i, 1], down[r, i, 2] = dx, dy, dz
-        if loop and not cal:
-            bias[r, i, 0] = bx - uI[0]
-            bias[r, i, 1] = by - uI[1]
-            bias[r, i, 2] = bz - uI[2]
-        else:
-            bias[r, i, 0], bias[r, i, 1], bias[r, i, 2] = bx, by, bz
+            _put3(bias, r, i, bx, by, bz)
         if diag:
-            gv[r, i, 0], gv[r, i, 1], gv[r, i, 2] = gx, gy, gz
-            av[r, i, 0], av[r, i, 1], av[r, i, 2] = ax, ay, az
+            _put3(gv, r, i, gx, gy, gz)
+            _put3(av, r, i, ax, ay, az)
         turn[r, i] = turning
 
 
 @numba.njit(cache=True, parallel=True)
-def core(G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fsos, diag,
-         agate, grav, cgate, nmax, alpha, tbeta, thr_off, nrb, nhold, avbad,
-         down, bias, turn, gv, av, bad, gated):
+def core(inputs, p, diag, out):
     """All runs, distributed over threads (``numba.prange``); see :func:`_one`."""
-    for r in numba.prange(G.shape[0]):
-        _one(r, G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fsos, diag,
-             agate, grav, cgate, nmax, alpha, tbeta, thr_off, nrb, nhold, avbad,
-             down, bias, turn, gv, av, bad, gated)
+    for r in numba.prange(inputs[0].shape[0]):
+        _one(r, inputs, p, diag, out)
 
 
 @numba.njit(cache=True)
-def core_serial(G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fsos, diag,
-                agate, grav, cgate, nmax, alpha, tbeta, thr_off, nrb, nhold, avbad,
-                down, bias, turn, gv, av, bad, gated):
+def core_serial(inputs, p, diag, out):
     """All runs in the calling thread; see :func:`_one`."""
-    for r in range(G.shape[0]):
-        _one(r, G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fsos, diag,
-             agate, grav, cgate, nmax, alpha, tbeta, thr_off, nrb, nhold, avbad,
-             down, bias, turn, gv, av, bad, gated)
+    for r in range(inputs[0].shape[0]):
+        _one(r, inputs, p, diag, out)
 
 
 def run(plan, diagnostics: bool = True):
-    """Run :func:`core` for a ``level1._Plan``; returns (down, bias, turn, gv, av, bad, gated).
+    """Run :func:`core` for a :class:`~workbench.simulation.level1.plan.Plan`.
 
-    With ``diagnostics=False`` the GV-alone and AV-alone outputs are not
-    computed (``gv``, ``av`` are None).
+    Returns ``(down, bias, turn, gv, av, bad, gated)``; with ``diagnostics=False``
+    the GV-alone and AV-alone outputs are not computed (``gv``, ``av`` are None).
     """
-    cfg = plan.config
     R, n, _ = plan.gyro.shape
-    down = np.empty((R, n, 3))
-    bias = np.empty((R, n, 3))
     shape = (R, n, 3) if diagnostics else (1, 1, 3)
-    gv = np.empty(shape)
-    av = np.empty(shape)
-    turn = np.empty((R, n), dtype=np.bool_)
-    gated = np.empty((R, n), dtype=np.bool_)
-    bad = np.empty(R, dtype=np.int64)
-    empty = np.zeros(1)
-    if cfg.gv_correction:
-        C = plan.corr
-        k, cb, ca, c0 = C.k.astype(float), C.b0, C.a0, C.feedthrough
-        fsos = np.zeros((0, 6))
-        if k.size == 0:
-            k = np.zeros(0)
-    else:
-        k, cb, ca, c0 = np.zeros(0), empty, empty, 0.0
-        fsos = plan.comp
-    thr = -1.0 if cfg.turn_threshold is None else float(cfg.turn_threshold)
-    agate = -1.0 if cfg.accel_gate is None else float(cfg.accel_gate)
-    cgate = -2.0 if cfg.angle_gate is None else float(np.cos(cfg.angle_gate))
-    nmax = -1 if cfg.gate_timeout is None else max(1, int(round(cfg.gate_timeout / plan.dt)))
-    alpha = 1.0 if cfg.gate_tau is None else float(-np.expm1(-plan.dt / cfg.gate_tau))
-    tbeta = 1.0 if cfg.turn_tau is None else float(-np.expm1(-plan.dt / cfg.turn_tau))
-    thr_off = thr if cfg.turn_release is None else float(cfg.turn_release)
-    nrb = int(round(cfg.turn_rollback / plan.dt)) if cfg.turn_threshold is not None else 0
-    nhold = int(round(cfg.calibration_holdoff / plan.dt))
-    avbad = plan.av_invalid if plan.av_invalid is not None else np.zeros(plan.gyro.shape[:2], bool)
+    out = (np.empty((R, n, 3)), np.empty((R, n, 3)), np.empty((R, n), dtype=np.bool_),
+           np.empty(shape), np.empty(shape), np.empty(R, dtype=np.int64),
+           np.empty((R, n), dtype=np.bool_))
+    inputs = (plan.gyro, plan.f, plan.d0, plan.b0, plan.av_invalid)
     kernel = core if R > 1 else core_serial
-    kernel(plan.gyro, plan.f, plan.d0, plan.b0, float(plan.dt), bool(cfg.gv_correction),
-         bool(cfg.calibration), bool(cfg.turn_gyros_only), float(plan.dt / cfg.calibration_tau),
-         thr,
-         np.ascontiguousarray(k, dtype=float), np.ascontiguousarray(cb, dtype=float),
-         np.ascontiguousarray(ca, dtype=float), float(c0),
-         np.ascontiguousarray(fsos, dtype=float),
-         bool(diagnostics), agate, float(cfg.gravity), cgate, int(nmax), alpha,
-         tbeta, thr_off, int(nrb), int(nhold), avbad, down, bias, turn, gv, av, bad, gated)
+    kernel(inputs, plan.params, bool(diagnostics), out)
+    down, bias, turn, gv, av, bad, gated = out
     if not diagnostics:
         gv = av = None
     return down, bias, turn, gv, av, bad, gated
