@@ -5,10 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from workbench import metrics
-from workbench.data.recording import (
-    down_from_euler, down_from_quaternion, quaternion_from_euler,
-)
+from workbench import geometry, metrics
+from workbench.data.recording import down_from_quaternion
 
 
 def _qmul(a, b):
@@ -79,22 +77,24 @@ def test_euler_helpers_consistent():
     roll = rng.uniform(-np.pi, np.pi, 300)
     pitch = rng.uniform(-1.5, 1.5, 300)
     yaw = rng.uniform(-np.pi, np.pi, 300)
-    d = down_from_euler(roll, pitch)
-    assert np.allclose(down_from_quaternion(quaternion_from_euler(roll, pitch, yaw), "NED"), d,
+    d = geometry.down_from_roll_pitch(roll, pitch)
+    q = geometry.euler_to_quat(np.stack([roll, pitch, yaw], -1))
+    assert np.allclose(down_from_quaternion(q, "NED"), d,
                        atol=1e-12)
-    r2, p2 = metrics.roll_pitch_from_down(d)
-    assert np.allclose(metrics.wrap_angle(r2 - roll), 0, atol=1e-9)
+    r2, p2 = geometry.roll_pitch_from_down(d)
+    assert np.allclose(geometry.wrap_angle(r2 - roll), 0, atol=1e-9)
     assert np.allclose(p2, pitch, atol=1e-9)
     # an inclination error of a pure roll error equals |roll error| at zero pitch
     zero = 0 * roll
-    e = metrics.inclination_error(down_from_euler(roll + 0.1, zero), down_from_euler(roll, zero))
+    e = metrics.inclination_error(geometry.down_from_roll_pitch(roll + 0.1, zero),
+                                geometry.down_from_roll_pitch(roll, zero))
     assert np.allclose(e, 0.1, atol=1e-12)
 
 
 def test_roll_pitch_errors_wrap():
     er, ep = metrics.roll_pitch_errors(np.radians(179.0), 0.1, np.radians(-179.0), 0.1)
     assert np.degrees(er) == pytest.approx(-2.0, abs=1e-9) and ep == 0.0
-    assert metrics.wrap_angle(np.pi) == pytest.approx(-np.pi)
+    assert geometry.wrap_angle(np.pi) == pytest.approx(-np.pi)
 
 
 def test_rms_mask_nan_and_empty():

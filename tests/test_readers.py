@@ -18,7 +18,7 @@ import h5py
 import numpy as np
 import pytest
 
-from workbench import metrics
+from workbench import geometry, metrics
 from workbench.data import detect_kind, read_recording
 from workbench.data.csvlog import REQUIRED_COLUMNS
 from workbench.data.recording import clean_time, static_mask
@@ -129,8 +129,8 @@ def test_px4_reference_is_body_to_ned(px4):
     w, x, y, z = (q / np.linalg.norm(q, axis=1, keepdims=True)).T
     roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
     pitch = np.arcsin(np.clip(2 * (w * y - x * z), -1, 1))
-    r2, p2 = metrics.roll_pitch_from_down(px4.reference.down)
-    assert np.allclose(metrics.wrap_angle(r2 - roll), 0, atol=1e-9)
+    r2, p2 = geometry.roll_pitch_from_down(px4.reference.down)
+    assert np.allclose(geometry.wrap_angle(r2 - roll), 0, atol=1e-9)
     assert np.allclose(p2, pitch, atol=1e-9)
 
 

@@ -10,7 +10,8 @@ import pytest
 
 from workbench import metrics, replay
 from workbench.data import read_recording
-from workbench.data.recording import Recording, Reference, Track, down_from_euler
+from workbench.data.recording import Recording, Reference, Track
+from workbench.geometry import down_from_roll_pitch
 from workbench.shell.cli import main
 
 BROAD10 = "broad/10_undisturbed_slow_translation_A.hdf5"
@@ -137,7 +138,7 @@ def _synthetic(n=4000, rate=100.0, accel_n=(0.5, -0.3, 0.0)):
     tg = np.arange(0.0, t[-1], 0.2)
     gnss = Track(time=tg, velocity_ned=np.outer(tg, a), position_ned=np.outer(0.5 * tg ** 2, a))
     z = np.zeros(n)
-    ref = Reference("truth", t, down_from_euler(z, z), roll=z, pitch=z, yaw=z)
+    ref = Reference("truth", t, down_from_roll_pitch(z, z), roll=z, pitch=z, yaw=z)
     f = np.tile(a - [0.0, 0.0, 9.80665], (n, 1))
     return Recording("syn", "csv", t, np.zeros((n, 3)), f, rate, "FRD", frd=True, gnss=gnss,
                      reference=ref)
@@ -164,7 +165,7 @@ def test_body_from_ned_gravity_is_down_vector():
     rng = np.random.default_rng(3)
     r, p, y = rng.uniform(-1, 1, (3, 50))
     v = replay.body_from_ned(np.tile([0.0, 0.0, 1.0], (50, 1)), r, p, y)
-    np.testing.assert_allclose(v, down_from_euler(r, p), atol=1e-12)
+    np.testing.assert_allclose(v, down_from_roll_pitch(r, p), atol=1e-12)
 
 
 def test_navego_level2_and_double_deck(data_dir):

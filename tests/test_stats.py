@@ -9,6 +9,7 @@ import pytest
 import scipy.signal
 import scipy.stats
 
+from workbench import metrics
 from workbench.simulation import stats
 
 
@@ -23,18 +24,18 @@ def ar1(rng, runs, n, phi, sigma=1.0):
 def test_rms_closed_form_and_mask():
     t = np.arange(1000) / 100.0
     x = np.stack([2.0 * np.sin(2 * np.pi * t), 3.0 * np.ones_like(t)])   # whole periods
-    assert stats.rms(x) == pytest.approx(math.sqrt((2.0**2 / 2 + 9.0) / 2), rel=1e-12)
-    np.testing.assert_allclose(stats.rms(x, per_run=True), [math.sqrt(2.0), 3.0], rtol=1e-12)
+    assert metrics.rms(x) == pytest.approx(math.sqrt((2.0**2 / 2 + 9.0) / 2), rel=1e-12)
+    np.testing.assert_allclose(metrics.rms(x, per_run=True), [math.sqrt(2.0), 3.0], rtol=1e-12)
     mask = t >= 5.0
     x2 = x.copy()
     x2[:, ~mask] = 100.0
-    assert stats.rms(x2, mask) == pytest.approx(stats.rms(x), rel=1e-12)
-    comp = stats.rms(np.stack([x, 2 * x], -1))
-    np.testing.assert_allclose(comp, [stats.rms(x), 2 * stats.rms(x)], rtol=1e-12)
+    assert metrics.rms(x2, mask) == pytest.approx(metrics.rms(x), rel=1e-12)
+    comp = metrics.rms(np.stack([x, 2 * x], -1))
+    np.testing.assert_allclose(comp, [metrics.rms(x), 2 * metrics.rms(x)], rtol=1e-12)
     with pytest.raises(ValueError, match="mask"):
-        stats.rms(x, mask[:10])
+        metrics.rms(x, mask[:10])
     with pytest.raises(ValueError, match="no samples"):
-        stats.rms(x, np.zeros(1000, bool))
+        metrics.rms(x, np.zeros(1000, bool))
 
 
 def test_envelope_and_percentiles_against_gaussian():
@@ -126,12 +127,13 @@ def test_rms_check_false_alarm_rate(tau):
 def test_rms_check_rejects_a_wrong_prediction():
     x = np.random.default_rng(7).standard_normal((20, 1000)) * 1.1
     neff = 20 * 1000
-    assert not stats.rms_check(stats.rms(x), 1.0, neff).ok
-    assert stats.rms_check(stats.rms(x), 1.1, neff).ok
+    assert not stats.rms_check(metrics.rms(x), 1.0, neff).ok
+    assert stats.rms_check(metrics.rms(x), 1.1, neff).ok
 
 
 def test_mean_square_accumulator_equals_one_shot_statistics():
-    from workbench.simulation.stats import MeanSquareAccumulator, n_eff_from_data, rms
+    from workbench.metrics import rms
+    from workbench.simulation.stats import MeanSquareAccumulator, n_eff_from_data
 
     rng = np.random.default_rng(4)
     x = scipy.signal.lfilter([1.0], [1.0, -0.9], rng.normal(size=(7, 500)), axis=1) + 0.3

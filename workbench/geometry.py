@@ -456,8 +456,8 @@ def down_from_roll_pitch(roll, pitch) -> np.ndarray:
     ``d = C_nb^T e_3 = (-sin θ, sin φ cos θ, cos φ cos θ)`` (yaw does not enter);
     ``roll``, ``pitch`` broadcast to shape (...) → shape (..., 3).
     """
-    roll = np.asarray(roll, dtype=float)
-    pitch = np.asarray(pitch, dtype=float)
+    roll, pitch = np.broadcast_arrays(np.asarray(roll, dtype=float),
+                                      np.asarray(pitch, dtype=float))
     cp = np.cos(pitch)
     return np.stack([-np.sin(pitch), np.sin(roll) * cp, np.cos(roll) * cp], axis=-1)
 

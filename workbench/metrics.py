@@ -12,20 +12,21 @@ which equals the swing angle of the earth-frame error rotation
 ``E = R_ref R_est^T`` about the vertical, ``2 arccos(sqrt(w^2 + z^2))`` for
 ``E``'s quaternion ``(w, x, y, z)`` with ``z`` vertical (see
 :func:`inclination_error_quaternion`): a rotation about the vertical (heading)
-leaves it zero.  All angles in rad.
+leaves it zero.  All angles in rad.  Roll/pitch conversions and angle wrapping
+are in :mod:`workbench.geometry`.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from workbench.geometry import wrap_angle
+
 __all__ = [
     "inclination_error",
     "inclination_error_quaternion",
     "rms",
     "inclination_rms",
-    "wrap_angle",
-    "roll_pitch_from_down",
     "roll_pitch_errors",
 ]
 
@@ -79,21 +80,56 @@ def inclination_error_quaternion(q_est, q_ref, earth_up_axis: int = 2) -> np.nda
     return 2.0 * np.arccos(np.clip(s, 0.0, 1.0))
 
 
-def rms(x, mask=None) -> float:
-    """Root mean square of ``x`` (shape (n,)) over ``mask`` and finite entries.
+def rms(x, mask=None, *, per_run: bool = False) -> np.ndarray | float:
+    """Root mean square over the masked, finite samples (and over runs).
 
-    Raises ``ValueError`` when no sample is left (never returns a silent NaN).
+    .. math:: \\mathrm{RMS} = \\sqrt{\\frac{1}{|S|}\\sum_{(r, i) \\in S} x_{r,i}^2},
+
+    ``S`` the finite entries of the masked samples (of every run, or of one
+    run with ``per_run``); components ``c`` are kept apart.
+
+    Parameters
+    ----------
+    x : array_like, shape (n,), (R, n) or (R, n, c)
+        One series, or the errors of ``R`` runs at ``n`` samples.
+    mask : array_like of bool, shape (n,), optional
+        Samples to include (default all).
+    per_run : bool
+        Return the RMS of each run (shape (R,) or (R, c)); ``x`` must have runs.
+
+    Returns
+    -------
+    float or ndarray, shape (c,), (R,) or (R, c)
+
+    Raises
+    ------
+    ValueError
+        On a mask of the wrong shape, or when no sample is left for some
+        output (never a silent NaN).
     """
-    x = np.asarray(x, dtype=float)
-    m = np.isfinite(x)
+    a = np.asarray(x, dtype=float)
+    if a.ndim < 1 or (per_run and a.ndim < 2):
+        raise ValueError(f"x must have shape (n,) or (runs, n[, c]), got {a.shape}"
+                         + (" (per_run needs runs)" if per_run else ""))
+    axis = 0 if a.ndim == 1 else 1
     if mask is not None:
-        mask = np.asarray(mask, dtype=bool)
-        if mask.shape != x.shape:
-            raise ValueError(f"mask shape {mask.shape} differs from data shape {x.shape}")
-        m &= mask
-    if not m.any():
-        raise ValueError("no scored samples (mask empty or every value NaN)")
-    return float(np.sqrt(np.mean(x[m] ** 2)))
+        m = np.asarray(mask, dtype=bool)
+        if m.shape != (a.shape[axis],):
+            raise ValueError(f"mask shape {m.shape} differs from the sample axis of data "
+                             f"shape {a.shape}")
+        a = np.compress(m, a, axis=axis)
+    ok = np.isfinite(a)
+    axes = (axis,) if per_run or a.ndim == 1 else (0, 1)
+    count = np.sum(ok, axis=axes)
+    if np.any(count == 0):
+        raise ValueError("no scored samples (mask selects no samples or every value is NaN)")
+    if a.ndim == 1:
+        out = np.sqrt(np.mean(a[ok] ** 2))
+    elif ok.all():
+        out = np.sqrt(np.mean(a**2, axis=axes))
+    else:
+        out = np.sqrt(np.sum(np.where(ok, a, 0.0) ** 2, axis=axes) / count)
+    return float(out) if np.ndim(out) == 0 else out
 
 
 def inclination_rms(est_down, ref_down, mask=None) -> float:
@@ -102,23 +138,6 @@ def inclination_rms(est_down, ref_down, mask=None) -> float:
     ``sqrt(mean(e_inc^2))`` with ``e_inc`` from :func:`inclination_error`.
     """
     return rms(inclination_error(est_down, ref_down), mask)
-
-
-def wrap_angle(a) -> np.ndarray:
-    """Wrap angles (rad) into [-pi, pi)."""
-    return (np.asarray(a, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
-
-
-def roll_pitch_from_down(down) -> tuple[np.ndarray, np.ndarray]:
-    """Roll and pitch (rad) of a FRD body from its gravity direction.
-
-    Inverts ``d = (-sin(theta), sin(phi) cos(theta), cos(phi) cos(theta))``:
-    ``phi = atan2(d_y, d_z)``, ``theta = atan2(-d_x, hypot(d_y, d_z))``.
-    Roll is undefined at pitch +-90 deg.
-    """
-    d = _unit("down", down)
-    return (np.arctan2(d[..., 1], d[..., 2]),
-            np.arctan2(-d[..., 0], np.hypot(d[..., 1], d[..., 2])))
 
 
 def roll_pitch_errors(est_roll, est_pitch, ref_roll, ref_pitch) -> tuple[np.ndarray, np.ndarray]:

@@ -50,7 +50,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from workbench.data.recording import Recording, down_from_euler, down_from_quaternion
+from workbench.data.recording import Recording, down_from_quaternion
+from workbench.geometry import down_from_roll_pitch
 from workbench.validate import choice, positive
 
 __all__ = ["PEERS", "PeerOutcome", "available", "run_peer", "run_peers"]
@@ -132,7 +133,7 @@ def _complementary(rec: Recording, tau_s: float = 1.0, **params) -> np.ndarray:
     params.setdefault("gain", tau / (tau + dt))
     flip = np.array([1.0, -1.0, -1.0]) if rec.frd else np.ones(3)   # FRD -> FLU (z up)
     w = Complementary(gyr=gyr * flip, acc=acc * flip, frequency=1.0 / dt, **params).W
-    return -down_from_euler(w[:, 0], w[:, 1]) * flip
+    return -down_from_roll_pitch(w[:, 0], w[:, 1]) * flip
 
 
 def _imufusion(rec: Recording, gain: float = 0.5, gyroscope_range_deg_s: float = 0.0,

@@ -71,7 +71,7 @@ from pathlib import Path
 import numpy as np
 import scipy.signal
 
-from workbench import metrics
+from workbench import geometry, metrics
 from workbench.data.recording import Recording
 from workbench.simulation import level1
 from workbench.simulation.level1 import Level1Config
@@ -304,7 +304,7 @@ def body_from_ned(v_ned: np.ndarray, roll: np.ndarray, pitch: np.ndarray,
 
 def double_deck_correction(rec: Recording, down: np.ndarray, gnss=None) -> np.ndarray:
     """``â_b`` (m/s², sensor FRD, shape (n, 3)) from GNSS velocity and the attitude ``down``."""
-    roll, pitch = metrics.roll_pitch_from_down(down)
+    roll, pitch = geometry.roll_pitch_from_down(down)
     return body_from_ned(gnss_acceleration_ned(rec, gnss=gnss), roll, pitch, _reference_yaw(rec))
 
 
@@ -380,7 +380,7 @@ def level2_replay(rec: Recording, down: np.ndarray, outage_windows: Iterable = (
     tg = g.time[keep]
     valid = valid[keep]
     xg, vg = g.position_ned[keep], g.velocity_ned[keep]
-    roll, pitch = metrics.roll_pitch_from_down(down)
+    roll, pitch = geometry.roll_pitch_from_down(down)
     yaw = _reference_yaw(rec)
     tu, _, a, idx = _uniform(rec)
     if idx is not None:
@@ -611,8 +611,8 @@ def _scores(rec: Recording, d: np.ndarray) -> dict:
          "max_inclination_deg": float(np.rad2deg(np.nanmax(
              metrics.inclination_error(d, ref)[m])))}
     if rec.frd and rec.reference.roll is not None:
-        r, p = metrics.roll_pitch_from_down(d)
-        rr, pr = metrics.roll_pitch_from_down(ref)
+        r, p = geometry.roll_pitch_from_down(d)
+        rr, pr = geometry.roll_pitch_from_down(ref)
         er, ep = metrics.roll_pitch_errors(r, p, rr, pr)
         s["rms_roll_deg"] = float(np.rad2deg(metrics.rms(er, m)))
         s["rms_pitch_deg"] = float(np.rad2deg(metrics.rms(ep, m)))

@@ -14,12 +14,12 @@ from __future__ import annotations
 from pathlib import Path
 
 from workbench.data.recording import (
-    KINDS, ReaderIssue, Recording, Reference, Track, down_from_euler, down_from_quaternion,
+    KINDS, ReaderIssue, Recording, Reference, Track, down_from_quaternion,
 )
 from workbench.validate import choice
 
 __all__ = ["read_recording", "detect_kind", "Recording", "Reference", "Track", "ReaderIssue",
-           "KINDS", "down_from_quaternion", "down_from_euler"]
+           "KINDS", "down_from_quaternion"]
 
 _SUFFIX = {".ulg": "ulog", ".ulog": "ulog", ".hdf5": "broad", ".h5": "broad", ".mat": "navego",
            ".csv": "csv"}

@@ -52,9 +52,10 @@ from pathlib import Path
 import numpy as np
 
 from workbench.data.recording import (
-    ReaderIssue, Recording, Reference, Track, clean_time, down_from_euler,
-    down_from_quaternion, geodetic_to_ned, implausible_rows, nan_rows, quaternion_from_euler,
+    ReaderIssue, Recording, Reference, Track, clean_time,
+    down_from_quaternion, geodetic_to_ned, implausible_rows, nan_rows,
 )
+from workbench.geometry import down_from_roll_pitch, euler_to_quat
 from workbench.processes import reraise_interrupt
 
 __all__ = ["read_csv", "REQUIRED_COLUMNS", "OPTIONAL_COLUMNS", "STANDARD_GRAVITY"]
@@ -287,8 +288,8 @@ def _csv_reference(path, col, sel, time, frd, meta, issues):
             raise ValueError(f"{path}: Euler reference columns need '# sensor_frame: FRD' "
                              f"(roll/pitch are defined for FRD body axes only)")
         roll, pitch, yaw = arr.T
-        down = down_from_euler(roll, pitch)
-        q, frame = quaternion_from_euler(roll, pitch, yaw), "NED"
+        down = down_from_roll_pitch(roll, pitch)
+        q, frame = euler_to_quat(np.stack([roll, pitch, yaw], -1)), "NED"
     else:
         down = arr / np.linalg.norm(arr, axis=1, keepdims=True)
     bad = ~np.all(np.isfinite(down), axis=1)

@@ -29,9 +29,10 @@ from pathlib import Path
 import numpy as np
 
 from workbench.data.recording import (
-    ReaderIssue, Recording, Reference, Track, clean_time, down_from_euler, geodetic_to_ned,
-    implausible_rows, nan_rows, quaternion_from_euler,
+    ReaderIssue, Recording, Reference, Track, clean_time, geodetic_to_ned,
+    implausible_rows, nan_rows,
 )
+from workbench.geometry import down_from_roll_pitch, euler_to_quat
 from workbench.processes import reraise_interrupt
 
 __all__ = ["read_navego"]
@@ -234,8 +235,8 @@ def _read_ref(path: Path, issues: list) -> tuple[Reference, tuple]:
         vel = _arr(path, name, r, "vel", (3,))[idx] if "vel" in names else None
         track = Track(time=t, lat=lat, lon=lon, h=h, velocity_ned=vel,
                       position_ned=geodetic_to_ned(lat, lon, h, origin), origin=origin)
-    ref = Reference(source="truth", time=t, down=down_from_euler(roll, pitch),
-                    quaternion=quaternion_from_euler(roll, pitch, yaw), earth_frame="NED",
+    ref = Reference(source="truth", time=t, down=down_from_roll_pitch(roll, pitch),
+                    quaternion=euler_to_quat(np.stack([roll, pitch, yaw], -1)), earth_frame="NED",
                     roll=roll, pitch=pitch, yaw=yaw, track=track)
     return ref, origin
 

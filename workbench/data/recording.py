@@ -46,8 +46,6 @@ __all__ = [
     "GAP_FACTOR",
     "REPAIR_CODES",
     "down_from_quaternion",
-    "down_from_euler",
-    "quaternion_from_euler",
     "geodetic_to_ned",
     "clean_time",
     "nan_rows",
@@ -464,31 +462,6 @@ def down_from_quaternion(q: np.ndarray, earth_frame: str) -> np.ndarray:
     if earth_frame in ("ENU", "NWU"):
         return -row3
     raise ValueError(f"earth_frame must be ENU, NWU or NED, got {earth_frame!r}")
-
-
-def down_from_euler(roll: np.ndarray, pitch: np.ndarray) -> np.ndarray:
-    """Gravity direction in a FRD body frame from 3-2-1 roll/pitch (rad) to NED.
-
-    ``d = C_nb e_3 = (-sin(theta), sin(phi) cos(theta), cos(phi) cos(theta))``,
-    shape (k, 3).
-    """
-    r = np.asarray(roll, dtype=float)
-    p = np.asarray(pitch, dtype=float)
-    return np.stack([-np.sin(p), np.sin(r) * np.cos(p), np.cos(r) * np.cos(p)], axis=-1)
-
-
-def quaternion_from_euler(roll, pitch, yaw) -> np.ndarray:
-    """w-first quaternion FRD->NED of 3-2-1 Euler angles (rad), shape (k, 4).
-
-    ``q = q_z(yaw) * q_y(pitch) * q_x(roll)``.
-    """
-    cr, sr = np.cos(np.asarray(roll) / 2), np.sin(np.asarray(roll) / 2)
-    cp, sp = np.cos(np.asarray(pitch) / 2), np.sin(np.asarray(pitch) / 2)
-    cy, sy = np.cos(np.asarray(yaw) / 2), np.sin(np.asarray(yaw) / 2)
-    return np.stack([cr * cp * cy + sr * sp * sy,
-                     sr * cp * cy - cr * sp * sy,
-                     cr * sp * cy + sr * cp * sy,
-                     cr * cp * sy - sr * sp * cy], axis=-1)
 
 
 def _ecef(lat, lon, h):

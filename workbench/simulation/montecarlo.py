@@ -151,10 +151,6 @@ def _mission_mask(truth, settle_s: float, min_window_s: float = 60.0) -> np.ndar
     return truth.stationary & (truth.time >= start)
 
 
-def _wrap(a: np.ndarray) -> np.ndarray:
-    return (a + np.pi) % (2 * np.pi) - np.pi
-
-
 @numba.njit(cache=True, parallel=True)
 def _tilt_errors_kernel(down, roll_t, pitch_t):  # pragma: no cover - compiled
     R, n = down.shape[0], down.shape[1]
@@ -181,8 +177,10 @@ def _tilt_errors_kernel(down, roll_t, pitch_t):  # pragma: no cover - compiled
 def _tilt_errors(down: np.ndarray, attitude: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Wrapped roll and pitch errors (rad, (R, n)) of down vectors (R, n, 3) vs the truth.
 
-    Same as ``wrap(roll_pitch(down) - truth)`` (:func:`workbench.simulation.level1.roll_pitch`),
-    in one compiled pass.
+    Same as ``wrap_angle(roll_pitch_from_down(down) - truth)`` (:mod:`workbench.geometry`),
+    in one compiled pass: kept compiled because the Monte Carlo calls it on every chunk of
+    runs, where the numpy form makes several (R, n) temporaries and is about 2.5x slower
+    (16 runs x 120 000 samples).
     """
     d = np.ascontiguousarray(down, dtype=float)
     return _tilt_errors_kernel(d, np.ascontiguousarray(attitude[:, 0]),

@@ -1,7 +1,6 @@
 """Monte Carlo statistics for arrays of shape (runs, samples[, components]).
 
-RMS over a mask, mean ± kσ envelopes, percentiles across runs, and the
-statistical tolerance for comparing a Monte Carlo RMS with a predicted one.
+Mean ± kσ envelopes, percentiles across runs, and the statistical tolerance for comparing a Monte Carlo RMS with a predicted one.
 
 Tolerance of a Monte Carlo RMS (derivation)
 -------------------------------------------
@@ -50,7 +49,6 @@ import scipy.stats
 from workbench.validate import finite_array, positive
 
 __all__ = [
-    "rms",
     "Envelope",
     "envelope",
     "percentiles",
@@ -81,32 +79,6 @@ def _mask(mask, n: int) -> np.ndarray:
     if not m.any():
         raise ValueError("mask selects no samples")
     return m
-
-
-def rms(x, mask=None, *, per_run: bool = False) -> np.ndarray | float:
-    """Root mean square over runs and the masked samples.
-
-    .. math:: \\mathrm{RMS} = \\sqrt{\\frac{1}{R N}\\sum_{r=1}^{R}\\sum_{i \\in M} x_{r,i}^2}
-
-    Parameters
-    ----------
-    x : array_like, shape (R, n) or (R, n, c)
-        Errors of ``R`` runs at ``n`` samples (``c`` components kept apart).
-    mask : array_like of bool, shape (n,), optional
-        Samples to include (default all).
-    per_run : bool
-        Return the RMS of each run instead (shape (R,) or (R, c)).
-
-    Returns
-    -------
-    float or ndarray, shape (c,), (R,) or (R, c)
-    """
-    a = _runs_samples("x", x)
-    m = _mask(mask, a.shape[1])
-    sel = a[:, m]
-    ms = np.mean(sel**2, axis=1) if per_run else np.mean(sel**2, axis=(0, 1))
-    out = np.sqrt(ms)
-    return float(out) if np.ndim(out) == 0 else out
 
 
 @dataclass(frozen=True)
@@ -336,7 +308,7 @@ def rms_check(simulated_rms: float, predicted_rms: float, n_eff: float, k: float
 class MeanSquareAccumulator:
     """Mean square and pooled autocorrelation of (runs, samples) windows, chunk by chunk.
 
-    Adding the runs of a Monte Carlo in chunks gives :func:`rms` and
+    Adding the runs of a Monte Carlo in chunks gives :func:`workbench.metrics.rms` and
     :func:`n_eff_from_data` of the concatenated array (same pooled
     autocorrelation about zero, summed over runs in the frequency domain), while
     memory stays that of one chunk.  Sums are taken run by run in run order, so
