@@ -273,7 +273,7 @@ def test_small_angle_equivalence_vector_euler_and_forms(cal):
         err = np.max(np.abs(ang(on) - np.stack(level1.roll_pitch(d))))
         assert err > 0.1 * A                                   # the problem is not trivial
         diffs.append(dd)
-    for a, b in zip(*diffs):
+    for a, b in zip(*diffs, strict=True):
         assert b / a > 3.0                                     # order >= 2 in A
 # --- turns and the external acceleration ---------------------------------------
 

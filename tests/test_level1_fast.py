@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -105,7 +107,7 @@ def test_diagnostics_off_skips_gv_and_av(motion):
     full = level1.estimate(t, gyro, accel)
     np.testing.assert_array_equal(r.down, full.down)
     with pytest.raises(ValueError, match="diagnostics=True"):
-        r.gv_roll
+        _ = r.gv_roll
 
 
 @pytest.mark.parametrize("name", ["paper3", "astatic3", "butter2"])
@@ -140,7 +142,8 @@ def test_fast_equals_reference_turn_gyros_only(motion, gonly, cal):
     ref = level1.estimate(t, gyro, accel, engine="reference", **kw)
     assert np.max(np.abs(fast.down - ref.down)) <= TOL
     assert np.max(np.abs(fast.gyro_bias - ref.gyro_bias)) <= TOL
-    other = level1.estimate(t, gyro, accel, engine="reference", **{**kw, "turn_gyros_only": not gonly})
+    other = level1.estimate(t, gyro, accel, engine="reference",
+                            **{**kw, "turn_gyros_only": not gonly})
     assert np.max(np.abs(other.down - ref.down)) > 1e-9  # the option acts in the turns
 
 
@@ -170,3 +173,31 @@ def test_av_invalid_samples_are_cut_like_a_gate(motion, cal):
     np.testing.assert_array_equal(again.down, fast.down)
     with pytest.raises(ValueError, match="av_invalid"):
         level1.estimate(t, gyro, accel, av_invalid=bad[:10], **kw)
+
+
+def test_compiled_parameters_are_built_once_without_sentinels():
+    """Level1Params: switches as bools, values in closed form, shared by both engines."""
+    from workbench.simulation.level1.plan import compile_params
+
+    dt = 0.005
+    off = compile_params(level1.Level1Config().validated(), dt)
+    assert not (off.turn or off.accel_gate or off.angle_gate or off.timeout)
+    assert off.turn_beta == 1.0 and off.gate_alpha == 1.0 and off.rollback == 0
+    assert off.loop and off.sos.shape == (0, 6) and off.k.size >= 1     # paper3: one integrator
+    cfg = level1.Level1Config(calibration=True, calibration_tau=20.0, turn_threshold=0.1,
+                              turn_tau=0.5, turn_rollback=1.0, calibration_holdoff=0.3,
+                              accel_gate=1.5, angle_gate=0.2, gate_timeout=0.0001,
+                              gate_tau=0.25).validated()
+    p = compile_params(cfg, dt)
+    assert p.turn and p.turn_on == 0.1 and p.turn_off == 0.1        # release defaults to r_on
+    assert p.turn_beta == pytest.approx(1.0 - np.exp(-dt / 0.5), rel=1e-15)
+    assert p.gate_alpha == pytest.approx(1.0 - np.exp(-dt / 0.25), rel=1e-15)
+    assert (p.rollback, p.holdoff, p.timeout_samples) == (200, 60, 1)  # timeout at least 1
+    assert p.kcal == pytest.approx(dt / 20.0, rel=1e-15) and p.gyros_only
+    assert p.cos_angle == pytest.approx(np.cos(0.2), rel=1e-15) and p.accel_limit == 1.5
+    open_loop = compile_params(replace(cfg, gv_correction=False).validated(), dt)
+    assert not open_loop.loop and open_loop.k.size == 0 and open_loop.sos.shape[1] == 6
+    # F_d(1) = 1 for the sections the open-loop form runs
+    import scipy.signal
+    _, h = scipy.signal.sosfreqz(open_loop.sos, worN=[0.0])
+    assert abs(h[0] - 1.0) < 1e-12

@@ -64,7 +64,8 @@ def test_n_eff_limits_and_exponential_closed_form():
     # N >> tau/dt: N_eff -> R N (1 - phi²) / (1 + phi²)
     phi = math.exp(-0.01 / 0.5)
     n = 200000
-    assert stats.n_eff_exponential(n, 0.01, 0.5) == pytest.approx(n * (1 - phi**2) / (1 + phi**2), rel=1e-3)
+    assert stats.n_eff_exponential(n, 0.01, 0.5) == pytest.approx(n * (1 - phi**2) / (1 + phi**2),
+                                                                 rel=1e-3)
     rho = phi ** np.arange(5000)
     assert stats.n_eff_from_autocorrelation(rho, 5000, 3) == pytest.approx(
         stats.n_eff_exponential(5000, 0.01, 0.5, 3), rel=1e-12)
@@ -78,7 +79,8 @@ def test_n_eff_predicts_the_spread_of_the_mean_square():
     x = ar1(np.random.default_rng(2), M, n, phi)
     ms = np.mean(x**2, axis=1)
     neff = stats.n_eff_exponential(n, dt, tau)
-    # relative std of a sample variance over M trials: sqrt((2 + excess kurtosis)/M), kurtosis 12/neff
+    # relative std of a sample variance over M trials: sqrt((2 + excess kurtosis)/M),
+    # kurtosis 12/neff
     tol = 5 * math.sqrt((2 + 12 / neff) / M)
     assert np.var(ms, ddof=1) == pytest.approx(2 / neff, rel=tol)
     assert np.mean(ms) == pytest.approx(1.0, abs=5 * math.sqrt(2 / neff / M))
@@ -121,7 +123,8 @@ def test_rms_check_false_alarm_rate(tau):
     assert rejected == pytest.approx(p, abs=4 * math.sqrt(p * (1 - p) / trials))
     chk = stats.rms_check(sim[0], 1.0, neff, k=2.0)
     assert chk.ok == bool(lo <= sim[0] <= hi) and chk.ratio == pytest.approx(sim[0])
-    assert set(chk.as_dict()) == {"simulated", "predicted", "ratio", "lower", "upper", "n_eff", "ok"}
+    assert set(chk.as_dict()) == {"simulated", "predicted", "ratio", "lower", "upper", "n_eff",
+                                  "ok"}
 
 
 def test_rms_check_rejects_a_wrong_prediction():

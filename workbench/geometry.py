@@ -124,7 +124,8 @@ def euler_to_dcm(euler) -> np.ndarray:
         :math:`C_{nb} = R_z(\\psi) R_y(\\theta) R_x(\\phi)`.
     """
     phi, th, psi = _split3(euler)
-    cf, sf, ct, st, cp, sp = np.cos(phi), np.sin(phi), np.cos(th), np.sin(th), np.cos(psi), np.sin(psi)
+    cf, sf, ct, st = np.cos(phi), np.sin(phi), np.cos(th), np.sin(th)
+    cp, sp = np.cos(psi), np.sin(psi)
     r0 = np.stack([ct * cp, sf * st * cp - cf * sp, cf * st * cp + sf * sp], -1)
     r1 = np.stack([ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp], -1)
     r2 = np.stack([-st, sf * ct, cf * ct], -1)
@@ -157,7 +158,9 @@ def dcm_to_euler(dcm) -> np.ndarray:
 
 
 def euler_to_quat(euler) -> np.ndarray:
-    """Quaternion ``q_nb`` (scalar first) of 3-2-1 Euler angles, ``q = q_z(psi) q_y(theta) q_x(phi)``.
+    """Quaternion ``q_nb`` (scalar first) of 3-2-1 Euler angles.
+
+    ``q = q_z(psi) ⊗ q_y(theta) ⊗ q_x(phi)``.
 
     Parameters
     ----------
@@ -532,7 +535,9 @@ def rotate(d: np.ndarray, delta: np.ndarray) -> np.ndarray:
     (faster than Rodrigues' formula written in numpy); the compiled level-1
     kernel has its own scalar Rodrigues step.
     """
-    d, delta = np.broadcast_arrays(np.asarray(d, dtype=float), np.asarray(delta, dtype=float))
+    d, delta = np.asarray(d, dtype=float), np.asarray(delta, dtype=float)
+    if d.shape != delta.shape:
+        d, delta = (np.array(x) for x in np.broadcast_arrays(d, delta))
     if d.shape[-1:] != (3,):
         raise ValueError(f"d and delta must have trailing dimension 3, got shape {d.shape}")
     flat = d.reshape(-1, 3)

@@ -98,7 +98,8 @@ def run_ids(runs: int | Sequence[int] | range) -> np.ndarray:
     Raises ``ValueError`` for a non-positive count, negative or repeated indices.
     """
     if isinstance(runs, (bool, np.bool_)):
-        raise ValueError(f"runs must be a positive integer or a sequence of run indices, got {runs!r}")
+        raise ValueError(f"runs must be a positive integer or a sequence of run indices, "
+                         f"got {runs!r}")
     if isinstance(runs, (int, np.integer)):
         if runs < 1:
             raise ValueError(f"runs must be a positive integer, got {runs!r}")

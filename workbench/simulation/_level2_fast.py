@@ -102,21 +102,21 @@ def block_matrices(disc, L: int = BLOCK):
     powers = [np.eye(n)]
     for _ in range(L):
         powers.append(powers[-1] @ Phi)
-    O = np.concatenate([C @ powers[j] for j in range(L)])                 # (3L, n)
+    Ob = np.concatenate([C @ powers[j] for j in range(L)])                # (3L, n)
     markov = [C @ powers[i] @ Gam for i in range(L)]                       # C Φ^i Γ, (3, 2)
     T = np.zeros((3 * L, 2 * L))
     for j in range(L):
         for i in range(j):
             T[3 * j:3 * j + 3, 2 * i:2 * i + 2] = markov[j - 1 - i]
     M = np.concatenate([powers[L - 1 - i] @ Gam for i in range(L)], axis=1)  # (n, 2L)
-    return T, M, O, powers[L]
+    return T, M, Ob, powers[L]
 
 
 def _blocked(disc, z: np.ndarray, x0: np.ndarray, L: int = BLOCK) -> np.ndarray:
     R, m, _ = z.shape
     n = disc.Phi.shape[0]
     nb = -(-m // L)
-    T, M, O, PhiL = block_matrices(disc, L)
+    T, M, Ob, PhiL = block_matrices(disc, L)
     # one buffer per block: [u (2L) | x_b (n)], so the outputs are one product with [T | O]ᵀ
     U = np.empty((R, nb * L, 2))
     np.add(z[:, :-1], z[:, 1:], out=U[:, :m - 1])
@@ -127,7 +127,7 @@ def _blocked(disc, z: np.ndarray, x0: np.ndarray, L: int = BLOCK) -> np.ndarray:
     W[..., :2 * L] = U
     _block_states(np.ascontiguousarray(PhiL), S, np.ascontiguousarray(x0, dtype=float),
                   W[..., 2 * L:])
-    Y = W.reshape(R * nb, 2 * L + n) @ np.concatenate([T, O], axis=1).T
+    Y = W.reshape(R * nb, 2 * L + n) @ np.concatenate([T, Ob], axis=1).T
     return Y.reshape(R, nb * L, 3)[:, :m]
 
 

@@ -36,7 +36,7 @@ def _shade(ax, t, mask, label=None):
     if mask is None or not np.any(mask):
         return
     edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(int), [0]])))
-    for i, (a, b) in enumerate(zip(edges[::2], edges[1::2])):
+    for i, (a, b) in enumerate(zip(edges[::2], edges[1::2], strict=True)):
         ax.axvspan(t[a], t[min(b, len(t) - 1)], color="0.9", zorder=0,
                    label=label if i == 0 else None)
 
@@ -51,7 +51,7 @@ def fig2_level1(result: dict, names=("gv", "av", "aperiodic", "paper3", "astatic
     t = tr["time"]
     k = _stride(t.size)
     fig, axes = plt.subplots(2, 1, figsize=(7.5, 6.5), sharex=True)
-    for ax, key in zip(axes, ("roll", "pitch")):
+    for ax, key in zip(axes, ("roll", "pitch"), strict=True):
         _shade(ax, t, tr["turning"], "turning")
         for name in names:
             ax.semilogy(t[k], np.degrees(tr[key][name]["rms"][k]) + 1e-6, lw=0.8, label=name)
@@ -86,7 +86,7 @@ def fig3_calibration(result: dict):
     axes[0].legend(fontsize=8)
     axes[0].grid(True, which="both", alpha=0.3)
     _shade(axes[1], t, tr["bias_turning"], "AV disconnected")
-    for i, c in zip(range(2), ("C0", "C1")):
+    for i, c in zip(range(2), ("C0", "C1"), strict=True):
         axes[1].plot(t[k], np.degrees(tr["bias_true"][k, i]), c, lw=1.5, alpha=0.5,
                      label=f"true bias {'xy'[i]}")
         axes[1].plot(t[k], np.degrees(tr["bias_est"][k, i]), c, lw=0.8, ls="--",

@@ -289,7 +289,7 @@ def _schedule(t: np.ndarray, starts: np.ndarray, taus: np.ndarray, values: np.nd
     du = np.zeros_like(t)
     ddu = np.zeros_like(t)
     prev = initial
-    for t0, tau, v in zip(starts, taus, values):
+    for t0, tau, v in zip(starts, taus, values, strict=True):
         step = v - prev
         prev = v
         if step == 0.0:
@@ -331,7 +331,8 @@ def _segment_from_table(i: int, tab: dict) -> Segment:
     return Segment(
         label=label,
         duration=positive(f"{where}.duration_s", tab["duration_s"]),
-        speed=None if "speed_mps" not in tab else nonnegative(f"{where}.speed_mps", tab["speed_mps"]),
+        speed=(None if "speed_mps" not in tab
+               else nonnegative(f"{where}.speed_mps", tab["speed_mps"])),
         climb=ang("climb_deg"),
         bank=ang("bank_deg"),
         alpha=ang("alpha_deg"),
@@ -380,7 +381,8 @@ def profile_from_scenario(scenario: dict) -> FlightProfile:
         enabled=enabled,
         attitude_sigma=nonnegative("flight.turbulence.attitude_sigma_deg",
                                    tb.get("attitude_sigma_deg", 0.5)) * _DEG,
-        accel_sigma=nonnegative("flight.turbulence.accel_sigma_mps2", tb.get("accel_sigma_mps2", 0.05)),
+        accel_sigma=nonnegative("flight.turbulence.accel_sigma_mps2",
+                                tb.get("accel_sigma_mps2", 0.05)),
         band=(lo, hi),
         corner=positive("flight.turbulence.corner_hz", tb.get("corner_hz", 1.0)),
         components=comps,
@@ -388,7 +390,8 @@ def profile_from_scenario(scenario: dict) -> FlightProfile:
     return FlightProfile(
         segments=tuple(_segment_from_table(i, s) for i, s in enumerate(segs)),
         initial_speed=nonnegative("flight.initial_speed_mps", fl.get("initial_speed_mps", 0.0)),
-        initial_heading=finite("flight.initial_heading_deg", fl.get("initial_heading_deg", 0.0)) * _DEG,
+        initial_heading=finite("flight.initial_heading_deg",
+                               fl.get("initial_heading_deg", 0.0)) * _DEG,
         initial_altitude=finite("flight.initial_altitude_m", fl.get("initial_altitude_m", 0.0)),
         transition=positive("flight.transition_s", fl.get("transition_s", 5.0)),
         turning_threshold=nonnegative("flight.turning_threshold_deg",
@@ -500,11 +503,13 @@ def generate_flight(profile: FlightProfile, rate_hz: float, *, turbulence: bool 
         raise ValueError("a flight profile needs at least one segment")
     n = int(round(profile.duration * rate))
     if n < 3:
-        raise ValueError(f"flight of {profile.duration!r} s at {rate!r} Hz has fewer than 3 samples")
+        raise ValueError(f"flight of {profile.duration!r} s at {rate!r} Hz has fewer than "
+                         f"3 samples")
     dt = 1.0 / rate
     t = np.arange(n) * dt
     add_turb = bool(turbulence and profile.turbulence.enabled
-                    and (profile.turbulence.attitude_sigma > 0 or profile.turbulence.accel_sigma > 0))
+                    and (profile.turbulence.attitude_sigma > 0
+                         or profile.turbulence.accel_sigma > 0))
     if add_turb and seed is None:
         raise ValueError("seed is required to generate turbulence (or pass turbulence=False)")
 
@@ -513,7 +518,8 @@ def generate_flight(profile: FlightProfile, rate_hz: float, *, turbulence: bool 
     starts = np.concatenate([[0.0], np.cumsum([s.duration for s in profile.segments])[:-1]])
     ends = starts + np.array([s.duration for s in profile.segments])
     taus = np.array([min(s.transition or profile.transition, s.duration) for s in profile.segments])
-    init = {"speed": profile.initial_speed, "climb": 0.0, "bank": 0.0, "alpha": 0.0, "turbulence": 0.0}
+    init = {"speed": profile.initial_speed, "climb": 0.0, "bank": 0.0, "alpha": 0.0,
+            "turbulence": 0.0}
     vals = {k: np.empty(K) for k in init}
     cur = dict(init)
     for i, s in enumerate(profile.segments):
@@ -536,7 +542,8 @@ def generate_flight(profile: FlightProfile, rate_hz: float, *, turbulence: bool 
         if abs(cur["bank"]) >= 80 * _DEG:
             raise ValueError(f"flight segment {i} ({s.label!r}) bank must be within ±80°")
         if abs(cur["climb"] + cur["alpha"]) >= 80 * _DEG:
-            raise ValueError(f"flight segment {i} ({s.label!r}) pitch (climb + alpha) must be within ±80°")
+            raise ValueError(f"flight segment {i} ({s.label!r}) pitch (climb + alpha) must be "
+                             f"within ±80°")
         if cur["bank"] != 0.0 and min(cur["speed"], before["speed"]) < 1.0:
             raise ValueError(f"flight segment {i} ({s.label!r}) banks at a speed below 1 m/s: "
                              f"a coordinated turn needs airspeed")

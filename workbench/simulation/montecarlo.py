@@ -37,8 +37,9 @@ Autonomy
     the GV runs on the gyros alone).  During an outage every estimator coasts on
     the model.  "Calibrated" = level 1 with in-flight gyro calibration and
     level 2 coasting on its Δâ; "uncalibrated" = level 1 without calibration,
-    the GV running on the raw gyros in turns, and no Δâ.  ``autonomy_s`` is the median over runs of the time until the
-    horizontal error first exceeds the threshold (the outage length if never).
+    the GV running on the raw gyros in turns, and no Δâ.  ``autonomy_s`` is the
+    median over runs of the time until the horizontal error first exceeds the
+    threshold (the outage length if never).
 """
 
 from __future__ import annotations
@@ -230,8 +231,8 @@ def _accel_floor(params: ImuParams) -> float:
 def _level1_prediction(cfg: l1.Level1Config, noise: errormodels.NoiseModel,
                        accel_bias_sigma: float) -> dict:
     """Analytic RMS (rad) of one tilt axis, with the accelerometer-bias floor added."""
-    r = covariance.level1_error_rms(cfg.filter, cfg.T, noise.level1,
-                                    calibration_tau=cfg.calibration_tau if cfg.calibration else None)
+    tau = cfg.calibration_tau if cfg.calibration else None
+    r = covariance.level1_error_rms(cfg.filter, cfg.T, noise.level1, calibration_tau=tau)
     contrib = dict(r["contrib_rad"])
     contrib["accel_bias"] = accel_bias_sigma / G0
     total = None if r["rms_rad"] is None else float(np.hypot(r["rms_rad"], contrib["accel_bias"]))
@@ -347,8 +348,8 @@ def simulate_level1(scenario: dict, runs: int, seed: int, *, progress: Progress 
         {name: {``rms_roll_deg``, ``rms_pitch_deg``, ``predicted_rms_roll_deg``,
         ``predicted_rms_pitch_deg``, ``predicted_contrib_deg``, ``check_roll``,
         ``check_pitch``, ``settle_s``, ``rms_roll_deg_flight``,
-        ``rms_pitch_deg_flight`` (whole flight after ``SETTLE_S``)}} incl. ``gv`` and ``av`` (the meters
-        alone); ``separation``: the same rows on the steady cruise.
+        ``rms_pitch_deg_flight`` (whole flight after ``SETTLE_S``)}} incl. ``gv`` and ``av``
+        (the meters alone); ``separation``: the same rows on the steady cruise.
     """
     runs = _check_runs(runs)
     truth = flight_from_scenario(scenario, seed)
@@ -376,7 +377,7 @@ def simulate_level1(scenario: dict, runs: int, seed: int, *, progress: Progress 
             flight_ms[k] += sums[k]
         del scored
         if keep_traces:
-            for k, (er, ep, res) in full.items():
+            for k, (er, ep, _res) in full.items():
                 env[k][0].add(er)
                 env[k][1].add(ep)
                 if not first.get(k):
@@ -529,6 +530,38 @@ def _ins_errors(truth, imu, gn, cfg: l1.Level1Config):
     return np.moveaxis(dX, -1, 1), np.moveaxis(dV, -1, 1), np.moveaxis(z, 2, 1)
 
 
+def _outage_start(truth, durations: list, outage_start: float | None, t_st1: float) -> float:
+    """Start (s) of the GNSS outages: 5 s before the first turn after the stationary leg
+    unless given; ``ValueError`` if the longest outage does not fit in the flight."""
+    if outage_start is None:
+        after = truth.turning & (truth.time > t_st1)
+        if not np.any(after):
+            raise ValueError("the flight has no turn after its stationary leg to place the outages")
+        outage_start = float(truth.time[np.argmax(after)]) - 5.0
+    t_end = float(truth.time[-1])
+    if outage_start < 0 or outage_start + max(durations) > t_end:
+        raise ValueError(f"outages of up to {max(durations):g} s from {outage_start:g} s do "
+                         f"not fit in the flight ending at {t_end:g} s")
+    return outage_start
+
+
+def _outage_rows(outage_err: dict, threshold_m: float, dt_g: float) -> dict:
+    """{estimator: {duration: {variant: final error, autonomy}}} of the coasted runs."""
+    outs: dict = {}
+    for name, by_d in outage_err.items():
+        outs[name] = {}
+        for d, by_variant in by_d.items():
+            row = {}
+            for variant, parts in by_variant.items():
+                e = np.concatenate(parts)
+                aut = _first_exceed(e, threshold_m, dt_g)
+                row[variant] = {"final_error_m": float(np.sqrt(np.mean(e[:, -1] ** 2))),
+                                "autonomy_s": float(np.median(aut)),
+                                "autonomy_capped": bool(np.median(aut) >= e.shape[1] * dt_g)}
+            outs[name][f"{d:g}"] = row
+    return outs
+
+
 def simulate_level2(scenario: dict, runs: int, seed: int, *, progress: Progress = _no_progress,
                     outage_durations=(30.0, 60.0, 120.0), outage_start: float | None = None,
                     threshold_m: float = 20.0, keep_traces: bool = False,
@@ -567,15 +600,7 @@ def simulate_level2(scenario: dict, runs: int, seed: int, *, progress: Progress 
     chunk = int(scenario.get("montecarlo", {}).get("chunk_runs", 10))
     t_st0, t_st1 = _stationary_window(truth)
     durations = [positive("outage duration", d) for d in outage_durations]
-    if outage_start is None:
-        after = truth.turning & (truth.time > t_st1)
-        if not np.any(after):
-            raise ValueError("the flight has no turn after its stationary leg to place the outages")
-        outage_start = float(truth.time[np.argmax(after)]) - 5.0
-    t_end = float(truth.time[-1])
-    if outage_start < 0 or outage_start + max(durations) > t_end:
-        raise ValueError(f"outages of up to {max(durations):g} s from {outage_start:g} s do not fit "
-                         f"in the flight ending at {t_end:g} s")
+    outage_start = _outage_start(truth, durations, outage_start, t_st1)
     settle = {k: _settle(_est_time_constant(e)) for k, (e, _) in ests.items()}
     acc = {k: _acc_pair() for k in ests}
     outage_err = {k: {d: {"calibrated": [], "uncalibrated": []} for d in durations}
@@ -632,18 +657,7 @@ def simulate_level2(scenario: dict, runs: int, seed: int, *, progress: Progress 
     if separation:
         out["separation"] = _separation_level2(ests, discs, noise.level2, gnss_p, runs, seed,
                                                settle, dt_g, progress)
-    outs: dict = {}
-    for name in coasted:
-        outs[name] = {}
-        for d in durations:
-            row = {}
-            for variant in ("calibrated", "uncalibrated"):
-                e = np.concatenate(outage_err[name][d][variant])
-                aut = _first_exceed(e, threshold_m, dt_g)
-                row[variant] = {"final_error_m": float(np.sqrt(np.mean(e[:, -1] ** 2))),
-                                "autonomy_s": float(np.median(aut)),
-                                "autonomy_capped": bool(np.median(aut) >= e.shape[1] * dt_g)}
-            outs[name][f"{d:g}"] = row
+    outs = _outage_rows(outage_err, threshold_m, dt_g)
     longest = f"{max(durations):g}"
     out["outage"] = {"duration_s": max(durations), "start_s": outage_start,
                      "threshold_m": threshold_m, "estimator": "mc", **outs["mc"][longest]}
@@ -687,7 +701,8 @@ def _separation_level2(ests, discs, noise: errormodels.Level2Noise, gnss_p: Gnss
     for name, (_, params) in ests.items():
         pred = _predicted_level2(name, params, noise)
         Pd = l2.discrete_error_covariance(discs[name], noise.S_a, noise.R_x, noise.R_v)
-        dx, dv = (None, None) if Pd is None else (float(np.sqrt(Pd[0, 0])), float(np.sqrt(Pd[1, 1])))
+        dx, dv = ((None, None) if Pd is None
+                  else (float(np.sqrt(Pd[0, 0])), float(np.sqrt(Pd[1, 1]))))
         ex, ev = acc[name]
         row = {"rms_x_m": ex.rms(), "rms_v_mps": ev.rms(),
                "predicted_rms_x_m": pred["rms_x_m"], "predicted_rms_v_mps": pred["rms_v_mps"],

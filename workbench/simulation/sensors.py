@@ -86,7 +86,10 @@ COMPONENTS = {
 
 
 def white_sigma(noise_density: float, rate_hz: float) -> float:
-    """Per-sample σ of white noise of density ``N`` sampled at ``f``: ``σ = N √f`` (``S = N² = σ²/f``)."""
+    """Per-sample σ of white noise of density ``N`` sampled at ``f``: ``σ = N √f``.
+
+    Two-sided PSD ``S = N² = σ²/f``.
+    """
     return nonnegative("noise_density", noise_density) * math.sqrt(positive("rate_hz", rate_hz))
 
 
@@ -136,7 +139,8 @@ class SensorErrors:
         for k in ("noise_density", "turn_on_sigma", "drift_sigma", "scale_factor_sigma"):
             _axis3(k, getattr(self, k))
         choice("drift_model", self.drift_model, DRIFT_MODELS)
-        if self.drift_model == "gauss_markov" and np.any(_axis3("drift_sigma", self.drift_sigma) > 0):
+        if self.drift_model == "gauss_markov" and \
+                np.any(_axis3("drift_sigma", self.drift_sigma) > 0):
             positive("drift_tau", self.drift_tau)
         if self.random_walk_density is not None:
             _axis3("random_walk_density", self.random_walk_density)
@@ -179,7 +183,8 @@ class ImuParams:
 
     def with_drift_model(self, model: str) -> "ImuParams":
         """The same statistics with another drift model for both triads."""
-        return ImuParams(replace(self.gyro, drift_model=model), replace(self.accel, drift_model=model))
+        return ImuParams(replace(self.gyro, drift_model=model),
+                         replace(self.accel, drift_model=model))
 
 
 def imu_params_from_scenario(scenario: dict, drift_model: str | None = None) -> ImuParams:
@@ -202,17 +207,21 @@ def imu_params_from_scenario(scenario: dict, drift_model: str | None = None) -> 
     model = drift_model or scenario.get("level1", {}).get("bias_model", "gauss_markov")
     model = choice("drift model", model, DRIFT_MODELS)
     gyro = SensorErrors(
-        noise_density=nonnegative("imu.gyro.noise_density_dps_rthz", g["noise_density_dps_rthz"]) * DEG,
+        noise_density=nonnegative("imu.gyro.noise_density_dps_rthz",
+                                  g["noise_density_dps_rthz"]) * DEG,
         turn_on_sigma=nonnegative("imu.gyro.turn_on_bias_dps", g["turn_on_bias_dps"]) * DEG,
-        drift_sigma=nonnegative("imu.gyro.bias_instability_dph", g["bias_instability_dph"]) * DEG_PER_HOUR,
+        drift_sigma=nonnegative("imu.gyro.bias_instability_dph",
+                                g["bias_instability_dph"]) * DEG_PER_HOUR,
         drift_tau=positive("imu.gyro.bias_correlation_time_s", g["bias_correlation_time_s"]),
         drift_model=model,
         scale_factor_sigma=nonnegative("imu.gyro.scale_factor_ppm", g["scale_factor_ppm"]) * PPM,
     )
     accel = SensorErrors(
-        noise_density=nonnegative("imu.accel.noise_density_ug_rthz", a["noise_density_ug_rthz"]) * MICRO_G,
+        noise_density=nonnegative("imu.accel.noise_density_ug_rthz",
+                                  a["noise_density_ug_rthz"]) * MICRO_G,
         turn_on_sigma=nonnegative("imu.accel.turn_on_bias_mg", a["turn_on_bias_mg"]) * MILLI_G,
-        drift_sigma=nonnegative("imu.accel.bias_instability_ug", a["bias_instability_ug"]) * MICRO_G,
+        drift_sigma=nonnegative("imu.accel.bias_instability_ug",
+                                a["bias_instability_ug"]) * MICRO_G,
         drift_tau=positive("imu.accel.bias_correlation_time_s", a["bias_correlation_time_s"]),
         drift_model=model,
         scale_factor_sigma=nonnegative("imu.accel.scale_factor_ppm", a["scale_factor_ppm"]) * PPM,
@@ -360,7 +369,8 @@ def _triad(rng_of, truth_u: np.ndarray, dt: float, e: SensorErrors, prefix: str,
     return b0, s
 
 
-def simulate_imu(truth, params: ImuParams, seed: SeedLike, runs: int | Sequence[int] = 1) -> ImuOutput:
+def simulate_imu(truth, params: ImuParams, seed: SeedLike,
+                 runs: int | Sequence[int] = 1) -> ImuOutput:
     """Gyro and accelerometer measurements of a trajectory for a set of Monte Carlo runs.
 
     .. math:: \\tilde\\omega = (1+s_g)\\,\\omega_b + b_{g0} + d_g(t) + n_g,\\qquad
@@ -407,7 +417,9 @@ def simulate_imu(truth, params: ImuParams, seed: SeedLike, runs: int | Sequence[
     for j, r in enumerate(ids):
         def rng_of(name, r=r):
             return generator(seed, "imu", int(r), COMPONENTS[name])
-        out["g0"][j], out["gs"][j] = _triad(rng_of, om, dt, params.gyro, "gyro_", gyro[j], gd[j], tmp)
-        out["a0"][j], out["as"][j] = _triad(rng_of, fb, dt, params.accel, "accel_", accel[j], ad[j], tmp)
+        out["g0"][j], out["gs"][j] = _triad(rng_of, om, dt, params.gyro, "gyro_", gyro[j], gd[j],
+                                            tmp)
+        out["a0"][j], out["as"][j] = _triad(rng_of, fb, dt, params.accel, "accel_", accel[j],
+                                            ad[j], tmp)
     errors = ImuErrors(out["g0"], out["gs"], gd, out["a0"], out["as"], ad)
     return ImuOutput(time=time, gyro=gyro, accel=accel, errors=errors, runs=ids, rate_hz=rate)

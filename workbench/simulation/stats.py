@@ -1,6 +1,8 @@
 """Monte Carlo statistics for arrays of shape (runs, samples[, components]).
 
-Mean ± kσ envelopes, percentiles across runs, and the statistical tolerance for comparing a Monte Carlo RMS with a predicted one.
+Mean ± kσ envelopes, percentiles across runs, and the statistical tolerance
+for comparing a Monte Carlo RMS with a predicted one (the RMS itself is
+:func:`workbench.metrics.rms`).
 
 Tolerance of a Monte Carlo RMS (derivation)
 -------------------------------------------
@@ -221,7 +223,8 @@ def autocorrelation(x, max_lag: int, mask=None) -> np.ndarray:
     L = int(min(max(int(max_lag), 0), N - 1))
     nfft = 1 << int(np.ceil(np.log2(2 * N)))
     F = np.fft.rfft(w, nfft, axis=1)
-    acov = np.fft.irfft(np.sum(np.abs(F) ** 2, axis=0), nfft)[:L + 1] / (w.shape[0] * (N - np.arange(L + 1)))
+    acov = (np.fft.irfft(np.sum(np.abs(F) ** 2, axis=0), nfft)[:L + 1]
+            / (w.shape[0] * (N - np.arange(L + 1))))
     return acov / acov[0]
 
 

@@ -67,8 +67,10 @@ def strapdown_ned(dt: float, accel: np.ndarray, euler: np.ndarray, r0: np.ndarra
     n = accel.shape[-2]
     f = np.ascontiguousarray(np.broadcast_to(accel, (*shape, n, 3))).reshape(-1, n, 3)
     e = np.ascontiguousarray(np.broadcast_to(euler, (*shape, n, 3))).reshape(-1, n, 3)
-    r0 = np.ascontiguousarray(np.broadcast_to(np.asarray(r0, dtype=float), (*shape, 3))).reshape(-1, 3)
-    v0 = np.ascontiguousarray(np.broadcast_to(np.asarray(v0, dtype=float), (*shape, 3))).reshape(-1, 3)
+    r0 = np.ascontiguousarray(np.broadcast_to(np.asarray(r0, dtype=float), (*shape, 3)))
+    r0 = r0.reshape(-1, 3)
+    v0 = np.ascontiguousarray(np.broadcast_to(np.asarray(v0, dtype=float), (*shape, 3)))
+    v0 = v0.reshape(-1, 3)
     r, v = _strapdown_kernel(float(dt), f, e, r0, v0, float(g))
     return r.reshape(*shape, n, 3), v.reshape(*shape, n, 3)
 

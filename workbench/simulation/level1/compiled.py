@@ -202,14 +202,8 @@ def _chain_step3(k, chain, e_prev, ex, ey, ez, h):
 def _turn_test(p, rbar, turning, wcx, wcy, wcz, dx, dy, dz):
     """Low-passed yaw rate about the estimated vertical with hysteresis: (r̄, s, onset)."""
     rk = wcx * dx + wcy * dy + wcz * dz
-    if p.turn_beta < 1.0:
-        rbar = (1.0 - p.turn_beta) * rbar + p.turn_beta * rk
-    else:
-        rbar = rk
-    if turning:
-        now = abs(rbar) > p.turn_off
-    else:
-        now = abs(rbar) > p.turn_on
+    rbar = (1.0 - p.turn_beta) * rbar + p.turn_beta * rk if p.turn_beta < 1.0 else rk
+    now = abs(rbar) > (p.turn_off if turning else p.turn_on)
     return rbar, now, now and not turning
 
 
@@ -393,7 +387,8 @@ def _one(r, inputs, p, diag, out):
     turn[r, 0] = turning
     # ring of the estimator states after the last N_r + 1 samples (rollback)
     nrb = p.rollback
-    ring = np.empty((nrb + 1 if nrb > 0 else 1, 21 + 3 * (chain.shape[0] + z0.shape[0] + zF.shape[0])))
+    width = 21 + 3 * (chain.shape[0] + z0.shape[0] + zF.shape[0])
+    ring = np.empty((nrb + 1 if nrb > 0 else 1, width))
     if nrb > 0:
         _save(ring[0], dx, dy, dz, bx, by, bz, cx, cy, cz, y, e_prev, u, uI, chain, z0, zF)
     streak = 0
