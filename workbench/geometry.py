@@ -23,9 +23,14 @@ rotation by the small vector ``Δ`` maps it to ``exp(-[Δ×]) d`` (:func:`rotate
 
 Every function is vectorised over any number of leading axes: an Euler array
 has shape ``(..., 3)``, a DCM ``(..., 3, 3)``, a quaternion ``(..., 4)``.
-The conversions are closed forms in numpy; :mod:`scipy.spatial.transform`
-serves as the independent reference in the tests (see :func:`euler_to_quat`
-for why the closed forms are kept).
+:class:`scipy.spatial.transform.Rotation` computes :func:`quat_to_dcm`,
+:func:`dcm_to_quat`, :func:`rotvec_to_quat` and :func:`rotate`, where it is as
+fast as or faster than numpy (measured on 1e5 rotations: 4.6x, 1.0x, 1.4x,
+1.6x); the Euler conversions, the quaternion product and the logarithm stay
+closed forms in numpy, which are 2-15x faster than scipy's (see
+:func:`euler_to_quat`).  The compiled level-1 kernel has its own scalar
+Rodrigues step (:mod:`workbench.simulation.level1.compiled`): it rotates one
+vector per sample inside the numba loop, where no array call is possible.
 """
 
 from __future__ import annotations

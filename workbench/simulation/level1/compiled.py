@@ -8,10 +8,11 @@ over threads with ``numba.prange``.  Tested against the reference engine to
 ``1e-9`` rad (tests/test_level1_fast.py).  Call it through
 ``level1.estimate(..., engine="fast")``.
 
-The sample step is split into small ``inline="always"`` functions (turn test,
-gate, rollback, loop step, open-loop step); numba inlines them into the loop,
-so the split costs no speed (``workbench bench``).  The vector states are
-kept as scalar triples, not arrays, so that they stay in registers.
+The vector states are scalar triples and the sample step stays one loop body
+(:func:`_one`): moving the correction-loop step into an ``inline="always"``
+helper that takes the state arrays measured 1.7-2.5x slower per sample with
+numba 0.68, so only the leaf operations (Rodrigues rotation, renormalisation,
+the DF2T/SOS filter steps, state save/restore) are separate functions.
 """
 
 from __future__ import annotations
@@ -158,199 +159,6 @@ def _sos3(sos, z, x0, x1, x2):
     return x0, x1, x2
 
 
-@numba.njit(**_FAST)
-def _chain_free3(k, chain, e_prev, h, fr0, fr1, fr2):
-    """``fr`` plus the output of the integrator chain for a zero input (its state's part)."""
-    xp0, xp1, xp2 = e_prev[0], e_prev[1], e_prev[2]
-    xn0 = 0.0
-    xn1 = 0.0
-    xn2 = 0.0
-    for j in range(k.size):
-        i0 = chain[j, 0] + h * (xp0 + xn0)
-        i1 = chain[j, 1] + h * (xp1 + xn1)
-        i2 = chain[j, 2] + h * (xp2 + xn2)
-        fr0 += k[j] * i0
-        fr1 += k[j] * i1
-        fr2 += k[j] * i2
-        xp0, xp1, xp2 = chain[j, 0], chain[j, 1], chain[j, 2]
-        xn0, xn1, xn2 = i0, i1, i2
-    return fr0, fr1, fr2
-
-
-@numba.njit(**_FAST)
-def _chain_step3(k, chain, e_prev, ex, ey, ez, h):
-    """Advance the chain with input ``e`` (``I`` in place); return ``Σ k_j I_j``."""
-    ui0 = 0.0
-    ui1 = 0.0
-    ui2 = 0.0
-    xp0, xp1, xp2 = e_prev[0], e_prev[1], e_prev[2]
-    xn0, xn1, xn2 = ex, ey, ez
-    for j in range(k.size):
-        o0, o1, o2 = chain[j, 0], chain[j, 1], chain[j, 2]
-        chain[j, 0] = o0 + h * (xp0 + xn0)
-        chain[j, 1] = o1 + h * (xp1 + xn1)
-        chain[j, 2] = o2 + h * (xp2 + xn2)
-        ui0 += k[j] * chain[j, 0]
-        ui1 += k[j] * chain[j, 1]
-        ui2 += k[j] * chain[j, 2]
-        xp0, xp1, xp2 = o0, o1, o2
-        xn0, xn1, xn2 = chain[j, 0], chain[j, 1], chain[j, 2]
-    return ui0, ui1, ui2
-
-
-@numba.njit(**_FAST)
-def _turn_test(p, rbar, turning, wcx, wcy, wcz, dx, dy, dz):
-    """Low-passed yaw rate about the estimated vertical with hysteresis: (r̄, s, onset)."""
-    rk = wcx * dx + wcy * dy + wcz * dz
-    rbar = (1.0 - p.turn_beta) * rbar + p.turn_beta * rk if p.turn_beta < 1.0 else rk
-    now = abs(rbar) > (p.turn_off if turning else p.turn_on)
-    return rbar, now, now and not turning
-
-
-@numba.njit(**_FAST)
-def _gate_signal(p, hx, hy, hz, fx, fy, fz, wcx, wcy, wcz):
-    """Rotation-compensated low-pass ``f̄`` of the specific force and its norm."""
-    if p.gate_alpha < 1.0:
-        a = p.gate_alpha
-        dt = p.dt
-        gx_, gy_, gz_ = _rot(hx, hy, hz, dt * wcx, dt * wcy, dt * wcz)
-        hx = (1.0 - a) * gx_ + a * fx
-        hy = (1.0 - a) * gy_ + a * fy
-        hz = (1.0 - a) * gz_ + a * fz
-    else:
-        hx, hy, hz = fx, fy, fz
-    return hx, hy, hz, math.sqrt(hx * hx + hy * hy + hz * hz)
-
-
-@numba.njit(**_FAST)
-def _prior(p, dx, dy, dz, cx, cy, cz, wcx, wcy, wcz, u, y):
-    """A-priori estimate as if connected (for the angle gate)."""
-    dt = p.dt
-    h = 0.5 * dt
-    if p.loop:
-        return _rot(dx, dy, dz, dt * wcx + h * u[0], dt * wcy + h * u[1], dt * wcz + h * u[2])
-    px, py, pz = _rot(cx, cy, cz, dt * wcx, dt * wcy, dt * wcz)
-    px, py, pz = _unit(px, py, pz)
-    return _rot(px, py, pz, -y[0], -y[1], -y[2])
-
-
-@numba.njit(**_FAST)
-def _rerun_free(p, G, r, i, M, dx, dy, dz, bx, by, bz, cx, cy, cz, u, uI, y):
-    """Re-run samples ``i-M … i-1`` as disconnected steps (gyros only, held states)."""
-    dt = p.dt
-    for j in range(i - M, i):
-        vx = 0.5 * (G[r, j - 1, 0] + G[r, j, 0]) - bx
-        vy = 0.5 * (G[r, j - 1, 1] + G[r, j, 1]) - by
-        vz = 0.5 * (G[r, j - 1, 2] + G[r, j, 2]) - bz
-        if p.loop:
-            qx, qy, qz = 0.0, 0.0, 0.0
-            if not p.gyros_only:
-                qx, qy, qz = uI[0], uI[1], uI[2]
-            dx, dy, dz = _rot(dx, dy, dz, dt * vx + dt * qx, dt * vy + dt * qy,
-                              dt * vz + dt * qz)
-            dx, dy, dz = _unit(dx, dy, dz)
-            u[0], u[1], u[2] = qx, qy, qz
-        else:
-            cx, cy, cz = _rot(cx, cy, cz, dt * vx, dt * vy, dt * vz)
-            cx, cy, cz = _unit(cx, cy, cz)
-            dx, dy, dz = _rot(cx, cy, cz, -y[0], -y[1], -y[2])
-            dx, dy, dz = _unit(dx, dy, dz)
-    return dx, dy, dz, cx, cy, cz
-
-
-@numba.njit(**_FAST)
-def _loop_step(p, on, turning, dx, dy, dz, wcx, wcy, wcz, ax, ay, az,
-               e_prev, u, uI, chain, z0):
-    """Correction-loop step: new ``d̂`` and ``ω_g - b̂ - ω̂ = -ū`` (C_d states in place)."""
-    dt = p.dt
-    h = 0.5 * dt
-    ux = 0.0
-    uy = 0.0
-    uz = 0.0
-    # held correction while disconnected: 0 in a turn on the gyros alone, else u_I
-    if not (p.gyros_only and turning):
-        ux, uy, uz = uI[0], uI[1], uI[2]
-    if on:
-        qx, qy, qz = u[0], u[1], u[2]
-    else:
-        qx, qy, qz = 2.0 * ux, 2.0 * uy, 2.0 * uz
-    Dx, Dy, Dz = dt * wcx + h * qx, dt * wcy + h * qy, dt * wcz + h * qz
-    mx, my, mz = _rot(dx, dy, dz, Dx, Dy, Dz)
-    if not on:
-        u[0], u[1], u[2] = ux, uy, uz
-        mx, my, mz = _unit(mx, my, mz)
-        return mx, my, mz, 0.0, 0.0, 0.0
-    emx = ay * mz - az * my
-    emy = az * mx - ax * mz
-    emz = ax * my - ay * mx
-    # free response of C_d
-    fr0 = 0.0
-    fr1 = 0.0
-    fr2 = 0.0
-    if p.cb.size > 1:
-        fr0, fr1, fr2 = z0[0, 0], z0[0, 1], z0[0, 2]
-    fr0, fr1, fr2 = _chain_free3(p.k, chain, e_prev, h, fr0, fr1, fr2)
-    sd = fr0 * mx + fr1 * my + fr2 * mz
-    den = 1.0 / (1.0 + p.c0 * h)
-    ex = (emx - h * (fr0 - sd * mx)) * den
-    ey = (emy - h * (fr1 - sd * my)) * den
-    ez = (emz - h * (fr2 - sd * mz)) * den
-    ui0, ui1, ui2 = _chain_step3(p.k, chain, e_prev, ex, ey, ez, h)
-    y0, y1, y2 = _df2t3(p.cb, p.ca, z0, ex, ey, ez)       # C0_d (DF2T)
-    e_prev[0], e_prev[1], e_prev[2] = ex, ey, ez
-    uI[0], uI[1], uI[2] = ui0, ui1, ui2
-    u[0], u[1], u[2] = ui0 + y0, ui1 + y1, ui2 + y2
-    # one rotation from d_{k-1} by the whole step (no split: exact stationarity)
-    mx, my, mz = _rot(dx, dy, dz, Dx + h * u[0], Dy + h * u[1], Dz + h * u[2])
-    mx, my, mz = _unit(mx, my, mz)
-    return mx, my, mz, -0.5 * (qx + u[0]), -0.5 * (qy + u[1]), -0.5 * (qz + u[2])
-
-
-@numba.njit(**_FAST)
-def _open_step(p, on, cx, cy, cz, wcx, wcy, wcz, ax, ay, az, y, zF):
-    """Open-loop step: free GV, ``y = F_d δ``; returns (d_GV, d̂, GV rate - estimate rate)."""
-    dt = p.dt
-    cx, cy, cz = _rot(cx, cy, cz, dt * wcx, dt * wcy, dt * wcz)
-    cx, cy, cz = _unit(cx, cy, cz)
-    rx = 0.0
-    ry = 0.0
-    rz = 0.0
-    if on:
-        # delta = angle * unit(dc x dav)
-        vx = cy * az - cz * ay
-        vy = cz * ax - cx * az
-        vz = cx * ay - cy * ax
-        sn = math.sqrt(vx * vx + vy * vy + vz * vz)
-        sc = 0.0
-        if sn > 0.0:
-            sc = math.atan2(sn, cx * ax + cy * ay + cz * az) / sn
-        y0, y1, y2 = _sos3(p.sos, zF, vx * sc, vy * sc, vz * sc)
-        rdt = 1.0 / dt
-        rx = (y0 - y[0]) * rdt
-        ry = (y1 - y[1]) * rdt
-        rz = (y2 - y[2]) * rdt
-        y[0], y[1], y[2] = y0, y1, y2
-    dx, dy, dz = _rot(cx, cy, cz, -y[0], -y[1], -y[2])
-    dx, dy, dz = _unit(dx, dy, dz)
-    return cx, cy, cz, dx, dy, dz, rx, ry, rz
-
-
-@numba.njit(**_FAST)
-def _av(Fz, r, i):
-    """AV ``-f/|f|`` at sample ``i`` and whether ``f`` is (numerically) zero."""
-    fx, fy, fz = Fz[r, i, 0], Fz[r, i, 1], Fz[r, i, 2]
-    f2 = fx * fx + fy * fy + fz * fz
-    s = -1.0 / math.sqrt(f2)
-    return fx * s, fy * s, fz * s, f2 < _ZERO_F2
-
-
-@numba.njit(**_FAST)
-def _put3(a, r, i, x, y, z):
-    a[r, i, 0] = x
-    a[r, i, 1] = y
-    a[r, i, 2] = z
-
-
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
 def _one(r, inputs, p, diag, out):
     """Run run ``r``.  ``inputs = (G, Fz, d0, b0, avbad)``: G, Fz (R, n, 3); d0, b0 (R, 3);
@@ -360,12 +168,24 @@ def _one(r, inputs, p, diag, out):
     else -1.  ``p`` is the :class:`~workbench.simulation.level1.plan.Level1Params`."""
     G, Fz, d0, b0, avbad = inputs
     down, bias, turn, gv, av, bad, gated = out
+    dt, loop, cal, gonly, kcal = p.dt, p.loop, p.calibration, p.gyros_only, p.kcal
+    use_turn, thr, thr_off, tbeta, nrb = p.turn, p.turn_on, p.turn_off, p.turn_beta, p.rollback
+    nhold, use_agate, agate, grav = p.holdoff, p.accel_gate, p.accel_limit, p.gravity
+    use_cgate, cgate, use_nmax, nmax = p.angle_gate, p.cos_angle, p.timeout, p.timeout_samples
+    alpha, k, cb, ca, c0, fsos = p.gate_alpha, p.k, p.cb, p.ca, p.c0, p.sos
     n = G.shape[1]
-    dt = p.dt
+    m = k.size
+    L0 = cb.size
+    LF = 2 * fsos.shape[0] + 1  # state rows of the sections + 1
+    h = 0.5 * dt
+    den = 1.0 / (1.0 + c0 * h)
+    rdt = 1.0 / dt
     bad[r] = -1
-    chain = np.zeros((max(p.k.size, 1), 3))
-    z0 = np.zeros((max(p.cb.size - 1, 1), 3))
-    zF = np.zeros((max(2 * p.sos.shape[0], 1), 3))
+    if Fz[r, 0, 0] ** 2 + Fz[r, 0, 1] ** 2 + Fz[r, 0, 2] ** 2 < _ZERO_F2:
+        bad[r] = 0
+    chain = np.zeros((max(m, 1), 3))
+    z0 = np.zeros((max(L0 - 1, 1), 3))
+    zF = np.zeros((max(LF - 1, 1), 3))
     e_prev = np.zeros(3)
     u = np.zeros(3)
     uI = np.zeros(3)
@@ -374,28 +194,30 @@ def _one(r, inputs, p, diag, out):
     gx, gy, gz = dx, dy, dz
     cx, cy, cz = dx, dy, dz
     bx, by, bz = b0[r, 0], b0[r, 1], b0[r, 2]
-    _put3(down, r, 0, dx, dy, dz)
-    _put3(bias, r, 0, bx, by, bz)
-    ax, ay, az, zero = _av(Fz, r, 0)
-    if zero:
-        bad[r] = 0
+    down[r, 0, 0], down[r, 0, 1], down[r, 0, 2] = dx, dy, dz
+    bias[r, 0, 0], bias[r, 0, 1], bias[r, 0, 2] = bx, by, bz
     if diag:
-        _put3(gv, r, 0, gx, gy, gz)
-        _put3(av, r, 0, ax, ay, az)
+        gv[r, 0, 0], gv[r, 0, 1], gv[r, 0, 2] = gx, gy, gz
+        f0x, f0y, f0z = Fz[r, 0, 0], Fz[r, 0, 1], Fz[r, 0, 2]
+        s0 = -1.0 / math.sqrt(f0x * f0x + f0y * f0y + f0z * f0z)
+        av[r, 0, 0], av[r, 0, 1], av[r, 0, 2] = f0x * s0, f0y * s0, f0z * s0
     rbar = (G[r, 0, 0] - bx) * dx + (G[r, 0, 1] - by) * dy + (G[r, 0, 2] - bz) * dz
-    turning = p.turn and abs(rbar) > p.turn_on
+    turning = False
+    if use_turn:
+        turning = abs(rbar) > thr
     turn[r, 0] = turning
-    # ring of the estimator states after the last N_r + 1 samples (rollback)
-    nrb = p.rollback
-    width = 21 + 3 * (chain.shape[0] + z0.shape[0] + zF.shape[0])
-    ring = np.empty((nrb + 1 if nrb > 0 else 1, width))
+    # ring of the estimator states after the last nrb + 1 samples (rollback)
+    nI = chain.shape[0]
+    n0 = z0.shape[0]
+    nF = zF.shape[0]
+    ring = np.empty((nrb + 1 if nrb > 0 else 1, 21 + 3 * (nI + n0 + nF)))
     if nrb > 0:
         _save(ring[0], dx, dy, dz, bx, by, bz, cx, cy, cz, y, e_prev, u, uI, chain, z0, zF)
     streak = 0
-    trusted = p.holdoff
+    trusted = nhold
     gated[r, 0] = False
     count = 0
-    gating = p.accel_gate or p.angle_gate
+    gating = use_agate or use_cgate
     hx, hy, hz = Fz[r, 0, 0], Fz[r, 0, 1], Fz[r, 0, 2]
     hn = 0.0
     for i in range(1, n):
@@ -407,63 +229,198 @@ def _one(r, inputs, p, diag, out):
             gx, gy, gz = _unit(gx, gy, gz)
         wcx, wcy, wcz = wx - bx, wy - by, wz - bz
         onset = False
-        if p.turn:
-            rbar, turning, onset = _turn_test(p, rbar, turning, wcx, wcy, wcz, dx, dy, dz)
-        ax, ay, az, zero = _av(Fz, r, i)
-        if zero and bad[r] < 0:
+        if use_turn:
+            rk = wcx * dx + wcy * dy + wcz * dz
+            rbar = (1.0 - tbeta) * rbar + tbeta * rk if tbeta < 1.0 else rk
+            now = abs(rbar) > (thr_off if turning else thr)
+            onset = now and not turning
+            turning = now
+        turn_on = not turning
+        # accelerometer vertical
+        fx, fy, fz = Fz[r, i, 0], Fz[r, i, 1], Fz[r, i, 2]
+        f2 = fx * fx + fy * fy + fz * fz
+        if f2 < _ZERO_F2 and bad[r] < 0:
             bad[r] = i
+        s = -1.0 / math.sqrt(f2)
+        ax, ay, az = fx * s, fy * s, fz * s
         # acceleration-disturbance gate on the rotation-compensated low-passed f
         cond = False
         if gating:
-            hx, hy, hz, hn = _gate_signal(p, hx, hy, hz, Fz[r, i, 0], Fz[r, i, 1], Fz[r, i, 2],
-                                          wcx, wcy, wcz)
-        if p.accel_gate:
-            cond = abs(hn - p.gravity) > p.accel_limit
-        if p.angle_gate:
-            px, py, pz = _prior(p, dx, dy, dz, cx, cy, cz, wcx, wcy, wcz, u, y)
-            if -(hx * px + hy * py + hz * pz) < p.cos_angle * hn:
+            if alpha < 1.0:
+                gx_, gy_, gz_ = _rot(hx, hy, hz, dt * wcx, dt * wcy, dt * wcz)
+                hx = (1.0 - alpha) * gx_ + alpha * fx
+                hy = (1.0 - alpha) * gy_ + alpha * fy
+                hz = (1.0 - alpha) * gz_ + alpha * fz
+            else:
+                hx, hy, hz = fx, fy, fz
+            hn = math.sqrt(hx * hx + hy * hy + hz * hz)
+        if use_agate:
+            cond = abs(hn - grav) > agate
+        if use_cgate:
+            if loop:
+                px, py, pz = _rot(dx, dy, dz, dt * wcx + h * u[0], dt * wcy + h * u[1],
+                                  dt * wcz + h * u[2])
+            else:
+                px, py, pz = _rot(cx, cy, cz, dt * wcx, dt * wcy, dt * wcz)
+                px, py, pz = _unit(px, py, pz)
+                px, py, pz = _rot(px, py, pz, -y[0], -y[1], -y[2])
+            if -(hx * px + hy * py + hz * pz) < cgate * hn:
                 cond = True
-        cut = cond and not (p.timeout and count >= p.timeout_samples)
-        count = count + 1 if cond else 0
+        cut = cond
+        if use_nmax and count >= nmax:
+            cut = False
+        if cond:
+            count += 1
+        else:
+            count = 0
         if avbad[r, i]:  # flagged samples (e.g. clipping): always cut, calibration frozen
             cut = True
             cond = True
-        on = not turning and not cut
-        ok = not turning and not cond
-        trusted = trusted + 1 if ok else 0
+        on = turn_on and not cut
+        ok = turn_on and not cond
+        if ok:
+            trusted += 1
+        else:
+            trusted = 0
         gated[r, i] = cut
         if onset and nrb > 0 and streak > 0:
             # restore the state before the roll-in and re-run it on the gyros alone
             M = min(nrb, streak)
             dx, dy, dz, bx, by, bz, cx, cy, cz = _load(ring[(i - 1 - M) % (nrb + 1)], y,
                                                         e_prev, u, uI, chain, z0, zF)
-            dx, dy, dz, cx, cy, cz = _rerun_free(p, G, r, i, M, dx, dy, dz, bx, by, bz,
-                                                 cx, cy, cz, u, uI, y)
+            for j in range(i - M, i):
+                vx = 0.5 * (G[r, j - 1, 0] + G[r, j, 0]) - bx
+                vy = 0.5 * (G[r, j - 1, 1] + G[r, j, 1]) - by
+                vz = 0.5 * (G[r, j - 1, 2] + G[r, j, 2]) - bz
+                if loop:
+                    qx, qy, qz = 0.0, 0.0, 0.0
+                    if not gonly:
+                        qx, qy, qz = uI[0], uI[1], uI[2]
+                    dx, dy, dz = _rot(dx, dy, dz, dt * vx + 2.0 * h * qx,
+                                      dt * vy + 2.0 * h * qy, dt * vz + 2.0 * h * qz)
+                    dx, dy, dz = _unit(dx, dy, dz)
+                    u[0], u[1], u[2] = qx, qy, qz
+                else:
+                    cx, cy, cz = _rot(cx, cy, cz, dt * vx, dt * vy, dt * vz)
+                    cx, cy, cz = _unit(cx, cy, cz)
+                    dx, dy, dz = _rot(cx, cy, cz, -y[0], -y[1], -y[2])
+                    dx, dy, dz = _unit(dx, dy, dz)
             wcx, wcy, wcz = wx - bx, wy - by, wz - bz
-        if p.loop:
-            dx, dy, dz, rx, ry, rz = _loop_step(p, on, turning, dx, dy, dz, wcx, wcy, wcz,
-                                                ax, ay, az, e_prev, u, uI, chain, z0)
+        rx = 0.0
+        ry = 0.0
+        rz = 0.0
+        ux = 0.0
+        uy = 0.0
+        uz = 0.0
+        if loop:
+            # held correction while disconnected: 0 in a turn on the gyros alone, else u_I
+            if not (gonly and turning):
+                ux, uy, uz = uI[0], uI[1], uI[2]
+            if on:
+                qx, qy, qz = u[0], u[1], u[2]
+            else:
+                qx, qy, qz = 2.0 * ux, 2.0 * uy, 2.0 * uz
+            Dx, Dy, Dz = dt * wcx + h * qx, dt * wcy + h * qy, dt * wcz + h * qz
+            mx, my, mz = _rot(dx, dy, dz, Dx, Dy, Dz)
+            if on:
+                emx = ay * mz - az * my
+                emy = az * mx - ax * mz
+                emz = ax * my - ay * mx
+                # free response of C_d
+                fr0 = 0.0
+                fr1 = 0.0
+                fr2 = 0.0
+                if L0 > 1:
+                    fr0, fr1, fr2 = z0[0, 0], z0[0, 1], z0[0, 2]
+                xp0, xp1, xp2 = e_prev[0], e_prev[1], e_prev[2]
+                xn0 = 0.0
+                xn1 = 0.0
+                xn2 = 0.0
+                for j in range(m):
+                    i0 = chain[j, 0] + h * (xp0 + xn0)
+                    i1 = chain[j, 1] + h * (xp1 + xn1)
+                    i2 = chain[j, 2] + h * (xp2 + xn2)
+                    fr0 += k[j] * i0
+                    fr1 += k[j] * i1
+                    fr2 += k[j] * i2
+                    xp0, xp1, xp2 = chain[j, 0], chain[j, 1], chain[j, 2]
+                    xn0, xn1, xn2 = i0, i1, i2
+                sd = fr0 * mx + fr1 * my + fr2 * mz
+                ex = (emx - h * (fr0 - sd * mx)) * den
+                ey = (emy - h * (fr1 - sd * my)) * den
+                ez = (emz - h * (fr2 - sd * mz)) * den
+                # integrator chain step
+                ui0 = 0.0
+                ui1 = 0.0
+                ui2 = 0.0
+                xp0, xp1, xp2 = e_prev[0], e_prev[1], e_prev[2]
+                xn0, xn1, xn2 = ex, ey, ez
+                for j in range(m):
+                    o0, o1, o2 = chain[j, 0], chain[j, 1], chain[j, 2]
+                    chain[j, 0] = o0 + h * (xp0 + xn0)
+                    chain[j, 1] = o1 + h * (xp1 + xn1)
+                    chain[j, 2] = o2 + h * (xp2 + xn2)
+                    ui0 += k[j] * chain[j, 0]
+                    ui1 += k[j] * chain[j, 1]
+                    ui2 += k[j] * chain[j, 2]
+                    xp0, xp1, xp2 = o0, o1, o2
+                    xn0, xn1, xn2 = chain[j, 0], chain[j, 1], chain[j, 2]
+                # C0_d (DF2T)
+                y0, y1, y2 = _df2t3(cb, ca, z0, ex, ey, ez)
+                e_prev[0], e_prev[1], e_prev[2] = ex, ey, ez
+                uI[0], uI[1], uI[2] = ui0, ui1, ui2
+                u[0], u[1], u[2] = ui0 + y0, ui1 + y1, ui2 + y2
+                rx = -0.5 * (qx + u[0])
+                ry = -0.5 * (qy + u[1])
+                rz = -0.5 * (qz + u[2])
+                # one rotation from d_{k-1} by the whole step (no split: exact stationarity)
+                mx, my, mz = _rot(dx, dy, dz, Dx + h * u[0], Dy + h * u[1], Dz + h * u[2])
+            else:
+                u[0], u[1], u[2] = ux, uy, uz
+            dx, dy, dz = _unit(mx, my, mz)
         else:
-            cx, cy, cz, dx, dy, dz, rx, ry, rz = _open_step(p, on, cx, cy, cz, wcx, wcy, wcz,
-                                                            ax, ay, az, y, zF)
-        if p.calibration and ok and trusted > p.holdoff:
+            cx, cy, cz = _rot(cx, cy, cz, dt * wcx, dt * wcy, dt * wcz)
+            cx, cy, cz = _unit(cx, cy, cz)
+            if on:
+                # delta = angle * unit(dc x dav)
+                vx = cy * az - cz * ay
+                vy = cz * ax - cx * az
+                vz = cx * ay - cy * ax
+                sn = math.sqrt(vx * vx + vy * vy + vz * vz)
+                sc = 0.0
+                if sn > 0.0:
+                    sc = math.atan2(sn, cx * ax + cy * ay + cz * az) / sn
+                x0, x1, x2 = vx * sc, vy * sc, vz * sc
+                y0, y1, y2 = _sos3(fsos, zF, x0, x1, x2)
+                rx = (y0 - y[0]) * rdt
+                ry = (y1 - y[1]) * rdt
+                rz = (y2 - y[2]) * rdt
+                y[0], y[1], y[2] = y0, y1, y2
+            dx, dy, dz = _rot(cx, cy, cz, -y[0], -y[1], -y[2])
+            dx, dy, dz = _unit(dx, dy, dz)
+        if cal and ok and trusted > nhold:
             # (calibrated gyro rate - rate of the estimate), projected on the tilt plane
             wd = rx * dx + ry * dy + rz * dz
-            bx += p.kcal * (rx - wd * dx)
-            by += p.kcal * (ry - wd * dy)
-            bz += p.kcal * (rz - wd * dz)
+            bx += kcal * (rx - wd * dx)
+            by += kcal * (ry - wd * dy)
+            bz += kcal * (rz - wd * dz)
         if nrb > 0:
             _save(ring[i % (nrb + 1)], dx, dy, dz, bx, by, bz, cx, cy, cz, y, e_prev, u, uI,
                   chain, z0, zF)
-        streak = streak + 1 if on else 0
-        _put3(down, r, i, dx, dy, dz)
-        if p.loop and not p.calibration:
-            _put3(bias, r, i, bx - uI[0], by - uI[1], bz - uI[2])
+        if on:
+            streak += 1
         else:
-            _put3(bias, r, i, bx, by, bz)
+            streak = 0
+        down[r, i, 0], down[r, i, 1], down[r, i, 2] = dx, dy, dz
+        if loop and not cal:
+            bias[r, i, 0] = bx - uI[0]
+            bias[r, i, 1] = by - uI[1]
+            bias[r, i, 2] = bz - uI[2]
+        else:
+            bias[r, i, 0], bias[r, i, 1], bias[r, i, 2] = bx, by, bz
         if diag:
-            _put3(gv, r, i, gx, gy, gz)
-            _put3(av, r, i, ax, ay, az)
+            gv[r, i, 0], gv[r, i, 1], gv[r, i, 2] = gx, gy, gz
+            av[r, i, 0], av[r, i, 1], av[r, i, 2] = ax, ay, az
         turn[r, i] = turning
 
 
