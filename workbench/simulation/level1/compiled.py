@@ -22,14 +22,12 @@ import math
 import numba
 import numpy as np
 
+from workbench.simulation.level1.plan import ZERO_F2
+
 __all__ = ["run", "core", "core_serial", "time_check"]
 
 #: Below this squared rotation angle (rad²) Rodrigues' coefficients use their series.
 _SERIES_A2 = 1e-3
-
-#: Specific force with a squared norm below this (m²/s⁴) leaves the AV undefined
-#: (``plan.ZERO_F2``).
-_ZERO_F2 = 1e-12
 
 _FAST = dict(cache=True, inline="always", error_model="numpy", fastmath=True)
 
@@ -181,7 +179,7 @@ def _one(r, inputs, p, diag, out):
     den = 1.0 / (1.0 + c0 * h)
     rdt = 1.0 / dt
     bad[r] = -1
-    if Fz[r, 0, 0] ** 2 + Fz[r, 0, 1] ** 2 + Fz[r, 0, 2] ** 2 < _ZERO_F2:
+    if Fz[r, 0, 0] ** 2 + Fz[r, 0, 1] ** 2 + Fz[r, 0, 2] ** 2 < ZERO_F2:
         bad[r] = 0
     chain = np.zeros((max(m, 1), 3))
     z0 = np.zeros((max(L0 - 1, 1), 3))
@@ -239,7 +237,7 @@ def _one(r, inputs, p, diag, out):
         # accelerometer vertical
         fx, fy, fz = Fz[r, i, 0], Fz[r, i, 1], Fz[r, i, 2]
         f2 = fx * fx + fy * fy + fz * fz
-        if f2 < _ZERO_F2 and bad[r] < 0:
+        if f2 < ZERO_F2 and bad[r] < 0:
             bad[r] = i
         s = -1.0 / math.sqrt(f2)
         ax, ay, az = fx * s, fy * s, fz * s
