@@ -9,6 +9,7 @@ import pytest
 import scipy.signal
 import scipy.stats
 
+from workbench import metrics
 from workbench.simulation import stats
 
 
@@ -23,18 +24,18 @@ def ar1(rng, runs, n, phi, sigma=1.0):
 def test_rms_closed_form_and_mask():
     t = np.arange(1000) / 100.0
     x = np.stack([2.0 * np.sin(2 * np.pi * t), 3.0 * np.ones_like(t)])   # whole periods
-    assert stats.rms(x) == pytest.approx(math.sqrt((2.0**2 / 2 + 9.0) / 2), rel=1e-12)
-    np.testing.assert_allclose(stats.rms(x, per_run=True), [math.sqrt(2.0), 3.0], rtol=1e-12)
+    assert metrics.rms(x) == pytest.approx(math.sqrt((2.0**2 / 2 + 9.0) / 2), rel=1e-12)
+    np.testing.assert_allclose(metrics.rms(x, per_run=True), [math.sqrt(2.0), 3.0], rtol=1e-12)
     mask = t >= 5.0
     x2 = x.copy()
     x2[:, ~mask] = 100.0
-    assert stats.rms(x2, mask) == pytest.approx(stats.rms(x), rel=1e-12)
-    comp = stats.rms(np.stack([x, 2 * x], -1))
-    np.testing.assert_allclose(comp, [stats.rms(x), 2 * stats.rms(x)], rtol=1e-12)
+    assert metrics.rms(x2, mask) == pytest.approx(metrics.rms(x), rel=1e-12)
+    comp = metrics.rms(np.stack([x, 2 * x], -1))
+    np.testing.assert_allclose(comp, [metrics.rms(x), 2 * metrics.rms(x)], rtol=1e-12)
     with pytest.raises(ValueError, match="mask"):
-        stats.rms(x, mask[:10])
+        metrics.rms(x, mask[:10])
     with pytest.raises(ValueError, match="no samples"):
-        stats.rms(x, np.zeros(1000, bool))
+        metrics.rms(x, np.zeros(1000, bool))
 
 
 def test_envelope_and_percentiles_against_gaussian():
@@ -63,7 +64,8 @@ def test_n_eff_limits_and_exponential_closed_form():
     # N >> tau/dt: N_eff -> R N (1 - phi²) / (1 + phi²)
     phi = math.exp(-0.01 / 0.5)
     n = 200000
-    assert stats.n_eff_exponential(n, 0.01, 0.5) == pytest.approx(n * (1 - phi**2) / (1 + phi**2), rel=1e-3)
+    assert stats.n_eff_exponential(n, 0.01, 0.5) == pytest.approx(n * (1 - phi**2) / (1 + phi**2),
+                                                                 rel=1e-3)
     rho = phi ** np.arange(5000)
     assert stats.n_eff_from_autocorrelation(rho, 5000, 3) == pytest.approx(
         stats.n_eff_exponential(5000, 0.01, 0.5, 3), rel=1e-12)
@@ -77,7 +79,8 @@ def test_n_eff_predicts_the_spread_of_the_mean_square():
     x = ar1(np.random.default_rng(2), M, n, phi)
     ms = np.mean(x**2, axis=1)
     neff = stats.n_eff_exponential(n, dt, tau)
-    # relative std of a sample variance over M trials: sqrt((2 + excess kurtosis)/M), kurtosis 12/neff
+    # relative std of a sample variance over M trials: sqrt((2 + excess kurtosis)/M),
+    # kurtosis 12/neff
     tol = 5 * math.sqrt((2 + 12 / neff) / M)
     assert np.var(ms, ddof=1) == pytest.approx(2 / neff, rel=tol)
     assert np.mean(ms) == pytest.approx(1.0, abs=5 * math.sqrt(2 / neff / M))
@@ -120,18 +123,20 @@ def test_rms_check_false_alarm_rate(tau):
     assert rejected == pytest.approx(p, abs=4 * math.sqrt(p * (1 - p) / trials))
     chk = stats.rms_check(sim[0], 1.0, neff, k=2.0)
     assert chk.ok == bool(lo <= sim[0] <= hi) and chk.ratio == pytest.approx(sim[0])
-    assert set(chk.as_dict()) == {"simulated", "predicted", "ratio", "lower", "upper", "n_eff", "ok"}
+    assert set(chk.as_dict()) == {"simulated", "predicted", "ratio", "lower", "upper", "n_eff",
+                                  "ok"}
 
 
 def test_rms_check_rejects_a_wrong_prediction():
     x = np.random.default_rng(7).standard_normal((20, 1000)) * 1.1
     neff = 20 * 1000
-    assert not stats.rms_check(stats.rms(x), 1.0, neff).ok
-    assert stats.rms_check(stats.rms(x), 1.1, neff).ok
+    assert not stats.rms_check(metrics.rms(x), 1.0, neff).ok
+    assert stats.rms_check(metrics.rms(x), 1.1, neff).ok
 
 
 def test_mean_square_accumulator_equals_one_shot_statistics():
-    from workbench.simulation.stats import MeanSquareAccumulator, n_eff_from_data, rms
+    from workbench.metrics import rms
+    from workbench.simulation.stats import MeanSquareAccumulator, n_eff_from_data
 
     rng = np.random.default_rng(4)
     x = scipy.signal.lfilter([1.0], [1.0, -0.9], rng.normal(size=(7, 500)), axis=1) + 0.3

@@ -1,10 +1,18 @@
-"""Compiled core of the level-1 estimator: one numba loop.
+"""Compiled engine of the level-1 estimator: the recursion as one numba loop per run.
 
-Implements exactly the recursion of :mod:`workbench.simulation.level1` (see its
-module docstring for the equations) sample by sample with scalar arithmetic;
-runs are distributed over threads with ``numba.prange``.  Tested against the
-reference implementation to ``1e-9`` rad (tests/test_level1_fast.py).
-Call it through ``level1.estimate(..., engine="fast")``.
+Implements exactly the recursion of
+:mod:`workbench.simulation.level1.reference` (equations in ``docs/level1.md``)
+sample by sample with scalar arithmetic, reading the same
+:class:`~workbench.simulation.level1.plan.Level1Params`; runs are distributed
+over threads with ``numba.prange``.  Tested against the reference engine to
+``1e-9`` rad (tests/test_level1_fast.py).  Call it through
+``level1.estimate(..., engine="fast")``.
+
+The vector states are scalar triples and the sample step stays one loop body
+(:func:`_one`): moving the correction-loop step into an ``inline="always"``
+helper that takes the state arrays measured 1.7-2.5x slower per sample with
+numba 0.68, so only the leaf operations (Rodrigues rotation, renormalisation,
+the DF2T/SOS filter steps, state save/restore) are separate functions.
 """
 
 from __future__ import annotations
@@ -14,9 +22,15 @@ import math
 import numba
 import numpy as np
 
+#: |f|² (m²/s⁴) below which the specific force has no direction (a free-fall sample).
+ZERO_F2 = 1e-12
+
 __all__ = ["run", "core", "core_serial", "time_check"]
 
-_SERIES_A2 = 1e-3  # must equal level1.SERIES_A2
+#: Below this squared rotation angle (rad²) Rodrigues' coefficients use their series.
+_SERIES_A2 = 1e-3
+
+_FAST = dict(cache=True, inline="always", error_model="numpy", fastmath=True)
 
 
 @numba.njit(cache=True)
@@ -36,7 +50,7 @@ def time_check(t, rtol):  # pragma: no cover - compiled
     return 0, -1, dt
 
 
-@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=True)
+@numba.njit(**_FAST)
 def _coef(a2):
     if a2 < _SERIES_A2:
         sa = 1.0 - a2 / 6.0 * (1.0 - a2 / 20.0 * (1.0 - a2 / 42.0))
@@ -48,7 +62,7 @@ def _coef(a2):
     return sa, ca
 
 
-@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=True)
+@numba.njit(**_FAST)
 def _rot(dx, dy, dz, wx, wy, wz):
     """exp(-[w×]) d (Rodrigues)."""
     sa, ca = _coef(wx * wx + wy * wy + wz * wz)
@@ -61,7 +75,7 @@ def _rot(dx, dy, dz, wx, wy, wz):
     return dx - sa * c1x + ca * c2x, dy - sa * c1y + ca * c2y, dz - sa * c1z + ca * c2z
 
 
-@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=True)
+@numba.njit(**_FAST)
 def _unit(x, y, z):
     """Renormalise a vector of norm 1 + O(eps): v (3 - |v|^2)/2 (Newton step for 1/|v|)."""
     s = 1.5 - 0.5 * (x * x + y * y + z * z)
@@ -69,7 +83,7 @@ def _unit(x, y, z):
 
 
 @numba.njit(cache=True, inline="always")
-def _save(row, dx, dy, dz, bx, by, bz, cx, cy, cz, y, e_prev, u, uI, I, z0, zF):
+def _save(row, dx, dy, dz, bx, by, bz, cx, cy, cz, y, e_prev, u, uI, chain, z0, zF):
     """Pack the estimator state into ``row`` (see :func:`_load`)."""
     row[0], row[1], row[2] = dx, dy, dz
     row[3], row[4], row[5] = bx, by, bz
@@ -80,7 +94,7 @@ def _save(row, dx, dy, dz, bx, by, bz, cx, cy, cz, y, e_prev, u, uI, I, z0, zF):
         row[15 + c] = u[c]
         row[18 + c] = uI[c]
     p = 21
-    for A in (I, z0, zF):
+    for A in (chain, z0, zF):
         for q in range(A.shape[0]):
             for c in range(3):
                 row[p] = A[q, c]
@@ -88,7 +102,7 @@ def _save(row, dx, dy, dz, bx, by, bz, cx, cy, cz, y, e_prev, u, uI, I, z0, zF):
 
 
 @numba.njit(cache=True, inline="always")
-def _load(row, y, e_prev, u, uI, I, z0, zF):
+def _load(row, y, e_prev, u, uI, chain, z0, zF):
     """Unpack a :func:`_save` row: arrays filled in place, (d, b, c) returned."""
     for c in range(3):
         y[c] = row[9 + c]
@@ -96,7 +110,7 @@ def _load(row, y, e_prev, u, uI, I, z0, zF):
         u[c] = row[15 + c]
         uI[c] = row[18 + c]
     p = 21
-    for A in (I, z0, zF):
+    for A in (chain, z0, zF):
         for q in range(A.shape[0]):
             for c in range(3):
                 A[q, c] = row[p]
@@ -104,7 +118,7 @@ def _load(row, y, e_prev, u, uI, I, z0, zF):
     return row[0], row[1], row[2], row[3], row[4], row[5], row[6], row[7], row[8]
 
 
-@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=True)
+@numba.njit(**_FAST)
 def _df2t3(b, a, z, x0, x1, x2):
     """One transposed direct-form-II step of ``b/a`` on three channels; ``z`` (L-1, 3) in place."""
     L = b.size
@@ -127,7 +141,7 @@ def _df2t3(b, a, z, x0, x1, x2):
     return y0, y1, y2
 
 
-@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=True)
+@numba.njit(**_FAST)
 def _sos3(sos, z, x0, x1, x2):
     """One step of second-order sections (DF2T) on three channels; ``z`` (2·n_s, 3)."""
     for s in range(sos.shape[0]):
@@ -145,19 +159,19 @@ def _sos3(sos, z, x0, x1, x2):
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
-def _one(r, G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fsos, diag,
-         agate, grav, cgate, nmax, alpha, tbeta, thr_off, nrb, nhold, avbad,
-         down, bias, turn, gv, av, bad, gated):
-    """Run run ``r``.  Arrays: G, Fz (R, n, 3); d0, b0 (R, 3); outputs down, bias,
-    gv, av (R, n, 3) and turn, gated (R, n) filled in place (gv, av only if ``diag``).
-    ``thr < 0`` disables turn disconnection, ``agate < 0`` the accelerometer gate
-    ``| |f| - grav | > agate``, ``cgate < -1`` the angle gate ``d_AV . d- < cgate``
-    (cosine of the gate angle), ``nmax < 0`` the gate timeout (samples).
-    ``tbeta`` is the turn-test low-pass coefficient (1: raw rate), ``thr_off``
-    the release threshold, ``nrb`` the rollback and ``nhold`` the calibration
-    hold-off (samples, 0: off).
-    ``bad[r]`` is set to the first sample whose specific force is (numerically)
-    zero, else -1."""
+def _one(r, inputs, p, diag, out):
+    """Run run ``r``.  ``inputs = (G, Fz, d0, b0, avbad)``: G, Fz (R, n, 3); d0, b0 (R, 3);
+    avbad (R, n) bool.  ``out = (down, bias, turn, gv, av, bad, gated)``: down, bias, gv,
+    av (R, n, 3), turn, gated (R, n) filled in place (gv, av only if ``diag``);
+    ``bad[r]`` is set to the first sample whose specific force is (numerically) zero,
+    else -1.  ``p`` is the :class:`~workbench.simulation.level1.plan.Level1Params`."""
+    G, Fz, d0, b0, avbad = inputs
+    down, bias, turn, gv, av, bad, gated = out
+    dt, loop, cal, gonly, kcal = p.dt, p.loop, p.calibration, p.gyros_only, p.kcal
+    use_turn, thr, thr_off, tbeta, nrb = p.turn, p.turn_on, p.turn_off, p.turn_beta, p.rollback
+    nhold, use_agate, agate, grav = p.holdoff, p.accel_gate, p.accel_limit, p.gravity
+    use_cgate, cgate, use_nmax, nmax = p.angle_gate, p.cos_angle, p.timeout, p.timeout_samples
+    alpha, k, cb, ca, c0, fsos = p.gate_alpha, p.k, p.cb, p.ca, p.c0, p.sos
     n = G.shape[1]
     m = k.size
     L0 = cb.size
@@ -166,9 +180,9 @@ def _one(r, G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fsos,
     den = 1.0 / (1.0 + c0 * h)
     rdt = 1.0 / dt
     bad[r] = -1
-    if Fz[r, 0, 0] ** 2 + Fz[r, 0, 1] ** 2 + Fz[r, 0, 2] ** 2 < 1e-12:
+    if Fz[r, 0, 0] ** 2 + Fz[r, 0, 1] ** 2 + Fz[r, 0, 2] ** 2 < ZERO_F2:
         bad[r] = 0
-    I = np.zeros((max(m, 1), 3))
+    chain = np.zeros((max(m, 1), 3))
     z0 = np.zeros((max(L0 - 1, 1), 3))
     zF = np.zeros((max(LF - 1, 1), 3))
     e_prev = np.zeros(3)
@@ -188,21 +202,21 @@ def _one(r, G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fsos,
         av[r, 0, 0], av[r, 0, 1], av[r, 0, 2] = f0x * s0, f0y * s0, f0z * s0
     rbar = (G[r, 0, 0] - bx) * dx + (G[r, 0, 1] - by) * dy + (G[r, 0, 2] - bz) * dz
     turning = False
-    if thr >= 0.0:
+    if use_turn:
         turning = abs(rbar) > thr
     turn[r, 0] = turning
     # ring of the estimator states after the last nrb + 1 samples (rollback)
-    nI = I.shape[0]
+    nI = chain.shape[0]
     n0 = z0.shape[0]
     nF = zF.shape[0]
     ring = np.empty((nrb + 1 if nrb > 0 else 1, 21 + 3 * (nI + n0 + nF)))
     if nrb > 0:
-        _save(ring[0], dx, dy, dz, bx, by, bz, cx, cy, cz, y, e_prev, u, uI, I, z0, zF)
+        _save(ring[0], dx, dy, dz, bx, by, bz, cx, cy, cz, y, e_prev, u, uI, chain, z0, zF)
     streak = 0
     trusted = nhold
     gated[r, 0] = False
     count = 0
-    gating = agate >= 0.0 or cgate >= -1.0
+    gating = use_agate or use_cgate
     hx, hy, hz = Fz[r, 0, 0], Fz[r, 0, 1], Fz[r, 0, 2]
     hn = 0.0
     for i in range(1, n):
@@ -214,23 +228,17 @@ def _one(r, G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fsos,
             gx, gy, gz = _unit(gx, gy, gz)
         wcx, wcy, wcz = wx - bx, wy - by, wz - bz
         onset = False
-        if thr >= 0.0:
+        if use_turn:
             rk = wcx * dx + wcy * dy + wcz * dz
-            if tbeta < 1.0:
-                rbar = (1.0 - tbeta) * rbar + tbeta * rk
-            else:
-                rbar = rk
-            if turning:
-                now = abs(rbar) > thr_off
-            else:
-                now = abs(rbar) > thr
+            rbar = (1.0 - tbeta) * rbar + tbeta * rk if tbeta < 1.0 else rk
+            now = abs(rbar) > (thr_off if turning else thr)
             onset = now and not turning
             turning = now
         turn_on = not turning
         # accelerometer vertical
         fx, fy, fz = Fz[r, i, 0], Fz[r, i, 1], Fz[r, i, 2]
         f2 = fx * fx + fy * fy + fz * fz
-        if f2 < 1e-12 and bad[r] < 0:
+        if f2 < ZERO_F2 and bad[r] < 0:
             bad[r] = i
         s = -1.0 / math.sqrt(f2)
         ax, ay, az = fx * s, fy * s, fz * s
@@ -245,9 +253,9 @@ def _one(r, G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fsos,
             else:
                 hx, hy, hz = fx, fy, fz
             hn = math.sqrt(hx * hx + hy * hy + hz * hz)
-        if agate >= 0.0:
+        if use_agate:
             cond = abs(hn - grav) > agate
-        if cgate >= -1.0:
+        if use_cgate:
             if loop:
                 px, py, pz = _rot(dx, dy, dz, dt * wcx + h * u[0], dt * wcy + h * u[1],
                                   dt * wcz + h * u[2])
@@ -258,7 +266,7 @@ def _one(r, G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fsos,
             if -(hx * px + hy * py + hz * pz) < cgate * hn:
                 cond = True
         cut = cond
-        if nmax >= 0 and count >= nmax:
+        if use_nmax and count >= nmax:
             cut = False
         if cond:
             count += 1
@@ -278,7 +286,7 @@ def _one(r, G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fsos,
             # restore the state before the roll-in and re-run it on the gyros alone
             M = min(nrb, streak)
             dx, dy, dz, bx, by, bz, cx, cy, cz = _load(ring[(i - 1 - M) % (nrb + 1)], y,
-                                                        e_prev, u, uI, I, z0, zF)
+                                                        e_prev, u, uI, chain, z0, zF)
             for j in range(i - M, i):
                 vx = 0.5 * (G[r, j - 1, 0] + G[r, j, 0]) - bx
                 vy = 0.5 * (G[r, j - 1, 1] + G[r, j, 1]) - by
@@ -328,13 +336,13 @@ def _one(r, G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fsos,
                 xn1 = 0.0
                 xn2 = 0.0
                 for j in range(m):
-                    i0 = I[j, 0] + h * (xp0 + xn0)
-                    i1 = I[j, 1] + h * (xp1 + xn1)
-                    i2 = I[j, 2] + h * (xp2 + xn2)
+                    i0 = chain[j, 0] + h * (xp0 + xn0)
+                    i1 = chain[j, 1] + h * (xp1 + xn1)
+                    i2 = chain[j, 2] + h * (xp2 + xn2)
                     fr0 += k[j] * i0
                     fr1 += k[j] * i1
                     fr2 += k[j] * i2
-                    xp0, xp1, xp2 = I[j, 0], I[j, 1], I[j, 2]
+                    xp0, xp1, xp2 = chain[j, 0], chain[j, 1], chain[j, 2]
                     xn0, xn1, xn2 = i0, i1, i2
                 sd = fr0 * mx + fr1 * my + fr2 * mz
                 ex = (emx - h * (fr0 - sd * mx)) * den
@@ -347,15 +355,15 @@ def _one(r, G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fsos,
                 xp0, xp1, xp2 = e_prev[0], e_prev[1], e_prev[2]
                 xn0, xn1, xn2 = ex, ey, ez
                 for j in range(m):
-                    o0, o1, o2 = I[j, 0], I[j, 1], I[j, 2]
-                    I[j, 0] = o0 + h * (xp0 + xn0)
-                    I[j, 1] = o1 + h * (xp1 + xn1)
-                    I[j, 2] = o2 + h * (xp2 + xn2)
-                    ui0 += k[j] * I[j, 0]
-                    ui1 += k[j] * I[j, 1]
-                    ui2 += k[j] * I[j, 2]
+                    o0, o1, o2 = chain[j, 0], chain[j, 1], chain[j, 2]
+                    chain[j, 0] = o0 + h * (xp0 + xn0)
+                    chain[j, 1] = o1 + h * (xp1 + xn1)
+                    chain[j, 2] = o2 + h * (xp2 + xn2)
+                    ui0 += k[j] * chain[j, 0]
+                    ui1 += k[j] * chain[j, 1]
+                    ui2 += k[j] * chain[j, 2]
                     xp0, xp1, xp2 = o0, o1, o2
-                    xn0, xn1, xn2 = I[j, 0], I[j, 1], I[j, 2]
+                    xn0, xn1, xn2 = chain[j, 0], chain[j, 1], chain[j, 2]
                 # C0_d (DF2T)
                 y0, y1, y2 = _df2t3(cb, ca, z0, ex, ey, ez)
                 e_prev[0], e_prev[1], e_prev[2] = ex, ey, ez
@@ -397,7 +405,7 @@ def _one(r, G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fsos,
             bz += kcal * (rz - wd * dz)
         if nrb > 0:
             _save(ring[i % (nrb + 1)], dx, dy, dz, bx, by, bz, cx, cy, cz, y, e_prev, u, uI,
-                  I, z0, zF)
+                  chain, z0, zF)
         if on:
             streak += 1
         else:
@@ -416,72 +424,34 @@ def _one(r, G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fsos,
 
 
 @numba.njit(cache=True, parallel=True)
-def core(G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fsos, diag,
-         agate, grav, cgate, nmax, alpha, tbeta, thr_off, nrb, nhold, avbad,
-         down, bias, turn, gv, av, bad, gated):
+def core(inputs, p, diag, out):
     """All runs, distributed over threads (``numba.prange``); see :func:`_one`."""
-    for r in numba.prange(G.shape[0]):
-        _one(r, G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fsos, diag,
-             agate, grav, cgate, nmax, alpha, tbeta, thr_off, nrb, nhold, avbad,
-             down, bias, turn, gv, av, bad, gated)
+    for r in numba.prange(inputs[0].shape[0]):
+        _one(r, inputs, p, diag, out)
 
 
 @numba.njit(cache=True)
-def core_serial(G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fsos, diag,
-                agate, grav, cgate, nmax, alpha, tbeta, thr_off, nrb, nhold, avbad,
-                down, bias, turn, gv, av, bad, gated):
+def core_serial(inputs, p, diag, out):
     """All runs in the calling thread; see :func:`_one`."""
-    for r in range(G.shape[0]):
-        _one(r, G, Fz, d0, b0, dt, loop, cal, gonly, kcal, thr, k, cb, ca, c0, fsos, diag,
-             agate, grav, cgate, nmax, alpha, tbeta, thr_off, nrb, nhold, avbad,
-             down, bias, turn, gv, av, bad, gated)
+    for r in range(inputs[0].shape[0]):
+        _one(r, inputs, p, diag, out)
 
 
 def run(plan, diagnostics: bool = True):
-    """Run :func:`core` for a ``level1._Plan``; returns (down, bias, turn, gv, av, bad, gated).
+    """Run :func:`core` for a :class:`~workbench.simulation.level1.plan.Plan`.
 
-    With ``diagnostics=False`` the GV-alone and AV-alone outputs are not
-    computed (``gv``, ``av`` are None).
+    Returns ``(down, bias, turn, gv, av, bad, gated)``; with ``diagnostics=False``
+    the GV-alone and AV-alone outputs are not computed (``gv``, ``av`` are None).
     """
-    cfg = plan.config
     R, n, _ = plan.gyro.shape
-    down = np.empty((R, n, 3))
-    bias = np.empty((R, n, 3))
     shape = (R, n, 3) if diagnostics else (1, 1, 3)
-    gv = np.empty(shape)
-    av = np.empty(shape)
-    turn = np.empty((R, n), dtype=np.bool_)
-    gated = np.empty((R, n), dtype=np.bool_)
-    bad = np.empty(R, dtype=np.int64)
-    empty = np.zeros(1)
-    if cfg.gv_correction:
-        C = plan.corr
-        k, cb, ca, c0 = C.k.astype(float), C.b0, C.a0, C.feedthrough
-        fsos = np.zeros((0, 6))
-        if k.size == 0:
-            k = np.zeros(0)
-    else:
-        k, cb, ca, c0 = np.zeros(0), empty, empty, 0.0
-        fsos = plan.comp
-    thr = -1.0 if cfg.turn_threshold is None else float(cfg.turn_threshold)
-    agate = -1.0 if cfg.accel_gate is None else float(cfg.accel_gate)
-    cgate = -2.0 if cfg.angle_gate is None else float(np.cos(cfg.angle_gate))
-    nmax = -1 if cfg.gate_timeout is None else max(1, int(round(cfg.gate_timeout / plan.dt)))
-    alpha = 1.0 if cfg.gate_tau is None else float(-np.expm1(-plan.dt / cfg.gate_tau))
-    tbeta = 1.0 if cfg.turn_tau is None else float(-np.expm1(-plan.dt / cfg.turn_tau))
-    thr_off = thr if cfg.turn_release is None else float(cfg.turn_release)
-    nrb = int(round(cfg.turn_rollback / plan.dt)) if cfg.turn_threshold is not None else 0
-    nhold = int(round(cfg.calibration_holdoff / plan.dt))
-    avbad = plan.av_invalid if plan.av_invalid is not None else np.zeros(plan.gyro.shape[:2], bool)
+    out = (np.empty((R, n, 3)), np.empty((R, n, 3)), np.empty((R, n), dtype=np.bool_),
+           np.empty(shape), np.empty(shape), np.empty(R, dtype=np.int64),
+           np.empty((R, n), dtype=np.bool_))
+    inputs = (plan.gyro, plan.f, plan.d0, plan.b0, plan.av_invalid)
     kernel = core if R > 1 else core_serial
-    kernel(plan.gyro, plan.f, plan.d0, plan.b0, float(plan.dt), bool(cfg.gv_correction),
-         bool(cfg.calibration), bool(cfg.turn_gyros_only), float(plan.dt / cfg.calibration_tau),
-         thr,
-         np.ascontiguousarray(k, dtype=float), np.ascontiguousarray(cb, dtype=float),
-         np.ascontiguousarray(ca, dtype=float), float(c0),
-         np.ascontiguousarray(fsos, dtype=float),
-         bool(diagnostics), agate, float(cfg.gravity), cgate, int(nmax), alpha,
-         tbeta, thr_off, int(nrb), int(nhold), avbad, down, bias, turn, gv, av, bad, gated)
+    kernel(inputs, plan.params, bool(diagnostics), out)
+    down, bias, turn, gv, av, bad, gated = out
     if not diagnostics:
         gv = av = None
     return down, bias, turn, gv, av, bad, gated
