@@ -53,7 +53,8 @@ import numpy as np
 from workbench.data.recording import Recording, down_from_euler, down_from_quaternion
 from workbench.validate import choice, positive
 
-__all__ = ["PEERS", "PeerOutcome", "available", "run_peer", "run_peers"]
+__all__ = ["PEERS", "NAV_PEERS", "ALL_PEERS", "PeerOutcome", "available", "run_peer",
+           "run_peers"]
 
 STANDARD_GRAVITY = 9.80665
 
@@ -67,6 +68,13 @@ PEERS = {
     "complementary": "ahrs",
     "imufusion": "imufusion",
 }
+
+
+#: Navigation peers: full INS/GNSS filters run at both levels by :func:`workbench.replay.replay`
+#: on recordings with GNSS (:mod:`workbench.peers_pyins`); name -> package.
+NAV_PEERS = {"pyins": "pyins"}
+#: Every peer name :func:`workbench.replay.replay` accepts.
+ALL_PEERS = (*PEERS, *NAV_PEERS)
 
 
 def available() -> dict[str, str | None]:

@@ -80,9 +80,12 @@ from workbench.validate import choice, positive
 __all__ = [
     "BROAD_TRAINING", "BROAD_CONFIG", "FLIGHT_CONFIG", "ESTIMATORS", "DEFAULT_ESTIMATOR",
     "FAST_PEERS", "ReplayResult", "data_dir", "recordings_in", "level1_configs",
-    "run_level1", "run_inertial", "gnss_acceleration_ned", "body_from_ned", "double_deck_correction",
+    "run_level1", "run_inertial", "gnss_acceleration_ned", "body_from_ned",
+    "double_deck_correction", "bias_estimates",
     "level2_replay", "realised_biases", "error_budget", "tune_level1", "replay",
-    "export_columns",
+    "export_columns", "Tuning", "Level1Output", "Estimator", "BodyFrameEstimator",
+    "InertialEstimator", "AccelVertical", "BodyDoubleDeck", "ClosedDoubleDeck", "ESTIMATOR_OBJECTS",
+    "gnss_problems", "settled_scores", "DD_CLOSED",
 ]
 
 #: BROAD trials (file-name prefixes) the time constants are tuned on; all others are test.
@@ -102,8 +105,17 @@ TUNING_GRID = {"T": (2.0, 4.0, 8.0), "calibration_tau": (30.0, 100.0),
                "turn_threshold_dps": (None, 60.0), "accel_gate": (None, 0.5, 1.0, 2.0),
                "angle_gate_deg": (None, 10.0, 20.0), "gate_tau": (None, 0.05)}
 ESTIMATORS = ("paper3_cal", "paper3_cal_nogate", "paper3", "aperiodic", "astatic3", "kf2",
-              "paper3_inertial", "paper3_inertial_cal", "av", "paper3_cal_dd")
-DEFAULT_ESTIMATOR = "paper3_cal"
+              "paper3_inertial", "paper3_inertial_cal", "av", "paper3_cal_dd", "double_deck")
+#: The best any-orientation form on the BROAD tuning trials 02 and 07 (inclination RMS
+#: over the two, deg: paper3_inertial_cal 1.207, paper3_inertial 1.217, body-frame
+#: paper3_cal 1.47); chosen on those trials only.  Body-frame forms stay available by name.
+DEFAULT_ESTIMATOR = "paper3_inertial_cal"
+#: Settings of the closed double deck (``double_deck``) on flight recordings, a priori:
+#: F = paper3 with T = 4 s at the GNSS rate (the AV is corrected for manoeuvres, so T
+#: need not be short), gyro calibration 30 s, accelerometer-bias channel 30 s, heading
+#: channel 5 s with a_0 = 2 m/s², slow AV mean 20 s.
+DD_CLOSED = {"filter": "paper3", "T": 4.0, "calibration_tau": 30.0, "accel_bias_tau": 30.0,
+             "heading_tau": 5.0, "heading_accel": 2.0, "accel_mean_tau": 20.0}
 #: Peers cheap enough for an interactive replay (the ahrs Mahony/Madgwick loops run
 #: at ~40-50 µs/sample; the report runs every peer).
 FAST_PEERS = ("vqf", "basicvqf", "vqf_offline", "complementary", "imufusion")
@@ -144,15 +156,10 @@ def recordings_in(folder: str | Path) -> list[Path]:
 
 
 def level1_configs(rec: Recording) -> dict[str, Level1Config]:
-    """Level-1 configuration of each estimator for this recording (see module docstring)."""
-    base = BROAD_CONFIG if rec.kind == "broad" else FLIGHT_CONFIG
-    nocal = dataclasses.replace(base, calibration=False)
-    nogate = dataclasses.replace(base, accel_gate=None, angle_gate=None, gate_timeout=None,
-                                 gate_tau=None)
-    return {"paper3_cal": base, "paper3_cal_nogate": nogate, "paper3": nocal,
-            "aperiodic": dataclasses.replace(nocal, filter="aperiodic"),
-            "astatic3": dataclasses.replace(nocal, filter="astatic3"),
-            "kf2": dataclasses.replace(nocal, filter="kf2")}
+    """Level-1 configuration of each body-frame estimator for this recording."""
+    base = Tuning.for_recording(rec).config
+    return {n: e.config(base) for n, e in ESTIMATOR_OBJECTS.items()
+            if isinstance(e, BodyFrameEstimator)}
 
 
 # ------------------------------------------------------------------------------ level 1
@@ -234,25 +241,8 @@ def run_inertial(rec: Recording, config: Level1Config, scheme: bool = False,
     (deg/s; None if the recording does not start at rest).  ``config`` gives F, T and,
     for the scheme, the turn threshold and the calibration time constant.
     """
-    from workbench.data.recording import static_mask
-    from workbench.simulation.level1_inertial import (
-        estimate_inertial,
-        estimate_inertial_scheme,
-        initial_rest_bias,
-    )
-
-    tu, g, a, idx = _uniform(rec)
-    rest = static_mask(g, a, rec.rate_hz, gyro_tol=REST_GYRO_TOL, accel_tol=REST_ACCEL_TOL)
-    bias = initial_rest_bias(g, rest, rec.rate_hz)
-    if scheme:
-        d = estimate_inertial_scheme(
-            tu, g, a, filter=config.filter, T=config.T, gyro_bias=bias,
-            calibration_tau=config.calibration_tau if config.calibration else None,
-            turn_threshold=config.turn_threshold)[0]
-    else:
-        d = estimate_inertial(tu, g, a, filter=config.filter, T=config.T, gyro_bias=bias)
-    return (d if idx is None else d[idx]), (None if bias is None
-                                            else [float(x) for x in np.rad2deg(bias)])
+    d, b, _ = _run_inertial(rec, config, scheme)
+    return d, b
 
 
 # ------------------------------------------------------------------------------ double deck
@@ -349,7 +339,8 @@ def level2_estimators(rec: Recording, scenario: dict | None = None) -> dict:
 
 
 def level2_replay(rec: Recording, down: np.ndarray, outage_windows: Iterable = (),
-                  scenario: dict | None = None) -> dict:
+                  scenario: dict | None = None, accel_bias: np.ndarray | None = None,
+                  ) -> tuple[dict, dict]:
     """Level 2 on a recording with GNSS and a reference trajectory.
 
     Strapdown (:func:`workbench.simulation.strapdown.strapdown_ned`) with roll and
@@ -360,12 +351,17 @@ def level2_replay(rec: Recording, down: np.ndarray, outage_windows: Iterable = (
     epoch (outages included).  GNSS fixes inside ``outage_windows`` (s) are
     blanked (:meth:`Recording.with_gnss_outages`): the estimators coast there.
 
+    ``accel_bias`` (m/s², sensor axes, shape (n, 3)), when given, is removed from the
+    specific force before the strapdown (the closed double deck's estimate).
+
     Returns
     -------
-    dict
+    scores : dict
         ``{name: {rms_horizontal_m, rms_velocity_mps, max_horizontal_m}}`` plus
         ``gnss_alone`` (RMS of the GNSS fixes themselves over the fixes kept),
         ``ins_alone`` and, with outages, ``outage_end_error_m`` per estimator.
+    noise : dict
+        The level-2 noise intensities used (:func:`level2_estimators`).
     """
     from workbench.simulation import level2
     from workbench.simulation.strapdown import strapdown_ned
@@ -388,7 +384,8 @@ def level2_replay(rec: Recording, down: np.ndarray, outage_windows: Iterable = (
     dt = float((tu[-1] - tu[0]) / (tu.size - 1))
     r0 = _interp_rows([rec.time[0]], tg, xg)[0]
     v0 = _interp_rows([rec.time[0]], tg, vg)[0]
-    r_ins, v_ins = strapdown_ned(dt, rec.accel, np.stack([roll, pitch, yaw], -1), r0, v0)
+    f = rec.accel if accel_bias is None else rec.accel - accel_bias
+    r_ins, v_ins = strapdown_ned(dt, f, np.stack([roll, pitch, yaw], -1), r0, v0)
     xi, vi = _interp_rows(tg, rec.time, r_ins), _interp_rows(tg, rec.time, v_ins)
     x_ref, v_ref = _interp_rows(tg, tr.time, tr.position_ned), _interp_rows(tg, tr.time,
                                                                             tr.velocity_ned)
@@ -398,11 +395,7 @@ def level2_replay(rec: Recording, down: np.ndarray, outage_windows: Iterable = (
     dtg = float(np.median(np.diff(tg)))
 
     def score(xh, vh, mask=None):
-        ex = np.linalg.norm(xh[:, :2] - x_ref[:, :2], axis=1)
-        ev = np.linalg.norm(vh[:, :2] - v_ref[:, :2], axis=1)
-        m = np.ones(ex.size, bool) if mask is None else mask
-        return {"rms_horizontal_m": metrics.rms(ex, m), "rms_velocity_mps": metrics.rms(ev, m),
-                "max_horizontal_m": float(np.max(ex[m]))}
+        return _track_scores(xh, vh, x_ref, v_ref, mask)
 
     out = {}
     ends = [float(w[1]) for w in outage_windows]
@@ -418,7 +411,39 @@ def level2_replay(rec: Recording, down: np.ndarray, outage_windows: Iterable = (
             out[name]["rms_in_outages_m"] = metrics.rms(ex, ~valid)
     out["gnss_alone"] = score(xg, vg, valid)
     out["ins_alone"] = score(xi, vi)
-    out["_noise"] = noise
+    return out, noise
+
+
+def _track_scores(xh, vh, x_ref, v_ref, mask=None) -> dict:
+    """Horizontal position/velocity RMS (m, m/s) and max (m) against the reference."""
+    ex = np.linalg.norm(xh[:, :2] - x_ref[:, :2], axis=1)
+    ev = np.linalg.norm(vh[:, :2] - v_ref[:, :2], axis=1)
+    m = np.ones(ex.size, bool) if mask is None else mask
+    return {"rms_horizontal_m": metrics.rms(ex, m), "rms_velocity_mps": metrics.rms(ev, m),
+            "max_horizontal_m": float(np.max(ex[m]))}
+
+
+def gnss_problems(rec: Recording) -> list[str]:
+    """Why the recording's GNSS cannot feed level 2 (empty: it can, or there is none).
+
+    Fewer than 2 fixes, time stamps not strictly increasing, NaN/inf in time,
+    position or velocity.
+    """
+    g = rec.gnss
+    if g is None:
+        return []
+    out = []
+    t = np.asarray(g.time, float)
+    if t.size < 2:
+        out.append(f"GNSS has {t.size} fix(es); level 2 needs at least 2")
+    if not np.all(np.isfinite(t)):
+        out.append("GNSS time stamps contain NaN/inf")
+    elif t.size >= 2 and not np.all(np.diff(t) > 0):
+        out.append("GNSS fixes are not in strictly increasing time order")
+    for nm in ("position_ned", "velocity_ned"):
+        x = getattr(g, nm)
+        if x is not None and not np.all(np.isfinite(x)):
+            out.append(f"GNSS {nm} contains NaN/inf")
     return out
 
 
@@ -455,13 +480,14 @@ def realised_biases(rec: Recording) -> tuple[np.ndarray, np.ndarray]:
     return bg, ba
 
 
-def error_budget(rec: Recording, down: dict, config: Level1Config) -> dict:
-    """Error budget of the default estimator on a recording with truth and a turn signal.
+def error_budget(rec: Recording, down: dict, config: Level1Config,
+                 estimator: "Estimator | str" = DEFAULT_ESTIMATOR) -> dict:
+    """Error budget of one estimator (default: the default) on a recording with truth.
 
     Entries (inclination RMS, deg, over the scored samples):
     ``accel_bias_floor_deg`` — the AV of a non-accelerating sensor with the realised
     accelerometer bias ``b_a``: ``∠(d_ref, (g d_ref − b_a)/|·|)``;
-    ``turning_fraction`` and the default estimator's RMS on turning / straight
+    ``turning_fraction`` and the estimator's RMS on turning / straight
     samples (reference yaw rate above :data:`BUDGET_TURN_RATE`) and their shares
     of the mean square; ``without_gyro_bias_deg``, ``without_accel_bias_deg``,
     ``without_both_deg`` — the same estimator re-run with the realised biases
@@ -469,6 +495,7 @@ def error_budget(rec: Recording, down: dict, config: Level1Config) -> dict:
     """
     from workbench.simulation.strapdown import G0
 
+    est = ESTIMATOR_OBJECTS[estimator] if isinstance(estimator, str) else estimator
     bg, ba = realised_biases(rec)
     ref = rec.reference_down_imu
     m = rec.scored_mask
@@ -476,19 +503,21 @@ def error_budget(rec: Recording, down: dict, config: Level1Config) -> dict:
     floor = metrics.inclination_rms(G0 * ref - ba, ref, m)
     yaw = np.unwrap(rec.reference.yaw)
     turning = np.abs(np.gradient(yaw, rec.time)) > BUDGET_TURN_RATE
-    e = metrics.inclination_error(down[DEFAULT_ESTIMATOR], ref)
+    e = metrics.inclination_error(down[est.name], ref)
     tot = float(np.mean(e[m] ** 2))
-    out = {"gyro_bias_dps": deg(bg).tolist(), "accel_bias_mg": (ba / G0 * 1e3).tolist(),
+    out = {"estimator": est.name, "gyro_bias_dps": deg(bg).tolist(),
+           "accel_bias_mg": (ba / G0 * 1e3).tolist(),
            "accel_bias_floor_deg": deg(floor), "turning_fraction": float(turning[m].mean()),
            "rms_turning_deg": deg(metrics.rms(e, m & turning)),
            "rms_straight_deg": deg(metrics.rms(e, m & ~turning)),
            "share_turning": float(np.sum(e[m & turning] ** 2) / e[m].size / tot),
            "av_rms_turning_deg": deg(metrics.inclination_rms(rec.accel_down, ref, m & turning)),
            "av_rms_straight_deg": deg(metrics.inclination_rms(rec.accel_down, ref, m & ~turning))}
-    for key, kw in (("without_gyro_bias_deg", {"gyro_offset": bg}),
-                    ("without_accel_bias_deg", {"accel_offset": ba}),
-                    ("without_both_deg", {"gyro_offset": bg, "accel_offset": ba})):
-        d = run_level1(rec, config, **kw).down
+    for key, (og, oa) in (("without_gyro_bias_deg", (bg, 0.0)),
+                          ("without_accel_bias_deg", (0.0, ba)),
+                          ("without_both_deg", (bg, ba))):
+        r2 = dataclasses.replace(rec, gyro=rec.gyro - og, accel=rec.accel - oa)
+        d = est.run(_Context(r2, config)).down
         out[key] = deg(metrics.inclination_rms(d, ref, m))
     return out
 
@@ -533,8 +562,254 @@ def tune_level1(recs: list[Recording], grid: dict | None = None) -> dict:
         cost = float(np.sqrt(np.mean(np.square(c))))
         if best is None or cost < best[0]:
             best = (cost, T, tau, thr, ag, eg, gt)
-    return {**dict(zip(keys, best[1:])), "cost_deg": float(np.rad2deg(best[0])),
+    return {**dict(zip(keys, best[1:], strict=True)), "cost_deg": float(np.rad2deg(best[0])),
             "tuned_on": [r.name for r in recs]}
+
+
+# ------------------------------------------------------------------------------ estimators
+
+@dataclass(frozen=True)
+class Tuning:
+    """Where the level-1 settings of a replay came from (SI units).
+
+    Attributes
+    ----------
+    config : Level1Config
+        The settings (T, τ, threshold, gates) of the recording's family.
+    method : {"tune_level1", "a_priori"}
+        Chosen by :func:`tune_level1` on :attr:`tuned_on`, or fixed before seeing data.
+    tuned_on : tuple of str
+        Recordings the settings were chosen on (empty for ``a_priori``).
+    is_training_data : bool
+        Whether this recording is one of them.
+    reason : str
+        One line on the choice.
+    """
+
+    config: Level1Config
+    method: str
+    tuned_on: tuple = ()
+    is_training_data: bool = False
+    reason: str = ""
+
+    @classmethod
+    def for_recording(cls, rec: Recording) -> "Tuning":
+        """The settings of ``rec``'s family: BROAD tuned, flights a priori."""
+        if rec.kind == "broad":
+            return cls(BROAD_CONFIG, "tune_level1", tuple(f"broad/{p}" for p in BROAD_TRAINING),
+                       rec.name[:2] in BROAD_TRAINING,
+                       "TUNING_GRID on the BROAD rotation trials; the other trials are test data")
+        return cls(FLIGHT_CONFIG, "a_priori", (), False,
+                   "T = scenario default; threshold 10 deg/s > 3 deg/s gyro turn-on bias and "
+                   "< 20 deg/s turn rate; no acceleration gate")
+
+    def to_dict(self) -> dict:
+        c = self.config
+        def deg(x):
+            return None if x is None else float(np.rad2deg(x))
+
+        src = (f"tuned by tune_level1 on {', '.join(self.tuned_on)}" if self.method ==
+               "tune_level1" else "a priori (not tuned on data)") + f": {self.reason}"
+        return {"T": c.T, "calibration_tau": c.calibration_tau,
+                "turn_threshold_dps": deg(c.turn_threshold), "accel_gate_mps2": c.accel_gate,
+                "angle_gate_deg": deg(c.angle_gate), "gate_tau": c.gate_tau,
+                "gate_timeout_s": c.gate_timeout, "method": self.method,
+                "tuned_on": list(self.tuned_on), "is_training_data": self.is_training_data,
+                "reason": self.reason, "source": src}
+
+
+@dataclass
+class Level1Output:
+    """One estimator's output at the recording's samples (SI, sensor axes).
+
+    ``down`` (n, 3); ``turning`` (n,) bool or None; ``gyro_bias``, ``accel_bias``
+    (n, 3) rad/s and m/s² or None; ``info``: settings and start-up facts.
+    """
+
+    down: np.ndarray
+    turning: np.ndarray | None = None
+    gyro_bias: np.ndarray | None = None
+    accel_bias: np.ndarray | None = None
+    info: dict = field(default_factory=dict)
+
+
+class _Context:
+    """A recording, its level-1 settings and the outputs computed so far (by name)."""
+
+    def __init__(self, rec: Recording, config: Level1Config):
+        self.rec, self.config, self.outputs = rec, config, {}
+
+    def output(self, est: "Estimator") -> Level1Output:
+        if est.name not in self.outputs:
+            self.outputs[est.name] = est.run(self)
+        return self.outputs[est.name]
+
+
+@dataclass(frozen=True)
+class Estimator:
+    """A level-1 estimator that :func:`replay` can run on a recording.
+
+    Subclasses implement :meth:`run`; :meth:`unavailable` says why a recording
+    cannot feed it (None: it can).
+    """
+
+    name: str
+    any_orientation: bool = False
+
+    def unavailable(self, rec: Recording) -> str | None:
+        return None
+
+    def run(self, ctx: _Context) -> Level1Output:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class BodyFrameEstimator(Estimator):
+    """:func:`workbench.simulation.level1.estimate` in body axes with a variant of the
+    recording's settings: ``calibration``, ``gate`` on/off and the ``filter``."""
+
+    calibration: bool = True
+    gate: bool = True
+    filter: str = "paper3"
+
+    def config(self, base: Level1Config) -> Level1Config:
+        c = dataclasses.replace(base, calibration=base.calibration and self.calibration,
+                                filter=self.filter)
+        if not self.gate:
+            c = dataclasses.replace(c, accel_gate=None, angle_gate=None, gate_timeout=None,
+                                    gate_tau=None)
+        return c
+
+    def run(self, ctx: _Context) -> Level1Output:
+        r = run_level1(ctx.rec, self.config(ctx.config))
+        return Level1Output(r.down, r.turning, r.gyro_bias)
+
+
+@dataclass(frozen=True)
+class InertialEstimator(Estimator):
+    """The paper's formula in the gyro-propagated frame (``scheme``: with turn
+    disconnection and in-flight calibration), :func:`run_inertial`."""
+
+    scheme: bool = False
+
+    def run(self, ctx: _Context) -> Level1Output:
+        d, b0, turning = _run_inertial(ctx.rec, ctx.config, self.scheme)
+        return Level1Output(d, turning, info={"inertial_gyro_bias_dps": b0})
+
+
+@dataclass(frozen=True)
+class AccelVertical(Estimator):
+    """The accelerometer vertical ``−f/|f|`` alone."""
+
+    def run(self, ctx: _Context) -> Level1Output:
+        return Level1Output(ctx.rec.accel_down)
+
+
+@dataclass(frozen=True)
+class BodyDoubleDeck(Estimator):
+    """``paper3_cal`` whose AV is corrected by ``â_b`` (open loop, reference yaw)."""
+
+    first_pass: str = "paper3_cal"
+
+    def unavailable(self, rec: Recording) -> str | None:
+        if rec.gnss is None or rec.gnss.velocity_ned is None or rec.reference is None or \
+                rec.reference.yaw is None or not rec.frd:
+            return "needs GNSS velocity, a reference yaw and FRD axes"
+        return None
+
+    def run(self, ctx: _Context) -> Level1Output:
+        first = ESTIMATOR_OBJECTS[self.first_pass]
+        corr = double_deck_correction(ctx.rec, ctx.output(first).down)
+        r = run_level1(ctx.rec, first.config(ctx.config), accel_correction=corr)
+        return Level1Output(r.down, r.turning, r.gyro_bias,
+                            info={"double_deck": {"filter": DD_FILTER, "T": DD_T}})
+
+
+@dataclass(frozen=True)
+class ClosedDoubleDeck(Estimator):
+    """The closed double deck (:mod:`workbench.simulation.double_deck`), settings
+    :data:`DD_CLOSED`; initial down and north from the reference at the first sample
+    when it has an attitude quaternion, else from the first specific force and the
+    sensor x axis; initial gyro bias from an initial rest when there is one."""
+
+    def unavailable(self, rec: Recording) -> str | None:
+        p = gnss_problems(rec)
+        if rec.gnss is None or rec.gnss.velocity_ned is None:
+            return "needs GNSS velocity"
+        return "; ".join(p) if p else None
+
+    def run(self, ctx: _Context) -> Level1Output:
+        from workbench.data.recording import static_mask
+        from workbench.simulation import kinematics as kin
+        from workbench.simulation.double_deck import estimate_double_deck, normal_gravity
+        from workbench.simulation.level1_inertial import initial_rest_bias
+
+        rec = ctx.rec
+        tu, g, a, idx = _uniform(rec)
+        ref = rec.reference
+        d0 = n0 = None
+        start = "first specific force, sensor x axis as north"
+        if ref is not None and ref.quaternion is not None and np.all(np.isfinite(
+                ref.quaternion[0])) and ref.time[0] <= rec.time[0] + 1e-9:
+            C0 = kin.quat_to_dcm(ref.quaternion[:1])[0]
+            if ref.earth_frame in (None, "NED"):
+                d0, n0, start = C0[2], C0[0], "reference attitude at the first sample"
+        rest = static_mask(g, a, rec.rate_hz, gyro_tol=0.1, accel_tol=REST_ACCEL_TOL)
+        b0 = initial_rest_bias(g, rest, rec.rate_hz)
+        org = rec.gnss.origin
+        grav = normal_gravity(float(org[0]), float(org[2])) if org is not None else 9.80665
+        kw = {k: v for k, v in DD_CLOSED.items()}
+        r = estimate_double_deck(tu, g, a, rec.gnss.time, rec.gnss.velocity_ned,
+                                 gravity=grav, initial_down=d0, initial_north=n0,
+                                 gyro_bias=b0, **kw)
+        pick = (lambda x: x) if idx is None else (lambda x: x[idx])
+        return Level1Output(pick(r.down), None, pick(r.gyro_bias), pick(r.accel_bias),
+                            info={"settings": DD_CLOSED, "start": start, "gravity_mps2": grav,
+                                  "initial_gyro_bias_dps": None if b0 is None
+                                  else np.rad2deg(b0).tolist(),
+                                  "heading_weight": pick(r.heading_weight)})
+
+
+#: name -> estimator object (the names :func:`replay` and the CLI accept).
+ESTIMATOR_OBJECTS: dict[str, Estimator] = {
+    "paper3_cal": BodyFrameEstimator("paper3_cal"),
+    "paper3_cal_nogate": BodyFrameEstimator("paper3_cal_nogate", gate=False),
+    "paper3": BodyFrameEstimator("paper3", calibration=False),
+    "aperiodic": BodyFrameEstimator("aperiodic", calibration=False, filter="aperiodic"),
+    "astatic3": BodyFrameEstimator("astatic3", calibration=False, filter="astatic3"),
+    "kf2": BodyFrameEstimator("kf2", calibration=False, filter="kf2"),
+    "paper3_inertial": InertialEstimator("paper3_inertial", any_orientation=True),
+    "paper3_inertial_cal": InertialEstimator("paper3_inertial_cal", any_orientation=True,
+                                             scheme=True),
+    "av": AccelVertical("av", any_orientation=True),
+    "paper3_cal_dd": BodyDoubleDeck("paper3_cal_dd"),
+    "double_deck": ClosedDoubleDeck("double_deck", any_orientation=True),
+}
+
+
+def _run_inertial(rec: Recording, config: Level1Config, scheme: bool):
+    """(down, start-up bias deg/s or None, turning or None) of the frame-I estimators."""
+    from workbench.data.recording import static_mask
+    from workbench.simulation.level1_inertial import (
+        estimate_inertial,
+        estimate_inertial_scheme,
+        initial_rest_bias,
+    )
+
+    tu, g, a, idx = _uniform(rec)
+    rest = static_mask(g, a, rec.rate_hz, gyro_tol=REST_GYRO_TOL, accel_tol=REST_ACCEL_TOL)
+    bias = initial_rest_bias(g, rest, rec.rate_hz)
+    turning = None
+    if scheme:
+        d, _, turning = estimate_inertial_scheme(
+            tu, g, a, filter=config.filter, T=config.T, gyro_bias=bias,
+            calibration_tau=config.calibration_tau if config.calibration else None,
+            turn_threshold=config.turn_threshold)
+    else:
+        d = estimate_inertial(tu, g, a, filter=config.filter, T=config.T, gyro_bias=bias)
+    pick = (lambda x: x) if idx is None else (lambda x: x[idx])
+    return pick(d), (None if bias is None else [float(x) for x in np.rad2deg(bias)]), \
+        None if turning is None else pick(turning)
 
 
 # ------------------------------------------------------------------------------ replay
@@ -547,34 +822,49 @@ class ReplayResult:
     ----------
     recording : Recording
     down : dict
-        Estimator or peer name -> estimated down vector, shape (n, 3), sensor axes.
+        Estimator or ``peer:<name>`` -> estimated down vector, shape (n, 3), sensor axes.
+    outputs : dict
+        Estimator name -> :class:`Level1Output` (biases, turning, settings).
     estimators, peers : dict
         Name -> ``{"rms_inclination_deg": ...}`` (plus roll/pitch RMS on FRD
         recordings with Euler references).
     peer_notes : dict
         Peer name -> why it did not run.
     level2 : dict
-        Estimator -> ``{rms_horizontal_m, rms_velocity_mps}`` (empty without GNSS).
+        Estimator (and ``pyins``) -> ``{rms_horizontal_m, rms_velocity_mps}`` (empty
+        without GNSS).
+    level2_noise : dict
+        Noise intensities of level 2 and the level-1 attitude it used.
     level2_outages : dict
-        Outage label (``"30s"``, ``"60s"``) -> the :func:`level2_replay` dict.
+        Outage label (``"30s"``, ``"60s"``) -> the :func:`level2_replay` scores.
     budget : dict
         :func:`error_budget` (recordings with a full truth), else empty.
-    tuning : dict
+    tuning : Tuning
         Settings used and where they came from.
     turning : ndarray, shape (n,), bool
-        Where the default estimator disconnected the AV.
+        Where the default estimator disconnected the AV (None if it never does).
+    default_estimator : str
+    notes : list of str
+        What was not run and why (no GNSS, bad GNSS, estimator unavailable).
+    pyins : PyinsResult or None
+        The python-ins peer's full output when it ran.
     """
 
     recording: Recording
     down: dict = field(default_factory=dict)
+    outputs: dict = field(default_factory=dict)
     estimators: dict = field(default_factory=dict)
     peers: dict = field(default_factory=dict)
     peer_notes: dict = field(default_factory=dict)
     level2: dict = field(default_factory=dict)
+    level2_noise: dict = field(default_factory=dict)
     level2_outages: dict = field(default_factory=dict)
     budget: dict = field(default_factory=dict)
-    tuning: dict = field(default_factory=dict)
+    tuning: Tuning | None = None
     turning: np.ndarray | None = None
+    default_estimator: str = DEFAULT_ESTIMATOR
+    notes: list = field(default_factory=list)
+    pyins: object = None
 
     def error_deg(self, name: str) -> np.ndarray:
         """Inclination error (deg) of one estimator or peer at every sample, shape (n,)."""
@@ -588,20 +878,53 @@ class ReplayResult:
                "rate_hz": rec.rate_hz,
                "reference": None if rec.reference is None else rec.reference.source,
                "samples": rec.n, "scored_samples": int(rec.scored_mask.sum()),
+               "default_estimator": self.default_estimator,
+               "time_origin_s": rec.metadata.get("time_origin_s"),
                "estimators": self.estimators, "peers": self.peers}
         if self.peer_notes:
             out["peer_notes"] = self.peer_notes
         if self.level2:
-            out["level2"] = {k: v for k, v in self.level2.items() if not k.startswith("_")}
-            out["level2_noise"] = self.level2.get("_noise")
+            out["level2"] = self.level2
+            out["level2_noise"] = self.level2_noise
         if self.level2_outages:
-            out["level2_outages"] = {k: {n: v for n, v in d.items() if not n.startswith("_")}
-                                     for k, d in self.level2_outages.items()}
+            out["level2_outages"] = self.level2_outages
+        be = bias_estimates(self)
+        if be:
+            out["bias_estimates"] = be
         if self.budget:
             out["error_budget"] = self.budget
-        out["tuning"] = self.tuning
+        out["tuning"] = None if self.tuning is None else self.tuning.to_dict()
+        if self.notes:
+            out["notes"] = list(self.notes)
         out["issues"] = [str(i) for i in rec.issues]
         return out
+
+
+def bias_estimates(res: ReplayResult) -> dict:
+    """Final bias estimates (deg/s, mg) of the double deck and pyins, with the truth.
+
+    The truth is the recording's realised constant biases (:func:`realised_biases`)
+    where it has a full truth, else absent.
+    """
+    from workbench.simulation.strapdown import G0
+
+    out = {}
+    for name, o in res.outputs.items():
+        if o.accel_bias is not None:
+            out[name] = {"gyro_bias_dps": np.rad2deg(o.gyro_bias[-1]).tolist(),
+                         "accel_bias_mg": (o.accel_bias[-1] / G0 * 1e3).tolist()}
+    p = res.pyins
+    if p is not None:
+        out["pyins"] = {"gyro_bias_dps": np.rad2deg(p.gyro_bias[-1]).tolist(),
+                        "accel_bias_mg": (p.accel_bias[-1] / G0 * 1e3).tolist()}
+    if out:
+        try:
+            bg, ba = realised_biases(res.recording)
+            out["truth"] = {"gyro_bias_dps": np.rad2deg(bg).tolist(),
+                            "accel_bias_mg": (ba / G0 * 1e3).tolist()}
+        except ValueError:
+            pass
+    return out
 
 
 def _scores(rec: Recording, d: np.ndarray) -> dict:
@@ -619,7 +942,57 @@ def _scores(rec: Recording, d: np.ndarray) -> dict:
     return s
 
 
-def replay(rec: Recording, estimators: Iterable[str] | None = None,
+def _resolve(rec: Recording, estimators, notes: list) -> list[Estimator]:
+    """Estimator objects to run: given names/objects (checked), or all that apply."""
+    if estimators is None:
+        out = []
+        for e in ESTIMATOR_OBJECTS.values():
+            why = e.unavailable(rec)
+            if why is None:
+                out.append(e)
+            elif e.name == "double_deck":
+                notes.append(f"double_deck not run: {why}")
+        return out
+    out = []
+    for e in estimators:
+        e = ESTIMATOR_OBJECTS[choice("estimator", e, ESTIMATORS)] if isinstance(e, str) else e
+        if not isinstance(e, Estimator):
+            raise ValueError(f"estimator must be a name or an Estimator, got {type(e).__name__}")
+        why = e.unavailable(rec)
+        if why is not None:
+            raise ValueError(f"{rec.name}: estimator {e.name!r} {why}")
+        out.append(e)
+    return out
+
+
+def _run_pyins_peer(rec: Recording, res: ReplayResult, l2_ok: bool) -> None:
+    from workbench import peers_pyins
+
+    why = peers_pyins.pyins_available()
+    if why is not None:
+        res.peer_notes["pyins"] = why
+        return
+    if rec.gnss is None or gnss_problems(rec):
+        res.peer_notes["pyins"] = "needs GNSS (a full INS/GNSS filter): " + (
+            "; ".join(gnss_problems(rec)) or "the recording has none")
+        return
+    try:
+        p = peers_pyins.run_pyins(rec)
+    except ValueError as e:
+        res.peer_notes["pyins"] = f"failed: {e}"
+        return
+    res.pyins = p
+    res.down["peer:pyins"] = p.down
+    res.peers["pyins"] = {**_scores(rec, p.down), "initialisation": p.initialisation,
+                          "run_s": p.run_s, "sensor_model": p.sensor_model["source"]}
+    if l2_ok:
+        tr = rec.reference.track
+        x_ref = _interp_rows(p.gnss_time, tr.time, tr.position_ned)
+        v_ref = _interp_rows(p.gnss_time, tr.time, tr.velocity_ned)
+        res.level2["pyins"] = _track_scores(p.position_ned, p.velocity_ned, x_ref, v_ref)
+
+
+def replay(rec: Recording, estimators: Iterable[str | Estimator] | None = None,
            peers: Iterable[str] | None = FAST_PEERS, level2: bool = True,
            outages_s: Iterable[float] = (30.0, 60.0), budget: bool = True,
            progress: Callable[[str], None] = lambda msg: None) -> ReplayResult:
@@ -629,13 +1002,13 @@ def replay(rec: Recording, estimators: Iterable[str] | None = None,
     ----------
     rec : Recording
         Any reader's output; scoring needs ``rec.reference``.
-    estimators : iterable of str, optional
-        Subset of :data:`ESTIMATORS` (default all that apply; ``paper3_cal_dd``
-        needs GNSS and a reference yaw).
+    estimators : iterable of str or Estimator, optional
+        Names of :data:`ESTIMATORS` or :class:`Estimator` objects (default: every
+        registered one whose inputs the recording has).
     peers : iterable of str or None
-        Peer libraries (:data:`workbench.peers.PEERS`); None or empty: none.
+        Peer libraries (:data:`workbench.peers.PEERS` and ``pyins``); None or empty: none.
     level2 : bool
-        Run level 2 when GNSS and a reference trajectory exist.
+        Run level 2 when usable GNSS and a reference trajectory exist.
     outages_s : iterable of float
         GNSS outage lengths (s) inserted, centred at mid-recording, for level 2.
     budget : bool
@@ -646,7 +1019,8 @@ def replay(rec: Recording, estimators: Iterable[str] | None = None,
     Raises
     ------
     ValueError
-        No reference to score against, unknown estimator or peer.
+        No reference to score against, unknown estimator or peer, an estimator
+        asked for whose inputs the recording lacks.
     """
     from workbench import peers as peerlib
 
@@ -654,62 +1028,26 @@ def replay(rec: Recording, estimators: Iterable[str] | None = None,
         raise ValueError(f"{rec.name}: the recording has no reference attitude to score against")
     if not rec.scored_mask.any():
         raise ValueError(f"{rec.name}: no sample has both a score flag and a reference")
-    has_dd = rec.gnss is not None and rec.gnss.velocity_ned is not None and \
-        rec.reference.yaw is not None and rec.frd
-    names = [n for n in ESTIMATORS if n != "paper3_cal_dd" or has_dd] if estimators is None \
-        else [choice("estimator", n, ESTIMATORS) for n in estimators]
-    if "paper3_cal_dd" in names and not has_dd:
-        raise ValueError(f"{rec.name}: estimator 'paper3_cal_dd' needs GNSS velocity, a "
-                         f"reference yaw and FRD axes")
-    cfgs = level1_configs(rec)
-    base = cfgs[DEFAULT_ESTIMATOR]
-    res = ReplayResult(rec)
-    res.tuning = {
-        "T": base.T, "calibration_tau": base.calibration_tau,
-        "turn_threshold_dps": None if base.turn_threshold is None
-        else float(np.rad2deg(base.turn_threshold)),
-        "accel_gate_mps2": base.accel_gate,
-        "angle_gate_deg": None if base.angle_gate is None else float(np.rad2deg(base.angle_gate)),
-        "gate_tau": base.gate_tau, "gate_timeout_s": base.gate_timeout,
-        "source": (f"tuned by tune_level1 on BROAD trials {', '.join(BROAD_TRAINING)} (rotation); "
-                   f"the other trials are test data") if rec.kind == "broad" else
-                  "a priori (not tuned on data): T = scenario default, threshold 10 deg/s > "
-                  "3 deg/s gyro turn-on bias and < 20 deg/s turn rate; no acceleration gate "
-                  "(the one a-priori gate tried, 10 deg angle + 10 s timeout, was worse on "
-                  "NaveGo)",
-        "tuned_on": [f"broad/{p}" for p in BROAD_TRAINING] if rec.kind == "broad" else [],
-        "is_training_data": rec.kind == "broad" and rec.name[:2] in BROAD_TRAINING,
-    }
-    if "paper3_cal_dd" in names:
-        res.tuning["double_deck"] = {"filter": DD_FILTER, "T": DD_T}
-    need_default = DEFAULT_ESTIMATOR in names or "paper3_cal_dd" in names or level2
-    for n in names:
-        if n == "paper3_cal_dd" or (n != DEFAULT_ESTIMATOR and n in res.down):
-            continue
-        progress(f"level 1: {n}")
-        if n == "av":
-            res.down[n] = rec.accel_down
-            continue
-        if n in ("paper3_inertial", "paper3_inertial_cal"):
-            res.down[n], res.tuning["inertial_gyro_bias_dps"] = run_inertial(
-                rec, base, scheme=n == "paper3_inertial_cal")
-            continue
-        r1 = run_level1(rec, cfgs[n])
-        res.down[n] = r1.down
-        if n == DEFAULT_ESTIMATOR:
-            res.turning = r1.turning
-    if need_default and DEFAULT_ESTIMATOR not in res.down:
-        r1 = run_level1(rec, base)
-        res.down[DEFAULT_ESTIMATOR] = r1.down
-        res.turning = r1.turning
-    if "paper3_cal_dd" in names:
-        progress("level 1: paper3_cal_dd (double deck)")
-        corr = double_deck_correction(rec, res.down[DEFAULT_ESTIMATOR])
-        res.down["paper3_cal_dd"] = run_level1(rec, base, accel_correction=corr).down
-    for n in names:
-        res.estimators[n] = _scores(rec, res.down[n])
+    res = ReplayResult(rec, tuning=Tuning.for_recording(rec))
+    bad = gnss_problems(rec)
+    if rec.gnss is None:
+        res.notes.append("no GNSS in the recording: level 1 only")
+    elif bad:
+        res.notes.append("GNSS unusable (" + "; ".join(bad) + "): level 1 only")
+    ests = _resolve(rec, estimators, res.notes)
+    ctx = _Context(rec, res.tuning.config)
+    for e in ests:
+        progress(f"level 1: {e.name}")
+        o = ctx.output(e)
+        res.outputs[e.name] = o
+        res.down[e.name] = o.down
+        res.estimators[e.name] = _scores(rec, o.down)
+        if e.name == DEFAULT_ESTIMATOR:
+            res.turning = o.turning
     for p in peers or ():
-        choice("peer", p, peerlib.PEERS)
+        choice("peer", p, peerlib.ALL_PEERS)
+        if p in peerlib.NAV_PEERS:
+            continue
         progress(f"peer: {p}")
         out = peerlib.run_peers(rec, [p])
         if p in out.down:
@@ -717,36 +1055,93 @@ def replay(rec: Recording, estimators: Iterable[str] | None = None,
             res.peers[p] = _scores(rec, out.down[p])
         else:
             res.peer_notes[p] = out.notes[p]
-    l2_ok = level2 and rec.gnss is not None and rec.reference.track is not None and \
-        rec.reference.track.position_ned is not None and rec.reference.yaw is not None
+    l2_ok = level2 and rec.gnss is not None and not bad and rec.reference.track is not None \
+        and rec.reference.track.position_ned is not None and rec.reference.yaw is not None
     if l2_ok:
-        att = "paper3_cal_dd" if "paper3_cal_dd" in res.down else DEFAULT_ESTIMATOR
-        progress(f"level 2 (attitude from {att})")
-        res.level2 = level2_replay(rec, res.down[att])
-        res.level2["_noise"] = {**res.level2["_noise"], "attitude_from": att}
-        mid = 0.5 * (rec.time[0] + rec.time[-1])
-        for L in outages_s:
-            L = positive("outage length", L)
-            progress(f"level 2 with a {L:g} s GNSS outage")
-            d = level2_replay(rec, res.down[att], [(mid - L / 2, mid + L / 2)])
-            d["window_s"] = [mid - L / 2, mid + L / 2]
-            res.level2_outages[f"{L:g}s"] = d
-    if budget and rec.kind == "navego" and DEFAULT_ESTIMATOR in res.down:
+        _level2(rec, res, ctx, outages_s, progress)
+    if "pyins" in (peers or ()):
+        progress("peer: pyins (INS/GNSS EKF, both levels)")
+        _run_pyins_peer(rec, res, l2_ok)
+    if budget and rec.kind == "navego":
         progress("error budget")
+        est = ESTIMATOR_OBJECTS[DEFAULT_ESTIMATOR]
+        if est.name not in res.down:
+            res.down[est.name] = ctx.output(est).down
         try:
-            res.budget = error_budget(rec, res.down, base)
+            res.budget = error_budget(rec, res.down, res.tuning.config, est)
         except ValueError:
             res.budget = {}
     return res
 
 
-def export_columns(res: ReplayResult, estimator: str = DEFAULT_ESTIMATOR) -> tuple[list, np.ndarray]:
+def _level2(rec, res, ctx, outages_s, progress) -> None:
+    """Level 2 with the best attitude run (closed double deck > open > default)."""
+    att = next((n for n in ("double_deck", "paper3_cal_dd") if n in res.down), DEFAULT_ESTIMATOR)
+    if att not in res.down:
+        res.down[att] = ctx.output(ESTIMATOR_OBJECTS[att]).down
+    ab = res.outputs[att].accel_bias if att in res.outputs else None
+    progress(f"level 2 (attitude from {att})")
+    res.level2, noise = level2_replay(rec, res.down[att], accel_bias=ab)
+    res.level2_noise = {**noise, "attitude_from": att,
+                        "accel_bias_removed": ab is not None}
+    mid = 0.5 * (rec.time[0] + rec.time[-1])
+    for L in outages_s:
+        L = positive("outage length", L)
+        progress(f"level 2 with a {L:g} s GNSS outage")
+        d, _ = level2_replay(rec, res.down[att], [(mid - L / 2, mid + L / 2)], accel_bias=ab)
+        d["window_s"] = [mid - L / 2, mid + L / 2]
+        res.level2_outages[f"{L:g}s"] = d
+
+
+def settled_scores(res: ReplayResult, names: Iterable[str], skip_fraction: float = 0.1,
+                   ) -> dict:
+    """Tilt RMS (rad) and, where available, horizontal position (m) and velocity (m/s)
+    RMS after the first ``skip_fraction`` of the recording.
+
+    ``names``: estimators, ``peer:<name>`` entries of ``res.down``; ``"gnss_alone"``
+    gives the GNSS fixes' own errors.  Level 2 of an estimator is computed with its
+    attitude (and accelerometer-bias estimate) through :func:`level2_replay`'s
+    ``kf_full``; pyins uses its own position and velocity.
+    """
+    rec = res.recording
+    t_cut = rec.time[0] + skip_fraction * (rec.time[-1] - rec.time[0])
+    m = rec.scored_mask & (rec.time >= t_cut)
+    ref = rec.reference_down_imu
+    tr = rec.reference.track
+    out = {}
+    g = rec.gnss
+    for n in names:
+        s = {}
+        if n in res.down:
+            s["tilt_rms_rad"] = metrics.inclination_rms(res.down[n], ref, m)
+        if tr is not None and g is not None:
+            keep = (g.time >= rec.time[0]) & (g.time <= rec.time[-1])
+            tg = g.time[keep]
+            late = tg >= t_cut
+            x_ref = _interp_rows(tg, tr.time, tr.position_ned)
+            v_ref = _interp_rows(tg, tr.time, tr.velocity_ned)
+            xv = None
+            if n == "gnss_alone":
+                xv = g.position_ned[keep], g.velocity_ned[keep]
+            elif n == "peer:pyins" and res.pyins is not None:
+                xv = res.pyins.position_ned, res.pyins.velocity_ned
+            if xv is not None:
+                sc = _track_scores(*xv, x_ref, v_ref, late)
+                s["position_rms_m"], s["velocity_rms_mps"] = (sc["rms_horizontal_m"],
+                                                              sc["rms_velocity_mps"])
+        out[n] = s
+    return out
+
+
+def export_columns(res: ReplayResult, estimator: str | None = None) -> tuple[list, np.ndarray]:
     """Columns and rows of ``--export``: ``time_s, down_x, down_y, down_z`` then extras.
 
-    Extras: ``ref_down_x/y/z`` (NaN where no reference), ``inclination_error_deg``,
-    ``av_down_x/y/z``, ``scored`` (0/1) and, for the default estimator, ``turning`` (0/1).
+    ``estimator`` defaults to :data:`DEFAULT_ESTIMATOR`.  Extras: ``ref_down_x/y/z``
+    (NaN where no reference), ``inclination_error_deg``, ``av_down_x/y/z``,
+    ``scored`` (0/1) and, when the estimator disconnects its AV, ``turning`` (0/1).
     Returns ``(header, array of shape (n, k))``.
     """
+    estimator = DEFAULT_ESTIMATOR if estimator is None else estimator
     if estimator not in res.down or estimator.startswith("peer:"):
         raise ValueError(f"estimator {estimator!r} was not run (ran: "
                          f"{', '.join(k for k in res.down if not k.startswith('peer:'))})")
@@ -756,7 +1151,8 @@ def export_columns(res: ReplayResult, estimator: str = DEFAULT_ESTIMATOR) -> tup
             rec.accel_down, rec.scored_mask[:, None].astype(float)]
     head = ["time_s", "down_x", "down_y", "down_z", "ref_down_x", "ref_down_y", "ref_down_z",
             "inclination_error_deg", "av_down_x", "av_down_y", "av_down_z", "scored"]
-    if estimator == DEFAULT_ESTIMATOR and res.turning is not None:
-        cols.append(res.turning[:, None].astype(float))
+    o = res.outputs.get(estimator)
+    if o is not None and o.turning is not None:
+        cols.append(o.turning[:, None].astype(float))
         head.append("turning")
     return head, np.hstack(cols)

@@ -1,4 +1,4 @@
-"""The closed double deck: level 2's GNSS acceleration feeds level 1, level 1 calibrates both sensors.
+"""The closed double deck: level 2's GNSS acceleration feeds level 1, which calibrates the IMU.
 
 The paper's level 1 (``x̂ = x_GV − F(p)(x_GV − x_AV)``) evaluated, as
 :mod:`workbench.simulation.level1_inertial` does, on gravity vectors in the frame
@@ -9,7 +9,8 @@ the GNSS velocity difference describe the same interval,
 
 .. math::
 
-    \\bar f_I = \\frac{1}{Δt}\\int C_{Ib}(f_b − \\hat b_a)\\,dt = R\\,(\\bar a_n − g_n) + C_{Ib}(b_a − \\hat b_a),
+    \\bar f_I = \\frac{1}{Δt}\\int C_{Ib}(f_b − \\hat b_a)\\,dt
+              = R\\,(\\bar a_n − g_n) + C_{Ib}(b_a − \\hat b_a),
     \\qquad \\bar a_n = \\frac{V_j − V_{j−1}}{Δt},
 
 so the AV corrected for the manoeuvre acceleration is the gravity vector
@@ -211,8 +212,8 @@ def _unit(a):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
-def _kernel(t, G, F, tg, vg, dt, dtg, sos, grav, d0, n0, b0, kg, ka, kp, a0, ks
-            ):  # pragma: no cover - compiled
+def _kernel(t, G, F, tg, vg, dt, dtg, sos, grav, d0, n0, b0, kg, ka, kp, a0,  # noqa: C901
+            ks):  # pragma: no cover - one compiled sample loop, kept flat for numba
     n = G.shape[0]
     m = tg.shape[0]
     ns = sos.shape[0]

@@ -23,7 +23,8 @@ def add_arguments(p) -> None:
                         f"also the one --export writes (default {lib.DEFAULT_ESTIMATOR})")
     p.add_argument("--peers", default=",".join(lib.FAST_PEERS), metavar="LIST",
                    help="comma-separated peer libraries, 'all' or 'none' (default: the fast "
-                        f"ones, {','.join(lib.FAST_PEERS)}; mahony/madgwick are slow)")
+                        f"ones, {','.join(lib.FAST_PEERS)}; mahony/madgwick are slow; pyins, "
+                        f"a full INS/GNSS EKF at both levels, takes about a minute on NaveGo)")
     p.add_argument("--no-level2", action="store_true", help="skip level 2 even with GNSS")
     p.add_argument("--export", default=None, metavar="OUT.csv",
                    help="write time_s,down_x,down_y,down_z,... of the chosen estimator")
@@ -34,13 +35,13 @@ def add_arguments(p) -> None:
 
 
 def _peers(spec: str):
-    from workbench.peers import PEERS
+    from workbench.peers import ALL_PEERS
 
     s = spec.strip().lower()
     if s in ("none", ""):
         return ()
     if s == "all":
-        return tuple(PEERS)
+        return tuple(ALL_PEERS)
     return tuple(x.strip() for x in s.split(",") if x.strip())
 
 
@@ -70,6 +71,9 @@ def run(args) -> dict:
         found = "; ".join(f"{i.series} {i.code}: {i.message}" for i in rec.repairs())
         raise ValueError(f"{args.file}: --strict: the recording is not clean as recorded "
                          f"({found})")
+    bad_gnss = lib.gnss_problems(rec)
+    if getattr(args, "strict", False) and bad_gnss:
+        raise ValueError(f"{args.file}: --strict: unusable GNSS ({'; '.join(bad_gnss)})")
     est = [args.estimator] if args.estimator else None
     peers = _peers(args.peers)
     total = (len(est) if est else len(lib.ESTIMATORS)) + len(peers) + (
@@ -82,7 +86,7 @@ def run(args) -> dict:
         prog.close()
     out = res.to_dict()
     if args.export:
-        head, rows = lib.export_columns(res, args.estimator or lib.DEFAULT_ESTIMATOR)
+        head, rows = lib.export_columns(res, args.estimator)
         lines = [",".join(head)]
         lines += [",".join("" if not np.isfinite(v) else f"{v:.9g}" for v in row) for row in rows]
         path = Path(args.export)
@@ -108,6 +112,8 @@ def render(r: dict) -> str:
                              "pitch RMS deg"], rows))
     for n, why in r.get("peer_notes", {}).items():
         lines.append(f"  peer {n}: {why}")
+    for note in r.get("notes", []):
+        lines.append(f"  {note}")
     if "level2" in r:
         lines += ["", "Level 2 (horizontal, against the reference track):"]
         rows = [[n, _f(s["rms_horizontal_m"], ".2f"), _f(s["rms_velocity_mps"], ".3f"),
@@ -117,6 +123,10 @@ def render(r: dict) -> str:
             lines.append(f"  GNSS outage {k}: " + ", ".join(
                 f"{n} {s['rms_horizontal_m']:.1f} m (end {s['outage_end_error_m'][0]:.1f} m)"
                 for n, s in d.items() if isinstance(s, dict) and "outage_end_error_m" in s))
+    for n, be in r.get("bias_estimates", {}).items():
+        lines.append(f"  bias {n}: gyro " + ", ".join(f"{x:.2f}" for x in be["gyro_bias_dps"])
+                     + " deg/s; accel " + ", ".join(f"{x:.1f}" for x in be["accel_bias_mg"])
+                     + " mg")
     b = r.get("error_budget")
     if b:
         lines += ["", f"Error budget: accelerometer-bias floor {b['accel_bias_floor_deg']:.2f} deg; "
@@ -126,7 +136,8 @@ def render(r: dict) -> str:
                       f"accel bias {b['without_accel_bias_deg']:.2f}, without both "
                       f"{b['without_both_deg']:.2f} deg"]
     t = r["tuning"]
-    lines += ["", f"Settings: T = {t['T']:g} s, tau = {t['calibration_tau']:g} s, threshold "
+    lines += ["", f"Default level-1 estimator: {r['default_estimator']}",
+              f"Settings: T = {t['T']:g} s, tau = {t['calibration_tau']:g} s, threshold "
                   f"{_f(t['turn_threshold_dps'], '.0f')} deg/s — {t['source']}"]
     if "export" in r:
         lines.append(f"Wrote {r['export']['rows']} rows to {r['export']['path']}")

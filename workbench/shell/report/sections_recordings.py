@@ -114,7 +114,7 @@ def assemble(opts, results, progress, why: str | None = None):
     head = ["recording", *names, *(f"{p} (peer)" for p in peers)]
     rows = []
     for r in results:
-        tag = r.recording.name + (" *" if r.tuning.get("is_training_data") else "")
+        tag = r.recording.name + (" *" if r.tuning.is_training_data else "")
         cells = [f"{r.estimators[n]['rms_inclination_deg']:.2f}" if n in r.estimators else "—"
                  for n in names]
         cells += [f"{r.peers[n]['rms_inclination_deg']:.2f}" if n in r.peers else "—"
@@ -127,16 +127,16 @@ def assemble(opts, results, progress, why: str | None = None):
     findings = []
     for r in results:
         if r.level2:
-            l2 = {k: v for k, v in r.level2.items() if not k.startswith("_")}
+            l2 = dict(r.level2)
             rows = [[k, f"{v['rms_horizontal_m']:.2f}", f"{v['rms_velocity_mps']:.3f}",
                      *(f"{r.level2_outages[o][k]['rms_horizontal_m']:.1f}"
                        for o in r.level2_outages)] for k, v in l2.items()]
             s.add(Table(["level 2", "pos RMS (m)", "vel RMS (m/s)",
                          *(f"pos RMS with {o} outage (m)" for o in r.level2_outages)], rows,
                         caption=f"{r.recording.name}: horizontal errors against the reference "
-                                f"track (attitude from {r.level2['_noise']['attitude_from']}, yaw "
+                                f"track (attitude from {r.level2_noise['attitude_from']}, yaw "
                                 f"from the reference)."))
-            best = min((k for k in l2 if k not in ("gnss_alone", "ins_alone")),
+            best = min((k for k in l2 if k not in ("gnss_alone", "ins_alone", "pyins")),
                        key=lambda k: l2[k]["rms_horizontal_m"])
             g = l2["gnss_alone"]["rms_horizontal_m"]
             findings.append(Finding(
@@ -155,13 +155,13 @@ def assemble(opts, results, progress, why: str | None = None):
                 ["realised accel bias (mg)", ", ".join(f"{x:.1f}" for x in b["accel_bias_mg"])],
                 ["accelerometer-bias floor of the AV (deg)", f"{b['accel_bias_floor_deg']:.2f}"],
                 ["time turning", f"{100 * b['turning_fraction']:.0f} %"],
-                ["paper3_cal RMS turning / straight (deg)",
+                [f"{b['estimator']} RMS turning / straight (deg)",
                  f"{b['rms_turning_deg']:.2f} / {b['rms_straight_deg']:.2f}"],
                 ["AV RMS turning / straight (deg)",
                  f"{b['av_rms_turning_deg']:.2f} / {b['av_rms_straight_deg']:.2f}"],
-                ["paper3_cal without gyro bias (deg)", f"{b['without_gyro_bias_deg']:.2f}"],
-                ["paper3_cal without accel bias (deg)", f"{b['without_accel_bias_deg']:.2f}"],
-                ["paper3_cal without both (deg)", f"{b['without_both_deg']:.2f}"]],
+                [f"{b['estimator']} without gyro bias (deg)", f"{b['without_gyro_bias_deg']:.2f}"],
+                [f"{b['estimator']} without accel bias (deg)", f"{b['without_accel_bias_deg']:.2f}"],
+                [f"{b['estimator']} without both (deg)", f"{b['without_both_deg']:.2f}"]],
                 caption=f"{r.recording.name}: error budget (biases realised in the file, "
                         f"estimated against the truth)."))
     broad = [r for r in results if r.recording.kind == "broad"]
