@@ -113,8 +113,8 @@ def estimate_double_deck(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
                          initial_down: np.ndarray | None = None,
                          initial_north: np.ndarray | None = None,
                          gyro_bias: np.ndarray | None = None,
-                         calibration_tau: float = 30.0, accel_bias_tau: float = 30.0,
-                         heading_tau: float = 5.0, heading_accel: float = 2.0,
+                         calibration_tau: float = 60.0, accel_bias_tau: float = 30.0,
+                         heading_tau: float = 1.0, heading_accel: float = 2.0,
                          accel_mean_tau: float = 20.0,
                          ) -> DoubleDeckResult:
     """The closed double deck on uniformly sampled IMU data (see the module docstring).
@@ -236,6 +236,9 @@ def _kernel(t, G, F, tg, vg, dt, dtg, sos, grav, d0, n0, b0, kg, ka, kp, a0,  # 
     cs = np.zeros((3, 3))   # integral of C dt over the interval
     acc_t = 0.0
     tmp = np.empty(3)
+    fprev = np.empty(3)
+    for r in range(3):
+        fprev[r] = F[0, r] - ba[r]
     xav = np.empty(3)
     u = np.empty(3)
     j = 0
@@ -254,8 +257,11 @@ def _kernel(t, G, F, tg, vg, dt, dtg, sos, grav, d0, n0, b0, kg, ka, kp, a0,  # 
             _qmul_rotvec(q, rx, ry, rz)
             _dcm(q, C)
             for r in range(3):
-                dv[r] += (C[r, 0] * (F[k, 0] - ba[0]) + C[r, 1] * (F[k, 1] - ba[1]) +
-                          C[r, 2] * (F[k, 2] - ba[2])) * dt
+                # trapezoid: the interval between samples k-1 and k, both ends in I
+                fr = C[r, 0] * (F[k, 0] - ba[0]) + C[r, 1] * (F[k, 1] - ba[1]) + \
+                    C[r, 2] * (F[k, 2] - ba[2])
+                dv[r] += 0.5 * (fr + fprev[r]) * dt
+                fprev[r] = fr
                 for c in range(3):
                     cs[r, c] += C[r, c] * dt
             acc_t += dt
