@@ -184,3 +184,98 @@ def test_navego_level2_and_double_deck(data_dir):
     b = d["error_budget"]
     assert 40 < np.mean(b["accel_bias_mg"]) < 60 and 2 < np.mean(b["gyro_bias_dps"]) < 4
     assert b["without_accel_bias_deg"] < d["estimators"]["paper3_cal"]["rms_inclination_deg"]
+
+
+# ------------------------------------------------------------------ estimator objects, bad GNSS
+
+def _with_gnss(rec, time, pos=None, vel=None):
+    import dataclasses
+    m = len(time)
+    pos = np.zeros((m, 3)) if pos is None else pos
+    vel = np.zeros((m, 3)) if vel is None else vel
+    return dataclasses.replace(rec, gnss=Track(time=np.asarray(time, float), position_ned=pos,
+                                               velocity_ned=vel))
+
+
+@pytest.mark.parametrize("time, vel, why", [
+    ([1.0], None, "1 fix"),
+    ([0.0, 2.0, 1.0], None, "not in strictly increasing time order"),
+    ([0.0, 1.0, 2.0], np.array([[0, 0, 0], [np.nan, 0, 0], [0, 0, 0]], float), "NaN"),
+])
+def test_unusable_gnss_runs_level1_only_and_says_why(time, vel, why):
+    rec = _with_gnss(_synthetic(n=1000), time, vel=vel)
+    assert any(why in p for p in replay.gnss_problems(rec))
+    res = replay.replay(rec, peers=(), outages_s=())
+    d = res.to_dict()
+    assert "level2" not in d and "double_deck" not in d["estimators"]
+    assert any("GNSS unusable" in n and why in n for n in d["notes"])
+    assert any(n.startswith("double_deck not run") for n in d["notes"])
+
+
+def test_unusable_gnss_with_strict_exits_2(monkeypatch, capsys):
+    import workbench.data as data
+    rec = _with_gnss(_synthetic(n=1000), [0.0, 2.0, 1.0])
+    monkeypatch.setattr(data, "read_recording", lambda path, kind="auto": rec)
+    code, out, err = _cli(capsys, "any.csv", "--strict", "--peers", "none")
+    assert code == 2 and "unusable GNSS" in err and len(err.strip().splitlines()) == 1
+    code, out, err = _cli(capsys, "any.csv", "--peers", "none", "--json")
+    assert code == 0 and "level 1 only" in " ".join(json.loads(out)["notes"])
+
+
+def test_no_gnss_says_level1_only(data_dir):
+    rec = read_recording(data_dir / BROAD10).slice(8000, 11000)
+    res = replay.replay(rec, estimators=["av"], peers=())
+    assert "no GNSS in the recording: level 1 only" in res.notes
+
+
+def test_replay_accepts_estimator_objects_and_refuses_others():
+    rec = _synthetic(n=1000)
+    mine = replay.BodyFrameEstimator("my_paper3_T", calibration=False)
+    res = replay.replay(rec, estimators=[mine, "av"], peers=(), level2=False)
+    assert list(res.estimators) == ["my_paper3_T", "av"]
+    np.testing.assert_allclose(res.down["my_paper3_T"], replay.replay(
+        rec, estimators=["paper3"], peers=(), level2=False).down["paper3"])
+    with pytest.raises(ValueError, match="name or an Estimator"):
+        replay.replay(rec, estimators=[3.0], peers=())
+
+
+def test_tuning_provenance_is_structured(data_dir):
+    rec = read_recording(data_dir / BROAD10).slice(8000, 11000)
+    t = replay.Tuning.for_recording(rec)
+    assert t.method == "tune_level1" and t.tuned_on == ("broad/02", "broad/07")
+    assert t.config is replay.BROAD_CONFIG and not t.is_training_data
+    d = replay.replay(rec, estimators=["av"], peers=()).to_dict()
+    assert d["tuning"]["method"] == "tune_level1" and d["tuning"]["tuned_on"] == list(t.tuned_on)
+    assert not any(k.startswith("_") for k in d.get("level2", {}))
+
+
+def test_default_estimator_is_best_any_orientation_form_on_training_trials(data_dir):
+    """The default is chosen on BROAD 02 and 07 only: the any-orientation form of least
+    RMS-over-trials inclination error (the body-frame paper3_cal is worse there)."""
+    est = replay.ESTIMATOR_OBJECTS[replay.DEFAULT_ESTIMATOR]
+    assert est.any_orientation
+    recs = [read_recording(p) for p in sorted((data_dir / "broad").glob("*.hdf5"))
+            if p.name[:2] in replay.BROAD_TRAINING]
+    names = ["paper3_inertial", "paper3_inertial_cal", "paper3_cal"]
+    cost = {n: 0.0 for n in names}
+    for r in recs:
+        res = replay.replay(r, estimators=names, peers=(), level2=False, budget=False)
+        for n in names:
+            cost[n] += res.estimators[n]["rms_inclination_deg"] ** 2
+    best = min((n for n in names if replay.ESTIMATOR_OBJECTS[n].any_orientation), key=cost.get)
+    assert best == replay.DEFAULT_ESTIMATOR and cost[best] < cost["paper3_cal"]
+
+
+def test_navego_closed_double_deck_bias_estimates_within_bounds(data_dir):
+    """Bounds against the file's realised biases (from the truth): gyro 0.15 deg/s on every
+    axis (observable across gravity always, about gravity in turns); accelerometer 3 mg
+    vertical (always observable) and 15 mg lateral (y, observable in turns).  The forward
+    (x) accelerometer bias is not found on this flight (reported, not asserted)."""
+    rec = read_recording(data_dir / "navego" / "imu1.mat")
+    res = replay.replay(rec, estimators=["double_deck"], peers=(), outages_s=(), budget=False)
+    b = replay.bias_estimates(res)
+    dd, truth = b["double_deck"], b["truth"]
+    assert np.all(np.abs(np.subtract(dd["gyro_bias_dps"], truth["gyro_bias_dps"])) < 0.15)
+    e = np.abs(np.subtract(dd["accel_bias_mg"], truth["accel_bias_mg"]))
+    assert e[2] < 3.0 and e[1] < 15.0
+    assert res.level2_noise["attitude_from"] == "double_deck"

@@ -341,7 +341,7 @@ def level2_estimators(rec: Recording, scenario: dict | None = None) -> dict:
 
 def level2_replay(rec: Recording, down: np.ndarray, outage_windows: Iterable = (),
                   scenario: dict | None = None, accel_bias: np.ndarray | None = None,
-                  ) -> tuple[dict, dict]:
+                  score_after_s: float | None = None) -> tuple[dict, dict]:
     """Level 2 on a recording with GNSS and a reference trajectory.
 
     Strapdown (:func:`workbench.simulation.strapdown.strapdown_ned`) with roll and
@@ -354,6 +354,7 @@ def level2_replay(rec: Recording, down: np.ndarray, outage_windows: Iterable = (
 
     ``accel_bias`` (m/s², sensor axes, shape (n, 3)), when given, is removed from the
     specific force before the strapdown (the closed double deck's estimate).
+    ``score_after_s`` (s), when given, restricts the scores to epochs from then on.
 
     Returns
     -------
@@ -395,8 +396,10 @@ def level2_replay(rec: Recording, down: np.ndarray, outage_windows: Iterable = (
     ests, noise = level2_estimators(rec, scenario)
     dtg = float(np.median(np.diff(tg)))
 
+    late = np.ones(tg.size, bool) if score_after_s is None else tg >= score_after_s
+
     def score(xh, vh, mask=None):
-        return _track_scores(xh, vh, x_ref, v_ref, mask)
+        return _track_scores(xh, vh, x_ref, v_ref, late if mask is None else mask & late)
 
     out = {}
     ends = [float(w[1]) for w in outage_windows]
@@ -716,7 +719,8 @@ class BodyDoubleDeck(Estimator):
         if rec.gnss is None or rec.gnss.velocity_ned is None or rec.reference is None or \
                 rec.reference.yaw is None or not rec.frd:
             return "needs GNSS velocity, a reference yaw and FRD axes"
-        return None
+        p = gnss_problems(rec)
+        return "; ".join(p) if p else None
 
     def run(self, ctx: _Context) -> Level1Output:
         first = ESTIMATOR_OBJECTS[self.first_pass]
@@ -1100,9 +1104,9 @@ def settled_scores(res: ReplayResult, names: Iterable[str], skip_fraction: float
     RMS after the first ``skip_fraction`` of the recording.
 
     ``names``: estimators, ``peer:<name>`` entries of ``res.down``; ``"gnss_alone"``
-    gives the GNSS fixes' own errors.  Level 2 of an estimator is computed with its
-    attitude (and accelerometer-bias estimate) through :func:`level2_replay`'s
-    ``kf_full``; pyins uses its own position and velocity.
+    gives the GNSS fixes' own errors.  Level 2 of an estimator (``level2``: kf_full,
+    kf_reduced, mc) is computed with its attitude (and accelerometer-bias estimate)
+    through :func:`level2_replay`; pyins uses its own position and velocity.
     """
     rec = res.recording
     t_cut = rec.time[0] + skip_fraction * (rec.time[-1] - rec.time[0])
@@ -1126,6 +1130,13 @@ def settled_scores(res: ReplayResult, names: Iterable[str], skip_fraction: float
                 xv = g.position_ned[keep], g.velocity_ned[keep]
             elif n == "peer:pyins" and res.pyins is not None:
                 xv = res.pyins.position_ned, res.pyins.velocity_ned
+            elif n in res.down and not n.startswith("peer:"):
+                o = res.outputs.get(n)
+                l2, _ = level2_replay(rec, res.down[n], score_after_s=t_cut,
+                                      accel_bias=None if o is None else o.accel_bias)
+                s["level2"] = {k: {"position_rms_m": v["rms_horizontal_m"],
+                                   "velocity_rms_mps": v["rms_velocity_mps"]}
+                               for k, v in l2.items() if k in ("kf_full", "kf_reduced", "mc")}
             if xv is not None:
                 sc = _track_scores(*xv, x_ref, v_ref, late)
                 s["position_rms_m"], s["velocity_rms_mps"] = (sc["rms_horizontal_m"],
