@@ -62,7 +62,10 @@ from workbench.simulation import level1 as l1
 from workbench.simulation import level2 as l2
 
 __all__ = ["MODES", "BenchMode", "level1_data", "level2_data", "best_time", "bench_level1",
-           "bench_level2", "bench_montecarlo", "bench_report", "run_bench"]
+           "bench_level2", "bench_montecarlo", "bench_report", "bench_flight", "run_bench"]
+
+#: NaveGo samples of :func:`bench_flight` per mode (None: the whole recording).
+FLIGHT_SAMPLES = {"full": None, "quick": 20000, "tiny": 1000}
 
 G0 = 9.80665
 
@@ -362,6 +365,51 @@ def throughput(mode: str = "quick", seed: int = 0) -> dict:
     return out
 
 
+def bench_flight(mode: str = "quick") -> dict:
+    """The closed double deck against python-ins on the NaveGo flight, in this process.
+
+    Both run on the first :data:`FLIGHT_SAMPLES` samples of ``navego/imu1.mat``
+    (level 1 and the GNSS-aided bias channels for the double deck; the whole
+    INS/GNSS EKF for pyins).  numba compilation is measured separately for both
+    (``*_compile_s``: the first call on a few samples) and excluded from the rates.
+
+    Returns
+    -------
+    dict
+        ``samples``, ``double_deck_samples_per_s``, ``double_deck_compile_s``,
+        ``pyins_samples_per_s``, ``pyins_compile_s``, ``speed_ratio`` (double deck /
+        pyins); or ``{"note": ...}`` when the recording or pyins is missing.
+    """
+    import time
+
+    from workbench import peers_pyins, replay
+    from workbench.data import read_recording
+
+    try:
+        path = replay.data_dir() / "navego" / "imu1.mat"
+        rec = read_recording(path)
+    except (ValueError, OSError) as e:
+        return {"note": f"no NaveGo recording ({e})"}
+    n = FLIGHT_SAMPLES[mode] or rec.n
+    rec = rec.slice(0, min(n, rec.n))
+    dd = replay.ESTIMATOR_OBJECTS["double_deck"]
+    cfg = replay.Tuning.for_recording(rec).config
+    t0 = time.perf_counter()
+    dd.run(replay._Context(rec.slice(0, min(400, rec.n)), cfg))
+    out = {"samples": rec.n, "double_deck_compile_s": time.perf_counter() - t0}
+    t_dd = best_time(lambda: dd.run(replay._Context(rec, cfg)), 3)
+    out["double_deck_samples_per_s"] = _rate(rec.n, t_dd)
+    why = peers_pyins.pyins_available()
+    if why is not None:
+        out["note"] = f"pyins: {why}"
+        return out
+    out["pyins_compile_s"] = peers_pyins._warm_up()
+    r = peers_pyins.run_pyins(rec)
+    out["pyins_samples_per_s"] = _rate(rec.n, r.run_s)
+    out["speed_ratio"] = out["double_deck_samples_per_s"] / out["pyins_samples_per_s"]
+    return out
+
+
 def run_bench(mode: str = "full", seed: int = 0,
               progress: Callable[[str], None] = lambda msg: None, isolate: bool = True) -> dict:
     """All benchmarks of ``mode`` (``full``, ``quick`` or ``tiny``, see :data:`MODES`).
@@ -394,6 +442,8 @@ def run_bench(mode: str = "full", seed: int = 0,
     else:
         out = {"mode": mode, **throughput(mode, seed)}
     out["threads"] = "single (OPENBLAS/OMP/NUMBA = 1)" if isolate else "inherited"
+    progress("flight: closed double deck vs python-ins on NaveGo")
+    out["flight"] = bench_flight(mode)
     if m.montecarlo_runs:
         progress(f"default Monte Carlo, {m.montecarlo_runs} runs, both levels (subprocess)")
         mc = bench_montecarlo(m.montecarlo_runs)
@@ -420,6 +470,9 @@ def targets(r: dict) -> dict:
         v = r["level1_ratio_to_fastest_peer"]
         t["level1_vs_fastest_peer"] = {"value": v, "goal": ">= 2", "met": v >= 2,
                                        "peer": r["fastest_peer"]}
+    if "speed_ratio" in r.get("flight", {}):
+        v = r["flight"]["speed_ratio"]
+        t["flight_speed_vs_pyins"] = {"value": v, "goal": ">= 20", "met": v >= 20}
     if "montecarlo" in r:
         v = r["montecarlo"]["wall_s"]
         t["montecarlo_wall_s"] = {"value": v, "goal": "< 30", "met": v < 30}

@@ -63,6 +63,17 @@ def render(r: dict) -> str:
                      f"(level 1 {mc['level1_s']:.1f} s, level 2 {mc['level2_s']:.1f} s), peak "
                      f"{mc['peak_rss_bytes'] / 1e6:.0f} MB; {mc['small']['runs']} runs: "
                      f"{mc['small']['wall_s']:.1f} s, {mc['small']['peak_rss_bytes'] / 1e6:.0f} MB")
+    fl = r.get("flight", {})
+    if "double_deck_samples_per_s" in fl:
+        lines.append("")
+        lines.append(f"NaveGo flight, {fl['samples']} samples: closed double deck "
+                     f"{fl['double_deck_samples_per_s']:.3g} samples/s (numba compile "
+                     f"{fl['double_deck_compile_s']:.1f} s)" + (
+                         f"; python-ins EKF {fl['pyins_samples_per_s']:.3g} samples/s (numba "
+                         f"compile {fl['pyins_compile_s']:.1f} s); ratio {fl['speed_ratio']:.3g}"
+                         if "speed_ratio" in fl else f"; {fl.get('note', '')}"))
+    elif fl.get("note"):
+        lines.append(f"NaveGo flight: {fl['note']}")
     if "report" in r:
         lines.append(f"default report: {r['report']['wall_s']:.1f} s, peak "
                      f"{r['report']['peak_rss_bytes'] / 1e6:.0f} MB")
