@@ -64,6 +64,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -763,13 +764,16 @@ class ClosedDoubleDeck(Estimator):
         b0 = initial_rest_bias(g, rest, rec.rate_hz)
         org = rec.gnss.origin
         grav = normal_gravity(float(org[0]), float(org[2])) if org is not None else 9.80665
-        kw = {k: v for k, v in DD_CLOSED.items()}
+        kw = dict(DD_CLOSED)
+        t_run = time.perf_counter()
         r = estimate_double_deck(tu, g, a, rec.gnss.time, rec.gnss.velocity_ned,
                                  gravity=grav, initial_down=d0, initial_north=n0,
                                  gyro_bias=b0, **kw)
+        run_s = time.perf_counter() - t_run
         pick = (lambda x: x) if idx is None else (lambda x: x[idx])
         return Level1Output(pick(r.down), None, pick(r.gyro_bias), pick(r.accel_bias),
                             info={"settings": DD_CLOSED, "start": start, "gravity_mps2": grav,
+                                  "run_s": run_s,
                                   "initial_gyro_bias_dps": None if b0 is None
                                   else np.rad2deg(b0).tolist(),
                                   "heading_weight": pick(r.heading_weight)})

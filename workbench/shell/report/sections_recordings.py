@@ -34,6 +34,76 @@ def _fig(results):
     return fig
 
 
+def _fig_flight(res):
+    """Tilt error over time (double deck, pyins, VQF) and bias estimates against the truth."""
+    import matplotlib.pyplot as plt
+
+    from workbench.simulation.strapdown import G0
+
+    rec = res.recording
+    fig, ax = plt.subplots(3, 1, figsize=(8, 6.2), sharex=True)
+    k = slice(None, None, max(1, rec.time.size // 4000))
+    for name in ("double_deck", "peer:pyins", "peer:vqf"):
+        if name in res.down:
+            ax[0].plot(rec.time[k], res.error_deg(name)[k], lw=0.6,
+                       label=name.replace("peer:", ""))
+    ax[0].set_yscale("log")
+    ax[0].set_ylim(1e-3, 90)
+    ax[0].set_ylabel("tilt error (deg)")
+    ax[0].legend(fontsize=6, ncol=3, loc="upper right")
+    try:
+        bg, ba = lib.realised_biases(rec)
+    except ValueError:
+        bg = ba = None
+    dd = res.outputs.get("double_deck")
+    p = res.pyins
+    for i, c in enumerate("xyz"):
+        col = f"C{i}"
+        if dd is not None:
+            ax[1].plot(rec.time[k], np.rad2deg(dd.gyro_bias[k, i]), color=col, lw=0.8,
+                       label=f"double deck {c}")
+            ax[2].plot(rec.time[k], dd.accel_bias[k, i] / G0 * 1e3, color=col, lw=0.8)
+        if p is not None:
+            ax[1].plot(p.bias_time, np.rad2deg(p.gyro_bias[:, i]), color=col, lw=0.8, ls=":",
+                       label=f"pyins {c}")
+            ax[2].plot(p.bias_time, p.accel_bias[:, i] / G0 * 1e3, color=col, lw=0.8, ls=":")
+        if bg is not None:
+            ax[1].axhline(np.rad2deg(bg[i]), color=col, lw=0.5, ls="--")
+            ax[2].axhline(ba[i] / G0 * 1e3, color=col, lw=0.5, ls="--")
+    ax[1].set_ylabel("gyro bias (deg/s)")
+    ax[2].set_ylabel("accel bias (mg)")
+    ax[1].legend(fontsize=6, ncol=6, loc="lower right")
+    ax[2].set_xlabel("time (s)")
+    ax[0].set_title(f"{rec.name}: closed double deck vs python-ins (full INS/GNSS EKF); "
+                    "dashed: truth", fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def _flight_finding(res, Finding):
+    """The verdict "double deck vs a full INS/GNSS Kalman filter on a flight"."""
+    s = lib.settled_scores(res, ["double_deck", "peer:pyins", "gnss_alone"])
+    dd, py, gn = s["double_deck"], s["peer:pyins"], s["gnss_alone"]
+    l2 = dd["level2"]["mc"]
+    tilt = dd["tilt_rms_rad"] / py["tilt_rms_rad"]
+    pos = l2["position_rms_m"] / py["position_rms_m"]
+    vel = l2["velocity_rms_mps"] / py["velocity_rms_mps"]
+    speed = res.pyins.run_s / res.outputs["double_deck"].info["run_s"]
+    met = tilt <= 2 and pos <= 1.5 and vel <= 1.5 and \
+        l2["velocity_rms_mps"] < gn["velocity_rms_mps"]
+    return Finding(
+        "double deck vs a full INS/GNSS Kalman filter on a flight",
+        "“… the proposed compensation scheme … is not inferior to the scheme of optimal "
+        "Kalman filtering” (here against python-ins, a full feedback EKF with bias states)",
+        f"{res.recording.name}, after the first 10 %: tilt RMS "
+        f"{np.rad2deg(dd['tilt_rms_rad']):.2f}° vs {np.rad2deg(py['tilt_rms_rad']):.3f}° "
+        f"({tilt:.3g}×); horizontal position (level 2 mc) {l2['position_rms_m']:.2f} m vs "
+        f"{py['position_rms_m']:.2f} m ({pos:.3g}×); velocity {l2['velocity_rms_mps']:.3f} vs "
+        f"{py['velocity_rms_mps']:.3f} m/s ({vel:.3g}×; GNSS alone "
+        f"{gn['velocity_rms_mps']:.3f} m/s); level 1 runs {speed:.0f}× faster",
+        "confirmed" if met else "not confirmed")
+
+
 def _settings(c) -> str:
     """One-line description of a Level1Config's time constants, threshold and gates."""
     out = [f"T = {c.T:g} s", f"tau = {c.calibration_tau:g} s",
@@ -65,12 +135,13 @@ def jobs(opts) -> tuple[list[str], str | None]:
 def run_job(path: str):
     """Replay one recording with every estimator and peer; None if it has no reference."""
     from workbench.data import read_recording
-    from workbench.peers import PEERS
+    from workbench.peers import NAV_PEERS, PEERS
 
     rec = read_recording(path)
     if rec.reference is None:
         return None
-    return lib.replay(rec, peers=tuple(PEERS))
+    nav = tuple(NAV_PEERS) if rec.gnss is not None and rec.kind == "navego" else ()
+    return lib.replay(rec, peers=tuple(PEERS) + nav)
 
 
 def section_recordings(opts, progress):
@@ -213,6 +284,13 @@ def assemble(opts, results, progress, why: str | None = None):
             f"accelerometer-bias floor {r.budget['accel_bias_floor_deg']:.2f}°",
             "confirmed" if e["paper3_cal"]["rms_inclination_deg"] <
             0.6 * e["av"]["rms_inclination_deg"] else "not confirmed"))
+    for r in results:
+        if r.pyins is not None and "double_deck" in r.outputs:
+            findings.append(_flight_finding(r, Finding))
+            s.add(Figure(figure_svg(_fig_flight(r)), caption=(
+                f"{r.recording.name}: tilt error of the closed double deck, python-ins and VQF; "
+                "gyro and accelerometer bias estimates of the double deck (solid) and python-ins "
+                "(dotted) against the biases realised in the file (dashed).")))
     if results:
         s.add(Figure(figure_svg(_fig(results)),
                      caption="Inclination error over time (scored samples; log scale)."))
