@@ -155,7 +155,8 @@ def test_broad_turning_while_accelerated_beats_the_body_frame_scheme(data_dir, t
                    level2=False)
     e = {k: v["rms_inclination_deg"] for k, v in res.estimators.items()}
     assert e["paper3_inertial"] < 0.5 * e["paper3_cal_nogate"] < e["av"], e
-    assert res.tuning["inertial_gyro_bias_dps"] is not None     # the trials start at rest
+    assert res.outputs["paper3_inertial"].info["inertial_gyro_bias_dps"] is not None  # at rest
+    assert res.to_dict()["tuning"]["inertial_gyro_bias_dps"] is not None
 
 
 # ------------------------------------------------------------------ the whole scheme in frame I

@@ -903,6 +903,9 @@ class ReplayResult:
         if self.budget:
             out["error_budget"] = self.budget
         out["tuning"] = None if self.tuning is None else self.tuning.to_dict()
+        for o in self.outputs.values():          # the start-up gyro bias of the frame-I forms
+            if o.info.get("inertial_gyro_bias_dps") is not None and out["tuning"] is not None:
+                out["tuning"]["inertial_gyro_bias_dps"] = o.info["inertial_gyro_bias_dps"]
         if self.notes:
             out["notes"] = list(self.notes)
         out["issues"] = [str(i) for i in rec.issues]

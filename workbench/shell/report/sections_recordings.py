@@ -201,6 +201,7 @@ def assemble(opts, results, progress, why: str | None = None):
             l2 = dict(r.level2)
             rows = [[k, f"{v['rms_horizontal_m']:.2f}", f"{v['rms_velocity_mps']:.3f}",
                      *(f"{r.level2_outages[o][k]['rms_horizontal_m']:.1f}"
+                       if k in r.level2_outages[o] else "—"
                        for o in r.level2_outages)] for k, v in l2.items()]
             s.add(Table(["level 2", "pos RMS (m)", "vel RMS (m/s)",
                          *(f"pos RMS with {o} outage (m)" for o in r.level2_outages)], rows,
