@@ -33,6 +33,7 @@ heading from the reference if it has one, else 0 with a 180° standard deviation
 from __future__ import annotations
 
 import time as _time
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -193,7 +194,9 @@ def _warm_up() -> float:
     pva = pd.Series([0.0, 0.0, 0.0, 0, 0, 0, 0, 0, 0], name=0.0,
                     index=["lat", "lon", "alt", "VN", "VE", "VD", "roll", "pitch", "heading"])
     t0 = _time.perf_counter()
-    strapdown.Integrator(pva).integrate(strapdown.compute_increments_from_imu(imu, "rate"))
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", module="pyins")
+        strapdown.Integrator(pva).integrate(strapdown.compute_increments_from_imu(imu, "rate"))
     return _time.perf_counter() - t0
 
 
@@ -246,9 +249,11 @@ def run_pyins(rec: Recording, gnss_valid: np.ndarray | None = None,
     am = inertial_sensor.EstimationModel(bias_sd=sm["accel_bias_sd"], noise=sm["accel_noise"])
     t_start = _time.perf_counter()
     try:
-        out = filters.run_feedback_filter(pva0, sx, sv, level_sd, az_sd, inc, gyro_model=gm,
-                                          accel_model=am, measurements=meas,
-                                          time_step=time_step)
+        with warnings.catch_warnings():      # pyins's own pandas deprecation notices
+            warnings.filterwarnings("ignore", module="pyins")
+            out = filters.run_feedback_filter(pva0, sx, sv, level_sd, az_sd, inc,
+                                              gyro_model=gm, accel_model=am,
+                                              measurements=meas, time_step=time_step)
     except (KeyError, IndexError, ValueError, TypeError, np.linalg.LinAlgError) as e:
         raise ValueError(f"{rec.name}: pyins failed ({type(e).__name__}: {e}); it needs "
                          f"float time stamps on one clock, the first IMU sample at the "

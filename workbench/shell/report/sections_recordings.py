@@ -232,7 +232,8 @@ def assemble(opts, results, progress, why: str | None = None):
                 ["AV RMS turning / straight (deg)",
                  f"{b['av_rms_turning_deg']:.2f} / {b['av_rms_straight_deg']:.2f}"],
                 [f"{b['estimator']} without gyro bias (deg)", f"{b['without_gyro_bias_deg']:.2f}"],
-                [f"{b['estimator']} without accel bias (deg)", f"{b['without_accel_bias_deg']:.2f}"],
+                [f"{b['estimator']} without accel bias (deg)",
+                 f"{b['without_accel_bias_deg']:.2f}"],
                 [f"{b['estimator']} without both (deg)", f"{b['without_both_deg']:.2f}"]],
                 caption=f"{r.recording.name}: error budget (biases realised in the file, "
                         f"estimated against the truth)."))
