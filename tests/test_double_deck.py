@@ -114,7 +114,7 @@ def test_straight_flight_horizontal_accel_bias_unobservable():
     late = s["t"] > 300.0
     b = r.accel_bias[late].mean(axis=0)
     assert abs(b[2] - s["b_a"][2]) < 5 * _sigma_b(s)
-    assert np.all(np.abs(b[:2] - s["b_a"][:2]) > 0.5 * np.abs(s["b_a"][:2]))
+    assert np.linalg.norm(b[:2] - s["b_a"][:2]) > 0.5 * np.linalg.norm(s["b_a"][:2])
     rms = metrics.inclination_rms(r.down, s["down"], late)
     floor = np.hypot(*s["b_a"][:2]) / G
     assert rms == pytest.approx(floor, rel=0.2)

@@ -115,7 +115,7 @@ def estimate_double_deck(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
                          gyro_bias: np.ndarray | None = None,
                          calibration_tau: float = 60.0, accel_bias_tau: float = 30.0,
                          heading_tau: float = 1.0, heading_accel: float = 2.0,
-                         accel_mean_tau: float = 20.0,
+                         accel_mean_tau: float = 40.0,
                          ) -> DoubleDeckResult:
     """The closed double deck on uniformly sampled IMU data (see the module docstring).
 
@@ -142,6 +142,10 @@ def estimate_double_deck(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
         Time constants (s) of the gyro-bias, accelerometer-bias and heading channels.
     heading_accel : float
         ``a_0`` (m/s²) of the heading weight (:func:`heading_observability`).
+    accel_mean_tau : float
+        Time constant (s) of the slow mean of the corrected AV in ``I`` against which
+        the horizontal accelerometer-bias residual is formed (a body-fixed bias
+        rotates in ``I`` as the heading changes; the slow mean does not follow it).
 
     Returns
     -------
