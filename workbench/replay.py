@@ -765,6 +765,10 @@ class ClosedDoubleDeck(Estimator):
         org = rec.gnss.origin
         grav = normal_gravity(float(org[0]), float(org[2])) if org is not None else 9.80665
         kw = dict(DD_CLOSED)
+        k = min(tu.size, 400)    # compile (numba) on a few samples, outside the timing
+        estimate_double_deck(tu[:k], g[:k], a[:k], rec.gnss.time, rec.gnss.velocity_ned,
+                             gravity=grav, initial_down=d0, initial_north=n0, gyro_bias=b0,
+                             **kw)
         t_run = time.perf_counter()
         r = estimate_double_deck(tu, g, a, rec.gnss.time, rec.gnss.velocity_ned,
                                  gravity=grav, initial_down=d0, initial_north=n0,
