@@ -185,7 +185,8 @@ def spectrum(rec: Recording, estimators=FILTER_ESTIMATORS, replay_errors: bool =
     d = rec.reference_down_imu
     source = "reference"
     if not np.all(np.isfinite(d)):
-        est = rp.run_level1(rec, configs[rp.DEFAULT_ESTIMATOR]).down
+        est = rp.replay(rec, estimators=[rp.DEFAULT_ESTIMATOR], peers=None, level2=False,
+                        budget=False).down[rp.DEFAULT_ESTIMATOR]
         if rec.reference is None:
             d, source = est, f"estimate ({rp.DEFAULT_ESTIMATOR})"
         else:
