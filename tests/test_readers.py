@@ -374,18 +374,26 @@ def test_clean_time_cases():
 
 
 def test_spliced_ulog_reports_corruption_quietly(data_dir, tmp_path, capsys):
-    """A ULog with a chunk cut out of the middle: a partial read that says so, or a
-    clean error -- and nothing printed on stdout (which carries --json output)."""
+    """A ULog with a chunk cut out of the middle: the pre-scan drops exactly the
+    bytes from the end of the message spanning the cut to the first intact message
+    after it, names that byte offset, and
+    nothing is printed on stdout (which carries --json output)."""
+    from workbench.data.ulog_scan import scan_ulog
+
     data = (data_dir / "px4" / "sample.ulg").read_bytes()
+    cut_a, cut_b = 1_000_000, 1_000_123
+    chain = scan_ulog(data).messages
+    # the message spanning the cut keeps its header (its payload is undetectably damaged):
+    # the chain breaks where it ends, and resumes at the first message intact after the cut
+    before = min(b for _, b in chain if b > cut_a)
+    after = min(a for a, _ in chain if a >= cut_b)
     p = tmp_path / "spliced.ulg"
-    p.write_bytes(data[:1_000_000] + data[1_000_123:])
-    try:
-        rec = read_recording(p)
-    except ValueError as e:
-        assert "spliced.ulg" in str(e)
-    else:
-        assert any(i.code == "corrupt" for i in rec.issues)
-        assert rec.n < 17070
+    p.write_bytes(data[:cut_a] + data[cut_b:])
+    rec = read_recording(p)
+    (iss,) = [i for i in rec.issues if i.code == "corrupt"]
+    assert f"from byte {before}" in iss.message
+    assert f"totalling {after - (cut_b - cut_a) - before} of" in iss.message
+    assert rec.n <= 17070 and "corrupt" in {i.code for i in rec.repairs()}
     assert capsys.readouterr().out == ""
 
 
@@ -398,3 +406,93 @@ def test_implausible_values_dropped_and_reported(px4, tmp_path):
     iss = [i for i in back.issues if i.code == "implausible_rows"]
     assert len(iss) == 1 and iss[0].count == 1 and iss[0].action == "dropped"
     assert back.n == 99 and np.abs(back.accel).max() < 100
+
+
+# ---------------------------------------------------------------------------------------
+# Bounded readers: corrupt length fields and time stamps
+# ---------------------------------------------------------------------------------------
+def test_stray_time_stamps_are_peeled_and_the_span_bounded():
+    """A flipped high bit makes one sample 10^9 s late: it is dropped (``stray_time``)
+    and the rest keeps its gaps; the span then holds at most 10 n + 2^20 periods."""
+    from workbench.data.recording import span_limit
+
+    t = np.arange(5000) * 0.004
+    t[1234] += 2.0 ** 32           # one corrupt stamp, sorted to the end
+    t[10] -= 2.0 ** 30             # and one sorted to the start
+    idx, issues = clean_time(t, "imu")
+    codes = {i.code: i.count for i in issues}
+    assert codes["stray_time"] == 2 and codes["non_monotonic_time"] == 2
+    assert 1234 not in idx and 10 not in idx and idx.size == 4998
+    span = t[idx[-1]] - t[idx[0]]
+    assert span / 0.004 <= span_limit(idx.size)
+    assert "time_gap" in codes        # the holes left by the two samples are kept, reported
+
+
+def test_a_genuine_long_pause_is_kept():
+    """Two halves of a log 600 s apart (each 100 s long): neither side is a stray."""
+    t = np.concatenate([np.arange(25_000), 150_000 + np.arange(25_000)]) * 0.004
+    idx, issues = clean_time(t, "imu")
+    assert idx.size == t.size and {i.code for i in issues} == {"time_gap"}
+
+
+def test_recording_refuses_an_unbounded_time_span():
+    from workbench.data.recording import MAX_SPAN_SLACK, Recording
+
+    n = 100
+    t = np.arange(n) * 0.01
+    t[-1] = (MAX_SPAN_SLACK + 20 * n) * 0.01
+    with pytest.raises(ValueError, match="corrupt time stamps or rate"):
+        Recording(name="x", kind="csv", time=t, gyro=np.zeros((n, 3)), accel=np.zeros((n, 3)),
+                  rate_hz=100.0, sensor_frame="test")
+
+
+def _flip_bytes(data: bytes, n: int, seed: int) -> bytes:
+    rng = np.random.default_rng(seed)
+    buf = np.frombuffer(data, dtype=np.uint8).copy()
+    where = rng.choice(buf.size, n, replace=False)
+    buf[where] ^= rng.integers(1, 256, n, dtype=np.uint8)
+    return buf.tobytes()
+
+
+def test_ulog_with_400_flipped_bytes_is_read_honestly_or_refused(data_dir, tmp_path, capsys):
+    """400 random bytes flipped in the PX4 log (seed 3 once made replay allocate 29.7 PiB):
+    the CLI ends in exit 0 with the corruption under ``issues`` (``--strict``: exit 2)."""
+    from workbench.shell.cli import main
+
+    p = tmp_path / "flipped.ulg"
+    p.write_bytes(_flip_bytes((data_dir / "px4" / "sample.ulg").read_bytes(), 400, 3))
+    rec = read_recording(p)
+    codes = {i.code for i in rec.repairs()}
+    assert {"corrupt", "stray_time"} <= codes
+    assert rec.duration_s < 70.0                       # the flight is 68.9 s long
+    assert main(["replay", str(p), "--peers", "none", "--no-level2", "--estimator",
+                 "paper3_cal", "--json"]) == 0
+    capsys.readouterr()
+    assert main(["replay", str(p), "--peers", "none", "--no-level2", "--strict"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "flipped.ulg" in err[0] and "corrupt" in err[0]
+
+
+@pytest.mark.parametrize("fmt, why", [
+    (b"big:float[65535] a;float[65535] b;", "flattened size over 65535"),
+    (b"neg:float[-1] a;", "malformed array size"),
+    (b"zero:float[0] a;", "array size 0 out of range"),
+])
+def test_ulog_scan_rejects_formats_no_message_can_carry(fmt, why):
+    """A format is a count field too: one that flattens beyond the 65535-byte payload of
+    a message, or has a non-positive array size, is rejected (with the offset)."""
+    import struct
+
+    from workbench.data.ulog_scan import MAGIC, scan_ulog
+
+    def message(kind, payload):
+        return struct.pack("<HB", len(payload), ord(kind)) + payload
+
+    f = message("F", fmt)
+    a = message("A", b"\x00\x00\x00" + fmt.split(b":")[0])     # multi id 0, msg id 0
+    scan = scan_ulog(MAGIC + bytes(9) + f + a)
+    (start, end, reason), = scan.dropped
+    assert why in reason
+    # the bad definition is dropped where it is (formats resolve when subscribed to)
+    assert start == (16 if why != "flattened size over 65535" else 16 + len(f))
+    assert all(m[0] != 16 + len(f) for m in scan.messages)      # no subscription accepted

@@ -22,13 +22,22 @@ from pathlib import Path
 import numpy as np
 
 from workbench.data.recording import (
-    ReaderIssue, Recording, Reference, Track, implausible_rows, nan_rows,
+    ReaderIssue, Recording, Reference, Track, clean_imu,
 )
 from workbench.processes import reraise_interrupt
 
 __all__ = ["read_broad"]
 
 _REQUIRED = ("imu_gyr", "imu_acc", "opt_quat", "movement")
+
+
+def _scalar(path: Path, value, what: str) -> float:
+    """One real number from an HDF5 attribute, or a ValueError naming it."""
+    a = np.asarray(value)
+    if a.size != 1 or a.dtype.kind not in "iuf":
+        raise ValueError(f"{path}: {what} must be one number, got dtype {a.dtype} shape "
+                         f"{a.shape}")
+    return float(a.ravel()[0])
 
 
 def read_broad(path: str | Path) -> Recording:
@@ -58,7 +67,7 @@ def read_broad(path: str | Path) -> Recording:
                                  f"(present: {', '.join(sorted(f.keys())) or 'none'})")
             if "sampling_rate" not in f.attrs:
                 raise ValueError(f"{path}: attribute 'sampling_rate' missing")
-            rate = float(np.asarray(f.attrs["sampling_rate"]).ravel()[0])
+            rate = _scalar(path, f.attrs["sampling_rate"], "attribute sampling_rate")
             gyr = np.asarray(f["imu_gyr"][()], dtype=float)
             acc = np.asarray(f["imu_acc"][()], dtype=float)
             quat = np.asarray(f["opt_quat"][()], dtype=float)
@@ -86,16 +95,9 @@ def read_broad(path: str | Path) -> Recording:
 
     issues: list[ReaderIssue] = []
     time_all = np.arange(n) / rate
-    good, iss = nan_rows("imu", gyr, acc)
-    if iss:
-        iss[0] = ReaderIssue(iss[0].code, "imu", iss[0].message,
-                             "dropped (the time vector keeps the gap)", iss[0].count)
+    good, iss = clean_imu(path, time_all, gyr, acc,
+                          nan_action="dropped (the time vector keeps the gap)")
     issues += iss
-    sane, iss = implausible_rows(gyr, acc)
-    issues += iss
-    good &= sane
-    if good.sum() < 2:
-        raise ValueError(f"{path}: fewer than 2 valid IMU samples")
     nq = np.linalg.norm(quat, axis=1)
     qnan = ~np.isfinite(nq)
     if qnan.any():

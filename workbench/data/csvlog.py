@@ -52,8 +52,8 @@ from pathlib import Path
 import numpy as np
 
 from workbench.data.recording import (
-    ReaderIssue, Recording, Reference, Track, clean_time, down_from_euler,
-    down_from_quaternion, geodetic_to_ned, implausible_rows, nan_rows, quaternion_from_euler,
+    ReaderIssue, Recording, Reference, Track, clean_imu, down_from_euler,
+    down_from_quaternion, geodetic_to_ned, quaternion_from_euler,
 )
 from workbench.processes import reraise_interrupt
 
@@ -214,16 +214,8 @@ def read_csv(path: str | Path, convert_units: bool = False) -> Recording:
     t = col["time_s"]
     gyro = np.stack([col[c] for c in REQUIRED_COLUMNS[1:4]], axis=1)
     accel = np.stack([col[c] for c in REQUIRED_COLUMNS[4:7]], axis=1)
-    good, iss = nan_rows("imu", t, gyro, accel)
+    sel, iss = clean_imu(path, t, gyro, accel)
     issues += iss
-    sane, iss = implausible_rows(gyro, accel)
-    issues += iss
-    good &= sane
-    if good.sum() < 2:
-        raise ValueError(f"{path}: fewer than 2 rows with finite time, gyro and accel")
-    idx, iss = clean_time(t[good], "imu")
-    issues += iss
-    sel = np.flatnonzero(good)[idx]
     t0 = t[sel][0]
     time = t[sel] - t0
     rate = 1.0 / float(np.median(np.diff(time)))

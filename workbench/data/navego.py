@@ -29,8 +29,8 @@ from pathlib import Path
 import numpy as np
 
 from workbench.data.recording import (
-    ReaderIssue, Recording, Reference, Track, clean_time, down_from_euler, geodetic_to_ned,
-    implausible_rows, nan_rows, quaternion_from_euler,
+    ReaderIssue, Recording, Reference, Track, clean_imu, clean_time, down_from_euler,
+    geodetic_to_ned, nan_rows, quaternion_from_euler,
 )
 from workbench.processes import reraise_interrupt
 
@@ -285,16 +285,8 @@ def read_navego(path: str | Path, gnss: str | Path | None = "auto",
     if not (t.size == fb.shape[0] == wb.shape[0]):
         raise ValueError(f"{path}: {sname}.t, .fb, .wb differ in length "
                          f"({t.size}, {fb.shape[0]}, {wb.shape[0]})")
-    good, iss = nan_rows("imu", t, fb, wb)
+    sel, iss = clean_imu(path, t, wb, fb)
     issues += iss
-    sane, iss = implausible_rows(wb, fb)
-    issues += iss
-    good &= sane
-    idx, iss = clean_time(t[good], "imu")
-    issues += iss
-    sel = np.flatnonzero(good)[idx]
-    if sel.size < 2:
-        raise ValueError(f"{path}: fewer than 2 valid IMU samples")
     t0 = t[sel][0]
     time = t[sel] - t0
     rate = 1.0 / float(np.median(np.diff(time)))

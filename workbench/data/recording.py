@@ -50,6 +50,8 @@ __all__ = [
     "quaternion_from_euler",
     "geodetic_to_ned",
     "clean_time",
+    "clean_imu",
+    "span_limit",
     "nan_rows",
     "implausible_rows",
     "static_mask",
@@ -61,9 +63,17 @@ KINDS = ("ulog", "broad", "navego", "csv")
 #: gapped time stamps, NaN rows, a truncated file.  ``replay --strict`` refuses them
 #: (exit 2) instead of repairing and reporting them.
 REPAIR_CODES = frozenset({"time_gap", "duplicate_time", "non_monotonic_time", "nan_rows",
-                          "truncated"})
+                          "truncated", "corrupt", "implausible_rows", "stray_time"})
 #: A step longer than ``GAP_FACTOR`` times the median sample period is a gap.
 GAP_FACTOR = 1.5
+#: A series' time span may hold at most ``MAX_SPAN_FACTOR * n + MAX_SPAN_SLACK`` sample
+#: periods for ``n`` samples: consumers that resample onto a uniform grid then allocate
+#: at most that many points (bounded by the file's size, since n is).  Time stamps
+#: beyond it are corrupt (a flipped high bit makes a sample 10^9 s late).
+MAX_SPAN_FACTOR = 10
+MAX_SPAN_SLACK = 2 ** 20
+#: Most stray clusters peeled off before the time stamps are refused as a whole.
+_MAX_PEELS = 64
 #: WGS-84 semi-major axis (m) and first eccentricity squared.
 _WGS84_A = 6378137.0
 _WGS84_E2 = 6.69437999014e-3
@@ -344,6 +354,11 @@ class Recording:
             object.__setattr__(self, k, v)
         if not (np.isfinite(self.rate_hz) and self.rate_hz > 0):
             raise ValueError(f"{self.name}: rate_hz must be positive, got {self.rate_hz!r}")
+        periods = (t[-1] - t[0]) * self.rate_hz
+        if not periods <= span_limit(n):
+            raise ValueError(f"{self.name}: IMU time span {t[-1] - t[0]:.6g} s holds "
+                             f"{periods:.3g} periods at {self.rate_hz:.6g} Hz for only {n} "
+                             f"samples (limit {span_limit(n)}): corrupt time stamps or rate")
         object.__setattr__(self, "rate_hz", float(self.rate_hz))
         object.__setattr__(self, "issues", tuple(self.issues))
 
@@ -574,6 +589,9 @@ def clean_time(t: np.ndarray, series: str, unit_scale: float = 1.0,
             "kept the first sample of each time stamp, dropped the others", nb))
         idx = idx[~dup]
         d = np.diff(t[idx])
+    idx, iss = _peel_strays(t, idx, series, unit_scale)
+    issues += iss
+    d = np.diff(t[idx])
     if report_gaps and d.size:
         med = float(np.median(d))
         gap = d > GAP_FACTOR * med
@@ -587,6 +605,113 @@ def clean_time(t: np.ndarray, series: str, unit_scale: float = 1.0,
                 f"{t[idx[int(np.argmax(d))]] * unit_scale:.6g} s; about {lost:.4g} s missing",
                 _GAP_ACTION.get(series, "kept"), nb))
     return idx, issues
+
+
+def span_limit(n: int) -> int:
+    """Most sample periods a series of ``n`` samples may span (see ``MAX_SPAN_FACTOR``)."""
+    return MAX_SPAN_FACTOR * int(n) + MAX_SPAN_SLACK
+
+
+def _peel_strays(t: np.ndarray, idx: np.ndarray, series: str,
+                 unit_scale: float) -> tuple[np.ndarray, list[ReaderIssue]]:
+    """Drop the smaller side of the largest gap while the time stamps look corrupt.
+
+    ``idx`` indexes ``t`` in strictly increasing time order.  A corrupt time stamp
+    sorts to either end of the series behind a huge gap.  The samples on the
+    smaller side of the largest gap are dropped, at most ``_MAX_PEELS`` times,
+    while either the span exceeds :func:`span_limit` (a uniform grid over it
+    would not be bounded by the sample count) or that side holds at most 1 % of
+    the samples and the gap is longer than the whole of the other side (an
+    isolated cluster farther from the recording than the recording is long).
+
+    Raises
+    ------
+    ValueError
+        If the span still exceeds the limit after that (the time stamps as a whole
+        cannot be trusted).
+    """
+    issues: list[ReaderIssue] = []
+    dropped, first, worst = 0, None, 0.0
+    for peel in range(_MAX_PEELS + 1):
+        if idx.size < 2:
+            break
+        d = np.diff(t[idx])
+        med = float(np.median(d))
+        k = int(np.argmax(d))
+        left, right = idx[:k + 1], idx[k + 1:]
+        small, big = (left, right) if left.size < right.size else (right, left)
+        too_long = (t[idx[-1]] - t[idx[0]]) > med * span_limit(idx.size)
+        stray = (small.size <= max(1, idx.size // 100)
+                 and d[k] > max(t[big[-1]] - t[big[0]], GAP_FACTOR * med))
+        if not (too_long or stray):
+            break
+        if peel == _MAX_PEELS:
+            raise ValueError(f"{series} time stamps cannot be trusted: after dropping "
+                             f"{dropped} stray sample(s) they still span "
+                             f"{(t[idx[-1]] - t[idx[0]]) * unit_scale:.6g} s for {idx.size} "
+                             f"samples at a median step of {med * unit_scale:.4g} s")
+        worst = max(worst, float(d[k]))
+        drop, idx = small, big
+        dropped += drop.size
+        first = int(drop.min()) if first is None else min(first, int(drop.min()))
+    if dropped:
+        issues.append(ReaderIssue(
+            "stray_time", series,
+            f"{dropped} sample(s) with time stamps far from the rest (first at row {first}; "
+            f"largest gap {worst * unit_scale:.4g} s), isolated beyond gaps longer than the "
+            f"rest of the series (corrupt time stamps)", "dropped", dropped))
+    return idx, issues
+
+
+def clean_imu(path, time: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
+              nan_action: str | None = None) -> tuple[np.ndarray, list[ReaderIssue]]:
+    """The readers' shared IMU clean-up: rows to keep, in time order, and what was done.
+
+    Drops rows with a non-finite time, rate or specific force (:func:`nan_rows`)
+    or an impossible magnitude (:func:`implausible_rows`), then makes the time
+    strictly increasing and bounded (:func:`clean_time`: sort, de-duplicate,
+    drop stray time stamps, report gaps).
+
+    Parameters
+    ----------
+    path : str or Path
+        The file (for messages).
+    time : ndarray, shape (n,)
+        Time stamps (s).
+    gyro, accel : ndarray, shape (n, 3)
+        Angular rate (rad/s) and specific force (m/s^2).
+    nan_action : str, optional
+        Replaces the ``action`` of the NaN-row issue (default ``dropped``).
+
+    Returns
+    -------
+    sel : ndarray of int
+        Row indices to keep, in time order (at least 2).
+    issues : list of ReaderIssue
+
+    Raises
+    ------
+    ValueError
+        Fewer than 2 valid samples remain, or the time stamps cannot be trusted.
+    """
+    good, issues = nan_rows("imu", time, gyro, accel)
+    if issues and nan_action:
+        i = issues[0]
+        issues[0] = ReaderIssue(i.code, i.series, i.message, nan_action, i.count)
+    sane, iss = implausible_rows(gyro, accel)
+    issues += iss
+    good &= sane
+    if good.sum() < 2:
+        raise ValueError(f"{path}: fewer than 2 rows with finite time, gyro and accel")
+    try:
+        idx, iss = clean_time(time[good], "imu")
+    except ValueError as e:
+        raise ValueError(f"{path}: {e}") from None
+    issues += iss
+    sel = np.flatnonzero(good)[idx]
+    if sel.size < 2:
+        raise ValueError(f"{path}: fewer than 2 valid IMU samples")
+    return sel, issues
 
 
 def nan_rows(series: str, *arrays: np.ndarray) -> tuple[np.ndarray, list[ReaderIssue]]:

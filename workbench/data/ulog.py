@@ -27,47 +27,36 @@ from __future__ import annotations
 
 import contextlib
 import io
-import struct
 from pathlib import Path
 
 import numpy as np
 
 from workbench.data.recording import (
-    ReaderIssue, Recording, Reference, Track, clean_time, down_from_quaternion,
-    geodetic_to_ned, implausible_rows, nan_rows,
+    ReaderIssue, Recording, Reference, Track, clean_imu, clean_time, down_from_quaternion,
+    geodetic_to_ned, nan_rows,
 )
+from workbench.data.ulog_scan import rebuild, scan_ulog
 from workbench.processes import reraise_interrupt
 
 __all__ = ["read_ulog", "ulog_integrity"]
 
-_MAGIC = b"ULog\x01\x12\x35"
 _IMU_TOPIC = "sensor_combined"
 
 
 def ulog_integrity(path: str | Path) -> tuple[int, int | None]:
-    """Walk the ULog message chain; return ``(file_size, end_of_last_complete_message)``.
+    """Walk the ULog message chain; return ``(file_size, start_of_cut_message)``.
 
-    ULog is a 16-byte header followed by messages ``(uint16 size, uint8 type,
-    payload[size])``.  If the chain runs past the end of the file the file was cut
-    mid-message: the second value is then the byte offset where the last complete
-    message ends; it is ``None`` when the chain ends exactly at the end of file.
+    The second value is the byte offset of a last message whose declared length
+    runs past the end of the file (the file was cut mid-message), else ``None``.
+    See :func:`workbench.data.ulog_scan.scan_ulog` for what is checked.
 
     Raises
     ------
     ValueError
-        If the file does not start with the ULog magic bytes.
+        Not a ULog file, or a corrupt definitions section.
     """
-    data = Path(path).read_bytes()
-    if len(data) < 16 or data[:7] != _MAGIC:
-        raise ValueError(f"{path}: not a ULog file (bad or missing header magic)")
-    pos, size = 16, len(data)
-    while pos + 3 <= size:
-        (msg_size,) = struct.unpack_from("<H", data, pos)
-        nxt = pos + 3 + msg_size
-        if nxt > size:
-            return size, pos
-        pos = nxt
-    return size, (None if pos == size else pos)
+    scan = scan_ulog(Path(path).read_bytes())
+    return scan.size, scan.cut
 
 
 def _topic(ulog, name: str):
@@ -169,6 +158,62 @@ def _local_position(lp: dict, t0_us: float, issues: list) -> Track | None:
     return Track(time=t[idx], position_ned=pos[idx], velocity_ned=vel[idx], origin=origin)
 
 
+def _attitude(path: Path, att: dict | None, t0: float, track, issues: list) -> Reference | None:
+    """EKF2 reference from ``vehicle_attitude`` (None, with an issue, if absent)."""
+    if att is None:
+        issues.append(ReaderIssue("missing_topic", "reference", "no 'vehicle_attitude' topic",
+                                  "no reference attitude: nothing can be scored", 0))
+        return None
+    try:
+        ta = (np.asarray(att["timestamp"], dtype=float) - t0) * 1e-6
+        q = _vec(att, "q[{}]", 4)
+    except KeyError as e:
+        raise ValueError(f"{path}: topic 'vehicle_attitude' lacks field {e}") from None
+    ia, iss = clean_time(ta, "reference")
+    issues += iss
+    ta, q = ta[ia], q[ia]
+    norm = np.linalg.norm(q, axis=1)
+    bad = ~np.isfinite(norm) | (np.abs(norm - 1.0) > 1e-2)
+    if bad.any():
+        issues.append(ReaderIssue("reference_norm", "reference",
+                                  f"{int(bad.sum())} attitude quaternion(s) not unit or NaN",
+                                  "set to NaN (not scored)", int(bad.sum())))
+        q[bad] = np.nan
+    return Reference(source="ekf2", time=ta, down=down_from_quaternion(q, "NED"),
+                     quaternion=q, earth_frame="NED", track=track)
+
+
+def _parse(path: Path, allow_truncated: bool, issues: list):
+    """pyulog's parse of the messages the pre-scan accepted: ``(ulog, scan, chatter)``."""
+    from pyulog import ULog
+
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise ValueError(f"{path}: cannot read ({e})") from None
+    try:
+        scan = scan_ulog(data)
+    except ValueError as e:
+        raise ValueError(f"{path}: {e}") from None
+    if scan.cut is not None:
+        msg = (f"file ends mid-message: the last {scan.size - scan.cut} of {scan.size} bytes "
+               f"are an incomplete message (truncated file?)")
+        if not allow_truncated:
+            raise ValueError(f"{path}: {msg}")
+        issues.append(ReaderIssue("truncated", "file", msg,
+                                  "read the complete messages before the cut", 0))
+    chatter = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(chatter), contextlib.redirect_stderr(chatter):
+            # pyulog prints its warnings: keep them off stdout; it parses only the
+            # messages the pre-scan accepted, so no length field it reads is untrusted
+            ulog = ULog(io.BytesIO(rebuild(data, scan)))
+    except Exception as e:  # pyulog raises many types on corrupt input
+        reraise_interrupt(e)
+        raise ValueError(f"{path}: not a readable ULog file ({type(e).__name__}: {e})") from None
+    return ulog, scan, chatter
+
+
 def read_ulog(path: str | Path, allow_truncated: bool = False) -> Recording:
     """Read a PX4 ULog file into a :class:`Recording` (body FRD, reference EKF2).
 
@@ -192,30 +237,16 @@ def read_ulog(path: str | Path, allow_truncated: bool = False) -> Recording:
     ValueError
         Missing/unreadable/truncated file, or no ``sensor_combined`` topic.
     """
-    from pyulog import ULog
-
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"{path}: file not found")
     issues: list[ReaderIssue] = []
-    try:
-        size, cut = ulog_integrity(path)
-    except OSError as e:
-        raise ValueError(f"{path}: cannot read ({e})") from None
-    if cut is not None:
-        msg = (f"file ends mid-message: the last {size - cut} of {size} bytes are an "
-               f"incomplete message (truncated file?)")
-        if not allow_truncated:
-            raise ValueError(f"{path}: {msg}")
-        issues.append(ReaderIssue("truncated", "file", msg,
-                                  "read the complete messages before the cut", 0))
-    chatter = io.StringIO()
-    try:
-        with contextlib.redirect_stdout(chatter), contextlib.redirect_stderr(chatter):
-            ulog = ULog(str(path))  # pyulog prints its warnings: keep them off stdout
-    except Exception as e:  # pyulog raises many types on corrupt input
-        reraise_interrupt(e)
-        raise ValueError(f"{path}: not a readable ULog file ({type(e).__name__}: {e})") from None
+    ulog, scan, chatter = _parse(path, allow_truncated, issues)
+    size = scan.size
+    corrupt_at = None
+    if scan.dropped:
+        corrupt_at = len(issues)
+        issues.append(None)             # filled in below, with the duration recovered
     if getattr(ulog, "file_corruption", False):
         said = "; ".join(sorted({ln.strip() for ln in chatter.getvalue().splitlines()
                                  if ln.strip()})[:3])
@@ -225,8 +256,10 @@ def read_ulog(path: str | Path, allow_truncated: bool = False) -> Recording:
     sc = _topic(ulog, _IMU_TOPIC)
     if sc is None or len(sc.get("timestamp", ())) < 2:
         present = sorted({d.name for d in ulog.data_list})
+        hint = (f"; corrupt from byte {scan.dropped[0][0]} of {size}: {scan.dropped[0][2]}"
+                if scan.dropped else "")
         raise ValueError(f"{path}: required topic '{_IMU_TOPIC}' is missing (topics present: "
-                         f"{', '.join(present) if present else 'none'})")
+                         f"{', '.join(present) if present else 'none'}{hint})")
     try:
         ts = np.asarray(sc["timestamp"], dtype=float)
         gyro = _vec(sc, "gyro_rad[{}]")
@@ -243,24 +276,19 @@ def read_ulog(path: str | Path, allow_truncated: bool = False) -> Recording:
                 "timestamp_offset", "imu", f"accelerometer samples offset from the gyro time stamp "
                 f"by up to {np.abs(rel).max() * 1e-6:.3g} s", "ignored (samples paired by row)", 0))
 
-    good, iss = nan_rows("imu", ts, gyro, accel)
+    sel, iss = clean_imu(path, ts * 1e-6, gyro, accel)
     issues += iss
-    sane, iss = implausible_rows(gyro, accel)
-    issues += iss
-    good &= sane
-    if not good.any():
-        raise ValueError(f"{path}: no valid samples in '{_IMU_TOPIC}'")
-    idx, iss = clean_time((ts[good] - ts[good].min()) * 1e-6, "imu")
-    issues += iss
-    sel = np.flatnonzero(good)[idx]
-    if sel.size < 2:
-        raise ValueError(f"{path}: fewer than 2 valid samples in '{_IMU_TOPIC}'")
     t0 = ts[sel][0]
     time = (ts[sel] - t0) * 1e-6
     rate = 1.0 / float(np.median(np.diff(time)))
+    if corrupt_at is not None:
+        a, _, why = scan.dropped[0]
+        issues[corrupt_at] = ReaderIssue(
+            "corrupt", "file", f"{len(scan.dropped)} corrupt region(s) totalling "
+            f"{scan.dropped_bytes} of {size} bytes, the first from byte {a} ({why})",
+            f"skipped; {time[-1] - time[0]:.3g} s of IMU data recovered from the messages "
+            f"whose type, length and format check out", len(scan.dropped))
 
-    reference = None
-    att = _topic(ulog, "vehicle_attitude")
     track = None
     lp = _topic(ulog, "vehicle_local_position")
     if lp is not None:
@@ -269,27 +297,7 @@ def read_ulog(path: str | Path, allow_truncated: bool = False) -> Recording:
         except KeyError as e:
             issues.append(ReaderIssue("missing_field", "reference", f"vehicle_local_position lacks "
                                       f"field {e}", "local position not used", 0))
-    if att is None:
-        issues.append(ReaderIssue("missing_topic", "reference", "no 'vehicle_attitude' topic",
-                                  "no reference attitude: nothing can be scored", 0))
-    else:
-        try:
-            ta = (np.asarray(att["timestamp"], dtype=float) - t0) * 1e-6
-            q = _vec(att, "q[{}]", 4)
-        except KeyError as e:
-            raise ValueError(f"{path}: topic 'vehicle_attitude' lacks field {e}") from None
-        ia, iss = clean_time(ta, "reference")
-        issues += iss
-        ta, q = ta[ia], q[ia]
-        norm = np.linalg.norm(q, axis=1)
-        bad = ~np.isfinite(norm) | (np.abs(norm - 1.0) > 1e-2)
-        if bad.any():
-            issues.append(ReaderIssue("reference_norm", "reference",
-                                      f"{int(bad.sum())} attitude quaternion(s) not unit or NaN",
-                                      "set to NaN (not scored)", int(bad.sum())))
-            q[bad] = np.nan
-        reference = Reference(source="ekf2", time=ta, down=down_from_quaternion(q, "NED"),
-                              quaternion=q, earth_frame="NED", track=track)
+    reference = _attitude(path, _topic(ulog, "vehicle_attitude"), t0, track, issues)
 
     gnss = None
     for topic in ("vehicle_gps_position", "sensor_gps"):
