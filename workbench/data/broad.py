@@ -40,6 +40,15 @@ def _scalar(path: Path, value, what: str) -> float:
     return float(a.ravel()[0])
 
 
+def _numeric(path: Path, f, name: str, kinds: str = "iuf") -> np.ndarray:
+    """Dataset ``name`` as float, or a ValueError naming it if its dtype is not numeric."""
+    ds = f[name]
+    if ds.dtype.kind not in kinds:
+        raise ValueError(f"{path}: dataset {name} has dtype {ds.dtype}, expected a real "
+                         f"number type")
+    return np.asarray(ds[()], dtype=float)
+
+
 def read_broad(path: str | Path) -> Recording:
     """Read one BROAD trial into a :class:`Recording`.
 
@@ -68,12 +77,12 @@ def read_broad(path: str | Path) -> Recording:
             if "sampling_rate" not in f.attrs:
                 raise ValueError(f"{path}: attribute 'sampling_rate' missing")
             rate = _scalar(path, f.attrs["sampling_rate"], "attribute sampling_rate")
-            gyr = np.asarray(f["imu_gyr"][()], dtype=float)
-            acc = np.asarray(f["imu_acc"][()], dtype=float)
-            quat = np.asarray(f["opt_quat"][()], dtype=float)
-            move = np.asarray(f["movement"][()]).astype(bool).ravel()
-            pos = np.asarray(f["opt_pos"][()], dtype=float) if "opt_pos" in f else None
-            info = str(f.attrs.get("info", ""))
+            gyr, acc, quat = (_numeric(path, f, k) for k in ("imu_gyr", "imu_acc", "opt_quat"))
+            move = _numeric(path, f, "movement", "biuf").astype(bool).ravel()
+            pos = _numeric(path, f, "opt_pos") if "opt_pos" in f else None
+            # the 'info' text attribute is not read: it is a variable-length string in
+            # the global heap, and libhdf5 loops forever on a damaged heap (found by the
+            # fuzzer; a hang in C cannot be interrupted)
     except ValueError:
         raise
     except Exception as e:  # h5py raises OSError/KeyError/RuntimeError on damaged files
@@ -125,5 +134,5 @@ def read_broad(path: str | Path) -> Recording:
         accel=acc[good], rate_hz=rate,
         sensor_frame="BROAD IMU housing axes (myon aktos-t; z up when lying flat; not FRD)",
         frd=False, reference=ref, score=move[good], issues=tuple(issues),
-        metadata={"info": info, "movement_samples": int(move.sum())})
+        metadata={"movement_samples": int(move.sum())})
     return rec

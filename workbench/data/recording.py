@@ -72,6 +72,7 @@ GAP_FACTOR = 1.5
 #: beyond it are corrupt (a flipped high bit makes a sample 10^9 s late).
 MAX_SPAN_FACTOR = 10
 MAX_SPAN_SLACK = 2 ** 20
+_DUP_FRACTION = 1e-6
 #: Most stray clusters peeled off before the time stamps are refused as a whole.
 _MAX_PEELS = 64
 #: WGS-84 semi-major axis (m) and first eccentricity squared.
@@ -332,31 +333,31 @@ class Recording:
     def __post_init__(self):
         t = np.asarray(self.time, dtype=float)
         if t.ndim != 1 or t.size < 2:
-            raise ValueError(f"{self.name}: IMU time must be 1-D with at least 2 samples, "
+            raise ValueError(f"{self.path or self.name}: IMU time must be 1-D with at least 2 samples, "
                              f"got shape {t.shape}")
         if np.any(np.diff(t) <= 0) or not np.all(np.isfinite(t)):
-            raise ValueError(f"{self.name}: IMU time must be finite and strictly increasing")
+            raise ValueError(f"{self.path or self.name}: IMU time must be finite and strictly increasing")
         n = t.size
         object.__setattr__(self, "time", t)
         for k in ("gyro", "accel"):
             a = np.asarray(getattr(self, k), dtype=float)
             if a.shape != (n, 3):
-                raise ValueError(f"{self.name}: {k} must have shape {(n, 3)}, got {a.shape}")
+                raise ValueError(f"{self.path or self.name}: {k} must have shape {(n, 3)}, got {a.shape}")
             if not np.all(np.isfinite(a)):
-                raise ValueError(f"{self.name}: {k} contains non-finite values")
+                raise ValueError(f"{self.path or self.name}: {k} contains non-finite values")
             object.__setattr__(self, k, a)
         for k in ("score", "accel_clipped", "gyro_clipped"):
             v = getattr(self, k)
             default = k == "score"
             v = np.full(n, default) if v is None else np.asarray(v, dtype=bool)
             if v.shape != (n,):
-                raise ValueError(f"{self.name}: {k} must have shape {(n,)}, got {v.shape}")
+                raise ValueError(f"{self.path or self.name}: {k} must have shape {(n,)}, got {v.shape}")
             object.__setattr__(self, k, v)
         if not (np.isfinite(self.rate_hz) and self.rate_hz > 0):
-            raise ValueError(f"{self.name}: rate_hz must be positive, got {self.rate_hz!r}")
+            raise ValueError(f"{self.path or self.name}: rate_hz must be positive, got {self.rate_hz!r}")
         periods = (t[-1] - t[0]) * self.rate_hz
         if not periods <= span_limit(n):
-            raise ValueError(f"{self.name}: IMU time span {t[-1] - t[0]:.6g} s holds "
+            raise ValueError(f"{self.path or self.name}: IMU time span {t[-1] - t[0]:.6g} s holds "
                              f"{periods:.3g} periods at {self.rate_hz:.6g} Hz for only {n} "
                              f"samples (limit {span_limit(n)}): corrupt time stamps or rate")
         object.__setattr__(self, "rate_hz", float(self.rate_hz))
@@ -580,12 +581,16 @@ def clean_time(t: np.ndarray, series: str, unit_scale: float = 1.0,
             "samples sorted by time (stable)", nb))
         idx = idx[np.argsort(t[idx], kind="stable")]
         d = np.diff(t[idx])
-    if np.any(d == 0):
-        dup = np.concatenate([[False], d == 0])
+    # a step below 1e-6 of the median is a duplicate too: no sensor samples that fast, and
+    # subtracting the first time stamp could round it to zero (time must stay increasing)
+    tiny = d <= _DUP_FRACTION * (float(np.median(d)) if d.size else 0.0)
+    if np.any(tiny):
+        dup = np.concatenate([[False], tiny])
         nb = int(dup.sum())
         issues.append(ReaderIssue(
             "duplicate_time", series,
-            f"{nb} duplicate time stamp(s), first at {t[idx[np.argmax(dup)]] * unit_scale:.6g} s",
+            f"{nb} duplicate time stamp(s) (equal, or closer than {_DUP_FRACTION:g} of the "
+            f"median step), first at {t[idx[np.argmax(dup)]] * unit_scale:.6g} s",
             "kept the first sample of each time stamp, dropped the others", nb))
         idx = idx[~dup]
         d = np.diff(t[idx])
