@@ -331,33 +331,34 @@ class Recording:
                 if i.code in REPAIR_CODES and i.series in ("imu", "gnss", "file")]
 
     def __post_init__(self):
+        who = self.path or self.name
         t = np.asarray(self.time, dtype=float)
         if t.ndim != 1 or t.size < 2:
-            raise ValueError(f"{self.path or self.name}: IMU time must be 1-D with at least 2 samples, "
+            raise ValueError(f"{who}: IMU time must be 1-D with at least 2 samples, "
                              f"got shape {t.shape}")
         if np.any(np.diff(t) <= 0) or not np.all(np.isfinite(t)):
-            raise ValueError(f"{self.path or self.name}: IMU time must be finite and strictly increasing")
+            raise ValueError(f"{who}: IMU time must be finite and strictly increasing")
         n = t.size
         object.__setattr__(self, "time", t)
         for k in ("gyro", "accel"):
             a = np.asarray(getattr(self, k), dtype=float)
             if a.shape != (n, 3):
-                raise ValueError(f"{self.path or self.name}: {k} must have shape {(n, 3)}, got {a.shape}")
+                raise ValueError(f"{who}: {k} must have shape {(n, 3)}, got {a.shape}")
             if not np.all(np.isfinite(a)):
-                raise ValueError(f"{self.path or self.name}: {k} contains non-finite values")
+                raise ValueError(f"{who}: {k} contains non-finite values")
             object.__setattr__(self, k, a)
         for k in ("score", "accel_clipped", "gyro_clipped"):
             v = getattr(self, k)
             default = k == "score"
             v = np.full(n, default) if v is None else np.asarray(v, dtype=bool)
             if v.shape != (n,):
-                raise ValueError(f"{self.path or self.name}: {k} must have shape {(n,)}, got {v.shape}")
+                raise ValueError(f"{who}: {k} must have shape {(n,)}, got {v.shape}")
             object.__setattr__(self, k, v)
         if not (np.isfinite(self.rate_hz) and self.rate_hz > 0):
-            raise ValueError(f"{self.path or self.name}: rate_hz must be positive, got {self.rate_hz!r}")
+            raise ValueError(f"{who}: rate_hz must be positive, got {self.rate_hz!r}")
         periods = (t[-1] - t[0]) * self.rate_hz
         if not periods <= span_limit(n):
-            raise ValueError(f"{self.path or self.name}: IMU time span {t[-1] - t[0]:.6g} s holds "
+            raise ValueError(f"{who}: IMU time span {t[-1] - t[0]:.6g} s holds "
                              f"{periods:.3g} periods at {self.rate_hz:.6g} Hz for only {n} "
                              f"samples (limit {span_limit(n)}): corrupt time stamps or rate")
         object.__setattr__(self, "rate_hz", float(self.rate_hz))

@@ -20,6 +20,9 @@ def add_arguments(p) -> None:
     p.add_argument("--runs", type=int, default=20, metavar="N", help="Monte Carlo runs (default 20)")
     p.add_argument("--seed", type=int, default=1, metavar="S", help="random seed (default 1)")
     p.add_argument("--scenario", default=None, metavar="FILE", help="scenario TOML (default: shipped)")
+    p.add_argument("--no-cache", action="store_true",
+                   help="recompute every recording's replay instead of reusing the cached "
+                        "results (the cache lives in the user's cache folder)")
 
 
 def _formats(text: str) -> list[str]:
@@ -51,8 +54,8 @@ def run(args) -> dict:
         sys.stderr.write(f"[report {time.perf_counter() - t0:6.1f} s] {msg}\n")
         sys.stderr.flush()
 
-    doc = build_document(ReportOptions(runs=args.runs, seed=args.seed, scenario=args.scenario),
-                         progress)
+    doc = build_document(ReportOptions(runs=args.runs, seed=args.seed, scenario=args.scenario,
+                                       cache=not getattr(args, "no_cache", False)), progress)
     files = {}
     if "html" in fmts:
         from workbench.shell.report.html import render_html

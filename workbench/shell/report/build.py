@@ -40,6 +40,8 @@ class ReportOptions:
     seed: int = 1
     scenario: str | None = None
     T: float = 1.0
+    #: Reuse per-recording replay results from the user's cache folder.
+    cache: bool = True
 
 
 @dataclass(frozen=True)

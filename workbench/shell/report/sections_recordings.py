@@ -53,33 +53,48 @@ def _settings(c) -> str:
     return ", ".join(out)
 
 
-def jobs(opts) -> tuple[list[str], str | None]:
-    """The recordings to replay (paths), or an empty list and the reason."""
+def jobs(opts) -> tuple[list[tuple[str, bool]], str | None]:
+    """The recordings to replay, as ``(path, use_cache)`` jobs, or ``[]`` and the reason."""
     try:
         folder = lib.data_dir()
     except ValueError as e:
         return [], str(e)
-    return [str(p) for p in lib.recordings_in(folder)], None
+    use_cache = getattr(opts, "cache", True)
+    return [(str(p), use_cache) for p in lib.recordings_in(folder)], None
 
 
-def run_job(path: str):
-    """Replay one recording with every estimator and peer; None if it has no reference."""
+def run_job(job: tuple[str, bool]):
+    """Replay one recording with every estimator and peer; None if it has no reference.
+
+    With ``use_cache`` the result comes from (or goes to) the report cache
+    (:mod:`workbench.shell.report.cache`), keyed by the file's hash, the replay
+    configuration and code, and the package versions.
+    """
     from workbench.data import read_recording
     from workbench.peers import PEERS
+    from workbench.shell.report import cache
 
-    rec = read_recording(path)
-    if rec.reference is None:
-        return None
-    return lib.replay(rec, peers=tuple(PEERS))
+    path, use_cache = job
+
+    def compute():
+        rec = read_recording(path)
+        if rec.reference is None:
+            return None
+        return lib.replay(rec, peers=tuple(PEERS))
+
+    if not use_cache:
+        return compute()
+    config = {"estimators": list(lib.ESTIMATORS), "peers": list(PEERS), "call": "replay"}
+    return cache.cached(cache.replay_key(path, config), compute)
 
 
 def section_recordings(opts, progress):
     """Replay every recording of the shared data folder; table, figures, findings."""
-    paths, why = jobs(opts)
+    todo, why = jobs(opts)
     results = []
-    for p in paths:
-        progress(f"real recordings: {p}")
-        results.append(run_job(p))
+    for job in todo:
+        progress(f"real recordings: {job[0]}")
+        results.append(run_job(job))
     return assemble(opts, results, progress, why)
 
 

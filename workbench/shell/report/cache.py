@@ -1,0 +1,118 @@
+"""On-disk cache of the report's per-recording replay results.
+
+A replay of one recording (every estimator and peer library) is a pure function
+of the recording's bytes, the estimator configuration and code, and the versions
+of the libraries that compute it.  Its :class:`~workbench.replay.ReplayResult`
+is pickled under a key hashing exactly those:
+
+* SHA-256 of the file, and of the NaveGo companions (``gnss.mat``, ``ref.mat``)
+  that the reader also opens;
+* the replay arguments (estimator and peer names) and a SHA-256 of the
+  workbench's library source (every ``.py`` and ``.toml`` outside ``shell/``):
+  any change to an estimator, its tuning or a reader is a new key;
+* the versions of Python, numpy, scipy, numba, control, pyulog, h5py and the
+  peer libraries.
+
+The folder is ``platformdirs.user_cache_path("workbench") / "replay"`` (so
+``XDG_CACHE_HOME`` moves it on Linux).  Writes are atomic (temporary file, then
+rename); an unreadable entry is recomputed.  A cached result unpickles to the
+same object as a fresh one, so the report's bytes do not depend on the cache.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.metadata
+import json
+import os
+import pickle
+import platform
+import tempfile
+from collections.abc import Callable
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+__all__ = ["cache_dir", "replay_key", "cached", "VERSIONED"]
+
+#: Distributions whose version is part of the key.
+VERSIONED = ("numpy", "scipy", "numba", "control", "pyulog", "h5py", "vqf", "ahrs",
+             "imufusion", "filterpy")
+_PACKAGE = Path(__file__).resolve().parents[2]
+
+
+def cache_dir() -> Path:
+    """``<user cache>/workbench/replay`` (platformdirs; honours ``XDG_CACHE_HOME``)."""
+    import platformdirs
+
+    return Path(platformdirs.user_cache_path("workbench")) / "replay"
+
+
+def _sha_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+@lru_cache(maxsize=1)
+def _code_fingerprint() -> str:
+    h = hashlib.sha256()
+    for p in sorted(_PACKAGE.rglob("*")):
+        rel = p.relative_to(_PACKAGE)
+        if p.suffix in (".py", ".toml") and rel.parts[0] != "shell" and p.is_file():
+            h.update(str(rel).encode() + b"\0" + p.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+def _versions() -> dict[str, str]:
+    out = {"python": platform.python_version(), "machine": platform.machine()}
+    for d in VERSIONED:
+        try:
+            out[d] = importlib.metadata.version(d)
+        except importlib.metadata.PackageNotFoundError:
+            out[d] = "absent"
+    return out
+
+
+def replay_key(path: str | Path, config: dict) -> str:
+    """The cache key of one recording's replay (hex SHA-256).
+
+    Parameters
+    ----------
+    path : str or Path
+        The recording.
+    config : dict
+        JSON-serialisable replay arguments (estimator and peer names, options).
+    """
+    path = Path(path)
+    files = {"file": _sha_file(path)}
+    if path.suffix.lower() == ".mat":
+        for comp in ("gnss.mat", "ref.mat"):
+            if (path.parent / comp).is_file() and path.name != comp:
+                files[comp] = _sha_file(path.parent / comp)
+    material = {"files": files, "config": config, "code": _code_fingerprint(),
+                "versions": _versions()}
+    return hashlib.sha256(json.dumps(material, sort_keys=True).encode()).hexdigest()
+
+
+def cached(key: str, compute: Callable[[], Any], folder: Path | None = None) -> Any:
+    """``compute()``, or its pickled result from an earlier call with the same key."""
+    folder = cache_dir() if folder is None else Path(folder)
+    entry = folder / f"{key}.pickle"
+    try:
+        with open(entry, "rb") as f:
+            return pickle.load(f)
+    except (OSError, EOFError, pickle.UnpicklingError, AttributeError, ImportError):
+        pass                                   # absent or unreadable: recompute
+    value = compute()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=".pickle")
+        with os.fdopen(fd, "wb") as f:
+            pickle.dump(value, f, protocol=pickle.HIGHEST_PROTOCOL)
+        os.replace(tmp, entry)
+    except OSError:
+        pass                                   # a read-only cache folder is not an error
+    return value
