@@ -219,8 +219,9 @@ def build_document(opts: ReportOptions,
     progress : callable
         Called with a short message as each part starts (the CLI prints it on stderr).
     parallel : bool
-        Run the jobs of :data:`SPLIT_BUILDERS` in :data:`WORKERS` worker processes
-        alongside the other sections.  The content does not depend on it.
+        Run the sections (all but the first, which the main process computes while
+        the workers start) and the jobs of :data:`SPLIT_BUILDERS` in :data:`WORKERS`
+        worker processes.  The content does not depend on it.
     """
     import importlib
 
@@ -232,14 +233,24 @@ def build_document(opts: ReportOptions,
              for ref in SECTION_BUILDERS if ref in SPLIT_BUILDERS} if parallel else {}
     pool = None
     pending: dict[str, tuple] = {}
+    whole: dict[str, object] = {}
     try:
-        if split:
+        if parallel:
             pool = spawn_pool(WORKERS)
+            # independent sections run in the workers too, queued before the split jobs
+            # (they are the long ones); the main process runs the first section itself
+            # while the workers start, then collects everything in report order
+            for ref in SECTION_BUILDERS[1:]:
+                if ref not in split:
+                    whole[ref] = pool.submit(_run_builder, ref, opts)
             for ref, mod in split.items():
                 args, why = mod.jobs(opts)
                 pending[ref] = ([pool.submit(mod.run_job, a) for a in args], why)
         for ref in SECTION_BUILDERS:
-            if ref not in pending:
+            if ref in whole:
+                progress(f"waiting for {ref.split(':')[1]} (worker)")
+                results[ref] = whole[ref].result()
+            elif ref not in pending:
                 results[ref] = _run_builder(ref, opts, progress)
         for ref, (futs, why) in pending.items():
             progress(f"waiting for the {len(futs)} jobs of {ref.split(':')[1]}")
