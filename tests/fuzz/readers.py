@@ -5,7 +5,14 @@ temporary folder, never in the repository), where its records, length and count
 fields and numeric fields are (so mutations can be structured), and optionally
 format-aware ("semantic") mutations.  Adding a reader is one entry in
 :data:`READERS`; the structure functions may return empty lists, and the
-generic byte mutations (bit flips, byte runs, truncation) still apply.
+generic byte mutations (bit flips, byte runs, truncation) still apply.  For
+example, a DataFlash reader registered as kind ``ardupilot`` needs only::
+
+    READERS["ardupilot"] = ReaderSpec("ardupilot", ".bin", make_ardupilot, dataflash_layout)
+
+with ``make_ardupilot`` writing the first few hundred messages of
+``ardupilot/sample.bin`` and ``dataflash_layout`` listing the messages (header
+``A3 95 type``, lengths from the ``FMT`` messages) as records.
 """
 
 from __future__ import annotations

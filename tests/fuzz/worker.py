@@ -89,10 +89,10 @@ def main(job_path: str) -> None:
         specs[name] = readers.READERS[name]
         intact[name] = Path(r["path"]).read_bytes()
         layouts[name] = specs[name].layout(intact[name])
-    import workbench.data.broad  # noqa: F401  (imports are not under test: load them first)
-    import workbench.data.csvlog  # noqa: F401
-    import workbench.data.navego  # noqa: F401
-    import workbench.data.ulog  # noqa: F401
+    from workbench.data import read_recording
+
+    for name, r in job["readers"].items():   # imports are not under test: one intact read
+        read_recording(r["path"], kind=specs[name].kind)   # loads each reader's libraries
 
     limit = int(job["as_limit"])
     resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
