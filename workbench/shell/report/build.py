@@ -234,15 +234,15 @@ def build_document(opts: ReportOptions,
     pool = None
     pending: dict[str, tuple] = {}
     whole: dict[str, object] = {}
+    # independent sections run in the workers too, queued before the split jobs (they
+    # are the long ones); the main process runs the first section itself while the
+    # workers start, then collects everything in report order
+    to_pool = [ref for ref in SECTION_BUILDERS[1:] if ref not in split] if parallel else []
     try:
-        if parallel:
+        if split or to_pool:
             pool = spawn_pool(WORKERS)
-            # independent sections run in the workers too, queued before the split jobs
-            # (they are the long ones); the main process runs the first section itself
-            # while the workers start, then collects everything in report order
-            for ref in SECTION_BUILDERS[1:]:
-                if ref not in split:
-                    whole[ref] = pool.submit(_run_builder, ref, opts)
+            for ref in to_pool:
+                whole[ref] = pool.submit(_run_builder, ref, opts)
             for ref, mod in split.items():
                 args, why = mod.jobs(opts)
                 pending[ref] = ([pool.submit(mod.run_job, a) for a in args], why)
