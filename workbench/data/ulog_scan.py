@@ -269,11 +269,7 @@ def scan_ulog(data: bytes) -> UlogScan:
             break
         size, typ = _header(data, pos)
         end = pos + 3 + size
-        if in_defs and typ not in _DEFINITION_TYPES:
-            in_defs = False
-            scan.data_start = pos
-        allowed = _DEFINITION_TYPES if in_defs else _DATA_TYPES
-        if typ not in allowed:
+        if typ not in _DATA_TYPES:
             reason = f"unknown message type 0x{typ:02x}"
         elif end > n:
             if _resync(data, pos + 1, fm) == n:   # nothing valid after it: a cut file
@@ -286,6 +282,11 @@ def scan_ulog(data: bytes) -> UlogScan:
             # formats are registered in the definitions section only, as pyulog does
             reason = fm.check(typ, data[pos + 3:end], in_defs or typ != ord("F"))
         if reason is None:
+            if in_defs and typ not in _DEFINITION_TYPES:
+                # the definitions end at the first accepted data-section message (a
+                # damaged type byte does not end them: its message is rejected)
+                in_defs = False
+                scan.data_start = pos
             scan.messages.append((pos, end))
             pos = end
             continue
