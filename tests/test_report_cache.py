@@ -118,3 +118,19 @@ def test_reproducible_across_processes_with_cache_on_and_off(short_log, tmp_path
         out.append(p.stdout.strip().splitlines()[-1])
     assert out[0] == out[1] == out[2]
     assert len(list((tmp_path / "xdg" / "workbench" / "replay").glob("*.pickle"))) == 1
+
+
+def test_cached_section_equals_a_fresh_one(cache_home, monkeypatch):
+    """A report section from the cache is equal, element by element, to a fresh one,
+    and a cache hit does not compute it."""
+    from workbench.shell.report import build
+
+    ref = "workbench.shell.report.sections_analysis:section_riccati"
+    fresh = build._run_builder(ref, build.ReportOptions(runs=2, cache=False), print)
+    assert not cache_home.exists()
+    stored = build._run_builder(ref, build.ReportOptions(runs=2), print)
+    monkeypatch.setattr(build, "_resolve", lambda r: pytest.fail("a hit must not compute"))
+    hit = build._run_builder(ref, build.ReportOptions(runs=2), print)
+    assert repr(fresh) == repr(stored) == repr(hit) and fresh == hit
+    other = cache.section_key(ref, {"runs": 3})
+    assert other != cache.section_key(ref, {"runs": 2})

@@ -67,7 +67,8 @@ for name, argv in commands.items():
     (out / f"{name}.rc").write_text(str(code))
 import workbench.shell.report.build as b
 b.SECTION_BUILDERS = tuple(r for r in b.SECTION_BUILDERS if not r.endswith(":section_recordings"))
-doc = b.build_document(b.ReportOptions(runs=2, seed=1, scenario=mission), parallel=False)
+doc = b.build_document(b.ReportOptions(runs=2, seed=1, scenario=mission, cache=False),
+                       parallel=False)   # each interpreter computes every section itself
 tables = [[s.title, blk.head, blk.rows, blk.caption] for s in doc.sections[:-1]
           for blk in s.blocks if type(blk).__name__ == "Table"]
 texts = [[s.title, getattr(blk, "text")] for s in doc.sections[:-1] for blk in s.blocks

@@ -204,7 +204,14 @@ def _stderr_progress(msg: str) -> None:
 
 
 def _run_builder(ref: str, opts: "ReportOptions", progress=_stderr_progress):
-    return _resolve(ref)(opts, progress)
+    if not opts.cache:
+        return _resolve(ref)(opts, progress)
+    import dataclasses
+
+    from workbench.shell.report import cache
+
+    key = cache.section_key(ref, dataclasses.asdict(opts))
+    return cache.cached(key, lambda: _resolve(ref)(opts, progress))
 
 
 def build_document(opts: ReportOptions,

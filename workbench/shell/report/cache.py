@@ -1,4 +1,4 @@
-"""On-disk cache of the report's per-recording replay results.
+"""On-disk cache of the report's per-recording replay results and sections.
 
 A replay of one recording (every estimator and peer library) is a pure function
 of the recording's bytes, the estimator configuration and code, and the versions
@@ -12,6 +12,10 @@ is pickled under a key hashing exactly those:
   any change to an estimator, its tuning or a reader is a new key;
 * the versions of Python, numpy, scipy, numba, control, pyulog, h5py and the
   peer libraries.
+
+Every other report section is cached the same way (:func:`section_key`: the
+report options, the scenario file, the whole package's source, the versions and
+the recordings folder's listing).
 
 The folder is ``platformdirs.user_cache_path("workbench") / "replay"`` (so
 ``XDG_CACHE_HOME`` moves it on Linux).  Writes are atomic (temporary file, then
@@ -33,7 +37,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-__all__ = ["cache_dir", "replay_key", "cached", "VERSIONED"]
+__all__ = ["cache_dir", "replay_key", "section_key", "cached", "VERSIONED"]
 
 #: Distributions whose version is part of the key.
 VERSIONED = ("numpy", "scipy", "numba", "control", "pyulog", "h5py", "vqf", "ahrs",
@@ -56,12 +60,13 @@ def _sha_file(path: Path) -> str:
     return h.hexdigest()
 
 
-@lru_cache(maxsize=1)
-def _code_fingerprint() -> str:
+@lru_cache(maxsize=2)
+def _code_fingerprint(with_shell: bool = False) -> str:
     h = hashlib.sha256()
     for p in sorted(_PACKAGE.rglob("*")):
         rel = p.relative_to(_PACKAGE)
-        if p.suffix in (".py", ".toml") and rel.parts[0] != "shell" and p.is_file():
+        if p.suffix in (".py", ".toml") and (with_shell or rel.parts[0] != "shell") \
+                and p.is_file():
             h.update(str(rel).encode() + b"\0" + p.read_bytes() + b"\0")
     return h.hexdigest()
 
@@ -95,6 +100,33 @@ def replay_key(path: str | Path, config: dict) -> str:
     material = {"files": files, "config": config, "code": _code_fingerprint(),
                 "versions": _versions()}
     return hashlib.sha256(json.dumps(material, sort_keys=True).encode()).hexdigest()
+
+
+def _data_listing() -> list:
+    """(path, size, mtime) of every file of the shared recordings folder, if there is one."""
+    from workbench.replay import data_dir
+
+    try:
+        folder = data_dir()
+    except ValueError:
+        return []
+    return [(str(p.relative_to(folder)), p.stat().st_size, p.stat().st_mtime_ns)
+            for p in sorted(folder.rglob("*")) if p.is_file()]
+
+
+def section_key(ref: str, options: dict) -> str:
+    """The cache key of one report section (hex SHA-256).
+
+    A section is a function of the report options, the scenario file, the code
+    (the whole package: the section's text is written in ``shell/``), the package
+    versions and, for sections that read recordings, the recordings folder (its
+    files' names, sizes and modification times).
+    """
+    scen = options.get("scenario")
+    material = {"section": ref, "options": options, "code": _code_fingerprint(True),
+                "scenario": _sha_file(Path(scen)) if scen else None,
+                "versions": _versions(), "data": _data_listing()}
+    return hashlib.sha256(json.dumps(material, sort_keys=True, default=str).encode()).hexdigest()
 
 
 def cached(key: str, compute: Callable[[], Any], folder: Path | None = None) -> Any:
