@@ -117,10 +117,7 @@ def reorder(data, layout, rng):
     if len(recs) < 2:
         return None
     i = int(rng.integers(len(recs) - 1))
-    if rng.random() < 0.5:
-        j = i + 1
-    else:
-        j = int(rng.integers(i + 1, len(recs)))
+    j = i + 1 if rng.random() < 0.5 else int(rng.integers(i + 1, len(recs)))
     (a1, b1), (a2, b2) = recs[i], recs[j]
     if b1 > a2:                                    # nested (MAT): move record i to the end
         return data[:a1] + data[b1:] + data[a1:b1]
