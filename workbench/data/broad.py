@@ -22,13 +22,31 @@ from pathlib import Path
 import numpy as np
 
 from workbench.data.recording import (
-    ReaderIssue, Recording, Reference, Track, implausible_rows, nan_rows,
+    ReaderIssue, Recording, Reference, Track, clean_imu,
 )
 from workbench.processes import reraise_interrupt
 
 __all__ = ["read_broad"]
 
 _REQUIRED = ("imu_gyr", "imu_acc", "opt_quat", "movement")
+
+
+def _scalar(path: Path, value, what: str) -> float:
+    """One real number from an HDF5 attribute, or a ValueError naming it."""
+    a = np.asarray(value)
+    if a.size != 1 or a.dtype.kind not in "iuf":
+        raise ValueError(f"{path}: {what} must be one number, got dtype {a.dtype} shape "
+                         f"{a.shape}")
+    return float(a.ravel()[0])
+
+
+def _numeric(path: Path, f, name: str, kinds: str = "iuf") -> np.ndarray:
+    """Dataset ``name`` as float, or a ValueError naming it if its dtype is not numeric."""
+    ds = f[name]
+    if ds.dtype.kind not in kinds:
+        raise ValueError(f"{path}: dataset {name} has dtype {ds.dtype}, expected a real "
+                         f"number type")
+    return np.asarray(ds[()], dtype=float)
 
 
 def read_broad(path: str | Path) -> Recording:
@@ -58,13 +76,13 @@ def read_broad(path: str | Path) -> Recording:
                                  f"(present: {', '.join(sorted(f.keys())) or 'none'})")
             if "sampling_rate" not in f.attrs:
                 raise ValueError(f"{path}: attribute 'sampling_rate' missing")
-            rate = float(np.asarray(f.attrs["sampling_rate"]).ravel()[0])
-            gyr = np.asarray(f["imu_gyr"][()], dtype=float)
-            acc = np.asarray(f["imu_acc"][()], dtype=float)
-            quat = np.asarray(f["opt_quat"][()], dtype=float)
-            move = np.asarray(f["movement"][()]).astype(bool).ravel()
-            pos = np.asarray(f["opt_pos"][()], dtype=float) if "opt_pos" in f else None
-            info = str(f.attrs.get("info", ""))
+            rate = _scalar(path, f.attrs["sampling_rate"], "attribute sampling_rate")
+            gyr, acc, quat = (_numeric(path, f, k) for k in ("imu_gyr", "imu_acc", "opt_quat"))
+            move = _numeric(path, f, "movement", "biuf").astype(bool).ravel()
+            pos = _numeric(path, f, "opt_pos") if "opt_pos" in f else None
+            # the 'info' text attribute is not read: it is a variable-length string in
+            # the global heap, and libhdf5 loops forever on a damaged heap (found by the
+            # fuzzer; a hang in C cannot be interrupted)
     except ValueError:
         raise
     except Exception as e:  # h5py raises OSError/KeyError/RuntimeError on damaged files
@@ -86,16 +104,9 @@ def read_broad(path: str | Path) -> Recording:
 
     issues: list[ReaderIssue] = []
     time_all = np.arange(n) / rate
-    good, iss = nan_rows("imu", gyr, acc)
-    if iss:
-        iss[0] = ReaderIssue(iss[0].code, "imu", iss[0].message,
-                             "dropped (the time vector keeps the gap)", iss[0].count)
+    good, iss = clean_imu(path, time_all, gyr, acc,
+                          nan_action="dropped (the time vector keeps the gap)")
     issues += iss
-    sane, iss = implausible_rows(gyr, acc)
-    issues += iss
-    good &= sane
-    if good.sum() < 2:
-        raise ValueError(f"{path}: fewer than 2 valid IMU samples")
     nq = np.linalg.norm(quat, axis=1)
     qnan = ~np.isfinite(nq)
     if qnan.any():
@@ -123,5 +134,5 @@ def read_broad(path: str | Path) -> Recording:
         accel=acc[good], rate_hz=rate,
         sensor_frame="BROAD IMU housing axes (myon aktos-t; z up when lying flat; not FRD)",
         frd=False, reference=ref, score=move[good], issues=tuple(issues),
-        metadata={"info": info, "movement_samples": int(move.sum())})
+        metadata={"movement_samples": int(move.sum())})
     return rec

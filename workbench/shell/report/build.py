@@ -40,6 +40,8 @@ class ReportOptions:
     seed: int = 1
     scenario: str | None = None
     T: float = 1.0
+    #: Reuse per-recording replay results from the user's cache folder.
+    cache: bool = True
 
 
 @dataclass(frozen=True)
@@ -208,7 +210,14 @@ def _stderr_progress(msg: str) -> None:
 
 
 def _run_builder(ref: str, opts: "ReportOptions", progress=_stderr_progress):
-    return _resolve(ref)(opts, progress)
+    if not opts.cache:
+        return _resolve(ref)(opts, progress)
+    import dataclasses
+
+    from workbench.shell.report import cache
+
+    key = cache.section_key(ref, dataclasses.asdict(opts))
+    return cache.cached(key, lambda: _resolve(ref)(opts, progress))
 
 
 def build_document(opts: ReportOptions,
@@ -223,8 +232,9 @@ def build_document(opts: ReportOptions,
     progress : callable
         Called with a short message as each part starts (the CLI prints it on stderr).
     parallel : bool
-        Run the jobs of :data:`SPLIT_BUILDERS` in :data:`WORKERS` worker processes
-        alongside the other sections.  The content does not depend on it.
+        Run the sections (all but the first, which the main process computes while
+        the workers start) and the jobs of :data:`SPLIT_BUILDERS` in :data:`WORKERS`
+        worker processes.  The content does not depend on it.
     """
     import importlib
 
@@ -236,14 +246,24 @@ def build_document(opts: ReportOptions,
              for ref in SECTION_BUILDERS if ref in SPLIT_BUILDERS} if parallel else {}
     pool = None
     pending: dict[str, tuple] = {}
+    whole: dict[str, object] = {}
+    # independent sections run in the workers too, queued before the split jobs (they
+    # are the long ones); the main process runs the first section itself while the
+    # workers start, then collects everything in report order
+    to_pool = [ref for ref in SECTION_BUILDERS[1:] if ref not in split] if parallel else []
     try:
-        if split:
+        if split or to_pool:
             pool = spawn_pool(WORKERS)
+            for ref in to_pool:
+                whole[ref] = pool.submit(_run_builder, ref, opts)
             for ref, mod in split.items():
                 args, why = mod.jobs(opts)
                 pending[ref] = ([pool.submit(mod.run_job, a) for a in args], why)
         for ref in SECTION_BUILDERS:
-            if ref not in pending:
+            if ref in whole:
+                progress(f"waiting for {ref.split(':')[1]} (worker)")
+                results[ref] = whole[ref].result()
+            elif ref not in pending:
                 results[ref] = _run_builder(ref, opts, progress)
         for ref, (futs, why) in pending.items():
             progress(f"waiting for the {len(futs)} jobs of {ref.split(':')[1]}")
