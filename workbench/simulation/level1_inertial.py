@@ -50,12 +50,33 @@ sample (numba):
   first-order low-pass of time constant ``τ`` (``b̂ += κ·Cᵀ(d̂_I × Δd̂_I/dt)``,
   ``κ = 1 − e^{−dt/τ}``),
   the analogue of the paper's ``ω̂ ≈ dϑ̂/dt``; frozen in turns.  The bias
-  component along gravity is unobservable from the vertical and stays as it is.
+  component along gravity is unobservable from the vertical and stays as it is;
+* **turn low-pass and hysteresis** (optional, ``turn_tau``, ``turn_release``) — the
+  tested rate ``r_k = (ω_k − b̂)·d̂_{k−1}`` is low-passed,
+  ``r̄_k = (1−β) r̄_{k−1} + β r_k``, ``β = 1 − e^{−dt/τ_t}``,
+  ``r̄_0 = (ω_0 − b̂_0)·d̂_0``; a turn starts when ``|r̄_k|`` exceeds the threshold
+  and ends when it falls to ``turn_release`` or below
+  (``s_k = |r̄_k| > (r_off if s_{k−1} else r_on)``), as in the body-frame engine
+  (:mod:`workbench.simulation.level1`);
+* **acceleration gate** (optional, ``accel_gate``, ``angle_gate``, ``gate_timeout``,
+  ``gate_tau``) — ``f`` low-passed in ``I`` (the frame does not turn with the sensor, so
+  this is the body engine's rotation-compensated low-pass),
+  ``f̄_k = (1−α) f̄_{k−1} + α C_k f_k``, ``α = 1 − e^{−dt/τ_g}``, ``f̄_0 = f_0``; the
+  condition ``G_k = | |f̄_k| − g | > a_gate ∨ ∠(−f̄_k, d̂_{I,k−1}) > ε_gate`` (the
+  a-priori estimate in ``I`` is the held ``d̂_{I,k−1}``, tested as
+  ``−f̄·d̂ < |f̄| cos ε``) cuts the AV like a turn, for at most
+  ``N = max(1, round(timeout/dt))`` consecutive samples of ``G``, then the AV is
+  reconnected until ``G`` clears; the calibration is frozen whenever ``G_k`` holds.
+
+With the optional parameters at their defaults the recursion is the single raw
+threshold above, bit for bit.  The parameters reach the kernel as one record,
+:class:`SchemeParameters`, built by :func:`scheme_parameters`.
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -65,7 +86,8 @@ from workbench.simulation import discretize
 from workbench.simulation.kinematics import integrate_body_rates, quat_to_dcm
 from workbench.validate import finite_array, positive
 
-__all__ = ["estimate_inertial", "estimate_inertial_scheme", "initial_rest_bias"]
+__all__ = ["estimate_inertial", "estimate_inertial_scheme", "initial_rest_bias",
+           "SchemeParameters", "scheme_parameters"]
 
 
 def _check_inputs(t, gyro, accel):
@@ -143,13 +165,114 @@ def initial_rest_bias(gyro: np.ndarray, rest: np.ndarray, rate_hz: float,
     return g[:k][m].mean(axis=0)
 
 
+class SchemeParameters(NamedTuple):
+    """Discrete parameters of :func:`estimate_inertial_scheme`'s kernel (one record).
+
+    Built by :func:`scheme_parameters`; a negative value switches a test off.
+
+    Attributes
+    ----------
+    kcal : float
+        Calibration gain ``κ = 1 − exp(−dt/τ)``; 0: no calibration.
+    turn_on, turn_off : float
+        Turn threshold and release on ``|r̄|`` (rad/s); ``turn_on < 0``: no turn test.
+    turn_beta : float
+        Low-pass coefficient ``β = 1 − exp(−dt/τ_t)`` of the turn test (1: raw rate).
+    accel_gate : float
+        ``a_gate`` (m/s²); < 0: no magnitude test.
+    gravity : float
+        ``g`` the magnitude test compares ``|f̄|`` with (m/s²).
+    cos_angle_gate : float
+        ``cos ε_gate``; < −1: no angle test.
+    gate_max : int
+        Longest gate cut in samples ``N``; < 0: no timeout.
+    gate_alpha : float
+        Low-pass coefficient ``α = 1 − exp(−dt/τ_g)`` of ``f`` for the gate (1: raw).
+    """
+
+    kcal: float
+    turn_on: float
+    turn_off: float
+    turn_beta: float
+    accel_gate: float
+    gravity: float
+    cos_angle_gate: float
+    gate_max: int
+    gate_alpha: float
+
+    @property
+    def gating(self) -> bool:
+        """True when either gate test is on."""
+        return self.accel_gate >= 0.0 or self.cos_angle_gate >= -1.0
+
+
+def _lowpass_coefficient(name: str, tau: float | None, dt: float) -> float:
+    return 1.0 if tau is None else float(-math.expm1(-dt / positive(name, tau)))
+
+
+def scheme_parameters(dt: float, *, calibration_tau: float | None = None,
+                      turn_threshold: float | None = None, turn_tau: float | None = None,
+                      turn_release: float | None = None, accel_gate: float | None = None,
+                      angle_gate: float | None = None, gate_timeout: float | None = None,
+                      gate_tau: float | None = None, gravity: float = 9.80665,
+                      ) -> SchemeParameters:
+    """Checked kernel record of :func:`estimate_inertial_scheme` at the sample period ``dt``.
+
+    Parameters
+    ----------
+    dt : float
+        Sample period (s).
+    calibration_tau, turn_threshold, turn_tau, turn_release, accel_gate, angle_gate, \
+gate_timeout, gate_tau, gravity
+        As :func:`estimate_inertial_scheme` (s, rad/s, s, rad/s, m/s², rad, s, s, m/s²).
+
+    Returns
+    -------
+    SchemeParameters
+        ``κ = −expm1(−dt/τ)``, ``β = −expm1(−dt/τ_t)``, ``α = −expm1(−dt/τ_g)``,
+        ``cos ε_gate``, ``N = max(1, round(timeout/dt))``: what the compiled kernel and the
+        exported C use.
+    """
+    dt = positive("dt", dt)
+    kcal = 0.0 if calibration_tau is None else \
+        -math.expm1(-dt / positive("calibration_tau", calibration_tau))
+    thr = -1.0 if turn_threshold is None else positive("turn_threshold", turn_threshold)
+    rel = thr if turn_release is None else positive("turn_release", turn_release)
+    if thr >= 0.0 and rel > thr:
+        raise ValueError(f"turn_release must not exceed turn_threshold={thr!r} rad/s, "
+                         f"got {turn_release!r}")
+    if thr < 0.0:               # no turn test: release and low-pass are not used
+        rel = thr
+    agate = -1.0 if accel_gate is None else positive("accel_gate", accel_gate)
+    if angle_gate is None:
+        cgate = -2.0
+    else:
+        eps = positive("angle_gate", angle_gate)
+        if not eps < math.pi:
+            raise ValueError(f"angle_gate must be below pi rad, got {angle_gate!r}")
+        cgate = math.cos(eps)
+    nmax = -1 if gate_timeout is None else \
+        max(1, int(round(positive("gate_timeout", gate_timeout) / dt)))
+    return SchemeParameters(float(kcal), float(thr), float(rel),
+                            _lowpass_coefficient("turn_tau", turn_tau, dt),
+                            float(agate), float(positive("gravity", gravity)), float(cgate),
+                            int(nmax), _lowpass_coefficient("gate_tau", gate_tau, dt))
+
+
 def estimate_inertial_scheme(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray, *,
                              filter: str = "paper3", T: float = 1.0,
                              gyro_bias: np.ndarray | None = None,
                              calibration_tau: float | None = None,
                              turn_threshold: float | None = None,
+                             turn_tau: float | None = None,
+                             turn_release: float | None = None,
+                             accel_gate: float | None = None,
+                             angle_gate: float | None = None,
+                             gate_timeout: float | None = None,
+                             gate_tau: float | None = None,
+                             gravity: float = 9.80665,
                              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The paper's level 1 in frame ``I``: formula, turn disconnection, calibration.
+    """The paper's level 1 in frame ``I``: formula, turn disconnection, calibration, gate.
 
     Parameters
     ----------
@@ -160,8 +283,25 @@ def estimate_inertial_scheme(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
     calibration_tau : float, optional
         Time constant of the in-flight calibration (s); None: no calibration.
     turn_threshold : float, optional
-        Disconnection threshold on the calibrated rate about the estimated vertical
-        (rad/s); None: never disconnected.
+        Disconnection threshold on the (low-passed) calibrated rate about the estimated
+        vertical (rad/s); None: never disconnected.
+    turn_tau : float, optional
+        Time constant of the first-order low-pass of that rate (s); None: the raw rate.
+    turn_release : float, optional
+        Rate (rad/s, at most ``turn_threshold``) at or below which a detected turn ends
+        (hysteresis); None: ``turn_threshold``.
+    accel_gate : float, optional
+        The AV is cut while ``| |f̄| − gravity |`` exceeds this (m/s²); None: never.
+    angle_gate : float, optional
+        ... or while the angle between ``−f̄`` and the a-priori estimate exceeds this
+        (rad, in (0, π)); None: never.
+    gate_timeout : float, optional
+        Longest continuous gate cut (s); then the AV is reconnected until the gate
+        condition clears (the calibration stays frozen); None: no limit.
+    gate_tau : float, optional
+        Time constant of the low-pass of ``f`` the gate tests look at (s); None: raw ``f``.
+    gravity : float
+        Magnitude of gravity for the magnitude test (m/s²).
 
     Returns
     -------
@@ -170,18 +310,19 @@ def estimate_inertial_scheme(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
     bias : ndarray, shape (n, 3)
         Gyro bias estimate (rad/s) after each sample.
     turning : ndarray, shape (n,), bool
-        Samples where the scheme was disconnected.
+        Samples where the scheme was disconnected (turn test or gate).
     """
     t, g, f, dt = _check_inputs(t, gyro, accel)
     positive("T", T)
     b0 = np.zeros(3) if gyro_bias is None else \
         finite_array("gyro_bias", gyro_bias, ndim=1, shape_tail=(3,))
-    kcal = 0.0 if calibration_tau is None else \
-        -math.expm1(-dt / positive("calibration_tau", calibration_tau))
-    thr = -1.0 if turn_threshold is None else positive("turn_threshold", turn_threshold)
+    p = scheme_parameters(dt, calibration_tau=calibration_tau, turn_threshold=turn_threshold,
+                          turn_tau=turn_tau, turn_release=turn_release,
+                          accel_gate=accel_gate, angle_gate=angle_gate,
+                          gate_timeout=gate_timeout, gate_tau=gate_tau, gravity=gravity)
     sos = np.ascontiguousarray(discretize.compensation_sos(filter, T, dt))
     return _scheme_kernel(np.ascontiguousarray(g), np.ascontiguousarray(f), dt, sos,
-                          np.array(b0, dtype=float), kcal, thr)
+                          np.array(b0, dtype=float), p)
 
 
 @numba.njit(cache=True)
@@ -215,7 +356,11 @@ def _dcm(q, C):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
-def _scheme_kernel(G, F, dt, sos, b0, kcal, thr):  # pragma: no cover - compiled
+def _scheme_kernel(G, F, dt, sos, b0, p):  # pragma: no cover - compiled
+    kcal, thr, thr_off, tbeta = p.kcal, p.turn_on, p.turn_off, p.turn_beta
+    agate, grav, cgate, nmax, alpha = p.accel_gate, p.gravity, p.cos_angle_gate, \
+        p.gate_max, p.gate_alpha
+    gating = agate >= 0.0 or cgate >= -1.0
     n = G.shape[0]
     ns = sos.shape[0]
     down = np.empty((n, 3))
@@ -228,6 +373,7 @@ def _scheme_kernel(G, F, dt, sos, b0, kcal, thr):  # pragma: no cover - compiled
     xgv = np.empty(3)
     xh = np.empty(3)
     dI = np.empty(3)
+    cf = np.empty(3)
     for j in range(3):
         xgv[j] = -F[0, j]
         xh[j] = xgv[j]
@@ -236,6 +382,11 @@ def _scheme_kernel(G, F, dt, sos, b0, kcal, thr):  # pragma: no cover - compiled
         dI[j] = xh[j] / nx
         down[0, j] = dI[j]
         bias[0, j] = b[j]
+    # turn-test state (low-passed rate, hysteresis) and gate state (low-passed f in I)
+    rbar = (G[0, 0] - b[0]) * dI[0] + (G[0, 1] - b[1]) * dI[1] + (G[0, 2] - b[2]) * dI[2]
+    turn = False
+    hx, hy, hz = F[0, 0], F[0, 1], F[0, 2]
+    count = 0
     h2 = dt * dt / 12.0
     for k in range(1, n):
         w0x, w0y, w0z = G[k - 1, 0] - b[0], G[k - 1, 1] - b[1], G[k - 1, 2] - b[2]
@@ -245,15 +396,42 @@ def _scheme_kernel(G, F, dt, sos, b0, kcal, thr):  # pragma: no cover - compiled
         rz = 0.5 * (w0z + w1z) * dt + (w0x * w1y - w0y * w1x) * h2
         _qmul_rotvec(q, rx, ry, rz)
         _dcm(q, C)
-        # turn test: calibrated rate about the last estimated vertical (sensor axes)
-        turn = False
+        # turn test: calibrated rate about the last estimated vertical (sensor axes),
+        # low-passed (tbeta < 1), with hysteresis (thr_off < thr)
         if thr >= 0.0:
             r = w1x * down[k - 1, 0] + w1y * down[k - 1, 1] + w1z * down[k - 1, 2]
-            turn = abs(r) > thr
-        turning[k] = turn
-        if not turn:
+            if tbeta < 1.0:
+                rbar = (1.0 - tbeta) * rbar + tbeta * r
+            else:
+                rbar = r
+            if turn:
+                turn = abs(rbar) > thr_off
+            else:
+                turn = abs(rbar) > thr
+        for j in range(3):
+            cf[j] = C[j, 0] * F[k, 0] + C[j, 1] * F[k, 1] + C[j, 2] * F[k, 2]   # C f = -x_AV
+        # acceleration gate on f low-passed in I, against the a-priori estimate d_I
+        cond = False
+        gate = False
+        if gating:
+            if alpha < 1.0:
+                hx = (1.0 - alpha) * hx + alpha * cf[0]
+                hy = (1.0 - alpha) * hy + alpha * cf[1]
+                hz = (1.0 - alpha) * hz + alpha * cf[2]
+            else:
+                hx, hy, hz = cf[0], cf[1], cf[2]
+            hn = math.sqrt(hx * hx + hy * hy + hz * hz)
+            if agate >= 0.0 and abs(hn - grav) > agate:
+                cond = True
+            if cgate >= -1.0 and -(hx * dI[0] + hy * dI[1] + hz * dI[2]) < cgate * hn:
+                cond = True
+            gate = cond and (nmax < 0 or count < nmax)
+            count = count + 1 if cond else 0
+        cut = turn or gate
+        turning[k] = cut
+        if not cut:
             for j in range(3):
-                u = xgv[j] + (C[j, 0] * F[k, 0] + C[j, 1] * F[k, 1] + C[j, 2] * F[k, 2])
+                u = xgv[j] + cf[j]
                 # u = x_GV - x_AV with x_AV = -C f; y = F(u) by DF2T sections
                 x = u
                 for s in range(ns):
@@ -265,7 +443,7 @@ def _scheme_kernel(G, F, dt, sos, b0, kcal, thr):  # pragma: no cover - compiled
         nx = math.sqrt(xh[0] ** 2 + xh[1] ** 2 + xh[2] ** 2)
         px, py, pz = dI[0], dI[1], dI[2]
         dI[0], dI[1], dI[2] = xh[0] / nx, xh[1] / nx, xh[2] / nx
-        if kcal > 0.0 and not turn:
+        if kcal > 0.0 and not turn and not cond:
             # residual bias across the vertical, in I: d x (dd/dt); to sensor axes: C^T
             vx, vy, vz = (dI[0] - px) / dt, (dI[1] - py) / dt, (dI[2] - pz) / dt
             cx = dI[1] * vz - dI[2] * vy
