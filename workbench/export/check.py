@@ -25,6 +25,7 @@ call over the same samples after a warm-up call, divided by the sample count).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import shutil
@@ -455,9 +456,13 @@ def _recording_inputs(level1: InertialDesign, scenario: dict, path):
         g = np.stack([np.interp(tu, t, rec.gyro[:, i]) for i in range(3)], axis=-1)
         a = np.stack([np.interp(tu, t, rec.accel[:, i]) for i in range(3)], axis=-1)
         t = tu
-    # replay's configuration for this recording (what `replay --export` writes), at its rate
-    level1 = design_from_config(level1_configs(rec)["paper3_cal"], level1.name, rate,
-                                level1.provenance)
+    # replay's configuration for this recording (what `replay --export` writes), at its rate;
+    # replay's paper3_inertial_cal takes F, T, calibration and the raw turn threshold only
+    cfg = dataclasses.replace(level1_configs(rec)["paper3_cal"], turn_tau=None,
+                              turn_release=None, accel_gate=None, angle_gate=None,
+                              gate_timeout=None, gate_tau=None)
+    level1 = design_from_config(cfg, level1.name, rate, level1.provenance,
+                                notes=("configuration of replay for this recording",))
     rest = static_mask(g, a, rate, gyro_tol=REST_GYRO_TOL, accel_tol=REST_ACCEL_TOL)
     bias = initial_rest_bias(g, rest, rate)
     return level1, t, g, a, np.zeros(3) if bias is None else bias

@@ -109,18 +109,47 @@ def _provenance(prov: Provenance, l1: InertialDesign, l2: tuple[Level2Design, ..
         f"level 1: {l1.name}, F = {l1.filter}, T = {l1.T!r} s, rate = {l1.rate_hz!r} Hz "
         f"(dt = {l1.dt!r} s)",
         "  calibration tau = " + ("off" if l1.calibration_tau is None
-                                  else f"{l1.calibration_tau!r} s")
-        + ", turn threshold = " + ("off" if l1.turn_threshold is None
-                                   else f"{l1.turn_threshold!r} rad/s"),
+                                  else f"{l1.calibration_tau!r} s"),
+        "  turn disconnection: " + _turn_text(l1),
+        "  acceleration gate: " + _gate_text(l1),
+    ] + [f"  {line}" for line in l1.notes] + [
         f"level 2: rate = {l2[0].rate_hz!r} Hz (dt = {1.0 / l2[0].rate_hz!r} s)",
     ] + [f"  {d.name}: {d.description}" for d in l2]
     return "\n".join(f" * {s}" for s in lines)
+
+
+def _deg(x: float) -> str:
+    return f"{float(np.rad2deg(x))!r} deg"
+
+
+def _turn_text(d: InertialDesign) -> str:
+    if d.turn_threshold is None:
+        return "off"
+    return (f"threshold {d.turn_threshold!r} rad/s ({_deg(d.turn_threshold)}/s), release "
+            + ("= threshold (no hysteresis)" if d.turn_release is None else
+               f"{d.turn_release!r} rad/s ({_deg(d.turn_release)}/s)")
+            + ", low-pass " + ("off (raw rate)" if d.turn_tau is None
+                               else f"tau {d.turn_tau!r} s"))
+
+
+def _gate_text(d: InertialDesign) -> str:
+    if not d.gated:
+        return "off"
+    parts = []
+    if d.accel_gate is not None:
+        parts.append(f"| |f_lp| - g | > {d.accel_gate!r} m/s^2 (g = {d.gravity!r} m/s^2)")
+    if d.angle_gate is not None:
+        parts.append(f"angle(AV, estimate) > {d.angle_gate!r} rad ({_deg(d.angle_gate)})")
+    return (" or ".join(parts) + ", f low-pass "
+            + ("off" if d.gate_tau is None else f"tau {d.gate_tau!r} s")
+            + ", timeout " + ("none" if d.gate_timeout is None else f"{d.gate_timeout!r} s"))
 
 
 def _level1_block(d: InertialDesign, precision: str) -> str:
     lit = lambda v: c_literal(v, precision)  # noqa: E731
     cal = d.calibration_tau is not None and d.calibration_gain > 0.0
     turns = d.turn_threshold is not None
+    p = d.params
     out = [
         f"/* {d.name}: F = {d.filter}, T = {d.T!r} s, Tustin at dt = {d.dt!r} s "
         f"({d.rate_hz!r} Hz);",
@@ -140,13 +169,47 @@ def _level1_block(d: InertialDesign, precision: str) -> str:
     if cal:
         out.append(f"#define WB_L1_KCAL {lit(d.calibration_gain)}  /* 1 - exp(-dt/tau), "
                    f"tau = {d.calibration_tau!r} s */")
-    out.append("/* Turn disconnection: the AV is cut on every sample where |(w - b) . d| exceeds")
-    out.append(" * the threshold (raw calibrated rate, no low-pass, no hysteresis) and there is no")
-    out.append(" * acceleration gate: exactly the engine's estimate_inertial_scheme. */")
-    out.append(f"#define WB_L1_TURNS {int(turns)}")
+    out += [
+        "/* Turn disconnection: " + _turn_text(d) + ".",
+        " * r = (w - b) . d on the calibrated rate about the last vertical, r_lp += beta (r - r_lp)",
+        " * with beta = 1 - exp(-dt/tau); a turn starts when |r_lp| > threshold and ends when",
+        " * |r_lp| <= release.  In a turn the AV is cut: F(p) held, the vertical on the gyros,",
+        " * calibration frozen (workbench.simulation.level1_inertial.estimate_inertial_scheme). */",
+        f"#define WB_L1_TURNS {int(turns)}",
+    ]
     if turns:
-        out.append(f"#define WB_L1_TURN_THRESHOLD {lit(d.turn_threshold)}  /* rad/s "
-                   f"({float(np.rad2deg(d.turn_threshold))!r} deg/s) about the vertical */")
+        out += [f"#define WB_L1_TURN_THRESHOLD {lit(p.turn_on)}  /* rad/s "
+                f"({_deg(p.turn_on)}/s) about the vertical */",
+                f"#define WB_L1_TURN_RELEASE {lit(p.turn_off)}  /* rad/s ({_deg(p.turn_off)}/s) */",
+                f"#define WB_L1_TURN_LOWPASS {int(p.turn_beta < 1.0)}"]
+        if p.turn_beta < 1.0:
+            out.append(f"#define WB_L1_TURN_BETA {lit(p.turn_beta)}  /* 1 - exp(-dt/tau), "
+                       f"tau = {d.turn_tau!r} s */")
+    out += [
+        "/* Acceleration gate: " + _gate_text(d) + ".",
+        " * f_lp += alpha (C f - f_lp) in frame I (alpha = 1 - exp(-dt/tau_g)); the AV is cut",
+        " * while | |f_lp| - g | > gate or -f_lp . d_I < |f_lp| cos(angle gate), for at most",
+        " * N consecutive samples of that condition, then reconnected until it clears; the",
+        " * calibration is frozen whenever the condition holds. */",
+        f"#define WB_L1_GATE {int(d.gated)}",
+    ]
+    if d.gated:
+        out += [f"#define WB_L1_GATE_LOWPASS {int(p.gate_alpha < 1.0)}",
+                f"#define WB_L1_ACCEL_GATE {int(p.accel_gate >= 0.0)}",
+                f"#define WB_L1_ANGLE_GATE {int(p.cos_angle_gate >= -1.0)}",
+                f"#define WB_L1_GATE_TIMEOUT {int(p.gate_max >= 0)}"]
+        if p.gate_alpha < 1.0:
+            out.append(f"#define WB_L1_GATE_ALPHA {lit(p.gate_alpha)}  /* 1 - exp(-dt/tau_g), "
+                       f"tau_g = {d.gate_tau!r} s */")
+        if p.accel_gate >= 0.0:
+            out += [f"#define WB_L1_ACCEL_GATE_MPS2 {lit(p.accel_gate)}  /* m/s^2 */",
+                    f"#define WB_L1_GRAVITY {lit(p.gravity)}  /* m/s^2 */"]
+        if p.cos_angle_gate >= -1.0:
+            out.append(f"#define WB_L1_COS_ANGLE_GATE {lit(p.cos_angle_gate)}  /* cos of "
+                       f"{d.angle_gate!r} rad */")
+        if p.gate_max >= 0:
+            out.append(f"#define WB_L1_GATE_MAX {p.gate_max}  /* samples: timeout "
+                       f"{d.gate_timeout!r} s */")
     return "\n".join(out)
 
 

@@ -11,8 +11,13 @@ Level 1 — the any-orientation estimators of
 :mod:`workbench.simulation.level1_inertial` (:data:`LEVEL1_ESTIMATORS`):
 
 * ``paper3_inertial_cal``: :func:`~workbench.simulation.level1_inertial.estimate_inertial_scheme`
-  with the scenario's ``F``, ``T``, calibration time constant (``[level1.calibration]``)
-  and yaw-rate threshold (``[level1.turns]``);
+  with the scenario's ``F``, ``T``, calibration time constant (``[level1.calibration]``),
+  turn disconnection (``[level1.turns]``: ``yaw_rate_threshold_dps``, ``lowpass_s``,
+  ``release_dps``) and acceleration gate (``[level1.gate]``: ``accel_gate_mps2``,
+  ``angle_gate_deg``, ``timeout_s``, ``gate_tau``, ``gravity_mps2``; exported only when
+  the scenario enables it).  The body-frame engine's roll-in rollback
+  (``rollback_s``) and calibration hold-off (``holdoff_s``) are not part of this
+  engine and are not exported; the record says so (:attr:`InertialDesign.notes`);
 * ``paper3_inertial``: the plain formula
   (:func:`~workbench.simulation.level1_inertial.estimate_inertial`), i.e. the same
   recursion with no calibration and no disconnection.
@@ -77,8 +82,23 @@ class InertialDesign:
     calibration_gain : float
         ``κ = 1 − exp(−dt/τ)`` (0 when off), as the engine computes it.
     turn_threshold : float or None
-        Disconnection threshold on the calibrated rate about the estimated
+        Disconnection threshold on the (low-passed) calibrated rate about the estimated
         vertical (rad/s); None: never disconnected.
+    turn_tau : float or None
+        Low-pass time constant of that rate (s); None: raw rate.
+    turn_release : float or None
+        Rate at or below which a turn ends (rad/s, hysteresis); None: the threshold.
+    accel_gate, angle_gate, gate_timeout, gate_tau : float or None
+        Acceleration gate (m/s², rad, s, s; as ``estimate_inertial_scheme``); None: off.
+    gravity : float
+        ``g`` of the magnitude gate (m/s²).
+    params : SchemeParameters
+        The engine's kernel record at ``dt``
+        (:func:`workbench.simulation.level1_inertial.scheme_parameters`): the discrete
+        coefficients the C is written from.
+    notes : tuple of str
+        Lines for the generated comment: where the configuration came from and what
+        of it is not exported.
     provenance : Provenance
     """
 
@@ -91,6 +111,14 @@ class InertialDesign:
     calibration_gain: float
     turn_threshold: float | None
     provenance: Provenance = field(compare=False)
+    turn_tau: float | None = None
+    turn_release: float | None = None
+    accel_gate: float | None = None
+    angle_gate: float | None = None
+    gate_timeout: float | None = None
+    gate_tau: float | None = None
+    gravity: float = 9.80665
+    notes: tuple[str, ...] = field(default=(), compare=False)
 
     @property
     def dt(self) -> float:
@@ -100,7 +128,24 @@ class InertialDesign:
     def engine_kwargs(self) -> dict:
         """Keyword arguments of ``estimate_inertial_scheme`` that reproduce this design."""
         return {"filter": self.filter, "T": self.T, "calibration_tau": self.calibration_tau,
-                "turn_threshold": self.turn_threshold}
+                "turn_threshold": self.turn_threshold, "turn_tau": self.turn_tau,
+                "turn_release": self.turn_release, "accel_gate": self.accel_gate,
+                "angle_gate": self.angle_gate, "gate_timeout": self.gate_timeout,
+                "gate_tau": self.gate_tau, "gravity": self.gravity}
+
+    @property
+    def params(self):
+        """The engine's kernel record at ``dt`` (:class:`SchemeParameters`)."""
+        from workbench.simulation.level1_inertial import scheme_parameters
+
+        kw = self.engine_kwargs()
+        del kw["filter"], kw["T"]
+        return scheme_parameters(self.dt, **kw)
+
+    @property
+    def gated(self) -> bool:
+        """True when an acceleration gate test is exported."""
+        return self.accel_gate is not None or self.angle_gate is not None
 
 
 @dataclass(frozen=True)
@@ -181,23 +226,50 @@ def inertial_design(scenario: dict, estimator: str = "paper3_inertial_cal",
 
     rate = _rate("rate_hz", scenario["imu"]["rate_hz"] if rate_hz is None else rate_hz)
     return design_from_config(config_from_scenario(scenario), estimator, rate,
-                              scenario_provenance(scenario, path))
+                              scenario_provenance(scenario, path),
+                              notes=_scenario_notes(scenario, estimator))
+
+
+def _scenario_notes(scenario: dict, estimator: str) -> tuple[str, ...]:
+    """What of the scenario's [level1.turns], [level1.gate], [level1.calibration] is exported."""
+    l1 = scenario.get("level1", {})
+    turns, gate, cal = l1.get("turns", {}), l1.get("gate", {}), l1.get("calibration", {})
+    if estimator != "paper3_inertial_cal":
+        return ("plain formula: no calibration, no turn disconnection, no gate "
+                "(whatever the scenario sets)",)
+    on = lambda t: "enabled" if t.get("enabled", False) else "disabled"  # noqa: E731
+    notes = [f"scenario [level1.turns] {on(turns)}, [level1.gate] {on(gate)}"
+             + ("" if gate.get("enabled", False) else
+                " (gate not exported; enable it in the scenario to export it)")]
+    left = []
+    if turns.get("enabled", False) and turns.get("rollback_s"):
+        left.append(f"[level1.turns] rollback_s = {turns['rollback_s']!r}")
+    if cal.get("enabled", False) and cal.get("holdoff_s"):
+        left.append(f"[level1.calibration] holdoff_s = {cal['holdoff_s']!r}")
+    if left:
+        notes.append("not exported (body-frame engine only, not in estimate_inertial_scheme): "
+                     + ", ".join(left))
+    return tuple(notes)
 
 
 def design_from_config(config, estimator: str, rate_hz: float,
-                       provenance: Provenance) -> InertialDesign:
+                       provenance: Provenance, notes: tuple[str, ...] = ()) -> InertialDesign:
     """The any-orientation form ``estimator`` of a level-1 configuration at ``rate_hz``.
 
     Parameters
     ----------
     config : workbench.simulation.level1.Level1Config
-        ``filter``, ``T``, ``calibration``/``calibration_tau`` and ``turn_threshold`` are
-        used (what the engine takes; ``paper3_inertial`` uses only ``filter`` and ``T``).
+        ``filter``, ``T``, ``calibration``/``calibration_tau``, ``turn_threshold``,
+        ``turn_tau``, ``turn_release``, ``accel_gate``, ``angle_gate``, ``gate_timeout``,
+        ``gate_tau`` and ``gravity`` are used (what the engine takes; ``paper3_inertial``
+        uses only ``filter`` and ``T``).
     estimator : str
         One of :data:`LEVEL1_ESTIMATORS`.
     rate_hz : float
         Export rate (Hz).
     provenance : Provenance
+    notes : tuple of str
+        Lines for the generated comment (see :func:`inertial_design`).
     """
     from workbench.simulation import discretize
 
@@ -215,8 +287,15 @@ def design_from_config(config, estimator: str, rate_hz: float,
     tau = cfg.calibration_tau if scheme and cfg.calibration else None
     thr = cfg.turn_threshold if scheme else None
     kcal = 0.0 if tau is None else -math.expm1(-dt / positive("calibration_tau", tau))
-    return InertialDesign(estimator, cfg.filter, float(cfg.T), rate, sos, tau, kcal, thr,
-                          provenance)
+    opt = lambda name: getattr(cfg, name) if scheme else None  # noqa: E731
+    d = InertialDesign(estimator, cfg.filter, float(cfg.T), rate, sos, tau, kcal, thr,
+                       provenance, turn_tau=opt("turn_tau") if thr is not None else None,
+                       turn_release=opt("turn_release") if thr is not None else None,
+                       accel_gate=opt("accel_gate"), angle_gate=opt("angle_gate"),
+                       gate_timeout=opt("gate_timeout"), gate_tau=opt("gate_tau"),
+                       gravity=float(cfg.gravity), notes=tuple(notes))
+    _ = d.params                # checked by the engine's own function (ValueError)
+    return d
 
 
 def level2_designs(scenario: dict, gnss_rate_hz: float | None = None,
