@@ -127,3 +127,21 @@ def test_float_export_with_gate_has_no_hidden_double_arithmetic(tmp_path):
                         str(tmp_path / "workbench_filters.c"), "-o", str(tmp_path / "f.o")],
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
+
+
+def test_cli_json_lists_the_exported_level1_features(tmp_path, capsys):
+    from workbench.shell.cli import main
+
+    sc = tmp_path / "gate.toml"
+    sc.write_text("[level1.gate]\nenabled = true\n[level1.turns]\nrelease_dps = 3.0\n")
+    rc = main(["export", "--target", "c", "--out", str(tmp_path / "out"), "--scenario",
+               str(sc), "--json"])
+    assert rc == 0
+    import json
+    f = json.loads(capsys.readouterr().out)["level1_features"]
+    assert f["turns"] == {"threshold_dps": pytest.approx(5.0), "release_dps": pytest.approx(3.0),
+                          "lowpass_s": 0.5}
+    assert f["gate"]["angle_gate_deg"] == pytest.approx(20.0)
+    assert f["gate"]["timeout_s"] == 10.0 and f["calibration_tau_s"] == 20.0
+    text = (tmp_path / "out" / "workbench_filters.c").read_text()
+    assert "#define WB_L1_GATE 1" in text and "[level1.gate] enabled" in text

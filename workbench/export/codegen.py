@@ -171,8 +171,9 @@ def _level1_block(d: InertialDesign, precision: str) -> str:
                    f"tau = {d.calibration_tau!r} s */")
     out += [
         "/* Turn disconnection: " + _turn_text(d) + ".",
-        " * r = (w - b) . d on the calibrated rate about the last vertical, r_lp += beta (r - r_lp)",
-        " * with beta = 1 - exp(-dt/tau); a turn starts when |r_lp| > threshold and ends when",
+        " * r = (w - b) . d, the calibrated rate about the last vertical, is low-passed:",
+        " * r_lp = (1 - beta) r_lp + beta r, beta = 1 - exp(-dt/tau); a turn starts when",
+        " * |r_lp| > threshold and ends when",
         " * |r_lp| <= release.  In a turn the AV is cut: F(p) held, the vertical on the gyros,",
         " * calibration frozen (workbench.simulation.level1_inertial.estimate_inertial_scheme). */",
         f"#define WB_L1_TURNS {int(turns)}",
@@ -187,9 +188,9 @@ def _level1_block(d: InertialDesign, precision: str) -> str:
                        f"tau = {d.turn_tau!r} s */")
     out += [
         "/* Acceleration gate: " + _gate_text(d) + ".",
-        " * f_lp += alpha (C f - f_lp) in frame I (alpha = 1 - exp(-dt/tau_g)); the AV is cut",
-        " * while | |f_lp| - g | > gate or -f_lp . d_I < |f_lp| cos(angle gate), for at most",
-        " * N consecutive samples of that condition, then reconnected until it clears; the",
+        " * f_lp = (1 - alpha) f_lp + alpha C f in frame I, alpha = 1 - exp(-dt/tau_g); the AV",
+        " * is cut while | |f_lp| - g | > gate or -f_lp . d_I < |f_lp| cos(angle gate), for at",
+        " * most N consecutive samples of that condition, then reconnected until it clears; the",
         " * calibration is frozen whenever the condition holds. */",
         f"#define WB_L1_GATE {int(d.gated)}",
     ]

@@ -356,6 +356,25 @@ def _dcm(q, C):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
+def _turn_test(rbar, turn, r, thr, thr_off, tbeta):  # pragma: no cover - compiled
+    """(r̄, s): low-pass of the rate (tbeta < 1) and the hysteresis test."""
+    rbar = (1.0 - tbeta) * rbar + tbeta * r if tbeta < 1.0 else r
+    return rbar, abs(rbar) > (thr_off if turn else thr)
+
+
+@numba.njit(cache=True)
+def _gate_test(h, cf, dI, count, agate, grav, cgate, nmax, alpha):  # pragma: no cover
+    """(condition, cut, count): f low-passed in I (``h`` in place), both tests, timeout."""
+    for j in range(3):
+        h[j] = (1.0 - alpha) * h[j] + alpha * cf[j] if alpha < 1.0 else cf[j]
+    hn = math.sqrt(h[0] * h[0] + h[1] * h[1] + h[2] * h[2])
+    cond = (agate >= 0.0 and abs(hn - grav) > agate) or \
+        (cgate >= -1.0 and -(h[0] * dI[0] + h[1] * dI[1] + h[2] * dI[2]) < cgate * hn)
+    gate = cond and (nmax < 0 or count < nmax)
+    return cond, gate, (count + 1 if cond else 0)
+
+
+@numba.njit(cache=True)
 def _scheme_kernel(G, F, dt, sos, b0, p):  # pragma: no cover - compiled
     kcal, thr, thr_off, tbeta = p.kcal, p.turn_on, p.turn_off, p.turn_beta
     agate, grav, cgate, nmax, alpha = p.accel_gate, p.gravity, p.cos_angle_gate, \
@@ -385,7 +404,9 @@ def _scheme_kernel(G, F, dt, sos, b0, p):  # pragma: no cover - compiled
     # turn-test state (low-passed rate, hysteresis) and gate state (low-passed f in I)
     rbar = (G[0, 0] - b[0]) * dI[0] + (G[0, 1] - b[1]) * dI[1] + (G[0, 2] - b[2]) * dI[2]
     turn = False
-    hx, hy, hz = F[0, 0], F[0, 1], F[0, 2]
+    h = np.empty(3)
+    for j in range(3):
+        h[j] = F[0, j]
     count = 0
     h2 = dt * dt / 12.0
     for k in range(1, n):
@@ -400,33 +421,14 @@ def _scheme_kernel(G, F, dt, sos, b0, p):  # pragma: no cover - compiled
         # low-passed (tbeta < 1), with hysteresis (thr_off < thr)
         if thr >= 0.0:
             r = w1x * down[k - 1, 0] + w1y * down[k - 1, 1] + w1z * down[k - 1, 2]
-            if tbeta < 1.0:
-                rbar = (1.0 - tbeta) * rbar + tbeta * r
-            else:
-                rbar = r
-            if turn:
-                turn = abs(rbar) > thr_off
-            else:
-                turn = abs(rbar) > thr
+            rbar, turn = _turn_test(rbar, turn, r, thr, thr_off, tbeta)
         for j in range(3):
             cf[j] = C[j, 0] * F[k, 0] + C[j, 1] * F[k, 1] + C[j, 2] * F[k, 2]   # C f = -x_AV
         # acceleration gate on f low-passed in I, against the a-priori estimate d_I
         cond = False
         gate = False
         if gating:
-            if alpha < 1.0:
-                hx = (1.0 - alpha) * hx + alpha * cf[0]
-                hy = (1.0 - alpha) * hy + alpha * cf[1]
-                hz = (1.0 - alpha) * hz + alpha * cf[2]
-            else:
-                hx, hy, hz = cf[0], cf[1], cf[2]
-            hn = math.sqrt(hx * hx + hy * hy + hz * hz)
-            if agate >= 0.0 and abs(hn - grav) > agate:
-                cond = True
-            if cgate >= -1.0 and -(hx * dI[0] + hy * dI[1] + hz * dI[2]) < cgate * hn:
-                cond = True
-            gate = cond and (nmax < 0 or count < nmax)
-            count = count + 1 if cond else 0
+            cond, gate, count = _gate_test(h, cf, dI, count, agate, grav, cgate, nmax, alpha)
         cut = turn or gate
         turning[k] = cut
         if not cut:

@@ -82,7 +82,8 @@ def run(args) -> dict:
     out = {"target": "c", "precision": args.precision, "estimator": est,
            "rate_hz": l1.rate_hz, "gnss_rate_hz": mc.rate_hz, "T": l1.T,
            "scenario": l1.provenance.scenario_path,
-           "scenario_sha256": l1.provenance.scenario_sha256, "files": []}
+           "scenario_sha256": l1.provenance.scenario_sha256,
+           "level1_features": _features(l1), "files": []}
     if args.out is not None:
         paths = write_files(generate_c(l1, mc, kf, args.precision), args.out)
         out["files"] = [str(p) for p in paths]
@@ -107,16 +108,45 @@ def run(args) -> dict:
     return out
 
 
+def _features(l1) -> dict:
+    """What of level 1 is exported (degrees at display): calibration, turns, gate."""
+    deg = lambda x: None if x is None else float(math.degrees(x))  # noqa: E731
+    gate = None
+    if l1.gated:
+        gate = {"accel_gate_mps2": l1.accel_gate, "angle_gate_deg": deg(l1.angle_gate),
+                "timeout_s": l1.gate_timeout, "gate_tau_s": l1.gate_tau,
+                "gravity_mps2": l1.gravity}
+    turns = None
+    if l1.turn_threshold is not None:
+        turns = {"threshold_dps": deg(l1.turn_threshold),
+                 "release_dps": deg(l1.turn_release if l1.turn_release is not None
+                                    else l1.turn_threshold),
+                 "lowpass_s": l1.turn_tau}
+    return {"calibration_tau_s": l1.calibration_tau, "turns": turns, "gate": gate}
+
+
+def _features_line(f: dict) -> str:
+    t, g = f["turns"], f["gate"]
+    turns = "off" if t is None else (f"{t['threshold_dps']:g} deg/s on, {t['release_dps']:g} "
+                                     f"off, low-pass {t['lowpass_s'] or 0:g} s")
+    gate = "off" if g is None else ", ".join(f"{k} {v:g}" for k, v in g.items()
+                                             if v is not None)
+    cal = "off" if f["calibration_tau_s"] is None else f"tau {f['calibration_tau_s']:g} s"
+    return f"level 1: calibration {cal}; turns {turns}; gate {gate}"
+
+
 def render(r: dict) -> str:
     if "compiler" not in r:
         lines = [f"exported {r['estimator']} (T = {r['T']:g} s at {r['rate_hz']:g} Hz) and the "
                  f"level-2 cascade and KF (at {r['gnss_rate_hz']:g} Hz), {r['precision']}",
-                 f"scenario {r['scenario']} (sha256 {r['scenario_sha256'][:16]}...)"]
+                 f"scenario {r['scenario']} (sha256 {r['scenario_sha256'][:16]}...)",
+                 _features_line(r["level1_features"])]
         return "\n".join(lines + [f"  {p}" for p in r["files"]])
     l1, l2 = r["level1"], r["level2"]
     by = ", ".join(f"{k} {v:.3g}" for k, v in l2["by_estimator"].items())
     lines = [f"check of the {r['precision']} export ({r['export']['estimator']}) "
              f"with {r['compiler']}",
+             _features_line(r["export"]["level1_features"]),
              f"level 1 on {l1['source']} ({l1['samples']} samples):",
              f"  max angle between C and Python down vectors {l1['max_angle_diff_rad']:.3g} rad "
              f"(target {l1['target_rad']:g}: {'met' if l1['met'] else 'MISSED'})",
