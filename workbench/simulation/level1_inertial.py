@@ -422,8 +422,9 @@ def _scheme_kernel(G, F, dt, sos, b0, p):  # pragma: no cover - compiled
         if thr >= 0.0:
             r = w1x * down[k - 1, 0] + w1y * down[k - 1, 1] + w1z * down[k - 1, 2]
             rbar, turn = _turn_test(rbar, turn, r, thr, thr_off, tbeta)
-        for j in range(3):
-            cf[j] = C[j, 0] * F[k, 0] + C[j, 1] * F[k, 1] + C[j, 2] * F[k, 2]   # C f = -x_AV
+        if gating or not turn:
+            for j in range(3):
+                cf[j] = C[j, 0] * F[k, 0] + C[j, 1] * F[k, 1] + C[j, 2] * F[k, 2]  # C f = -x_AV
         # acceleration gate on f low-passed in I, against the a-priori estimate d_I
         cond = False
         gate = False
