@@ -15,7 +15,11 @@ folder, compiles them with the system C compiler (``cc -std=c99 -Wall -Wextra
   scenario's one-sigma errors and one outage (so coasting is exercised).
 
 The Python engines are :func:`~workbench.simulation.level1_inertial.estimate_inertial_scheme`
-(or ``estimate_inertial``) and :func:`~workbench.simulation.level2.run_estimator`.
+(or ``estimate_inertial``), with every option the design holds (calibration, turn
+low-pass and hysteresis, acceleration gate: the simulated flight's turns exercise the
+first two, a scenario with ``[level1.gate] enabled = true`` the gate), and
+:func:`~workbench.simulation.level2.run_estimator`.  On a recording the design is
+``replay``'s configuration for it, which uses the raw turn threshold and no gate.
 Reported: the largest angle between the C and Python down vectors (rad,
 ``atan2(|a × b|, a·b)``), the largest absolute difference of the level-2
 estimates (m, m/s, m/s² mixed), and the time per sample of the C step (in the
