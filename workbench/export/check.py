@@ -15,7 +15,11 @@ folder, compiles them with the system C compiler (``cc -std=c99 -Wall -Wextra
   scenario's one-sigma errors and one outage (so coasting is exercised).
 
 The Python engines are :func:`~workbench.simulation.level1_inertial.estimate_inertial_scheme`
-(or ``estimate_inertial``) and :func:`~workbench.simulation.level2.run_estimator`.
+(or ``estimate_inertial``), with every option the design holds (calibration, turn
+low-pass and hysteresis, acceleration gate: the simulated flight's turns exercise the
+first two, a scenario with ``[level1.gate] enabled = true`` the gate), and
+:func:`~workbench.simulation.level2.run_estimator`.  On a recording the design is
+``replay``'s configuration for it, which uses the raw turn threshold and no gate.
 Reported: the largest angle between the C and Python down vectors (rad,
 ``atan2(|a × b|, a·b)``), the largest absolute difference of the level-2
 estimates (m, m/s, m/s² mixed), and the time per sample of the C step (in the
@@ -25,6 +29,7 @@ call over the same samples after a warm-up call, divided by the sample count).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import shutil
@@ -455,9 +460,13 @@ def _recording_inputs(level1: InertialDesign, scenario: dict, path):
         g = np.stack([np.interp(tu, t, rec.gyro[:, i]) for i in range(3)], axis=-1)
         a = np.stack([np.interp(tu, t, rec.accel[:, i]) for i in range(3)], axis=-1)
         t = tu
-    # replay's configuration for this recording (what `replay --export` writes), at its rate
-    level1 = design_from_config(level1_configs(rec)["paper3_cal"], level1.name, rate,
-                                level1.provenance)
+    # replay's configuration for this recording (what `replay --export` writes), at its rate;
+    # replay's paper3_inertial_cal takes F, T, calibration and the raw turn threshold only
+    cfg = dataclasses.replace(level1_configs(rec)["paper3_cal"], turn_tau=None,
+                              turn_release=None, accel_gate=None, angle_gate=None,
+                              gate_timeout=None, gate_tau=None)
+    level1 = design_from_config(cfg, level1.name, rate, level1.provenance,
+                                notes=("configuration of replay for this recording",))
     rest = static_mask(g, a, rate, gyro_tol=REST_GYRO_TOL, accel_tol=REST_ACCEL_TOL)
     bias = initial_rest_bias(g, rest, rate)
     return level1, t, g, a, np.zeros(3) if bias is None else bias
