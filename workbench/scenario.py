@@ -23,7 +23,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-__all__ = ["load_scenario", "default_scenario", "flatten", "check_values", "POSITIVE_KEYS",
+__all__ = ["load_scenario", "default_scenario", "shipped_scenarios", "flatten", "check_values", "POSITIVE_KEYS",
            "NONNEGATIVE_KEYS"]
 
 #: Flattened keys (regular expressions, full match) whose value must be > 0.
@@ -48,6 +48,21 @@ def _read_toml(path: Path) -> dict:
         raise ValueError(f"scenario file {path} is not valid TOML: {exc}") from None
     except OSError as exc:
         raise ValueError(f"cannot read scenario file {path}: {exc.strerror}") from None
+
+
+def shipped_scenarios() -> list[str]:
+    """Names of the scenario files shipped with the package (``default``, ``white_gnss``...)."""
+    return sorted(f.name[:-5] for f in resources.files("workbench.scenarios").iterdir()
+                  if f.name.endswith(".toml"))
+
+
+def _resolve(path: str | Path) -> Path:
+    """A path as given, or a shipped scenario named without ``.toml`` (e.g. ``white_gnss``)."""
+    p = Path(path)
+    if p.exists() or p.suffix or str(path) not in shipped_scenarios():
+        return p
+    with resources.as_file(resources.files("workbench.scenarios").joinpath(f"{path}.toml")) as f:
+        return Path(f)
 
 
 def default_scenario() -> dict:
@@ -98,6 +113,9 @@ def _merge(base: dict, user: dict, prefix: str, valid: list[str]) -> None:
 def load_scenario(path: str | Path | None = None) -> dict:
     """Load a scenario: the default, overlaid by the TOML file at ``path`` if given.
 
+    ``path`` may also name a shipped scenario without its suffix (``white_gnss``,
+    see :func:`shipped_scenarios`) when no file of that name exists.
+
     Raises
     ------
     ValueError
@@ -107,7 +125,7 @@ def load_scenario(path: str | Path | None = None) -> dict:
     scenario = default_scenario()
     if path is None:
         return scenario
-    user = _read_toml(Path(path))
+    user = _read_toml(_resolve(path))
     valid = list(flatten(scenario)) + list(_tables(scenario))
     _merge(scenario, user, "", valid)
     check_values(scenario)

@@ -5,10 +5,11 @@ single-axis truth of :func:`workbench.models.errormodels.level1_truth`, with the
 gyro drift of the scenario's ``level1.bias_model``; each result also says
 whether the error would stay bounded under a random-walk drift.
 
-Level 2: the full KF, the paper's reduced KF (variant (a), see
-:mod:`workbench.analysis.level2`), the reduced KF with its own optimal gains
-(variant (b)) and the compensation cascade ``mc``, against
-:func:`workbench.models.errormodels.level2_truth`.
+Level 2 (:mod:`workbench.analysis.level2_compare`): the optimal KF of the
+scenario (augmented with its Gauss–Markov GNSS states when it has them), the KF
+that ignores them, every reading of the paper's reduced KF and the compensation
+cascade ``mc``, against the scenario's truth
+(:func:`workbench.analysis.gnss_errors.level2_truth`).
 
 ``paper_claim`` checks the paper's level-2 statement, "the compensation scheme
 is not inferior to optimal Kalman filtering in accuracy and even exceeds it in
@@ -23,7 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from workbench.analysis import level2, tuning
+from workbench.analysis import level2_compare, tuning
 from workbench.analysis.covariance import level1_error_rms
 from workbench.analysis.exact import astatism_order
 from workbench.models import errormodels, filters
@@ -37,7 +38,8 @@ NOT_INFERIOR_TOL = 0.05
 REDUCED_VARIANT = (
     "a: K1 = K11, K2 = K22, K3 = K31 of the full steady-state gain, because the paper says "
     "its coefficients 'can be obtained as constants from steady-state Riccati equations'; "
-    "variant b (gains minimising the reduced filter's own error) is kf_reduced_optimal")
+    "variant b (gains minimising the reduced filter's own error as the discrete filter at the "
+    "GNSS rate) is kf_reduced_optimal; kf_reduced_a/c/d are the other readings")
 
 
 def _level1(scenario: dict, noise: errormodels.Level1Noise, tune: bool) -> dict:
@@ -126,13 +128,6 @@ def paper_claim_level1(est: dict) -> dict:
                         + f" (tolerance {NOT_INFERIOR_TOL:.0%})")}
 
 
-def _level2_entry(name: str, params: dict | None, noise) -> dict:
-    r = level2.level2_error_rms(name, params, noise)
-    r["contrib"] = {s: {"x_m": c["x_m"], "v_mps": c["v_mps"], "a_mps2": c["a_mps2"]}
-                    for s, c in r["contrib"].items()}
-    return r
-
-
 def compare_result(scenario: dict, tune: bool = False) -> dict:
     """The ``workbench compare`` document (keys of ``shared/CLI.md`` plus extras).
 
@@ -146,34 +141,11 @@ def compare_result(scenario: dict, tune: bool = False) -> dict:
         The ``paper_claim`` always uses the tuned cascade.
     """
     noise = errormodels.noise_model(scenario)
-    l2 = scenario["level2"]
-    T_sc = {"T": positive("level2.T_accel", l2["T_accel"]),
-            "T2": positive("level2.T_velocity", l2["T_velocity"]),
-            "T1": positive("level2.T_position", l2["T_position"])}
-    tuned = tuning.tune_cascade(noise.level2, start=(T_sc["T"], T_sc["T2"], T_sc["T1"]))
-    from workbench.analysis import riccati
-
-    sol = riccati.level2_kalman(noise.level2.S_a, noise.level2.R_x, noise.level2.R_v)
-    ga = riccati.reduced_gains_from_full(sol.K)
-    gb = level2.reduced_gains_optimal(noise.level2)
-    est: dict = {
-        "kf_full": _level2_entry("kf_full", None, noise.level2),
-        "kf_reduced": _level2_entry("kf_reduced", ga, noise.level2),
-        "kf_reduced_optimal": _level2_entry("kf_reduced_optimal", gb, noise.level2),
-    }
-    est["kf_full"]["gain"] = sol.K.tolist()
-    est["kf_reduced"].update(gains=ga, stable=riccati.reduced_is_stable(**ga), variant="a")
-    est["kf_reduced_optimal"].update(gains=gb, stable=riccati.reduced_is_stable(**gb),
-                                     variant="b")
-    mc_T = {k: tuned[k] for k in ("T", "T2", "T1")} if tune else T_sc
-    est["mc"] = _level2_entry("mc", mc_T, noise.level2)
-    est["mc"].update(mc_T, tuned=tune, filters={"acceleration": "paper3", "velocity": "butter2",
-                                                "position": "butter2"})
+    est, tuned = level2_compare.level2_estimators(scenario, tune)
     claim_est = dict(est)
     if not tune:
-        claim_est["mc"] = _level2_entry("mc", {k: tuned[k] for k in ("T", "T2", "T1")},
-                                        noise.level2)
-        claim_est["mc"].update({k: tuned[k] for k in ("T", "T2", "T1")})
+        claim_est["mc"] = level2_compare.mc_entry(
+            scenario, {k: tuned[k] for k in ("T", "T2", "T1")}, True)
     l1 = _level1(scenario, noise.level1, tune)
     return {
         "tuned": bool(tune),
@@ -183,6 +155,8 @@ def compare_result(scenario: dict, tune: bool = False) -> dict:
                    "paper_claim": paper_claim_level1(l1)},
         "level2": {"estimators": est,
                    "reduced_variant": REDUCED_VARIANT,
-                   "cost": "J = var_x/P*_xx + var_v/P*_vv (P* of the full KF; J >= 2)",
+                   "gnss_errors": level2_compare.ge.gnss_errors(scenario).to_dict(),
+                   "cost": level2_compare.COST_J,
+                   "cost_discrete": level2_compare.COST_J_DISCRETE,
                    "paper_claim": paper_claim_level2(claim_est)},
     }

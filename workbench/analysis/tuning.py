@@ -70,10 +70,15 @@ def tune_level1(filter_name: str, noise: Level1Noise, bounds=T_BOUNDS) -> dict:
             "at_bound": bool(abs(x - grid[0]) < 1e-3 or abs(x - grid[-1]) < 1e-3)}
 
 
-def cascade_cost(Ts, noise: Level2Noise, P_star=None, **filters_kw) -> float:
-    """Normalised cost ``J`` of the cascade with ``Ts = (T, T2, T1)`` (s); ``inf`` if unbounded."""
+def cascade_cost(Ts, noise: Level2Noise, P_star=None, truth=None, **filters_kw) -> float:
+    """Normalised cost ``J`` of the cascade with ``Ts = (T, T2, T1)`` (s); ``inf`` if unbounded.
+
+    ``truth`` (default the white model of ``noise``) and ``P_star`` (default the
+    white KF's covariance) let the cascade be judged against another truth, e.g.
+    with Gauss–Markov GNSS errors (:mod:`workbench.analysis.gnss_errors`).
+    """
     est = level2.cascade_estimator(*Ts, **filters_kw)
-    b = error_budget(errormodels.level2_truth(noise), est)
+    b = error_budget(errormodels.level2_truth(noise) if truth is None else truth, est)
     if P_star is None:
         from workbench.analysis import riccati
 
@@ -82,7 +87,7 @@ def cascade_cost(Ts, noise: Level2Noise, P_star=None, **filters_kw) -> float:
 
 
 def tune_cascade(noise: Level2Noise, start=(1.0, 2.0, 5.0), bounds=T_BOUNDS,
-                 **filters_kw) -> dict:
+                 truth=None, P_star=None, **filters_kw) -> dict:
     """``(T, T2, T1)`` minimising the cascade's normalised cost ``J``.
 
     Parameters
@@ -93,6 +98,8 @@ def tune_cascade(noise: Level2Noise, start=(1.0, 2.0, 5.0), bounds=T_BOUNDS,
         scaled from the full KF's slowest and fastest poles.
     bounds : (float, float)
         Search interval of every time constant (s).
+    truth, P_star : optional
+        Truth model and normaliser of :func:`cascade_cost` (default: white model).
 
     Returns
     -------
@@ -102,7 +109,8 @@ def tune_cascade(noise: Level2Noise, start=(1.0, 2.0, 5.0), bounds=T_BOUNDS,
     from workbench.analysis import riccati
 
     lo, hi = _check_bounds(bounds)
-    P_star = riccati.level2_kalman(noise.S_a, noise.R_x, noise.R_v).P
+    if P_star is None:
+        P_star = riccati.level2_kalman(noise.S_a, noise.R_x, noise.R_v).P
     poles = np.abs(riccati.level2_kalman(noise.S_a, noise.R_x, noise.R_v).poles)
     tau_fast, tau_slow = 1.0 / np.max(poles), 1.0 / np.min(poles)
     starts = [np.asarray(start, float),
@@ -114,7 +122,7 @@ def tune_cascade(noise: Level2Noise, start=(1.0, 2.0, 5.0), bounds=T_BOUNDS,
     def f(x):
         if np.any(x < lb) or np.any(x > ub):
             return np.inf
-        return cascade_cost(np.exp(x), noise, P_star, **filters_kw)
+        return cascade_cost(np.exp(x), noise, P_star, truth, **filters_kw)
 
     best_x, best_f = None, np.inf
     for s in starts:

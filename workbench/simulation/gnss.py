@@ -2,7 +2,7 @@
 
 Model of the fix at epoch ``t_j = j / f_gnss`` (``j = 0, 1, ...`` within the truth's span)::
 
-    p_j = p(t_j − L) + e_p,j + g_j        v_j = v(t_j − L) + e_v,j
+    p_j = p(t_j − L) + e_p,j + g_j        v_j = v(t_j − L) + e_v,j + h_j
 
 * ``e_p``, ``e_v``: white, per axis N(0, σ_x²), N(0, σ_v²) (the down axis scaled by
   ``vertical_scale``).  As intensities of the continuous-time equivalent
@@ -10,6 +10,8 @@ Model of the fix at epoch ``t_j = j / f_gnss`` (``j = 0, 1, ...`` within the tru
 * ``g``: optional first-order Gauss–Markov position error of stationary σ_g and
   correlation time τ_g, exactly discretised at the GNSS rate
   (``φ = exp(−1/(f τ_g))``, drive variance ``σ_g²(1 − φ²)``, stationary start).
+  In continuous time ``ġ = −g/τ_g + w``, ``E[w w'] = 2σ_g²/τ_g δ``.
+* ``h``: optional Gauss–Markov velocity error (σ_h, τ_h), modelled likewise.
 * ``L``: latency; the truth at ``t_j − L`` is interpolated by cubic Hermite
   splines (position with the velocity as derivative, velocity with the
   acceleration), exact at the truth's samples.  Epochs with ``t_j − L`` before
@@ -41,7 +43,7 @@ from workbench.validate import finite_array, nonnegative, positive
 __all__ = ["COMPONENTS", "GnssParams", "GnssOutput", "gnss_params_from_scenario", "simulate_gnss"]
 
 #: Component index of each random source in the GNSS spawn key ``(2, run, c)``.
-COMPONENTS = {"pos_white": 0, "vel_white": 1, "pos_gm": 2}
+COMPONENTS = {"pos_white": 0, "vel_white": 1, "pos_gm": 2, "vel_gm": 3}
 
 
 @dataclass(frozen=True)
@@ -60,6 +62,10 @@ class GnssParams:
         Stationary σ of the Gauss–Markov position error (m); 0 = off.
     gm_position_tau : float
         Its correlation time (s).
+    gm_velocity_sigma : float
+        Stationary σ of the Gauss–Markov velocity error (m/s); 0 = off.
+    gm_velocity_tau : float
+        Its correlation time (s).
     latency : float
         The fix stamped ``t`` reports the truth at ``t - latency`` (s).
     outages : tuple of (start, end)
@@ -73,6 +79,8 @@ class GnssParams:
     velocity_sigma: float = 0.0
     gm_position_sigma: float = 0.0
     gm_position_tau: float = 60.0
+    gm_velocity_sigma: float = 0.0
+    gm_velocity_tau: float = 60.0
     latency: float = 0.0
     outages: tuple[tuple[float, float], ...] = ()
     vertical_scale: float = 1.0
@@ -84,6 +92,9 @@ class GnssParams:
         nonnegative("gnss gm_position_sigma", self.gm_position_sigma)
         if self.gm_position_sigma > 0:
             positive("gnss gm_position_tau", self.gm_position_tau)
+        nonnegative("gnss gm_velocity_sigma", self.gm_velocity_sigma)
+        if self.gm_velocity_sigma > 0:
+            positive("gnss gm_velocity_tau", self.gm_velocity_tau)
         nonnegative("gnss latency", self.latency)
         nonnegative("gnss vertical_scale", self.vertical_scale)
         for i, w in enumerate(self.outages):
@@ -125,6 +136,9 @@ def gnss_params_from_scenario(scenario: dict) -> GnssParams:
         velocity_sigma=nonnegative("gnss.velocity_sigma_mps", g["velocity_sigma_mps"]),
         gm_position_sigma=nonnegative("gnss.gm_position_sigma_m", g.get("gm_position_sigma_m", 0.0)),
         gm_position_tau=positive("gnss.gm_position_tau_s", g.get("gm_position_tau_s", 60.0)),
+        gm_velocity_sigma=nonnegative("gnss.gm_velocity_sigma_mps",
+                                      g.get("gm_velocity_sigma_mps", 0.0)),
+        gm_velocity_tau=positive("gnss.gm_velocity_tau_s", g.get("gm_velocity_tau_s", 60.0)),
         latency=nonnegative("gnss.latency_s", g.get("latency_s", 0.0)),
         outages=tuple((float(w[0]), float(w[1])) if len(w) == 2 else tuple(w) for w in outages),
     )
@@ -147,9 +161,11 @@ class GnssOutput:
         usable there); equals ``t_j * f_imu`` when the rates divide.
     pos_noise, vel_noise : ndarray, shape (R, m, 3)
         Realised receiver errors w.r.t. the truth at ``t_j - latency``
-        (white + Gauss–Markov; white).
+        (white + Gauss–Markov each).
     pos_gm : ndarray, shape (R, m, 3)
         Gauss–Markov part of ``pos_noise``.
+    vel_gm : ndarray, shape (R, m, 3)
+        Gauss–Markov part of ``vel_noise``.
     pos_error, vel_error : ndarray, shape (R, m, 3)
         Total error w.r.t. the truth at the stamp ``t_j`` (includes the latency
         effect): what an estimator that ignores latency sees.
@@ -165,6 +181,7 @@ class GnssOutput:
     pos_noise: np.ndarray
     vel_noise: np.ndarray
     pos_gm: np.ndarray
+    vel_gm: np.ndarray
     pos_error: np.ndarray
     vel_error: np.ndarray
     runs: np.ndarray
@@ -234,6 +251,7 @@ def simulate_gnss(truth, params: GnssParams, seed: SeedLike, runs: int | Sequenc
     pos_w = np.zeros((R, m, 3))
     vel_w = np.zeros((R, m, 3))
     pos_gm = np.zeros((R, m, 3))
+    vel_gm = np.zeros((R, m, 3))
     for i, r in enumerate(ids):
         r = int(r)
         if params.position_sigma > 0:
@@ -246,9 +264,14 @@ def simulate_gnss(truth, params: GnssParams, seed: SeedLike, runs: int | Sequenc
             pos_gm[i] = gauss_markov(generator(seed, "gnss", r, COMPONENTS["pos_gm"]), m,
                                      params.gm_position_sigma * scale, params.gm_position_tau,
                                      1.0 / params.rate)
+        if params.gm_velocity_sigma > 0:
+            vel_gm[i] = gauss_markov(generator(seed, "gnss", r, COMPONENTS["vel_gm"]), m,
+                                     params.gm_velocity_sigma * scale, params.gm_velocity_tau,
+                                     1.0 / params.rate)
     pos_noise = pos_w + pos_gm
+    vel_noise = vel_w + vel_gm
     pos = p_true + pos_noise
-    vel = v_true + vel_w
+    vel = v_true + vel_noise
     p_stamp, v_stamp = (p_true, v_true) if params.latency == 0 else truth_at(time)
     pos_error = pos - p_stamp
     vel_error = vel - v_stamp
@@ -256,5 +279,5 @@ def simulate_gnss(truth, params: GnssParams, seed: SeedLike, runs: int | Sequenc
         pos[:, ~valid] = invalid_fill
         vel[:, ~valid] = invalid_fill
     return GnssOutput(time=time, pos=pos, vel=vel, valid=valid, imu_index=imu_index,
-                      pos_noise=pos_noise, vel_noise=vel_w, pos_gm=pos_gm,
+                      pos_noise=pos_noise, vel_noise=vel_noise, pos_gm=pos_gm, vel_gm=vel_gm,
                       pos_error=pos_error, vel_error=vel_error, runs=ids, rate_hz=params.rate)

@@ -1,0 +1,130 @@
+"""The level-2 part of ``compare``: every estimator against the scenario's truth, GM errors included.
+
+* ``kf_full``: the optimal filter for the scenario, the steady-state KF of the
+  model augmented with the Gauss–Markov GNSS states when the scenario has them
+  (:func:`workbench.analysis.gnss_errors.augmented_kalman`), else the KF of the
+  white model; ``kf_unaugmented`` (only with GM errors): the KF designed on the
+  white model, run against the coloured truth (a mismatched design).
+* the readings of the reduced filter (:mod:`workbench.analysis.reduced`);
+  ``kf_reduced`` is reading (a), the paper's.
+* ``mc``: the compensation cascade, at the scenario's time constants or tuned
+  for the continuous cost ``J`` against the same truth.
+
+Every entry holds the continuous-time analysis (``rms_*``, ``contrib``,
+``gnss_noise``, ``cost_J``), the exact discrete analysis at the GNSS rate
+(``rms_x_m_discrete``, ``rms_v_mps_discrete``, ``cost_J_discrete``) and
+``cost``, naming what its parameters minimise.
+"""
+
+from __future__ import annotations
+
+import math
+
+from workbench.analysis import gnss_errors as ge
+from workbench.analysis import level2, reduced, riccati, tuning
+from workbench.analysis.covariance import LinearEstimator
+from workbench.models.errormodels import Level2Noise
+from workbench.simulation import level2 as l2t
+from workbench.validate import positive
+
+__all__ = ["level2_estimators", "mc_entry", "COST_J", "COST_J_DISCRETE"]
+
+COST_J = ("J = var_x/P*_xx + var_v/P*_vv, continuous-time steady state against the scenario's "
+          "truth; P* of kf_full (the optimal filter for that truth), so J >= 2")
+COST_J_DISCRETE = reduced.DISCRETE_COST
+
+
+def _discrete(est_t, e: ge.GnssErrors, P_disc) -> dict:
+    P = ge.discrete_covariance(l2t.discretize(est_t, 1.0 / e.rate), e)
+    if P is None:
+        return {"rms_x_m_discrete": None, "rms_v_mps_discrete": None, "cost_J_discrete": None}
+    return {"rms_x_m_discrete": float(math.sqrt(P[0, 0])),
+            "rms_v_mps_discrete": float(math.sqrt(P[1, 1])),
+            "cost_J_discrete": float(P[0, 0] / P_disc[0, 0] + P[1, 1] / P_disc[1, 1])}
+
+
+def _entry(lin: LinearEstimator, est_t, e, truth, P_cont, P_disc, cost: str) -> dict:
+    d = ge.level2_rms(lin, truth, P_cont).to_dict()
+    d.update(_discrete(est_t, e, P_disc))
+    d["cost"] = cost
+    return d
+
+
+def level2_estimators(scenario: dict, tune: bool) -> tuple[dict, dict]:
+    """``(estimators, tuned cascade time constants)`` of the ``compare`` level-2 section.
+
+    Parameters
+    ----------
+    scenario : dict
+        From :func:`workbench.scenario.load_scenario`; everything is designed from it.
+    tune : bool
+        ``mc`` at the tuned time constants (else at the scenario's).
+
+    Returns
+    -------
+    estimators : dict
+        name → entry (module docstring).
+    tuned : dict
+        ``T``, ``T2``, ``T1`` (s) and ``cost_J`` of the tuned cascade (the paper's
+        claim is judged with it).
+    """
+    e = ge.gnss_errors(scenario)
+    truth = ge.level2_truth(e)
+    white = Level2Noise(e.S_a, e.R_x, e.R_v)
+    sol_w = riccati.level2_kalman(e.S_a, e.R_x, e.R_v)
+    if e.coloured:
+        sol, lin_full = ge.augmented_kalman(e)
+        t_full = ge.augmented_time_estimator(e)
+    else:
+        sol = sol_w
+        lin_full = level2.kf_full_estimator(white)
+        t_full = l2t.kalman_estimator(sol_w.K, "kf_full")
+    P_cont = sol.P
+    P_disc = reduced.optimal_discrete_P(e)
+    est: dict = {"kf_full": _entry(lin_full, t_full, e, truth, P_cont, P_disc,
+                                   "none: steady-state Kalman filter of the scenario's model"
+                                   + (" augmented with its Gauss-Markov GNSS states"
+                                      if e.coloured else ""))}
+    est["kf_full"]["gain"] = sol.K.tolist()
+    est["kf_full"]["augmented"] = e.coloured
+    if e.coloured:
+        _, lin_u = ge.kf_unaugmented(e)
+        est["kf_unaugmented"] = _entry(lin_u, l2t.kalman_estimator(sol_w.K, "kf_unaugmented"),
+                                       e, truth, P_cont, P_disc,
+                                       "none: Kalman filter of the white model (GM errors "
+                                       "ignored), run against the scenario's truth")
+        est["kf_unaugmented"]["gain"] = sol_w.K.tolist()
+    for name, r in reduced.readings(e).items():
+        est[name] = r.to_dict()
+    est["kf_reduced"] = dict(est["kf_reduced_a"], variant="a")
+    est["kf_reduced_optimal"]["variant"] = "b"
+    est["kf_reduced_optimal"]["distance_from_continuous_optimum"] = reduced.continuous_distance(
+        e, est["kf_reduced_optimal"]["gains"], level2.reduced_gains_optimal(white))
+    l2 = scenario["level2"]
+    T_sc = {"T": positive("level2.T_accel", l2["T_accel"]),
+            "T2": positive("level2.T_velocity", l2["T_velocity"]),
+            "T1": positive("level2.T_position", l2["T_position"])}
+    tuned = tuning.tune_cascade(white, start=(T_sc["T"], T_sc["T2"], T_sc["T1"]), truth=truth,
+                                P_star=P_cont)
+    T_mc = {k: tuned[k] for k in ("T", "T2", "T1")} if tune else T_sc
+    est["mc"] = _mc_entry(T_mc, e, truth, P_cont, P_disc, tune)
+    return est, tuned
+
+
+def _mc_entry(T_mc: dict, e, truth, P_cont, P_disc, tuned: bool) -> dict:
+    lin = level2.cascade_estimator(T_mc["T"], T_mc["T2"], T_mc["T1"])
+    t_est = l2t.cascade_estimator(T_mc["T"], T_mc["T2"], T_mc["T1"], name="mc")
+    d = _entry(lin, t_est, e, truth, P_cont, P_disc,
+               COST_J if tuned else "none: the scenario's time constants")
+    d.update(T_mc, tuned=tuned, filters={"acceleration": "paper3", "velocity": "butter2",
+                                         "position": "butter2"})
+    return d
+
+
+def mc_entry(scenario: dict, T_mc: dict, tuned: bool) -> dict:
+    """The cascade's entry at time constants ``T_mc`` against the scenario's truth."""
+    e = ge.gnss_errors(scenario)
+    truth = ge.level2_truth(e)
+    P_cont = (ge.augmented_kalman(e)[0].P if e.coloured
+              else riccati.level2_kalman(e.S_a, e.R_x, e.R_v).P)
+    return _mc_entry(T_mc, e, truth, P_cont, reduced.optimal_discrete_P(e), tuned)
