@@ -29,7 +29,7 @@ def test_noise_model_conversions():
     sb = 4.5 * math.pi / 180 / 3600
     assert n.level1.S_b == pytest.approx(2 * sb**2 / 300.0, rel=1e-12)
     assert n.level1.S_av == pytest.approx(400e-6**2, rel=1e-12)
-    assert n.level2.R_x == pytest.approx(2.5**2 / 5.0, rel=1e-12)
+    assert n.level2.R_x == pytest.approx(0.6**2 / 5.0, rel=1e-12)  # white part (default.toml)
     assert n.level2.R_v == pytest.approx(0.05**2 / 5.0, rel=1e-12)
     assert n.level2.S_a == s["level2"]["accel_error_psd"]
 

@@ -47,6 +47,8 @@ __all__ = [
     "as_linear",
     "augmented_time_estimator",
     "discrete_covariance",
+    "Tustin",
+    "tustin",
     "SOURCES",
 ]
 
@@ -292,6 +294,29 @@ def _sampled_chain(dt: float, S_a: float):
                         [dt**4 / 8, dt**3 / 3, dt**2 / 2],
                         [dt**3 / 6, dt**2 / 2, dt]])
     return Phi, Q
+
+
+@dataclass(frozen=True)
+class Tustin:
+    """``s_{k+1} = Φ s_k + Γ (z_k + z_{k+1})``, ``q̂_k = output · s_k`` at period ``dt`` (s).
+
+    The same recursion as :class:`workbench.simulation.level2.DiscreteLevel2`
+    with GNSS at every epoch (no coasting matrix).
+    """
+
+    dt: float
+    Phi: np.ndarray
+    Gamma: np.ndarray
+    output: np.ndarray
+
+
+def tustin(A, B, C, dt: float) -> Tustin:
+    """Bilinear map ``Φ = (I − hA)⁻¹(I + hA)``, ``Γ = (I − hA)⁻¹ h B``, ``h = dt/2``."""
+    A = np.asarray(A, float)
+    h = positive("dt", dt) / 2
+    M = np.eye(A.shape[0]) - h * A
+    return Tustin(float(dt), np.linalg.solve(M, np.eye(A.shape[0]) + h * A),
+                  np.linalg.solve(M, h * np.asarray(B, float)), np.asarray(C, float))
 
 
 def _tracking_matrix(Pe: np.ndarray, Phi: np.ndarray, rhs: np.ndarray) -> np.ndarray:

@@ -32,6 +32,9 @@ __all__ = ["level2_estimators", "mc_entry", "COST_J", "COST_J_DISCRETE"]
 COST_J = ("J = var_x/P*_xx + var_v/P*_vv, continuous-time steady state against the scenario's "
           "truth; P* of kf_full (the optimal filter for that truth), so J >= 2")
 COST_J_DISCRETE = reduced.DISCRETE_COST
+#: Nelder-Mead options of the cascade tuning: J to 1e-6 (with Gauss-Markov errors the
+#: optimum is flat along T1, and the default tolerances cost minutes for digits nobody reads).
+TUNE_OPTIONS = {"xatol": 1e-3, "fatol": 1e-6, "maxiter": 400}
 
 
 def _discrete(est_t, e: ge.GnssErrors, P_disc) -> dict:
@@ -105,7 +108,7 @@ def level2_estimators(scenario: dict, tune: bool) -> tuple[dict, dict]:
             "T2": positive("level2.T_velocity", l2["T_velocity"]),
             "T1": positive("level2.T_position", l2["T_position"])}
     tuned = tuning.tune_cascade(white, start=(T_sc["T"], T_sc["T2"], T_sc["T1"]), truth=truth,
-                                P_star=P_cont)
+                                P_star=P_cont, options=TUNE_OPTIONS)
     T_mc = {k: tuned[k] for k in ("T", "T2", "T1")} if tune else T_sc
     est["mc"] = _mc_entry(T_mc, e, truth, P_cont, P_disc, tune)
     return est, tuned

@@ -102,8 +102,10 @@ def gains_d(e: ge.GnssErrors) -> dict[str, float]:
     return {"K1": float(K[0, 0]), "K2": float(K[1, 1]), "K3": float(K[2, 1])}
 
 
-def _disc(structure: str, gains, dt: float):
-    return l2t.discretize(l2t.kalman_estimator(gain_matrix(structure, *gains)), dt)
+def _disc(structure: str, gains, dt: float) -> ge.Tustin:
+    """The reduced filter as it runs: Tustin map of ``x̂' = (A − KH) x̂ + K z`` at period dt."""
+    K = gain_matrix(structure, *gains)
+    return ge.tustin(_A - K @ _H, K, np.eye(3), dt)
 
 
 def optimal_discrete_P(e: ge.GnssErrors) -> np.ndarray:

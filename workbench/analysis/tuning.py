@@ -87,7 +87,7 @@ def cascade_cost(Ts, noise: Level2Noise, P_star=None, truth=None, **filters_kw) 
 
 
 def tune_cascade(noise: Level2Noise, start=(1.0, 2.0, 5.0), bounds=T_BOUNDS,
-                 truth=None, P_star=None, **filters_kw) -> dict:
+                 truth=None, P_star=None, options: dict | None = None, **filters_kw) -> dict:
     """``(T, T2, T1)`` minimising the cascade's normalised cost ``J``.
 
     Parameters
@@ -100,6 +100,8 @@ def tune_cascade(noise: Level2Noise, start=(1.0, 2.0, 5.0), bounds=T_BOUNDS,
         Search interval of every time constant (s).
     truth, P_star : optional
         Truth model and normaliser of :func:`cascade_cost` (default: white model).
+    options : dict, optional
+        Overrides of the Nelder–Mead options (``xatol``, ``fatol``, ``maxiter``).
 
     Returns
     -------
@@ -129,7 +131,8 @@ def tune_cascade(noise: Level2Noise, start=(1.0, 2.0, 5.0), bounds=T_BOUNDS,
         x0 = np.clip(np.log(s), lb, ub)
         res = scipy.optimize.minimize(f, x0, method="Nelder-Mead",
                                       bounds=[(lb, ub)] * 3,
-                                      options={"xatol": 1e-5, "fatol": 1e-9, "maxiter": 2000})
+                                      options={"xatol": 1e-5, "fatol": 1e-9, "maxiter": 2000,
+                                               **(options or {})})
         if res.fun < best_f:
             best_x, best_f = res.x, res.fun
     if best_x is None or not np.isfinite(best_f):

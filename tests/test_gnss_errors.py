@@ -1,0 +1,186 @@
+"""Gauss–Markov GNSS errors: simulated statistics, augmented KF optimality, reduced readings."""
+
+from __future__ import annotations
+
+import math
+import types
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from workbench.analysis import gnss_errors as ge
+from workbench.analysis import level2, reduced, riccati
+from workbench.analysis.covariance import estimator_from_gain
+from workbench.models import errormodels
+from workbench.scenario import load_scenario
+from workbench.shell.cli import main
+from workbench.simulation import level2 as l2t
+from workbench.simulation import stats
+from workbench.simulation.gnss import GnssParams, simulate_gnss
+
+WHITE = ge.GnssErrors(S_a=1e-4, R_x=2.5**2 / 5, R_v=0.05**2 / 5, rate=5.0)
+
+
+def _static_truth(duration: float, rate: float):
+    t = np.arange(int(duration * rate) + 1) / rate
+    z = np.zeros((t.size, 3))
+    return types.SimpleNamespace(time=t, position=z, velocity=z, acceleration=z)
+
+
+@pytest.mark.parametrize("kind", ["pos", "vel"])
+def test_simulated_gm_autocorrelation_is_the_exponential(kind):
+    sigma, tau, rate, runs = 1.5, 2.0, 5.0, 1500
+    p = GnssParams(rate=rate, **({"gm_position_sigma": sigma, "gm_position_tau": tau}
+                                 if kind == "pos" else
+                                 {"gm_velocity_sigma": sigma, "gm_velocity_tau": tau}))
+    g = simulate_gnss(_static_truth(8.0, 50.0), p, seed=3, runs=runs)
+    x = (g.pos_gm if kind == "pos" else g.vel_gm)[:, :, :2]      # (R, m, 2) horizontal axes
+    k0 = 5
+    n = runs * 2                                                 # independent products
+    for lag_s in (0.0, 0.2, 1.0, 2.0, 4.0):
+        lag = int(round(lag_s * rate))
+        prod = x[:, k0] * x[:, k0 + lag]
+        rho = math.exp(-lag_s / tau)
+        expected = sigma**2 * rho
+        # Var(x_k x_{k+l}) = σ⁴ (1 + ρ²) for jointly Gaussian samples
+        tol = 4.5 * sigma**2 * math.sqrt((1 + rho**2) / n)
+        assert abs(prod.mean() - expected) < tol, (lag_s, prod.mean(), expected, tol)
+
+
+def test_white_gnss_truth_and_discrete_covariance_reduce_to_the_white_model():
+    t_w = errormodels.level2_truth(errormodels.Level2Noise(WHITE.S_a, WHITE.R_x, WHITE.R_v))
+    t_g = ge.level2_truth(WHITE)
+    np.testing.assert_array_equal(t_w.A, t_g.A)
+    assert set(t_w.sources) == set(t_g.sources)
+    sol = riccati.level2_kalman(WHITE.S_a, WHITE.R_x, WHITE.R_v)
+    for K in (sol.K, reduced.gain_matrix("b", 0.3, 1.0, 0.01)):
+        d = l2t.discretize(l2t.kalman_estimator(K), 0.2)
+        np.testing.assert_allclose(ge.discrete_covariance(d, WHITE),
+                                   l2t.discrete_error_covariance(d, WHITE.S_a, WHITE.R_x, WHITE.R_v),
+                                   rtol=1e-7, atol=1e-12)
+    d = l2t.discretize(l2t.cascade_estimator(1.0, 2.0, 5.0), 0.2)
+    np.testing.assert_allclose(ge.discrete_covariance(d, WHITE),
+                               l2t.discrete_error_covariance(d, WHITE.S_a, WHITE.R_x, WHITE.R_v),
+                               rtol=1e-6)
+
+
+def test_augmented_kf_without_gm_is_the_white_kf():
+    sol, _ = ge.augmented_kalman(WHITE)
+    np.testing.assert_allclose(sol.K, riccati.level2_kalman(WHITE.S_a, WHITE.R_x, WHITE.R_v).K,
+                               rtol=1e-9)
+
+
+def test_reading_c_gains_are_the_closed_forms():
+    g = reduced.gains_c(WHITE)
+    w = (WHITE.S_a / WHITE.R_x) ** (1 / 6)
+    assert g["K1"] == pytest.approx(2 * w, rel=1e-9)
+    assert g["K3"] == pytest.approx(w**3, rel=1e-9)
+    assert g["K2"] == pytest.approx(math.sqrt(2) * (WHITE.S_a / WHITE.R_v) ** 0.25, rel=1e-9)
+
+
+intensities = st.fixed_dictionaries({
+    "S_a": st.floats(1e-7, 1e-2), "sx": st.floats(0.1, 5.0), "sv": st.floats(0.005, 0.5),
+    "sgx": st.floats(0.0, 5.0), "tgx": st.floats(5.0, 1000.0),
+    "sgv": st.floats(0.0, 0.2), "tgv": st.floats(2.0, 300.0)})
+
+
+def _errors(d) -> ge.GnssErrors:
+    return ge.GnssErrors(S_a=d["S_a"], R_x=d["sx"] ** 2 / 5, R_v=d["sv"] ** 2 / 5, rate=5.0,
+                         sigma_gx=d["sgx"], tau_gx=d["tgx"], sigma_gv=d["sgv"], tau_gv=d["tgv"])
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(intensities, st.tuples(st.floats(0.1, 20), st.floats(0.1, 50), st.floats(0.5, 500)))
+def test_augmented_kf_is_below_every_level2_estimator(d, Ts):
+    e = _errors(d)
+    truth = ge.level2_truth(e)
+    sol, kf = ge.augmented_kalman(e)
+    best = ge.level2_rms(kf, truth, sol.P)
+    # the KF's own covariance is what the Lyapunov analysis finds
+    assert best.rms_x_m == pytest.approx(math.sqrt(sol.P[0, 0]), rel=1e-6)
+    others = [ge.kf_unaugmented(e)[1], level2.cascade_estimator(*Ts)]
+    A = np.diag([1.0, 1.0], k=1)
+    H = np.eye(2, 3)
+    for name, g in (("b", reduced.gains_a(e)), ("b", reduced.gains_c(e)),
+                    ("d", reduced.gains_d(e))):
+        others.append(estimator_from_gain(A, reduced.gain_matrix(name, **g), H))
+    for est in others:
+        r = ge.level2_rms(est, truth, sol.P)
+        for mine, ref in ((r.rms_x_m, best.rms_x_m), (r.rms_v_mps, best.rms_v_mps)):
+            assert mine is None or mine >= ref * (1 - 1e-6), (est.name, mine, ref)
+
+
+def test_discrete_covariance_with_gm_matches_seeded_monte_carlo():
+    """Exact discrete Lyapunov covariance vs the discretised filter run on sampled truth."""
+    e = ge.GnssErrors(S_a=1e-3, R_x=0.5**2 / 5, R_v=0.05**2 / 5, rate=5.0,
+                      sigma_gx=1.0, tau_gx=10.0, sigma_gv=0.03, tau_gv=5.0)
+    dt, runs, m = 0.2, 400, 1500
+    ests = {"kf_full": ge.augmented_time_estimator(e),
+            "kf_reduced_d": l2t.kalman_estimator(reduced.gain_matrix("d", **reduced.gains_d(e))),
+            "mc": l2t.cascade_estimator(1.0, 2.0, 5.0)}
+    rng = np.random.default_rng(11)
+    Phi, Q = l2t.design_model_discrete(dt, e.S_a)
+    w = rng.standard_normal((runs, m, 3)) @ np.linalg.cholesky(Q).T
+    x = np.zeros((runs, m, 3))
+    for k in range(1, m):
+        x[:, k] = x[:, k - 1] @ Phi.T + w[:, k]
+    gm = np.empty((runs, m, 2))
+    for j, (s, tau) in enumerate(((e.sigma_gx, e.tau_gx), (e.sigma_gv, e.tau_gv))):
+        phi = math.exp(-dt / tau)
+        u = rng.standard_normal((runs, m)) * s
+        u[:, 1:] *= math.sqrt(1 - phi**2)
+        g = np.empty((runs, m))
+        g[:, 0] = u[:, 0]
+        for k in range(1, m):
+            g[:, k] = phi * g[:, k - 1] + u[:, k]
+        gm[..., j] = g
+    zeta = rng.standard_normal((runs, m, 2)) * np.sqrt([e.R_x / dt, e.R_v / dt])
+    z = x[..., :2] - zeta - gm
+    settle = 500
+    for name, est in ests.items():
+        disc = l2t.discretize(est, dt)
+        P = ge.discrete_covariance(disc, e)
+        y = l2t.run_estimator(disc, z)
+        for j in (0, 1):
+            err = (y[..., j] - x[..., j])[:, settle:]
+            r = stats.rms_check(float(np.sqrt(np.mean(err**2))), math.sqrt(P[j, j]),
+                                stats.n_eff_from_data(err), k=4.0)
+            assert r.ok, (name, j, r)
+
+
+def test_reduced_optimal_is_not_worse_than_its_starts_and_reports_the_distance():
+    e = ge.gnss_errors(load_scenario())
+    assert e.coloured
+    r = reduced.readings(e)
+    Jo = r["kf_reduced_optimal"].cost_J_discrete
+    assert Jo <= r["kf_reduced_a"].cost_J_discrete and Jo <= r["kf_reduced_c"].cost_J_discrete
+    assert r["kf_reduced_d_optimal"].cost_J_discrete <= r["kf_reduced_d"].cost_J_discrete
+    for v in r.values():
+        assert v.cost and v.to_dict()["cost"] == v.cost
+    d = reduced.continuous_distance(WHITE, reduced.readings(WHITE)["kf_reduced_optimal"].gains,
+                                    level2.reduced_gains_optimal(
+                                        errormodels.Level2Noise(WHITE.S_a, WHITE.R_x, WHITE.R_v)))
+    assert d["cost_J_discrete_at_discrete_gains"] <= d["cost_J_discrete_at_continuous_gains"]
+    assert d["max_abs_log_gain_ratio"] > 0 and d["K2_dt"] > 0.5  # K2·Δt = 0.82 at 5 Hz
+
+
+@pytest.mark.parametrize("key,value", [("gm_position_tau_s", 0.0), ("gm_position_tau_s", -5.0),
+                                       ("gm_position_sigma_m", -1.0),
+                                       ("gm_velocity_tau_s", 0.0),
+                                       ("gm_velocity_sigma_mps", -0.1)])
+def test_bad_gm_parameters_exit_2_one_line(tmp_path, capsys, key, value):
+    f = tmp_path / "s.toml"
+    f.write_text(f"[gnss]\n{key} = {value}\n")
+    assert main(["compare", "--scenario", str(f), "--json"]) == 2
+    cap = capsys.readouterr()
+    lines = cap.err.strip().splitlines()
+    assert cap.out == "" and len(lines) == 1
+    assert f"gnss.{key}" in lines[0] and repr(value) in lines[0]
+
+
+def test_white_gnss_is_a_shipped_scenario():
+    s = load_scenario("white_gnss")
+    e = ge.gnss_errors(s)
+    assert not e.coloured and e.R_x == pytest.approx(2.5**2 / 5)
