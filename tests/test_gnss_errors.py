@@ -57,9 +57,8 @@ def test_white_gnss_truth_and_discrete_covariance_reduce_to_the_white_model():
     sol = riccati.level2_kalman(WHITE.S_a, WHITE.R_x, WHITE.R_v)
     for K in (sol.K, reduced.gain_matrix("b", 0.3, 1.0, 0.01)):
         d = l2t.discretize(l2t.kalman_estimator(K), 0.2)
-        np.testing.assert_allclose(ge.discrete_covariance(d, WHITE),
-                                   l2t.discrete_error_covariance(d, WHITE.S_a, WHITE.R_x, WHITE.R_v),
-                                   rtol=1e-7, atol=1e-12)
+        ref = l2t.discrete_error_covariance(d, WHITE.S_a, WHITE.R_x, WHITE.R_v)
+        np.testing.assert_allclose(ge.discrete_covariance(d, WHITE), ref, rtol=1e-7, atol=1e-12)
     d = l2t.discretize(l2t.cascade_estimator(1.0, 2.0, 5.0), 0.2)
     np.testing.assert_allclose(ge.discrete_covariance(d, WHITE),
                                l2t.discrete_error_covariance(d, WHITE.S_a, WHITE.R_x, WHITE.R_v),

@@ -23,8 +23,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-__all__ = ["load_scenario", "default_scenario", "shipped_scenarios", "flatten", "check_values", "POSITIVE_KEYS",
-           "NONNEGATIVE_KEYS"]
+__all__ = ["load_scenario", "default_scenario", "shipped_scenarios", "flatten", "check_values",
+           "POSITIVE_KEYS", "NONNEGATIVE_KEYS"]
 
 #: Flattened keys (regular expressions, full match) whose value must be > 0.
 POSITIVE_KEYS = (r"(.*\.)?rate_hz", r".*correlation_time_s", r".*_tau_s", r"level1\.T",

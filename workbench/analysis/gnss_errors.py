@@ -1,4 +1,4 @@
-"""Coloured (Gauss–Markov) GNSS errors in the level-2 analysis: truth, augmented KF, discrete covariance.
+"""Coloured (Gauss–Markov) GNSS errors in level 2: truth, augmented KF, discrete covariance.
 
 Error model of the receiver (per horizontal axis), as simulated by
 :mod:`workbench.simulation.gnss`::
@@ -392,7 +392,8 @@ def discrete_covariance(disc, e: GnssErrors) -> np.ndarray | None:
     B[:n, 3 + ng:] = -Gm
     B[n:n + ng, 3:3 + ng] = np.eye(ng)
     B[n + ng:, 3 + ng:] = np.eye(2)
-    W = scipy.linalg.block_diag(Qx, np.diag([s**2 * (1 - p**2) for (_, s, _), p in zip(gm, phi)]),
+    gm_var = [s**2 * (1 - p**2) for (_, s, _), p in zip(gm, phi, strict=True)]
+    W = scipy.linalg.block_diag(Qx, np.diag(gm_var),
                                 np.diag([e.R_x / dt, e.R_v / dt]))
     P = scipy.linalg.solve_discrete_lyapunov(A, B @ W @ B.T)
     out = C @ P[:n, :n] @ C.T

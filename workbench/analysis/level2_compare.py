@@ -1,4 +1,4 @@
-"""The level-2 part of ``compare``: every estimator against the scenario's truth, GM errors included.
+"""Level 2 of ``compare``: every estimator against the scenario's truth, GM errors included.
 
 * ``kf_full``: the optimal filter for the scenario, the steady-state KF of the
   model augmented with the Gauss–Markov GNSS states when the scenario has them

@@ -59,9 +59,9 @@ STRUCTURES = ("b", "d")
 READINGS = ("kf_reduced_a", "kf_reduced_c", "kf_reduced_d", "kf_reduced_optimal",
             "kf_reduced_d_optimal")
 #: Name of the cost the optimised readings minimise.
-DISCRETE_COST = ("J_d = var_x/P*_xx + var_v/P*_vv of the filter discretised (Tustin) at the GNSS "
-                 "rate, exact discrete covariance (discrete Lyapunov) against the scenario's truth; "
-                 "P* of the discretised kf_full")
+DISCRETE_COST = ("J_d = var_x/P*_xx + var_v/P*_vv of the filter discretised (Tustin) at the "
+                 "GNSS rate, exact discrete covariance (discrete Lyapunov) against the "
+                 "scenario's truth; P* of the discretised kf_full")
 
 _A = np.diag([1.0, 1.0], k=1)
 _H = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
@@ -119,7 +119,7 @@ def optimal_discrete_P(e: ge.GnssErrors) -> np.ndarray:
 
 
 def discrete_cost(structure: str, gains, e: ge.GnssErrors, P_star: np.ndarray) -> float:
-    """``J_d`` of the reduced filter with ``gains = (K1, K2, K3)``; ``inf`` if unstable/unbounded."""
+    """``J_d`` of the reduced filter with ``gains = (K1, K2, K3)``; ``inf`` if unbounded."""
     K1, K2, K3 = (float(g) for g in gains)
     if not is_stable(structure, K1, K2, K3):
         return math.inf
@@ -264,7 +264,7 @@ def continuous_distance(e: ge.GnssErrors, discrete_gains: dict, continuous_gains
     gd = [discrete_gains[k] for k in ("K1", "K2", "K3")]
     gc = [continuous_gains[k] for k in ("K1", "K2", "K3")]
     return {"continuous_gains": dict(continuous_gains),
-            "max_abs_log_gain_ratio": float(max(abs(math.log(a / b)) for a, b in zip(gd, gc))),
+            "max_abs_log_gain_ratio": float(max(abs(math.log(a / b)) for a, b in zip(gd, gc, strict=True))),
             "cost_J_discrete_at_continuous_gains": discrete_cost("b", gc, e, P_disc),
             "cost_J_discrete_at_discrete_gains": discrete_cost("b", gd, e, P_disc),
             "K2_dt": float(gc[1] / e.rate)}
