@@ -53,7 +53,15 @@ def test_level1_separation_with_default_sensors_includes_the_accelerometer_floor
 
 @pytest.fixture(scope="module")
 def level2_run():
-    return mc.simulate_level2(load_scenario(), 4, 3, outage_durations=(30.0,), tuned=False)
+    # white GNSS errors: the position errors decorrelate in tens of seconds, so N_eff is large
+    return mc.simulate_level2(load_scenario("white_gnss"), 4, 3, outage_durations=(30.0,),
+                              tuned=False)
+
+
+@pytest.fixture(scope="module")
+def level2_gm_run():
+    # the default receiver: Gauss-Markov position error (tau 180 s) in truth and analysis
+    return mc.simulate_level2(load_scenario(), 6, 3, outage_durations=(30.0,), tuned=False)
 
 
 @pytest.mark.parametrize("name", ["kf_full", "kf_reduced_optimal", "mc"])
@@ -61,6 +69,20 @@ def test_level2_frequency_separation(level2_run, name):
     s = level2_run["separation"][name]
     assert s["check_x"]["ok"] and s["check_v"]["ok"], s
     assert s["check_x"]["n_eff"] > 100 and s["check_v"]["n_eff"] > 1000
+
+
+@pytest.mark.parametrize("name", ["kf_full", "kf_unaugmented", "kf_reduced", "mc"])
+def test_level2_separation_with_gauss_markov_gnss_errors(level2_gm_run, name):
+    s = level2_gm_run["separation"][name]
+    assert s["check_x"]["ok"] and s["check_v"]["ok"], s
+    assert s["check_x"]["n_eff"] > 10 and s["check_v"]["n_eff"] > 300
+
+
+def test_level2_augmented_kf_beats_the_unaugmented_with_gm_errors(level2_gm_run):
+    sep = level2_gm_run["separation"]
+    assert sep["kf_full"]["predicted_discrete_rms_x_m"] < sep["kf_unaugmented"][
+        "predicted_discrete_rms_x_m"]
+    assert sep["kf_full"]["rms_x_m"] < sep["kf_unaugmented"]["check_x"]["lower"]
 
 
 def test_level2_discrete_prediction_converges_to_the_continuous_analysis():
@@ -77,11 +99,15 @@ def test_level2_discrete_prediction_converges_to_the_continuous_analysis():
     assert errs[1] < errs[0] and errs[1] / cont["rms_v_mps"] < 0.01
 
 
-def test_level2_full_kf_is_best_on_the_design_model(level2_run):
+def test_level2_full_kf_is_best_on_the_design_model(level2_run, level2_gm_run):
     sep = level2_run["separation"]
     kf = sep["kf_full"]["check_x"]
     for name in ("kf_reduced_optimal", "mc"):
         assert sep[name]["rms_x_m"] > kf["lower"]
+    sep = level2_gm_run["separation"]
+    for name in ("kf_unaugmented", "kf_reduced", "kf_reduced_optimal", "mc"):
+        assert sep[name]["predicted_discrete_rms_x_m"] > sep["kf_full"][
+            "predicted_discrete_rms_x_m"]
 
 
 def test_error_free_sensors_reproduce_the_truth(quiet_scenario):

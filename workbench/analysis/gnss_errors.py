@@ -31,7 +31,12 @@ import numpy as np
 import scipy.linalg
 
 from workbench.analysis import riccati
-from workbench.analysis.covariance import LinearEstimator, error_budget, estimator_from_gain
+from workbench.analysis.covariance import (
+    ErrorBudget,
+    LinearEstimator,
+    error_budget,
+    estimator_from_gain,
+)
 from workbench.models.errormodels import TruthModel
 from workbench.validate import nonnegative, positive
 
@@ -249,9 +254,49 @@ class Level2Rms:
         return asdict(self)
 
 
+def _kalman_type_budget(truth: TruthModel, est: LinearEstimator):
+    """Error covariances per source for an estimator that tracks the INS chain exactly.
+
+    If ``A_e M₀ + B_e C − M₀ A`` vanishes on the chain columns, with
+    ``M₀ = [[I₃, 0], [0, 0]]`` (every Kalman-type filter whose first three
+    states are ``[ΔX̂, ΔV̂, Δâ]``), ``ε = ξ − M₀ x`` obeys
+    ``ε̇ = A_e ε + B_e H_g g + (B_e D_i − M₀ G_i) w_i`` with the stable GM states
+    ``g``, and the error is ``C_e ε``: one continuous Lyapunov equation per source,
+    with no Sylvester solve (whose accuracy degrades as a filter pole nears 0).
+    Returns None when the condition does not hold or ``est`` is unstable.
+    """
+    Ae, Be, Ce, De = est.A, est.B, est.C, est.D
+    n_e, n_t = Ae.shape[0], truth.A.shape[0]
+    if n_e < 3 or np.any(De) or not est.stable:
+        return None
+    M0 = np.zeros((n_e, n_t))
+    M0[:3, :3] = np.eye(3)
+    N = Ae @ M0 + Be @ truth.C - M0 @ truth.A
+    scale = 1.0 + np.linalg.norm(Ae) + np.linalg.norm(Be)
+    if np.linalg.norm(N[:, :3]) > 1e-10 * scale or not np.allclose(Ce @ M0, truth.E, atol=1e-12):
+        return None
+    ng = n_t - 3
+    Az = np.block([[Ae, N[:, 3:]], [np.zeros((ng, n_e)), truth.A[3:, 3:]]])
+    Cz = np.hstack([Ce, np.zeros((Ce.shape[0], ng))])
+    out = {}
+    for name, (G, D, S) in truth.sources.items():
+        G, D = np.asarray(G, float), np.asarray(D, float)
+        Bz = np.concatenate([Be @ D - M0 @ G, G[3:]])[:, None]
+        X = scipy.linalg.solve_continuous_lyapunov(Az, -S * (Bz @ Bz.T))
+        c = Cz @ X @ Cz.T
+        out[name] = 0.5 * (c + c.T)
+    return out
+
+
 def level2_rms(est: LinearEstimator, truth: TruthModel, P_star: np.ndarray) -> Level2Rms:
-    """Error budget of ``est`` against ``truth`` (:func:`covariance.error_budget`), as RMS."""
-    b = error_budget(truth, est)
+    """Error budget of ``est`` against ``truth``, as RMS.
+
+    Kalman-type estimators by :func:`_kalman_type_budget`, any other by
+    :func:`workbench.analysis.covariance.error_budget`.
+    """
+    kt = _kalman_type_budget(truth, est)
+    b = error_budget(truth, est) if kt is None else ErrorBudget(kt, sum(kt.values()),
+                                                                truth.outputs)
     keys = {"x": "x_m", "v": "v_mps", "a": "a_mps2"}
     contrib = {s: {u: _rms(b.variance(o, s)) for o, u in keys.items()} for s in b.contributions}
     gn = [s for s in b.contributions if s.startswith("gnss")]

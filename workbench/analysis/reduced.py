@@ -264,7 +264,8 @@ def continuous_distance(e: ge.GnssErrors, discrete_gains: dict, continuous_gains
     gd = [discrete_gains[k] for k in ("K1", "K2", "K3")]
     gc = [continuous_gains[k] for k in ("K1", "K2", "K3")]
     return {"continuous_gains": dict(continuous_gains),
-            "max_abs_log_gain_ratio": float(max(abs(math.log(a / b)) for a, b in zip(gd, gc, strict=True))),
+            "max_abs_log_gain_ratio": float(max(abs(math.log(a / b))
+                                                for a, b in zip(gd, gc, strict=True))),
             "cost_J_discrete_at_continuous_gains": discrete_cost("b", gc, e, P_disc),
             "cost_J_discrete_at_discrete_gains": discrete_cost("b", gd, e, P_disc),
             "K2_dt": float(gc[1] / e.rate)}

@@ -50,6 +50,7 @@ import numba
 import numpy as np
 
 from workbench.analysis import covariance
+from workbench.analysis import gnss_errors as ge
 from workbench.analysis import level2 as l2a
 from workbench.analysis import riccati, tuning
 from workbench.models import errormodels, filters
@@ -59,7 +60,8 @@ from workbench.simulation import level2 as l2
 from workbench.simulation.flight import (FlightProfile, Segment, Turbulence, flight_from_scenario,
                                          generate_flight)
 from workbench.simulation.gnss import GnssParams, gnss_params_from_scenario, simulate_gnss
-from workbench.simulation.sensors import ImuParams, imu_params_from_scenario, simulate_imu
+from workbench.simulation.sensors import (ImuParams, gauss_markov, imu_params_from_scenario,
+                                          simulate_imu)
 from workbench.simulation.strapdown import G0, strapdown_ned
 from workbench.validate import positive
 
@@ -452,9 +454,14 @@ def level2_time_estimators(scenario: dict, tuned: bool = True) -> dict[str, tupl
         name -> (Level2Estimator, params for :func:`l2a.level2_error_rms`):
         ``kf_full``, ``kf_reduced`` (the paper's: gains from the full Riccati
         solution), ``kf_reduced_optimal``, ``mc`` (cascade at the scenario's T's)
-        and, with ``tuned``, ``mc_tuned``.
+        and, with ``tuned``, ``mc_tuned``.  With Gauss–Markov GNSS errors in the
+        scenario ``kf_full`` is the KF augmented with their states
+        (:func:`workbench.analysis.gnss_errors.augmented_time_estimator`) and
+        ``kf_unaugmented`` the KF of the white model; the cascade is tuned
+        against the coloured truth.
     """
     noise = errormodels.noise_model(scenario).level2
+    gerr = ge.gnss_errors(scenario)
     sol = riccati.level2_kalman(noise.S_a, noise.R_x, noise.R_v)
     red_a = riccati.reduced_gains_from_full(sol.K)
     red_b = l2a.reduced_gains_optimal(noise)
@@ -468,16 +475,28 @@ def level2_time_estimators(scenario: dict, tuned: bool = True) -> dict[str, tupl
                                                    "kf_reduced_optimal"), red_b),
         "mc": (l2.cascade_estimator(mc["T"], mc["T2"], mc["T1"], name="mc"), mc),
     }
+    if gerr.coloured:
+        out["kf_full"] = (ge.augmented_time_estimator(gerr, "kf_full"), None)
+        out["kf_unaugmented"] = (l2.kalman_estimator(sol.K, "kf_unaugmented"), None)
     if tuned:
-        t = tuning.tune_cascade(noise, start=(mc["T"], mc["T2"], mc["T1"]))
+        from workbench.analysis.level2_compare import TUNE_OPTIONS
+
+        t = tuning.tune_cascade(noise, start=(mc["T"], mc["T2"], mc["T1"]),
+                                truth=ge.level2_truth(gerr), P_star=_optimal_P(gerr),
+                                options=TUNE_OPTIONS)
         p = {"T": t["T"], "T2": t["T2"], "T1": t["T1"]}
         out["mc_tuned"] = (l2.cascade_estimator(p["T"], p["T2"], p["T1"], name="mc_tuned"), p)
     return out
 
 
-def _predicted_level2(name: str, params, noise) -> dict:
-    key = "mc" if name.startswith("mc") else name
-    return l2a.level2_error_rms(key, params, noise)
+def _optimal_P(gerr: ge.GnssErrors) -> np.ndarray:
+    return (ge.augmented_kalman(gerr)[0].P if gerr.coloured
+            else riccati.level2_kalman(gerr.S_a, gerr.R_x, gerr.R_v).P)
+
+
+def _predicted_level2(est: l2.Level2Estimator, gerr: ge.GnssErrors) -> dict:
+    """Continuous steady-state analysis of ``est`` against the scenario's truth (GM included)."""
+    return ge.level2_rms(ge.as_linear(est), ge.level2_truth(gerr), _optimal_P(gerr)).to_dict()
 
 
 def _est_time_constant(est: l2.Level2Estimator) -> float:
@@ -556,7 +575,6 @@ def simulate_level2(scenario: dict, runs: int, seed: int, *, progress: Progress 
     gnss_p = gnss_params_from_scenario(scenario)
     if ideal:
         gnss_p = GnssParams.ideal(gnss_p.rate)
-    noise = errormodels.noise_model(scenario)
     cfgs = level1_configs(scenario)
     cal_cfg = cfgs["paper3_calibrated"]
     # uncalibrated: the paper's GV on raw gyros in the turns (no bias knowledge at all)
@@ -623,8 +641,11 @@ def simulate_level2(scenario: dict, runs: int, seed: int, *, progress: Progress 
         done += len(ids)
         progress("level 2", done, runs)
     out = {"runs": runs, "seed": seed, "ideal": bool(ideal), "estimators": {}}
-    for name, (_, params) in ests.items():
-        pred = _predicted_level2(name, params, noise.level2)
+    gerr = ge.gnss_errors(scenario)
+    if ideal:
+        gerr = ge.GnssErrors(S_a=gerr.S_a, R_x=gerr.R_x, R_v=gerr.R_v, rate=gerr.rate)
+    for name, (est_t, params) in ests.items():
+        pred = _predicted_level2(est_t, gerr)
         ex, ev = acc[name]
         out["estimators"][name] = {
             "rms_x_m": ex.rms(), "rms_v_mps": ev.rms(),
@@ -632,8 +653,8 @@ def simulate_level2(scenario: dict, runs: int, seed: int, *, progress: Progress 
             "predicted_gnss_noise_x_m": pred["gnss_noise"]["x_m"],
             "settle_s": settle[name], "params": params}
     if separation:
-        out["separation"] = _separation_level2(ests, discs, noise.level2, gnss_p, runs, seed,
-                                               settle, dt_g, progress)
+        out["separation"] = _separation_level2(ests, discs, gerr, runs, seed, settle, dt_g,
+                                               progress)
     outs: dict = {}
     for name in coasted:
         outs[name] = {}
@@ -663,8 +684,15 @@ def simulate_level2(scenario: dict, runs: int, seed: int, *, progress: Progress 
     return out
 
 
-def _separation_level2(ests, discs, noise: errormodels.Level2Noise, gnss_p: GnssParams, runs: int,
-                       seed: int, settle: dict, dt_g: float, progress) -> dict:
+def _separation_level2(ests, discs, noise: ge.GnssErrors, runs: int, seed: int, settle: dict,
+                       dt_g: float, progress) -> dict:
+    """Estimators on the design error model with the scenario's GNSS errors (GM included).
+
+    ``Z = ΔX − ζ − g``: ζ white (σ = √(R f)), g the Gauss–Markov parts, exactly
+    sampled (streams ``("estimator", run, 2)`` and ``("estimator", run, 3)``);
+    predictions: the continuous analysis and the exact discrete covariance
+    (:func:`workbench.analysis.gnss_errors.discrete_covariance`).
+    """
     settle = {k: min(v, MAX_SETTLE_L2_S) for k, v in settle.items()}
     duration = max(settle.values()) + SEPARATION_WINDOW_S
     m = int(round(duration / dt_g)) + 1
@@ -677,7 +705,11 @@ def _separation_level2(ests, discs, noise: errormodels.Level2Noise, gnss_p: Gnss
         x, v = _design_model_errors(seed, ids, m, dt_g, noise.S_a)
         zeta = np.stack([generator(seed, "estimator", int(r), 1).standard_normal((2, m, 2))
                          for r in ids]) * np.array([sx, sv])
-        z = np.stack([x, v], -1) - zeta  # Z = ΔX − ζ
+        for row, sig, tau in noise.gm:
+            g = np.stack([gauss_markov(generator(seed, "estimator", int(r), 2 + row), m,
+                                       np.full(2, sig), tau, dt_g).T for r in ids])
+            zeta[..., row] += g                  # (R, 2 axes, m)
+        z = np.stack([x, v], -1) - zeta  # Z = ΔX − ζ − g
         for name, disc in discs.items():
             y = l2.run_estimator(disc, z)
             m_ = t >= settle[name]
@@ -686,9 +718,9 @@ def _separation_level2(ests, discs, noise: errormodels.Level2Noise, gnss_p: Gnss
         done += len(ids)
         progress("level 2 separation check", done, runs)
     out = {"duration_s": duration}
-    for name, (_, params) in ests.items():
-        pred = _predicted_level2(name, params, noise)
-        Pd = l2.discrete_error_covariance(discs[name], noise.S_a, noise.R_x, noise.R_v)
+    for name, (est_t, _) in ests.items():
+        pred = _predicted_level2(est_t, noise)
+        Pd = ge.discrete_covariance(discs[name], noise)
         dx, dv = (None, None) if Pd is None else (float(np.sqrt(Pd[0, 0])), float(np.sqrt(Pd[1, 1])))
         ex, ev = acc[name]
         row = {"rms_x_m": ex.rms(), "rms_v_mps": ev.rms(),
