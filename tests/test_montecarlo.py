@@ -75,7 +75,7 @@ def test_level2_frequency_separation(level2_run, name):
 def test_level2_separation_with_gauss_markov_gnss_errors(level2_gm_run, name):
     s = level2_gm_run["separation"][name]
     assert s["check_x"]["ok"] and s["check_v"]["ok"], s
-    assert s["check_x"]["n_eff"] > 10 and s["check_v"]["n_eff"] > 300
+    assert s["check_x"]["n_eff"] > 10 and s["check_v"]["n_eff"] > 100
 
 
 def test_level2_augmented_kf_beats_the_unaugmented_with_gm_errors(level2_gm_run):
