@@ -162,14 +162,16 @@ def test_level1_tables_equal_library(covariance_section, scenario, noise):
     assert sc_rows["aperiodic"][7] == "unbounded" and sc_rows["paper3"][7] != "unbounded"
 
 
-def test_level2_tables_kf_full_is_riccati(covariance_section, noise):
-    n2 = noise.level2
-    P = riccati.level2_kalman(n2.S_a, n2.R_x, n2.R_v).P
+def test_level2_tables_kf_full_is_riccati(covariance_section, scenario):
+    from workbench.analysis import gnss_errors
+
+    # the scenario's optimal filter: the KF augmented with its Gauss-Markov GNSS states
+    P = gnss_errors.augmented_kalman(gnss_errors.gnss_errors(scenario))[0].P
     x = _rows(_table(covariance_section[0], "estimator", 0))
     v = _rows(_table(covariance_section[0], "estimator", 1))
     assert _num(x["kf_full"][1]) == pytest.approx(math.sqrt(P[0, 0]), rel=1e-3)
     assert _num(v["kf_full"][1]) == pytest.approx(math.sqrt(P[1, 1]), rel=1e-3)
-    assert _num(x["kf_full"][6]) == pytest.approx(2.0, rel=1e-3)
+    assert _num(x["kf_full"][-1]) == pytest.approx(2.0, rel=1e-3)
     # the KF minimises every diagonal entry of the error covariance: no row is below it
     for lab in x:
         assert _num(x[lab][1]) >= _num(x["kf_full"][1]) * (1 - 1e-3), lab
@@ -178,7 +180,8 @@ def test_level2_tables_kf_full_is_riccati(covariance_section, noise):
 
 def test_figures_present(covariance_section):
     figs = [b for b in covariance_section[0].blocks if isinstance(b, Figure)]
-    assert len(figs) == 2 and all(f.svg.lstrip().startswith(b"<?xml") for f in figs)
+    # level-1 and level-2 variance shares, robustness heat map
+    assert len(figs) == 3 and all(f.svg.lstrip().startswith(b"<?xml") for f in figs)
 
 
 def test_level1_finding_follows_ratio(covariance_section, noise):

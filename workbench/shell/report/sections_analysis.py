@@ -272,14 +272,46 @@ def _level2_table(entries: dict, q: str, unit: str, caption: str) -> Table:
     from workbench.analysis.plots import variance_shares
 
     key = {"x": "x_m", "v": "v_mps"}[q]
+    srcs = _l2_sources(entries)
     rows = []
     for lab, e in entries.items():
-        c = {k: e["contrib"][k][key] for k in _L2_SOURCES}
+        c = {k: e["contrib"][k][key] for k in srcs}
         sh = variance_shares(c)
-        rows.append([lab, _g(e[f"rms_{key}"]), *(_share_cell(c[k], sh[k]) for k in _L2_SOURCES),
+        rows.append([lab, _g(e[f"rms_{key}"]), *(_share_cell(c[k], sh[k]) for k in srcs),
                      _g(e["gnss_noise"][key]), _g(e["cost_J"])])
-    return Table(["estimator", f"RMS {q} ({unit})", "accel error", "GNSS pos noise",
-                  "GNSS vel noise", f"GNSS part ({unit})", "J"], rows, caption=caption)
+    return Table(["estimator", f"RMS {q} ({unit})", *(_L2_LABELS[k] for k in srcs),
+                  f"GNSS part ({unit})", "J"], rows, caption=caption)
+
+
+_L2_LABELS = {"accel_error": "accel error", "gnss_pos_noise": "GNSS pos noise",
+              "gnss_vel_noise": "GNSS vel noise", "gnss_pos_gm": "GNSS pos GM",
+              "gnss_vel_gm": "GNSS vel GM"}
+
+
+def _l2_sources(entries: dict) -> list[str]:
+    """Level-2 sources present in every entry (the GM ones only with GM errors)."""
+    return [k for k in _L2_LABELS if all(k in e["contrib"] for e in entries.values())]
+
+
+def _readings_table(est: dict) -> Table:
+    rows = []
+    for name in ("kf_full", "kf_unaugmented", "kf_reduced_a", "kf_reduced_c", "kf_reduced_d",
+                 "kf_reduced_optimal", "kf_reduced_d_optimal", "mc"):
+        if name not in est:
+            continue
+        e = est[name]
+        g = e.get("gains")
+        rows.append([name, e.get("reading", "—") if g else "—",
+                     "—" if not g else f"{g['K1']:.3g}, {g['K2']:.3g}, {g['K3']:.3g}",
+                     _g(e["rms_x_m"], ".3g"), _g(e["rms_v_mps"], ".3g"),
+                     _g(e["rms_x_m_discrete"], ".3g"), _g(e["rms_v_mps_discrete"], ".3g"),
+                     _g(e["cost_J_discrete"], ".3g"), e["cost"]])
+    return Table(["estimator", "reading", "K1, K2, K3", "x (m)", "v (m/s)", "x discrete (m)",
+                  "v discrete (m/s)", "J_d", "cost minimised"], rows,
+                 caption="Every reading of the reduced filter beside the optimal filter, the KF "
+                         "that ignores the Gauss–Markov GNSS errors and the tuned cascade: "
+                         "continuous analysis and the exact discrete covariance of the filter "
+                         "as it runs at the GNSS rate (discrete Lyapunov).")
 
 
 def covariance_data(opts: "ReportOptions") -> dict:
@@ -292,7 +324,7 @@ def covariance_data(opts: "ReportOptions") -> dict:
         with ``tune=True``), ``level1_scenario_T`` {filter: entry like compare's},
         ``level2_rows`` {label: level-2 entry}, ``T_scenario`` {"level1", "level2"}.
     """
-    from workbench.analysis import compare, level2
+    from workbench.analysis import compare
     from workbench.analysis.covariance import level1_error_rms
     from workbench.models import filters
 
@@ -309,10 +341,16 @@ def covariance_data(opts: "ReportOptions") -> dict:
     Tsc = {"T": float(sc["level2"]["T_accel"]), "T2": float(sc["level2"]["T_velocity"]),
            "T1": float(sc["level2"]["T_position"])}
     est = cmp["level2"]["estimators"]
-    mc_sc = level2.level2_error_rms("mc", Tsc, noise.level2)
-    rows = {"kf_full": est["kf_full"], "kf_reduced (a)": est["kf_reduced"],
-            "kf_reduced_optimal (b)": est["kf_reduced_optimal"],
-            "mc, scenario T": mc_sc, "mc, tuned T": est["mc"]}
+    from workbench.analysis.level2_compare import mc_entry
+
+    mc_sc = mc_entry(sc, Tsc, False)
+    rows = {"kf_full": est["kf_full"]}
+    if "kf_unaugmented" in est:
+        rows["kf_unaugmented"] = est["kf_unaugmented"]
+    rows.update({"kf_reduced (a)": est["kf_reduced"], "kf_reduced_c": est["kf_reduced_c"],
+                 "kf_reduced_d": est["kf_reduced_d"],
+                 "kf_reduced_optimal (b)": est["kf_reduced_optimal"],
+                 "mc, scenario T": mc_sc, "mc, tuned T": est["mc"]})
     return {"compare": cmp, "level1_scenario_T": l1, "level2_rows": rows,
             "T_scenario": {"level1": T0, "level2": Tsc}}
 
@@ -361,10 +399,12 @@ def section_covariance(opts: "ReportOptions", progress) -> tuple[Section, list["
         "J = σ_x²/P*_xx + σ_v²/P*_vv."))
     s.add(_level2_table(rows, "x", "m", "Level 2, position error."))
     s.add(_level2_table(rows, "v", "m/s", "Level 2, velocity error."))
+    s.add(_readings_table(cmp["level2"]["estimators"]))
+    srcs = _l2_sources(rows)
     panels = {
-        "position error": ("m", {k: {src: e["contrib"][src]["x_m"] for src in _L2_SOURCES}
+        "position error": ("m", {k: {src: e["contrib"][src]["x_m"] for src in srcs}
                                  for k, e in rows.items()}),
-        "velocity error": ("m/s", {k: {src: e["contrib"][src]["v_mps"] for src in _L2_SOURCES}
+        "velocity error": ("m/s", {k: {src: e["contrib"][src]["v_mps"] for src in srcs}
                                    for k, e in rows.items()}),
     }
     s.add(Figure(figure_svg(variance_share_figure(panels, "Level 2: RMS error by noise source")),
@@ -418,4 +458,29 @@ def section_covariance(opts: "ReportOptions", progress) -> tuple[Section, list["
         f"ratios of the tuned cascade (T = {ct['T']:.3g}, T2 = {ct['T2']:.3g}, T1 = {ct['T1']:.3g} s): "
         + "; ".join(fig_parts) + ".",
         level2_claim_verdict(pc2))
+    _robustness_part(s, opts, progress)
     return s, [f1, f2]
+
+
+def _robustness_part(s: Section, opts: "ReportOptions", progress) -> None:
+    """Robustness to model mismatch: heat map and verdict rows (workbench.analysis.robustness)."""
+    from workbench.analysis import robustness as rb
+
+    progress("robustness to model mismatch")
+    sc, _ = _noise(opts)
+    r = rb.robustness(sc)
+    s.add(Paragraph(
+        "Robustness to model mismatch: every estimator designed at the scenario, evaluated against "
+        "truths with one noise intensity (or Gauss–Markov σ, τ) multiplied by "
+        + ", ".join(f"{f:g}" for f in r.factors) + "; the ratio divides by the RMS of the "
+        "Kalman filter designed for that truth. An estimator is called robust when its error "
+        f"stays bounded and within {rb.ROBUST_RATIO:g}× that optimum everywhere."))
+    s.add(Figure(figure_svg(rb.figure(r)),
+                 caption="log10 of the ratio to the optimal filter for the truth, per estimator, "
+                         "parameter and factor."))
+    rows = [[lvl.replace("level", "level "), n, _g(v["worst_ratio"], ".3g"),
+             str(v["worst_parameter"]), _g(v["worst_factor"], "g"),
+             "robust" if v["robust"] else "not robust"]
+            for lvl in ("level1", "level2") for n, v in r.verdicts[lvl].items()]
+    s.add(Table(["level", "estimator", "worst ratio", "parameter", "factor", "verdict"], rows,
+                caption="Verdict per estimator: the worst ratio over every parameter and factor."))
