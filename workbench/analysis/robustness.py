@@ -129,7 +129,8 @@ def _level1(scenario: dict, factors) -> dict:
             ref = _l1_rms(_kf2(truth), truth)
             for n, est in ests.items():
                 r = _l1_rms(est, truth)
-                rows[n].append({"factor": f, "rms_angle_rad": r, "ratio_to_optimal": _ratio(r, ref)})
+                rows[n].append({"factor": f, "rms_angle_rad": r,
+                                "ratio_to_optimal": _ratio(r, ref)})
         for n in ests:
             out[n][par] = rows[n]
     return out
