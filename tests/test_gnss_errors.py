@@ -183,3 +183,58 @@ def test_white_gnss_is_a_shipped_scenario():
     s = load_scenario("white_gnss")
     e = ge.gnss_errors(s)
     assert not e.coloured and e.R_x == pytest.approx(2.5**2 / 5)
+
+
+@pytest.fixture(scope="module")
+def compare_docs():
+    from workbench.analysis.compare import compare_result
+
+    s = load_scenario()
+    return compare_result(s, tune=False), compare_result(s, tune=True)
+
+
+def test_compare_level2_has_every_reading_and_the_augmented_kf(compare_docs):
+    for doc in compare_docs:
+        est = doc["level2"]["estimators"]
+        for k in ("kf_reduced_a", "kf_reduced_c", "kf_reduced_d", "kf_reduced_optimal",
+                  "kf_reduced", "kf_unaugmented", "kf_full", "mc"):
+            assert isinstance(est[k]["cost"], str) and est[k]["cost"], k
+        assert est["kf_full"]["augmented"]
+        for k, e in est.items():   # the scenario's own KF ranks first, in x and in v
+            assert e["rms_x_m"] >= est["kf_full"]["rms_x_m"] * (1 - 1e-6), k
+            assert e["rms_v_mps"] >= est["kf_full"]["rms_v_mps"] * (1 - 1e-6), k
+        d = est["kf_reduced_optimal"]["distance_from_continuous_optimum"]
+        assert d["cost_J_discrete_at_discrete_gains"] <= d["cost_J_discrete_at_continuous_gains"]
+
+
+def test_one_verdict_per_claim_whatever_the_tune_flag(compare_docs):
+    a, b = ({r["claim"]: r for r in doc["claims"]} for doc in compare_docs)
+    assert set(a) == {"level1_not_worse_than_kf", "reduced_gains_from_riccati",
+                      "cascade_not_inferior_and_filters_gnss_better"}
+    for k in a:
+        assert a[k]["holds"] == b[k]["holds"] and a[k]["verdict"] == b[k]["verdict"], k
+        assert a[k]["verdict"].startswith("confirmed") == a[k]["holds"]
+    c = a["cascade_not_inferior_and_filters_gnss_better"]["tuned"]
+    holds = (c["rms_x_ratio"] <= 1.05 and c["rms_v_ratio"] <= 1.05
+             and (c["gnss_noise_x_ratio"] < 1 or c["gnss_noise_v_ratio"] < 1))
+    assert a["cascade_not_inferior_and_filters_gnss_better"]["holds"] == holds
+    l1 = a["level1_not_worse_than_kf"]
+    assert l1["holds"] == (l1["tuned"]["rms_ratio"] <= 1.05)
+    # the tuned design is never worse than the scenario's
+    assert l1["tuned"]["rms_ratio"] <= l1["scenario"]["rms_ratio"] * (1 + 1e-9)
+
+
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.floats(1e-10, 1e-6), st.floats(1e-14, 1e-9), st.floats(1e-9, 1e-5))
+def test_kf2_of_the_noise_is_below_every_tuned_level1_filter(S_g, S_b, S_av):
+    from workbench.analysis import claims, tuning
+
+    noise = errormodels.Level1Noise(S_g=S_g, S_b=S_b, S_av=S_av, bias_model="random_walk")
+    kf = claims.kf2_rms_rad(noise)
+    k1, k2 = riccati.level1_kf_coefficients(noise)   # closed form of the level-1 KF gains
+    assert k2 == pytest.approx(math.sqrt(S_b / S_av), rel=1e-6)
+    assert k1 == pytest.approx(math.sqrt(S_g / S_av + 2 * k2), rel=1e-6)
+    for name in ("paper3", "astatic3", "butter2"):
+        t = tuning.tune_level1(name, noise)
+        # None: unbounded (astatism 1 against a random-walk drift), above any bounded error
+        assert t["rms_rad"] is None or t["rms_rad"] >= kf * (1 - 1e-6), name

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from workbench.analysis import level2_compare, tuning
+from workbench.analysis import claims, level2_compare, tuning
 from workbench.analysis.covariance import level1_error_rms
 from workbench.analysis.exact import astatism_order
 from workbench.models import errormodels, filters
@@ -138,7 +138,9 @@ def compare_result(scenario: dict, tune: bool = False) -> dict:
     tune : bool
         Choose each estimator's time constants to minimise its analytic error
         (level 1: total angle variance; level 2: the normalised cost ``J``).
-        The ``paper_claim`` always uses the tuned cascade.
+        The ``paper_claim`` always uses the tuned cascade; ``claims`` holds one
+        verdict per claim, judged at the tuned design and shown at the
+        scenario's (:mod:`workbench.analysis.claims`), whatever ``tune`` is.
     """
     noise = errormodels.noise_model(scenario)
     est, tuned = level2_compare.level2_estimators(scenario, tune)
@@ -147,7 +149,12 @@ def compare_result(scenario: dict, tune: bool = False) -> dict:
         claim_est["mc"] = level2_compare.mc_entry(
             scenario, {k: tuned[k] for k in ("T", "T2", "T1")}, True)
     l1 = _level1(scenario, noise.level1, tune)
+    l2s = scenario["level2"]
+    mc_sc = est["mc"] if not tune else level2_compare.mc_entry(
+        scenario, {"T": l2s["T_accel"], "T2": l2s["T_velocity"], "T1": l2s["T_position"]}, False)
+    rows = claims.claim_rows(scenario, est, mc_sc, claim_est["mc"], NOT_INFERIOR_TOL)
     return {
+        "claims": [r.to_dict() for r in rows],
         "tuned": bool(tune),
         "noise": noise.as_dict(),
         "level1": {"bias_model": noise.level1.bias_model,

@@ -56,5 +56,7 @@ def render(r: dict) -> str:
         f"  paper  : {pc['statement']}",
         f"  verdict: {pc['verdict']}", "",
         "Level 1, the paper's 'not even worse than optimal Kalman filtration':",
-        f"  {r['level1']['paper_claim']['verdict']}",
+        f"  {r['level1']['paper_claim']['verdict']}", "",
+        "One verdict per claim (judged at the tuned design, shown at the scenario's):",
+        *(f"  {c['claim']}: {c['verdict']}  [{c['tolerance_rule']}]" for c in r["claims"]),
     ])
