@@ -458,6 +458,10 @@ def section_covariance(opts: "ReportOptions", progress) -> tuple[Section, list["
         f"ratios of the tuned cascade (T = {ct['T']:.3g}, T2 = {ct['T2']:.3g}, T1 = {ct['T1']:.3g} s): "
         + "; ".join(fig_parts) + ".",
         level2_claim_verdict(pc2))
+    crow = [[c["claim"], c["judged_at"], c["tolerance_rule"], c["verdict"]] for c in cmp["claims"]]
+    s.add(Table(["claim", "judged at", "tolerance rule", "verdict (tuned; scenario design shown)"],
+                crow, caption="One verdict per claim: judged at the tuned design, the scenario's "
+                              "design shown in the same row (workbench.analysis.claims)."))
     _robustness_part(s, opts, progress)
     return s, [f1, f2]
 
