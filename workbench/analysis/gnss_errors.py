@@ -383,31 +383,13 @@ def _tracking_matrix(Pe: np.ndarray, Phi: np.ndarray, rhs: np.ndarray) -> np.nda
     return scipy.linalg.solve_sylvester(-Pe, Phi, rhs)
 
 
-def discrete_covariance(disc, e: GnssErrors) -> np.ndarray | None:
-    """Exact steady-state error covariance of a discretised estimator at the GNSS rate.
+def joint_matrices(disc, e: GnssErrors) -> dict | None:
+    """The stable joint recursion ``s_{k+1} = A s_k + B v_k`` of :func:`discrete_covariance`.
 
-    Truth sampled exactly at period ``dt = disc.dt``: the INS chain
-    ``x_{k+1} = Φ x_k + w_k`` (``Cov w = S_a Q₀(dt)``), each GM part
-    ``g_{k+1} = φ g_k + u_k`` (``φ = e^{−dt/τ}``, ``Var u = σ²(1 − φ²)``) and the
-    white per-fix noise ``ζ_k`` of variances ``R_x/dt``, ``R_v/dt``;
-    ``z_k = H x_k + H_g g_k − ζ_k`` with ``H_g = −1`` on the GM's row.  The
-    filter ``s_{k+1} = Φ_e s_k + Γ (z_k + z_{k+1})`` tracks ``M x`` with
-    ``M Φ − Φ_e M = Γ H (I + Φ)``; ``ε = s − M x`` and the stored ``g_k``,
-    ``ζ_k`` form a stable linear system
-
-    .. math::
-
-        ε_{k+1} = Φ_e ε_k + Γ H_g (I + φ) g_k − Γ ζ_k + (Γ H − M) w_k + Γ H_g u_k − Γ ζ_{k+1},
-
-    whose covariance solves a discrete Lyapunov equation.  The error of
-    ``[ΔX̂, ΔV̂, Δâ]`` is ``C ε`` when ``C M = I`` (discrete astatism), otherwise
-    unbounded.  With no GM part this is
-    :func:`workbench.simulation.level2.discrete_error_covariance`.
-
-    Returns
-    -------
-    ndarray (3, 3) or None
-        Error covariance (m², m²/s², m²/s⁴ on the diagonal); None if unbounded or unstable.
+    ``s = [ε, g, ζ_k]``, ``v = [w, u, ζ_{k+1}]`` with ``Cov v = W``.  Returns a dict
+    with ``A``, ``B``, ``W``, ``n`` (estimator order), ``M`` (tracking matrix),
+    ``Phi`` (sampled chain), ``Qx``, ``phi`` (GM factors); None if the filter is
+    unstable or does not track the sampled polynomial truth (``C M ≠ I``).
     """
     dt = disc.dt
     Phi, Qx = _sampled_chain(dt, e.S_a)
@@ -440,6 +422,41 @@ def discrete_covariance(disc, e: GnssErrors) -> np.ndarray | None:
     gm_var = [s**2 * (1 - p**2) for (_, s, _), p in zip(gm, phi, strict=True)]
     W = scipy.linalg.block_diag(Qx, np.diag(gm_var),
                                 np.diag([e.R_x / dt, e.R_v / dt]))
+    return {"A": A, "B": B, "W": W, "n": n, "M": M, "Phi": Phi, "Qx": Qx, "phi": phi,
+            "ng": ng}
+
+
+def discrete_covariance(disc, e: GnssErrors) -> np.ndarray | None:
+    """Exact steady-state error covariance of a discretised estimator at the GNSS rate.
+
+    Truth sampled exactly at period ``dt = disc.dt``: the INS chain
+    ``x_{k+1} = Φ x_k + w_k`` (``Cov w = S_a Q₀(dt)``), each GM part
+    ``g_{k+1} = φ g_k + u_k`` (``φ = e^{−dt/τ}``, ``Var u = σ²(1 − φ²)``) and the
+    white per-fix noise ``ζ_k`` of variances ``R_x/dt``, ``R_v/dt``;
+    ``z_k = H x_k + H_g g_k − ζ_k`` with ``H_g = −1`` on the GM's row.  The
+    filter ``s_{k+1} = Φ_e s_k + Γ (z_k + z_{k+1})`` tracks ``M x`` with
+    ``M Φ − Φ_e M = Γ H (I + Φ)``; ``ε = s − M x`` and the stored ``g_k``,
+    ``ζ_k`` form a stable linear system
+
+    .. math::
+
+        ε_{k+1} = Φ_e ε_k + Γ H_g (I + φ) g_k − Γ ζ_k + (Γ H − M) w_k + Γ H_g u_k − Γ ζ_{k+1},
+
+    whose covariance solves a discrete Lyapunov equation.  The error of
+    ``[ΔX̂, ΔV̂, Δâ]`` is ``C ε`` when ``C M = I`` (discrete astatism), otherwise
+    unbounded.  With no GM part this is
+    :func:`workbench.simulation.level2.discrete_error_covariance`.
+
+    Returns
+    -------
+    ndarray (3, 3) or None
+        Error covariance (m², m²/s², m²/s⁴ on the diagonal); None if unbounded or unstable.
+    """
+    j = joint_matrices(disc, e)
+    if j is None:
+        return None
+    A, B, W, n = j["A"], j["B"], j["W"], j["n"]
+    C = disc.output
     P = scipy.linalg.solve_discrete_lyapunov(A, B @ W @ B.T)
     out = C @ P[:n, :n] @ C.T
     return 0.5 * (out + out.T)
