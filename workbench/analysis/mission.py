@@ -78,10 +78,8 @@ def outage_error_variance(disc, e: ge.GnssErrors, valid) -> np.ndarray:
     for k in range(valid.size):
         out[k] = np.diag(C @ P[:n, :n] @ C.T)
         if k + 1 < valid.size:
-            if valid[k] and valid[k + 1]:
-                P = A @ P @ A.T + Q_run
-            else:
-                P = Ac @ P @ Ac.T + Q_coast
+            run = valid[k] and valid[k + 1]
+            P = A @ P @ A.T + Q_run if run else Ac @ P @ Ac.T + Q_coast
     return out
 
 
