@@ -51,8 +51,7 @@ import numpy as np
 
 from workbench.analysis import covariance
 from workbench.analysis import gnss_errors as ge
-from workbench.analysis import level2 as l2a
-from workbench.analysis import riccati, tuning
+from workbench.analysis import reduced, riccati, tuning
 from workbench.models import errormodels, filters
 from workbench.simulation import chunks, generator, stats
 from workbench.simulation import level1 as l1
@@ -451,9 +450,11 @@ def level2_time_estimators(scenario: dict, tuned: bool = True) -> dict[str, tupl
     Returns
     -------
     dict
-        name -> (Level2Estimator, params for :func:`l2a.level2_error_rms`):
+        name -> (Level2Estimator, params (gains or time constants)):
         ``kf_full``, ``kf_reduced`` (the paper's: gains from the full Riccati
-        solution), ``kf_reduced_optimal``, ``mc`` (cascade at the scenario's T's)
+        solution), ``kf_reduced_optimal`` (structure b optimised as the discrete
+        filter, :mod:`workbench.analysis.reduced`), the readings ``kf_reduced_c``,
+        ``kf_reduced_d``, ``kf_reduced_d_optimal``, ``mc`` (cascade at the scenario's T's)
         and, with ``tuned``, ``mc_tuned``.  With Gauss–Markov GNSS errors in the
         scenario ``kf_full`` is the KF augmented with their states
         (:func:`workbench.analysis.gnss_errors.augmented_time_estimator`) and
@@ -464,7 +465,8 @@ def level2_time_estimators(scenario: dict, tuned: bool = True) -> dict[str, tupl
     gerr = ge.gnss_errors(scenario)
     sol = riccati.level2_kalman(noise.S_a, noise.R_x, noise.R_v)
     red_a = riccati.reduced_gains_from_full(sol.K)
-    red_b = l2a.reduced_gains_optimal(noise)
+    readings = reduced.readings(gerr)        # (b) optimised as the discrete filter that runs
+    red_b = readings["kf_reduced_optimal"].gains
     sc2 = scenario["level2"]
     mc = {"T": sc2["T_accel"], "T2": sc2["T_velocity"], "T1": sc2["T_position"]}
     out = {
@@ -475,6 +477,10 @@ def level2_time_estimators(scenario: dict, tuned: bool = True) -> dict[str, tupl
                                                    "kf_reduced_optimal"), red_b),
         "mc": (l2.cascade_estimator(mc["T"], mc["T2"], mc["T1"], name="mc"), mc),
     }
+    for name in ("kf_reduced_c", "kf_reduced_d", "kf_reduced_d_optimal"):
+        r = readings[name]
+        out[name] = (l2.kalman_estimator(reduced.gain_matrix(r.structure, **r.gains), name),
+                     r.gains)
     if gerr.coloured:
         out["kf_full"] = (ge.augmented_time_estimator(gerr, "kf_full"), None)
         out["kf_unaugmented"] = (l2.kalman_estimator(sol.K, "kf_unaugmented"), None)
