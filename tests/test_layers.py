@@ -4,7 +4,9 @@ Layers, innermost first; a module may import modules of its own layer or of an
 inner one, never of an outer one::
 
     0 base        workbench, validate, processes, scenario, scenarios
-    1 models      transfer-function and error models (pure)
+    1 models      transfer-function and error models (pure), and the discrete forms of the
+                  filters as they run (simulation.discretize, simulation.level2: pure,
+                  built on models only; the exact discrete-time analysis reads them)
     2 analysis    frequency-domain, Riccati and covariance analysis
     3 simulation  time-domain flight, sensors, estimators; metrics
     4 data        readers, replay, peers, bench, sweep; identify, spectrum, design card and
@@ -29,6 +31,10 @@ LAYERS = {
     "workbench": 0, "workbench.validate": 0, "workbench.processes": 0,
     "workbench.scenario": 0, "workbench.scenarios": 0,
     "workbench.models": 1,
+    # the discrete filters as they run (Tustin forms, level-2 state-space estimators):
+    # pure definitions on models only, which the exact discrete-time analysis reads
+    "workbench.simulation.discretize": 1, "workbench.simulation.level2": 1,
+    "workbench.simulation._level2_fast": 1,
     "workbench.analysis": 2,
     "workbench.simulation": 3, "workbench.metrics": 3,
     "workbench.data": 4, "workbench.replay": 4, "workbench.peers": 4, "workbench.peers_pyins": 4,

@@ -333,7 +333,7 @@ def compare(scenario: Scenario = None, tune: bool = False,
     --------
     >>> import workbench.api as wb
     >>> res = wb.compare()
-    >>> res.level2["kf_full"].error.cost_J < res.level2["mc"].error.cost_J
+    >>> res.level2["kf_full"].cost_J < res.level2["mc"].cost_J
     True
     """
     return _compare.compare_estimators(_scenario(scenario), tune=tune,

@@ -917,6 +917,16 @@ class ReplayResult:
         return np.rad2deg(metrics.inclination_error(self.down[name],
                                                     self.recording.reference_down_imu))
 
+    def bias_estimates(self) -> dict:
+        """Bias estimates of the estimators that have them, and the truth where the
+        recording carries it (:func:`bias_estimates`)."""
+        return bias_estimates(self)
+
+    def settled_scores(self, names: Iterable[str], skip_fraction: float = 0.1) -> dict:
+        """Tilt, position and velocity RMS after the first ``skip_fraction`` of the
+        recording (:func:`settled_scores`)."""
+        return settled_scores(self, names, skip_fraction)
+
     def to_dict(self) -> dict:
         """The CLI.md ``replay`` document (plus extras)."""
         rec = self.recording

@@ -10,10 +10,13 @@ single-axis truth of :func:`workbench.models.errormodels.level1_truth`, with the
 gyro drift of the scenario's ``level1.bias_model``; each result also says
 whether the error would stay bounded under a random-walk drift.
 
-Level 2: the full KF, the paper's reduced KF (variant (a), see
-:mod:`workbench.analysis.level2`), the reduced KF with its own optimal gains
-(variant (b)) and the compensation cascade ``mc``, against
-:func:`workbench.models.errormodels.level2_truth`.
+Level 2: :mod:`workbench.analysis.level2_compare` — the optimal filter for the
+scenario (``kf_full``, augmented with the Gauss–Markov GNSS states when the
+scenario has them, with ``kf_unaugmented`` beside it), every reading of the
+paper's reduced filter and the compensation cascade ``mc``, against the
+scenario's truth, each with its continuous and exact discrete (GNSS-rate)
+covariance and the ``cost`` its parameters minimise.  ``claims`` holds one
+verdict per claim of the paper (:mod:`workbench.analysis.claims`).
 
 ``paper_claim`` checks the paper's level-2 statement, "the compensation scheme
 is not inferior to optimal Kalman filtering in accuracy and even exceeds it in
@@ -29,15 +32,15 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
-from workbench.analysis import designs, level2, riccati, tuning
+from workbench.analysis import claims, designs, level2_compare, tuning
 from workbench.analysis.covariance import AngleErrorRMS, level1_error_rms
 from workbench.analysis.exact import astatism_order
 from workbench.models import errormodels
 from workbench.models.filters import FilterLike
 from workbench.validate import positive
 
-__all__ = ["CompareResult", "Level1Row", "Level2Design", "Level2Row", "compare_estimators",
-           "level2_designs", "paper_claim_level1", "paper_claim_level2", "NOT_INFERIOR_TOL",
+__all__ = ["CompareResult", "Level1Row", "Level2Row", "compare_estimators",
+           "paper_claim_level1", "paper_claim_level2", "NOT_INFERIOR_TOL",
            "REDUCED_VARIANT", "COST"]
 
 #: Relative excess of RMS error still read as "not inferior" (5 %).
@@ -46,10 +49,11 @@ NOT_INFERIOR_TOL = 0.05
 REDUCED_VARIANT = (
     "a: K1 = K11, K2 = K22, K3 = K31 of the full steady-state gain, because the paper says "
     "its coefficients 'can be obtained as constants from steady-state Riccati equations'; "
-    "variant b (gains minimising the reduced filter's own error) is kf_reduced_optimal")
+    "variant b (gains minimising the reduced filter's own error as the discrete filter at the "
+    "GNSS rate) is kf_reduced_optimal; kf_reduced_a/c/d are the other readings")
 
-#: The cost every level-2 estimator is tuned for.
-COST = "J = var_x/P*_xx + var_v/P*_vv (P* of the full KF; J >= 2)"
+#: The cost the level-2 cascade is tuned for (continuous time, against the scenario's truth).
+COST = level2_compare.COST_J
 
 
 @dataclass(frozen=True)
@@ -93,45 +97,40 @@ class Level1Row:
 
 
 @dataclass(frozen=True)
-class Level2Design:
-    """One level-2 estimator to compare: how to build it and what to show beside its errors.
+class Level2Row:
+    """One level-2 estimator in :class:`CompareResult`: its analysis as an SI dict.
 
-    Attributes
-    ----------
-    name : str
-        Estimator name (a key of :data:`workbench.analysis.level2.ESTIMATORS`
-        or any label when ``estimator`` is given).
-    params : dict or None
-        Parameters of :func:`workbench.analysis.level2.level2_estimator`.
-    extras : dict
-        JSON-ready facts shown with the errors (gains, variant, time constants).
-    estimator : LinearEstimator, optional
-        A ready-built estimator (used instead of ``name``/``params``).
+    ``entry`` holds ``rms_x_m``, ``rms_v_mps``, ``contrib``, ``gnss_noise``,
+    ``cost_J`` (continuous time), ``rms_x_m_discrete``, ``rms_v_mps_discrete``,
+    ``cost_J_discrete`` (the filter as it runs at the GNSS rate), ``cost`` (what its
+    parameters minimise) and its design facts (gains, time constants).
     """
 
     name: str
-    params: dict | None = None
-    extras: dict = field(default_factory=dict)
-    estimator: object | None = None
+    entry: dict
 
+    @property
+    def rms_x(self) -> float | None:
+        """RMS error of ΔX̂ (m), continuous-time analysis; None if unbounded."""
+        return self.entry["rms_x_m"]
 
-@dataclass(frozen=True)
-class Level2Row:
-    """One level-2 estimator in :class:`CompareResult`: its errors and its design facts."""
+    @property
+    def rms_v(self) -> float | None:
+        """RMS error of ΔV̂ (m/s), continuous-time analysis; None if unbounded."""
+        return self.entry["rms_v_mps"]
 
-    name: str
-    error: level2.Level2ErrorRMS
-    extras: dict
+    @property
+    def cost_J(self) -> float | None:
+        """``J = σ_x²/P*_xx + σ_v²/P*_vv`` against the optimal filter's ``P*``."""
+        return self.entry["cost_J"]
+
+    @property
+    def gnss_noise(self) -> dict:
+        """``{"x_m", "v_mps"}``: RMS of the GNSS sources together."""
+        return self.entry["gnss_noise"]
 
     def to_dict(self) -> dict:
-        """The errors of :meth:`Level2ErrorRMS.to_dict` followed by the design extras."""
-        return {**self.error.to_dict(), **self.extras}
-
-
-def _level2_row(design: Level2Design, noise: errormodels.Level2Noise) -> Level2Row:
-    est = design.estimator if design.estimator is not None else design.name
-    return Level2Row(design.name, level2.level2_error_rms(est, design.params, noise),
-                     dict(design.extras))
+        return dict(self.entry)
 
 
 @dataclass(frozen=True)
@@ -151,6 +150,10 @@ class CompareResult:
         name -> :class:`Level2Row`.
     level2_claim : dict
         :func:`paper_claim_level2` (always with the tuned cascade).
+    claims : list of ClaimRow
+        One verdict per claim, judged at the tuned design, shown at the scenario's.
+    gnss_errors : dict
+        The scenario's GNSS error model (white and Gauss–Markov parts, SI).
     """
 
     tuned: bool
@@ -159,12 +162,16 @@ class CompareResult:
     level1_claim: dict
     level2: dict
     level2_claim: dict
+    claims: list = field(default_factory=list)
+    gnss_errors: dict = field(default_factory=dict)
     reduced_variant: str = REDUCED_VARIANT
     cost: str = COST
+    cost_discrete: str = level2_compare.COST_J_DISCRETE
 
     def to_dict(self) -> dict:
         """The whole result as nested dicts in SI (angles in rad)."""
         return {
+            "claims": [c.to_dict() for c in self.claims],
             "tuned": self.tuned,
             "noise": self.noise.as_dict(),
             "level1": {"bias_model": self.noise.level1.bias_model,
@@ -172,7 +179,9 @@ class CompareResult:
                        "paper_claim": self.level1_claim},
             "level2": {"estimators": {n: r.to_dict() for n, r in self.level2.items()},
                        "reduced_variant": self.reduced_variant,
+                       "gnss_errors": self.gnss_errors,
                        "cost": self.cost,
+                       "cost_discrete": self.cost_discrete,
                        "paper_claim": self.level2_claim},
         }
 
@@ -186,9 +195,12 @@ class CompareResult:
                         "rms_rad_random_walk_bias": r.rms_random_walk_bias}
                     for n, r in self.level1.items()}
         elif level == 2:
-            rows = {n: {"rms_x_m": r.error.rms_x, "rms_v_mps": r.error.rms_v,
-                        "gnss_noise_x_m": r.error.gnss_noise["x"],
-                        "gnss_noise_v_mps": r.error.gnss_noise["v"], "cost_J": r.error.cost_J}
+            rows = {n: {"rms_x_m": r.rms_x, "rms_v_mps": r.rms_v,
+                        "gnss_noise_x_m": r.gnss_noise["x_m"],
+                        "gnss_noise_v_mps": r.gnss_noise["v_mps"], "cost_J": r.cost_J,
+                        "rms_x_m_discrete": r.entry.get("rms_x_m_discrete"),
+                        "rms_v_mps_discrete": r.entry.get("rms_v_mps_discrete"),
+                        "cost": r.entry.get("cost")}
                     for n, r in self.level2.items()}
         else:
             raise ValueError(f"level must be 1 or 2, got {level!r}")
@@ -207,7 +219,7 @@ class CompareResult:
         axes[0].set_title("level 1")
         l2 = self.level2
         for ax, key, unit in ((axes[1], "x", "m"), (axes[2], "v", "m/s")):
-            vals = {n: getattr(r.error, f"rms_{key}") for n, r in l2.items()}
+            vals = {n: getattr(r, f"rms_{key}") for n, r in l2.items()}
             vals = {n: v for n, v in vals.items() if v is not None}
             ax.bar(list(vals), list(vals.values()))
             ax.set_ylabel(f"RMS {key} error ({unit})")
@@ -305,35 +317,6 @@ def paper_claim_level1(est: dict) -> dict:
                         + f" (tolerance {NOT_INFERIOR_TOL:.0%})")}
 
 
-def level2_designs(noise: errormodels.Level2Noise, cascade: dict,
-                   tuned: bool) -> list[Level2Design]:
-    """The level-2 estimators compared, each designed from ``noise``.
-
-    Parameters
-    ----------
-    noise : Level2Noise
-        The scenario's level-2 intensities.
-    cascade : dict
-        ``T``, ``T2``, ``T1`` (s) of the compensation cascade ``mc``.
-    tuned : bool
-        Whether the cascade's time constants were tuned.
-    """
-    sol = riccati.level2_kalman(noise.S_a, noise.R_x, noise.R_v)
-    ga = riccati.reduced_gains_from_full(sol.K)
-    gb = level2.reduced_gains_optimal(noise)
-    return [
-        Level2Design("kf_full", None, {"gain": sol.K.tolist()}),
-        Level2Design("kf_reduced", ga, {"gains": ga, "stable": riccati.reduced_is_stable(**ga),
-                                        "variant": "a"}),
-        Level2Design("kf_reduced_optimal", gb,
-                     {"gains": gb, "stable": riccati.reduced_is_stable(**gb), "variant": "b"}),
-        Level2Design("mc", dict(cascade),
-                     {**cascade, "tuned": tuned,
-                      "filters": {"acceleration": "paper3", "velocity": "butter2",
-                                  "position": "butter2"}}),
-    ]
-
-
 def compare_estimators(scenario: dict, tune: bool = False,
                        level1: list[FilterLike] | None = None) -> CompareResult:
     """Analytic steady-state error of every estimator of both levels on one scenario.
@@ -341,12 +324,13 @@ def compare_estimators(scenario: dict, tune: bool = False,
     Parameters
     ----------
     scenario : dict
-        From :func:`workbench.scenario.load_scenario`; every estimator is
-        designed from its noise (:func:`workbench.models.errormodels.noise_model`).
+        From :func:`workbench.scenario.load_scenario`; every estimator is designed from it.
     tune : bool
         Choose each estimator's time constants to minimise its analytic error
         (level 1: total angle variance; level 2: the normalised cost ``J``).
-        The ``level2_claim`` always uses the tuned cascade.
+        The ``level2_claim`` always uses the tuned cascade; ``claims`` holds one
+        verdict per claim, judged at the tuned design and shown at the
+        scenario's, whatever ``tune`` is.
     level1 : list, optional
         Level-1 filters (names, specs or TFs); default every registered filter and ``kf2``.
 
@@ -355,20 +339,18 @@ def compare_estimators(scenario: dict, tune: bool = False,
     CompareResult
     """
     noise = errormodels.noise_model(scenario)
-    l2 = scenario["level2"]
-    T_sc = {"T": positive("level2.T_accel", l2["T_accel"]),
-            "T2": positive("level2.T_velocity", l2["T_velocity"]),
-            "T1": positive("level2.T_position", l2["T_position"])}
-    T0 = positive("level1.T", scenario["level1"]["T"])
-    tuned = tuning.tune_cascade(noise.level2, start=(T_sc["T"], T_sc["T2"], T_sc["T1"]))
-    mc_T = tuned.time_constants if tune else T_sc
-    est = {d.name: _level2_row(d, noise.level2)
-           for d in level2_designs(noise.level2, mc_T, tune)}
-    claim_est = {n: r.to_dict() for n, r in est.items()}
+    est, tuned = level2_compare.level2_estimators(scenario, tune)
+    claim_est = dict(est)
     if not tune:
-        mc = level2.level2_error_rms("mc", tuned.time_constants, noise.level2).to_dict()
-        claim_est["mc"] = {**mc, **tuned.time_constants}
+        claim_est["mc"] = level2_compare.mc_entry(scenario, tuned.time_constants, True)
+    T0 = positive("level1.T", scenario["level1"]["T"])
     l1 = _level1(T0, noise.level1, tune, level1)
+    l2s = scenario["level2"]
+    mc_sc = est["mc"] if not tune else level2_compare.mc_entry(
+        scenario, {"T": l2s["T_accel"], "T2": l2s["T_velocity"], "T1": l2s["T_position"]}, False)
+    rows = claims.claim_rows(scenario, est, mc_sc, claim_est["mc"], NOT_INFERIOR_TOL)
     return CompareResult(tuned=bool(tune), noise=noise, level1=l1,
-                         level1_claim=paper_claim_level1(l1), level2=est,
-                         level2_claim=paper_claim_level2(claim_est))
+                         level1_claim=paper_claim_level1(l1),
+                         level2={n: Level2Row(n, e) for n, e in est.items()},
+                         level2_claim=paper_claim_level2(claim_est), claims=rows,
+                         gnss_errors=level2_compare.ge.gnss_errors(scenario).to_dict())

@@ -115,10 +115,15 @@ def tune_filter_T(filter_name: FilterLike, noise: Level1Noise, bounds=T_BOUNDS) 
                         bool(abs(x - grid[0]) < 1e-3 or abs(x - grid[-1]) < 1e-3))
 
 
-def cascade_cost(Ts, noise: Level2Noise, P_star=None, **filters_kw) -> float:
-    """Normalised cost ``J`` of the cascade with ``Ts = (T, T2, T1)`` (s); ``inf`` if unbounded."""
+def cascade_cost(Ts, noise: Level2Noise, P_star=None, truth=None, **filters_kw) -> float:
+    """Normalised cost ``J`` of the cascade with ``Ts = (T, T2, T1)`` (s); ``inf`` if unbounded.
+
+    ``truth`` (default the white model of ``noise``) and ``P_star`` (default the
+    white KF's covariance) let the cascade be judged against another truth, e.g.
+    with Gauss–Markov GNSS errors (:mod:`workbench.analysis.gnss_errors`).
+    """
     est = level2.cascade_estimator(*Ts, **filters_kw)
-    b = error_budget(errormodels.level2_truth(noise), est)
+    b = error_budget(errormodels.level2_truth(noise) if truth is None else truth, est)
     if P_star is None:
         P_star = riccati.level2_kalman(noise.S_a, noise.R_x, noise.R_v).P
     return float(b.variance("x") / P_star[0, 0] + b.variance("v") / P_star[1, 1])
@@ -162,6 +167,7 @@ class CascadeTuning:
 
 
 def tune_cascade(noise: Level2Noise, start=(1.0, 2.0, 5.0), bounds=T_BOUNDS,
+                 truth=None, P_star=None, options: dict | None = None,
                  **filters_kw) -> CascadeTuning:
     """``(T, T2, T1)`` minimising the cascade's normalised cost ``J``.
 
@@ -173,6 +179,10 @@ def tune_cascade(noise: Level2Noise, start=(1.0, 2.0, 5.0), bounds=T_BOUNDS,
         scaled from the full KF's slowest and fastest poles.
     bounds : (float, float)
         Search interval of every time constant (s).
+    truth, P_star : optional
+        Truth model and normaliser of :func:`cascade_cost` (default: white model).
+    options : dict, optional
+        Overrides of the Nelder–Mead options (``xatol``, ``fatol``, ``maxiter``).
 
     Returns
     -------
@@ -180,7 +190,8 @@ def tune_cascade(noise: Level2Noise, start=(1.0, 2.0, 5.0), bounds=T_BOUNDS,
         ``argmin J(T, T2, T1)`` with ``J`` of :func:`cascade_cost`.
     """
     lo, hi = _check_bounds(bounds)
-    P_star = riccati.level2_kalman(noise.S_a, noise.R_x, noise.R_v).P
+    if P_star is None:
+        P_star = riccati.level2_kalman(noise.S_a, noise.R_x, noise.R_v).P
     poles = np.abs(riccati.level2_kalman(noise.S_a, noise.R_x, noise.R_v).poles)
     tau_fast, tau_slow = 1.0 / np.max(poles), 1.0 / np.min(poles)
     starts = [np.asarray(start, float),
@@ -192,14 +203,15 @@ def tune_cascade(noise: Level2Noise, start=(1.0, 2.0, 5.0), bounds=T_BOUNDS,
     def f(x):
         if np.any(x < lb) or np.any(x > ub):
             return np.inf
-        return cascade_cost(np.exp(x), noise, P_star, **filters_kw)
+        return cascade_cost(np.exp(x), noise, P_star, truth, **filters_kw)
 
     best_x, best_f = None, np.inf
     for s in starts:
         x0 = np.clip(np.log(s), lb, ub)
         res = scipy.optimize.minimize(f, x0, method="Nelder-Mead",
                                       bounds=[(lb, ub)] * 3,
-                                      options={"xatol": 1e-5, "fatol": 1e-9, "maxiter": 2000})
+                                      options={"xatol": 1e-5, "fatol": 1e-9, "maxiter": 2000,
+                                               **(options or {})})
         if res.fun < best_f:
             best_x, best_f = res.x, res.fun
     if best_x is None or not np.isfinite(best_f):

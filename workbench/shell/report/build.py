@@ -61,7 +61,6 @@ def _g(x, spec=".4g") -> str:
 # --------------------------------------------------------------------------- level 1 filters
 
 def _section_level1_filters(opts: ReportOptions, progress) -> tuple[Section, list[Finding]]:
-    from workbench.analysis import frequency
     from workbench.analysis.exact import pretty
     from workbench.analysis.level1_filters import analyze_filters
 
