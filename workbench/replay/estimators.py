@@ -1,0 +1,374 @@
+"""The level-1 estimators :func:`workbench.replay.replay` runs, as objects, the
+provenance of their settings (:class:`Tuning`), and the error budget of one of them."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from workbench import metrics
+from workbench.data.recording import Recording
+from workbench.simulation.level1 import Level1Config
+from workbench.replay.levels import (
+    REST_ACCEL_TOL,
+    _run_inertial,
+    _uniform,
+    double_deck_correction,
+    gnss_problems,
+    run_level1,
+)
+from workbench.replay.settings import (
+    BROAD_CONFIG,
+    BROAD_TRAINING,
+    BUDGET_TURN_RATE,
+    DD_CLOSED,
+    DD_FILTER,
+    DD_T,
+    DEFAULT_ESTIMATOR,
+    FLIGHT_CONFIG,
+)
+
+def level1_configs(rec: Recording, scenario: dict | None = None) -> dict[str, Level1Config]:
+    """Level-1 configuration of each body-frame estimator for this recording.
+
+    ``kf2`` is designed from the level-1 noise of ``scenario`` (default: the
+    shipped scenario, loaded at this call).
+    """
+    base = Tuning.for_recording(rec).config
+    noise = _level1_noise(scenario)
+    return {n: e.config(base, noise) for n, e in ESTIMATOR_OBJECTS.items()
+            if isinstance(e, BodyFrameEstimator)}
+
+
+def _level1_noise(scenario: dict | None = None):
+    """Level-1 noise of ``scenario`` (default the shipped one, read at this call)."""
+    from workbench.models.errormodels import noise_model
+    from workbench.scenario import load_scenario
+
+    return noise_model(scenario or load_scenario()).level1
+
+
+
+# ------------------------------------------------------------------------------ estimators
+
+@dataclass(frozen=True)
+class Tuning:
+    """Where the level-1 settings of a replay came from (SI units).
+
+    Attributes
+    ----------
+    config : Level1Config
+        The settings (T, τ, threshold, gates) of the recording's family.
+    method : {"tune_level1", "a_priori"}
+        Chosen by :func:`tune_level1` on :attr:`tuned_on`, or fixed before seeing data.
+    tuned_on : tuple of str
+        Recordings the settings were chosen on (empty for ``a_priori``).
+    is_training_data : bool
+        Whether this recording is one of them.
+    reason : str
+        One line on the choice.
+    """
+
+    config: Level1Config
+    method: str
+    tuned_on: tuple = ()
+    is_training_data: bool = False
+    reason: str = ""
+
+    @classmethod
+    def for_recording(cls, rec: Recording) -> "Tuning":
+        """The settings of ``rec``'s family: BROAD tuned, flights a priori."""
+        if rec.kind == "broad":
+            return cls(BROAD_CONFIG, "tune_level1", tuple(f"broad/{p}" for p in BROAD_TRAINING),
+                       rec.name[:2] in BROAD_TRAINING,
+                       "TUNING_GRID on the BROAD rotation trials; the other trials are test data")
+        return cls(FLIGHT_CONFIG, "a_priori", (), False,
+                   "T = scenario default; threshold 10 deg/s > 3 deg/s gyro turn-on bias and "
+                   "< 20 deg/s turn rate; no acceleration gate")
+
+    def to_dict(self) -> dict:
+        c = self.config
+        def deg(x):
+            return None if x is None else float(np.rad2deg(x))
+
+        src = (f"tuned by tune_level1 on {', '.join(self.tuned_on)}" if self.method ==
+               "tune_level1" else "a priori (not tuned on data)") + f": {self.reason}"
+        return {"T": c.T, "calibration_tau": c.calibration_tau,
+                "turn_threshold_dps": deg(c.turn_threshold), "accel_gate_mps2": c.accel_gate,
+                "angle_gate_deg": deg(c.angle_gate), "gate_tau": c.gate_tau,
+                "gate_timeout_s": c.gate_timeout, "method": self.method,
+                "tuned_on": list(self.tuned_on), "is_training_data": self.is_training_data,
+                "reason": self.reason, "source": src}
+
+
+@dataclass
+class Level1Output:
+    """One estimator's output at the recording's samples (SI, sensor axes).
+
+    ``down`` (n, 3); ``turning`` (n,) bool or None; ``gyro_bias``, ``accel_bias``
+    (n, 3) rad/s and m/s² or None; ``info``: settings and start-up facts.
+    """
+
+    down: np.ndarray
+    turning: np.ndarray | None = None
+    gyro_bias: np.ndarray | None = None
+    accel_bias: np.ndarray | None = None
+    info: dict = field(default_factory=dict)
+
+
+class _Context:
+    """A recording, its level-1 settings and the outputs computed so far (by name)."""
+
+    def __init__(self, rec: Recording, config: Level1Config):
+        self.rec, self.config, self.outputs = rec, config, {}
+        self._noise = None
+
+    @property
+    def level1_noise(self):
+        """The shipped scenario's level-1 noise (designed filters), read once per replay."""
+        if self._noise is None:
+            self._noise = _level1_noise()
+        return self._noise
+
+    def output(self, est: "Estimator") -> Level1Output:
+        if est.name not in self.outputs:
+            self.outputs[est.name] = est.run(self)
+        return self.outputs[est.name]
+
+
+@dataclass(frozen=True)
+class Estimator:
+    """A level-1 estimator that :func:`replay` can run on a recording.
+
+    Subclasses implement :meth:`run`; :meth:`unavailable` says why a recording
+    cannot feed it (None: it can).
+    """
+
+    name: str
+    any_orientation: bool = False
+
+    def unavailable(self, rec: Recording) -> str | None:
+        return None
+
+    def run(self, ctx: _Context) -> Level1Output:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class BodyFrameEstimator(Estimator):
+    """:func:`workbench.simulation.level1.estimate` in body axes with a variant of the
+    recording's settings: ``calibration``, ``gate`` on/off and the ``filter``."""
+
+    calibration: bool = True
+    gate: bool = True
+    filter: str = "paper3"
+
+    def config(self, base: Level1Config, noise=None) -> Level1Config:
+        """``base`` with this variant; a designed filter (``kf2``) is designed from
+        ``noise`` (:class:`~workbench.models.errormodels.Level1Noise`; default the
+        shipped scenario's)."""
+        from workbench.analysis import designs
+
+        filt = self.filter
+        if filt in designs.designed_names():
+            filt = designs.level1_filter(filt, noise if noise is not None else _level1_noise())
+        c = dataclasses.replace(base, calibration=base.calibration and self.calibration,
+                                filter=filt)
+        if not self.gate:
+            c = dataclasses.replace(c, accel_gate=None, angle_gate=None, gate_timeout=None,
+                                    gate_tau=None)
+        return c
+
+    def run(self, ctx: _Context) -> Level1Output:
+        r = run_level1(ctx.rec, self.config(ctx.config, ctx.level1_noise))
+        return Level1Output(r.down, r.turning, r.gyro_bias)
+
+
+@dataclass(frozen=True)
+class InertialEstimator(Estimator):
+    """The paper's formula in the gyro-propagated frame (``scheme``: with turn
+    disconnection and in-flight calibration), :func:`run_inertial`."""
+
+    scheme: bool = False
+
+    def run(self, ctx: _Context) -> Level1Output:
+        d, b0, turning = _run_inertial(ctx.rec, ctx.config, self.scheme)
+        return Level1Output(d, turning, info={"inertial_gyro_bias_dps": b0})
+
+
+@dataclass(frozen=True)
+class AccelVertical(Estimator):
+    """The accelerometer vertical ``−f/|f|`` alone."""
+
+    def run(self, ctx: _Context) -> Level1Output:
+        return Level1Output(ctx.rec.accel_down)
+
+
+@dataclass(frozen=True)
+class BodyDoubleDeck(Estimator):
+    """``paper3_cal`` whose AV is corrected by ``â_b`` (open loop, reference yaw)."""
+
+    first_pass: str = "paper3_cal"
+
+    def unavailable(self, rec: Recording) -> str | None:
+        if rec.gnss is None or rec.gnss.velocity_ned is None or rec.reference is None or \
+                rec.reference.yaw is None or not rec.frd:
+            return "needs GNSS velocity, a reference yaw and FRD axes"
+        p = gnss_problems(rec)
+        return "; ".join(p) if p else None
+
+    def run(self, ctx: _Context) -> Level1Output:
+        first = ESTIMATOR_OBJECTS[self.first_pass]
+        corr = double_deck_correction(ctx.rec, ctx.output(first).down)
+        r = run_level1(ctx.rec, first.config(ctx.config, ctx.level1_noise),
+                       accel_correction=corr)
+        return Level1Output(r.down, r.turning, r.gyro_bias,
+                            info={"double_deck": {"filter": DD_FILTER, "T": DD_T}})
+
+
+@dataclass(frozen=True)
+class ClosedDoubleDeck(Estimator):
+    """The closed double deck (:mod:`workbench.simulation.double_deck`), settings
+    :data:`DD_CLOSED`; initial down and north from the reference at the first sample
+    when it has an attitude quaternion, else from the first specific force and the
+    sensor x axis; initial gyro bias from an initial rest when there is one."""
+
+    def unavailable(self, rec: Recording) -> str | None:
+        p = gnss_problems(rec)
+        if rec.gnss is None or rec.gnss.velocity_ned is None:
+            return "needs GNSS velocity"
+        return "; ".join(p) if p else None
+
+    def run(self, ctx: _Context) -> Level1Output:
+        from workbench.data.recording import static_mask
+        from workbench import geometry as kin
+        from workbench.simulation.double_deck import estimate_double_deck, normal_gravity
+        from workbench.simulation.level1_inertial import initial_rest_bias
+
+        rec = ctx.rec
+        tu, g, a, idx = _uniform(rec)
+        ref = rec.reference
+        d0 = n0 = None
+        start = "first specific force, sensor x axis as north"
+        if ref is not None and ref.quaternion is not None and np.all(np.isfinite(
+                ref.quaternion[0])) and ref.time[0] <= rec.time[0] + 1e-9:
+            C0 = kin.quat_to_dcm(ref.quaternion[:1])[0]
+            if ref.earth_frame in (None, "NED"):
+                d0, n0, start = C0[2], C0[0], "reference attitude at the first sample"
+        rest = static_mask(g, a, rec.rate_hz, gyro_tol=0.1, accel_tol=REST_ACCEL_TOL)
+        b0 = initial_rest_bias(g, rest, rec.rate_hz)
+        org = rec.gnss.origin
+        grav = normal_gravity(float(org[0]), float(org[2])) if org is not None else 9.80665
+        kw = dict(DD_CLOSED)
+        k = min(tu.size, 400)    # compile (numba) on a few samples, outside the timing
+        estimate_double_deck(tu[:k], g[:k], a[:k], rec.gnss.time, rec.gnss.velocity_ned,
+                             gravity=grav, initial_down=d0, initial_north=n0, gyro_bias=b0,
+                             **kw)
+        t_run = time.perf_counter()
+        r = estimate_double_deck(tu, g, a, rec.gnss.time, rec.gnss.velocity_ned,
+                                 gravity=grav, initial_down=d0, initial_north=n0,
+                                 gyro_bias=b0, **kw)
+        run_s = time.perf_counter() - t_run
+        pick = (lambda x: x) if idx is None else (lambda x: x[idx])
+        return Level1Output(pick(r.down), None, pick(r.gyro_bias), pick(r.accel_bias),
+                            info={"settings": DD_CLOSED, "start": start, "gravity_mps2": grav,
+                                  "run_s": run_s,
+                                  "initial_gyro_bias_dps": None if b0 is None
+                                  else np.rad2deg(b0).tolist(),
+                                  "heading_weight": pick(r.heading_weight)})
+
+
+#: name -> estimator object (the names :func:`replay` and the CLI accept).
+ESTIMATOR_OBJECTS: dict[str, Estimator] = {
+    "paper3_cal": BodyFrameEstimator("paper3_cal"),
+    "paper3_cal_nogate": BodyFrameEstimator("paper3_cal_nogate", gate=False),
+    "paper3": BodyFrameEstimator("paper3", calibration=False),
+    "aperiodic": BodyFrameEstimator("aperiodic", calibration=False, filter="aperiodic"),
+    "astatic3": BodyFrameEstimator("astatic3", calibration=False, filter="astatic3"),
+    "kf2": BodyFrameEstimator("kf2", calibration=False, filter="kf2"),
+    "paper3_inertial": InertialEstimator("paper3_inertial", any_orientation=True),
+    "paper3_inertial_cal": InertialEstimator("paper3_inertial_cal", any_orientation=True,
+                                             scheme=True),
+    "av": AccelVertical("av", any_orientation=True),
+    "paper3_cal_dd": BodyDoubleDeck("paper3_cal_dd"),
+    "double_deck": ClosedDoubleDeck("double_deck", any_orientation=True),
+}
+
+
+
+# ------------------------------------------------------------------------------ error budget
+
+def realised_biases(rec: Recording) -> tuple[np.ndarray, np.ndarray]:
+    """Constant gyro and accelerometer biases of a recording with a full truth (NaveGo).
+
+    True body rate from consecutive reference quaternions,
+    ``ω_k = rotvec(q_kᵀ ⊗ q_{k+1})/Δt`` (at mid-interval), true specific force
+    ``f = C_nbᵀ(a_n − g_n)`` with ``a_n`` the central difference of the reference
+    NED velocity; biases = mean of measured minus true (rad/s, m/s²), shape (3,) each.
+    """
+    from workbench import geometry as kin
+    from workbench.simulation.strapdown import G0
+
+    ref = rec.reference
+    if ref is None or ref.quaternion is None or ref.track is None or \
+            ref.track.velocity_ned is None or not np.array_equal(ref.time, rec.time):
+        raise ValueError(f"{rec.name}: realised biases need a truth quaternion and velocity "
+                         f"at the IMU samples")
+    q = ref.quaternion
+    dq = kin.quat_multiply(kin.quat_conjugate(q[:-1]), q[1:])
+    dt = np.diff(rec.time)[:, None]
+    w_true = kin.quat_to_rotvec(dq) / dt
+    w_meas = 0.5 * (rec.gyro[:-1] + rec.gyro[1:])
+    bg = np.mean(w_meas - w_true, axis=0)
+    v = ref.track.velocity_ned
+    a_n = np.gradient(v, rec.time, axis=0)
+    a_n[:, 2] -= G0
+    C = kin.quat_to_dcm(q)
+    f_true = np.einsum("nji,nj->ni", C, a_n)
+    ba = np.mean((rec.accel - f_true)[1:-1], axis=0)
+    return bg, ba
+
+
+def error_budget(rec: Recording, down: dict, config: Level1Config,
+                 estimator: "Estimator | str" = DEFAULT_ESTIMATOR) -> dict:
+    """Error budget of one estimator (default: the default) on a recording with truth.
+
+    Entries (inclination RMS, deg, over the scored samples):
+    ``accel_bias_floor_deg`` — the AV of a non-accelerating sensor with the realised
+    accelerometer bias ``b_a``: ``∠(d_ref, (g d_ref − b_a)/|·|)``;
+    ``turning_fraction`` and the estimator's RMS on turning / straight
+    samples (reference yaw rate above :data:`BUDGET_TURN_RATE`) and their shares
+    of the mean square; ``without_gyro_bias_deg``, ``without_accel_bias_deg``,
+    ``without_both_deg`` — the same estimator re-run with the realised biases
+    removed from the sensors (what is left is noise, dynamics and turns).
+    """
+    from workbench.simulation.strapdown import G0
+
+    est = ESTIMATOR_OBJECTS[estimator] if isinstance(estimator, str) else estimator
+    bg, ba = realised_biases(rec)
+    ref = rec.reference_down_imu
+    m = rec.scored_mask
+    deg = np.rad2deg
+    floor = metrics.inclination_rms(G0 * ref - ba, ref, m)
+    yaw = np.unwrap(rec.reference.yaw)
+    turning = np.abs(np.gradient(yaw, rec.time)) > BUDGET_TURN_RATE
+    e = metrics.inclination_error(down[est.name], ref)
+    tot = float(np.mean(e[m] ** 2))
+    out = {"estimator": est.name, "gyro_bias_dps": deg(bg).tolist(),
+           "accel_bias_mg": (ba / G0 * 1e3).tolist(),
+           "accel_bias_floor_deg": deg(floor), "turning_fraction": float(turning[m].mean()),
+           "rms_turning_deg": deg(metrics.rms(e, m & turning)),
+           "rms_straight_deg": deg(metrics.rms(e, m & ~turning)),
+           "share_turning": float(np.sum(e[m & turning] ** 2) / e[m].size / tot),
+           "av_rms_turning_deg": deg(metrics.inclination_rms(rec.accel_down, ref, m & turning)),
+           "av_rms_straight_deg": deg(metrics.inclination_rms(rec.accel_down, ref, m & ~turning))}
+    for key, (og, oa) in (("without_gyro_bias_deg", (bg, 0.0)),
+                          ("without_accel_bias_deg", (0.0, ba)),
+                          ("without_both_deg", (bg, ba))):
+        r2 = dataclasses.replace(rec, gyro=rec.gyro - og, accel=rec.accel - oa)
+        d = est.run(_Context(r2, config)).down
+        out[key] = deg(metrics.inclination_rms(d, ref, m))
+    return out

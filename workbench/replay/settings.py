@@ -1,0 +1,78 @@
+"""Settings of the replay: the training trials, the level-1 settings of each family of
+recordings, the estimator names, and where the shared recordings are."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from workbench.simulation.level1 import Level1Config
+
+BROAD_TRAINING = ("02", "07")
+#: Level-1 settings for BROAD: the result of ``tune_level1`` on :data:`BROAD_TRAINING`
+#: over :data:`TUNING_GRID` (checked by the tests).
+BROAD_CONFIG = Level1Config(filter="paper3", T=4.0, gv_correction=True, calibration=True,
+                            calibration_tau=30.0, turn_threshold=None, accel_gate=0.5,
+                            angle_gate=float(np.deg2rad(20.0)))
+#: Level-1 settings for flight recordings (a priori, see the module docstring).
+FLIGHT_CONFIG = Level1Config(filter="paper3", T=1.0, gv_correction=True, calibration=True,
+                             calibration_tau=30.0, turn_threshold=float(np.deg2rad(10.0)))
+#: Grid of :func:`tune_level1`: T (s), calibration tau (s), yaw-rate threshold (deg/s),
+#: accelerometer gate (m/s²), angle gate (deg), gate low-pass (s); None = off.  The
+#: first setting of least cost wins, and None comes first: ties go to the simpler one.
+TUNING_GRID = {"T": (2.0, 4.0, 8.0), "calibration_tau": (30.0, 100.0),
+               "turn_threshold_dps": (None, 60.0), "accel_gate": (None, 0.5, 1.0, 2.0),
+               "angle_gate_deg": (None, 10.0, 20.0), "gate_tau": (None, 0.05)}
+ESTIMATORS = ("paper3_cal", "paper3_cal_nogate", "paper3", "aperiodic", "astatic3", "kf2",
+              "paper3_inertial", "paper3_inertial_cal", "av", "paper3_cal_dd", "double_deck")
+#: The best any-orientation form on the BROAD tuning trials 02 and 07 (inclination RMS
+#: over the two, deg: paper3_inertial_cal 1.207, paper3_inertial 1.217, body-frame
+#: paper3_cal 1.47); chosen on those trials only.  Body-frame forms stay available by name.
+DEFAULT_ESTIMATOR = "paper3_inertial_cal"
+#: Settings of the closed double deck (``double_deck``), chosen on the seeded simulation
+#: with turns of ``tests/test_double_deck.py``, not on a recording: F = paper3 with T = 4 s
+#: at the GNSS rate (the AV is corrected for manoeuvres, so T need not be short), gyro
+#: calibration 60 s, accelerometer-bias channel 30 s, heading channel 1 s with
+#: a_0 = 2 m/s², slow AV mean 40 s.
+DD_CLOSED = {"filter": "paper3", "T": 4.0, "calibration_tau": 60.0, "accel_bias_tau": 30.0,
+             "heading_tau": 1.0, "heading_accel": 2.0, "accel_mean_tau": 40.0}
+#: Peers cheap enough for an interactive replay (the ahrs Mahony/Madgwick loops run
+#: at ~40-50 µs/sample; the report runs every peer).
+FAST_PEERS = ("vqf", "basicvqf", "vqf_offline", "complementary", "imufusion")
+#: Filter and T (s) of the GNSS-velocity differentiation of the double-deck estimator.
+DD_FILTER, DD_T = "paper3", 0.5
+#: Turn mask of the error budget: reference yaw rate above this (rad/s).
+BUDGET_TURN_RATE = float(np.deg2rad(5.0))
+
+
+def data_dir(root: str | Path | None = None) -> Path:
+    """The shared recordings folder: ``$WORKBENCH_DATA``, else ``<root>/../shared/data``.
+
+    ``root`` defaults to the project root (the folder above the package).
+    Raises ``ValueError`` when the folder does not exist.
+    """
+    env = os.environ.get("WORKBENCH_DATA")
+    if env:
+        p = Path(env)
+    else:
+        root = Path(__file__).resolve().parents[1] if root is None else Path(root)
+        p = root.parent / "shared" / "data"
+    p = p.resolve()
+    if not p.is_dir():
+        raise ValueError(f"recordings folder {p} not found (set WORKBENCH_DATA)")
+    return p
+
+
+def recordings_in(folder: str | Path) -> list[Path]:
+    """Every replayable recording in ``folder``: ``*/*.hdf5``, ``*/*.ulg``, ``*/*.bin``
+    (ArduPilot DataFlash), NaveGo IMU files.
+
+    NaveGo ``gnss.mat``/``ref.mat`` are companions, not recordings.  Sorted by path.
+    """
+    folder = Path(folder)
+    out = [p for p in folder.rglob("*") if p.is_file() and (
+        p.suffix.lower() in (".hdf5", ".h5", ".ulg", ".csv", ".bin") or
+        (p.suffix.lower() == ".mat" and p.stem not in ("gnss", "ref")))]
+    return sorted(out)
