@@ -9,6 +9,7 @@ import math
 import pytest
 
 from workbench import bench
+from workbench.scenario import load_scenario
 from workbench.shell.cli import main
 
 CLI_KEYS = ("samples", "level1_samples_per_s", "level2_samples_per_s",
@@ -34,7 +35,9 @@ def test_keys_and_values(tiny):
         assert _positive_finite(tiny[k]), k
     assert tiny["baseline_filter_order"] == 3           # filter (1) is third order
     assert set(tiny["level2"]) == {"kf_full", "kf_reduced", "mc"}
-    assert tiny["level2"]["mc"]["states"] == 7 and tiny["level2"]["kf_full"]["states"] == 3
+    gnss = load_scenario(None)["gnss"]      # kf_full carries one state per Gauss-Markov error
+    n_gm = (gnss["gm_position_sigma_m"] > 0) + (gnss.get("gm_velocity_sigma_mps", 0.0) > 0)
+    assert tiny["level2"]["mc"]["states"] == 7 and tiny["level2"]["kf_full"]["states"] == 3 + n_gm
     for e in tiny["level2"].values():
         assert _positive_finite(e["samples_per_s"])
     assert tiny["level2_samples_per_s"] == min(e["samples_per_s"] for e in tiny["level2"].values())
