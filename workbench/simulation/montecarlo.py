@@ -11,7 +11,11 @@ Level 1 (:func:`simulate_level1`)
     stationary leg (calm straight level cruise) after each estimator's settling
     time (5 × its slowest closed-loop time constant, capped so that 60 s stay
     scored): this is the flight as flown, transients of the preceding turn
-    included.  ``separation`` is the frequency-separation check proper: the same
+    included, and its ``predicted_*`` is the mission prediction for exactly those
+    samples (:mod:`workbench.simulation.prediction`: the estimator's deterministic
+    error along the truth plus the covariance propagated through the flight with
+    the turn disconnection switching as the engine switches it; the steady-state
+    value is kept as ``predicted_steady_*``).  ``separation`` is the frequency-separation check proper: the same
     sensors on a steady cruise long enough for every estimator to settle,
     against the covariance analysis of
     :func:`workbench.analysis.covariance.level1_error_rms` for the same noise
@@ -265,27 +269,56 @@ def _prediction_for(name: str, cfgs: dict, noise, rate_hz: float, floor: float) 
 
 
 def _rms_rows(er: stats.MeanSquareAccumulator, ep: stats.MeanSquareAccumulator,
-              pred: dict | None) -> dict:
+              pred: dict | None, mission=None, mask: np.ndarray | None = None) -> dict:
+    """RMS rows against the steady-state ``pred`` or, given ``mission`` (a
+    :class:`~workbench.simulation.prediction.MissionPrediction` or the reason why the
+    estimator is not predicted), against the mission prediction over ``mask``."""
     row = {"rms_roll_deg": float(np.degrees(er.rms())),
            "rms_pitch_deg": float(np.degrees(ep.rms()))}
     p = None if pred is None else pred["rms_rad"]
-    row["predicted_rms_roll_deg"] = None if p is None else float(np.degrees(p))
-    row["predicted_rms_pitch_deg"] = row["predicted_rms_roll_deg"]
+    steady = None if p is None else float(np.degrees(p))
+    row["predicted_rms_roll_deg"] = row["predicted_rms_pitch_deg"] = steady
     if pred is not None:
         row["predicted_contrib_deg"] = {k: (None if v is None else float(np.degrees(v)))
                                         for k, v in pred["contrib_rad"].items()}
-    if p is not None:
-        # per-run constants (accelerometer bias, turn-on gyro bias) are one sample per run:
-        # with a variance share c of them N_eff ≤ R/c² (Gaussian mean-square variance);
-        # the data alone cannot see this when few runs happen to draw small constants
-        const = sum((v or 0.0) ** 2 for k, v in pred["contrib_rad"].items()
-                    if k in ("accel_bias", "gyro_turn_on_bias")) / p**2
-        for axis, e in (("roll", er), ("pitch", ep)):
-            n_eff = e.n_eff()
-            if const > 0:
-                n_eff = min(n_eff, e.R / const**2)
-            row[f"check_{axis}"] = stats.rms_check(e.rms(), p, n_eff).as_dict()
+    if p is None:
+        return row
+    # per-run constants (accelerometer bias, turn-on gyro bias, scale factors) are one
+    # sample per run: with a variance share c of them N_eff ≤ R/c² (Gaussian mean-square
+    # variance); the data alone cannot see this when few runs happen to draw small constants
+    const = sum((v or 0.0) ** 2 for k, v in pred["contrib_rad"].items()
+                if k in ("accel_bias", "gyro_turn_on_bias")) / p**2
+    axes = {"roll": (er, p, const), "pitch": (ep, p, const)}
+    if mission is not None:
+        row["predicted_steady_rms_roll_deg"] = row["predicted_steady_rms_pitch_deg"] = steady
+        if isinstance(mission, str):
+            row["predicted_rms_roll_deg"] = row["predicted_rms_pitch_deg"] = None
+            row["predicted_reason"] = mission
+            return row
+        pr_, pp_ = mission.rms(mask)
+        cr, cp = mission.constant_share(mask)
+        row["predicted_rms_roll_deg"] = float(np.degrees(pr_))
+        row["predicted_rms_pitch_deg"] = float(np.degrees(pp_))
+        row["predicted_source"] = f"mission ({mission.mean_source} mean + covariance)"
+        axes = {"roll": (er, pr_, min(1.0, const + cr)), "pitch": (ep, pp_, min(1.0, const + cp))}
+    for axis, (e, pa, c) in axes.items():
+        n_eff = e.n_eff()
+        if c > 0:
+            n_eff = min(n_eff, e.R / c**2)
+        row[f"check_{axis}"] = stats.rms_check(e.rms(), pa, n_eff).as_dict()
     return row
+
+
+def _mission_predictions(truth, cfgs: dict, params: ImuParams) -> dict:
+    """{name: MissionPrediction or the reason it is not predicted} incl. ``av``."""
+    from workbench.simulation import prediction
+
+    out: dict = {}
+    for name, cfg in cfgs.items():
+        reason = prediction.not_predicted_reason(cfg)
+        out[name] = reason if reason else prediction.predict_level1(truth, cfg, params)
+    out["av"] = prediction.predict_av(truth, params)
+    return out
 
 
 def _flight_sums(er: np.ndarray, ep: np.ndarray, flight: np.ndarray) -> np.ndarray:
@@ -340,7 +373,9 @@ def simulate_level1(scenario: dict, runs: int, seed: int, *, progress: Progress 
     keep_traces : bool
         Also return time histories for the figures (``traces``): mean/σ/RMS
         envelopes of every estimator's roll and pitch error, the first run's
-        errors, and the calibrated estimator's bias estimate with the true bias.
+        errors, the calibrated estimator's bias estimate with the true bias, and
+        the mission prediction (``prediction``: {name: {axis: {``mean`` (rad),
+        ``var`` (rad²)}}}).
     ideal : bool
         Error-free sensors (the estimators keep the scenario's design model).
     separation : bool
@@ -351,7 +386,12 @@ def simulate_level1(scenario: dict, runs: int, seed: int, *, progress: Progress 
     dict
         ``runs``, ``seed``, ``estimators`` (mission stationary leg):
         {name: {``rms_roll_deg``, ``rms_pitch_deg``, ``predicted_rms_roll_deg``,
-        ``predicted_rms_pitch_deg``, ``predicted_contrib_deg``, ``check_roll``,
+        ``predicted_rms_pitch_deg`` (the mission prediction of
+        :mod:`workbench.simulation.prediction` for exactly the samples scored; None with
+        ``predicted_reason`` for an estimator outside its model),
+        ``predicted_steady_rms_roll_deg``, ``predicted_steady_rms_pitch_deg`` (the
+        steady-state covariance analysis), ``predicted_source``,
+        ``predicted_contrib_deg`` (steady-state shares), ``check_roll``,
         ``check_pitch``, ``settle_s``, ``rms_roll_deg_flight``,
         ``rms_pitch_deg_flight`` (whole flight after ``SETTLE_S``)}} incl. ``gv`` and ``av``
         (the meters alone); ``separation``: the same rows on the steady cruise.
@@ -394,9 +434,10 @@ def simulate_level1(scenario: dict, runs: int, seed: int, *, progress: Progress 
         done += len(ids)
         progress("level 1", done, runs)
     out = {"runs": runs, "seed": seed, "ideal": bool(ideal), "estimators": {}}
+    mission = {} if ideal else _mission_predictions(truth, cfgs, params)
     for name, (er, ep) in acc.items():
         pred = _prediction_for(name, cfgs, noise, truth.rate_hz, floor)
-        row = _rms_rows(er, ep, None if ideal else pred)
+        row = _rms_rows(er, ep, None if ideal else pred, mission.get(name), masks[name])
         sr, sp, cnt = flight_ms[name]
         row["rms_roll_deg_flight"] = float(np.degrees(np.sqrt(sr / cnt)))
         row["rms_pitch_deg_flight"] = float(np.degrees(np.sqrt(sp / cnt)))
@@ -414,6 +455,9 @@ def simulate_level1(scenario: dict, runs: int, seed: int, *, progress: Progress 
             "bias_est": first["bias"][0], "bias_true": first["bias"][1],
             "bias_turning": first["bias"][2],
             "truth_attitude": truth.attitude,
+            "prediction": {k: {"roll": {"mean": v.mean_roll, "var": v.var_roll},
+                               "pitch": {"mean": v.mean_pitch, "var": v.var_pitch}}
+                           for k, v in mission.items() if not isinstance(v, str)},
         }
     return out
 
