@@ -15,8 +15,8 @@ Level 1 (:func:`simulate_level1`)
     samples (:mod:`workbench.simulation.prediction`: the estimator's deterministic
     error along the truth plus the covariance propagated through the flight with
     the turn disconnection switching as the engine switches it; the steady-state
-    value is kept as ``predicted_steady_*``).  ``separation`` is the frequency-separation check proper: the same
-    sensors on a steady cruise long enough for every estimator to settle,
+    value is kept as ``predicted_steady_*``).  ``separation`` is the
+    frequency-separation check proper: the same sensors on a steady cruise long enough for every estimator to settle,
     against the covariance analysis of
     :func:`workbench.analysis.covariance.level1_error_rms` for the same noise
     spectra, plus the accelerometer-bias floor ``σ_ab/g`` (a constant AV error

@@ -308,8 +308,9 @@ def _av_disturbance(truth) -> tuple[np.ndarray, np.ndarray]:
     """Roll and pitch error (rad) of the error-free AV along the truth."""
     d = l1.down_from_specific_force(truth.specific_force)
     r, q = l1.roll_pitch(d)
-    wrap = (lambda x: (x + np.pi) % (2 * np.pi) - np.pi)
-    return wrap(r - truth.attitude[:, 0]), wrap(q - truth.attitude[:, 1])
+    from workbench.geometry import wrap_angle
+
+    return wrap_angle(r - truth.attitude[:, 0]), wrap_angle(q - truth.attitude[:, 1])
 
 
 def predict_level1(truth, cfg: l1.Level1Config, imu: ImuParams, *, mean: str = "engine",
@@ -368,7 +369,7 @@ def predict_av(truth, imu: ImuParams) -> MissionPrediction:
     f = truth.specific_force
     mr, mp = _av_disturbance(truth)
     var = []
-    for ax, aax in ((0, 1), (1, 0)):
+    for aax in (1, 0):
         _, _, pa = _drift(imu.accel, aax, 1.0 / truth.rate_hz)
         white = _axis(imu.accel.noise_density, aax) ** 2 * truth.rate_hz
         v = (white + pa + _axis(imu.accel.turn_on_sigma, aax) ** 2) / GRAVITY**2

@@ -1,0 +1,112 @@
+"""The level-1 mission prediction: the linear step against the discrete filter, and the
+prediction against the seeded Monte Carlo over exactly the samples scored."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.signal
+
+from workbench.scenario import load_scenario
+from workbench.simulation import discretize, prediction, stats
+from workbench.simulation import level1 as l1
+from workbench.simulation import montecarlo as mc
+from workbench.simulation.sensors import ImuParams, SensorErrors
+
+# The default mission shortened (take-off, a 25° turn, an acceleration, the stationary leg)
+# with the per-run constants switched off except the scale factors (which the prediction
+# models): turn-on gyro and accelerometer biases and the accelerometer's in-run drift.
+_SHORT = """
+[imu.gyro]
+turn_on_bias_dps = 0.0
+[imu.accel]
+turn_on_bias_mg = 0.0
+bias_instability_ug = 0.0
+[flight]
+segments = [
+  { label = "ground", duration_s = 10.0, speed_mps = 0.0, turbulence = false },
+  { label = "takeoff", duration_s = 15.0, speed_mps = 22.0, transition_s = 15.0 },
+  { label = "climb", duration_s = 20.0, climb_deg = 6.0, alpha_deg = 3.0, turbulence = true },
+  { label = "level-off", duration_s = 10.0, climb_deg = 0.0, transition_s = 6.0 },
+  { label = "turn-left", duration_s = 20.0, bank_deg = -25.0, transition_s = 3.0 },
+  { label = "roll-out", duration_s = 10.0, bank_deg = 0.0, transition_s = 3.0 },
+  { label = "decelerate", duration_s = 10.0, speed_mps = 20.0, transition_s = 10.0 },
+  { label = "cruise-stationary", duration_s = 130.0, stationary = true },
+]
+"""
+
+
+@pytest.fixture(scope="module")
+def short_mission(tmp_path_factory):
+    p = tmp_path_factory.mktemp("sc") / "short.toml"
+    p.write_text(_SHORT)
+    sc = load_scenario(p)
+    return sc, mc.simulate_level1(sc, 8, 5, separation=False)
+
+
+@pytest.mark.parametrize("name", [*mc.LEVEL1_ESTIMATORS, "av"])
+def test_mission_prediction_agrees_with_the_monte_carlo(short_mission, name):
+    row = short_mission[1]["estimators"][name]
+    for axis in ("roll", "pitch"):
+        chk = row[f"check_{axis}"]
+        # the bound: 3 σ of the mean square over N_eff independent samples (stats.rms_bounds)
+        assert chk["ok"], (name, axis, chk)
+        assert chk["predicted"] == pytest.approx(np.radians(row[f"predicted_rms_{axis}_deg"]))
+        # a real constraint, not a formality: ±15 % where noise dominates the scored leg;
+        # kf2's error there is almost all deterministic (the transient of the turn and the
+        # deceleration, common to every run), so N_eff estimated from the data is ~R and the
+        # bound is wide, yet it still rejects the steady-state value (test below)
+        assert chk["upper"] / chk["predicted"] < (1.15 if chk["n_eff"] > 300 else 1.75)
+
+
+def test_steady_state_value_is_kept_and_fails_where_the_leg_is_transient(short_mission):
+    # kf2 (slow PI loop) still carries the deceleration's pitch error on the scored leg:
+    # the steady-state value is rejected by the same bound the mission prediction passes
+    row = short_mission[1]["estimators"]["kf2"]
+    chk = row["check_pitch"]
+    steady = np.radians(row["predicted_steady_rms_pitch_deg"])
+    assert not stats.rms_check(chk["simulated"], steady, chk["n_eff"]).ok
+    assert chk["ok"]
+
+
+@pytest.mark.parametrize("name", ["aperiodic", "paper3", "astatic3"])
+def test_connected_step_is_the_tustin_filter(name):
+    # AV input to the error, gyros error-free: the linearised loop is F_d = Tustin(F) exactly
+    dt, T = 0.005, 1.0
+    cfg = l1.Level1Config(filter=name, T=T).validated()
+    p = l1.compile_params(cfg, dt)
+    Phi, Gam, _, _ = prediction.step_matrices(p, ImuParams.ideal(), 0, 1)
+    n = 3000
+    x = np.zeros(Phi.shape[1])
+    a = np.zeros(n)
+    a[1] = 1.0
+    y = np.zeros(n)
+    for k in range(1, n):
+        x = Phi[prediction.CONNECTED] @ x + Gam[prediction.CONNECTED][:, 4] * a[k]
+        y[k] = x[0]
+    ref = scipy.signal.sosfilt(discretize.compensation_sos(name, T, dt), a)
+    np.testing.assert_allclose(y, ref, atol=1e-12 * np.abs(ref).max() + 1e-15)
+
+
+def test_steady_covariance_is_the_white_noise_response_of_the_filter():
+    # accelerometer white noise only: P_∞ = σ² Σ h_k² with h the impulse response of F_d
+    dt, T, N = 0.005, 1.0, 400e-6 * 9.80665
+    imu = ImuParams(SensorErrors(drift_model="none"),
+                    SensorErrors(noise_density=N, drift_model="none"))
+    cfg = l1.Level1Config(filter="paper3", T=T).validated()
+    p = l1.compile_params(cfg, dt)
+    Phi, Gam, W, P0 = prediction.step_matrices(p, imu, 0, 1)
+    Q = np.einsum("mik,k,mjk->mij", Gam, W, Gam)
+    n = 6000
+    mode = np.full(n, prediction.CONNECTED)
+    var = prediction._lyapunov(Phi, Q, mode, np.zeros(n, dtype=np.int64), P0, 1)
+    imp = np.zeros(n)
+    imp[0] = 1.0
+    h = scipy.signal.sosfilt(discretize.compensation_sos("paper3", T, dt), imp)
+    assert var[-1] == pytest.approx(N**2 / dt / 9.80665**2 * np.sum(h**2), rel=1e-9)
+
+
+def test_open_loop_form_is_not_predicted():
+    cfg = l1.Level1Config(filter="paper3", gv_correction=False)
+    assert "open-loop" in prediction.not_predicted_reason(cfg)
+    assert prediction.not_predicted_reason(l1.Level1Config()) is None
