@@ -11,7 +11,8 @@ from __future__ import annotations
 import matplotlib.pyplot as plt
 import numpy as np
 
-__all__ = ["fig2_level1", "fig3_calibration", "fig5_level2", "autonomy_figure"]
+__all__ = ["fig2_level1", "fig3_calibration", "fig5_level2", "autonomy_figure",
+           "mission_prediction_figure"]
 
 
 #: Points drawn per curve: time series are thinned to about this many (by striding), which
@@ -153,4 +154,31 @@ def autonomy_figure(result: dict):
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
+    return fig
+
+
+def mission_prediction_figure(result: dict,
+                              panels=(("kf2", "pitch"), ("paper3_calibrated", "roll"))):
+    """Level-1 mission prediction (mean ± σ band) over the Monte Carlo mean ± σ, per panel
+    ``(estimator, axis)``; the scored stationary leg and the turns are shaded."""
+    from workbench.simulation.prediction import band_figure
+
+    tr = _traces(result)
+    pred = tr.get("prediction", {})
+    panels = [p for p in panels if p[0] in pred]
+    if not panels:
+        raise ValueError("the result has no mission prediction (ideal sensors?)")
+    fig = plt.figure(figsize=(9, 3.2 * len(panels)), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(len(panels), 1, sharex=True))
+    t = tr["time"]
+    for ax, (name, axis) in zip(axes, panels, strict=True):
+        p = pred[name][axis]
+        env = tr[axis][name]
+        first = tr["first_run"].get(name)
+        errs = {"mean": np.degrees(env["mean"]), "std": np.degrees(env["std"]),
+                "first": None if first is None else np.degrees(first[0 if axis == "roll" else 1])}
+        _shade(ax, t, tr["stationary"], "stationary leg")
+        band_figure(t, np.degrees(p["mean"]), np.degrees(np.degrees(p["var"])), errs,
+                    turning=tr["turning"], label=f"{name} {axis} error (deg)", ax=ax)
+    axes[0].set_title(f"Mission prediction vs Monte Carlo ({result['runs']} runs)", fontsize=9)
     return fig

@@ -416,12 +416,19 @@ def ideal_run(truth, cfg: l1.Level1Config, imu: ImuParams | None = None):
     r, q = l1.roll_pitch(res.down)
     er = wrap_angle(r - truth.attitude[:, 0])
     ep = wrap_angle(q - truth.attitude[:, 1])
-    dr = 0.5 * (er[1::2] - er[2::2])
-    dp = 0.5 * (ep[1::2] - ep[2::2])
-    return (er[0], ep[0]), res.turning[0], (np.sum(dr**2, axis=0), np.sum(dp**2, axis=0))
+    var = [np.sum((0.5 * (e[1::2] - e[2::2])) ** 2, axis=0) for e in (er, ep)]
+    # a perturbed run that detects a turn a few samples earlier or later jumps back
+    # (rollback) at another sample: a difference of the jump, not a sensitivity; those
+    # samples take the value interpolated from their neighbours
+    odd = np.any(res.turning[1:] != res.turning[0], axis=0)
+    if np.any(odd) and not np.all(odd):
+        k = np.arange(truth.n)
+        var = [np.interp(k, k[~odd], v[~odd]) for v in var]
+    return (er[0], ep[0]), res.turning[0], (var[0], var[1])
 
 
-def band_figure(time, mean, variance, errors, turning=None, label: str = "roll error (deg)"):
+def band_figure(time, mean, variance, errors, turning=None, label: str = "roll error (deg)",
+                ax=None):
     """Predicted mean ± σ band over Monte Carlo error traces (a Matplotlib figure).
 
     Parameters
@@ -435,6 +442,8 @@ def band_figure(time, mean, variance, errors, turning=None, label: str = "roll e
         optionally ``first`` (a run's error).
     turning : array_like of bool, optional
         Turn flags; shaded.
+    ax : matplotlib Axes, optional
+        Draw there (the figure returned is its figure); default a new figure.
     """
     from matplotlib.figure import Figure
 
@@ -442,12 +451,14 @@ def band_figure(time, mean, variance, errors, turning=None, label: str = "roll e
     st = slice(None, None, max(1, t.size // 4000))
     m = np.asarray(mean, float)
     sd = np.sqrt(np.asarray(variance, float))
-    fig = Figure(figsize=(8, 3.5), layout="constrained")
-    ax = fig.subplots()
+    if ax is None:
+        fig = Figure(figsize=(8, 3.5), layout="constrained")
+        ax = fig.subplots()
+    fig = ax.figure
     if turning is not None and np.any(turning):
         ax.fill_between(t[st], 0, 1, where=np.asarray(turning, bool)[st],
                         transform=ax.get_xaxis_transform(), color="k", alpha=0.08,
-                        label="AV cut (turn)")
+                        label="turn")
     if errors.get("first") is not None:
         ax.plot(t[st], np.asarray(errors["first"])[st], color="0.6", lw=0.4, label="one run")
     ax.fill_between(t[st], (m - sd)[st], (m + sd)[st], color="tab:blue", alpha=0.3,

@@ -79,6 +79,24 @@ def section_simulation(opts, progress):
     s.add(Figure(figure_svg(figures.fig3_calibration(r1)),
                  caption="Fig. 3 analogue: with and without in-flight calibration; the bias "
                          "estimates of the first run against the simulated biases."))
+    rows = [[name, _g(m["rms_roll_deg"]), _g(m["predicted_rms_roll_deg"]),
+             _check_cell(m, "check_roll"), _g(m["rms_pitch_deg"]), _g(m["predicted_rms_pitch_deg"]),
+             _check_cell(m, "check_pitch"), _g(m.get("predicted_steady_rms_roll_deg"))]
+            for name, m in r1["estimators"].items() if m.get("predicted_rms_roll_deg") is not None]
+    s.add(Table(["estimator", "roll MC (deg)", "roll predicted", "MC/predicted [3σ bounds]",
+                 "pitch MC", "pitch predicted", "MC/predicted [3σ bounds]", "steady-state value"],
+                rows,
+                caption="Level-1 mission prediction over the scored stationary leg (after each "
+                        "estimator's settling time): the estimator's deterministic error along the "
+                        "truth (its own recursion on error-free sensors, turn disconnection "
+                        "included) plus the noise covariance propagated through the flight, "
+                        "switching where the scheme switches; predicted RMS = √mean(m² + P) over "
+                        "exactly the samples scored. The steady-state value ignores the transient "
+                        "the leg inherits from the turns and accelerations before it."))
+    s.add(Figure(figure_svg(figures.mission_prediction_figure(r1)),
+                 caption="Mission prediction (mean ± σ band) against the Monte Carlo mean ± σ. "
+                         "Inside turns the per-axis covariance over-states σ of the calibrated "
+                         "scheme: the tilt error turns with the heading, which it does not model."))
     rows = []
     for name, m in r1["estimators"].items():
         sep = r1["separation"][name]
