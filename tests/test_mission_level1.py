@@ -41,7 +41,7 @@ def short_mission(tmp_path_factory):
     p = tmp_path_factory.mktemp("sc") / "short.toml"
     p.write_text(_SHORT)
     sc = load_scenario(p)
-    return sc, mc.simulate_level1(sc, 8, 5, separation=False)
+    return sc, mc.simulate_level1(sc, 8, 5, separation=False, keep_traces=True)
 
 
 @pytest.mark.parametrize("name", [*mc.LEVEL1_ESTIMATORS, "av"])
@@ -110,3 +110,25 @@ def test_open_loop_form_is_not_predicted():
     cfg = l1.Level1Config(filter="paper3", gv_correction=False)
     assert "open-loop" in prediction.not_predicted_reason(cfg)
     assert prediction.not_predicted_reason(l1.Level1Config()) is None
+
+
+def test_traces_hold_the_prediction_behind_the_rows_and_the_figure_draws_it(short_mission):
+    from workbench.simulation import figures
+
+    r = short_mission[1]
+    tr = r["traces"]
+    row = r["estimators"]["kf2"]
+    mask = mc._mission_mask(flight_truth(short_mission[0]), row["settle_s"])
+    p = tr["prediction"]["kf2"]["pitch"]
+    assert np.degrees(np.sqrt(np.mean(p["mean"][mask] ** 2 + p["var"][mask]))) == \
+        pytest.approx(row["predicted_rms_pitch_deg"], rel=1e-12)
+    fig = figures.mission_prediction_figure(r)
+    assert len(fig.axes) == 2
+    with pytest.raises(ValueError, match="no traces"):
+        figures.mission_prediction_figure({"runs": 1})
+
+
+def flight_truth(sc):
+    from workbench.simulation.flight import flight_from_scenario
+
+    return flight_from_scenario(sc, 5)

@@ -67,13 +67,15 @@ class MonteCarloResult:
         Parameters
         ----------
         kind : str, optional
-            Level 1: ``"estimates"`` (Fig. 2, default) or ``"calibration"`` (Fig. 3);
+            Level 1: ``"estimates"`` (Fig. 2, default), ``"calibration"`` (Fig. 3) or
+            ``"mission"`` (the mission prediction's band over the Monte Carlo);
             level 2: ``"estimates"`` (Fig. 5, default) or ``"autonomy"``.
         """
         from workbench.simulation import figures
 
         kinds = {"level1": {"estimates": figures.fig2_level1,
-                            "calibration": figures.fig3_calibration},
+                            "calibration": figures.fig3_calibration,
+                            "mission": figures.mission_prediction_figure},
                  "level2": {"estimates": figures.fig5_level2,
                             "autonomy": figures.autonomy_figure}}[self.level]
         kind = kind or "estimates"
