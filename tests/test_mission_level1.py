@@ -132,3 +132,15 @@ def flight_truth(sc):
     from workbench.simulation.flight import flight_from_scenario
 
     return flight_from_scenario(sc, 5)
+
+
+def test_row_of_an_estimator_outside_the_model_is_null_with_a_reason():
+    acc = stats.MeanSquareAccumulator()
+    acc.add(np.full((2, 50), 0.01))
+    pred = {"rms_rad": 0.01, "contrib_rad": {"accel_noise": 0.01}}
+    row = mc._rms_rows(acc, acc, pred, "open-loop form (no GV correction) not modelled",
+                       np.ones(50, bool))
+    assert row["predicted_rms_roll_deg"] is None and row["predicted_rms_pitch_deg"] is None
+    assert "open-loop" in row["predicted_reason"]
+    assert row["predicted_steady_rms_roll_deg"] == pytest.approx(np.degrees(0.01))
+    assert "check_roll" not in row
