@@ -33,8 +33,9 @@ over g: coordinated turns, accelerations, turbulence).
   error-free sensors along the truth (:func:`workbench.simulation.sensors.ImuParams.ideal`),
   which keeps the three-dimensional kinematics of the turns (``mean="engine"``);
   ``mean="linear"`` drives the linear system above with ``a_k`` instead (exact
-  only while the errors stay small and the axes decoupled).
-
+  only while the errors stay small and the axes decoupled: on the default mission
+  it misses the pitch transient a slow loop such as ``kf2`` carries out of the
+  banked turns, where the yaw rate acts on a wrong vertical, by an order of magnitude).
 * Scale factors (per-run constants, ``N(0, σ_s²)`` per axis of each triad): their
   variance is added from the engine's own first-order sensitivity (:func:`ideal_run`).
 
@@ -58,8 +59,8 @@ import numpy as np
 from workbench.simulation import level1 as l1
 from workbench.simulation.sensors import GRAVITY, ImuParams, SensorErrors
 
-__all__ = ["MissionPrediction", "predict_level1", "mode_sequence", "step_matrices",
-           "not_predicted_reason", "band_figure"]
+__all__ = ["MissionPrediction", "predict_level1", "predict_av", "ideal_run", "mode_sequence",
+           "step_matrices", "not_predicted_reason", "band_figure"]
 
 #: Modes of one step: AV connected and the calibration updated / connected, held / AV cut.
 CONNECTED_UPDATE, CONNECTED, CUT = 0, 1, 2
