@@ -143,13 +143,63 @@ def read_csv(path: str | Path, convert_units: bool = False) -> Recording:
         schema's (unless converted), non-numeric content, too few valid rows.
     """
     path = Path(path)
+    text = _read_text(path)
+    lines = text.splitlines()
+    meta, k = _metadata(lines)
+    if k >= len(lines):
+        raise ValueError(f"{path}: no header line (expected columns "
+                         f"{', '.join(REQUIRED_COLUMNS)})")
+    issues: list[ReaderIssue] = []
+    cols = [c.strip() for c in lines[k].split(",")]
+    names, factors = _header_units(path, cols, convert_units, issues)
+    _check_header(path, cols, names, issues)
+    data = _data_rows(path, text, lines[k + 1:], len(names), issues)
+    for i, f in factors.items():
+        data[:, i] *= f
+    col = {c: data[:, i] for i, c in enumerate(names)}
+
+    t = col["time_s"]
+    gyro = np.stack([col[c] for c in REQUIRED_COLUMNS[1:4]], axis=1)
+    accel = np.stack([col[c] for c in REQUIRED_COLUMNS[4:7]], axis=1)
+    sel, iss = clean_imu(path, t, gyro, accel)
+    issues += iss
+    t0 = t[sel][0]
+    time = t[sel] - t0
+    rate = 1.0 / float(np.median(np.diff(time)))
+
+    score = _flag(path, col, sel, "score")
+    aclip = _flag(path, col, sel, "accel_clipped")
+    gclip = _flag(path, col, sel, "gyro_clipped")
+    for m, nm in ((aclip, "accel_clipped"), (gclip, "gyro_clipped")):
+        if m is not None and m.any():
+            issues.append(ReaderIssue("clipping", "imu", f"{int(m.sum())} sample(s) flagged by "
+                                      f"'{nm}'", "kept and flagged in the clipping mask",
+                                      int(m.sum())))
+
+    frame_txt = meta.get("sensor_frame", "unspecified sensor axes (CSV)")
+    frd = frame_txt.strip().upper() == "FRD"
+    reference = _csv_reference(path, col, sel, time, frd, meta, issues)
+    gnss = _csv_gnss(col, sel, time, issues)
+    return Recording(
+        name=meta.get("name", path.stem), kind="csv", path=str(path), time=time,
+        gyro=gyro[sel], accel=accel[sel], rate_hz=rate,
+        sensor_frame="body FRD (x forward, y right, z down)" if frd else frame_txt, frd=frd,
+        gnss=gnss, reference=reference, score=score, accel_clipped=aclip, gyro_clipped=gclip,
+        issues=tuple(issues), metadata={"time_origin_s": float(t0), "csv_metadata": meta})
+
+
+def _read_text(path: Path) -> str:
+    """The whole file as UTF-8 text; ValueError when missing or unreadable."""
     if not path.is_file():
         raise ValueError(f"{path}: file not found")
     try:
-        text = path.read_text(encoding="utf-8")
+        return path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as e:
         raise ValueError(f"{path}: cannot read as UTF-8 text ({type(e).__name__}: {e})") from None
-    lines = text.splitlines()
+
+
+def _metadata(lines: list[str]) -> tuple[dict, int]:
+    """Parse the leading ``# key: value`` / blank lines; return (metadata, header line index)."""
     meta, k = {}, 0
     while k < len(lines) and (lines[k].startswith("#") or not lines[k].strip()):
         line = lines[k].lstrip("#").strip()
@@ -157,19 +207,19 @@ def read_csv(path: str | Path, convert_units: bool = False) -> Recording:
             key, val = line.split(":", 1)
             meta[key.strip().lower()] = val.strip()
         k += 1
-    if k >= len(lines):
-        raise ValueError(f"{path}: no header line (expected columns "
-                         f"{', '.join(REQUIRED_COLUMNS)})")
-    issues: list[ReaderIssue] = []
-    cols = [c.strip() for c in lines[k].split(",")]
-    names, factors = _header_units(path, cols, convert_units, issues)
+    return meta, k
+
+
+def _check_header(path, cols: list[str], names: list[str], issues: list) -> None:
+    """Reject duplicated or missing required columns; record the ignored (unknown) ones."""
     dup = sorted({c for c in names if names.count(c) > 1})
     if dup:
         raise ValueError(f"{path}: duplicated column(s) {', '.join(dup)}")
     missing = [c for c in REQUIRED_COLUMNS if c not in names]
     if missing:
         hints = []
-        spare = [c for c, nm in zip(cols, names) if nm not in _ALL]
+        # names is cols mapped one to one by _header_units: same length
+        spare = [c for c, nm in zip(cols, names, strict=True) if nm not in _ALL]
         for c in missing:
             close = difflib.get_close_matches(c, spare, n=1, cutoff=0.6)
             hints.append(f"{c}" + (f" (found {close[0]!r}?)" if close else ""))
@@ -184,7 +234,15 @@ def read_csv(path: str | Path, convert_units: bool = False) -> Recording:
         issues.append(ReaderIssue("ignored_columns", "file",
                                   f"column(s) not in the schema: {', '.join(desc)}", "ignored",
                                   0))
-    body_lines = lines[k + 1:]
+
+
+def _data_rows(path, text: str, body_lines: list[str], ncol: int, issues: list) -> np.ndarray:
+    """Parse the rows after the header into a (rows, ncol) float array.
+
+    A last row without a final newline is dropped (``truncated`` issue); rows with a wrong
+    number of fields are dropped (``malformed_rows`` issue).  ValueError when fewer than
+    2 rows remain or the rows' width differs from the header's.
+    """
     if body_lines and not text.endswith(("\n", "\r")):
         issues.append(ReaderIssue("truncated", "file", "the file does not end with a newline: "
                                   "its last row may be cut short", "last row dropped", 1))
@@ -205,48 +263,21 @@ def read_csv(path: str | Path, convert_units: bool = False) -> Recording:
         lost = nrow_text - data.shape[0]
         issues.append(ReaderIssue("malformed_rows", "file", f"{lost} row(s) with a wrong number "
                                   f"of fields", "dropped", lost))
-    if data.shape[1] != len(names):
-        raise ValueError(f"{path}: rows have {data.shape[1]} fields, header has {len(names)}")
-    for i, f in factors.items():
-        data[:, i] *= f
-    col = {c: data[:, i] for i, c in enumerate(names)}
+    if data.shape[1] != ncol:
+        raise ValueError(f"{path}: rows have {data.shape[1]} fields, header has {ncol}")
+    return data
 
-    t = col["time_s"]
-    gyro = np.stack([col[c] for c in REQUIRED_COLUMNS[1:4]], axis=1)
-    accel = np.stack([col[c] for c in REQUIRED_COLUMNS[4:7]], axis=1)
-    sel, iss = clean_imu(path, t, gyro, accel)
-    issues += iss
-    t0 = t[sel][0]
-    time = t[sel] - t0
-    rate = 1.0 / float(np.median(np.diff(time)))
 
-    def flag(name):
-        if name not in col:
-            return None
-        v = col[name][sel]
-        bad = ~np.isfinite(v) | ~np.isin(v, (0.0, 1.0))
-        if bad.any():
-            raise ValueError(f"{path}: column {name!r} must hold 0 or 1, found "
-                             f"{col[name][sel][bad][0]!r}")
-        return v.astype(bool)
-
-    score, aclip, gclip = flag("score"), flag("accel_clipped"), flag("gyro_clipped")
-    for m, nm in ((aclip, "accel_clipped"), (gclip, "gyro_clipped")):
-        if m is not None and m.any():
-            issues.append(ReaderIssue("clipping", "imu", f"{int(m.sum())} sample(s) flagged by "
-                                      f"'{nm}'", "kept and flagged in the clipping mask",
-                                      int(m.sum())))
-
-    frame_txt = meta.get("sensor_frame", "unspecified sensor axes (CSV)")
-    frd = frame_txt.strip().upper() == "FRD"
-    reference = _csv_reference(path, col, sel, time, frd, meta, issues)
-    gnss = _csv_gnss(col, sel, time, issues)
-    return Recording(
-        name=meta.get("name", path.stem), kind="csv", path=str(path), time=time,
-        gyro=gyro[sel], accel=accel[sel], rate_hz=rate,
-        sensor_frame="body FRD (x forward, y right, z down)" if frd else frame_txt, frd=frd,
-        gnss=gnss, reference=reference, score=score, accel_clipped=aclip, gyro_clipped=gclip,
-        issues=tuple(issues), metadata={"time_origin_s": float(t0), "csv_metadata": meta})
+def _flag(path, col: dict, sel: np.ndarray, name: str) -> np.ndarray | None:
+    """The 0/1 column ``name`` on the kept samples as a bool mask (None when absent)."""
+    if name not in col:
+        return None
+    v = col[name][sel]
+    bad = ~np.isfinite(v) | ~np.isin(v, (0.0, 1.0))
+    if bad.any():
+        raise ValueError(f"{path}: column {name!r} must hold 0 or 1, found "
+                         f"{col[name][sel][bad][0]!r}")
+    return v.astype(bool)
 
 
 def _group(path, col, group):

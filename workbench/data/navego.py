@@ -71,32 +71,9 @@ def _check_matrix(buf: bytes, pos: int, end: int, e: str, depth: int = 0) -> Non
     """Check an miMATRIX's sub-elements (flags, dims, name, data) are self-consistent."""
     if depth > 32:
         raise _Corrupt("MAT arrays nested deeper than 32 levels")
-    t, nb, p, q = _tag(buf, pos, end, e)          # array flags
-    if t != 6 or nb != 8:
-        raise _Corrupt(f"array flags at byte {pos} malformed")
-    flags = struct.unpack_from(e + "I", buf, p)[0]
-    cls, cplx = flags & 0xFF, bool(flags & 0x0800)
-    t, nb, p, q = _tag(buf, q, end, e)            # dimensions
-    if t != 5 or nb < 8 or nb % 4:
-        raise _Corrupt(f"dimensions at byte {p} malformed")
-    dims = struct.unpack_from(e + f"{nb // 4}i", buf, p)
-    if min(dims) < 0:
-        raise _Corrupt(f"negative dimension {dims} at byte {p}")
-    count = int(np.prod(np.asarray(dims, dtype=np.int64)))
-    t, nb, p, q = _tag(buf, q, end, e)            # name
-    if t not in (1, 2):
-        raise _Corrupt(f"array name at byte {p} malformed")
+    cls, cplx, dims, count, q = _matrix_header(buf, pos, end, e)
     if cls in (2, 3):                             # struct, object
-        if cls == 3:
-            _, _, _, q = _tag(buf, q, end, e)     # class name
-        t, nb, p, q = _tag(buf, q, end, e)
-        if t != 5 or nb != 4:
-            raise _Corrupt(f"field-name length at byte {p} malformed")
-        flen = struct.unpack_from(e + "i", buf, p)[0]
-        t, nb, p, q = _tag(buf, q, end, e)
-        if flen <= 0 or nb % flen:
-            raise _Corrupt(f"field names at byte {p} malformed")
-        count *= nb // flen
+        count, q = _struct_fields(buf, q, end, e, cls, count)
         cls = 1
     if cls == 1:                                  # cell (or struct fields)
         for _ in range(count):
@@ -114,6 +91,46 @@ def _check_matrix(buf: bytes, pos: int, end: int, e: str, depth: int = 0) -> Non
         size = _MI_SIZE.get(t)
         if size is None or nb != count * size:
             raise _Corrupt(f"data at byte {p} has {nb} bytes for {dims} elements of type {t}")
+
+
+def _matrix_header(buf: bytes, pos: int, end: int, e: str) -> tuple[int, bool, tuple, int, int]:
+    """Check an miMATRIX's array flags, dimensions and name.
+
+    Returns (class, complex, dims, element count, offset of the next sub-element).
+    """
+    t, nb, p, q = _tag(buf, pos, end, e)          # array flags
+    if t != 6 or nb != 8:
+        raise _Corrupt(f"array flags at byte {pos} malformed")
+    flags = struct.unpack_from(e + "I", buf, p)[0]
+    cls, cplx = flags & 0xFF, bool(flags & 0x0800)
+    t, nb, p, q = _tag(buf, q, end, e)            # dimensions
+    if t != 5 or nb < 8 or nb % 4:
+        raise _Corrupt(f"dimensions at byte {p} malformed")
+    dims = struct.unpack_from(e + f"{nb // 4}i", buf, p)
+    if min(dims) < 0:
+        raise _Corrupt(f"negative dimension {dims} at byte {p}")
+    count = int(np.prod(np.asarray(dims, dtype=np.int64)))
+    t, nb, p, q = _tag(buf, q, end, e)            # name
+    if t not in (1, 2):
+        raise _Corrupt(f"array name at byte {p} malformed")
+    return cls, cplx, dims, count, q
+
+
+def _struct_fields(buf: bytes, q: int, end: int, e: str, cls: int, count: int) -> tuple[int, int]:
+    """Check a struct's (cls 2) or object's (cls 3) field-name elements.
+
+    Returns (number of field arrays that follow = count x fields, offset of the first one).
+    """
+    if cls == 3:
+        _, _, _, q = _tag(buf, q, end, e)         # class name
+    t, nb, p, q = _tag(buf, q, end, e)
+    if t != 5 or nb != 4:
+        raise _Corrupt(f"field-name length at byte {p} malformed")
+    flen = struct.unpack_from(e + "i", buf, p)[0]
+    t, nb, p, q = _tag(buf, q, end, e)
+    if flen <= 0 or nb % flen:
+        raise _Corrupt(f"field names at byte {p} malformed")
+    return count * (nb // flen), q
 
 
 def _check_structure(path: Path) -> None:
