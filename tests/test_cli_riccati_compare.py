@@ -85,7 +85,7 @@ def test_compare_tune_has_the_cli_keys(compare_tuned):
     doc = compare_tuned
     l1 = doc["level1"]["estimators"]
     assert {"aperiodic", "paper3", "astatic3", "butter2", "kf2"} <= set(l1)
-    for name, e in l1.items():
+    for e in l1.values():
         assert {"rms_angle_deg", "T", "contrib_deg"} <= set(e)
         assert {"gyro_noise", "gyro_bias_drift", "accel_noise"} <= set(e["contrib_deg"])
         # independent sources: the total variance is the sum of the contributions
@@ -98,7 +98,7 @@ def test_compare_tune_has_the_cli_keys(compare_tuned):
     assert l1["paper3"]["rms_angle_deg_random_walk_bias"] is not None
     l2 = doc["level2"]["estimators"]
     assert {"kf_full", "kf_reduced", "mc"} <= set(l2)
-    for name, e in l2.items():
+    for e in l2.values():
         assert {"rms_x_m", "rms_v_mps", "contrib"} <= set(e)
         for src in ("accel_error", "gnss_pos_noise", "gnss_vel_noise"):
             assert {"x_m", "v_mps"} <= set(e["contrib"][src])

@@ -1,4 +1,7 @@
-"""Flight truth: consistency of attitude, rates, specific force, velocity, position; masks; seeds."""
+"""Flight truth: consistency of attitude, rates, specific force, velocity, position.
+
+Also the segment masks and the seeds.
+"""
 
 from __future__ import annotations
 
@@ -59,7 +62,8 @@ def test_smoothstep_closed_forms():
 def test_at_rest_reads_gravity(truths):
     tr = truths[(200.0, True)]
     ground = tr.mask("ground")
-    np.testing.assert_array_equal(tr.specific_force[ground], np.tile([0.0, 0.0, -GRAVITY], (ground.sum(), 1)))
+    np.testing.assert_array_equal(tr.specific_force[ground],
+                                  np.tile([0.0, 0.0, -GRAVITY], (ground.sum(), 1)))
     np.testing.assert_array_equal(tr.body_rate[ground], 0.0)
     np.testing.assert_array_equal(tr.position[ground], 0.0)
 
@@ -89,7 +93,8 @@ def test_specific_force_is_derivative_of_velocity(truths, turb):
     np.testing.assert_allclose(a_from_f, tr.acceleration, atol=1e-12)
     dv = (tr.velocity[2:] - tr.velocity[:-2]) / (2 * h)
     # central-difference error h²/6 |v'''|; |v'''| = |a''| bounded from the data
-    a2 = np.max(np.abs(tr.acceleration[2:] - 2 * tr.acceleration[1:-1] + tr.acceleration[:-2])) / h**2
+    a2 = np.max(np.abs(tr.acceleration[2:] - 2 * tr.acceleration[1:-1]
+                       + tr.acceleration[:-2])) / h**2
     tol = 1.5 * h**2 / 6 * a2
     assert np.max(np.abs(dv - a_from_f[1:-1])) <= tol
     assert tol < 1e-3
@@ -133,7 +138,8 @@ def test_coordinated_turn_closed_form():
     np.testing.assert_allclose(tr.specific_force[:, 1], 0.0, atol=1e-12)
     np.testing.assert_allclose(tr.specific_force[steady, 2], -GRAVITY / math.cos(bank), rtol=1e-12)
     # circle of radius V²/(g tan bank): speed constant, centripetal acceleration V·rate
-    np.testing.assert_allclose(np.linalg.norm(tr.acceleration[steady], axis=1), V * rate, rtol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(tr.acceleration[steady], axis=1), V * rate,
+                               rtol=1e-12)
     assert tr.turning[steady].all() and not tr.turning[tr.time < 10].any()
 
 
@@ -151,7 +157,8 @@ def test_stationary_leg_is_steady_without_turbulence(truths, profile):
     s = tr.stationary
     np.testing.assert_allclose(tr.body_rate[s], 0.0, atol=1e-15)
     np.testing.assert_allclose(tr.acceleration[s], 0.0, atol=1e-12)
-    np.testing.assert_allclose(tr.attitude[s, :2], np.tile([0.0, 3 * DEG], (s.sum(), 1)), atol=1e-12)
+    np.testing.assert_allclose(tr.attitude[s, :2], np.tile([0.0, 3 * DEG], (s.sum(), 1)),
+                               atol=1e-12)
     np.testing.assert_allclose(tr.speed[s], 22.0, rtol=1e-15)
 
 
@@ -160,12 +167,14 @@ def test_turbulence_rms_and_determinism(truths, profile):
     # a 210 s turbulent window (climb to the calm roll-out before the stationary leg)
     s = (tur.time >= 35.0) & (tur.time < 245.0)
     # the stationary leg is flown in calm air (scenario default)
-    np.testing.assert_array_equal(tur.acceleration[tur.stationary], det.acceleration[tur.stationary])
+    np.testing.assert_array_equal(tur.acceleration[tur.stationary],
+                                  det.acceleration[tur.stationary])
     # attitude perturbation: roll deviation RMS = configured sigma (16 sinusoids, 240 s window)
     droll = tur.attitude[s, 0] - det.attitude[s, 0]
     assert np.sqrt(np.mean(droll**2)) == pytest.approx(profile.turbulence.attitude_sigma, rel=0.15)
     da = tur.acceleration[s] - det.acceleration[s]
-    np.testing.assert_allclose(np.sqrt(np.mean(da**2, axis=0)), profile.turbulence.accel_sigma, rtol=0.15)
+    np.testing.assert_allclose(np.sqrt(np.mean(da**2, axis=0)), profile.turbulence.accel_sigma,
+                               rtol=0.15)
     # off on the ground, same seed same flight, another seed another one
     np.testing.assert_array_equal(tur.body_rate[tur.mask("ground")], 0.0)
     again = generate_flight(profile, 200.0, turbulence=True, seed=11)
@@ -200,7 +209,8 @@ def test_user_scenario_overrides_segments(tmp_path):
     ({"label": "x", "duration_s": 5.0, "speed_mps": 10.0, "stationary": True}, "stationary"),
 ])
 def test_bad_segments_raise(seg, msg):
-    sc = {"flight": {"segments": [seg], "turbulence": {"enabled": False}}, "imu": {"rate_hz": 100.0}}
+    sc = {"flight": {"segments": [seg], "turbulence": {"enabled": False}},
+          "imu": {"rate_hz": 100.0}}
     with pytest.raises(ValueError, match=msg):
         flight_from_scenario(sc)
 

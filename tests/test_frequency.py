@@ -25,7 +25,8 @@ NEB = {
 @pytest.mark.parametrize("name", list(NEB))
 @pytest.mark.parametrize("T", [0.05, 0.5, 1.0, 20.0])
 def test_neb_closed_form(name, T):
-    assert frequency.noise_equivalent_bandwidth_hz(name, T) == pytest.approx(NEB[name](T), rel=1e-10)
+    assert frequency.noise_equivalent_bandwidth_hz(name, T) == pytest.approx(NEB[name](T),
+                                                                               rel=1e-10)
 
 
 @pytest.mark.parametrize("name", list(NEB))
@@ -66,7 +67,8 @@ def test_bandwidth_closed_forms():
     T = 0.25
     # aperiodic and Butterworth: half power at ω = 1/T.
     for name in ("aperiodic", "butter2"):
-        assert frequency.bandwidth_3db_hz(name, T) == pytest.approx(1 / (2 * math.pi * T), rel=1e-12)
+        assert frequency.bandwidth_3db_hz(name, T) == pytest.approx(1 / (2 * math.pi * T),
+                                                                    rel=1e-12)
     # paper3: (1+9x)/(1+x)^3 = 1/2  ->  x^3 + 3x^2 - 15x - 1 = 0, positive root
     x = max(r.real for r in np.roots([1, 3, -15, -1]) if abs(r.imag) < 1e-12)
     assert frequency.bandwidth_3db_hz("paper3", T) == pytest.approx(
@@ -74,7 +76,8 @@ def test_bandwidth_closed_forms():
 
 
 def test_slopes():
-    want = {"aperiodic": (-20, 20), "paper3": (-40, 40), "astatic3": (-20, 60), "butter2": (-40, 20)}
+    want = {"aperiodic": (-20, 20), "paper3": (-40, 40), "astatic3": (-20, 60),
+            "butter2": (-40, 20)}
     for name, (hf, lf) in want.items():
         assert frequency.slopes_db_per_decade(name) == (hf, lf)
         # and the Bode data show them: one decade far above / below the corner

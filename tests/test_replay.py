@@ -122,7 +122,10 @@ def test_broad_settings_are_the_tuning_result_on_training_trials(data_dir):
     t = replay.tune_level1(recs)
     c = replay.BROAD_CONFIG
     assert t["T"] == c.T and t["calibration_tau"] == c.calibration_tau
-    deg = (lambda x: None if x is None else pytest.approx(np.rad2deg(x)))
+
+    def deg(x):
+        return None if x is None else pytest.approx(np.rad2deg(x))
+
     assert t["turn_threshold_dps"] == deg(c.turn_threshold)
     assert t["accel_gate"] == c.accel_gate and t["gate_tau"] == c.gate_tau
     assert t["angle_gate_deg"] == deg(c.angle_gate) and c.gate_timeout is None

@@ -199,7 +199,8 @@ def test_level2_finding_follows_ratios(covariance_section, scenario):
     claim = compare.compare_estimators(scenario, tune=True).level2_claim
 
     def holds(d):
-        return (d["rms_x_ratio"] <= 1 + NOT_INFERIOR_TOL and d["rms_v_ratio"] <= 1 + NOT_INFERIOR_TOL
+        return (d["rms_x_ratio"] <= 1 + NOT_INFERIOR_TOL
+                and d["rms_v_ratio"] <= 1 + NOT_INFERIOR_TOL
                 and (d["gnss_noise_x_ratio"] < 1 or d["gnss_noise_v_ratio"] < 1))
 
     f = covariance_section[1][1]
@@ -215,8 +216,10 @@ def test_level2_finding_follows_ratios(covariance_section, scenario):
 
 def _claim(full, red_a, red_b):
     def d(rx, rv, gx, gv):
-        return {"rms_x_ratio": rx, "rms_v_ratio": rv, "gnss_noise_x_ratio": gx, "gnss_noise_v_ratio": gv,
-                "not_inferior_in_accuracy": rx <= 1 + NOT_INFERIOR_TOL and rv <= 1 + NOT_INFERIOR_TOL,
+        return {"rms_x_ratio": rx, "rms_v_ratio": rv,
+                "gnss_noise_x_ratio": gx, "gnss_noise_v_ratio": gv,
+                "not_inferior_in_accuracy": (rx <= 1 + NOT_INFERIOR_TOL
+                                             and rv <= 1 + NOT_INFERIOR_TOL),
                 "exceeds_in_gnss_noise_filtering": {"x": gx < 1, "v": gv < 1}}
     return {"vs_kf_full": d(*full), "vs_kf_reduced": d(*red_a), "vs_kf_reduced_optimal": d(*red_b)}
 
@@ -230,7 +233,8 @@ def test_level2_verdict_branches():
     assert sa.level2_claim_verdict(_claim(bad, bad, good)).startswith("partly")
     assert sa.level2_claim_verdict(_claim(bad, bad, bad)).startswith("not confirmed")
     # accurate but not better at GNSS noise is not the claim
-    assert sa.level2_claim_verdict(_claim((1.0, 1.0, 1.0, 1.0), bad, bad)).startswith("not confirmed")
+    verdict = sa.level2_claim_verdict(_claim((1.0, 1.0, 1.0, 1.0), bad, bad))
+    assert verdict.startswith("not confirmed")
 
 
 def test_level1_verdict_thresholds():
@@ -253,7 +257,8 @@ def test_variance_shares_identities():
 def test_share_figure_bars_are_the_shares():
     import matplotlib.pyplot as plt
 
-    fig = variance_share_figure({"p": ("m", {"e1": {"a": 3.0, "b": 4.0}, "e2": {"a": 1.0, "b": 0.0}})})
+    fig = variance_share_figure({"p": ("m", {"e1": {"a": 3.0, "b": 4.0},
+                                             "e2": {"a": 1.0, "b": 0.0}})})
     ax = fig.axes[0]
     widths = sorted(round(p.get_width(), 9) for p in ax.patches)
     assert widths == pytest.approx(sorted([36.0, 64.0, 100.0, 0.0]))

@@ -1,7 +1,7 @@
 """The design card: tuned time constants, predicted error with its shares, discrete filters.
 
-From a ``compare`` document (:func:`workbench.shell.documents.compare_document` of :func:`workbench.analysis.compare.compare_estimators`, best
-with ``tune=True``) and its scenario:
+From a ``compare`` document (:func:`workbench.shell.documents.compare_document` of
+:func:`workbench.analysis.compare.compare_estimators`, best with ``tune=True``) and its scenario:
 
 * level 1, every parametric compensation filter at its (tuned) T: the predicted RMS
   angle error, the share of each noise source in its variance (``c_i²/Σc_j²``), and

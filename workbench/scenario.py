@@ -135,7 +135,7 @@ def load_scenario(path: str | Path | None = None) -> dict:
 
 def _numbers(key: str, v):
     """(key, number) pairs of a value, descending into lists and tables."""
-    if isinstance(v, bool) or isinstance(v, str):
+    if isinstance(v, (bool, str)):
         return
     if isinstance(v, (int, float)):
         yield key, v

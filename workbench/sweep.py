@@ -195,7 +195,7 @@ def load_spec(path: str | Path, **overrides) -> SweepSpec:
 def grid_points(grid: dict) -> list[dict]:
     """Cartesian product of the grid, first parameter slowest: list of {name: value}."""
     names = list(grid)
-    return [dict(zip(names, combo)) for combo in itertools.product(*grid.values())]
+    return [dict(zip(names, combo, strict=True)) for combo in itertools.product(*grid.values())]
 
 
 def _set(sc: dict, dotted: str, value) -> None:
@@ -337,7 +337,7 @@ def run_sweep(spec: SweepSpec, workers: int | None = 1, scheduler: str | None = 
                     progress(done, total)
     metrics = list(results[0])
     rows = [{"point": p, "seed": t["seed"], "metrics": r}
-            for p, t, r in zip(points, tasks, results)]
+            for p, t, r in zip(points, tasks, results, strict=True)]
     return {"params": list(spec.grid), "metrics": metrics, "rows": rows, "runs": spec.runs,
             "seed": spec.seed, "seed_mode": spec.seed_mode, "levels": list(spec.levels),
             "scenario": spec.scenario, "outage_s": spec.outage_s,
@@ -398,7 +398,7 @@ def heatmap(result: dict, metric: str | None = None):
     finite = np.concatenate([z[np.isfinite(z)] for z in data_all]) if data_all else np.array([])
     vmin, vmax = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
     im = None
-    for k, (combo, Z) in enumerate(zip(combos, data_all)):
+    for k, (combo, Z) in enumerate(zip(combos, data_all, strict=True)):
         ax = axes[k // ncol][k % ncol]
         im = ax.imshow(Z, origin="lower", aspect="auto", cmap="viridis", vmin=vmin, vmax=vmax)
         ax.set_xticks(range(len(xs)), [f"{x:g}" for x in xs])
@@ -414,7 +414,8 @@ def heatmap(result: dict, metric: str | None = None):
                     ax.text(j, i, f"{Z[i, j]:.3g}", ha="center", va="center", fontsize=8,
                             color="w" if Z[i, j] < (vmin + vmax) / 2 else "k")
         if rest:
-            ax.set_title(", ".join(f"{r}={c:g}" for r, c in zip(rest, combo)), fontsize=9)
+            title = ", ".join(f"{r}={c:g}" for r, c in zip(rest, combo, strict=True))
+            ax.set_title(title, fontsize=9)
     for k in range(len(combos), nrow * ncol):
         axes[k // ncol][k % ncol].set_visible(False)
     fig.colorbar(im, ax=axes.ravel().tolist(), label=metric)

@@ -9,8 +9,8 @@ generic byte mutations (bit flips, byte runs, truncation) still apply.  The
 DataFlash entry, for example, is
 ``ReaderSpec("ardupilot", ".bin", make_ardupilot, dataflash_layout)``:
 ``make_ardupilot`` writes the formats, parameters and main messages of
-``ardupilot/sample.bin`` up to forty samples of each IMU, and ``dataflash_layout`` lists the messages
-(header ``A3 95 type``, lengths from the ``FMT`` messages) as records.
+``ardupilot/sample.bin`` up to forty samples of each IMU, and ``dataflash_layout`` lists the
+messages (header ``A3 95 type``, lengths from the ``FMT`` messages) as records.
 """
 
 from __future__ import annotations

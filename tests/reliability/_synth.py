@@ -91,7 +91,8 @@ SHORT_FLIGHT = ('[flight]\nsegments = [{ label = "ground", duration_s = 5.0, spe
 #: Scenario overlay: a 165 s mission with a turn after a 20 s stationary leg and a 120 s
 #: level leg, so that the level-2 GNSS outages (30, 60, 120 s, from 5 s before the turn) fit.
 SHORT_MISSION = ('[flight]\nsegments = [{ label = "ground", duration_s = 5.0, speed_mps = 0.0 },\n'
-                 '  { label = "cruise", duration_s = 10.0, speed_mps = 20.0, transition_s = 3.0 },\n'
+                 '  { label = "cruise", duration_s = 10.0, speed_mps = 20.0, '
+                 'transition_s = 3.0 },\n'
                  '  { label = "stat", duration_s = 20.0, stationary = true },\n'
                  '  { label = "turn", duration_s = 10.0, bank_deg = 20.0, transition_s = 3.0 },\n'
                  '  { label = "level", duration_s = 120.0, bank_deg = 0.0, transition_s = 3.0 }]\n'

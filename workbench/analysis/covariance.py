@@ -130,10 +130,8 @@ def _split_stable(A: np.ndarray):
     tol = 1e-9 * (1.0 + np.linalg.norm(A, 2))
     T, Z, sdim = scipy.linalg.schur(A, output="real", sort=lambda re, im: re < -tol)
     T11, T12, T22 = T[:sdim, :sdim], T[:sdim, sdim:], T[sdim:, sdim:]
-    if 0 < sdim < n:
-        Y = scipy.linalg.solve_sylvester(T11, -T22, T12)
-    else:
-        Y = np.zeros((sdim, n - sdim))
+    Y = (scipy.linalg.solve_sylvester(T11, -T22, T12) if 0 < sdim < n
+         else np.zeros((sdim, n - sdim)))
     W = np.eye(n)
     W[:sdim, sdim:] = -Y
     V = Z @ W

@@ -71,7 +71,8 @@ def astatism_order(name: str) -> int:
     T = T_SYMBOL if spec.parametric else sp.Rational(1)
     num_c, den = complement_polynomials(name, T)
     if sp.simplify(den.eval(0)) == 0:
-        raise ValueError(f"filter {name!r} has a pole at p = 0; its complement is not defined there")
+        raise ValueError(f"filter {name!r} has a pole at p = 0; "
+                         "its complement is not defined there")
     return _zero_multiplicity(num_c)
 
 

@@ -176,7 +176,8 @@ def kf_full_estimator(noise: Level2Noise) -> LinearEstimator:
     return estimator_from_gain(A, sol.K, H, name="kf_full")
 
 
-def kf_reduced_estimator(K1: float, K2: float, K3: float, name: str = "kf_reduced") -> LinearEstimator:
+def kf_reduced_estimator(K1: float, K2: float, K3: float,
+                         name: str = "kf_reduced") -> LinearEstimator:
     """The reduced filter with gains ``[[K1, 0], [0, K2], [K3, 0]]``."""
     A, _, _, H, _ = errormodels.level2_matrices(1.0, 1.0, 1.0)
     return estimator_from_gain(A, riccati.reduced_gain_matrix(K1, K2, K3), H, name=name)

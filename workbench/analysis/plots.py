@@ -78,7 +78,7 @@ def variance_share_figure(panels: dict, title: str = "") -> "matplotlib.figure.F
     height = sum(0.45 * len(v[1]) + 1.1 for v in panels.values()) + 0.6
     fig, axes = plt.subplots(n, 1, figsize=(7.5, height), squeeze=False)
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    for ax, (ptitle, (unit, ests)) in zip(axes[:, 0], panels.items()):
+    for ax, (ptitle, (unit, ests)) in zip(axes[:, 0], panels.items(), strict=True):
         labels = list(ests)
         sources = list(next(iter(ests.values()))) if ests else []
         y = np.arange(len(labels))[::-1]
@@ -88,7 +88,7 @@ def variance_share_figure(panels: dict, title: str = "") -> "matplotlib.figure.F
             ax.barh(y, 100 * w, left=100 * left, color=colors[k % len(colors)],
                     label=src.replace("_", " "), height=0.6)
             left += w
-        for yi, lab in zip(y, labels):
+        for yi, lab in zip(y, labels, strict=True):
             tot = total_rms(ests[lab])
             text = "unbounded" if tot is None else f"RMS {tot:.3g} {unit}"
             ax.text(101, yi, text, va="center", fontsize=8)

@@ -70,10 +70,7 @@ def main(argv: list[str] | None = None) -> int:
     prog = f"workbench {mod.NAME}"
     try:
         result = mod.run(args)
-        if getattr(args, "json", False):
-            text = dumps(result)
-        else:
-            text = mod.render(result)
+        text = dumps(result) if getattr(args, "json", False) else mod.render(result)
         sys.stdout.write(text.rstrip("\n") + "\n")
         sys.stdout.flush()
         return 0

@@ -34,7 +34,8 @@ def _f(x, spec=".4g") -> str:
 
 def render(r: dict) -> str:
     l1 = r["level1"]["estimators"]
-    rows1 = [[n, "-" if e["T"] is None else _f(e["T"]), _f(e["rms_angle_deg"]), _f(e["contrib_deg"]["gyro_noise"]),
+    rows1 = [[n, "-" if e["T"] is None else _f(e["T"]), _f(e["rms_angle_deg"]),
+              _f(e["contrib_deg"]["gyro_noise"]),
               _f(e["contrib_deg"]["gyro_bias_drift"]), _f(e["contrib_deg"]["accel_noise"]),
               _f(e["contrib_deg"]["gyro_turn_on_bias"]), _f(e["rms_angle_deg_random_walk_bias"])]
              for n, e in l1.items()]

@@ -140,7 +140,8 @@ def render(r: dict) -> str:
                      + " mg")
     b = r.get("error_budget")
     if b:
-        lines += ["", f"Error budget: accelerometer-bias floor {b['accel_bias_floor_deg']:.2f} deg; "
+        lines += ["", "Error budget: accelerometer-bias floor "
+                      f"{b['accel_bias_floor_deg']:.2f} deg; "
                       f"turning {100 * b['turning_fraction']:.0f}% of the time, RMS "
                       f"{b['rms_turning_deg']:.2f} deg turning / {b['rms_straight_deg']:.2f} deg "
                       f"straight; without gyro bias {b['without_gyro_bias_deg']:.2f}, without "

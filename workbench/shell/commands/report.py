@@ -14,12 +14,15 @@ FORMATS = ("html", "pdf")
 
 
 def add_arguments(p) -> None:
-    p.add_argument("--out", default="reports", metavar="DIR", help="output folder (default reports/)")
+    p.add_argument("--out", default="reports", metavar="DIR",
+                   help="output folder (default reports/)")
     p.add_argument("--format", default="html,pdf", metavar="LIST",
                    help="comma-separated formats among html,pdf (default both)")
-    p.add_argument("--runs", type=int, default=20, metavar="N", help="Monte Carlo runs (default 20)")
+    p.add_argument("--runs", type=int, default=20, metavar="N",
+                   help="Monte Carlo runs (default 20)")
     p.add_argument("--seed", type=int, default=1, metavar="S", help="random seed (default 1)")
-    p.add_argument("--scenario", default=None, metavar="FILE", help="scenario TOML (default: shipped)")
+    p.add_argument("--scenario", default=None, metavar="FILE",
+                   help="scenario TOML (default: shipped)")
     p.add_argument("--no-cache", action="store_true",
                    help="recompute every recording's replay instead of reusing the cached "
                         "results (the cache lives in the user's cache folder)")

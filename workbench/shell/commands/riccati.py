@@ -16,7 +16,8 @@ def add_arguments(p) -> None:
     p.add_argument("--rx", type=float, required=True, metavar="R_X",
                    help="GNSS position noise intensity (m^2 s), sigma_x^2/f")
     p.add_argument("--rv", type=float, default=None, metavar="R_V",
-                   help="GNSS velocity noise intensity (m^2/s), sigma_v^2/f; omit for position only")
+                   help="GNSS velocity noise intensity (m^2/s), sigma_v^2/f; "
+                        "omit for position only")
 
 
 def run(args) -> dict:

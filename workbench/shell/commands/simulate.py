@@ -12,8 +12,10 @@ HELP = "seeded Monte Carlo of the time-domain system (level1 or level2)"
 
 def add_arguments(p) -> None:
     p.add_argument("level", choices=["level1", "level2"], help="which level to simulate")
-    p.add_argument("--scenario", default=None, metavar="FILE", help="scenario TOML (default: shipped)")
-    p.add_argument("--runs", type=int, default=20, metavar="N", help="Monte Carlo runs (default 20)")
+    p.add_argument("--scenario", default=None, metavar="FILE",
+                   help="scenario TOML (default: shipped)")
+    p.add_argument("--runs", type=int, default=20, metavar="N",
+                   help="Monte Carlo runs (default 20)")
     p.add_argument("--seed", type=int, default=1, metavar="S", help="random seed (default 1)")
 
 
@@ -57,13 +59,15 @@ def render(r: dict) -> str:
     if r["level"] == "level1":
         rows = [[k, _g(e["rms_roll_deg_flight"]), _g(e["rms_roll_deg"]), _g(e["rms_pitch_deg"]),
                  _g(e["predicted_rms_roll_deg"])] for k, e in r["estimators"].items()]
-        lines += ["Mission (deg): whole flight and the stationary leg, predicted = covariance analysis",
+        lines += ["Mission (deg): whole flight and the stationary leg, "
+                  "predicted = covariance analysis",
                   text_table(["estimator", "roll flight", "roll stationary", "pitch stationary",
                               "predicted"], rows), ""]
         sep = {k: v for k, v in r["separation"].items() if isinstance(v, dict)}
         rows = [[k, _g(e["rms_roll_deg"]), _g(e["rms_pitch_deg"]), _g(e["predicted_rms_roll_deg"]),
                  _chk(e, "check_roll"), _chk(e, "check_pitch")] for k, e in sep.items()]
-        lines += [f"Frequency-separation check, steady cruise of {r['separation']['duration_s']:.0f} s "
+        lines += ["Frequency-separation check, steady cruise of "
+                  f"{r['separation']['duration_s']:.0f} s "
                   "(MC/predicted within the chi-square bound from the run count and correlation)",
                   text_table(["estimator", "roll deg", "pitch deg", "predicted", "roll MC/pred",
                               "pitch MC/pred"], rows)]

@@ -76,13 +76,15 @@ def _section_level1_filters(opts: ReportOptions, progress) -> tuple[Section, lis
         "e = [1 − F(p)]·ξ_GV + F(p)·ξ_AV. The astatism order is the multiplicity of the zero of "
         "1 − F(p) at p = 0, computed with exact (rational/symbolic) polynomial arithmetic; the "
         "residuals follow from the final-value theorem for GV errors 1, t and t²/2."))
-    s.add(Equation("1 − F(p) = [D(p) − N(p)] / D(p),   e∞(tᵏ/k!) = lim p→0 [D(p) − N(p)] / (pᵏ·D(p))"))
+    s.add(Equation("1 − F(p) = [D(p) − N(p)] / D(p),   "
+                   "e∞(tᵏ/k!) = lim p→0 [D(p) − N(p)] / (pᵏ·D(p))"))
     rows = []
     for name, f in a["filters"].items():
         cf = f.get("residual_closed_form") or {}
         rows.append([name, f["formula"], pretty(f.get("complement_exact") or "—"),
                      str(f["astatism_order"]),
-                     *(f"{_g(f['residual'][k])}" + (f" = {pretty(cf[k])}" if cf.get(k) not in (None, "0") else "")
+                     *(f"{_g(f['residual'][k])}"
+                       + (f" = {pretty(cf[k])}" if cf.get(k) not in (None, "0") else "")
                        for k in ("step", "ramp", "parabola"))])
     s.add(Table(["filter", "F(p)", "1 − F(p) exact", "astatism", "step", "ramp", "parabola t²/2"],
                 rows, caption=f"Astatism and steady-state residuals at T = {opts.T:g} s "
@@ -93,7 +95,8 @@ def _section_level1_filters(opts: ReportOptions, progress) -> tuple[Section, lis
             for name, f in a["filters"].items()]
     s.add(Table(["filter", "NEB (Hz)", "−3 dB (Hz)", "peak |F| (dB)", "at (Hz)",
                  "HF slope F (dB/dec)", "LF slope 1−F (dB/dec)"], rows,
-                caption="One-sided noise-equivalent bandwidth ∫₀^∞|F(j2πf)|²df = ½‖F‖₂² (Lyapunov), "
+                caption="One-sided noise-equivalent bandwidth ∫₀^∞|F(j2πf)|²df = ½‖F‖₂² "
+                        "(Lyapunov), "
                         "half-power bandwidth, peak gain and asymptotic slopes."))
     s.add(Figure(figure_svg(result.plot()),
                  caption=f"Bode diagrams of F and 1 − F of every filter (kf2 designed from the "
@@ -107,10 +110,11 @@ def _section_level1_filters(opts: ReportOptions, progress) -> tuple[Section, lis
                   pretty(c["parabola_residual"])]]))
     findings = [Finding(
         "Filter (1) gives third-order astatism",
-        "“Such a filter, providing an astaticism of third order, no longer passes … the errors that "
-        "vary according to the laws of the first and second order.”",
+        "“Such a filter, providing an astaticism of third order, no longer passes … "
+        "the errors that vary according to the laws of the first and second order.”",
         f"1 − F = {pretty(c['exact_complement'])}: order {c['exact_astatism_order']}; a GV error "
-        f"t²/2 leaves {pretty(c['parabola_residual'])} (= {_g(a['filters']['paper3']['residual']['parabola'])} at T = "
+        f"t²/2 leaves {pretty(c['parabola_residual'])} "
+        f"(= {_g(a['filters']['paper3']['residual']['parabola'])} at T = "
         f"{opts.T:g} s). Exactly T³p³/(Tp+1)³ is the complement of "
         f"{', '.join(c['filters_with_exact_T3p3_complement'])}.",
         "wrong" if c["exact_astatism_order"] < 3 else "confirmed")]

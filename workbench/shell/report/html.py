@@ -15,13 +15,16 @@ _TEMPLATE = """<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8">
 <title>{{ doc.title }}</title>
 <style>
-body { font-family: "DejaVu Sans", Helvetica, Arial, sans-serif; max-width: 62rem; margin: 2rem auto;
+body { font-family: "DejaVu Sans", Helvetica, Arial, sans-serif; max-width: 62rem; \
+margin: 2rem auto;
        padding: 0 1rem; color: #222; line-height: 1.45; }
-h1 { font-size: 1.7rem; margin-bottom: .2rem; } h2 { border-bottom: 1px solid #ccc; margin-top: 2.2rem; }
+h1 { font-size: 1.7rem; margin-bottom: .2rem; } \
+h2 { border-bottom: 1px solid #ccc; margin-top: 2.2rem; }
 .subtitle { color: #555; margin-top: 0; }
 table { border-collapse: collapse; margin: .8rem 0; font-size: .88rem; }
 th, td { border: 1px solid #bbb; padding: .25rem .5rem; text-align: left; vertical-align: top; }
-th { background: #f0f0f0; } caption { caption-side: bottom; font-size: .85rem; color: #555; text-align: left; }
+th { background: #f0f0f0; } \
+caption { caption-side: bottom; font-size: .85rem; color: #555; text-align: left; }
 .eq { font-family: "DejaVu Sans Mono", monospace; background: #f7f7f7; padding: .4rem .7rem;
       white-space: pre-wrap; }
 figure { margin: 1rem 0; } figure svg { max-width: 100%; height: auto; }
@@ -29,13 +32,16 @@ figcaption { font-size: .85rem; color: #555; }
 .verdict-wrong, .verdict-not { color: #a00; font-weight: bold; }
 </style></head><body>
 <h1>{{ doc.title }}</h1><p class="subtitle">{{ doc.subtitle }}</p>
-<nav><ol>{% for s in doc.sections %}<li><a href="#s{{ loop.index }}">{{ s.title }}</a></li>{% endfor %}</ol></nav>
+<nav><ol>{% for s in doc.sections %}\
+<li><a href="#s{{ loop.index }}">{{ s.title }}</a></li>{% endfor %}</ol></nav>
 {% for s in doc.sections %}<section id="s{{ loop.index }}"><h2>{{ loop.index }}. {{ s.title }}</h2>
 {% for b in s.blocks %}{% if b.kind == "p" %}<p>{{ b.text }}</p>
 {% elif b.kind == "eq" %}<div class="eq">{{ b.text }}</div>
-{% elif b.kind == "table" %}<table>{% if b.caption %}<caption>{{ b.caption }}</caption>{% endif %}
+{% elif b.kind == "table" %}<table>\
+{% if b.caption %}<caption>{{ b.caption }}</caption>{% endif %}
 <thead><tr>{% for h in b.head %}<th>{{ h }}</th>{% endfor %}</tr></thead><tbody>
-{% for r in b.rows %}<tr>{% for c in r %}<td>{{ c }}</td>{% endfor %}</tr>{% endfor %}</tbody></table>
+{% for r in b.rows %}<tr>{% for c in r %}<td>{{ c }}</td>{% endfor %}</tr>{% endfor %}\
+</tbody></table>
 {% elif b.kind == "fig" %}<figure>{{ b.svg }}<figcaption>{{ b.caption }}</figcaption></figure>
 {% endif %}{% endfor %}</section>
 {% endfor %}</body></html>

@@ -68,7 +68,10 @@ def _share_cell(c, share) -> str:
 # --------------------------------------------------------------------------- verdicts
 
 def level1_claim_verdict(ratio: float | None, tol: float) -> str:
-    """Verdict of "level-1 accuracy is not worse than Kalman filtering" from RMS(paper3)/RMS(kf2)."""
+    """Verdict of "level-1 accuracy is not worse than Kalman filtering".
+
+    From the ratio RMS(paper3)/RMS(kf2).
+    """
     if ratio is None:
         return "not confirmed: the error of filter (1) is unbounded"
     if ratio <= 1 + tol:
@@ -78,7 +81,8 @@ def level1_claim_verdict(ratio: float | None, tol: float) -> str:
 
 
 def _holds(d: dict) -> bool:
-    return bool(d["not_inferior_in_accuracy"] and any(d["exceeds_in_gnss_noise_filtering"].values()))
+    return bool(d["not_inferior_in_accuracy"]
+                and any(d["exceeds_in_gnss_noise_filtering"].values()))
 
 
 def level2_claim_verdict(claim: dict) -> str:
@@ -91,13 +95,15 @@ def level2_claim_verdict(claim: dict) -> str:
     """
     if _holds(claim["vs_kf_full"]):
         return "confirmed (analytic) against the full steady-state KF"
-    vs = [name for name, key in (("the paper's reduced KF (a)", "vs_kf_reduced"),
-                                 ("the reduced KF with optimised gains (b)", "vs_kf_reduced_optimal"))
+    vs = [name for name, key in
+          (("the paper's reduced KF (a)", "vs_kf_reduced"),
+           ("the reduced KF with optimised gains (b)", "vs_kf_reduced_optimal"))
           if _holds(claim[key])]
     full = claim["vs_kf_full"]
     why = []
     if not full["not_inferior_in_accuracy"]:
-        why.append(f"total RMS x {full['rms_x_ratio']:.3g}×, v {full['rms_v_ratio']:.3g}× the full KF")
+        why.append(f"total RMS x {full['rms_x_ratio']:.3g}×, "
+                   f"v {full['rms_v_ratio']:.3g}× the full KF")
     if not any(full["exceeds_in_gnss_noise_filtering"].values()):
         why.append(f"GNSS-noise part x {full['gnss_noise_x_ratio']:.3g}×, "
                    f"v {full['gnss_noise_v_ratio']:.3g}×")
@@ -154,8 +160,10 @@ def section_riccati(opts: "ReportOptions", progress) -> tuple[Section, list["Fin
     Pc = n2.R_x * np.array([[2 * w, 2 * w**2, w**3], [2 * w**2, 3 * w**3, 2 * w**4],
                             [w**3, 2 * w**4, 2 * w**5]])
     rows = []
-    for i, (lab, form) in enumerate([("K₁ (1/s)", "2ω"), ("K₂ (1/s²)", "2ω²"), ("K₃ (1/s³)", "ω³")]):
-        rows.append([lab, f"{sx.K[i, 0]:.6g}", f"{Kc[i]:.6g}", form, f"{_rel(sx.K[i, 0], Kc[i]):.1e}"])
+    gains = [("K₁ (1/s)", "2ω"), ("K₂ (1/s²)", "2ω²"), ("K₃ (1/s³)", "ω³")]
+    for i, (lab, form) in enumerate(gains):
+        rows.append([lab, f"{sx.K[i, 0]:.6g}", f"{Kc[i]:.6g}", form,
+                     f"{_rel(sx.K[i, 0], Kc[i]):.1e}"])
     pform = {(0, 0): "2ω R_x", (0, 1): "2ω² R_x", (0, 2): "ω³ R_x", (1, 1): "3ω³ R_x",
              (1, 2): "2ω⁴ R_x", (2, 2): "2ω⁵ R_x"}
     names = "xva"
@@ -166,7 +174,7 @@ def section_riccati(opts: "ReportOptions", progress) -> tuple[Section, list["Fin
                                    w * complex(-0.5, -math.sqrt(3) / 2)]))
     pn = np.sort_complex(sx.poles)
     rows.append(["poles (1/s)", _poles_text(pn), _poles_text(pc), "−ω, ω(−½ ± j√3/2)",
-                 f"{max(abs(a - b) for a, b in zip(pn, pc)) / w:.1e}"])
+                 f"{max(abs(a - b) for a, b in zip(pn, pc, strict=True)) / w:.1e}"])
     s.add(Table(["quantity", "Riccati", "closed form", "formula", "relative difference"], rows,
                 caption=f"Position-only measurement: ω = (S_a/R_x)^(1/6) = {w:.6g} 1/s; "
                         "characteristic polynomial p³ + 2ωp² + 2ω²p + ω³ = (p + ω)(p² + ωp + ω²)."))
@@ -178,19 +186,22 @@ def section_riccati(opts: "ReportOptions", progress) -> tuple[Section, list["Fin
     L, P_lqe = np.asarray(L), np.asarray(P_lqe)
     rows = [[f"{names[i]}", f"{sf.K[i, 0]:.6g}", f"{sf.K[i, 1]:.6g}", f"{sf.P[i, 0]:.4g}",
              f"{sf.P[i, 1]:.4g}", f"{sf.P[i, 2]:.4g}"] for i in range(3)]
+    rel_diff_K = np.max(np.abs(L - sf.K)) / np.max(np.abs(sf.K))
+    rel_diff_P = np.max(np.abs(P_lqe - sf.P)) / np.max(np.abs(sf.P))
     s.add(Table(["state", "K (from Z1)", "K (from Z2)", "P ·x", "P ·v", "P ·a"], rows,
                 caption=(f"Position + velocity: full steady-state gain K (3×2) and covariance P. "
-                         f"control.lqe agrees to {np.max(np.abs(L - sf.K)) / np.max(np.abs(sf.K)):.1e} "
-                         f"(K) and {np.max(np.abs(P_lqe - sf.P)) / np.max(np.abs(sf.P)):.1e} (P), "
+                         f"control.lqe agrees to {rel_diff_K:.1e} "
+                         f"(K) and {rel_diff_P:.1e} (P), "
                          f"relative to the largest entry. RMS x = {math.sqrt(sf.P[0, 0]):.4g} m, "
-                         f"v = {math.sqrt(sf.P[1, 1]):.4g} m/s. Poles: {_poles_text(sf.poles)} 1/s.")))
+                         f"v = {math.sqrt(sf.P[1, 1]):.4g} m/s. "
+                         f"Poles: {_poles_text(sf.poles)} 1/s.")))
 
     # the paper's reduced filter, variants (a) and (b)
     s.add(Paragraph(
         "The paper's reduced filter keeps the gain structure K = [[K1, 0], [0, K2], [K3, 0]]; its "
         "error dynamics have the characteristic polynomial below (Routh–Hurwitz: stable iff all "
-        "coefficients are positive and (K1 + K2)·K1K2 > K3). Variant (a) takes K11, K22, K31 of the "
-        "full gain; variant (b) minimises the reduced filter's own normalised error "
+        "coefficients are positive and (K1 + K2)·K1K2 > K3). Variant (a) takes K11, K22, K31 of "
+        "the full gain; variant (b) minimises the reduced filter's own normalised error "
         "J = σ_x²/P*_xx + σ_v²/P*_vv (P* of the full KF, J ≥ 2) from the Lyapunov equation."))
     s.add(Equation("ΔX̂' = ΔV̂ + K1(Z1 − ΔX̂),  ΔV̂' = Δâ + K2(Z2 − ΔV̂),  Δâ' = K3(Z1 − ΔX̂)\n"
                    "det(pI − A + KH) = p³ + (K1 + K2)p² + K1K2·p + K3"))
@@ -233,7 +244,8 @@ def section_riccati(opts: "ReportOptions", progress) -> tuple[Section, list["Fin
         ["k2 (1/s²)", f"{k2:.6g}", f"{k2c:.6g}", f"{_rel(k2, k2c):.1e}", f"{den_reg[2]:.6g}"],
         ["poles (1/s)", _poles_text(p1), _poles_text(np.sort_complex(np.roots([1, k1c, k2c]))),
          "", ""]],
-        caption=(f"ω_n = √k2 = {math.sqrt(k2):.4g} rad/s, ζ = k1/(2√k2) = {k1 / (2 * math.sqrt(k2)):.3g}. "
+        caption=(f"ω_n = √k2 = {math.sqrt(k2):.4g} rad/s, "
+                 f"ζ = k1/(2√k2) = {k1 / (2 * math.sqrt(k2)):.3g}. "
                  "The kf2 used by the level-1 analyses is designed from this scenario's noise.")))
 
     rx = red["kf_reduced"]["rms_x_m"]
@@ -371,32 +383,34 @@ def section_covariance(opts: "ReportOptions", progress) -> tuple[Section, list["
         "Analytic steady-state error of every estimator against its truth model: the augmented "
         "system's covariance by the Lyapunov equation, one independent white source at a time, so "
         "the variances add (workbench.analysis.covariance). Each cell gives the source's RMS "
-        "contribution and its share of the total variance. Level 1 (one tilt axis): e = [1 − F(p)]·ξ1 "
-        "+ F(p)·n_a with ξ̇1 = b + n_g, the drift b of the scenario's bias model "
-        f"({cmp['level1']['bias_model']}) and a random turn-on bias; the last column is the RMS if the "
-        "drift were a random walk (unbounded for astatism 1)."))
+        "contribution and its share of the total variance. Level 1 (one tilt axis): "
+        "e = [1 − F(p)]·ξ1 + F(p)·n_a with ξ̇1 = b + n_g, the drift b of the scenario's bias model "
+        f"({cmp['level1']['bias_model']}) and a random turn-on bias; the last column is the RMS "
+        "if the drift were a random walk (unbounded for astatism 1)."))
     s.add(Equation("A_z X + X A_zᵀ + B_z,i S_i B_z,iᵀ = 0,   var e_i = C_z X C_zᵀ,   "
                    "share_i = var e_i / Σ_j var e_j"))
     s.add(_level1_table(d["level1_scenario_T"], f"Level 1 at the scenario's T = {T0:g} s."))
     s.add(_level1_table(l1t, "Level 1 with each filter's T tuned to minimise its RMS angle error "
                              "(kf2 has no T)."))
     panels = {
-        f"scenario T = {T0:g} s": ("deg", {n: e["contrib_deg"] for n, e in d["level1_scenario_T"].items()}),
-        "tuned T": ("deg", {(f"{n} (T = {e['T']:.3g} s)" if e["T"] is not None else n): e["contrib_deg"]
-                            for n, e in l1t.items()}),
+        f"scenario T = {T0:g} s": ("deg", {n: e["contrib_deg"]
+                                           for n, e in d["level1_scenario_T"].items()}),
+        "tuned T": ("deg", {(f"{n} (T = {e['T']:.3g} s)" if e["T"] is not None else n):
+                            e["contrib_deg"] for n, e in l1t.items()}),
     }
-    s.add(Figure(figure_svg(variance_share_figure(panels, "Level 1: RMS angle error by noise source")),
-                 caption="Level 1: share of each noise source in the angle-error variance, total RMS "
-                         "at the bar's end."))
+    s.add(Figure(figure_svg(variance_share_figure(panels,
+                                                  "Level 1: RMS angle error by noise source")),
+                 caption="Level 1: share of each noise source in the angle-error variance, "
+                         "total RMS at the bar's end."))
 
     rows = d["level2_rows"]
     s.add(Paragraph(
-        "Level 2 (one horizontal channel): the full steady-state KF, the paper's reduced KF with the "
-        "Riccati entries (a), the reduced KF with optimised gains (b) and the compensation cascade "
-        "(filter (1) in the acceleration channel, Butterworth F2, F1) at the scenario's and at the "
-        "tuned time constants. Sources: the INS acceleration-error drive ξ (S_a), GNSS position "
-        "noise ζx (R_x) and velocity noise ζv (R_v); 'GNSS part' is the RMS of ζx and ζv together; "
-        "J = σ_x²/P*_xx + σ_v²/P*_vv."))
+        "Level 2 (one horizontal channel): the full steady-state KF, the paper's reduced KF with "
+        "the Riccati entries (a), the reduced KF with optimised gains (b) and the compensation "
+        "cascade (filter (1) in the acceleration channel, Butterworth F2, F1) at the scenario's "
+        "and at the tuned time constants. Sources: the INS acceleration-error drive ξ (S_a), "
+        "GNSS position noise ζx (R_x) and velocity noise ζv (R_v); 'GNSS part' is the RMS of ζx "
+        "and ζv together; J = σ_x²/P*_xx + σ_v²/P*_vv."))
     s.add(_level2_table(rows, "x", "m", "Level 2, position error."))
     s.add(_level2_table(rows, "v", "m/s", "Level 2, velocity error."))
     s.add(_readings_table(cmp["level2"]["estimators"]))
@@ -412,8 +426,10 @@ def section_covariance(opts: "ReportOptions", progress) -> tuple[Section, list["
                          "variance, total RMS at the bar's end."))
 
     # tuned time constants
-    trow = [[f"level 1, {n}", f"T = {T0:g}", f"T = {e['T']:.4g}" + (" (at search bound)" if e["T_at_search_bound"] else ""),
-             _g(d["level1_scenario_T"][n]["rms_angle_deg"]) + " deg", _g(e["rms_angle_deg"]) + " deg"]
+    trow = [[f"level 1, {n}", f"T = {T0:g}",
+             f"T = {e['T']:.4g}" + (" (at search bound)" if e["T_at_search_bound"] else ""),
+             _g(d["level1_scenario_T"][n]["rms_angle_deg"]) + " deg",
+             _g(e["rms_angle_deg"]) + " deg"]
             for n, e in l1t.items() if e["tuned"]]
     Tsc = d["T_scenario"]["level2"]
     mc = cmp["level2"]["estimators"]["mc"]
@@ -422,8 +438,8 @@ def section_covariance(opts: "ReportOptions", progress) -> tuple[Section, list["
                  ", ".join(f"{k} = {mc[k]:.4g}" for k in ("T", "T2", "T1")),
                  f"J = {_g(rows['mc, scenario T']['cost_J'])}", f"J = {_g(mc['cost_J'])}"])
     s.add(Table(["estimator", "scenario (s)", "tuned (s)", "error, scenario", "error, tuned"], trow,
-                caption="Tuned time constants (scipy.optimize on log T within 0.01–1000 s): level 1 "
-                        "minimises the RMS angle error, level 2 the normalised cost J."))
+                caption="Tuned time constants (scipy.optimize on log T within 0.01–1000 s): "
+                        "level 1 minimises the RMS angle error, level 2 the normalised cost J."))
 
     # findings
     pc1 = cmp["level1"]["paper_claim"]
@@ -437,7 +453,8 @@ def section_covariance(opts: "ReportOptions", progress) -> tuple[Section, list["
         "Level-1 accuracy is not worse than Kalman filtering (analytic part)",
         PAPER_WORDS["level1_vs_kf"],
         f"RMS angle error of filter (1) / steady-state KF kf2: {_g(ratio1, '.3g')} at its tuned "
-        f"T = {pc1['paper3_T']:.3g} s ({_g(l1t['paper3']['rms_angle_deg'], '.3g')}° vs {_g(kf, '.3g')}°); "
+        f"T = {pc1['paper3_T']:.3g} s ({_g(l1t['paper3']['rms_angle_deg'], '.3g')}° "
+        f"vs {_g(kf, '.3g')}°); "
         f"{_g(None if p3_sc is None or kf_sc is None else p3_sc / kf_sc, '.3g')} at the scenario's "
         f"T = {T0:g} s; best compensation filter {best}: "
         f"{_g(l1t[best]['rms_angle_deg'] / kf if kf else None, '.3g')}.",
@@ -448,14 +465,16 @@ def section_covariance(opts: "ReportOptions", progress) -> tuple[Section, list["
                      ("reduced KF (b)", "vs_kf_reduced_optimal")):
         r = pc2[key]
         fig_parts.append(f"vs {lab}: total RMS x {_g(r['rms_x_ratio'], '.3g')}, "
-                         f"v {_g(r['rms_v_ratio'], '.3g')}; GNSS part x {_g(r['gnss_noise_x_ratio'], '.3g')}, "
+                         f"v {_g(r['rms_v_ratio'], '.3g')}; "
+                         f"GNSS part x {_g(r['gnss_noise_x_ratio'], '.3g')}, "
                          f"v {_g(r['gnss_noise_v_ratio'], '.3g')}")
     ct = pc2["cascade_time_constants"]
     f2 = Finding(
         "The level-2 cascade is not inferior to Kalman filtering and exceeds it in filtering GNSS "
         "noise (analytic part)",
         PAPER_WORDS["level2_vs_kf"],
-        f"ratios of the tuned cascade (T = {ct['T']:.3g}, T2 = {ct['T2']:.3g}, T1 = {ct['T1']:.3g} s): "
+        f"ratios of the tuned cascade "
+        f"(T = {ct['T']:.3g}, T2 = {ct['T2']:.3g}, T1 = {ct['T1']:.3g} s): "
         + "; ".join(fig_parts) + ".",
         level2_claim_verdict(pc2))
     crow = [[c["claim"], c["judged_at"], c["tolerance_rule"], c["verdict"]] for c in cmp["claims"]]

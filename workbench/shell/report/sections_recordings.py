@@ -16,7 +16,7 @@ def _fig(results):
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(len(results), 1, figsize=(8, 1.9 * len(results)), squeeze=False)
-    for ax, res in zip(axes[:, 0], results):
+    for ax, res in zip(axes[:, 0], results, strict=True):
         rec = res.recording
         m = rec.scored_mask
         for name in _SHOWN:
@@ -188,8 +188,8 @@ def assemble(opts, results, progress, why: str | None = None):
         "ground truth, scored while flying (the autopilot's STAT.isFlying), before the impact "
         "and while the EKF is the active AHRS). "
         f"Level-1 settings: BROAD {_settings(lib.BROAD_CONFIG)}, tuned on the rotation trials "
-        f"{', '.join(lib.BROAD_TRAINING)} only (marked *); the translation and disturbed trials are "
-        f"test data. Flight recordings: {_settings(lib.FLIGHT_CONFIG)}, a priori. "
+        f"{', '.join(lib.BROAD_TRAINING)} only (marked *); the translation and disturbed trials "
+        f"are test data. Flight recordings: {_settings(lib.FLIGHT_CONFIG)}, a priori. "
         "paper3_cal_nogate is paper3_cal with the acceleration gate off (the AV is then cut "
         "only by the yaw rate, as in the paper). paper3_inertial is the paper's formula "
         "x̂ = x_GV − F(p)(x_GV − x_AV) with the same F and T, applied to gravity vectors in the "
@@ -278,7 +278,8 @@ def assemble(opts, results, progress, why: str | None = None):
             near = [r for r in vq if rms(r, "paper3_inertial") <= 1.25 * r.peers["vqf"][
                 "rms_inclination_deg"]]
             findings.append(Finding(
-                "The paper's formula in a non-rotating frame beats general-purpose filters on BROAD",
+                "The paper's formula in a non-rotating frame beats general-purpose filters "
+                "on BROAD",
                 "(issue target, not the paper's claim)",
                 f"paper3_inertial below Mahony, Madgwick, Complementary and imufusion on "
                 f"{len(wins_i)} of {len(broad)} trials; within 25 % of VQF on {len(near)} of "

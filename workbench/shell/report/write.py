@@ -6,6 +6,7 @@ no partial file behind.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
 from pathlib import Path
@@ -51,7 +52,5 @@ def write_atomic(files: dict[Path, bytes]) -> list[Path]:
         return [Path(p) for p in files]
     finally:
         for tmp, _ in temps:
-            try:
+            with contextlib.suppress(OSError):
                 os.unlink(tmp)
-            except OSError:
-                pass
