@@ -425,7 +425,7 @@ def run_bench(mode: str = "full", seed: int = 0,
         The keys of ``shared/CLI.md`` (``samples``, ``level1_samples_per_s``,
         ``level2_samples_per_s``, ``baseline_sosfilt_samples_per_s``, ``peers``)
         plus ratios, the level-2 detail, and in ``full`` mode ``montecarlo``
-        and ``report`` (wall time, peak memory) and ``targets`` (issue 7's
+        and ``report`` (wall time, peak memory) and ``targets`` (the workbench's
         goals: value, goal, met).
     """
     from workbench.validate import choice

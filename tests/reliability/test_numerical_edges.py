@@ -88,7 +88,7 @@ def test_discretisation_warns_when_T_nears_the_sample_period(T, name):
 
 @pytest.mark.parametrize("T", [1e-2, 1e-1, 1e3])
 def test_sos_form_dc_gain_is_one_across_time_constants(T):
-    """The SOS form has F_d(1) = 1 from T = 10 ms to 1000 s at 200 Hz (issue 8 range)."""
+    """The SOS form has F_d(1) = 1 from T = 10 ms to 1000 s at 200 Hz."""
     import warnings
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)   # the short-T warping warning

@@ -78,7 +78,7 @@ def render(r: dict) -> str:
         lines.append(f"default report: {r['report']['wall_s']:.1f} s, peak "
                      f"{r['report']['peak_rss_bytes'] / 1e6:.0f} MB")
     lines.append("")
-    lines.append("targets (issue 7):")
+    lines.append("targets:")
     for k, t in r["targets"].items():
         lines.append(f"  {k:28s} {t['value']:.4g}  goal {t['goal']:8s} "
                      f"{'met' if t['met'] else 'NOT met'}")
