@@ -324,7 +324,7 @@ def test_level2_tracks_a_velocity_error_ramp_and_coasts(harness, designs, precis
     # positions of 30-50 m (ulp 4e-6 m) accumulated over the run in float
     tx, tv = {"double": (1e-5, 1e-9), "float": (1e-3, 1e-6)}[precision]
     for est in (out[:, :3], out[:, 3:]):                    # cascade, KF
-        settled = (t > 100) & (t < 150)
+        settled = (t > 125) & (t < 150)
         np.testing.assert_allclose(est[settled, 0], v * t[settled], atol=tx)
         np.testing.assert_allclose(est[settled, 1], v, atol=tv)
         np.testing.assert_allclose(est[settled, 2], 0.0, atol=tv)

@@ -25,6 +25,8 @@ segments = [
 ]
 [flight.turbulence]
 components = 4
+[gnss]
+gm_position_sigma_m = 0.0     # white GNSS errors: the sweep varies their sigma
 """
 
 

@@ -242,8 +242,11 @@ def figure(result: RobustnessResult):
                     vals = [row[x] for x in keys]
                     M[i, j * len(result.factors) + k] = (
                         np.nan if any(v is None for v in vals) else math.log10(max(vals)))
-        im = ax.imshow(M, aspect="auto", cmap="magma_r", vmin=0.0,
-                       vmax=max(1.0, float(np.nanmax(M)) if np.isfinite(M).any() else 1.0))
+        # cells as vector patches (an image would be a raster in the SVG and the PDF)
+        im = ax.pcolormesh(np.arange(M.shape[1] + 1) - 0.5, np.arange(M.shape[0] + 1) - 0.5,
+                           np.ma.masked_invalid(M), cmap="magma_r", vmin=0.0,
+                           vmax=max(1.0, float(np.nanmax(M)) if np.isfinite(M).any() else 1.0))
+        ax.invert_yaxis()
         ax.set_yticks(range(len(names)), names)
         ax.set_xticks(range(M.shape[1]), [f"{p}\n×{f:g}" if k == 0 else f"×{f:g}"
                                           for p in pars
@@ -253,6 +256,7 @@ def figure(result: RobustnessResult):
             ax.axvline(j * len(result.factors) - 0.5, color="white", lw=1.5)
         ax.set_title(f"{lvl}: log10(RMS / RMS of the KF designed for the truth)"
                      + (" (max of x, v)" if lvl == "level 2" else ""), fontsize=9)
-        fig.colorbar(im, ax=ax, shrink=0.8)
+        cb = fig.colorbar(im, ax=ax, shrink=0.8)
+        cb.solids.set_rasterized(False)         # matplotlib rasterises long colour bars
     return fig
 
