@@ -147,3 +147,53 @@ def test_mean_square_accumulator_equals_one_shot_statistics():
     assert acc.n_eff() == pytest.approx(n_eff_from_data(x), rel=1e-9)
     with pytest.raises(ValueError, match="samples per run"):
         acc.add(x[:, :10])
+
+
+def _rho_mixture(N, tau, const, white):
+    """rho of a sum of independent parts: a per-run constant (share ``const``), white noise
+    (``white``) and a Gauss-Markov process of correlation time ``tau`` samples (the rest)."""
+    k = np.arange(N)
+    gm = np.exp(-k / tau) if tau else (k == 0).astype(float)
+    return const + (1 - const) * ((1 - white) * gm + white * (k == 0))
+
+
+@pytest.mark.parametrize("N", [1001, 4111, 34000])
+@pytest.mark.parametrize("q", [2, 4, 16])
+def test_decimated_n_eff_never_overstates_the_exact_sum(N, q):
+    # the N_eff of floor(N/q) samples q apart is <= that of all N samples for every
+    # non-negative mixture of exponentials (white, Gauss-Markov, constant), and equal
+    # to it when the correlation time is long against q samples
+    Nq = N // q
+    for tau in (0.0, 0.3, 1.0, 3.0, 10.0, 100.0, 1e3, 1e5):
+        for const in (0.0, 0.3, 0.8):
+            for white in (0.0, 0.5):
+                rho = _rho_mixture(N, tau, const, white)
+                full = stats.n_eff_from_autocorrelation(rho, N)
+                dec = stats.n_eff_from_autocorrelation(rho[:Nq * q:q], Nq)
+                assert dec <= full * (1 + 1e-12)
+                if tau >= 100 * q and white == 0:
+                    assert dec == pytest.approx(full, rel=0.02)
+        # white noise loses at most the factor q
+        assert stats.n_eff_decimated_exponential(N, 0.01, 0.0, q) == Nq
+
+
+def test_decimated_accumulator_on_data():
+    # seeded AR(1) + per-run constant: the decimated estimate agrees with the closed form
+    # of the decimated samples and does not exceed the exact estimate beyond its noise
+    R, n, dt, tau = 40, 40000, 0.005, 1.0
+    rng = np.random.default_rng(8)
+    x = ar1(rng, R, n, math.exp(-dt / tau))
+    assert stats.auto_decimation(n) == 8 and stats.auto_decimation(5000) == 1
+    exact, auto = stats.MeanSquareAccumulator(decimate=1), stats.MeanSquareAccumulator()
+    for a, b in ((0, 15), (15, 40)):
+        exact.add(x[a:b])
+        auto.add(x[a:b])
+    assert auto.rms() == pytest.approx(exact.rms(), rel=1e-12)   # every sample, always
+    assert auto.n_decimated == n // 8
+    pred = stats.n_eff_decimated_exponential(n, dt, tau, 8, R)
+    assert pred <= stats.n_eff_exponential(n, dt, tau, R)
+    assert auto.n_eff() == pytest.approx(pred, rel=0.15)
+    assert auto.n_eff() <= exact.n_eff() * 1.05
+    one = stats.MeanSquareAccumulator()
+    one.add(x)
+    assert one.n_eff() == auto.n_eff() and one.rms() == auto.rms()   # chunk-invariant

@@ -293,7 +293,8 @@ def _flight_sums(er: np.ndarray, ep: np.ndarray, flight: np.ndarray) -> np.ndarr
     out = np.zeros(3)
     for r in range(er.shape[0]):
         a, b = np.array(er[r, flight]), np.array(ep[r, flight])
-        out += np.array([np.dot(a, a), np.dot(b, b), a.size])
+        # einsum, not dot: no BLAS thread pool (it stalls a loaded machine)
+        out += np.array([np.einsum("i,i->", a, a), np.einsum("i,i->", b, b), a.size])
     return out
 
 

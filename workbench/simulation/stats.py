@@ -62,6 +62,9 @@ __all__ = [
     "rms_bounds",
     "RmsCheck",
     "rms_check",
+    "MeanSquareAccumulator",
+    "auto_decimation",
+    "n_eff_decimated_exponential",
 ]
 
 
@@ -308,6 +311,37 @@ def rms_check(simulated_rms: float, predicted_rms: float, n_eff: float, k: float
                     bool(lo <= s <= hi))
 
 
+#: The automatic decimation of :class:`MeanSquareAccumulator` keeps at least this many
+#: samples per run in the autocorrelation (and never decimates by more than
+#: :data:`MAX_DECIMATION`).
+MIN_DECIMATED_SAMPLES = 4096
+MAX_DECIMATION = 16
+
+
+def auto_decimation(n_samples: int) -> int:
+    """Decimation factor ``q`` of the autocorrelation of a window of ``N`` samples.
+
+    The largest power of two ``q <= MAX_DECIMATION`` with ``N / q >=
+    MIN_DECIMATED_SAMPLES`` (1 for windows shorter than twice that).  See
+    :class:`MeanSquareAccumulator` for when decimating is conservative.
+    """
+    N = int(positive("n_samples", n_samples))
+    q = 1
+    while 2 * q <= MAX_DECIMATION and N // (2 * q) >= MIN_DECIMATED_SAMPLES:
+        q *= 2
+    return q
+
+
+def n_eff_decimated_exponential(n_samples: int, dt: float, tau: float, q: int,
+                                runs: int = 1) -> float:
+    """``N_eff`` that :class:`MeanSquareAccumulator` with decimation ``q`` reports for an
+    exponential autocorrelation ``ρ(k) = exp(−k dt/τ)`` (exact expectation of its formula):
+    :func:`n_eff_exponential` of the ``floor(N/q)`` samples ``q dt`` apart."""
+    N = int(positive("n_samples", n_samples))
+    q = min(int(positive("q", q)), N)
+    return n_eff_exponential(N // q, q * positive("dt", dt), tau, runs)
+
+
 class MeanSquareAccumulator:
     """Mean square and pooled autocorrelation of (runs, samples) windows, chunk by chunk.
 
@@ -316,14 +350,51 @@ class MeanSquareAccumulator:
     autocorrelation about zero, summed over runs in the frequency domain), while
     memory stays that of one chunk.  Sums are taken run by run in run order, so
     the result is bit-for-bit independent of the chunk size.
+
+    Decimated autocorrelation
+        The mean square is always that of every sample.  ``N_eff`` is estimated
+        from every ``q``-th sample (``q = decimate``; ``None`` =
+        :func:`auto_decimation` of the window, 1 for short windows): the
+        ``N_eff`` of the mean square of the ``N_q = floor(N/q)`` samples
+        ``x_0, x_q, …, x_{(N_q−1)q}``,
+
+        .. math:: N_\\text{eff}^{(q)} = R\\,\\frac{N_q^2}{N_q + 2\\sum_{j\\ge1}
+                  (N_q-j)\\rho(qj)^2},
+
+        which costs ``q`` times fewer FFT points.  It never overstates the
+        ``N_eff`` of all samples when ``ρ²`` is a non-negative mixture of
+        exponentials (white noise, Gauss–Markov processes, per-run constants and
+        their independent sums: every error source of the Monte Carlo): for one
+        exponential ``ρ(k) = e^{−ak/2}``, ``N → ∞``, the full sum is
+        ``N coth(a/2)`` and the decimated one ``q² N_q coth(qa/2) = N q coth(qa/2)``,
+        and ``u coth u`` increases with ``u``; both are linear in ``ρ²``, and a
+        constant (``a = 0``) gives equality.  For finite ``N`` (with ``⌊N/q⌋``,
+        not ``⌈N/q⌉``, samples) the exact sums keep the inequality (checked over
+        correlation times from white to ``10⁵`` samples, constant shares 0–0.8).
+        So the acceptance interval of :func:`rms_check` only widens (by at most ``√q`` for white noise) and is
+        unchanged when the correlation time is long against ``q dt`` — which is
+        the case of the tilt errors (time constants ≥ 1 s against ``q dt`` ≤
+        0.08 s at 200 Hz, ``N_eff`` dominated by the per-run constants).  Tested
+        against the exact finite-``N`` sums and on seeded data
+        (tests/test_stats.py).
     """
 
-    def __init__(self) -> None:
+    def __init__(self, decimate: int | None = None) -> None:
+        if decimate is not None:
+            decimate = int(positive("decimate", decimate))
+        self.decimate = decimate
         self.N: int | None = None
         self.R = 0
         self.ss = 0.0
+        self._q = 1
         self._power: np.ndarray | None = None
         self._nfft = 0
+
+    @property
+    def n_decimated(self) -> int:
+        """Samples per run of the decimated autocorrelation, ``floor(N / q)``."""
+        self._check()
+        return self.N // self._q
 
     def add(self, x) -> None:
         """Add runs ``x`` of shape (R, N) (every chunk must have the same N)."""
@@ -333,17 +404,23 @@ class MeanSquareAccumulator:
         R, N = a.shape
         if self.N is None:
             self.N = N
-            self._nfft = scipy.fft.next_fast_len(2 * max(N, 1), real=True)
+            q = auto_decimation(max(N, 1)) if self.decimate is None else self.decimate
+            self._q = max(1, min(q, N))
+            Nq = N // self._q
+            self._nfft = scipy.fft.next_fast_len(2 * max(Nq, 1), real=True)
             self._power = np.zeros(self._nfft // 2 + 1)
         elif N != self.N:
             raise ValueError(f"every chunk must have {self.N} samples per run, got {N}")
         self.R += R
+        q = self._q
+        nq = (N // q) * q
         for r in range(R):
             # run by run on a fresh copy: neither the summation order nor the memory
-            # alignment (SIMD paths of dot/FFT) depends on how the runs are chunked
+            # alignment (SIMD paths of the sums/FFT) depends on how the runs are chunked;
+            # einsum, not dot: no BLAS thread pool (which stalls a loaded machine)
             row = np.array(a[r])
-            self.ss += float(np.dot(row, row))
-            F = scipy.fft.rfft(row, self._nfft)
+            self.ss += float(np.einsum("i,i->", row, row))
+            F = scipy.fft.rfft(np.array(row[:nq:q]) if q > 1 else row, self._nfft)
             self._power += F.real**2 + F.imag**2
 
     def _check(self):
@@ -356,9 +433,9 @@ class MeanSquareAccumulator:
         return float(np.sqrt(self.ss / (self.R * self.N)))
 
     def n_eff(self) -> float:
-        """Effective number of independent samples (as :func:`n_eff_from_data`)."""
-        self._check()
-        N = self.N
+        """Effective number of independent samples (as :func:`n_eff_from_data`; of the
+        decimated samples when ``q > 1``, see the class docstring)."""
+        N = self.n_decimated
         acov = scipy.fft.irfft(self._power, self._nfft)[:N] / (self.R * (N - np.arange(N)))
         rho = acov / acov[0]
         nonpos = np.flatnonzero(rho <= 0)
