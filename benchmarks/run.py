@@ -26,6 +26,16 @@ def markdown(r: dict) -> str:
                      r["samples"]))
         rows.append((f"sosfilt order {e['states']}, 2 axes x [Z1, Z2] (matched baseline)",
                      e["matched_baseline_sosfilt_samples_per_s"], r["samples"]))
+    lf = r.get("level1_floor")
+    if lf:
+        what = {"numba_level1": "level-1 floor: level 1 numba core (same data)",
+                "numba_inertial": f"level-1 floor: {lf['estimator']} numba engine",
+                "c": f"level-1 floor: {lf['estimator']} exported C ({lf.get('c_flags', '')})"}
+        for k, label in what.items():
+            if k in lf["ns_per_sample"]:
+                rows.append((label, 1e9 / lf["ns_per_sample"][k], lf["samples"]))
+        rows.append(("level-1 floor: sosfilt order 3, 3 axes (same data)",
+                     1e9 / lf["ns_per_sample"]["sosfilt"], lf["samples"]))
     out = ["| what | samples/s | samples | / baseline |", "|---|---:|---:|---:|"]
     out += [f"| {w} | {v:.3g} | {n} | {v / base:.3g} |" for w, v, n in rows]
     if "montecarlo" in r:

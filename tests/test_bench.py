@@ -34,7 +34,13 @@ def test_keys_and_values(tiny):
         assert _positive_finite(tiny[k]), k
     assert tiny["baseline_filter_order"] == 3           # filter (1) is third order
     assert set(tiny["level2"]) == {"kf_full", "kf_reduced", "mc"}
-    assert tiny["level2"]["mc"]["states"] == 7 and tiny["level2"]["kf_full"]["states"] == 3
+    from workbench.analysis.gnss_errors import gnss_errors
+    from workbench.scenario import load_scenario
+
+    # kf_full carries one state per Gauss-Markov GNSS error of the default receiver
+    n_gm = len(gnss_errors(load_scenario()).gm)
+    assert tiny["level2"]["mc"]["states"] == 7
+    assert tiny["level2"]["kf_full"]["states"] == 3 + n_gm
     for e in tiny["level2"].values():
         assert _positive_finite(e["samples_per_s"])
     assert tiny["level2_samples_per_s"] == min(e["samples_per_s"] for e in tiny["level2"].values())
@@ -75,3 +81,22 @@ def test_cli_json_prints_the_interface_keys(capsys):
     for k in CLI_KEYS:
         assert k in doc
     assert doc["peers"]["vqf"]["samples_per_s"] > 0
+
+
+def test_level1_floor_same_data_sosfilt_numba_and_c(tiny):
+    from workbench.export.check import find_compiler
+
+    f = tiny["level1_floor"]
+    assert f["samples"] == tiny["samples"] and f["estimator"] == "paper3_inertial_cal"
+    try:
+        find_compiler()
+        has_cc = True
+    except ValueError:
+        has_cc = False
+    names = {"sosfilt", "numba_level1", "numba_inertial"} | ({"c"} if has_cc else set())
+    assert set(f["ns_per_sample"]) == names
+    for k, v in f["ns_per_sample"].items():
+        assert _positive_finite(v), k
+    for k, r in f["ratio_to_sosfilt"].items():
+        assert r == pytest.approx(f["ns_per_sample"]["sosfilt"] / f["ns_per_sample"][k],
+                                  rel=1e-12)

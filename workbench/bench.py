@@ -62,7 +62,8 @@ from workbench.simulation import level1 as l1
 from workbench.simulation import level2 as l2
 
 __all__ = ["MODES", "BenchMode", "level1_data", "level2_data", "best_time", "bench_level1",
-           "bench_level2", "bench_montecarlo", "bench_report", "bench_flight", "run_bench"]
+           "bench_level2", "bench_level1_floor", "bench_montecarlo", "bench_report",
+           "bench_flight", "run_bench"]
 
 #: NaveGo samples of :func:`bench_flight` per mode (None: the whole recording).
 FLIGHT_SAMPLES = {"full": None, "quick": 20000, "tiny": 1000}
@@ -227,6 +228,72 @@ def bench_level1(mode: BenchMode, seed: int = 0) -> dict:
     return out
 
 
+def bench_level1_floor(mode: BenchMode, seed: int = 0) -> dict:
+    """The level-1 floor: ``sosfilt``, the numba engines and the exported C on the same data.
+
+    The data of :func:`level1_data` (``mode.samples`` samples at 200 Hz) through
+
+    * ``sosfilt``: order 3 (Tustin image of filter (1)), 3 axes, axis-contiguous;
+    * ``c``: the C99 export of the default scenario's any-orientation estimator
+      (``paper3_inertial_cal``: filter (1) in the gyro-propagated frame, in-flight
+      calibration, turn disconnection), compiled with :data:`workbench.export.check.CFLAGS`
+      (``-O2``, double), timed inside the harness on one pass after a warm-up pass
+      (:func:`workbench.export.check.run_harness`), best of ``mode.repeats``;
+    * ``numba_inertial``: the same design through its numba engine
+      (``estimate_inertial_scheme``), best of ``mode.repeats`` after a warm-up call;
+    * ``numba_level1``: ``level1.estimate`` as in :func:`bench_level1`.
+
+    Each is one recursion per sample whose state update depends on the previous
+    sample's, so its speed is set by the latency of that dependency chain
+    (rotation of the estimate, renormalisation, the compensation filter's
+    integrator chain, the calibration update), not by arithmetic throughput; the
+    C and numba figures on the same recursion show what the language costs.
+
+    Returns
+    -------
+    dict
+        ``samples``, ``ns_per_sample``: {``sosfilt``, ``c``, ``numba_inertial``,
+        ``numba_level1``}, ``ratio_to_sosfilt``: {name: sosfilt time / its time}
+        (throughput ratio), ``c_compiler``; or ``{"note": ...}`` without a C compiler.
+    """
+    from workbench.export import check as xcheck
+    from workbench.export.codegen import generate_c
+    from workbench.export.design import inertial_design, level2_designs
+    from workbench.scenario import load_scenario
+    from workbench.simulation.level1_inertial import estimate_inertial_scheme
+
+    n = int(mode.samples)
+    t, gyro, accel = level1_data(n, seed=seed)
+    dt = float(t[1] - t[0])
+    sc = load_scenario()
+    des = inertial_design(sc, rate_hz=1.0 / dt)
+    F = l1d.compensation("paper3", des.T, dt)
+    sos = scipy.signal.tf2sos(F.b, F.a)
+    x = np.ascontiguousarray(gyro.T)
+    ns = {"sosfilt": 1e9 * best_time(lambda: scipy.signal.sosfilt(sos, x, axis=-1),
+                                     mode.repeats) / n}
+    cfg = _level1_config()
+    ns["numba_level1"] = 1e9 * best_time(
+        lambda: l1.estimate(t, gyro, accel, cfg, diagnostics=False), mode.repeats) / n
+    kw = des.engine_kwargs()
+    ns["numba_inertial"] = 1e9 * best_time(
+        lambda: estimate_inertial_scheme(t, gyro, accel, **kw), mode.repeats) / n
+    out = {"samples": n, "estimator": des.name, "ns_per_sample": ns}
+    try:
+        cc = xcheck.find_compiler()
+        with tempfile.TemporaryDirectory(prefix="wb_bench_c_") as tmp:
+            exe = xcheck.compile_export(generate_c(des, *level2_designs(sc), "double"), tmp,
+                                        "double", cc)
+            ns["c"] = min(xcheck.run_harness(exe, gyro, accel).ns_per_sample
+                          for _ in range(max(1, mode.repeats)))
+        out["c_compiler"] = xcheck._compiler_version(cc)
+        out["c_flags"] = " ".join(xcheck.CFLAGS)
+    except (ValueError, RuntimeError, OSError) as e:
+        out["note"] = f"exported C not measured: {e}"
+    out["ratio_to_sosfilt"] = {k: ns["sosfilt"] / v for k, v in ns.items() if k != "sosfilt"}
+    return out
+
+
 def _level2_estimators() -> dict[str, l2.Level2Estimator]:
     from workbench.scenario import load_scenario
     from workbench.simulation.montecarlo import level2_time_estimators
@@ -357,6 +424,7 @@ def throughput(mode: str = "quick", seed: int = 0) -> dict:
     """Level-1 and level-2 throughput, baselines and peers of ``mode``, in this process."""
     m = MODES[mode]
     out = bench_level1(m, seed)
+    out["level1_floor"] = bench_level1_floor(m, seed)
     out.update(bench_level2(m, seed))
     out["level2_ratio_to_baseline"] = out["level2_samples_per_s"] / \
         out["baseline_sosfilt_samples_per_s"]

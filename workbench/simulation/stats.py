@@ -371,8 +371,8 @@ class MeanSquareAccumulator:
         constant (``a = 0``) gives equality.  For finite ``N`` (with ``⌊N/q⌋``,
         not ``⌈N/q⌉``, samples) the exact sums keep the inequality (checked over
         correlation times from white to ``10⁵`` samples, constant shares 0–0.8).
-        So the acceptance interval of :func:`rms_check` only widens (by at most ``√q`` for white noise) and is
-        unchanged when the correlation time is long against ``q dt`` — which is
+        So the acceptance interval of :func:`rms_check` only widens (by at most
+        ``√q`` for white noise) and is unchanged when the correlation time is long against ``q dt`` — which is
         the case of the tilt errors (time constants ≥ 1 s against ``q dt`` ≤
         0.08 s at 200 Hz, ``N_eff`` dominated by the per-run constants).  Tested
         against the exact finite-``N`` sums and on seeded data

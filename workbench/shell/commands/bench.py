@@ -74,6 +74,15 @@ def render(r: dict) -> str:
                          if "speed_ratio" in fl else f"; {fl.get('note', '')}"))
     elif fl.get("note"):
         lines.append(f"NaveGo flight: {fl['note']}")
+    lf = r.get("level1_floor")
+    if lf:
+        ns, rat = lf["ns_per_sample"], lf["ratio_to_sosfilt"]
+        lines.append("")
+        lines.append(f"level-1 floor, same {lf['samples']} samples, ns/sample (throughput / "
+                     "sosfilt): " + ", ".join(f"{k} {v:.0f} ({rat.get(k, 1.0):.2f})"
+                                            for k, v in ns.items())
+                     + (f"; {lf['note']}" if "note" in lf else
+                        f"; C = {lf['estimator']} export, {lf['c_flags']}"))
     if "report" in r:
         lines.append(f"default report: {r['report']['wall_s']:.1f} s, peak "
                      f"{r['report']['peak_rss_bytes'] / 1e6:.0f} MB")
