@@ -41,6 +41,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
+import numba
 import numpy as np
 import scipy.signal
 
@@ -340,7 +341,7 @@ def _rate_of(time: np.ndarray) -> float:
 
 
 def _triad(rng_of, truth_u: np.ndarray, dt: float, e: SensorErrors, prefix: str,
-           meas: np.ndarray, drift: np.ndarray, tmp: np.ndarray):
+           meas: np.ndarray, drift: np.ndarray):
     """One triad of one run, written in place: ``meas`` (n, 3) and ``drift`` (n, 3).
 
     Returns the turn-on bias (3,) and the scale-factor error (3,).
@@ -359,14 +360,21 @@ def _triad(rng_of, truth_u: np.ndarray, dt: float, e: SensorErrors, prefix: str,
         drift[...] = 0.0
     if np.any(N):
         rng_of(prefix + "white").standard_normal(out=meas)
-        meas *= N / math.sqrt(dt)                      # sigma = N sqrt(f)
     else:
         meas[...] = 0.0
-    meas += drift
-    meas += b0
-    np.multiply(truth_u, 1.0 + s, out=tmp)
-    meas += tmp
+    # sigma = N sqrt(f); one pass, same operations in the same order as
+    # meas = meas * (N/√dt) + drift + b0 + u * (1 + s) evaluated left to right
+    _compose(meas, N / math.sqrt(dt), drift, b0, truth_u, 1.0 + s)
     return b0, s
+
+
+@numba.njit(cache=True)
+def _compose(meas, scale, drift, b0, u, s1):  # pragma: no cover - compiled
+    """``meas = ((meas·scale + drift) + b0) + u·s1`` per element, in place (IEEE, no
+    contraction: bit-identical to the numpy expression, in one pass over memory)."""
+    for i in range(meas.shape[0]):
+        for c in range(3):
+            meas[i, c] = ((meas[i, c] * scale[c] + drift[i, c]) + b0[c]) + u[i, c] * s1[c]
 
 
 def simulate_imu(truth, params: ImuParams, seed: SeedLike,
@@ -413,13 +421,13 @@ def simulate_imu(truth, params: ImuParams, seed: SeedLike,
     out = {k: np.zeros((R, 3)) for k in ("g0", "gs", "a0", "as")}
     gd = np.empty((R, n, 3))
     ad = np.empty((R, n, 3))
-    tmp = np.empty((n, 3))
+    om = np.ascontiguousarray(om)
+    fb = np.ascontiguousarray(fb)
     for j, r in enumerate(ids):
         def rng_of(name, r=r):
             return generator(seed, "imu", int(r), COMPONENTS[name])
-        out["g0"][j], out["gs"][j] = _triad(rng_of, om, dt, params.gyro, "gyro_", gyro[j], gd[j],
-                                            tmp)
+        out["g0"][j], out["gs"][j] = _triad(rng_of, om, dt, params.gyro, "gyro_", gyro[j], gd[j])
         out["a0"][j], out["as"][j] = _triad(rng_of, fb, dt, params.accel, "accel_", accel[j],
-                                            ad[j], tmp)
+                                            ad[j])
     errors = ImuErrors(out["g0"], out["gs"], gd, out["a0"], out["as"], ad)
     return ImuOutput(time=time, gyro=gyro, accel=accel, errors=errors, runs=ids, rate_hz=rate)
