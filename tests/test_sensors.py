@@ -65,7 +65,9 @@ def test_scenario_conversions(scenario):
     np.testing.assert_allclose(p.gyro.drift_psd, 2 * p.gyro.drift_sigma**2 / 300.0, rtol=1e-15)
     assert DEG_PER_HOUR * 3600 == pytest.approx(DEG) and MILLI_G == pytest.approx(1000 * MICRO_G)
     g = gnss_params_from_scenario(scenario)
-    assert g.R_x == pytest.approx(2.5**2 / 5.0) and g.R_v == pytest.approx(0.05**2 / 5.0)
+    gs = scenario["gnss"]      # white parts: R = sigma² / f
+    assert g.R_x == pytest.approx(gs["position_sigma_m"] ** 2 / gs["rate_hz"])
+    assert g.R_v == pytest.approx(gs["velocity_sigma_mps"] ** 2 / gs["rate_hz"])
 
 
 def test_bad_parameters_raise():
