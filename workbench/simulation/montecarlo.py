@@ -54,7 +54,7 @@ from workbench.analysis import covariance, designs
 from workbench.analysis import gnss_errors as ge
 from workbench.analysis import reduced, riccati, tuning
 from workbench.models import errormodels, filters
-from workbench.simulation import chunks, generator, stats
+from workbench.simulation import chunks, generator, scoring, stats
 from workbench.simulation import level1 as l1
 from workbench.simulation import level2 as l2
 from workbench.simulation.flight import (FlightProfile, Segment, Turbulence, flight_from_scenario,
@@ -288,16 +288,6 @@ def _rms_rows(er: stats.MeanSquareAccumulator, ep: stats.MeanSquareAccumulator,
     return row
 
 
-def _flight_sums(er: np.ndarray, ep: np.ndarray, flight: np.ndarray) -> np.ndarray:
-    """[Σ roll², Σ pitch², count] over the flight mask, run by run on copies (chunk-invariant)."""
-    out = np.zeros(3)
-    for r in range(er.shape[0]):
-        a, b = np.array(er[r, flight]), np.array(ep[r, flight])
-        # einsum, not dot: no BLAS thread pool (it stalls a loaded machine)
-        out += np.array([np.einsum("i,i->", a, a), np.einsum("i,i->", b, b), a.size])
-    return out
-
-
 def _level1_pass(truth, imu, cfgs, masks, diagnostics_from: str | None,
                  flight: np.ndarray | None = None, keep_full: bool = False):
     """Run every configuration on one chunk.
@@ -309,20 +299,22 @@ def _level1_pass(truth, imu, cfgs, masks, diagnostics_from: str | None,
     """
     scored, sums, full = {}, {}, {}
 
-    def take(name, er, ep, res):
-        scored[name] = (er[:, masks[name]], ep[:, masks[name]])
+    def score(name, down, res):
+        # one compiled pass: the scored window and the flight sums, no (R, n) arrays
+        er, ep, s = scoring.tilt_scores(down, truth.attitude, masks[name], flight)
+        scored[name] = (er, ep)
         if flight is not None:
-            sums[name] = _flight_sums(er, ep, flight)
+            sums[name] = s
         if keep_full:
-            full[name] = (er, ep, res)
+            full[name] = (*_tilt_errors(down, truth.attitude), res)
 
     for name, cfg in cfgs.items():
         res = l1.estimate(truth.time, imu.gyro, imu.accel, cfg,
                           diagnostics=(name == diagnostics_from))
-        take(name, *_tilt_errors(res.down, truth.attitude), res)
+        score(name, res.down, res)
         if name == diagnostics_from:
             for meter, d in (("gv", res.gv_down), ("av", res.av_down)):
-                take(meter, *_tilt_errors(d, truth.attitude), None)
+                score(meter, d, None)
         del res
     return scored, sums, (full if keep_full else None)
 
