@@ -22,6 +22,12 @@ Level-1 peers, same data
     (pure Python loops) on the first ``peer_slice`` samples only — they are
     too slow for 10⁶ samples; their speed per sample does not depend on the
     length.
+Level-1 floor (``level1_floor``, :func:`bench_level1_floor`)
+    The same data through ``sosfilt`` (order 3, 3 axes), the level-1 numba core,
+    and the default any-orientation design (``paper3_inertial_cal``) both through
+    its numba engine and as the exported C99 (``workbench export``, ``-O2``),
+    timed in its harness: ns per sample and the throughput ratio to ``sosfilt``
+    of each, i.e. what the same recursion reaches when compiled from C.
 Level 2 (one sample = one GNSS epoch of ``[Z1, Z2]`` for both horizontal axes)
     ``level2.run_estimator`` (compiled engine) of the default scenario's
     ``kf_full``, ``kf_reduced`` and cascade ``mc``; ``level2_samples_per_s``
