@@ -1,4 +1,4 @@
-"""Monte Carlo of both levels: reproducibility, error-free sensors, the frequency-separation check."""
+"""Monte Carlo of both levels: reproducibility, error-free sensors, frequency separation."""
 
 from __future__ import annotations
 

@@ -61,11 +61,15 @@ def test_scenario_conversions(scenario):
     assert p.accel.drift_sigma == pytest.approx(36e-6 * 9.80665, rel=1e-15)
     # S = N², sigma = N sqrt(f), drift drive 2 sigma²/tau
     np.testing.assert_allclose(p.gyro.white_psd, p.gyro.noise_density**2, rtol=1e-15)
-    assert white_sigma(p.gyro.noise_density, 200.0) == pytest.approx(p.gyro.noise_density * math.sqrt(200))
+    assert white_sigma(p.gyro.noise_density, 200.0) == pytest.approx(
+        p.gyro.noise_density * math.sqrt(200))
     np.testing.assert_allclose(p.gyro.drift_psd, 2 * p.gyro.drift_sigma**2 / 300.0, rtol=1e-15)
-    assert DEG_PER_HOUR * 3600 == pytest.approx(DEG) and MILLI_G == pytest.approx(1000 * MICRO_G)
+    assert pytest.approx(DEG) == DEG_PER_HOUR * 3600
+    assert pytest.approx(1000 * MICRO_G) == MILLI_G
     g = gnss_params_from_scenario(scenario)
-    assert g.R_x == pytest.approx(2.5**2 / 5.0) and g.R_v == pytest.approx(0.05**2 / 5.0)
+    gs = scenario["gnss"]      # white parts: R = sigma² / f
+    assert g.R_x == pytest.approx(gs["position_sigma_m"] ** 2 / gs["rate_hz"])
+    assert g.R_v == pytest.approx(gs["velocity_sigma_mps"] ** 2 / gs["rate_hz"])
 
 
 def test_bad_parameters_raise():
@@ -127,7 +131,9 @@ def test_switching_a_source_keeps_the_others(truth, scenario):
     a = simulate_imu(truth, p, seed=2, runs=2)
     rw = simulate_imu(truth, p.with_drift_model("random_walk"), seed=2, runs=2)
     np.testing.assert_array_equal(rw.errors.gyro_turn_on, a.errors.gyro_turn_on)
-    white = lambda o: o.gyro - (1 + o.errors.gyro_scale[:, None]) * truth.body_rate - o.errors.gyro_bias  # noqa: E731
+    def white(o):
+        return o.gyro - (1 + o.errors.gyro_scale[:, None]) * truth.body_rate - o.errors.gyro_bias
+
     np.testing.assert_allclose(white(rw), white(a), atol=1e-15)
     assert np.abs(rw.errors.gyro_drift - a.errors.gyro_drift).max() > 0
     # different streams for IMU and GNSS with one root seed
@@ -140,7 +146,8 @@ def test_turn_on_bias_and_scale_statistics():
     out = simulate_imu(still(2), ImuParams(e, e), seed=3, runs=R)
     tol = 5 / math.sqrt(2 * (R - 1))          # relative std of a sample std
     np.testing.assert_allclose(out.errors.gyro_turn_on.std(axis=0, ddof=1), 0.02, rtol=tol)
-    np.testing.assert_allclose(out.errors.accel_scale.std(axis=0, ddof=1), [0.01, 0.02, 0.03], rtol=tol)
+    np.testing.assert_allclose(out.errors.accel_scale.std(axis=0, ddof=1), [0.01, 0.02, 0.03],
+                               rtol=tol)
     # the turn-on bias is constant in a run; scale factor multiplies the truth exactly
     np.testing.assert_array_equal(out.gyro[:, 0], out.gyro[:, 1])
     np.testing.assert_allclose(out.accel[:, 0, 2], -9.80665 * (1 + out.errors.accel_scale[:, 2])
@@ -179,7 +186,8 @@ def test_imu_drift_models_through_simulate():
     tol = 5 * math.sqrt(2 / (3 * R))
     assert np.var(d[:, -1]) == pytest.approx(0.01**2, rel=tol)
     # default random-walk density sigma sqrt(2/tau): Var d(t) = 2 sigma² t / tau
-    rw = simulate_imu(still(n, rate), ImuParams(e, e).with_drift_model("random_walk"), seed=4, runs=R)
+    rw = simulate_imu(still(n, rate), ImuParams(e, e).with_drift_model("random_walk"), seed=4,
+                      runs=R)
     t_end = (n - 1) / rate
     assert np.var(rw.errors.accel_drift[:, -1]) == pytest.approx(2 * 0.01**2 * t_end / 1.0, rel=tol)
 
@@ -241,7 +249,8 @@ def test_outages_flag_and_leave_other_epochs_alone(truth):
     assert inside.sum() == 300 + 2
     assert np.isnan(out.pos[:, inside]).all() and np.isnan(out.vel[:, inside]).all()
     np.testing.assert_array_equal(out.pos[:, ~inside], base.pos[:, ~inside])
-    kept = simulate_gnss(truth, replace(p, outages=((100.0, 160.0),)), seed=3, runs=2, invalid_fill=None)
+    kept = simulate_gnss(truth, replace(p, outages=((100.0, 160.0),)), seed=3, runs=2,
+                         invalid_fill=None)
     np.testing.assert_array_equal(kept.pos, base.pos)
 
 

@@ -16,8 +16,8 @@ Level 1 (:func:`simulate_level1`)
     error along the truth plus the covariance propagated through the flight with
     the turn disconnection switching as the engine switches it; the steady-state
     value is kept as ``predicted_steady_*``).  ``separation`` is the
-    frequency-separation check proper: the same sensors on a steady cruise long enough for every estimator to settle,
-    against the covariance analysis of
+    frequency-separation check proper: the same sensors on a steady cruise long enough for every
+    estimator to settle, against the covariance analysis of
     :func:`workbench.analysis.covariance.level1_error_rms` for the same noise
     spectra, plus the accelerometer-bias floor ``σ_ab/g`` (a constant AV error
     passes F(0) = 1 unchanged) — the per-run constants that are not part of the
@@ -58,7 +58,7 @@ from workbench.analysis import covariance, designs
 from workbench.analysis import gnss_errors as ge
 from workbench.analysis import reduced, riccati, tuning
 from workbench.models import errormodels, filters
-from workbench.simulation import chunks, generator, stats
+from workbench.simulation import chunks, generator, scoring, stats
 from workbench.simulation import level1 as l1
 from workbench.simulation import level2 as l2
 from workbench.simulation.flight import (FlightProfile, Segment, Turbulence, flight_from_scenario,
@@ -321,40 +321,34 @@ def _mission_predictions(truth, cfgs: dict, params: ImuParams) -> dict:
     return out
 
 
-def _flight_sums(er: np.ndarray, ep: np.ndarray, flight: np.ndarray) -> np.ndarray:
-    """[Σ roll², Σ pitch², count] over the flight mask, run by run on copies (chunk-invariant)."""
-    out = np.zeros(3)
-    for r in range(er.shape[0]):
-        a, b = np.array(er[r, flight]), np.array(ep[r, flight])
-        out += np.array([np.dot(a, a), np.dot(b, b), a.size])
-    return out
-
-
 def _level1_pass(truth, imu, cfgs, masks, diagnostics_from: str | None,
                  flight: np.ndarray | None = None, keep_full: bool = False):
     """Run every configuration on one chunk.
 
     Returns ``scored`` {name: (roll err, pitch err) restricted to ``masks[name]``},
-    ``sums`` {name: :func:`_flight_sums`} (if ``flight``) and, with ``keep_full``,
+    ``sums`` {name: [Σ roll², Σ pitch², count] over ``flight``} (if ``flight``) and, with
+    ``keep_full``,
     ``full`` {name: (roll err, pitch err, result)} — otherwise each estimator's
     full-length arrays are dropped as soon as they are scored.
     """
     scored, sums, full = {}, {}, {}
 
-    def take(name, er, ep, res):
-        scored[name] = (er[:, masks[name]], ep[:, masks[name]])
+    def score(name, down, res):
+        # one compiled pass: the scored window and the flight sums, no (R, n) arrays
+        er, ep, s = scoring.tilt_scores(down, truth.attitude, masks[name], flight)
+        scored[name] = (er, ep)
         if flight is not None:
-            sums[name] = _flight_sums(er, ep, flight)
+            sums[name] = s
         if keep_full:
-            full[name] = (er, ep, res)
+            full[name] = (*_tilt_errors(down, truth.attitude), res)
 
     for name, cfg in cfgs.items():
         res = l1.estimate(truth.time, imu.gyro, imu.accel, cfg,
                           diagnostics=(name == diagnostics_from))
-        take(name, *_tilt_errors(res.down, truth.attitude), res)
+        score(name, res.down, res)
         if name == diagnostics_from:
             for meter, d in (("gv", res.gv_down), ("av", res.av_down)):
-                take(meter, *_tilt_errors(d, truth.attitude), None)
+                score(meter, d, None)
         del res
     return scored, sums, (full if keep_full else None)
 
@@ -787,7 +781,8 @@ def _separation_level2(ests, discs, noise: ge.GnssErrors, runs: int, seed: int, 
     for name, (est_t, _) in ests.items():
         pred = _predicted_level2(est_t, noise)
         Pd = ge.discrete_covariance(discs[name], noise)
-        dx, dv = (None, None) if Pd is None else (float(np.sqrt(Pd[0, 0])), float(np.sqrt(Pd[1, 1])))
+        dx, dv = ((None, None) if Pd is None
+                  else (float(np.sqrt(Pd[0, 0])), float(np.sqrt(Pd[1, 1]))))
         ex, ev = acc[name]
         row = {"rms_x_m": ex.rms(), "rms_v_mps": ev.rms(),
                "predicted_rms_x_m": pred["rms_x_m"], "predicted_rms_v_mps": pred["rms_v_mps"],

@@ -55,7 +55,8 @@ def _check_cell(row: dict, key: str) -> str:
     c = row.get(key)
     if not c:
         return "—"
-    return f"{c['ratio']:.3f} [{c['lower'] / c['predicted']:.2f}, {c['upper'] / c['predicted']:.2f}] " \
+    lo, hi = c['lower'] / c['predicted'], c['upper'] / c['predicted']
+    return f"{c['ratio']:.3f} [{lo:.2f}, {hi:.2f}] " \
            f"{'ok' if c['ok'] else 'OUTSIDE'}"
 
 
@@ -69,7 +70,8 @@ def section_simulation(opts, progress):
     s = Section(SECTION_TITLES[4])
     s.add(Paragraph(
         "The default mission (take-off, climb, turns of 20–30° bank, accelerations, turbulence, a "
-        "calm stationary cruise leg) flown with the MPU-6050 sensor model; every estimator sees the "
+        "calm stationary cruise leg) flown with the MPU-6050 sensor model; every estimator sees "
+        "the "
         f"same measurements; {r1['runs']} Monte Carlo runs, seed {r1['seed']}. Errors are estimate "
         "minus truth. The plain filters run as in the paper's Fig. 2 (no calibration, no turn "
         "disconnection); paper3_calibrated adds in-flight gyro calibration, GV correction and "
@@ -100,7 +102,8 @@ def section_simulation(opts, progress):
     rows = []
     for name, m in r1["estimators"].items():
         sep = r1["separation"][name]
-        rows.append([name, _g(m["rms_roll_deg_flight"]), _g(m["rms_roll_deg"]), _g(sep["rms_roll_deg"]),
+        rows.append([name, _g(m["rms_roll_deg_flight"]), _g(m["rms_roll_deg"]),
+                     _g(sep["rms_roll_deg"]),
                      _g(sep["predicted_rms_roll_deg"]), _check_cell(sep, "check_roll"),
                      _g(sep["rms_pitch_deg"]), _check_cell(sep, "check_pitch")])
     s.add(Table(["estimator", "roll RMS whole flight (deg)", "roll RMS stationary leg",
@@ -108,7 +111,8 @@ def section_simulation(opts, progress):
                  "pitch MC", "MC/predicted [3σ bounds]"], rows,
                 caption="Level-1 frequency-separation table. Steady cruise: the same sensors on a "
                         "calm cruise long enough for every estimator to settle, against the "
-                        "covariance analysis for the same noise spectra plus the accelerometer-bias "
+                        "covariance analysis for the same noise spectra plus the "
+                        "accelerometer-bias "
                         "floor σ_ab/g; bounds from the χ² distribution with the N_eff estimated "
                         "from the errors' autocorrelation."))
     s.add(Figure(figure_svg(figures.fig5_level2(r2)),
@@ -187,14 +191,16 @@ def section_autonomy(opts, progress):
     s.add(Table(["estimator", "outage (s)", "calibrated: final error (m)", "autonomy (s)",
                  "uncalibrated: final error (m)", "autonomy (s)"], rows))
     s.add(Figure(figure_svg(figures.autonomy_figure(r2)),
-                 caption=f"Horizontal error during the {o['duration_s']:g} s outage, RMS over runs."))
+                 caption=f"Horizontal error during the {o['duration_s']:g} s outage, "
+                         "RMS over runs."))
     c, u = o["calibrated"]["autonomy_s"], o["uncalibrated"]["autonomy_s"]
     gain = c / u if u > 0 else math.inf
     verdict = ("confirmed" if gain >= AUTONOMY_GAIN else
                "not significant" if gain > 1 else "not confirmed")
     finding = Finding(
         "Calibration significantly increases the autonomous operation time", _PAPER["autonomy"],
-        f"{o['duration_s']:g} s outage, paper's cascade: autonomy {c:.3g} s calibrated vs {u:.3g} s "
+        f"{o['duration_s']:g} s outage, paper's cascade: autonomy {c:.3g} s calibrated vs "
+        f"{u:.3g} s "
         f"uncalibrated (×{gain:.2f}); final error {o['calibrated']['final_error_m']:.3g} m vs "
         f"{o['uncalibrated']['final_error_m']:.3g} m.",
         f"{verdict} (threshold ×{AUTONOMY_GAIN:g})")
