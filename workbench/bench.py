@@ -535,7 +535,7 @@ def run_bench(mode: str = "full", seed: int = 0,
 
 
 def targets(r: dict) -> dict:
-    """Issue 7's goals against the measurements in ``r``: {goal: {value, goal, met}}."""
+    """The workbench's speed goals against the measurements in ``r``: {goal: {value, goal, met}}."""
     t = {"level1_vs_sosfilt": {"value": r["level1_ratio_to_baseline"], "goal": ">= 1/3"},
          "level2_vs_matched_sosfilt": {"value": r["level2_ratio_to_matched_baseline"],
                                        "goal": ">= 1/2"}}

@@ -1,4 +1,4 @@
-"""Synthetic ideal IMU data and schema-CSV recordings for the reliability tests.
+"""Synthetic ideal IMU data and schema-CSV recordings for the bad-input and reproducibility tests.
 
 A sensor rotating about its centre (no translation) in FRD axes: the gravity
 direction in the sensor axes ``d`` obeys ``dd/dt = d × ω`` and an ideal

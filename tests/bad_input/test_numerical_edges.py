@@ -1,4 +1,4 @@
-"""Issue 8, item 3: numerical edge cases.
+"""Numerical edge cases.
 
 Riccati gains across noise ratios 1e-12..1e12 (finite and stabilising, or a
 clear ``ValueError``), discretisation warnings when T nears the sample period,

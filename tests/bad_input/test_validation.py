@@ -1,4 +1,4 @@
-"""Issue 8, item 1: every user-reachable input is checked.
+"""Every user-reachable input is checked.
 
 Bad CLI options, scenario TOML files and recordings each give exit code 2,
 exactly one line on stderr naming the field and the value, no traceback and

@@ -1,4 +1,4 @@
-"""Issue 8, item 5: nothing lost, nothing half-written.
+"""Nothing lost, nothing half-written.
 
 * ``report`` and ``replay --export`` render everything in memory and write it
   with :func:`workbench.shell.report.write.write_atomic` (temporary file beside

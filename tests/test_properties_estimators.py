@@ -1,4 +1,4 @@
-"""Issue 8, item 6: property tests over the estimators (hypothesis, derandomised).
+"""Property tests over the estimators (hypothesis, derandomised).
 
 1. No estimator's analytic steady-state error is below the full Kalman filter's
    designed for the same noises: level 2 (``mc`` cascades with random time

@@ -1,4 +1,4 @@
-"""Issue 8, item 4: the same seed and inputs give byte-identical results.
+"""The same seed and inputs give byte-identical results.
 
 Two fresh interpreters (different ``PYTHONHASHSEED``, so set/dict ordering that
 depends on string hashing would show) each run ``analyze``, ``riccati``,
