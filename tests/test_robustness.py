@@ -72,4 +72,11 @@ def test_bad_factor_exit_2_one_line(bad, capsys):
 def test_figure_has_one_heat_map_per_level():
     r = rb.robustness(load_scenario("white_gnss"), (0.5, 2.0))
     fig = rb.figure(r)
-    assert len([a for a in fig.axes if a.images]) == 2
+    from matplotlib.collections import QuadMesh
+
+    maps = [a for a in fig.axes if a.get_label() != "<colorbar>"
+            and any(isinstance(c, QuadMesh) for c in a.collections)]
+    assert len(maps) == 2 and not any(a.images for a in fig.axes)   # vector cells, no raster
+    n_cells = [next(c for c in a.collections if isinstance(c, QuadMesh)).get_array().size
+               for a in maps]
+    assert n_cells[0] == len(r.level1) * len(next(iter(r.level1.values()))) * len(r.factors)
