@@ -283,3 +283,17 @@ def test_navego_closed_double_deck_bias_estimates_within_bounds(data_dir):
     e = np.abs(np.subtract(dd["accel_bias_mg"], truth["accel_bias_mg"]))
     assert e[2] < 3.0 and e[1] < 15.0
     assert res.level2_noise["attitude_from"] == "double_deck"
+
+
+def test_data_dir_defaults_to_the_shared_folder_beside_the_project(monkeypatch, data_dir):
+    """Without $WORKBENCH_DATA the recordings are ``../shared/data`` from the project root."""
+    from pathlib import Path
+
+    monkeypatch.delenv("WORKBENCH_DATA", raising=False)
+    root = Path(__file__).resolve().parents[1]
+    expected = (root.parent / "shared" / "data").resolve()
+    if expected.is_dir():
+        assert replay.data_dir() == expected
+    else:      # the suite reads the recordings from elsewhere: the message names the folder
+        with pytest.raises(ValueError, match="shared/data"):
+            replay.data_dir()

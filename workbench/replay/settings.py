@@ -57,7 +57,8 @@ def data_dir(root: str | Path | None = None) -> Path:
     if env:
         p = Path(env)
     else:
-        root = Path(__file__).resolve().parents[1] if root is None else Path(root)
+        # workbench/replay/settings.py -> the project root is three levels up
+        root = Path(__file__).resolve().parents[2] if root is None else Path(root)
         p = root.parent / "shared" / "data"
     p = p.resolve()
     if not p.is_dir():
