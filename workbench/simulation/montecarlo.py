@@ -168,17 +168,8 @@ def _tilt_errors_kernel(down, roll_t, pitch_t):  # pragma: no cover - compiled
     ep = np.empty((R, n))
     for r in numba.prange(R):  # element-wise: the same numbers on any number of threads
         for k in range(n):
-            dx, dy, dz = down[r, k, 0], down[r, k, 1], down[r, k, 2]
-            a = np.arctan2(dy, dz) - roll_t[k]
-            b = np.arctan2(-dx, np.sqrt(dy * dy + dz * dz)) - pitch_t[k]
-            if a > np.pi:
-                a -= 2 * np.pi
-            elif a < -np.pi:
-                a += 2 * np.pi
-            if b > np.pi:
-                b -= 2 * np.pi
-            elif b < -np.pi:
-                b += 2 * np.pi
+            a, b = scoring.tilt_pair(down[r, k, 0], down[r, k, 1], down[r, k, 2], roll_t[k],
+                                     pitch_t[k])
             er[r, k] = a
             ep[r, k] = b
     return er, ep

@@ -20,7 +20,23 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["tilt_scores"]
+__all__ = ["tilt_scores", "tilt_pair"]
+
+
+@numba.njit(cache=True, inline="always")
+def tilt_pair(dx, dy, dz, roll, pitch):  # pragma: no cover - compiled
+    """Wrapped roll and pitch errors (rad) of one down vector against the truth."""
+    a = np.arctan2(dy, dz) - roll
+    b = np.arctan2(-dx, np.sqrt(dy * dy + dz * dz)) - pitch
+    if a > np.pi:
+        a -= 2 * np.pi
+    elif a < -np.pi:
+        a += 2 * np.pi
+    if b > np.pi:
+        b -= 2 * np.pi
+    elif b < -np.pi:
+        b += 2 * np.pi
+    return a, b
 
 
 @numba.njit(cache=True, parallel=True)
@@ -36,17 +52,7 @@ def _kernel(down, roll_t, pitch_t, idx, flight, use_flight):  # pragma: no cover
         s2 = 0.0
         c = 0.0
         for k in range(n):
-            dx, dy, dz = down[r, k, 0], down[r, k, 1], down[r, k, 2]
-            a = np.arctan2(dy, dz) - roll_t[k]
-            b = np.arctan2(-dx, np.sqrt(dy * dy + dz * dz)) - pitch_t[k]
-            if a > np.pi:
-                a -= 2 * np.pi
-            elif a < -np.pi:
-                a += 2 * np.pi
-            if b > np.pi:
-                b -= 2 * np.pi
-            elif b < -np.pi:
-                b += 2 * np.pi
+            a, b = tilt_pair(down[r, k, 0], down[r, k, 1], down[r, k, 2], roll_t[k], pitch_t[k])
             if use_flight and flight[k]:
                 s1 += a * a
                 s2 += b * b
