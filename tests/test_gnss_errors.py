@@ -10,6 +10,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from _gm_truth import truth_and_measurements
 from workbench.analysis import gnss_errors as ge
 from workbench.analysis import level2, reduced, riccati
 from workbench.analysis.covariance import estimator_from_gain
@@ -120,23 +121,7 @@ def test_discrete_covariance_with_gm_matches_seeded_monte_carlo():
             "kf_reduced_d": l2t.kalman_estimator(reduced.gain_matrix("d", **reduced.gains_d(e))),
             "mc": l2t.cascade_estimator(1.0, 2.0, 5.0)}
     rng = np.random.default_rng(11)
-    Phi, Q = l2t.design_model_discrete(dt, e.S_a)
-    w = rng.standard_normal((runs, m, 3)) @ np.linalg.cholesky(Q).T
-    x = np.zeros((runs, m, 3))
-    for k in range(1, m):
-        x[:, k] = x[:, k - 1] @ Phi.T + w[:, k]
-    gm = np.empty((runs, m, 2))
-    for j, (s, tau) in enumerate(((e.sigma_gx, e.tau_gx), (e.sigma_gv, e.tau_gv))):
-        phi = math.exp(-dt / tau)
-        u = rng.standard_normal((runs, m)) * s
-        u[:, 1:] *= math.sqrt(1 - phi**2)
-        g = np.empty((runs, m))
-        g[:, 0] = u[:, 0]
-        for k in range(1, m):
-            g[:, k] = phi * g[:, k - 1] + u[:, k]
-        gm[..., j] = g
-    zeta = rng.standard_normal((runs, m, 2)) * np.sqrt([e.R_x / dt, e.R_v / dt])
-    z = x[..., :2] - zeta - gm
+    x, z = truth_and_measurements(e, runs, m, dt, rng)
     settle = 500
     for name, est in ests.items():
         disc = l2t.discretize(est, dt)

@@ -12,28 +12,14 @@ from workbench.analysis import mission, reduced
 from workbench.simulation import level2 as l2t
 from workbench.simulation import stats
 
+from _gm_truth import truth_and_measurements
+
 E = ge.GnssErrors(S_a=1e-3, R_x=0.5**2 / 5, R_v=0.05**2 / 5, rate=5.0,
                   sigma_gx=1.0, tau_gx=10.0, sigma_gv=0.03, tau_gv=5.0)
 
 
 def _truth_and_z(runs, m, dt, rng):
-    Phi, Q = l2t.design_model_discrete(dt, E.S_a)
-    w = rng.standard_normal((runs, m, 3)) @ np.linalg.cholesky(Q).T
-    x = np.zeros((runs, m, 3))
-    for k in range(1, m):
-        x[:, k] = x[:, k - 1] @ Phi.T + w[:, k]
-    gm = np.empty((runs, m, 2))
-    for j, (s, tau) in enumerate(((E.sigma_gx, E.tau_gx), (E.sigma_gv, E.tau_gv))):
-        phi = math.exp(-dt / tau)
-        u = rng.standard_normal((runs, m)) * s
-        u[:, 1:] *= math.sqrt(1 - phi**2)
-        g = np.empty((runs, m))
-        g[:, 0] = u[:, 0]
-        for k in range(1, m):
-            g[:, k] = phi * g[:, k - 1] + u[:, k]
-        gm[..., j] = g
-    zeta = rng.standard_normal((runs, m, 2)) * np.sqrt([E.R_x / dt, E.R_v / dt])
-    return x, x[..., :2] - zeta - gm
+    return truth_and_measurements(E, runs, m, dt, rng)
 
 
 def test_prediction_through_an_outage_matches_monte_carlo():
