@@ -11,6 +11,23 @@ from workbench.simulation.level1.config import Level1Config
 __all__ = ["config_from_scenario"]
 
 
+def _rad(deg) -> float:
+    return float(np.deg2rad(deg))
+
+
+#: Optional scenario keys -> (Level1Config field, conversion to SI).
+_TURN_KEYS = {"lowpass_s": ("turn_tau", float), "release_dps": ("turn_release", _rad),
+              "rollback_s": ("turn_rollback", float)}
+_GATE_KEYS = {"accel_gate_mps2": ("accel_gate", float), "angle_gate_deg": ("angle_gate", _rad),
+              "timeout_s": ("gate_timeout", float), "gate_tau": ("gate_tau", float),
+              "gravity_mps2": ("gravity", float)}
+
+
+def _optional(table: dict, keys: dict) -> dict:
+    """The fields of ``keys`` present in the scenario ``table``, converted to SI."""
+    return {field: conv(table[k]) for k, (field, conv) in keys.items() if k in table}
+
+
 def config_from_scenario(scenario: dict, **overrides) -> Level1Config:
     """Level-1 options from a loaded scenario (``[level1]``, ``[level1.calibration]``,
     ``[level1.turns]``, ``[level1.gate]``), with keyword overrides.
@@ -30,25 +47,10 @@ def config_from_scenario(scenario: dict, **overrides) -> Level1Config:
     gkw = {}
     if turns.get("enabled", False):
         thr = float(np.deg2rad(turns["yaw_rate_threshold_dps"]))
-        if "lowpass_s" in turns:
-            gkw["turn_tau"] = float(turns["lowpass_s"])
-        if "release_dps" in turns:
-            gkw["turn_release"] = float(np.deg2rad(turns["release_dps"]))
-        if "rollback_s" in turns:
-            gkw["turn_rollback"] = float(turns["rollback_s"])
-    if "holdoff_s" in cal:
-        gkw["calibration_holdoff"] = float(cal["holdoff_s"])
+        gkw.update(_optional(turns, _TURN_KEYS))
+    gkw.update(_optional(cal, {"holdoff_s": ("calibration_holdoff", float)}))
     if gate.get("enabled", False):
-        if "accel_gate_mps2" in gate:
-            gkw["accel_gate"] = float(gate["accel_gate_mps2"])
-        if "angle_gate_deg" in gate:
-            gkw["angle_gate"] = float(np.deg2rad(gate["angle_gate_deg"]))
-        if "timeout_s" in gate:
-            gkw["gate_timeout"] = float(gate["timeout_s"])
-        if "gate_tau" in gate:
-            gkw["gate_tau"] = float(gate["gate_tau"])
-        if "gravity_mps2" in gate:
-            gkw["gravity"] = float(gate["gravity_mps2"])
+        gkw.update(_optional(gate, _GATE_KEYS))
     filt = l1.get("filter", "paper3")
     if filt in designs.designed_names():
         filt = designs.level1_filter(filt, errormodels.noise_model(scenario).level1)
