@@ -16,7 +16,8 @@ child): that section replays every shared file (~1 min) and its replay path is
 covered by the ``replay`` command here.  A fresh process per build matters: a
 second build in the same process could reuse cached tunings and prove nothing.
 
-A Monte Carlo must not depend on how its runs are chunked either
+A Monte Carlo must not depend on how its runs are chunked either, nor on whether its
+frequency-separation check runs in a worker process (``workers=2``)
 (``montecarlo.chunk_runs`` 1 vs 2 for 2 runs; the analogue of 1 vs several
 workers — the sweep tests cover worker processes): the per-run random streams
 are derived from the seed and the run index, not from the chunk, and every sum
@@ -163,3 +164,14 @@ def test_a_different_seed_gives_a_different_simulation(two_runs, mission_scenari
     a, b = json.loads(ref), json.loads(other)
     assert a["estimators"].keys() == b["estimators"].keys()
     assert a["estimators"] != b["estimators"]
+
+
+@pytest.mark.parametrize("level", ["level1", "level2"])
+def test_simulate_does_not_depend_on_the_worker_process(mission_scenario, level):
+    """``workers=2`` runs the frequency-separation check in a spawned process; the JSON
+    is that of one process, byte for byte (its random streams are the run's own)."""
+    fn = montecarlo.simulate_level1 if level == "level1" else montecarlo.simulate_level2
+    one = _chunked(mission_scenario, level)[1]
+    two = dumps(fn(_with_chunk(mission_scenario, 2), 2, 3, workers=2))
+    assert one == two
+    assert "separation" in json.loads(two)

@@ -188,6 +188,12 @@ def tune_cascade(noise: Level2Noise, start=(1.0, 2.0, 5.0), bounds=T_BOUNDS,
     -------
     CascadeTuning
         ``argmin J(T, T2, T1)`` with ``J`` of :func:`cascade_cost`.
+
+    Notes
+    -----
+    Nelder–Mead in ``log T`` from each start to a coarse optimum (``xatol`` 1e-2,
+    ``fatol`` 1e-4, at most 150 iterations), then from the best of them to the
+    requested tolerances: the starts only pick the basin.
     """
     lo, hi = _check_bounds(bounds)
     if P_star is None:
@@ -205,14 +211,21 @@ def tune_cascade(noise: Level2Noise, start=(1.0, 2.0, 5.0), bounds=T_BOUNDS,
             return np.inf
         return cascade_cost(np.exp(x), noise, P_star, truth, **filters_kw)
 
+    fine = {"xatol": 1e-5, "fatol": 1e-9, "maxiter": 2000, **(options or {})}
+    # every start to a coarse optimum, then only the best one refined to ``fine``
+    coarse = {"xatol": max(fine["xatol"], 1e-2), "fatol": max(fine["fatol"], 1e-4),
+              "maxiter": min(fine["maxiter"], 150)}
     best_x, best_f = None, np.inf
     for s in starts:
         x0 = np.clip(np.log(s), lb, ub)
-        res = scipy.optimize.minimize(f, x0, method="Nelder-Mead",
-                                      bounds=[(lb, ub)] * 3,
-                                      options={"xatol": 1e-5, "fatol": 1e-9, "maxiter": 2000,
-                                               **(options or {})})
+        res = scipy.optimize.minimize(f, x0, method="Nelder-Mead", bounds=[(lb, ub)] * 3,
+                                      options=coarse)
         if res.fun < best_f:
+            best_x, best_f = res.x, res.fun
+    if best_x is not None and np.isfinite(best_f):
+        res = scipy.optimize.minimize(f, best_x, method="Nelder-Mead", bounds=[(lb, ub)] * 3,
+                                      options=fine)
+        if res.fun <= best_f:
             best_x, best_f = res.x, res.fun
     if best_x is None or not np.isfinite(best_f):
         raise ValueError("no time constants in the bounds give the cascade a bounded error")

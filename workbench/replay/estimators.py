@@ -14,6 +14,7 @@ from workbench.data.recording import Recording
 from workbench.simulation.level1 import Level1Config
 from workbench.replay.levels import (
     REST_ACCEL_TOL,
+    REST_GNSS_SPEED,
     _run_inertial,
     _uniform,
     double_deck_correction,
@@ -258,7 +259,12 @@ class ClosedDoubleDeck(Estimator):
             C0 = kin.quat_to_dcm(ref.quaternion[:1])[0]
             if ref.earth_frame in (None, "NED"):
                 d0, n0, start = C0[2], C0[0], "reference attitude at the first sample"
+        # rest: steady IMU (a loose gyro bound: turn-on biases of several deg/s pass) and
+        # a GNSS speed below REST_GNSS_SPEED — a steady acceleration or a slow pitch-up
+        # looks like rest to the IMU alone (NaveGo starts by accelerating at 3.9 m/s²)
         rest = static_mask(g, a, rec.rate_hz, gyro_tol=0.1, accel_tol=REST_ACCEL_TOL)
+        speed = np.linalg.norm(rec.gnss.velocity_ned, axis=1)
+        rest &= np.interp(tu, rec.gnss.time, speed) < REST_GNSS_SPEED
         b0 = initial_rest_bias(g, rest, rec.rate_hz)
         org = rec.gnss.origin
         grav = normal_gravity(float(org[0]), float(org[2])) if org is not None else 9.80665

@@ -86,6 +86,8 @@ def run_level1(rec: Recording, config: Level1Config, accel_correction: np.ndarra
 #: ``gyro_tol`` (rad/s) over 1 s windows; the specific-force test is loose (BROAD's
 #: accelerometer noise spans ±0.25 m/s² at rest).
 REST_GYRO_TOL, REST_ACCEL_TOL = 0.02, 1.0
+#: GNSS speed (m/s) below which the closed double deck may take an IMU rest as rest.
+REST_GNSS_SPEED = 0.3
 
 
 def run_inertial(rec: Recording, config: Level1Config, scheme: bool = False,

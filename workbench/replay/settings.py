@@ -36,7 +36,7 @@ DEFAULT_ESTIMATOR = "paper3_inertial_cal"
 #: at the GNSS rate (the AV is corrected for manoeuvres, so T need not be short), gyro
 #: calibration 60 s, accelerometer-bias channel 30 s, heading channel 1 s with
 #: a_0 = 2 m/s², slow AV mean 40 s.
-DD_CLOSED = {"filter": "paper3", "T": 4.0, "calibration_tau": 60.0, "accel_bias_tau": 30.0,
+DD_CLOSED = {"filter": "paper3", "T": 4.0, "calibration_tau": 45.0, "accel_bias_tau": 30.0,
              "heading_tau": 1.0, "heading_accel": 2.0, "accel_mean_tau": 40.0}
 #: Peers cheap enough for an interactive replay (the ahrs Mahony/Madgwick loops run
 #: at ~40-50 µs/sample; the report runs every peer).

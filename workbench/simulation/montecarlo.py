@@ -99,6 +99,28 @@ def _no_progress(msg: str, done: int, total: int) -> None:
     pass
 
 
+def _deferred(workers: int, fn, *args, progress: Progress = _no_progress):
+    """``fn(*args, progress)`` now in one spawned worker (``workers > 1``, not already in a
+    worker process), else inline when the returned callable is called; the callable gives
+    the result.  The pieces sent out use their own random streams, so the result is the
+    same bits either way; the worker reports no progress."""
+    import multiprocessing
+
+    if int(workers) > 1 and multiprocessing.parent_process() is None:
+        from workbench.processes import spawn_pool
+
+        pool = spawn_pool(1)
+        fut = pool.submit(fn, *args, _no_progress)
+
+        def result():
+            try:
+                return fut.result()
+            finally:
+                pool.shutdown()
+        return result
+    return lambda: fn(*args, progress)
+
+
 def _check_runs(runs) -> int:
     if isinstance(runs, bool) or int(runs) != runs or runs < 1:
         raise ValueError(f"runs must be at least 1, got {runs!r}")
@@ -346,7 +368,7 @@ def _level1_pass(truth, imu, cfgs, masks, diagnostics_from: str | None,
 
 def simulate_level1(scenario: dict, runs: int, seed: int, *, progress: Progress = _no_progress,
                     keep_traces: bool = False, ideal: bool = False,
-                    separation: bool = True) -> dict:
+                    separation: bool = True, workers: int = 1) -> dict:
     """Monte Carlo of the level-1 estimators (see the module docstring).
 
     Parameters
@@ -365,6 +387,9 @@ def simulate_level1(scenario: dict, runs: int, seed: int, *, progress: Progress 
         Error-free sensors (the estimators keep the scenario's design model).
     separation : bool
         Also run the steady-cruise frequency-separation check.
+    workers : int
+        With 2 or more, the separation check runs in a spawned worker process while
+        this one runs the mission (same result; its progress is not reported).
 
     Returns
     -------
@@ -397,6 +422,8 @@ def simulate_level1(scenario: dict, runs: int, seed: int, *, progress: Progress 
     env = {k: (Envelope(truth.n), Envelope(truth.n)) for k in acc} if keep_traces else None
     first: dict = {}
     done = 0
+    sep = _deferred(workers, _separation_level1_of, scenario, runs, seed, ideal,
+                    progress=progress) if separation else None
     for ids in chunks(runs, chunk):
         imu = simulate_imu(truth, params, seed, ids)
         scored, sums, full = _level1_pass(truth, imu, cfgs, masks, diagnostics_from="paper3",
@@ -428,9 +455,8 @@ def simulate_level1(scenario: dict, runs: int, seed: int, *, progress: Progress 
         row["rms_pitch_deg_flight"] = float(np.degrees(np.sqrt(sp / cnt)))
         row["settle_s"] = settle[name]
         out["estimators"][name] = row
-    if separation:
-        out["separation"] = _separation_level1(scenario, runs, seed, params, noise, cfgs, taus,
-                                               floor, ideal, progress)
+    if sep is not None:
+        out["separation"] = sep()
     if keep_traces:
         out["traces"] = {
             "time": truth.time, "turning": truth.turning, "stationary": truth.stationary,
@@ -445,6 +471,16 @@ def simulate_level1(scenario: dict, runs: int, seed: int, *, progress: Progress 
                            for k, v in mission.items() if not isinstance(v, str)},
         }
     return out
+
+
+def _separation_level1_of(scenario, runs, seed, ideal, progress):
+    """:func:`_separation_level1` with its inputs built from the scenario (what a
+    worker process is sent: the configurations hold filter closures)."""
+    params = _imu_params(scenario, ideal)
+    cfgs = level1_estimator_configs(scenario)
+    taus = {k: _slowest_time_constant(c) for k, c in cfgs.items()}
+    return _separation_level1(scenario, runs, seed, params, errormodels.noise_model(scenario),
+                              cfgs, taus, _accel_floor(params), ideal, progress)
 
 
 def _separation_level1(scenario, runs, seed, params, noise, cfgs, taus, floor, ideal, progress):
@@ -623,8 +659,12 @@ def _outage_rows(outage_err: dict, threshold_m: float, dt_g: float) -> dict:
 def simulate_level2(scenario: dict, runs: int, seed: int, *, progress: Progress = _no_progress,
                     outage_durations=(30.0, 60.0, 120.0), outage_start: float | None = None,
                     threshold_m: float = 20.0, keep_traces: bool = False,
-                    tuned: bool = True, ideal: bool = False, separation: bool = True) -> dict:
+                    tuned: bool = True, ideal: bool = False, separation: bool = True,
+                    workers: int = 1) -> dict:
     """Monte Carlo of level 2 (see the module docstring).
+
+    ``workers`` >= 2 runs the separation check in a spawned worker process while this
+    one runs the mission (same result; its progress is not reported).
 
     Returns
     -------
@@ -665,6 +705,8 @@ def simulate_level2(scenario: dict, runs: int, seed: int, *, progress: Progress 
     env = None
     traces_first = None
     done = 0
+    sep = _deferred(workers, _separation_level2_of, scenario, runs, seed, tuned, ideal,
+                    progress=progress) if separation else None
     for ids in chunks(runs, chunk):
         imu = simulate_imu(truth, imu_p, seed, ids)
         gn = simulate_gnss(truth, gnss_p, seed, ids, invalid_fill=None)
@@ -714,9 +756,8 @@ def simulate_level2(scenario: dict, runs: int, seed: int, *, progress: Progress 
             "predicted_rms_x_m": pred["rms_x_m"], "predicted_rms_v_mps": pred["rms_v_mps"],
             "predicted_gnss_noise_x_m": pred["gnss_noise"]["x_m"],
             "settle_s": settle[name], "params": params}
-    if separation:
-        out["separation"] = _separation_level2(ests, discs, gerr, runs, seed, settle, dt_g,
-                                               progress)
+    if sep is not None:
+        out["separation"] = sep()
     outs = _outage_rows(outage_err, threshold_m, dt_g)
     longest = f"{max(durations):g}"
     out["outage"] = {"duration_s": max(durations), "start_s": outage_start,
@@ -733,6 +774,19 @@ def simulate_level2(scenario: dict, runs: int, seed: int, *, progress: Progress 
                              for name in coasted for variant in ("calibrated", "uncalibrated")
                              for e in [np.concatenate(outage_err[name][max(durations)][variant])]}}
     return out
+
+
+def _separation_level2_of(scenario, runs, seed, tuned, ideal, progress):
+    """:func:`_separation_level2` with its inputs built from the scenario (what a
+    worker process is sent)."""
+    ests = level2_time_estimators(scenario, tuned=tuned)
+    dt_g = 1.0 / gnss_params_from_scenario(scenario).rate
+    discs = {k: l2.discretize(e, dt_g) for k, (e, _) in ests.items()}
+    settle = {k: _settle(_est_time_constant(e)) for k, (e, _) in ests.items()}
+    gerr = ge.gnss_errors(scenario)
+    if ideal:
+        gerr = ge.GnssErrors(S_a=gerr.S_a, R_x=gerr.R_x, R_v=gerr.R_v, rate=gerr.rate)
+    return _separation_level2(ests, discs, gerr, runs, seed, settle, dt_g, progress)
 
 
 def _separation_level2(ests, discs, noise: ge.GnssErrors, runs: int, seed: int, settle: dict,

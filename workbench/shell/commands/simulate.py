@@ -17,6 +17,9 @@ def add_arguments(p) -> None:
     p.add_argument("--runs", type=int, default=20, metavar="N",
                    help="Monte Carlo runs (default 20)")
     p.add_argument("--seed", type=int, default=1, metavar="S", help="random seed (default 1)")
+    p.add_argument("--workers", type=int, default=2, metavar="N",
+                   help="processes (default 2: the frequency-separation check runs beside "
+                        "the mission; 1: one process; same numbers either way)")
 
 
 def run(args) -> dict:
@@ -27,6 +30,8 @@ def run(args) -> dict:
 
     if args.runs < 1:
         raise ValueError(f"--runs must be at least 1, got {args.runs}")
+    if args.workers < 1:
+        raise ValueError(f"--workers must be at least 1, got {args.workers}")
     if args.seed < 0:
         raise ValueError(f"--seed must be non-negative, got {args.seed}")
     sc = load_scenario(args.scenario)
@@ -38,7 +43,7 @@ def run(args) -> dict:
 
     try:
         fn = montecarlo.simulate_level1 if args.level == "level1" else montecarlo.simulate_level2
-        out = fn(sc, args.runs, args.seed, progress=progress)
+        out = fn(sc, args.runs, args.seed, progress=progress, workers=args.workers)
     finally:
         bar.close()
     out["level"] = args.level
