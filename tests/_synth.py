@@ -9,9 +9,12 @@ the body x axis at rate ``φ̇`` gives ``d = (0, sin φ, cos φ)``; about body y
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
+
+from workbench import geometry as kin
 
 G = 9.80665
 COLUMNS = ("time_s", "gyro_x_rad_s", "gyro_y_rad_s", "gyro_z_rad_s",
@@ -97,3 +100,54 @@ SHORT_MISSION = ('[flight]\nsegments = [{ label = "ground", duration_s = 5.0, sp
                  '  { label = "turn", duration_s = 10.0, bank_deg = 20.0, transition_s = 3.0 },\n'
                  '  { label = "level", duration_s = 120.0, bank_deg = 0.0, transition_s = 3.0 }]\n'
                  '[flight.turbulence]\nenabled = false\n')
+
+
+def coordinated_flight(turns: bool, seed: int, duration=400.0, rate=100.0,
+                       b_a=(0.3, -0.2, 0.15), b_g=(0.004, -0.003, 0.005), sigma_v=0.05,
+                       gyro_noise=1e-3, accel_noise=0.02, speed=16.0):
+    """Level coordinated flight at ``speed`` (m/s) with an IMU and 5 Hz GNSS velocity (seeded).
+
+    Yaw rate: straight 20 s, then a 360° turn at Ω = 0.2 rad/s with 2 s raised-cosine
+    entry and exit, repeated (``turns=False``: straight throughout); bank
+    ``atan(VΩ/g)``, heading 0.3 rad at the start.  Sensors: constant biases ``b_a``
+    (m/s²) and ``b_g`` (rad/s) plus white noise of discrete σ ``accel_noise`` (m/s²)
+    and ``gyro_noise`` (rad/s) at ``rate`` (Hz), i.e. PSDs ``σ²/rate``; GNSS NED
+    velocity every ``rate/5`` samples with white noise σ ``sigma_v`` (m/s) per axis.
+
+    Returns
+    -------
+    dict
+        ``t`` (n,) s, ``gyro`` (n, 3) rad/s, ``accel`` (n, 3) m/s², ``tg`` (m,) s,
+        ``vg`` (m, 3) m/s, ``down`` (n, 3) true gravity direction (sensor axes),
+        ``north`` (3,) true north at the start (sensor axes), ``b_a``, ``b_g``,
+        ``sigma_v``, ``a_n`` (n, 3) true kinematic acceleration (NED, m/s²).
+    """
+    rng = np.random.default_rng(seed)
+    t = np.arange(0.0, duration, 1.0 / rate)
+    Om = 0.2
+    period = 20.0 + 2 * math.pi / Om + 2.0
+    ph = np.mod(t, period) - 20.0
+    r = np.where((ph > 0) & (ph < 2 * math.pi / Om + 2.0), Om, 0.0)
+    ramp = (ph > 0) & (ph < 2.0)
+    r[ramp] = Om * 0.5 * (1 - np.cos(np.pi * ph[ramp] / 2.0))
+    down_ramp = (ph > 2 * math.pi / Om) & (ph < 2 * math.pi / Om + 2.0)
+    r[down_ramp] = Om * 0.5 * (1 + np.cos(np.pi * (ph[down_ramp] - 2 * math.pi / Om) / 2.0))
+    if not turns:
+        r[:] = 0.0
+    psi = np.concatenate([[0.0], np.cumsum(0.5 * (r[1:] + r[:-1]) / rate)]) + 0.3
+    phi = np.arctan(speed * r / G)
+    euler = np.stack([phi, np.zeros_like(phi), psi], -1)
+    C = kin.euler_to_dcm(euler)                                   # body -> NED
+    v_n = speed * np.stack([np.cos(psi), np.sin(psi), np.zeros_like(psi)], -1)
+    a_n = speed * r[:, None] * np.stack([-np.sin(psi), np.cos(psi), np.zeros_like(psi)], -1)
+    f_b = np.einsum("nji,nj->ni", C, a_n - [0.0, 0.0, G])
+    q = kin.euler_to_quat(euler)
+    w = kin.quat_to_rotvec(kin.quat_multiply(kin.quat_conjugate(q[:-1]), q[1:])) * rate
+    w_b = np.vstack([w[:1], 0.5 * (w[1:] + w[:-1]), w[-1:]])      # at the samples
+    gyro = w_b + b_g + rng.normal(0, gyro_noise, w_b.shape)
+    accel = f_b + b_a + rng.normal(0, accel_noise, f_b.shape)
+    tg = t[::int(rate / 5)]
+    vg = v_n[::int(rate / 5)] + rng.normal(0, sigma_v, (tg.size, 3))
+    down = C[:, 2, :]                                             # C_nb^T e3
+    return dict(t=t, gyro=gyro, accel=accel, tg=tg, vg=vg, down=down, north=C[0, 0, :],
+                b_a=np.asarray(b_a), b_g=np.asarray(b_g), sigma_v=sigma_v, a_n=a_n)

@@ -18,9 +18,9 @@ import math
 
 import numpy as np
 import pytest
+from _synth import coordinated_flight
 
 from workbench import metrics
-from workbench import geometry as kin
 from workbench.simulation.double_deck import (
     estimate_double_deck,
     heading_observability,
@@ -31,38 +31,8 @@ G = 9.80665
 V = 16.0
 
 
-def _flight(turns: bool, seed: int, duration=400.0, rate=100.0, b_a=(0.3, -0.2, 0.15),
-            b_g=(0.004, -0.003, 0.005), sigma_v=0.05, gyro_noise=1e-3, accel_noise=0.02):
-    rng = np.random.default_rng(seed)
-    t = np.arange(0.0, duration, 1.0 / rate)
-    # yaw rate: straight 20 s, then a 360° turn with 2 s raised-cosine entry/exit, repeated
-    Om = 0.2
-    period = 20.0 + 2 * math.pi / Om + 2.0
-    ph = np.mod(t, period) - 20.0
-    r = np.where((ph > 0) & (ph < 2 * math.pi / Om + 2.0), Om, 0.0)
-    ramp = (ph > 0) & (ph < 2.0)
-    r[ramp] = Om * 0.5 * (1 - np.cos(np.pi * ph[ramp] / 2.0))
-    down_ramp = (ph > 2 * math.pi / Om) & (ph < 2 * math.pi / Om + 2.0)
-    r[down_ramp] = Om * 0.5 * (1 + np.cos(np.pi * (ph[down_ramp] - 2 * math.pi / Om) / 2.0))
-    if not turns:
-        r[:] = 0.0
-    psi = np.concatenate([[0.0], np.cumsum(0.5 * (r[1:] + r[:-1]) / rate)]) + 0.3
-    phi = np.arctan(V * r / G)
-    euler = np.stack([phi, np.zeros_like(phi), psi], -1)
-    C = kin.euler_to_dcm(euler)                                   # body -> NED
-    v_n = V * np.stack([np.cos(psi), np.sin(psi), np.zeros_like(psi)], -1)
-    a_n = V * r[:, None] * np.stack([-np.sin(psi), np.cos(psi), np.zeros_like(psi)], -1)
-    f_b = np.einsum("nji,nj->ni", C, a_n - [0.0, 0.0, G])
-    q = kin.euler_to_quat(euler)
-    w = kin.quat_to_rotvec(kin.quat_multiply(kin.quat_conjugate(q[:-1]), q[1:])) * rate
-    w_b = np.vstack([w[:1], 0.5 * (w[1:] + w[:-1]), w[-1:]])      # at the samples
-    gyro = w_b + b_g + rng.normal(0, gyro_noise, w_b.shape)
-    accel = f_b + b_a + rng.normal(0, accel_noise, f_b.shape)
-    tg = t[::int(rate / 5)]
-    vg = v_n[::int(rate / 5)] + rng.normal(0, sigma_v, (tg.size, 3))
-    down = C[:, 2, :]                                             # C_nb^T e3
-    return dict(t=t, gyro=gyro, accel=accel, tg=tg, vg=vg, down=down, north=C[0, 0, :],
-                b_a=np.asarray(b_a), b_g=np.asarray(b_g), sigma_v=sigma_v, a_n=a_n)
+def _flight(turns: bool, seed: int, **kw):
+    return coordinated_flight(turns, seed, speed=V, **kw)
 
 
 def _run(s, **kw):
