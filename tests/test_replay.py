@@ -271,18 +271,25 @@ def test_default_estimator_is_best_any_orientation_form_on_training_trials(data_
 
 
 def test_navego_closed_double_deck_bias_estimates_within_bounds(data_dir):
-    """Bounds against the file's realised biases (from the truth): gyro 0.15 deg/s on every
-    axis (observable across gravity always, about gravity in turns); accelerometer 3 mg
-    vertical (always observable) and 15 mg lateral (y, observable in turns).  The forward
-    (x) accelerometer bias is not found on this flight (reported, not asserted)."""
+    """Bounds against the file's realised biases (from the truth), after the whole flight
+    (six 180° turns): gyro 0.05 deg/s on every axis (across gravity always observable,
+    about gravity in turns; measured 0.010-0.014); accelerometer 3 mg vertical (always
+    observable; measured 1.3) and 8 mg horizontal (observable only as the heading
+    changes; measured 2.5 forward, 4.3 lateral).  With the biases found the tilt over
+    the last fifth of the flight is below 0.6 deg (measured 0.35; the accelerometer
+    vertical alone is off by the biases, 2.9 deg)."""
     rec = read_recording(data_dir / "navego" / "imu1.mat")
     res = replay.replay(rec, estimators=["double_deck"], peers=(), outages_s=(), budget=False)
     b = replay.bias_estimates(res)
     dd, truth = b["double_deck"], b["truth"]
-    assert np.all(np.abs(np.subtract(dd["gyro_bias_dps"], truth["gyro_bias_dps"])) < 0.15)
+    assert np.all(np.abs(np.subtract(dd["gyro_bias_dps"], truth["gyro_bias_dps"])) < 0.05)
     e = np.abs(np.subtract(dd["accel_bias_mg"], truth["accel_bias_mg"]))
-    assert e[2] < 3.0 and e[1] < 15.0
+    assert e[2] < 3.0 and e[0] < 8.0 and e[1] < 8.0
+    err = res.error_deg("double_deck")
+    assert np.sqrt(np.mean(err[int(0.8 * err.size):] ** 2)) < 0.6
     assert res.level2_noise["attitude_from"] == "double_deck"
+    # no rest is taken from the first seconds: the vehicle accelerates from t = 0
+    assert res.outputs["double_deck"].info["initial_gyro_bias_dps"] is None
 
 
 def test_data_dir_defaults_to_the_shared_folder_beside_the_project(monkeypatch, data_dir):

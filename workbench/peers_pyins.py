@@ -201,6 +201,17 @@ def _warm_up() -> float:
     return _time.perf_counter() - t0
 
 
+def _one_blas_thread():
+    """Context limiting BLAS to one thread (threadpoolctl; a no-op without it)."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        import contextlib
+
+        return contextlib.nullcontext()
+    return threadpool_limits(limits=1, user_api="blas")
+
+
 def run_pyins(rec: Recording, gnss_valid: np.ndarray | None = None,
               time_step: float = 0.1) -> PyinsResult:
     """Run python-ins's feedback EKF on a recording with GNSS (see the module docstring).
@@ -250,8 +261,11 @@ def run_pyins(rec: Recording, gnss_valid: np.ndarray | None = None,
     am = inertial_sensor.EstimationModel(bias_sd=sm["accel_bias_sd"], noise=sm["accel_noise"])
     t_start = _time.perf_counter()
     try:
-        with warnings.catch_warnings():      # pyins's own pandas deprecation notices
-            warnings.filterwarnings("ignore", module="pyins")
+        # one BLAS thread: pyins's matrices are 15x15, and a threaded BLAS doubles the CPU
+        # time for the same wall time (NaveGo: 96 vs 53 CPU-s), which starves whatever runs
+        # beside it (the report's other sections)
+        with warnings.catch_warnings(), _one_blas_thread():
+            warnings.filterwarnings("ignore", module="pyins")   # its pandas notices
             out = filters.run_feedback_filter(pva0, sx, sv, level_sd, az_sd, inc,
                                               gyro_model=gm, accel_model=am,
                                               measurements=meas, time_step=time_step)

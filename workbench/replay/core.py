@@ -359,7 +359,8 @@ def settled_scores(res: ReplayResult, names: Iterable[str], skip_fraction: float
                                       accel_bias=None if o is None else o.accel_bias)
                 s["level2"] = {k: {"position_rms_m": v["rms_horizontal_m"],
                                    "velocity_rms_mps": v["rms_velocity_mps"]}
-                               for k, v in l2.items() if k in ("kf_full", "kf_reduced", "mc")}
+                               for k, v in l2.items()
+                               if k in ("kf_full", "kf_reduced", "mc", "mc_tuned")}
             if xv is not None:
                 sc = _track_scores(*xv, x_ref, v_ref, late)
                 s["position_rms_m"], s["velocity_rms_mps"] = (sc["rms_horizontal_m"],

@@ -4,6 +4,8 @@ and the tuning of the level-1 settings on training recordings."""
 
 from __future__ import annotations
 
+import functools
+
 import dataclasses
 from collections.abc import Iterable
 
@@ -162,11 +164,14 @@ def _interp_rows(t_new, t, x):
 
 
 def level2_estimators(rec: Recording, scenario: dict | None = None) -> dict:
-    """Continuous level-2 estimators (kf_full, kf_reduced, mc) for this recording's GNSS.
+    """Continuous level-2 estimators (kf_full, kf_reduced, mc, mc_tuned) for this recording.
 
     Noise: ``S_a`` from the scenario (``level2.accel_error_psd``); ``R_x = σ_x²/f``,
     ``R_v = σ_v²/f`` from the recording's GNSS horizontal one-sigma errors at the
-    GNSS rate ``f`` (discrete σ at rate f ⇔ two-sided S = σ²/f).
+    GNSS rate ``f`` (discrete σ at rate f ⇔ two-sided S = σ²/f).  The KF gains come
+    from that noise's Riccati equation and the reduced gains are optimised for it;
+    ``mc`` is the cascade at the scenario's time constants (the paper's design) and
+    ``mc_tuned`` the cascade tuned to the same noise as the KFs.
     """
     from workbench.analysis import riccati
     from workbench.analysis.level2 import reduced_gains_optimal
@@ -185,14 +190,33 @@ def level2_estimators(rec: Recording, scenario: dict | None = None) -> dict:
     noise = Level2Noise(S_a=float(l2["accel_error_psd"]), R_x=sx ** 2 / f, R_v=sv ** 2 / f)
     K = riccati.level2_kalman(noise.S_a, noise.R_x, noise.R_v).K
     red = reduced_gains_optimal(noise)
+    Ts = _cascade_for(noise.S_a, noise.R_x, noise.R_v, float(l2["T_accel"]),
+                      float(l2["T_velocity"]), float(l2["T_position"]))
     return {
         "kf_full": level2.kalman_estimator(K, "kf_full"),
         "kf_reduced": level2.kalman_estimator(
             riccati.reduced_gain_matrix(red["K1"], red["K2"], red["K3"]), "kf_reduced"),
         "mc": level2.cascade_estimator(float(l2["T_accel"]), float(l2["T_velocity"]),
                                        float(l2["T_position"]), name="mc"),
+        "mc_tuned": level2.cascade_estimator(*Ts, name="mc_tuned"),
     }, {"S_a": noise.S_a, "R_x": noise.R_x, "R_v": noise.R_v, "sigma_x_m": sx,
-        "sigma_v_mps": sv, "gnss_rate_hz": f}
+        "sigma_v_mps": sv, "gnss_rate_hz": f,
+        "mc_tuned_time_constants_s": dict(zip(("T", "T2", "T1"), Ts, strict=True))}
+
+
+@functools.lru_cache(maxsize=16)
+def _cascade_for(S_a: float, R_x: float, R_v: float, T: float, T2: float, T1: float,
+                 ) -> tuple[float, float, float]:
+    """The cascade's ``(T, T2, T1)`` tuned to this noise (normalised cost ``J`` of
+    :func:`workbench.analysis.tuning.tune_cascade`, started from the scenario's), so that
+    ``mc`` is designed from the same noise as ``kf_full`` and ``kf_reduced``."""
+    from workbench.analysis.level2_compare import TUNE_OPTIONS
+    from workbench.analysis.tuning import tune_cascade
+    from workbench.models.errormodels import Level2Noise
+
+    t = tune_cascade(Level2Noise(S_a=S_a, R_x=R_x, R_v=R_v), start=(T, T2, T1),
+                     options=TUNE_OPTIONS)
+    return t.T, t.T2, t.T1
 
 
 def level2_replay(rec: Recording, down: np.ndarray, outage_windows: Iterable = (),

@@ -250,18 +250,23 @@ def build_document(opts: ReportOptions,
     pool = None
     pending: dict[str, tuple] = {}
     whole: dict[str, object] = {}
-    # independent sections run in the workers too, queued before the split jobs (they
-    # are the long ones); the main process runs the first section itself while the
-    # workers start, then collects everything in report order
+    # the split jobs are queued first, the costliest first (``job_cost``: the one long
+    # replay starts at once instead of after everything else), then the independent
+    # sections; the main process runs the first section itself while the workers
+    # start, then collects everything in report order
     to_pool = [ref for ref in SECTION_BUILDERS[1:] if ref not in split] if parallel else []
     try:
         if split or to_pool:
             pool = spawn_pool(WORKERS)
-            for ref in to_pool:
-                whole[ref] = pool.submit(_run_builder, ref, opts)
             for ref, mod in split.items():
                 args, why = mod.jobs(opts)
-                pending[ref] = ([pool.submit(mod.run_job, a) for a in args], why)
+                cost = getattr(mod, "job_cost", lambda a: 1.0)
+                futs: dict[int, object] = {}
+                for i in sorted(range(len(args)), key=lambda i: -cost(args[i])):
+                    futs[i] = pool.submit(mod.run_job, args[i])
+                pending[ref] = ([futs[i] for i in range(len(args))], why)
+            for ref in to_pool:
+                whole[ref] = pool.submit(_run_builder, ref, opts)
         for ref in SECTION_BUILDERS:
             if ref in whole:
                 progress(f"waiting for {ref.split(':')[1]} (worker)")

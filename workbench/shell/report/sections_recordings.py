@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from workbench import replay as lib
@@ -158,6 +160,12 @@ def run_job(job: tuple[str, bool]):
     config = {"estimators": list(lib.ESTIMATORS), "peers": list(PEERS),
               "navego_peers": list(NAV_PEERS), "call": "replay"}
     return cache.cached(cache.replay_key(path, config), compute)
+
+
+def job_cost(job: tuple[str, bool]) -> float:
+    """Rough relative cost of a job, for submitting the long ones first: NaveGo runs
+    python-ins (about a minute, most of the section), every other file a few seconds."""
+    return 10.0 if Path(job[0]).suffix.lower() == ".mat" else 1.0
 
 
 def section_recordings(opts, progress):
