@@ -304,3 +304,27 @@ def test_data_dir_defaults_to_the_shared_folder_beside_the_project(monkeypatch, 
     else:      # the suite reads the recordings from elsewhere: the message names the folder
         with pytest.raises(ValueError, match="shared/data"):
             replay.data_dir()
+
+
+def test_replay_mc_tuned_is_the_cascade_optimum_for_the_recordings_noise(data_dir):
+    """``mc_tuned`` is designed from the same noise as the KFs: its normalised cost J at
+    that noise is at most the scenario cascade's, and no better than 2 (J = 2 only for
+    the full KF itself, which the cascade's structure cannot reach)."""
+    from workbench.analysis.tuning import cascade_cost
+    from workbench.models.errormodels import Level2Noise
+    from workbench.replay.levels import level2_estimators
+    from workbench.scenario import load_scenario
+
+    rec = read_recording(data_dir / "navego" / "imu1.mat")
+    ests, noise = level2_estimators(rec)
+    assert set(ests) == {"kf_full", "kf_reduced", "mc", "mc_tuned"}
+    n = Level2Noise(S_a=noise["S_a"], R_x=noise["R_x"], R_v=noise["R_v"])
+    l2 = load_scenario()["level2"]
+    tuned = noise["mc_tuned_time_constants_s"]
+    J_tuned = cascade_cost((tuned["T"], tuned["T2"], tuned["T1"]), n)
+    J_sc = cascade_cost((l2["T_accel"], l2["T_velocity"], l2["T_position"]), n)
+    assert 2.0 < J_tuned <= J_sc
+    for f in (0.8, 1.25):        # a local minimum: every time constant scaled either way
+        for k in ("T", "T2", "T1"):
+            Ts = {**tuned, k: tuned[k] * f}
+            assert cascade_cost((Ts["T"], Ts["T2"], Ts["T1"]), n) >= J_tuned * (1 - 1e-6)
