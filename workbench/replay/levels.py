@@ -4,9 +4,8 @@ and the tuning of the level-1 settings on training recordings."""
 
 from __future__ import annotations
 
-import functools
-
 import dataclasses
+import functools
 from collections.abc import Iterable
 
 import numpy as np
@@ -209,7 +208,8 @@ def _cascade_for(S_a: float, R_x: float, R_v: float, T: float, T2: float, T1: fl
                  ) -> tuple[float, float, float]:
     """The cascade's ``(T, T2, T1)`` tuned to this noise (normalised cost ``J`` of
     :func:`workbench.analysis.tuning.tune_cascade`, started from the scenario's), so that
-    ``mc`` is designed from the same noise as ``kf_full`` and ``kf_reduced``."""
+    ``mc_tuned`` is designed from the same noise as ``kf_full`` and ``kf_reduced``; cached
+    because :func:`level2_replay` runs once per outage and per scored estimator."""
     from workbench.analysis.level2_compare import TUNE_OPTIONS
     from workbench.analysis.tuning import tune_cascade
     from workbench.models.errormodels import Level2Noise

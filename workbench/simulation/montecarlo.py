@@ -99,18 +99,22 @@ def _no_progress(msg: str, done: int, total: int) -> None:
     pass
 
 
-def _deferred(workers: int, fn, *args, progress: Progress = _no_progress):
-    """``fn(*args, progress)`` now in one spawned worker (``workers > 1``, not already in a
-    worker process), else inline when the returned callable is called; the callable gives
-    the result.  The pieces sent out use their own random streams, so the result is the
-    same bits either way; the worker reports no progress."""
+def _deferred(workers: int, local: Callable[[], dict], remote, *args):
+    """A callable giving ``local()``, or, with ``workers > 1`` outside a worker process,
+    ``remote(*args, _no_progress)`` started now in one spawned worker.
+
+    ``local`` reuses what the caller has built; ``remote`` rebuilds it from picklable
+    inputs (the level-1 configurations hold filter closures).  Both use the run's own
+    random streams, so the result is the same bits either way; the worker reports no
+    progress.
+    """
     import multiprocessing
 
     if int(workers) > 1 and multiprocessing.parent_process() is None:
         from workbench.processes import spawn_pool
 
         pool = spawn_pool(1)
-        fut = pool.submit(fn, *args, _no_progress)
+        fut = pool.submit(remote, *args, _no_progress)
 
         def result():
             try:
@@ -118,7 +122,15 @@ def _deferred(workers: int, fn, *args, progress: Progress = _no_progress):
             finally:
                 pool.shutdown()
         return result
-    return lambda: fn(*args, progress)
+    return local
+
+
+def _gnss_errors(scenario: dict, ideal: bool) -> ge.GnssErrors:
+    """The scenario's GNSS error model; with ``ideal`` its white part only."""
+    gerr = ge.gnss_errors(scenario)
+    if ideal:
+        gerr = ge.GnssErrors(S_a=gerr.S_a, R_x=gerr.R_x, R_v=gerr.R_v, rate=gerr.rate)
+    return gerr
 
 
 def _check_runs(runs) -> int:
@@ -422,8 +434,9 @@ def simulate_level1(scenario: dict, runs: int, seed: int, *, progress: Progress 
     env = {k: (Envelope(truth.n), Envelope(truth.n)) for k in acc} if keep_traces else None
     first: dict = {}
     done = 0
-    sep = _deferred(workers, _separation_level1_of, scenario, runs, seed, ideal,
-                    progress=progress) if separation else None
+    sep = _deferred(workers, lambda: _separation_level1(
+        scenario, runs, seed, params, noise, cfgs, taus, floor, ideal, progress),
+        _separation_level1_of, scenario, runs, seed, ideal) if separation else None
     for ids in chunks(runs, chunk):
         imu = simulate_imu(truth, params, seed, ids)
         scored, sums, full = _level1_pass(truth, imu, cfgs, masks, diagnostics_from="paper3",
@@ -705,8 +718,10 @@ def simulate_level2(scenario: dict, runs: int, seed: int, *, progress: Progress 
     env = None
     traces_first = None
     done = 0
-    sep = _deferred(workers, _separation_level2_of, scenario, runs, seed, tuned, ideal,
-                    progress=progress) if separation else None
+    gerr = _gnss_errors(scenario, ideal)
+    sep = _deferred(workers, lambda: _separation_level2(
+        ests, discs, gerr, runs, seed, settle, dt_g, progress),
+        _separation_level2_of, scenario, runs, seed, tuned, ideal) if separation else None
     for ids in chunks(runs, chunk):
         imu = simulate_imu(truth, imu_p, seed, ids)
         gn = simulate_gnss(truth, gnss_p, seed, ids, invalid_fill=None)
@@ -745,9 +760,6 @@ def simulate_level2(scenario: dict, runs: int, seed: int, *, progress: Progress 
         done += len(ids)
         progress("level 2", done, runs)
     out = {"runs": runs, "seed": seed, "ideal": bool(ideal), "estimators": {}}
-    gerr = ge.gnss_errors(scenario)
-    if ideal:
-        gerr = ge.GnssErrors(S_a=gerr.S_a, R_x=gerr.R_x, R_v=gerr.R_v, rate=gerr.rate)
     for name, (est_t, params) in ests.items():
         pred = _predicted_level2(est_t, gerr)
         ex, ev = acc[name]
@@ -778,15 +790,13 @@ def simulate_level2(scenario: dict, runs: int, seed: int, *, progress: Progress 
 
 def _separation_level2_of(scenario, runs, seed, tuned, ideal, progress):
     """:func:`_separation_level2` with its inputs built from the scenario (what a
-    worker process is sent)."""
+    worker process is sent: it repeats the cascade tuning, in parallel with the mission)."""
     ests = level2_time_estimators(scenario, tuned=tuned)
     dt_g = 1.0 / gnss_params_from_scenario(scenario).rate
     discs = {k: l2.discretize(e, dt_g) for k, (e, _) in ests.items()}
     settle = {k: _settle(_est_time_constant(e)) for k, (e, _) in ests.items()}
-    gerr = ge.gnss_errors(scenario)
-    if ideal:
-        gerr = ge.GnssErrors(S_a=gerr.S_a, R_x=gerr.R_x, R_v=gerr.R_v, rate=gerr.rate)
-    return _separation_level2(ests, discs, gerr, runs, seed, settle, dt_g, progress)
+    return _separation_level2(ests, discs, _gnss_errors(scenario, ideal), runs, seed, settle,
+                              dt_g, progress)
 
 
 def _separation_level2(ests, discs, noise: ge.GnssErrors, runs: int, seed: int, settle: dict,
