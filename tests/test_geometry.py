@@ -254,3 +254,36 @@ def test_rotation_vector_between_and_renormalize():
     v = a * (1.0 + 1e-6)
     err = np.abs(np.linalg.norm(geo.renormalize(v), axis=-1) - 1.0)
     assert np.max(err) < 1.5e-12 * 1.01 + 1e-15
+
+
+def test_advance_samples_is_exact_on_a_ramp_and_causal():
+    """x(t) linear: x̃_k = x(t_k + τ) exactly on a non-uniform grid; x̃_k depends on
+    samples up to k only; the sum telescopes: Σ x̃ dt = Σ x dt + τ (x_n − x_0) on a
+    uniform grid (the integrated white noise of a gyro does not grow)."""
+    rng = np.random.default_rng(3)
+    t = np.cumsum(rng.uniform(0.5e-3, 1.5e-3, 400))
+    x = np.stack([2.0 * t - 1.0, -0.5 * t + 3.0], axis=-1)
+    tau = 3.5e-3
+    y = geo.advance_samples(t, x, tau)
+    np.testing.assert_allclose(y[1:], np.stack([2.0 * (t[1:] + tau) - 1.0,
+                                                -0.5 * (t[1:] + tau) + 3.0], -1), atol=1e-12)
+    z = x.copy()
+    z[200:] = rng.standard_normal(z[200:].shape)
+    np.testing.assert_array_equal(geo.advance_samples(t, z, tau)[:200], y[:200])
+    dt = 1e-3
+    tu = dt * np.arange(1000)
+    w = rng.standard_normal((1000, 3))
+    wa = geo.advance_samples(tu, w, 0.7 * dt)
+    np.testing.assert_allclose(wa[1:].sum(0), w[1:].sum(0) + 0.7 * (w[-1] - w[0]), atol=1e-10)
+    np.testing.assert_array_equal(geo.advance_samples(tu, w, 0.0), w)
+
+
+@pytest.mark.parametrize("args, match", [
+    ((np.arange(3.0), np.zeros((3, 2)), -1.0), "delay"),
+    ((np.arange(3.0), np.zeros((3, 2)), float("nan")), "delay"),
+    ((np.arange(3.0), np.zeros((4, 2)), 1.0), "t must be"),
+    ((np.array([0.0, 2.0, 1.0]), np.zeros((3, 2)), 1.0), "increasing"),
+])
+def test_advance_samples_refuses_bad_input(args, match):
+    with pytest.raises(ValueError, match=match):
+        geo.advance_samples(*args)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 
 import numpy as np
@@ -119,7 +120,7 @@ def test_broad_settings_are_the_tuning_result_on_training_trials(data_dir):
     recs = [read_recording(p) for p in sorted((data_dir / "broad").glob("*.hdf5"))
             if p.name[:2] in replay.BROAD_TRAINING]
     assert len(recs) == 2
-    t = replay.tune_level1(recs)
+    t = replay.tune_level1(recs, gyro_delay=replay.BROAD_GYRO_DELAY_S)
     c = replay.BROAD_CONFIG
     assert t["T"] == c.T and t["calibration_tau"] == c.calibration_tau
 
@@ -130,8 +131,60 @@ def test_broad_settings_are_the_tuning_result_on_training_trials(data_dir):
     assert t["accel_gate"] == c.accel_gate and t["gate_tau"] == c.gate_tau
     assert t["angle_gate_deg"] == deg(c.angle_gate) and c.gate_timeout is None
     # the paper's scheme without the gate, tuned the same way, is not better on training
-    nogate = replay.tune_level1(recs, {"accel_gate": (None,), "angle_gate_deg": (None,)})
+    nogate = replay.tune_level1(recs, {"accel_gate": (None,), "angle_gate_deg": (None,)},
+                                gyro_delay=replay.BROAD_GYRO_DELAY_S)
     assert t["cost_deg"] <= nogate["cost_deg"]
+
+
+def _broad(data_dir, training: bool):
+    return [read_recording(p) for p in sorted((data_dir / "broad").glob("*.hdf5"))
+            if (p.name[:2] in replay.BROAD_TRAINING) == training]
+
+
+def test_broad_gyro_latency_is_identified_on_training_trials(data_dir):
+    """The shipped latency is the identification's result on 02 and 07 at the shipped
+    settings (a fixed point: those settings were tuned with it), the cost has a
+    minimum there on the grid, and removing it matters (the cost without is more
+    than twice as large: an error ω·τ about the rotation axis at up to 1400 deg/s)."""
+    r = replay.identify_gyro_delay(_broad(data_dir, True), replay.BROAD_CONFIG)
+    assert r["delay_s"] == pytest.approx(replay.BROAD_GYRO_DELAY_S, rel=1e-9)
+    c = r["costs_deg"]
+    k = r["delay_samples"]
+    assert c[k] < c[k - 0.25] and c[k] < c[k + 0.25] and c[0.0] > 2.0 * c[k]
+
+
+def test_broad_gyro_latency_helps_on_the_held_out_trials(data_dir):
+    """Identified on the training trials only, the latency lowers the default
+    estimator's inclination RMS on the translation trials and on their mean over all
+    test trials; the start-up rest is still found on every test trial (it is tested
+    on the gyro as measured, before the extrapolation raises the per-sample noise)."""
+    cfg = replay.BROAD_CONFIG
+    with_, without = [], []
+    for r in _broad(data_dir, False):
+        d1, b1 = replay.run_inertial(r, cfg, True, replay.BROAD_GYRO_DELAY_S)
+        d0, b0 = replay.run_inertial(r, cfg, True)
+        assert b1 is not None and b1 == b0
+        with_.append(metrics.inclination_rms(d1, r.reference_down_imu, r.scored_mask))
+        without.append(metrics.inclination_rms(d0, r.reference_down_imu, r.scored_mask))
+    assert len(with_) == 4
+    assert with_[0] < without[0] and with_[1] < without[1]     # trials 10 and 15
+    assert np.mean(with_) < 0.9 * np.mean(without)
+
+
+def test_replay_reports_vqf_on_the_compensated_gyro(data_dir):
+    """With a latency removed, vqf_aligned is VQF on the same advanced gyro as the
+    estimators; vqf keeps the raw samples."""
+    from workbench import geometry
+    from workbench.peers import run_peer
+
+    rec = read_recording(data_dir / BROAD10).slice(8000, 11000)
+    res = replay.replay(rec, estimators=["av"], peers=("vqf",), level2=False)
+    assert res.tuning.gyro_delay == replay.BROAD_GYRO_DELAY_S
+    aligned = dataclasses.replace(rec, gyro=geometry.advance_samples(
+        rec.time, rec.gyro, replay.BROAD_GYRO_DELAY_S))
+    np.testing.assert_array_equal(res.down["peer:vqf_aligned"], run_peer("vqf", aligned))
+    np.testing.assert_array_equal(res.down["peer:vqf"], run_peer("vqf", rec))
+    assert res.to_dict()["tuning"]["gyro_delay_s"] == replay.BROAD_GYRO_DELAY_S
 
 
 def _synthetic(n=4000, rate=100.0, accel_n=(0.5, -0.3, 0.0)):

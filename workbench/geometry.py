@@ -55,6 +55,7 @@ __all__ = [
     "body_rates_to_euler_rates",
     "cumulative_quat_product",
     "integrate_body_rates",
+    "advance_samples",
     "rot_x",
     "rot_y",
     "rot_z",
@@ -447,6 +448,48 @@ def integrate_body_rates(q0, omega, dt: float) -> np.ndarray:
     w0, w1 = w[..., :-1, :], w[..., 1:, :]
     dth = 0.5 * (w0 + w1) * dt + np.cross(w0, w1) * (dt * dt / 12.0)
     return cumulative_quat_product(q0, rotvec_to_quat(dth))
+
+
+def advance_samples(t, x, delay: float) -> np.ndarray:
+    """Samples advanced by ``delay`` by causal linear extrapolation (latency compensation).
+
+    .. math:: \\tilde x_k = x_k + \\frac{\\tau}{t_k - t_{k-1}}\\,(x_k - x_{k-1}),
+              \\qquad \\tilde x_0 = x_0 ,
+
+    which is ``x(t_k + τ)`` for a signal linear in time, using only samples up to
+    ``t_k``: a sensor whose output lags the others by ``τ`` is put back in step with
+    them without waiting for later samples.  The integral of ``x̃`` is that of ``x``
+    plus ``τ (x_n − x_0)`` (the sum telescopes), so an integrated white noise (a
+    gyro's angle random walk) does not grow; each sample's white noise does, by
+    ``√(1 + 2c + 2c²)`` with ``c = τ/dt``.
+
+    Parameters
+    ----------
+    t : array_like, shape (n,)
+        Sample times (s), increasing.
+    x : array_like, shape (n, m)
+        Samples (any unit).
+    delay : float
+        Latency to remove, ``τ`` (s, ≥ 0; 0 returns a copy).
+
+    Returns
+    -------
+    ndarray, shape (n, m)
+    """
+    t = np.asarray(t, dtype=float)
+    x = np.asarray(x, dtype=float)
+    if x.ndim != 2 or t.shape != (x.shape[0],):
+        raise ValueError(f"t must be (n,) and x (n, m), got {t.shape} and {x.shape}")
+    if not (np.isfinite(delay) and delay >= 0):
+        raise ValueError(f"delay must be finite and >= 0 s, got {delay!r}")
+    out = x.copy()
+    if delay == 0 or x.shape[0] < 2:
+        return out
+    dt = np.diff(t)
+    if not np.all(dt > 0):
+        raise ValueError("t must be increasing")
+    out[1:] += (delay / dt)[:, None] * (x[1:] - x[:-1])
+    return out
 
 
 # --- angles ------------------------------------------------------------------

@@ -443,7 +443,8 @@ def _recording_inputs(level1: InertialDesign, scenario: dict, path):
     from workbench.data import read_recording
     from workbench.data.recording import static_mask
     from workbench.export.design import design_from_config
-    from workbench.replay import REST_ACCEL_TOL, REST_GYRO_TOL, level1_configs
+    from workbench.geometry import advance_samples
+    from workbench.replay import REST_ACCEL_TOL, REST_GYRO_TOL, Tuning, level1_configs
     from workbench.simulation.level1_inertial import initial_rest_bias
 
     rec = read_recording(path)
@@ -469,4 +470,7 @@ def _recording_inputs(level1: InertialDesign, scenario: dict, path):
                                 notes=("configuration of replay for this recording",))
     rest = static_mask(g, a, rate, gyro_tol=REST_GYRO_TOL, accel_tol=REST_ACCEL_TOL)
     bias = initial_rest_bias(g, rest, rate)
+    delay = Tuning.for_recording(rec).gyro_delay   # after the rest test, as replay does
+    if delay:
+        g = advance_samples(t, g, delay)
     return level1, t, g, a, np.zeros(3) if bias is None else bias

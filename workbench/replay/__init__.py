@@ -62,6 +62,14 @@ biases of the NaveGo ADIS16405 model and well below the 20 °/s of a 30° bank a
 10 s timeout, was tried once on NaveGo and was worse, 6.1° vs 5.4°).  The
 values used are in :attr:`ReplayResult.tuning`.
 
+Gyro latency: BROAD's gyro lags its accelerometer and the optical reference by one
+sample period (:data:`BROAD_GYRO_DELAY_S`, found by :func:`identify_gyro_delay` on the
+training trials); every level-1 estimator gets the gyro advanced by it (causal
+linear extrapolation, :func:`workbench.geometry.advance_samples`, after the start-up
+rest is found on the samples as recorded), and ``tune_level1`` chose the BROAD
+settings with it removed.  Peers get the recorded samples; ``vqf_aligned`` is VQF on
+the compensated gyro.  Flights: no latency.
+
 Recordings with time gaps (PX4) are linearly resampled onto a uniform grid at
 the nominal rate for level 1 (the gaps are reported by the reader), and the
 estimate is read back at the original samples (nearest grid point).
@@ -104,11 +112,13 @@ from workbench.replay.levels import (
     gnss_problems,
     level2_replay,
     run_inertial,
+    identify_gyro_delay,
     run_level1,
     tune_level1,
 )
 from workbench.replay.settings import (
     BROAD_CONFIG,
+    BROAD_GYRO_DELAY_S,
     BROAD_TRAINING,
     BUDGET_TURN_RATE,
     DD_CLOSED,
@@ -116,6 +126,7 @@ from workbench.replay.settings import (
     ESTIMATORS,
     FAST_PEERS,
     FLIGHT_CONFIG,
+    GYRO_DELAY_GRID,
     TUNING_GRID,
     data_dir,
     recordings_in,
@@ -130,5 +141,6 @@ __all__ = [
     "export_columns", "Tuning", "Level1Output", "Estimator", "BodyFrameEstimator",
     "InertialEstimator", "AccelVertical", "BodyDoubleDeck", "ClosedDoubleDeck", "ESTIMATOR_OBJECTS",
     "gnss_problems", "settled_scores", "DD_CLOSED", "REST_ACCEL_TOL", "REST_GYRO_TOL",
-    "BUDGET_TURN_RATE", "TUNING_GRID",
+    "BUDGET_TURN_RATE", "TUNING_GRID", "BROAD_GYRO_DELAY_S", "GYRO_DELAY_GRID",
+    "identify_gyro_delay",
 ]

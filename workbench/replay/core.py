@@ -37,7 +37,9 @@ class ReplayResult:
         Estimator name -> :class:`Level1Output` (biases, turning, settings).
     estimators, peers : dict
         Name -> ``{"rms_inclination_deg": ...}`` (plus roll/pitch RMS on FRD
-        recordings with Euler references).
+        recordings with Euler references).  With a gyro latency removed
+        (:attr:`Tuning.gyro_delay`), ``peers["vqf_aligned"]`` is VQF on the same
+        compensated gyro as the estimators (``vqf`` keeps the samples as recorded).
     peer_notes : dict
         Peer name -> why it did not run.
     level2 : dict
@@ -216,6 +218,38 @@ def _run_pyins_peer(rec: Recording, res: ReplayResult, l2_ok: bool) -> None:
         res.level2["pyins"] = _track_scores(p.position_ned, p.velocity_ned, x_ref, v_ref)
 
 
+def _level1_peers(rec: Recording, res: "ReplayResult", peers, progress) -> None:
+    """The attitude peers on the recorded samples, and ``vqf_aligned`` with a latency."""
+    import dataclasses
+
+    from workbench import peers as peerlib
+
+    for p in peers or ():
+        choice("peer", p, peerlib.ALL_PEERS)
+        if p in peerlib.NAV_PEERS:
+            continue
+        progress(f"peer: {p}")
+        out = peerlib.run_peers(rec, [p])
+        if p in out.down:
+            res.down[f"peer:{p}"] = out.down[p]
+            res.peers[p] = _scores(rec, out.down[p])
+        else:
+            res.peer_notes[p] = out.notes[p]
+    if not (res.tuning.gyro_delay and "vqf" in res.peers):
+        return
+    # VQF fed the gyro the workbench's estimators see: the latency's share of a gap
+    progress("peer: vqf on the latency-compensated gyro")
+    aligned = dataclasses.replace(rec, gyro=geometry.advance_samples(
+        rec.time, rec.gyro, res.tuning.gyro_delay))
+    out = peerlib.run_peers(aligned, ["vqf"])
+    if "vqf" in out.down:
+        res.down["peer:vqf_aligned"] = out.down["vqf"]
+        res.peers["vqf_aligned"] = _scores(rec, out.down["vqf"])
+        res.notes.append(f"vqf_aligned: VQF on the gyro advanced by the identified latency "
+                         f"({1e3 * res.tuning.gyro_delay:.1f} ms), as the level-1 "
+                         f"estimators see it; vqf has the samples as recorded")
+
+
 def replay(rec: Recording, estimators: Iterable[str | Estimator] | None = None,
            peers: Iterable[str] | None = FAST_PEERS, level2: bool = True,
            outages_s: Iterable[float] = (30.0, 60.0), budget: bool = True,
@@ -246,8 +280,6 @@ def replay(rec: Recording, estimators: Iterable[str | Estimator] | None = None,
         No reference to score against, unknown estimator or peer, an estimator
         asked for whose inputs the recording lacks.
     """
-    from workbench import peers as peerlib
-
     if rec.reference is None:
         raise ValueError(f"{rec.name}: the recording has no reference attitude to score against")
     if not rec.scored_mask.any():
@@ -259,7 +291,7 @@ def replay(rec: Recording, estimators: Iterable[str | Estimator] | None = None,
     elif bad:
         res.notes.append("GNSS unusable (" + "; ".join(bad) + "): level 1 only")
     ests = _resolve(rec, estimators, res.notes)
-    ctx = _Context(rec, res.tuning.config)
+    ctx = _Context(rec, res.tuning.config, res.tuning.gyro_delay)
     for e in ests:
         progress(f"level 1: {e.name}")
         o = ctx.output(e)
@@ -268,17 +300,7 @@ def replay(rec: Recording, estimators: Iterable[str | Estimator] | None = None,
         res.estimators[e.name] = _scores(rec, o.down)
         if e.name == DEFAULT_ESTIMATOR:
             res.turning = o.turning
-    for p in peers or ():
-        choice("peer", p, peerlib.ALL_PEERS)
-        if p in peerlib.NAV_PEERS:
-            continue
-        progress(f"peer: {p}")
-        out = peerlib.run_peers(rec, [p])
-        if p in out.down:
-            res.down[f"peer:{p}"] = out.down[p]
-            res.peers[p] = _scores(rec, out.down[p])
-        else:
-            res.peer_notes[p] = out.notes[p]
+    _level1_peers(rec, res, peers, progress)
     l2_ok = level2 and rec.gnss is not None and not bad and rec.reference.track is not None \
         and rec.reference.track.position_ned is not None and rec.reference.yaw is not None
     if l2_ok:

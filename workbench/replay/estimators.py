@@ -23,6 +23,7 @@ from workbench.replay.levels import (
 )
 from workbench.replay.settings import (
     BROAD_CONFIG,
+    BROAD_GYRO_DELAY_S,
     BROAD_TRAINING,
     BUDGET_TURN_RATE,
     DD_CLOSED,
@@ -71,6 +72,9 @@ class Tuning:
         Whether this recording is one of them.
     reason : str
         One line on the choice.
+    gyro_delay : float
+        Latency of the gyro behind the accelerometer and the reference (s), removed
+        before every level-1 estimator (``gyro_delay`` of :func:`run_level1`); 0 for flights.
     """
 
     config: Level1Config
@@ -78,6 +82,7 @@ class Tuning:
     tuned_on: tuple = ()
     is_training_data: bool = False
     reason: str = ""
+    gyro_delay: float = 0.0
 
     @classmethod
     def for_recording(cls, rec: Recording) -> "Tuning":
@@ -85,7 +90,8 @@ class Tuning:
         if rec.kind == "broad":
             return cls(BROAD_CONFIG, "tune_level1", tuple(f"broad/{p}" for p in BROAD_TRAINING),
                        rec.name[:2] in BROAD_TRAINING,
-                       "TUNING_GRID on the BROAD rotation trials; the other trials are test data")
+                       "TUNING_GRID on the BROAD rotation trials, gyro latency identified on the "
+                       "same trials; the other trials are test data", BROAD_GYRO_DELAY_S)
         return cls(FLIGHT_CONFIG, "a_priori", (), False,
                    "T = scenario default; threshold 10 deg/s > 3 deg/s gyro turn-on bias and "
                    "< 20 deg/s turn rate; no acceleration gate")
@@ -102,7 +108,7 @@ class Tuning:
                 "angle_gate_deg": deg(c.angle_gate), "gate_tau": c.gate_tau,
                 "gate_timeout_s": c.gate_timeout, "method": self.method,
                 "tuned_on": list(self.tuned_on), "is_training_data": self.is_training_data,
-                "reason": self.reason, "source": src}
+                "reason": self.reason, "source": src, "gyro_delay_s": self.gyro_delay}
 
 
 @dataclass
@@ -123,8 +129,8 @@ class Level1Output:
 class _Context:
     """A recording, its level-1 settings and the outputs computed so far (by name)."""
 
-    def __init__(self, rec: Recording, config: Level1Config):
-        self.rec, self.config, self.outputs = rec, config, {}
+    def __init__(self, rec: Recording, config: Level1Config, gyro_delay: float = 0.0):
+        self.rec, self.config, self.gyro_delay, self.outputs = rec, config, gyro_delay, {}
         self._noise = None
 
     @property
@@ -184,7 +190,8 @@ class BodyFrameEstimator(Estimator):
         return c
 
     def run(self, ctx: _Context) -> Level1Output:
-        r = run_level1(ctx.rec, self.config(ctx.config, ctx.level1_noise))
+        r = run_level1(ctx.rec, self.config(ctx.config, ctx.level1_noise),
+                       gyro_delay=ctx.gyro_delay)
         return Level1Output(r.down, r.turning, r.gyro_bias)
 
 
@@ -196,7 +203,7 @@ class InertialEstimator(Estimator):
     scheme: bool = False
 
     def run(self, ctx: _Context) -> Level1Output:
-        d, b0, turning = _run_inertial(ctx.rec, ctx.config, self.scheme)
+        d, b0, turning = _run_inertial(ctx.rec, ctx.config, self.scheme, ctx.gyro_delay)
         return Level1Output(d, turning, info={"inertial_gyro_bias_dps": b0})
 
 
@@ -225,7 +232,7 @@ class BodyDoubleDeck(Estimator):
         first = ESTIMATOR_OBJECTS[self.first_pass]
         corr = double_deck_correction(ctx.rec, ctx.output(first).down)
         r = run_level1(ctx.rec, first.config(ctx.config, ctx.level1_noise),
-                       accel_correction=corr)
+                       accel_correction=corr, gyro_delay=ctx.gyro_delay)
         return Level1Output(r.down, r.turning, r.gyro_bias,
                             info={"double_deck": {"filter": DD_FILTER, "T": DD_T}})
 

@@ -16,7 +16,7 @@ from workbench.data.recording import Recording
 from workbench.simulation import level1
 from workbench.simulation.level1 import Level1Config
 from workbench.validate import positive
-from workbench.replay.settings import DD_FILTER, DD_T, TUNING_GRID
+from workbench.replay.settings import DD_FILTER, DD_T, GYRO_DELAY_GRID, TUNING_GRID
 
 # ------------------------------------------------------------------------------ level 1
 
@@ -41,7 +41,7 @@ def _uniform(rec: Recording) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nda
 
 def run_level1(rec: Recording, config: Level1Config, accel_correction: np.ndarray | None = None,
                gyro_offset: np.ndarray | None = None, accel_offset: np.ndarray | None = None,
-               ) -> level1.Level1Result:
+               gyro_delay: float = 0.0) -> level1.Level1Result:
     """Level 1 on a recording; outputs at the recording's samples.
 
     Parameters
@@ -53,6 +53,9 @@ def run_level1(rec: Recording, config: Level1Config, accel_correction: np.ndarra
         specific force before the AV is formed (the double-deck coupling).
     gyro_offset, accel_offset : ndarray, shape (3,), optional
         Constant biases (rad/s, m/s²) subtracted from the sensors (error budget).
+    gyro_delay : float
+        Latency of the gyro behind the accelerometer (s), removed by causal
+        extrapolation (:func:`workbench.geometry.advance_samples`) on the uniform grid.
 
     Returns
     -------
@@ -60,6 +63,7 @@ def run_level1(rec: Recording, config: Level1Config, accel_correction: np.ndarra
         ``down``, ``gyro_bias`` shape (n, 3), ``turning`` shape (n,), at ``rec.time``.
     """
     tu, g, a, idx = _uniform(rec)
+    g = geometry.advance_samples(tu, g, gyro_delay) if gyro_delay else g
     if gyro_offset is not None:
         g = g - np.asarray(gyro_offset, float)
     if accel_offset is not None:
@@ -92,14 +96,15 @@ REST_GNSS_SPEED = 0.3
 
 
 def run_inertial(rec: Recording, config: Level1Config, scheme: bool = False,
-                 ) -> tuple[np.ndarray, list | None]:
+                 gyro_delay: float = 0.0) -> tuple[np.ndarray, list | None]:
     """``paper3_inertial`` (or, with ``scheme``, ``paper3_inertial_cal``) on a recording.
 
     Returns the down vector (n, 3) at ``rec.time`` and the start-up gyro bias removed
     (deg/s; None if the recording does not start at rest).  ``config`` gives F, T and,
-    for the scheme, the turn threshold and the calibration time constant.
+    for the scheme, the turn threshold and the calibration time constant; the gyro is
+    advanced by ``gyro_delay`` (s) after the rest is found on the samples as measured.
     """
-    d, b, _ = _run_inertial(rec, config, scheme)
+    d, b, _ = _run_inertial(rec, config, scheme, gyro_delay)
     return d, b
 
 
@@ -336,9 +341,10 @@ def gnss_problems(rec: Recording) -> list[str]:
 
 # ------------------------------------------------------------------------------ tuning
 
-def tune_level1(recs: list[Recording], grid: dict | None = None) -> dict:
+def tune_level1(recs: list[Recording], grid: dict | None = None,
+                gyro_delay: float = 0.0) -> dict:
     """Choose ``T``, ``τ``, the yaw-rate threshold and the gates of ``paper3_cal`` on
-    ``recs`` (training set).
+    ``recs`` (training set), their gyro advanced by ``gyro_delay`` (s, as :func:`run_level1`).
 
     Cost: the RMS over the recordings of each one's inclination RMS (rad).  Grid
     :data:`TUNING_GRID` (all combinations; ``gate_tau`` only with a gate on);
@@ -369,7 +375,8 @@ def tune_level1(recs: list[Recording], grid: dict | None = None) -> dict:
             cfg = cfg.validated()
         except ValueError:
             continue
-        c = [metrics.inclination_rms(run_level1(r, cfg).down, r.reference_down_imu,
+        c = [metrics.inclination_rms(run_level1(r, cfg, gyro_delay=gyro_delay).down,
+                                     r.reference_down_imu,
                                      r.scored_mask) for r in recs]
         cost = float(np.sqrt(np.mean(np.square(c))))
         if best is None or cost < best[0]:
@@ -379,7 +386,7 @@ def tune_level1(recs: list[Recording], grid: dict | None = None) -> dict:
 
 
 
-def _run_inertial(rec: Recording, config: Level1Config, scheme: bool):
+def _run_inertial(rec: Recording, config: Level1Config, scheme: bool, gyro_delay: float = 0.0):
     """(down, start-up bias deg/s or None, turning or None) of the frame-I estimators."""
     from workbench.data.recording import static_mask
     from workbench.simulation.level1_inertial import (
@@ -391,6 +398,8 @@ def _run_inertial(rec: Recording, config: Level1Config, scheme: bool):
     tu, g, a, idx = _uniform(rec)
     rest = static_mask(g, a, rec.rate_hz, gyro_tol=REST_GYRO_TOL, accel_tol=REST_ACCEL_TOL)
     bias = initial_rest_bias(g, rest, rec.rate_hz)
+    if gyro_delay:   # after the rest test: extrapolation raises the per-sample noise
+        g = geometry.advance_samples(tu, g, gyro_delay)
     turning = None
     if scheme:
         d, _, turning = estimate_inertial_scheme(
@@ -402,3 +411,39 @@ def _run_inertial(rec: Recording, config: Level1Config, scheme: bool):
     pick = (lambda x: x) if idx is None else (lambda x: x[idx])
     return pick(d), (None if bias is None else [float(x) for x in np.rad2deg(bias)]), \
         None if turning is None else pick(turning)
+
+
+def identify_gyro_delay(recs: list[Recording], config: Level1Config,
+                        grid: Iterable[float] = GYRO_DELAY_GRID) -> dict:
+    """The gyro's latency behind the accelerometer and the reference, from ``recs``.
+
+    For each candidate ``τ = c·dt`` (``c`` in ``grid``, sample periods; ``dt`` the
+    median sample period of the recordings) the any-orientation level 1
+    (``paper3_inertial_cal`` with ``config``'s F, T, τ_cal and threshold) runs on the
+    gyro advanced by ``τ`` (:func:`run_inertial`); the cost is the RMS over the
+    recordings of each one's inclination RMS against the reference, and the first
+    candidate of least cost wins (strict ``<``: ties go to the smaller delay).
+    A lag of the gyro makes the estimate lag the attitude by as much, an error of
+    ``|ω|·τ`` about the rotation axis, so the fast-rotation trials pin it down.
+
+    Returns
+    -------
+    dict
+        ``delay_s``, ``delay_samples``, ``cost_deg`` (the winner's) and ``costs_deg``
+        (candidate in sample periods -> cost, deg), ``tuned_on`` (names).
+    """
+    if not recs:
+        raise ValueError("identify_gyro_delay needs at least one recording")
+    dt = float(np.median(np.concatenate([np.diff(r.time) for r in recs])))
+    costs = {}
+    for c in grid:
+        c = float(c)
+        e = [metrics.inclination_rms(_run_inertial(r, config, True, c * dt)[0],
+                                     r.reference_down_imu, r.scored_mask) for r in recs]
+        costs[c] = float(np.rad2deg(np.sqrt(np.mean(np.square(e)))))
+    best = None
+    for c, v in costs.items():
+        if best is None or v < costs[best]:
+            best = c
+    return {"delay_s": best * dt, "delay_samples": best, "cost_deg": costs[best],
+            "costs_deg": costs, "tuned_on": [r.name for r in recs]}

@@ -12,9 +12,10 @@ from workbench.simulation.level1 import Level1Config
 
 BROAD_TRAINING = ("02", "07")
 #: Level-1 settings for BROAD: the result of ``tune_level1`` on :data:`BROAD_TRAINING`
-#: over :data:`TUNING_GRID` (checked by the tests).
+#: over :data:`TUNING_GRID` with the gyro latency :data:`BROAD_GYRO_DELAY_S` removed
+#: (checked by the tests; without it the same grid gave τ = 30 s and a 0.5 m/s² gate).
 BROAD_CONFIG = Level1Config(filter="paper3", T=4.0, gv_correction=True, calibration=True,
-                            calibration_tau=30.0, turn_threshold=None, accel_gate=0.5,
+                            calibration_tau=100.0, turn_threshold=None, accel_gate=1.0,
                             angle_gate=float(np.deg2rad(20.0)))
 #: Level-1 settings for flight recordings (a priori, see the module docstring).
 FLIGHT_CONFIG = Level1Config(filter="paper3", T=1.0, gv_correction=True, calibration=True,
@@ -25,11 +26,19 @@ FLIGHT_CONFIG = Level1Config(filter="paper3", T=1.0, gv_correction=True, calibra
 TUNING_GRID = {"T": (2.0, 4.0, 8.0), "calibration_tau": (30.0, 100.0),
                "turn_threshold_dps": (None, 60.0), "accel_gate": (None, 0.5, 1.0, 2.0),
                "angle_gate_deg": (None, 10.0, 20.0), "gate_tau": (None, 0.05)}
+#: Latency of BROAD's gyro behind its accelerometer and the optical reference (s): one
+#: sample period (3.5 ms at 285.714 Hz), identified by ``identify_gyro_delay`` on
+#: :data:`BROAD_TRAINING` over :data:`GYRO_DELAY_GRID` (checked by the tests), removed by
+#: causal extrapolation before every level-1 estimator (peers get the raw samples).
+BROAD_GYRO_DELAY_S = 0.0035
+#: Candidate gyro latencies of ``identify_gyro_delay``, in sample periods.
+GYRO_DELAY_GRID = (0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5)
 ESTIMATORS = ("paper3_cal", "paper3_cal_nogate", "paper3", "aperiodic", "astatic3", "kf2",
               "paper3_inertial", "paper3_inertial_cal", "av", "paper3_cal_dd", "double_deck")
 #: The best any-orientation form on the BROAD tuning trials 02 and 07 (inclination RMS
-#: over the two, deg: paper3_inertial_cal 1.207, paper3_inertial 1.217, body-frame
-#: paper3_cal 1.47); chosen on those trials only.  Body-frame forms stay available by name.
+#: over the two, deg, gyro latency removed: paper3_inertial_cal 0.538, paper3_inertial
+#: 0.556, body-frame paper3_cal 1.365; before it was removed 1.207, 1.217, 1.47); chosen
+#: on those trials only.  Body-frame forms stay available by name.
 DEFAULT_ESTIMATOR = "paper3_inertial_cal"
 #: Settings of the closed double deck (``double_deck``), chosen on the seeded simulation
 #: with turns of ``tests/test_double_deck.py``: F = paper3 with T = 4 s at the GNSS rate

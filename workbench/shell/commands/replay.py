@@ -150,7 +150,9 @@ def render(r: dict) -> str:
     t = r["tuning"]
     lines += ["", f"Default level-1 estimator: {r['default_estimator']}",
               f"Settings: T = {t['T']:g} s, tau = {t['calibration_tau']:g} s, threshold "
-                  f"{_f(t['turn_threshold_dps'], '.0f')} deg/s — {t['source']}"]
+                  f"{_f(t['turn_threshold_dps'], '.0f')} deg/s"
+              + (f", gyro latency {1e3 * t['gyro_delay_s']:.1f} ms removed"
+                 if t.get("gyro_delay_s") else "") + f" — {t['source']}"]
     if "export" in r:
         lines.append(f"Wrote {r['export']['rows']} rows to {r['export']['path']}")
     for i in r.get("issues", []):

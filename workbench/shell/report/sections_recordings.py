@@ -178,6 +178,33 @@ def section_recordings(opts, progress):
     return assemble(opts, results, progress, why)
 
 
+def _broad_default_finding(broad, Finding) -> list:
+    """The default estimator against VQF over the BROAD trials not used for tuning."""
+    d = lib.DEFAULT_ESTIMATOR
+    test = [r for r in broad if not r.tuning.is_training_data and "vqf" in r.peers
+            and d in r.estimators]
+    if not test:
+        return []
+
+    def mean(key, peer=False):
+        return float(np.mean([(r.peers if peer else r.estimators)[key]["rms_inclination_deg"]
+                              for r in test]))
+
+    ours, vqf = mean(d), mean("vqf", True)
+    aligned = (f"; VQF fed the same latency-compensated gyro {mean('vqf_aligned', True):.3f}° "
+               f"({ours / mean('vqf_aligned', True):.2f}×)"
+               if all("vqf_aligned" in r.peers for r in test) else "")
+    delay = test[0].tuning.gyro_delay
+    return [Finding(
+        "The default level-1 estimator is as good as VQF on the BROAD test trials",
+        "(a workbench target, not the paper's claim)",
+        f"{d}: mean inclination RMS {ours:.3f}° over the {len(test)} trials not used for "
+        f"tuning, VQF {vqf:.3f}° ({ours / vqf:.2f}×){aligned}; the gyro's latency "
+        f"({1e3 * delay:.1f} ms, identified on the training trials) is removed before the "
+        f"workbench's estimators",
+        "confirmed" if ours <= vqf else "not confirmed")]
+
+
 def assemble(opts, results, progress, why: str | None = None):
     """The section from the replay results of :func:`run_job` (in :func:`jobs` order)."""
     from workbench.peers import PEERS
@@ -197,7 +224,12 @@ def assemble(opts, results, progress, why: str | None = None):
         "and while the EKF is the active AHRS). "
         f"Level-1 settings: BROAD {_settings(lib.BROAD_CONFIG)}, tuned on the rotation trials "
         f"{', '.join(lib.BROAD_TRAINING)} only (marked *); the translation and disturbed trials "
-        f"are test data. Flight recordings: {_settings(lib.FLIGHT_CONFIG)}, a priori. "
+        f"are test data. BROAD's gyro lags its accelerometer and the optical reference by "
+        f"{1e3 * lib.BROAD_GYRO_DELAY_S:.1f} ms (one sample period, identified on the same "
+        f"training trials): every workbench estimator gets the gyro advanced by that much "
+        f"(causal linear extrapolation), the peers get the samples as recorded, and "
+        f"vqf_aligned is VQF on the compensated gyro. "
+        f"Flight recordings: {_settings(lib.FLIGHT_CONFIG)}, a priori. "
         "paper3_cal_nogate is paper3_cal with the acceleration gate off (the AV is then cut "
         "only by the yaw rate, as in the paper). paper3_inertial is the paper's formula "
         "x̂ = x_GV − F(p)(x_GV − x_AV) with the same F and T, applied to gravity vectors in the "
@@ -208,7 +240,7 @@ def assemble(opts, results, progress, why: str | None = None):
         "carried by the gyros) and in-flight calibration (the bias across the vertical from the "
         "rate of the filtered vertical), with paper3_cal's threshold and τ."))
     names = [n for n in lib.ESTIMATORS if any(n in r.estimators for r in results)]
-    peers = [n for n in PEERS if any(n in r.peers for r in results)]
+    peers = [n for n in (*PEERS, "vqf_aligned") if any(n in r.peers for r in results)]
     head = ["recording", *names, *(f"{p} (peer)" for p in peers)]
     rows = []
     for r in results:
@@ -296,6 +328,7 @@ def assemble(opts, results, progress, why: str | None = None):
                     f"{r.peers['vqf']['rms_inclination_deg']:.2f}°" for r in vq) + ")",
                 "confirmed" if len(wins_i) == len(broad) else
                 f"partly ({len(wins_i)}/{len(broad)})"))
+        findings.extend(_broad_default_finding(broad, Finding))
     nav = [r for r in results if r.budget]
     for r in nav:
         e = r.estimators
