@@ -359,6 +359,35 @@ def test_data_dir_defaults_to_the_shared_folder_beside_the_project(monkeypatch, 
             replay.data_dir()
 
 
+def test_level2_is_designed_from_the_noise_identified_in_the_innovations(data_dir):
+    """On NaveGo the S_a fitted to Z2's third differences is used (not the scenario's),
+    the fitted white part agrees with the GNSS file's stated velocity sigma (within
+    15 %; measured 7.5 %), the model fits the lags (relative residual below 25 %;
+    measured 13 %), and the KF designed from it beats GNSS alone in velocity after
+    the first 10 % (measured 0.046 against 0.073 m/s; with the scenario's S_a 0.107)."""
+    rec = read_recording(data_dir / "navego" / "imu1.mat")
+    res = replay.replay(rec, estimators=["double_deck"], peers=(), outages_s=(), budget=False)
+    n = res.level2_noise
+    assert n["S_a_source"] == "identified from Z2" and n["S_a"] == n["identified"]["S_a"]
+    assert n["S_a"] > 10 * n["S_a_scenario"]
+    assert n["identified"]["sigma_v_mps"] == pytest.approx(n["sigma_v_mps"], rel=0.15)
+    assert n["identified"]["rms_relative_residual"] < 0.25
+    s = replay.settled_scores(res, ["double_deck", "gnss_alone"])
+    assert s["double_deck"]["level2"]["kf_full"]["velocity_rms_mps"] < \
+        s["gnss_alone"]["velocity_rms_mps"]
+
+
+def test_level2_falls_back_to_the_scenario_when_s_a_cannot_be_identified():
+    from workbench.replay.levels import identify_from_innovations
+
+    t = np.cumsum(np.r_[0.0, np.full(99, 0.2)])
+    t[50:] += 0.05                                   # one irregular epoch
+    fit, why = identify_from_innovations(t, np.zeros((2, 100)))
+    assert fit is None and "uniformly" in why
+    fit, why = identify_from_innovations(0.2 * np.arange(20), np.zeros((2, 20)))
+    assert fit is None and "at least 40" in why
+
+
 def test_replay_mc_tuned_is_the_cascade_optimum_for_the_recordings_noise(data_dir):
     """``mc_tuned`` is designed from the same noise as the KFs: its normalised cost J at
     that noise is at most the scenario cascade's, and no better than 2 (J = 2 only for

@@ -167,15 +167,18 @@ def _interp_rows(t_new, t, x):
     return np.stack([np.interp(t_new, t, x[:, i]) for i in range(x.shape[1])], axis=-1)
 
 
-def level2_estimators(rec: Recording, scenario: dict | None = None) -> dict:
+def level2_estimators(rec: Recording, scenario: dict | None = None,
+                      identified=None) -> dict:
     """Continuous level-2 estimators (kf_full, kf_reduced, mc, mc_tuned) for this recording.
 
-    Noise: ``S_a`` from the scenario (``level2.accel_error_psd``); ``R_x = σ_x²/f``,
-    ``R_v = σ_v²/f`` from the recording's GNSS horizontal one-sigma errors at the
-    GNSS rate ``f`` (discrete σ at rate f ⇔ two-sided S = σ²/f).  The KF gains come
-    from that noise's Riccati equation and the reduced gains are optimised for it;
-    ``mc`` is the cascade at the scenario's time constants (the paper's design) and
-    ``mc_tuned`` the cascade tuned to the same noise as the KFs.
+    Noise: ``S_a`` identified from the recording's own innovations when ``identified``
+    (a :class:`workbench.analysis.noise_id.Level2NoiseFit`) is given, else the
+    scenario's (``level2.accel_error_psd``); ``R_x = σ_x²/f``, ``R_v = σ_v²/f`` from
+    the recording's GNSS horizontal one-sigma errors at the GNSS rate ``f`` (discrete
+    σ at rate f ⇔ two-sided S = σ²/f).  The KF gains come from that noise's Riccati
+    equation and the reduced gains are optimised for it; ``mc`` is the cascade at the
+    scenario's time constants (the paper's design) and ``mc_tuned`` the cascade tuned
+    to the same noise as the KFs.
     """
     from workbench.analysis import riccati
     from workbench.analysis.level2 import reduced_gains_optimal
@@ -191,7 +194,8 @@ def level2_estimators(rec: Recording, scenario: dict | None = None) -> dict:
         float(sc["gnss"]["position_sigma_m"])
     sv = float(np.mean(np.atleast_1d(g.velocity_std)[:2])) if g.velocity_std is not None else \
         float(sc["gnss"]["velocity_sigma_mps"])
-    noise = Level2Noise(S_a=float(l2["accel_error_psd"]), R_x=sx ** 2 / f, R_v=sv ** 2 / f)
+    S_a = float(l2["accel_error_psd"]) if identified is None else identified.S_a
+    noise = Level2Noise(S_a=S_a, R_x=sx ** 2 / f, R_v=sv ** 2 / f)
     K = riccati.level2_kalman(noise.S_a, noise.R_x, noise.R_v).K
     red = reduced_gains_optimal(noise)
     Ts = _cascade_for(noise.S_a, noise.R_x, noise.R_v, float(l2["T_accel"]),
@@ -205,7 +209,28 @@ def level2_estimators(rec: Recording, scenario: dict | None = None) -> dict:
         "mc_tuned": level2.cascade_estimator(*Ts, name="mc_tuned"),
     }, {"S_a": noise.S_a, "R_x": noise.R_x, "R_v": noise.R_v, "sigma_x_m": sx,
         "sigma_v_mps": sv, "gnss_rate_hz": f,
+        "S_a_source": "scenario" if identified is None else "identified from Z2",
+        "S_a_scenario": float(l2["accel_error_psd"]),
+        "identified": None if identified is None else identified.to_dict(),
         "mc_tuned_time_constants_s": dict(zip(("T", "T2", "T1"), Ts, strict=True))}
+
+
+def identify_from_innovations(tg: np.ndarray, z2: np.ndarray):
+    """``S_a`` (and ``σ_v``) of this recording from ``Z2`` at the GNSS epochs, or the
+    reason it cannot be identified (a uniform GNSS rate within 1 % is needed).
+
+    Returns ``(fit or None, reason or None)``; ``z2`` shape (axes, m) in m/s.
+    """
+    from workbench.analysis.noise_id import identify_level2_noise
+
+    d = np.diff(tg)
+    dtg = float(np.median(d))
+    if d.size < 2 or np.abs(d - dtg).max() > 0.01 * dtg:
+        return None, "GNSS epochs not uniformly spaced: S_a from the scenario"
+    try:
+        return identify_level2_noise(z2, dtg), None
+    except ValueError as e:
+        return None, f"S_a from the scenario ({e})"
 
 
 @functools.lru_cache(maxsize=16)
@@ -248,7 +273,9 @@ def level2_replay(rec: Recording, down: np.ndarray, outage_windows: Iterable = (
         ``gnss_alone`` (RMS of the GNSS fixes themselves over the fixes kept),
         ``ins_alone`` and, with outages, ``outage_end_error_m`` per estimator.
     noise : dict
-        The level-2 noise intensities used (:func:`level2_estimators`).
+        The level-2 noise intensities used (:func:`level2_estimators`): ``S_a``
+        identified from this ``Z2`` (:func:`identify_from_innovations`) when it can
+        be, else the scenario's (``S_a_note`` says why).
     """
     from workbench.simulation import level2
     from workbench.simulation.strapdown import strapdown_ned
@@ -280,7 +307,12 @@ def level2_replay(rec: Recording, down: np.ndarray, outage_windows: Iterable = (
                                                                             tr.velocity_ned)
     # per horizontal axis: z[axis, epoch, (Z1, Z2)]
     z = np.stack([np.stack([xi[:, i] - xg[:, i], vi[:, i] - vg[:, i]], -1) for i in (0, 1)])
-    ests, noise = level2_estimators(rec, scenario)
+    # the level-2 design noise from this recording's own innovations (every fix, also
+    # those an outage blanks: the design is the recording's, the outage tests it)
+    fit, why = identify_from_innovations(tg, z[:, :, 1])
+    ests, noise = level2_estimators(rec, scenario, fit)
+    if why is not None:
+        noise["S_a_note"] = why
     dtg = float(np.median(np.diff(tg)))
 
     late = np.ones(tg.size, bool) if score_after_s is None else tg >= score_after_s

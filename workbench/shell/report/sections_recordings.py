@@ -86,7 +86,7 @@ def _flight_finding(res, Finding):
     """The verdict "double deck vs a full INS/GNSS Kalman filter on a flight"."""
     s = lib.settled_scores(res, ["double_deck", "peer:pyins", "gnss_alone"])
     dd, py, gn = s["double_deck"], s["peer:pyins"], s["gnss_alone"]
-    l2 = dd["level2"]["mc"]
+    l2, tu, kf = dd["level2"]["mc"], dd["level2"]["mc_tuned"], dd["level2"]["kf_full"]
     tilt = dd["tilt_rms_rad"] / py["tilt_rms_rad"]
     pos = l2["position_rms_m"] / py["position_rms_m"]
     vel = l2["velocity_rms_mps"] / py["velocity_rms_mps"]
@@ -102,7 +102,10 @@ def _flight_finding(res, Finding):
         f"({tilt:.3g}×); horizontal position (level 2 mc) {l2['position_rms_m']:.2f} m vs "
         f"{py['position_rms_m']:.2f} m ({pos:.3g}×); velocity {l2['velocity_rms_mps']:.3f} vs "
         f"{py['velocity_rms_mps']:.3f} m/s ({vel:.3g}×; GNSS alone "
-        f"{gn['velocity_rms_mps']:.3f} m/s); level 1 runs {speed:.0f}× faster",
+        f"{gn['velocity_rms_mps']:.3f} m/s); designed from the flight's identified noise "
+        f"(mc_tuned) {tu['position_rms_m']:.2f} m, {tu['velocity_rms_mps']:.3f} m/s, "
+        f"kf_full {kf['position_rms_m']:.2f} m, {kf['velocity_rms_mps']:.3f} m/s; "
+        f"level 1 runs {speed:.0f}× faster",
         "confirmed" if met else "not confirmed")
 
 
@@ -265,7 +268,9 @@ def assemble(opts, results, progress, why: str | None = None):
             s.add(Table(["level 2", "pos RMS (m)", "vel RMS (m/s)",
                          *(f"pos RMS with {o} outage (m)" for o in r.level2_outages)], rows,
                         caption=f"{r.recording.name}: horizontal errors against the reference "
-                                f"track (attitude from {r.level2_noise['attitude_from']}, yaw "
+                                f"track (S_a {r.level2_noise['S_a']:.2g} m²/s⁵, "
+                                f"{r.level2_noise['S_a_source']}; "
+                                f"attitude from {r.level2_noise['attitude_from']}, yaw "
                                 f"from the reference)."))
             best = min((k for k in l2 if k not in ("gnss_alone", "ins_alone", "pyins")),
                        key=lambda k: l2[k]["rms_horizontal_m"])
