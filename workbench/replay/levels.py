@@ -7,6 +7,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 from collections.abc import Iterable
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.signal
@@ -17,6 +18,9 @@ from workbench.simulation import level1
 from workbench.simulation.level1 import Level1Config
 from workbench.validate import positive
 from workbench.replay.settings import DD_FILTER, DD_T, GYRO_DELAY_GRID, TUNING_GRID
+
+if TYPE_CHECKING:
+    from workbench.analysis.noise_id import Level2NoiseFit
 
 # ------------------------------------------------------------------------------ level 1
 
@@ -168,7 +172,7 @@ def _interp_rows(t_new, t, x):
 
 
 def level2_estimators(rec: Recording, scenario: dict | None = None,
-                      identified=None) -> dict:
+                      identified: "Level2NoiseFit | None" = None) -> tuple[dict, dict]:
     """Continuous level-2 estimators (kf_full, kf_reduced, mc, mc_tuned) for this recording.
 
     Noise: ``S_a`` identified from the recording's own innovations when ``identified``
@@ -215,7 +219,8 @@ def level2_estimators(rec: Recording, scenario: dict | None = None,
         "mc_tuned_time_constants_s": dict(zip(("T", "T2", "T1"), Ts, strict=True))}
 
 
-def identify_from_innovations(tg: np.ndarray, z2: np.ndarray):
+def identify_from_innovations(tg: np.ndarray, z2: np.ndarray,
+                              ) -> tuple["Level2NoiseFit | None", str | None]:
     """``S_a`` (and ``σ_v``) of this recording from ``Z2`` at the GNSS epochs, or the
     reason it cannot be identified (a uniform GNSS rate within 1 % is needed).
 
