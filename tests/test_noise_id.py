@@ -46,29 +46,32 @@ def test_third_difference_variance_is_20_sigma2_plus_Sa_L3(m):
 
 def test_identification_is_unbiased_over_seeds():
     """40 records of 3000 epochs (10 min at 5 Hz): the mean of the estimates is within
-    3.5 standard errors (their spread / √40) of the truth, and each σ_v within 10 %."""
+    3.5 standard errors (their spread / √40) of the truth, and each σ_v within 5 %
+    (the per-record spread of σ_v is about 1.2 %)."""
     z = _z2(np.random.default_rng(5), 80, 3000)
     fits = [identify_level2_noise(z[2 * i:2 * i + 2], DT) for i in range(40)]
     S = np.array([f.S_a for f in fits])
     s = np.array([f.sigma_v for f in fits])
     assert abs(S.mean() - S_A) < 3.5 * S.std(ddof=1) / math.sqrt(S.size)
     assert abs(s.mean() - SIGMA_V) < 3.5 * s.std(ddof=1) / math.sqrt(s.size)
-    assert np.all(np.abs(s / SIGMA_V - 1) < 0.1)
+    assert np.all(np.abs(s / SIGMA_V - 1) < 0.05)
     f = fits[0]
     assert f.R_v == pytest.approx(f.sigma_v ** 2 * DT) and f.samples == 3000
     np.testing.assert_allclose(f.fitted, 20 * f.sigma_v ** 2 + f.S_a * f.lags_s ** 3)
 
 
-def test_white_part_alone_is_refused_or_negligible():
-    """Without an acceleration error the fitted S_a·L³ stays below the white part's
-    noise at the longest lag, or the fit refuses (no growth)."""
-    z = _z2(np.random.default_rng(2), 2, 3000, S_a=0.0)
+@pytest.mark.parametrize("seed", range(6))
+def test_white_part_alone_is_refused_or_negligible(seed):
+    """Without an acceleration error the fit either refuses (no growth: a negative
+    slope, about half the records) or finds S_a·L³ at the longest lag below a tenth
+    of the white part 20σ_v² (the sampling noise of the slope; measured ≤ 0.045)."""
+    z = _z2(np.random.default_rng(seed), 2, 3000, S_a=0.0)
     try:
         f = identify_level2_noise(z, DT)
     except ValueError as e:
         assert "not identifiable" in str(e)
         return
-    assert f.S_a * f.lags_s[-1] ** 3 < 0.2 * 20 * f.sigma_v ** 2
+    assert f.S_a * f.lags_s[-1] ** 3 < 0.1 * 20 * f.sigma_v ** 2
 
 
 @pytest.mark.parametrize("z, dt, match", [

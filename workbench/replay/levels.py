@@ -478,9 +478,6 @@ def identify_gyro_delay(recs: list[Recording], config: Level1Config,
         e = [metrics.inclination_rms(_run_inertial(r, config, True, c * dt)[0],
                                      r.reference_down_imu, r.scored_mask) for r in recs]
         costs[c] = float(np.rad2deg(np.sqrt(np.mean(np.square(e)))))
-    best = None
-    for c, v in costs.items():
-        if best is None or v < costs[best]:
-            best = c
+    best = min(costs, key=costs.get)      # the first of least cost: the smaller delay
     return {"delay_s": best * dt, "delay_samples": best, "cost_deg": costs[best],
             "costs_deg": costs, "tuned_on": [r.name for r in recs]}

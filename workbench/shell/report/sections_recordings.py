@@ -194,9 +194,10 @@ def _broad_default_finding(broad, Finding) -> list:
                               for r in test]))
 
     ours, vqf = mean(d), mean("vqf", True)
-    aligned = (f"; VQF fed the same latency-compensated gyro {mean('vqf_aligned', True):.3f}° "
-               f"({ours / mean('vqf_aligned', True):.2f}×)"
-               if all("vqf_aligned" in r.peers for r in test) else "")
+    aligned = ""
+    if all("vqf_aligned" in r.peers for r in test):
+        va = mean("vqf_aligned", True)
+        aligned = f"; VQF fed the same latency-compensated gyro {va:.3f}° ({ours / va:.2f}×)"
     delay = test[0].tuning.gyro_delay
     return [Finding(
         "The default level-1 estimator is as good as VQF on the BROAD test trials",
