@@ -228,3 +228,20 @@ def test_kf2_of_the_noise_is_below_every_tuned_level1_filter(S_g, S_b, S_av):
         t = tuning.tune_filter_T(name, noise)
         # None: unbounded (astatism 1 against a random-walk drift), above any bounded error
         assert t.rms is None or t.rms >= kf * (1 - 1e-6), name
+
+
+@pytest.mark.xfail(strict=True, reason="known limit: the error budget loses the position "
+                   "variance of the acceleration error to round-off when the cascade's time "
+                   "constants span more than about 10^3 (T = 0.1 s, T1 >= ~80 s)")
+def test_error_budget_keeps_precision_across_a_wide_time_constant_spread():
+    """Found by the property test above (exploring): the cascade (0.1, 22, 121) s gets
+    a negative position variance from the acceleration error (clipped to an RMS of 0),
+    while its neighbours at T1 = 120 and 122 s get +1.8e-4 m²."""
+    e = _errors({"S_a": 0.0078125, "sx": 1.0, "sv": 0.015625, "sgx": 0.0, "tgx": 5.0,
+                 "sgv": 0.0, "tgv": 2.0})
+    truth = ge.level2_truth(e)
+    from workbench.analysis.covariance import error_budget
+
+    v = [error_budget(truth, level2.cascade_estimator(0.1, 22.0, T1)).variance(
+        "x", "accel_error") for T1 in (120.0, 121.0, 122.0)]
+    assert v[1] == pytest.approx(0.5 * (v[0] + v[2]), rel=0.05)
