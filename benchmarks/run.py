@@ -43,8 +43,10 @@ def markdown(r: dict) -> str:
         out.append(f"| default Monte Carlo, {mc['runs']} runs × 600 s × 200 Hz, both levels | "
                    f"{mc['wall_s']:.1f} s wall | peak {mc['peak_rss_bytes'] / 1e6:.0f} MB | |")
     if "report" in r:
-        out.append(f"| default `workbench report` | {r['report']['wall_s']:.1f} s wall | "
-                   f"peak {r['report']['peak_rss_bytes'] / 1e6:.0f} MB | |")
+        rep = r["report"]
+        warm = f", warm {rep['warm']['wall_s']:.1f} s" if "warm" in rep else ""
+        out.append(f"| default `workbench report` | cold {rep['wall_s']:.1f} s{warm} wall | "
+                   f"peak {rep['peak_rss_bytes'] / 1e6:.0f} MB | |")
     return "\n".join(out)
 
 

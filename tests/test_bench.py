@@ -68,6 +68,17 @@ def test_targets_are_booleans_from_the_ratios(tiny):
         (tiny["level2_ratio_to_matched_baseline"] >= 0.5)
 
 
+def test_report_and_montecarlo_targets_are_the_stated_goals(tiny):
+    """Cold report < 90 s, warm < 30 s, Monte Carlo < 30 s, judged on the measured values."""
+    r = {**tiny, "report": {"wall_s": 95.0, "peak_rss_bytes": 1e9, "cold": {"wall_s": 95.0},
+                            "warm": {"wall_s": 12.0}},
+         "montecarlo": {"wall_s": 29.0, "peak_rss_bytes": 1e9}}
+    t = bench.targets(r)
+    assert (t["report_cold_wall_s"]["met"], t["report_warm_wall_s"]["met"]) == (False, True)
+    assert t["report_cold_wall_s"]["goal"] == "< 90" and t["report_warm_wall_s"]["goal"] == "< 30"
+    assert t["montecarlo_wall_s"]["met"] and t["montecarlo_peak_bytes"]["met"]
+
+
 def test_data_shapes():
     t, g, a = bench.level1_data(40000)
     assert t.shape == (40000,) and g.shape == a.shape == (40000, 3)

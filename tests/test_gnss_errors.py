@@ -230,13 +230,78 @@ def test_kf2_of_the_noise_is_below_every_tuned_level1_filter(S_g, S_b, S_av):
         assert t.rms is None or t.rms >= kf * (1 - 1e-6), name
 
 
-@pytest.mark.xfail(strict=True, reason="known limit: the error budget loses the position "
-                   "variance of the acceleration error to round-off when the cascade's time "
-                   "constants span more than about 10^3 (T = 0.1 s, T1 >= ~80 s)")
+def _quad_variance(blocks) -> float:
+    """``(1/π) ∫_0^∞ |Π_i L_i(jω)|² dω`` by adaptive quadrature in log ω: the variance
+    per unit two-sided PSD of white noise through the product of the blocks."""
+    from scipy.integrate import quad
+
+    def g(u):
+        w = math.exp(u)
+        h = 1.0
+        for num, den in blocks:
+            h *= np.polyval(num, 1j * w) / np.polyval(den, 1j * w)
+        return abs(h) ** 2 * w / math.pi
+
+    return quad(g, -30.0, 30.0, limit=800, epsabs=0.0, epsrel=1e-11)[0]
+
+
+@pytest.mark.parametrize("Ts", [(1.0, 2.0, 5.0), (0.1, 22.0, 121.0), (0.88, 22.1, 942.0),
+                                (0.05, 50.0, 1000.0)])
+def test_cascade_acceleration_error_budget_matches_quadrature(Ts):
+    """The acceleration error's share of the cascade's error,
+    ``e_x = (1−F1)(1−F2)(1−F)/p³ ξ``, ``e_v = (1−F2)(1−F)/p² ξ``, ``e_a = (1−F)/p ξ``,
+    against quadrature of ``|H(jω)|²``, including time-constant spreads of 10⁴ where
+    the general route's Sylvester subtraction loses the position variance."""
+    from workbench.analysis.covariance import error_budget
+
+    e = _errors({"S_a": 0.0078125, "sx": 1.0, "sv": 0.015625, "sgx": 2.0, "tgx": 180.0,
+                 "sgv": 0.0, "tgv": 2.0})
+    b = error_budget(ge.level2_truth(e), level2.cascade_estimator(*Ts))
+    La, Lv, Lx = level2.cascade_error_chain(*Ts)
+    for out, blocks in (("a", [La]), ("v", [La, Lv]), ("x", [La, Lv, Lx])):
+        assert b.variance(out, "accel_error") == pytest.approx(
+            e.S_a * _quad_variance(blocks), rel=1e-7), out
+
+
+def test_error_chain_route_equals_the_general_route_where_both_are_exact():
+    """At a moderate spread of time constants the general (Schur/Sylvester) route is
+    exact to round-off: both routes give the same acceleration-error covariance, for
+    the analysis cascade and the time-domain (innovation-form) one alike."""
+    import dataclasses
+
+    from workbench.analysis.covariance import error_budget
+
+    e = _errors({"S_a": 0.01, "sx": 1.5, "sv": 0.05, "sgx": 1.0, "tgx": 60.0,
+                 "sgv": 0.02, "tgv": 10.0})
+    truth = ge.level2_truth(e)
+    for est in (level2.cascade_estimator(1.0, 2.0, 5.0),
+                ge.as_linear(l2t.cascade_estimator(1.0, 2.0, 5.0))):
+        assert est.error_chain is not None
+        chain = error_budget(truth, est)
+        general = error_budget(truth, dataclasses.replace(est, error_chain=None))
+        for src in truth.sources:
+            np.testing.assert_allclose(chain.contributions[src], general.contributions[src],
+                                       rtol=1e-8, atol=1e-14, err_msg=src)
+
+
+def test_chain_covariance_closed_form_of_two_first_order_blocks():
+    """``u1 = w/(p+a)``, ``u2 = u1/(p+b)``: ``E u1² = 1/(2a)``,
+    ``E u1u2 = 1/(2a(a+b))``, ``E u2² = 1/(2ab(a+b))`` (last tap first)."""
+    from workbench.analysis.covariance import chain_covariance
+
+    a, b = 0.3, 7.0
+    c = chain_covariance([([1.0], [1.0, a]), ([1.0], [1.0, b])])
+    np.testing.assert_allclose(c, [[1 / (2 * a * b * (a + b)), 1 / (2 * a * (a + b))],
+                                   [1 / (2 * a * (a + b)), 1 / (2 * a)]], rtol=1e-12)
+    with pytest.raises(ValueError, match="strictly proper"):
+        chain_covariance([([1.0, 0.0], [1.0, a])])
+    assert np.all(np.isinf(chain_covariance([([1.0], [1.0, -a])])))
+
+
 def test_error_budget_keeps_precision_across_a_wide_time_constant_spread():
-    """Found by the property test above (exploring): the cascade (0.1, 22, 121) s gets
-    a negative position variance from the acceleration error (clipped to an RMS of 0),
-    while its neighbours at T1 = 120 and 122 s get +1.8e-4 m²."""
+    """The cascade (0.1, 22, 121) s once got a negative position variance from the
+    acceleration error on the general route, while its neighbours at T1 = 120 and
+    122 s got +1.8e-4 m²: the budget is now smooth and positive there."""
     e = _errors({"S_a": 0.0078125, "sx": 1.0, "sv": 0.015625, "sgx": 0.0, "tgx": 5.0,
                  "sgv": 0.0, "tgv": 2.0})
     truth = ge.level2_truth(e)
@@ -244,4 +309,5 @@ def test_error_budget_keeps_precision_across_a_wide_time_constant_spread():
 
     v = [error_budget(truth, level2.cascade_estimator(0.1, 22.0, T1)).variance(
         "x", "accel_error") for T1 in (120.0, 121.0, 122.0)]
+    assert min(v) > 0
     assert v[1] == pytest.approx(0.5 * (v[0] + v[2]), rel=0.05)

@@ -16,9 +16,11 @@ from workbench.scenario import load_scenario
 from workbench.simulation import chunks, generator, run_ids, stream
 from workbench.simulation.flight import flight_from_scenario, generate_flight, profile_from_scenario
 from workbench.simulation.gnss import GnssParams, gnss_params_from_scenario, simulate_gnss
-from workbench.simulation.sensors import (DEG, DEG_PER_HOUR, MICRO_G, MILLI_G, ImuParams,
-                                          SensorErrors, gauss_markov, imu_params_from_scenario,
-                                          random_walk, simulate_imu, white_sigma)
+from workbench.simulation.sensors import (DEG, DEG_PER_HOUR, DRIFT_INTERP_REL, MICRO_G,
+                                          MILLI_G, ImuParams, SensorErrors, drift_knot_step,
+                                          gauss_markov, gauss_markov_knots,
+                                          imu_params_from_scenario, random_walk, simulate_imu,
+                                          white_sigma)
 
 
 @dataclass
@@ -166,6 +168,54 @@ def test_gauss_markov_closed_forms():
         rho = np.mean(d[:, 0] * d[:, lag]) / sig**2
         # std of the mean of a product of two unit-variance correlated normals: sqrt((1+rho²)/R)
         assert rho == pytest.approx(math.exp(-lag * dt / tau), abs=5 * math.sqrt(2 / R))
+
+
+def _bridge_variance(f, h, tau):
+    """Var of d(fh) − [(1−f) d(0) + f d(h)] over σ² for a stationary GM of time τ (exact)."""
+    r = lambda s: math.exp(-s / tau)  # noqa: E731
+    return (1 + (1 - f)**2 + f**2 - 2 * (1 - f) * r(f * h) - 2 * f * r((1 - f) * h)
+            + 2 * f * (1 - f) * r(h))
+
+
+@pytest.mark.parametrize("tau, dt", [(300.0, 1 / 200), (30.0, 1 / 1000), (0.5, 0.01)])
+def test_drift_knot_step_keeps_the_interpolation_residual_within_its_bound(tau, dt):
+    M = drift_knot_step(tau, dt)
+    h = M * dt
+    # the samples between knots sit at f = i/M (M = 1: every sample is a knot, exact)
+    worst = max(_bridge_variance(i / M, h, tau) for i in range(M + 1))
+    assert worst <= DRIFT_INTERP_REL**2 * (1 + 1e-9)
+    assert max(_bridge_variance(f, h, tau) for f in np.linspace(0, 1, 101)) <= \
+        DRIFT_INTERP_REL**2 * (1 + 1e-9) or M == 1
+    # the largest such step under the documented bound h/(2τ) ≤ rel²
+    assert (M + 1) * dt / (2 * tau) > DRIFT_INTERP_REL**2
+    assert drift_knot_step(0.5, 0.01) == 1       # short correlation: every sample exact
+
+
+def test_gauss_markov_knots_statistics():
+    """Knots every M samples are the exact GM at M·dt (variance σ², correlation φ^M);
+    between them the samples are the linear interpolation; the residual against an
+    exact GM path has the bridge variance ``2f(1−f)(1−e^{−h/τ})σ²``."""
+    R, n, dt, tau, sig, M = 4000, 121, 0.01, 2.0, 0.3, 12
+    rng = np.random.default_rng(3)
+    d = np.stack([gauss_markov_knots(rng, n, sig, tau, dt, M)[:, 0] for _ in range(R)])
+    assert d.shape == (R, n)
+    tol = 5 * math.sqrt(2 / R)
+    for k in (0, 60, 120):                           # knots
+        assert np.var(d[:, k]) == pytest.approx(sig**2, rel=tol)
+    rho = np.mean(d[:, 0] * d[:, 12]) / sig**2
+    assert rho == pytest.approx(math.exp(-M * dt / tau), abs=5 * math.sqrt(2 / R))
+    f = np.arange(M + 1) / M
+    np.testing.assert_allclose(d[:, 12:25], (1 - f) * d[:, [12]] + f * d[:, [24]],
+                               rtol=0, atol=1e-15)
+    # variance at mid-interval: (1 − 2f(1−f)(1 − φ^M)) σ² (knot correlation φ^M)
+    phi = math.exp(-M * dt / tau)
+    assert np.var(d[:, 6]) == pytest.approx(sig**2 * (1 - 0.5 * (1 - phi)), rel=tol)
+    # step 1 is the exact sequence, draw for draw
+    a = gauss_markov_knots(np.random.default_rng(9), 50, [0.1, 0.2], 3.0, 0.01, 1)
+    np.testing.assert_array_equal(a, gauss_markov(np.random.default_rng(9), 50, [0.1, 0.2],
+                                                  3.0, 0.01))
+    with pytest.raises(ValueError, match="step"):
+        gauss_markov_knots(rng, 10, 0.1, 1.0, 0.01, 0)
 
 
 def test_random_walk_variance_grows_linearly():

@@ -413,18 +413,26 @@ def bench_montecarlo(runs: int = 100, timeout: float = 3600.0) -> dict:
 
 
 def bench_report(timeout: float = 3600.0) -> dict:
-    """Wall time (s) and peak memory of ``workbench report`` with its defaults, in a
-    fresh subprocess writing to a temporary folder."""
+    """Wall time (s) and peak memory of ``workbench report`` with its defaults, cold and warm.
+
+    Two fresh subprocesses writing to a temporary folder, with ``XDG_CACHE_HOME`` on a
+    temporary cache: ``cold`` starts from the empty cache, ``warm`` uses what the cold
+    run stored.  The top-level ``wall_s`` and ``peak_rss_bytes`` are the cold run's.
+    """
+    out: dict = {}
     with tempfile.TemporaryDirectory() as tmp:
         code = ("import json, resource, sys\n"
                 "from workbench.shell.cli import main\n"
                 f"rc = main(['report', '--out', {tmp!r}])\n"
                 "print(json.dumps({'rc': rc, 'peak_rss_bytes': "
                 "resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}))\n")
-        out = _child(code, timeout)
-    if out.get("rc") != 0:
-        raise RuntimeError(f"workbench report exited with {out.get('rc')}")
-    return out
+        env = {"XDG_CACHE_HOME": os.path.join(tmp, "cache")}
+        for phase in ("cold", "warm"):
+            r = _child(code, timeout, env)
+            if r.get("rc") != 0:
+                raise RuntimeError(f"workbench report ({phase}) exited with {r.get('rc')}")
+            out[phase] = {"wall_s": r["wall_s"], "peak_rss_bytes": r["peak_rss_bytes"]}
+    return {**out["cold"], **out}
 
 
 def throughput(mode: str = "quick", seed: int = 0) -> dict:
@@ -554,6 +562,7 @@ def targets(r: dict) -> dict:
         v = r["montecarlo"]["peak_rss_bytes"]
         t["montecarlo_peak_bytes"] = {"value": v, "goal": "< 2e9", "met": v < 2e9}
     if "report" in r:
-        v = r["report"]["wall_s"]
-        t["report_wall_s"] = {"value": v, "goal": "< 60", "met": v < 60}
+        for phase, goal in (("cold", 90.0), ("warm", 30.0)):
+            v = r["report"].get(phase, r["report"])["wall_s"]
+            t[f"report_{phase}_wall_s"] = {"value": v, "goal": f"< {goal:g}", "met": v < goal}
     return t

@@ -201,6 +201,27 @@ def _warm_up() -> float:
     return _time.perf_counter() - t0
 
 
+def _object_labels():
+    """Context in which pandas keeps string labels as ``object`` (its pre-3.0 default).
+
+    pandas 3 infers a ``str`` dtype for string labels.  pyins looks its columns up by
+    name at every step (``iloc``, ``pd.concat``, column selection on one-row frames),
+    and with ``str`` labels that bookkeeping dominates: on NaveGo ``imu1`` the filter
+    took 70.9 s, with ``object`` labels 45.9 s, with bit-identical output.  Where the
+    option is gone (pandas 4) this is a no-op.
+    """
+    import contextlib
+
+    import pandas as pd
+
+    stack = contextlib.ExitStack()
+    stack.enter_context(warnings.catch_warnings())
+    warnings.filterwarnings("ignore", message=".*infer_string.*")
+    with contextlib.suppress(KeyError, pd.errors.OptionError):
+        stack.enter_context(pd.option_context("future.infer_string", False))
+    return stack
+
+
 def _one_blas_thread():
     """Context limiting BLAS to one thread (threadpoolctl; a no-op without it)."""
     try:
@@ -233,6 +254,11 @@ def run_pyins(rec: Recording, gnss_valid: np.ndarray | None = None,
     """
     if pyins_available() is not None:
         raise ValueError(f"pyins: {PYINS_MISSING}")
+    with _object_labels():
+        return _run_pyins(rec, gnss_valid, time_step)
+
+
+def _run_pyins(rec: Recording, gnss_valid, time_step: float) -> PyinsResult:
     import pandas as pd
     from pyins import filters, inertial_sensor, measurements, strapdown
 

@@ -38,7 +38,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import control
 import numpy as np
 import scipy.linalg
 
@@ -54,6 +53,7 @@ __all__ = [
     "estimator_from_gain",
     "estimator_from_tf",
     "error_budget",
+    "chain_covariance",
     "level1_estimator",
     "level1_error_rms",
     "AngleErrorRMS",
@@ -72,6 +72,12 @@ class LinearEstimator:
     C : ndarray (k, r)
     D : ndarray (k, m)
     name : str
+    error_chain : tuple of (num, den), optional
+        For an estimator of the kinematic chain ``[ΔX, ΔV, Δa]`` from ``[Z1, Z2]``
+        whose error to the acceleration error's white driver ξ (``Δȧ = ξ``) is a
+        chain of strictly proper blocks ``L_a, L_v, L_x`` (descending coefficients):
+        ``e_a = L_a ξ``, ``e_v = L_v e_a``, ``e_x = L_x e_v``.  :func:`error_budget`
+        then computes that source on the chain alone (:func:`chain_covariance`).
     """
 
     A: np.ndarray
@@ -79,6 +85,7 @@ class LinearEstimator:
     C: np.ndarray
     D: np.ndarray
     name: str = ""
+    error_chain: tuple | None = None
 
     @property
     def stable(self) -> bool:
@@ -118,10 +125,13 @@ def estimator_from_gain(A, K, H, name: str = "") -> LinearEstimator:
 
 
 def estimator_from_tf(num, den, name: str = "") -> LinearEstimator:
-    """SISO estimator ``q̂ = (num/den)(p) y`` (descending coefficients, proper)."""
-    ss = control.ss(control.tf(np.asarray(num, float), np.asarray(den, float)))
-    return LinearEstimator(*(np.atleast_2d(np.asarray(m, float)) for m in (ss.A, ss.B, ss.C, ss.D)),
-                           name=name)
+    """SISO estimator ``q̂ = (num/den)(p) y`` (descending coefficients, proper), in the
+    controller canonical form of :func:`scipy.signal.tf2ss` (the realisation
+    python-control builds without slycot)."""
+    import scipy.signal
+
+    ss = scipy.signal.tf2ss(np.asarray(num, float), np.asarray(den, float))
+    return LinearEstimator(*(np.atleast_2d(np.asarray(m, float)) for m in ss), name=name)
 
 
 def _split_stable(A: np.ndarray):
@@ -138,16 +148,105 @@ def _split_stable(A: np.ndarray):
     return V, T11, T22, sdim
 
 
+def chain_covariance(chain) -> np.ndarray:
+    """Steady-state covariance of the taps of a chain of strictly proper SISO blocks.
+
+    For ``u_1 = L_1 w``, ``u_j = L_j u_{j−1}`` driven by white ``w`` of unit
+    intensity, the covariance of ``[u_m, …, u_1]`` (last tap first), from the
+    Lyapunov equation of the series connection (balanced, then
+    :func:`scipy.linalg.solve_continuous_lyapunov`):
+
+    .. math:: A X + X A^T + B B^T = 0,\\qquad \\Sigma = C X C^T
+
+    The series connection holds only the blocks' own poles: with stable blocks
+    it is stable whatever the spread of their time constants.
+
+    Parameters
+    ----------
+    chain : sequence of (num, den)
+        Descending coefficients of each block, ``deg num < deg den``.
+
+    Returns
+    -------
+    ndarray, shape (m, m)
+        Per unit intensity (units of the taps squared per unit of ``w``'s PSD).
+    """
+    blocks = []
+    for num, den in chain:
+        num = np.trim_zeros(np.asarray(num, float), "f")
+        den = np.asarray(den, float)
+        if num.size >= den.size or den.size < 2 or den[0] == 0.0:
+            raise ValueError("every block of an error chain must be strictly proper")
+        num, den = num / den[0], den / den[0]
+        n = den.size - 1
+        Ab = np.zeros((n, n))
+        Ab[0, :] = -den[1:]
+        Ab[1:, :-1] = np.eye(n - 1)
+        Cb = np.zeros(n)
+        Cb[n - num.size:] = num
+        blocks.append((Ab, Cb))
+    sizes = [b[0].shape[0] for b in blocks]
+    off = np.concatenate([[0], np.cumsum(sizes)])
+    N = int(off[-1])
+    A = np.zeros((N, N))
+    B = np.zeros((N, 1))
+    C = np.zeros((len(blocks), N))
+    B[0, 0] = 1.0
+    for j, (Ab, Cb) in enumerate(blocks):
+        sl = slice(off[j], off[j + 1])
+        A[sl, sl] = Ab
+        if j:   # u_{j-1} drives the first state of block j (controllable form)
+            A[off[j], off[j - 1]:off[j]] = blocks[j - 1][1]
+        C[len(blocks) - 1 - j, sl] = Cb
+    if np.max(np.linalg.eigvals(A).real) >= 0:
+        return np.full((len(blocks),) * 2, np.inf)
+    _, (s, _) = scipy.linalg.matrix_balance(A, permute=False, separate=True)
+    A, B, C = A * (1 / s)[:, None] * s[None, :], B / s[:, None], C * s[None, :]
+    X = scipy.linalg.solve_continuous_lyapunov(A, -(B @ B.T))
+    cov = C @ X @ C.T
+    return 0.5 * (cov + cov.T)
+
+
+#: State matrix of the kinematic chain ΔẊ = ΔV, ΔV̇ = Δa, Δȧ = ξ.
+_KINEMATIC_A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]])
+
+
+def _chain_sources(truth: TruthModel, est: LinearEstimator) -> set:
+    """Sources of ``truth`` whose error ``est.error_chain`` gives exactly.
+
+    Those driving only ``Δa`` of a truth whose first three states are the
+    kinematic chain ``[ΔX, ΔV, Δa]``, measured as ``Z1 = ΔX + …``, ``Z2 = ΔV + …``,
+    estimated as ``(x, v, a)``, and not coupled to the truth's other states.
+    """
+    if est.error_chain is None or tuple(truth.outputs) != ("x", "v", "a"):
+        return set()
+    A, C, E = (np.asarray(m, float) for m in (truth.A, truth.C, truth.E))
+    if (A.shape[0] < 3 or C.shape[0] != 2 or not np.array_equal(A[:3, :3], _KINEMATIC_A)
+            or np.any(A[:3, 3:]) or np.any(A[3:, :3])
+            or not np.array_equal(C[:, :3], np.eye(2, 3)) or not np.array_equal(E[:, :3], np.eye(3))
+            or np.any(E[:, 3:])):
+        return set()
+    e3 = np.zeros(A.shape[0])
+    e3[2] = 1.0
+    return {name for name, (G, D, _) in truth.sources.items()
+            if np.array_equal(np.asarray(G, float).reshape(-1), e3) and not np.any(D)}
+
+
 def error_budget(truth: TruthModel, est: LinearEstimator) -> ErrorBudget:
     """Steady-state error covariance of ``est`` against ``truth``, per source.
 
     See the module docstring for the equations.  An unstable estimator gives
-    ``inf`` everywhere.
+    ``inf`` everywhere.  A source that drives only the acceleration error of the
+    kinematic chain is computed on ``est.error_chain`` when the estimator has one
+    (:func:`chain_covariance`): the general route's Sylvester step removes the
+    truth's triple integrator by subtraction, which loses the position variance
+    to round-off once the estimator's time constants span more than about 10³.
 
     Returns
     -------
     ErrorBudget
     """
+    on_chain = _chain_sources(truth, est)
     A, C, E = (np.asarray(m, float) for m in (truth.A, truth.C, truth.E))
     Ae, Be, Ce, De = est.A, est.B, est.C, est.D
     k, m = E.shape[0], C.shape[0]
@@ -187,6 +286,11 @@ def error_budget(truth: TruthModel, est: LinearEstimator) -> ErrorBudget:
     Cz = np.hstack([Es - De @ Cs, -Ce])
     total = np.zeros((k, k))
     for name, (G, D, S) in truth.sources.items():
+        if name in on_chain:
+            cov = S * chain_covariance(est.error_chain)
+            contributions[name] = cov
+            total = total + cov
+            continue
         G = np.asarray(G, float).reshape(-1) / st
         D = np.asarray(D, float).reshape(-1)
         Gw = Vi @ G

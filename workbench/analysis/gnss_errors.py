@@ -313,7 +313,8 @@ def as_linear(est) -> LinearEstimator:
     state-space estimator with no feed-through.
     """
     return LinearEstimator(np.asarray(est.A, float), np.asarray(est.B, float),
-                           np.asarray(est.C, float), np.zeros((3, 2)), name=est.name)
+                           np.asarray(est.C, float), np.zeros((3, 2)), name=est.name,
+                           error_chain=getattr(est, "error_chain", None))
 
 
 def augmented_time_estimator(e: GnssErrors, name: str = "kf_full"):

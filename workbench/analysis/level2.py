@@ -90,20 +90,31 @@ ESTIMATORS = ("kf_full", "kf_reduced", "kf_reduced_optimal", "mc")
 
 
 def _ss(num, den):
-    """Proper SISO ``num/den`` → ``(A, B, C, D)`` float arrays (controllable form)."""
-    A, B, C, D = scipy.signal.tf2ss(np.asarray(num, float), np.asarray(den, float))
-    return (np.atleast_2d(A), np.atleast_2d(B).reshape(-1, 1),
-            np.atleast_2d(C).reshape(1, -1), np.atleast_2d(D).reshape(1, 1))
+    """Proper SISO ``num/den`` → ``(A, B, C, D)`` float arrays, the controller canonical
+    form of :func:`scipy.signal.tf2ss` (``A[0] = −den[1:]/den[0]``, ``B = e₁``,
+    ``C = n[1:] − n[0]·d[1:]``, ``D = n[0]`` for the normalised ``n``, ``d``), built
+    directly: the cascade's tuning builds it thousands of times."""
+    num = np.trim_zeros(np.atleast_1d(np.asarray(num, float)), "f")
+    den = np.atleast_1d(np.asarray(den, float))
+    n = den.size - 1
+    if n < 1 or num.size > den.size or den[0] == 0.0:
+        A, B, C, D = scipy.signal.tf2ss(num, den)
+        return (np.atleast_2d(A), np.atleast_2d(B).reshape(-1, 1),
+                np.atleast_2d(C).reshape(1, -1), np.atleast_2d(D).reshape(1, 1))
+    d = den / den[0]
+    q = np.zeros(n + 1)
+    q[n + 1 - num.size:] = num / den[0]
+    A = np.zeros((n, n))
+    A[0, :] = -d[1:]
+    A[1:, :-1] = np.eye(n - 1)
+    B = np.zeros((n, 1))
+    B[0, 0] = 1.0
+    return A, B, (q[1:] - q[0] * d[1:]).reshape(1, -1), np.array([[q[0]]])
 
 
 def _lag_over_p(name: str, T: float):
-    """``[1 − F(p)]/p`` as exact coefficients ``(num, den)``: ``(D − N)/p`` over ``D``."""
-    num, den = filters.coefficients(name, T)
-    c = den.copy()
-    c[len(den) - len(num):] -= num
-    if c[-1] != 0.0:
-        raise ValueError(f"filter {name!r} has F(0) != 1: [1 - F]/p is improper at p = 0")
-    return c[:-1], den
+    """``[1 − F(p)]/p`` as exact coefficients (:func:`workbench.models.filters.lag_over_p`)."""
+    return filters.lag_over_p(name, T)
 
 
 def cascade_channel_tfs(T: float, T2: float, T1: float, acc_filter: str = "paper3",
@@ -125,6 +136,29 @@ def cascade_channel_tfs(T: float, T2: float, T1: float, acc_filter: str = "paper
         "F1": filters.coefficients(pos_filter, T1),
         "W1": _lag_over_p(pos_filter, T1),
     }
+
+
+def cascade_error_chain(T: float, T2: float, T1: float, acc_filter: str = "paper3",
+                        vel_filter: str = "butter2", pos_filter: str = "butter2") -> tuple:
+    """The cascade's error to the acceleration error's white driver ξ as a chain.
+
+    With ``Δȧ = ξ``, ``Z1 = ΔX``, ``Z2 = ΔV`` the cascade's errors are
+
+    .. math:: e_a = \\frac{1-F}{p}\\,\\xi,\\qquad e_v = \\frac{1-F_2}{p}\\,e_a,
+              \\qquad e_x = \\frac{1-F_1}{p}\\,e_v
+
+    (``Δâ = F ξ/p``, ``ΔV − ΔV̂ = (1 − F2)(1 − F) ξ/p²``, ``ΔX − ΔX̂ =
+    (1 − F1)(ΔV − ΔV̂)/p``): each block ``(D − N)/p`` over ``D`` exactly, the zero at
+    ``p = 0`` cancelled in the coefficients.
+
+    Returns
+    -------
+    tuple of 3 (num, den)
+        ``(L_a, L_v, L_x)`` for :attr:`LinearEstimator.error_chain`.
+    """
+    T, T2, T1 = positive("T", T), positive("T2", T2), positive("T1", T1)
+    return (_lag_over_p(acc_filter, T), _lag_over_p(vel_filter, T2),
+            _lag_over_p(pos_filter, T1))
 
 
 def cascade_estimator(T: float, T2: float, T1: float, acc_filter: str = "paper3",
@@ -166,7 +200,9 @@ def cascade_estimator(T: float, T2: float, T1: float, acc_filter: str = "paper3"
     cx = np.zeros((1, r)); cx[:, sl[3]] = C1; cx[:, sl[4]] += Cw1  # noqa: E702
     cx += Dw1 @ cv
     dx = np.array([[D1[0, 0], 0.0]]) + Dw1 @ dv
-    return LinearEstimator(A, B, np.vstack([cx, cv, ca]), np.vstack([dx, dv, da]), name="mc")
+    return LinearEstimator(A, B, np.vstack([cx, cv, ca]), np.vstack([dx, dv, da]), name="mc",
+                           error_chain=cascade_error_chain(T, T2, T1, acc_filter, vel_filter,
+                                                           pos_filter))
 
 
 def kf_full_estimator(noise: Level2Noise) -> LinearEstimator:

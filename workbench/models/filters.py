@@ -28,13 +28,16 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+import sys
+from typing import TYPE_CHECKING, Any, Union
 
-import control
 import numpy as np
 import sympy as sp
 
 from workbench.validate import choice, positive
+
+if TYPE_CHECKING:   # python-control is imported where a transfer function is built
+    import control
 
 __all__ = [
     "FilterSpec",
@@ -48,6 +51,7 @@ __all__ = [
     "coefficients",
     "transfer_function",
     "complement",
+    "lag_over_p",
     "P",
     "T_SYMBOL",
 ]
@@ -87,7 +91,7 @@ class FilterSpec:
 _REGISTRY: dict[str, FilterSpec] = {}
 
 #: Anything that names a compensation filter: a registered name, a spec or a TF.
-FilterLike = str | FilterSpec | control.TransferFunction
+FilterLike = Union[str, FilterSpec, "control.TransferFunction"]  # noqa: UP007
 
 
 def register(spec: FilterSpec, *, replace: bool = False) -> FilterSpec:
@@ -132,7 +136,7 @@ def from_transfer_function(tf: control.TransferFunction, name: str | None = None
     ValueError
         A discrete-time or MIMO transfer function.
     """
-    if not isinstance(tf, control.TransferFunction):
+    if not _is_control_tf(tf):
         raise ValueError(f"expected a control.TransferFunction, got {type(tf).__name__}")
     if tf.ninputs != 1 or tf.noutputs != 1:
         raise ValueError(f"the filter must be SISO, got {tf.noutputs}x{tf.ninputs}")
@@ -171,7 +175,7 @@ def resolve(f: FilterLike) -> FilterSpec:
         return f
     if isinstance(f, str):
         return get(f)
-    if isinstance(f, control.TransferFunction):
+    if _is_control_tf(f):
         return from_transfer_function(f)
     raise ValueError(f"a filter is a registered name, a FilterSpec or a control.TransferFunction, "
                      f"got {type(f).__name__}")
@@ -226,8 +230,36 @@ def _complement_coefficients(num: np.ndarray, den: np.ndarray) -> np.ndarray:
     return den - n
 
 
+def lag_over_p(name: FilterLike, T: float) -> tuple[np.ndarray, np.ndarray]:
+    """``[1 − F(p)]/p`` as exact coefficients ``(num, den)``: ``(D − N)/p`` over ``D``.
+
+    The zero of ``1 − F`` at ``p = 0`` (astatism ≥ 1) is cancelled in the
+    coefficients, not numerically.
+
+    Raises
+    ------
+    ValueError
+        If ``F(0) ≠ 1`` (then ``[1 − F]/p`` is improper at ``p = 0``).
+    """
+    num, den = coefficients(name, T)
+    c = np.asarray(den, float).copy()
+    c[len(den) - len(num):] -= num
+    if c[-1] != 0.0:
+        raise ValueError(f"filter {name!r} has F(0) != 1: [1 - F]/p is improper at p = 0")
+    return c[:-1], den
+
+
+def _is_control_tf(x) -> bool:
+    """``isinstance(x, control.TransferFunction)`` without importing python-control: if it
+    is not imported, nothing can be one."""
+    ctl = sys.modules.get("control")
+    return ctl is not None and isinstance(x, ctl.TransferFunction)
+
+
 def transfer_function(name: FilterLike, T: float) -> control.TransferFunction:
     """F(p) of filter ``name`` at time constant ``T`` (s) as a python-control TF."""
+    import control
+
     num, den = coefficients(name, T)
     return control.tf(num, den)
 
@@ -238,6 +270,8 @@ def complement(name: FilterLike, T: float) -> control.TransferFunction:
     Forming ``den - num`` directly (rather than ``1 - F`` by TF algebra) keeps
     the exact zeros at ``p = 0`` that give the scheme its astatism.
     """
+    import control
+
     num, den = coefficients(name, T)
     c = _complement_coefficients(num, den)
     nz = np.flatnonzero(c)

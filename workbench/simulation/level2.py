@@ -31,14 +31,17 @@ method ``zoh``), exact for measurements held between fixes.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import control
 import numpy as np
 import scipy.linalg
 import scipy.signal
 
 from workbench.models import filters
 from workbench.validate import choice, finite_array, positive
+
+if TYPE_CHECKING:
+    import control
 
 __all__ = [
     "Level2Estimator",
@@ -75,6 +78,10 @@ class Level2Estimator:
         ``Δâ`` held, auxiliary states are frozen.
     C : ndarray, shape (3, n)
         ``[ΔX̂, ΔV̂, Δâ] = C x``.
+    error_chain : tuple of (num, den), optional
+        The error to the acceleration error's driver as a chain of blocks
+        (:attr:`workbench.analysis.covariance.LinearEstimator.error_chain`), for
+        the covariance analysis; the cascade has one.
     """
 
     name: str
@@ -82,6 +89,7 @@ class Level2Estimator:
     B: np.ndarray
     A_coast: np.ndarray
     C: np.ndarray
+    error_chain: tuple | None = None
 
     @property
     def n_states(self) -> int:
@@ -89,6 +97,8 @@ class Level2Estimator:
 
     def system(self) -> control.StateSpace:
         """The estimator as a python-control system ``[Z1, Z2] → [ΔX̂, ΔV̂, Δâ]``."""
+        import control
+
         return control.ss(self.A, self.B, self.C, np.zeros((3, 2)))
 
 
@@ -186,7 +196,11 @@ def cascade_estimator(T_accel: float, T_velocity: float, T_position: float,
     C[0, iX] = 1.0
     C[1, iV] = 1.0
     C[2, sa] = Ca
-    return Level2Estimator(name, A, B, Ac, C)
+    # the error to the acceleration error's driver, e_a = [(1−F)/p] ξ, e_v = [(1−F2)/p] e_a,
+    # e_x = [(1−F1)/p] e_v (workbench.analysis.level2.cascade_error_chain)
+    chain = tuple(filters.lag_over_p(f, T) for f, T in
+                  ((accel_filter, Ta), (velocity_filter, Tv), (position_filter, Tp)))
+    return Level2Estimator(name, A, B, Ac, C, chain)
 
 
 @dataclass(frozen=True)

@@ -23,6 +23,15 @@ Level 1 (:func:`simulate_level1`)
     passes F(0) = 1 unchanged) — the per-run constants that are not part of the
     spectral model (scale factors) are outside it.
 
+    Level-1 errors are scored every :data:`SCORE_STEP_S` (20 Hz; every sample of
+    the truth is still simulated and estimated).  A mean square over a subset of
+    a process's samples is unbiased; the estimators' errors are correlated over
+    their time constants (≥ 0.1 s), so the 200 Hz samples in between add almost
+    no information, and the white part of the accelerometer vertical's error
+    (independent from sample to sample) only loses precision it has in excess.
+    The ``N_eff`` of every check is computed from the scored samples themselves,
+    so its tolerance accounts for the decimation.
+
 Level 2 (:func:`simulate_level2`)
     Strapdown in NED with the level-1 attitude (paper's scheme with in-flight
     calibration and turn disconnection; true yaw), GNSS differences
@@ -81,6 +90,8 @@ __all__ = [
 
 #: Minimum settling time skipped at the start of a scored window (s).
 SETTLE_S = 30.0
+#: Interval between the scored samples of the level-1 errors (s); see the module docstring.
+SCORE_STEP_S = 0.05
 #: Length of the scored window of the separation check after settling (s).
 SEPARATION_WINDOW_S = 600.0
 #: Cap of the level-2 separation settling time (s); a slower estimator is flagged by its N_eff.
@@ -192,7 +203,13 @@ def _stationary_window(truth) -> tuple[float, float]:
 def _mission_mask(truth, settle_s: float, min_window_s: float = 60.0) -> np.ndarray:
     t0, t1 = _stationary_window(truth)
     start = min(t0 + settle_s, t1 - min_window_s)
-    return truth.stationary & (truth.time >= start)
+    return truth.stationary & (truth.time >= start) & _scored(truth)
+
+
+def _scored(truth) -> np.ndarray:
+    """Every ``SCORE_STEP_S``-th sample (one in ``round(SCORE_STEP_S·f)``, at least 1)."""
+    step = max(1, int(round(SCORE_STEP_S * truth.rate_hz)))
+    return np.arange(truth.n) % step == 0
 
 
 @numba.njit(cache=True, parallel=True)
@@ -429,7 +446,7 @@ def simulate_level1(scenario: dict, runs: int, seed: int, *, progress: Progress 
     chunk = int(scenario.get("montecarlo", {}).get("chunk_runs", 10))
     floor = _accel_floor(params)
     acc = {k: _acc_pair() for k in [*cfgs, "gv", "av"]}
-    flight = truth.time >= SETTLE_S
+    flight = (truth.time >= SETTLE_S) & _scored(truth)
     flight_ms = {k: np.zeros(3) for k in acc}
     env = {k: (Envelope(truth.n), Envelope(truth.n)) for k in acc} if keep_traces else None
     first: dict = {}
@@ -500,8 +517,9 @@ def _separation_level1(scenario, runs, seed, params, noise, cfgs, taus, floor, i
     duration = max(_settle(t) for t in taus.values()) + SEPARATION_WINDOW_S
     profile = steady_cruise(scenario, duration)
     truth = generate_flight(profile, float(scenario["imu"]["rate_hz"]), turbulence=False)
-    masks = {k: truth.time >= _settle(t) for k, t in taus.items()}
-    masks["gv"] = masks["av"] = truth.time >= SETTLE_S
+    scored = _scored(truth)
+    masks = {k: (truth.time >= _settle(t)) & scored for k, t in taus.items()}
+    masks["gv"] = masks["av"] = (truth.time >= SETTLE_S) & scored
     chunk = int(scenario.get("montecarlo", {}).get("chunk_runs", 10))
     acc = {k: _acc_pair() for k in [*cfgs, "gv", "av"]}
     done = 0

@@ -52,12 +52,16 @@ def _kernel(down, roll_t, pitch_t, idx, flight, use_flight):  # pragma: no cover
         s2 = 0.0
         c = 0.0
         for k in range(n):
+            kept = j < m and idx[j] == k
+            summed = use_flight and flight[k]
+            if not (kept or summed):    # only the samples used are converted to angles
+                continue
             a, b = tilt_pair(down[r, k, 0], down[r, k, 1], down[r, k, 2], roll_t[k], pitch_t[k])
-            if use_flight and flight[k]:
+            if summed:
                 s1 += a * a
                 s2 += b * b
                 c += 1.0
-            if j < m and idx[j] == k:
+            if kept:
                 er[r, j] = a
                 ep[r, j] = b
                 j += 1

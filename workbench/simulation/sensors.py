@@ -21,7 +21,14 @@ Bias drift ``"gauss_markov"``
 
         d_{k+1} = φ d_k + w_k,   φ = exp(−dt/τ),   Var(w_k) = σ²(1 − φ²),   d_0 ~ N(0, σ²)
 
-    computed as the AR(1) filter ``lfilter([1], [1, −φ])`` along time.
+    computed as the AR(1) filter ``lfilter([1], [1, −φ])`` along time.  The IMU
+    draws it exactly on knots every ``M`` samples (``φ^M``) and interpolates linearly
+    between them (:func:`gauss_markov_knots`): for ``h = M dt ≪ τ`` the
+    interpolation residual is a Brownian bridge of variance ``2f(1−f)(1−e^{−h/τ})σ²
+    ≤ σ² h/(2τ)`` at the fraction ``f`` of a knot interval, and ``M`` is the
+    largest step that keeps its RMS within :data:`DRIFT_INTERP_REL` of ``σ`` (1 %:
+    ``h`` = 60 ms at τ = 300 s).  The estimators' bandwidths are below 1 Hz, so they
+    do not see the difference; the in-run drift costs ``1/M`` of the random draws.
 Bias drift ``"random_walk"``
     ``ḋ = w``, ``E[w w'] = K² δ`` with the rate-random-walk density ``K``
     (default ``K = σ √(2/τ)``, the Gauss–Markov drive, so both grow alike for
@@ -56,6 +63,7 @@ __all__ = [
     "MILLI_G",
     "PPM",
     "DRIFT_MODELS",
+    "DRIFT_INTERP_REL",
     "COMPONENTS",
     "SensorErrors",
     "ImuParams",
@@ -64,6 +72,8 @@ __all__ = [
     "imu_params_from_scenario",
     "simulate_imu",
     "gauss_markov",
+    "gauss_markov_knots",
+    "drift_knot_step",
     "random_walk",
     "white_sigma",
 ]
@@ -261,6 +271,55 @@ def gauss_markov(rng: np.random.Generator, n: int, sigma, tau: float, dt: float)
     return scipy.signal.lfilter([1.0], [1.0, -phi], x, axis=0)
 
 
+#: Largest RMS of the in-run drift's interpolation residual, as a fraction of its σ.
+DRIFT_INTERP_REL = 0.01
+
+
+def drift_knot_step(tau: float, dt: float, rel: float = DRIFT_INTERP_REL) -> int:
+    """Samples between the drift's knots: ``M = max(1, ⌊2τ·rel²/dt⌋)``.
+
+    The residual of linear interpolation between exact Gauss–Markov knots ``h = M dt``
+    apart has the variance ``2f(1−f)(1 − e^{−h/τ})σ² ≤ σ² h/(2τ)`` at the fraction
+    ``f`` of an interval (maximal at ``f = ½``), so its RMS stays within ``rel·σ``.
+    """
+    tau, dt = positive("tau", tau), positive("dt", dt)
+    return max(1, int(math.floor(2.0 * tau * rel**2 / dt)))
+
+
+def gauss_markov_knots(rng: np.random.Generator, n: int, sigma, tau: float, dt: float,
+                       step: int) -> np.ndarray:
+    """Gauss–Markov sequence exact on every ``step``-th sample, linear in between.
+
+    The knots ``d_{jM}`` are :func:`gauss_markov` at the interval ``M dt`` (``φ^M``);
+    sample ``jM + i`` is ``(1 − i/M) d_{jM} + (i/M) d_{(j+1)M}``.  ``step = 1`` is
+    :func:`gauss_markov` itself.
+
+    Returns
+    -------
+    ndarray, shape (n, m)
+    """
+    step = int(step)
+    if step < 1:
+        raise ValueError(f"step must be a positive integer, got {step}")
+    if step == 1:
+        return gauss_markov(rng, n, sigma, tau, dt)
+    m = (n - 1) // step + 2                       # knots 0 .. m-1 cover samples 0 .. n-1
+    k = gauss_markov(rng, m, sigma, tau, dt * step)
+    out = np.empty((n, k.shape[1]))
+    _interpolate_knots(k, step, out)
+    return out
+
+
+@numba.njit(cache=True)
+def _interpolate_knots(k, step, out):  # pragma: no cover - compiled
+    """``out[jM + i] = (1 − i/M) k[j] + (i/M) k[j+1]`` in one pass."""
+    for s in range(out.shape[0]):
+        j = s // step
+        f = (s - j * step) / step
+        for c in range(out.shape[1]):
+            out[s, c] = k[j, c] * (1.0 - f) + k[j + 1, c] * f
+
+
 def random_walk(rng: np.random.Generator, n: int, density, dt: float) -> np.ndarray:
     """Random walk ``d_0 = 0``, ``d_{k+1} = d_k + N(0, K² dt)`` (exact for ``ḋ = w``, ``S = K²``).
 
@@ -353,7 +412,8 @@ def _triad(rng_of, truth_u: np.ndarray, dt: float, e: SensorErrors, prefix: str,
     b0 = rng_of(prefix + "turn_on").standard_normal(3) * sig0 if np.any(sig0) else np.zeros(3)
     s = rng_of(prefix + "scale").standard_normal(3) * sigs if np.any(sigs) else np.zeros(3)
     if e.drift_model == "gauss_markov" and np.any(sigd):
-        drift[...] = gauss_markov(rng_of(prefix + "drift"), truth_u.shape[0], sigd, e.drift_tau, dt)
+        drift[...] = gauss_markov_knots(rng_of(prefix + "drift"), truth_u.shape[0], sigd,
+                                        e.drift_tau, dt, drift_knot_step(e.drift_tau, dt))
     elif e.drift_model == "random_walk" and np.any(e.rw_density):
         drift[...] = random_walk(rng_of(prefix + "drift"), truth_u.shape[0], e.rw_density, dt)
     else:

@@ -84,8 +84,10 @@ def render(r: dict) -> str:
                      + (f"; {lf['note']}" if "note" in lf else
                         f"; C = {lf['estimator']} export, {lf['c_flags']}"))
     if "report" in r:
-        lines.append(f"default report: {r['report']['wall_s']:.1f} s, peak "
-                     f"{r['report']['peak_rss_bytes'] / 1e6:.0f} MB")
+        rep = r["report"]
+        warm = f", warm (cached) {rep['warm']['wall_s']:.1f} s" if "warm" in rep else ""
+        lines.append(f"default report: cold {rep['wall_s']:.1f} s{warm}, peak "
+                     f"{rep['peak_rss_bytes'] / 1e6:.0f} MB")
     lines.append("")
     lines.append("targets:")
     for k, t in r["targets"].items():

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from workbench.shell.report.content import (Document, Equation, Figure, Paragraph, Section,
-                                            Table, figure_svg)
+                                            Table)
 
 __all__ = ["ReportOptions", "build_document", "Finding"]
 
@@ -98,7 +98,7 @@ def _section_level1_filters(opts: ReportOptions, progress) -> tuple[Section, lis
                 caption="One-sided noise-equivalent bandwidth ∫₀^∞|F(j2πf)|²df = ½‖F‖₂² "
                         "(Lyapunov), "
                         "half-power bandwidth, peak gain and asymptotic slopes."))
-    s.add(Figure(figure_svg(result.plot()),
+    s.add(Figure.of(result.plot(),
                  caption=f"Bode diagrams of F and 1 − F of every filter (kf2 designed from the "
                          f"scenario's noise), T = {opts.T:g} s."))
 

@@ -35,10 +35,28 @@ class Table:
 
 @dataclass
 class Figure:
-    """A vector figure (SVG bytes) with a caption."""
+    """A vector figure with a caption.
+
+    ``svg`` draws the glyphs as paths (the HTML: the same look in every browser);
+    ``svg_text`` is the same figure with its text as ``<text>`` elements in DejaVu
+    Sans (the PDF: fpdf2 draws a glyph-path figure about 8× slower, as it copies
+    the glyph definition for every character, and the text stays selectable).
+    """
 
     svg: bytes
     caption: str = ""
+    svg_text: bytes | None = None
+
+    @classmethod
+    def of(cls, fig: "matplotlib.figure.Figure", caption: str = "") -> "Figure":
+        """Both serialisations of a Matplotlib figure (:func:`figure_svg`), which is closed."""
+        import matplotlib.pyplot as plt
+
+        try:
+            return cls(figure_svg(fig, close=False), caption,
+                       figure_svg(fig, text=True, close=False))
+        finally:
+            plt.close(fig)
 
 
 @dataclass
@@ -58,12 +76,19 @@ class Document:
     sections: list[Section] = field(default_factory=list)
 
 
-def figure_svg(fig: "matplotlib.figure.Figure") -> bytes:
-    """Serialise a Matplotlib figure to byte-stable SVG (fixed hash salt, no date) and close it."""
+def figure_svg(fig: "matplotlib.figure.Figure", text: bool = False,
+               close: bool = True) -> bytes:
+    """Serialise a Matplotlib figure to byte-stable SVG (fixed hash salt, no date).
+
+    ``text``: text as ``<text>`` elements (``svg.fonttype = "none"``) instead of glyph
+    paths.  ``close``: close the figure afterwards.
+    """
     import matplotlib.pyplot as plt
 
-    with matplotlib.rc_context({"svg.hashsalt": "workbench", "svg.fonttype": "path"}):
+    with matplotlib.rc_context({"svg.hashsalt": "workbench",
+                                "svg.fonttype": "none" if text else "path"}):
         buf = io.BytesIO()
         fig.savefig(buf, format="svg", metadata={"Date": None}, bbox_inches="tight")
-    plt.close(fig)
+    if close:
+        plt.close(fig)
     return buf.getvalue()

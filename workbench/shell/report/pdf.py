@@ -1,4 +1,5 @@
-"""PDF rendering with fpdf2 (pip only): selectable text, tables as text, vector (SVG) figures.
+"""PDF rendering with fpdf2 (pip only): selectable text, tables as text, vector (SVG) figures
+with their text as text.
 
 Text uses the DejaVu fonts that ship with Matplotlib, so Greek letters and
 mathematical symbols render without any system library.  The creation date is
@@ -39,6 +40,10 @@ def render_pdf(doc: Document) -> bytes:
     pdf.add_font("dv", "", str(_FONT_DIR / "DejaVuSans.ttf"))
     pdf.add_font("dv", "B", str(_FONT_DIR / "DejaVuSans-Bold.ttf"))
     pdf.add_font("dvm", "", str(_FONT_DIR / "DejaVuSansMono.ttf"))
+    # the family Matplotlib names in the figures' <text> elements
+    for style, f in (("", "DejaVuSans.ttf"), ("B", "DejaVuSans-Bold.ttf"),
+                     ("I", "DejaVuSans-Oblique.ttf"), ("BI", "DejaVuSans-BoldOblique.ttf")):
+        pdf.add_font("DejaVu Sans", style, str(_FONT_DIR / f))
     pdf.set_auto_page_break(True, margin=15)
     pdf.add_page()
     pdf.set_font("dv", "B", 16)
@@ -85,7 +90,7 @@ def render_pdf(doc: Document) -> bytes:
                 # document's current fill colour: reset it, or text comes out grey
                 pdf.set_fill_color(0, 0, 0)
                 pdf.set_draw_color(0, 0, 0)
-                pdf.image(io.BytesIO(b.svg), w=min(width, 175))
+                pdf.image(io.BytesIO(b.svg_text or b.svg), w=min(width, 175))
                 if b.caption:
                     pdf.set_font("dv", size=8)
                     pdf.multi_cell(0, 4, b.caption, new_x="LMARGIN", new_y="NEXT")

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from workbench.shell.report.content import Equation, Figure, Paragraph, Section, Table, figure_svg
+from workbench.shell.report.content import Equation, Figure, Paragraph, Section, Table
 
 if TYPE_CHECKING:  # pragma: no cover
     from workbench.shell.report.build import Finding, ReportOptions
@@ -398,8 +398,8 @@ def section_covariance(opts: "ReportOptions", progress) -> tuple[Section, list["
         "tuned T": ("deg", {(f"{n} (T = {e['T']:.3g} s)" if e["T"] is not None else n):
                             e["contrib_deg"] for n, e in l1t.items()}),
     }
-    s.add(Figure(figure_svg(variance_share_figure(panels,
-                                                  "Level 1: RMS angle error by noise source")),
+    s.add(Figure.of(variance_share_figure(panels,
+                                                  "Level 1: RMS angle error by noise source"),
                  caption="Level 1: share of each noise source in the angle-error variance, "
                          "total RMS at the bar's end."))
 
@@ -421,7 +421,7 @@ def section_covariance(opts: "ReportOptions", progress) -> tuple[Section, list["
         "velocity error": ("m/s", {k: {src: e["contrib"][src]["v_mps"] for src in srcs}
                                    for k, e in rows.items()}),
     }
-    s.add(Figure(figure_svg(variance_share_figure(panels, "Level 2: RMS error by noise source")),
+    s.add(Figure.of(variance_share_figure(panels, "Level 2: RMS error by noise source"),
                  caption="Level 2: share of each noise source in the position and velocity error "
                          "variance, total RMS at the bar's end."))
 
@@ -498,7 +498,7 @@ def _robustness_part(s: Section, opts: "ReportOptions", progress) -> None:
         + ", ".join(f"{f:g}" for f in r.factors) + "; the ratio divides by the RMS of the "
         "Kalman filter designed for that truth. An estimator is called robust when its error "
         f"stays bounded and within {rb.ROBUST_RATIO:g}× that optimum everywhere."))
-    s.add(Figure(figure_svg(rb.figure(r)),
+    s.add(Figure.of(rb.figure(r),
                  caption="log10 of the ratio to the optimal filter for the truth, per estimator, "
                          "parameter and factor."))
     rows = [[lvl.replace("level", "level "), n, _g(v["worst_ratio"], ".3g"),

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from workbench import replay as lib
-from workbench.shell.report.content import Figure, Paragraph, Section, Table, figure_svg
+from workbench.shell.report.content import Figure, Paragraph, Section, Table
 
 __all__ = ["section_recordings"]
 
@@ -356,11 +356,11 @@ def assemble(opts, results, progress, why: str | None = None):
     for r in results:
         if r.pyins is not None and "double_deck" in r.outputs:
             findings.append(_flight_finding(r, Finding))
-            s.add(Figure(figure_svg(_fig_flight(r)), caption=(
+            s.add(Figure.of(_fig_flight(r), caption=(
                 f"{r.recording.name}: tilt error of the closed double deck, python-ins and VQF; "
                 "gyro and accelerometer bias estimates of the double deck (solid) and python-ins "
                 "(dotted) against the biases realised in the file (dashed).")))
     if results:
-        s.add(Figure(figure_svg(_fig(results)),
+        s.add(Figure.of(_fig(results),
                      caption="Inclination error over time (scored samples; log scale)."))
     return s, findings

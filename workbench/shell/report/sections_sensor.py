@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from workbench.shell.report.content import Figure, Paragraph, Section, Table, figure_svg
+from workbench.shell.report.content import Figure, Paragraph, Section, Table
 
 if TYPE_CHECKING:  # pragma: no cover
     from workbench.shell.report.build import ReportOptions
@@ -55,7 +55,7 @@ def section_sensor(opts: "ReportOptions", progress) -> tuple[Section | None, lis
             "overlapping Allan deviation of each axis (allantools) with its 68 % interval, "
             "and the fitted asymptotes (slopes −½ white noise, 0 bias instability, +½ random "
             "walk). PSD convention: two-sided, S = N² for a density N, so σ_A(τ) = N/√τ."))
-        s.add(Figure(figure_svg(res.plot()), caption="Allan deviation of the gyros (left, °/h) "
+        s.add(Figure.of(res.plot(), caption="Allan deviation of the gyros (left, °/h) "
                      "and accelerometers (right, µg) with the fitted model and 68 % band."))
         d = res.to_dict()
         rows = []

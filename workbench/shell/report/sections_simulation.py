@@ -10,7 +10,7 @@ from __future__ import annotations
 import functools
 import math
 
-from workbench.shell.report.content import Figure, Paragraph, Section, Table, figure_svg
+from workbench.shell.report.content import Figure, Paragraph, Section, Table
 
 __all__ = ["section_simulation", "section_autonomy", "simulations", "NOT_WORSE_TOL",
            "AUTONOMY_GAIN"]
@@ -76,9 +76,9 @@ def section_simulation(opts, progress):
         "minus truth. The plain filters run as in the paper's Fig. 2 (no calibration, no turn "
         "disconnection); paper3_calibrated adds in-flight gyro calibration, GV correction and "
         "turn disconnection (Fig. 3)."))
-    s.add(Figure(figure_svg(figures.fig2_level1(r1)),
+    s.add(Figure.of(figures.fig2_level1(r1),
                  caption="Fig. 2 analogue: level-1 roll and pitch error, RMS over the runs."))
-    s.add(Figure(figure_svg(figures.fig3_calibration(r1)),
+    s.add(Figure.of(figures.fig3_calibration(r1),
                  caption="Fig. 3 analogue: with and without in-flight calibration; the bias "
                          "estimates of the first run against the simulated biases."))
     rows = [[name, _g(m["rms_roll_deg"]), _g(m["predicted_rms_roll_deg"]),
@@ -95,7 +95,7 @@ def section_simulation(opts, progress):
                         "switching where the scheme switches; predicted RMS = √mean(m² + P) over "
                         "exactly the samples scored. The steady-state value ignores the transient "
                         "the leg inherits from the turns and accelerations before it."))
-    s.add(Figure(figure_svg(figures.mission_prediction_figure(r1)),
+    s.add(Figure.of(figures.mission_prediction_figure(r1),
                  caption="Mission prediction (mean ± σ band) against the Monte Carlo mean ± σ. "
                          "Inside turns the per-axis covariance over-states σ of the calibrated "
                          "scheme: the tilt error turns with the heading, which it does not model."))
@@ -115,7 +115,7 @@ def section_simulation(opts, progress):
                         "accelerometer-bias "
                         "floor σ_ab/g; bounds from the χ² distribution with the N_eff estimated "
                         "from the errors' autocorrelation."))
-    s.add(Figure(figure_svg(figures.fig5_level2(r2)),
+    s.add(Figure.of(figures.fig5_level2(r2),
                  caption="Fig. 5 analogue: level-2 estimation of the INS coordinate error."))
     rows = []
     for name, m in r2["estimators"].items():
@@ -190,7 +190,7 @@ def section_autonomy(opts, progress):
                          (" (never exceeded)" if u["autonomy_capped"] else "")])
     s.add(Table(["estimator", "outage (s)", "calibrated: final error (m)", "autonomy (s)",
                  "uncalibrated: final error (m)", "autonomy (s)"], rows))
-    s.add(Figure(figure_svg(figures.autonomy_figure(r2)),
+    s.add(Figure.of(figures.autonomy_figure(r2),
                  caption=f"Horizontal error during the {o['duration_s']:g} s outage, "
                          "RMS over runs."))
     c, u = o["calibrated"]["autonomy_s"], o["uncalibrated"]["autonomy_s"]
