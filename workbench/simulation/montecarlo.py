@@ -737,9 +737,10 @@ def simulate_level2(scenario: dict, runs: int, seed: int, *, progress: Progress 
     traces_first = None
     done = 0
     gerr = _gnss_errors(scenario, ideal)
+    # the worker gets the estimators built here (plain arrays: picklable), not the tuning
     sep = _deferred(workers, lambda: _separation_level2(
         ests, discs, gerr, runs, seed, settle, dt_g, progress),
-        _separation_level2_of, scenario, runs, seed, tuned, ideal) if separation else None
+        _separation_level2, ests, discs, gerr, runs, seed, settle, dt_g) if separation else None
     for ids in chunks(runs, chunk):
         imu = simulate_imu(truth, imu_p, seed, ids)
         gn = simulate_gnss(truth, gnss_p, seed, ids, invalid_fill=None)
@@ -804,17 +805,6 @@ def simulate_level2(scenario: dict, runs: int, seed: int, *, progress: Progress 
                              for name in coasted for variant in ("calibrated", "uncalibrated")
                              for e in [np.concatenate(outage_err[name][max(durations)][variant])]}}
     return out
-
-
-def _separation_level2_of(scenario, runs, seed, tuned, ideal, progress):
-    """:func:`_separation_level2` with its inputs built from the scenario (what a
-    worker process is sent: it repeats the cascade tuning, in parallel with the mission)."""
-    ests = level2_time_estimators(scenario, tuned=tuned)
-    dt_g = 1.0 / gnss_params_from_scenario(scenario).rate
-    discs = {k: l2.discretize(e, dt_g) for k, (e, _) in ests.items()}
-    settle = {k: _settle(_est_time_constant(e)) for k, (e, _) in ests.items()}
-    return _separation_level2(ests, discs, _gnss_errors(scenario, ideal), runs, seed, settle,
-                              dt_g, progress)
 
 
 def _separation_level2(ests, discs, noise: ge.GnssErrors, runs: int, seed: int, settle: dict,

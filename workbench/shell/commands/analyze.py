@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-from workbench.analysis.level1_filters import analyze_filters
-from workbench.models.errormodels import noise_model
-from workbench.scenario import load_scenario
 from workbench.shell.tables import text_table
 
 NAME = "analyze"
@@ -19,6 +16,10 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> dict:
+    from workbench.analysis.level1_filters import analyze_filters
+    from workbench.models.errormodels import noise_model
+    from workbench.scenario import load_scenario
+
     noise = noise_model(load_scenario(args.scenario)).level1
     return analyze_filters(args.T, noise=noise).to_dict()
 

@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-from workbench.analysis.compare import compare_estimators
-from workbench.scenario import load_scenario
-from workbench.shell.documents import compare_document
 from workbench.shell.tables import text_table
 
 NAME = "compare"
@@ -20,6 +17,10 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> dict:
+    from workbench.analysis.compare import compare_estimators
+    from workbench.scenario import load_scenario
+    from workbench.shell.documents import compare_document
+
     from workbench.design_card import design_card
 
     scenario = load_scenario(args.scenario)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from workbench.analysis.level2 import riccati_analysis
 from workbench.shell.tables import text_table
 
 NAME = "riccati"
@@ -21,6 +20,8 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> dict:
+    from workbench.analysis.level2 import riccati_analysis
+
     return riccati_analysis(args.sa, args.rx, args.rv).to_dict()
 
 
