@@ -43,10 +43,9 @@ def markdown(r: dict) -> str:
         out.append(f"| default Monte Carlo, {mc['runs']} runs × 600 s × 200 Hz, both levels | "
                    f"{mc['wall_s']:.1f} s wall | peak {mc['peak_rss_bytes'] / 1e6:.0f} MB | |")
     if "report" in r:
-        rep = r["report"]
-        warm = f", warm {rep['warm']['wall_s']:.1f} s" if "warm" in rep else ""
-        out.append(f"| default `workbench report` | cold {rep['wall_s']:.1f} s{warm} wall | "
-                   f"peak {rep['peak_rss_bytes'] / 1e6:.0f} MB | |")
+        cold, warm = r["report"]["cold"], r["report"]["warm"]
+        out.append(f"| default `workbench report` | cold {cold['wall_s']:.1f} s, warm "
+                   f"{warm['wall_s']:.1f} s wall | peak {cold['peak_rss_bytes'] / 1e6:.0f} MB | |")
     return "\n".join(out)
 
 

@@ -70,8 +70,8 @@ def test_targets_are_booleans_from_the_ratios(tiny):
 
 def test_report_and_montecarlo_targets_are_the_stated_goals(tiny):
     """Cold report < 90 s, warm < 30 s, Monte Carlo < 30 s, judged on the measured values."""
-    r = {**tiny, "report": {"wall_s": 95.0, "peak_rss_bytes": 1e9, "cold": {"wall_s": 95.0},
-                            "warm": {"wall_s": 12.0}},
+    r = {**tiny, "report": {"cold": {"wall_s": 95.0, "peak_rss_bytes": 1e9},
+                            "warm": {"wall_s": 12.0, "peak_rss_bytes": 1e9}},
          "montecarlo": {"wall_s": 29.0, "peak_rss_bytes": 1e9}}
     t = bench.targets(r)
     assert (t["report_cold_wall_s"]["met"], t["report_warm_wall_s"]["met"]) == (False, True)

@@ -153,3 +153,17 @@ def test_no_level1_filter_beats_the_kalman_filter(Sg, Sb, Sav, T, name):
     P = riccati.level1_kalman(noise).P
     r = covariance.level1_error_rms(name, T, noise)
     assert r.rms ** 2 >= P[0, 0] * (1 - 1e-9)
+
+
+@pytest.mark.parametrize("name", ["paper3", "butter2", "aperiodic", "astatic3"])
+def test_controller_form_is_tf2ss(name):
+    """The directly built controller canonical form is the array tf2ss returns, for F,
+    its complement over p and p·F (a non-zero D)."""
+    import scipy.signal
+
+    num, den = filters.coefficients(name, 1.7)
+    for n, d in ((num, den), filters.lag_over_p(name, 1.7), (np.append(num, 0.0), den)):
+        if len(np.trim_zeros(n, "f")) > len(d):
+            continue
+        for x, y in zip(covariance.controller_form(n, d), scipy.signal.tf2ss(n, d), strict=True):
+            np.testing.assert_array_equal(x, np.atleast_2d(y).reshape(x.shape))

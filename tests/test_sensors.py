@@ -214,8 +214,16 @@ def test_gauss_markov_knots_statistics():
     a = gauss_markov_knots(np.random.default_rng(9), 50, [0.1, 0.2], 3.0, 0.01, 1)
     np.testing.assert_array_equal(a, gauss_markov(np.random.default_rng(9), 50, [0.1, 0.2],
                                                   3.0, 0.01))
+    # written into a caller's buffer: the same numbers
+    buf = np.empty((50, 2))
+    b = gauss_markov_knots(np.random.default_rng(9), 50, [0.1, 0.2], 3.0, 0.01, 7, out=buf)
+    assert b is buf
+    np.testing.assert_array_equal(buf, gauss_markov_knots(np.random.default_rng(9), 50,
+                                                          [0.1, 0.2], 3.0, 0.01, 7))
     with pytest.raises(ValueError, match="step"):
         gauss_markov_knots(rng, 10, 0.1, 1.0, 0.01, 0)
+    with pytest.raises(ValueError, match="out must have shape"):
+        gauss_markov_knots(rng, 10, 0.1, 1.0, 0.01, 3, out=np.empty((9, 1)))
 
 
 def test_random_walk_variance_grows_linearly():

@@ -417,7 +417,7 @@ def bench_report(timeout: float = 3600.0) -> dict:
 
     Two fresh subprocesses writing to a temporary folder, with ``XDG_CACHE_HOME`` on a
     temporary cache: ``cold`` starts from the empty cache, ``warm`` uses what the cold
-    run stored.  The top-level ``wall_s`` and ``peak_rss_bytes`` are the cold run's.
+    run stored.  Returns ``{"cold": {wall_s, peak_rss_bytes}, "warm": {...}}``.
     """
     out: dict = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -432,7 +432,7 @@ def bench_report(timeout: float = 3600.0) -> dict:
             if r.get("rc") != 0:
                 raise RuntimeError(f"workbench report ({phase}) exited with {r.get('rc')}")
             out[phase] = {"wall_s": r["wall_s"], "peak_rss_bytes": r["peak_rss_bytes"]}
-    return {**out["cold"], **out}
+    return out
 
 
 def throughput(mode: str = "quick", seed: int = 0) -> dict:
@@ -563,6 +563,6 @@ def targets(r: dict) -> dict:
         t["montecarlo_peak_bytes"] = {"value": v, "goal": "< 2e9", "met": v < 2e9}
     if "report" in r:
         for phase, goal in (("cold", 90.0), ("warm", 30.0)):
-            v = r["report"].get(phase, r["report"])["wall_s"]
+            v = r["report"][phase]["wall_s"]
             t[f"report_{phase}_wall_s"] = {"value": v, "goal": f"< {goal:g}", "met": v < goal}
     return t

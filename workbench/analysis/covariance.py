@@ -52,6 +52,7 @@ __all__ = [
     "ErrorBudget",
     "estimator_from_gain",
     "estimator_from_tf",
+    "controller_form",
     "error_budget",
     "chain_covariance",
     "level1_estimator",
@@ -124,14 +125,41 @@ def estimator_from_gain(A, K, H, name: str = "") -> LinearEstimator:
     return LinearEstimator(A - K @ H, K, np.eye(n), np.zeros((n, H.shape[0])), name)
 
 
+def controller_form(num, den) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Proper SISO ``num/den`` (descending coefficients) → ``(A, B, C, D)``, the
+    controller canonical form of :func:`scipy.signal.tf2ss` built directly.
+
+    With ``d = den/den[0]`` and ``q`` = ``num/den[0]`` padded to ``len(den)``:
+    ``A[0] = −d[1:]``, ones on the subdiagonal, ``B = e₁``, ``C = q[1:] − q[0]·d[1:]``,
+    ``D = q[0]`` (the same arrays as ``tf2ss``, which the cascade's tuning and the
+    error chains would otherwise call thousands of times).  Static gains and
+    degenerate input go to ``tf2ss`` itself.
+    """
+    num = np.trim_zeros(np.atleast_1d(np.asarray(num, float)), "f")
+    den = np.atleast_1d(np.asarray(den, float))
+    n = den.size - 1
+    if n < 1 or num.size > den.size or den[0] == 0.0:
+        import scipy.signal
+
+        A, B, C, D = scipy.signal.tf2ss(num, den)
+        return (np.atleast_2d(A), np.atleast_2d(B).reshape(-1, 1),
+                np.atleast_2d(C).reshape(1, -1), np.atleast_2d(D).reshape(1, 1))
+    d = den / den[0]
+    q = np.zeros(n + 1)
+    q[n + 1 - num.size:] = num / den[0]
+    A = np.zeros((n, n))
+    A[0, :] = -d[1:]
+    A[1:, :-1] = np.eye(n - 1)
+    B = np.zeros((n, 1))
+    B[0, 0] = 1.0
+    return A, B, (q[1:] - q[0] * d[1:]).reshape(1, -1), np.array([[q[0]]])
+
+
 def estimator_from_tf(num, den, name: str = "") -> LinearEstimator:
     """SISO estimator ``q̂ = (num/den)(p) y`` (descending coefficients, proper), in the
-    controller canonical form of :func:`scipy.signal.tf2ss` (the realisation
-    python-control builds without slycot)."""
-    import scipy.signal
-
-    ss = scipy.signal.tf2ss(np.asarray(num, float), np.asarray(den, float))
-    return LinearEstimator(*(np.atleast_2d(np.asarray(m, float)) for m in ss), name=name)
+    controller canonical form (:func:`controller_form`: the realisation of
+    :func:`scipy.signal.tf2ss`, which python-control builds without slycot)."""
+    return LinearEstimator(*controller_form(num, den), name=name)
 
 
 def _split_stable(A: np.ndarray):
@@ -173,18 +201,11 @@ def chain_covariance(chain) -> np.ndarray:
     """
     blocks = []
     for num, den in chain:
-        num = np.trim_zeros(np.asarray(num, float), "f")
-        den = np.asarray(den, float)
-        if num.size >= den.size or den.size < 2 or den[0] == 0.0:
+        if (np.trim_zeros(np.asarray(num, float), "f").size >= np.size(den)
+                or np.size(den) < 2 or np.asarray(den, float)[0] == 0.0):
             raise ValueError("every block of an error chain must be strictly proper")
-        num, den = num / den[0], den / den[0]
-        n = den.size - 1
-        Ab = np.zeros((n, n))
-        Ab[0, :] = -den[1:]
-        Ab[1:, :-1] = np.eye(n - 1)
-        Cb = np.zeros(n)
-        Cb[n - num.size:] = num
-        blocks.append((Ab, Cb))
+        Ab, _, Cb, _ = controller_form(num, den)
+        blocks.append((Ab, Cb[0]))
     sizes = [b[0].shape[0] for b in blocks]
     off = np.concatenate([[0], np.cumsum(sizes)])
     N = int(off[-1])
@@ -247,6 +268,7 @@ def error_budget(truth: TruthModel, est: LinearEstimator) -> ErrorBudget:
     ErrorBudget
     """
     on_chain = _chain_sources(truth, est)
+    chain_cov = chain_covariance(est.error_chain) if on_chain else None
     A, C, E = (np.asarray(m, float) for m in (truth.A, truth.C, truth.E))
     Ae, Be, Ce, De = est.A, est.B, est.C, est.D
     k, m = E.shape[0], C.shape[0]
@@ -287,7 +309,7 @@ def error_budget(truth: TruthModel, est: LinearEstimator) -> ErrorBudget:
     total = np.zeros((k, k))
     for name, (G, D, S) in truth.sources.items():
         if name in on_chain:
-            cov = S * chain_covariance(est.error_chain)
+            cov = S * chain_cov
             contributions[name] = cov
             total = total + cov
             continue

@@ -55,12 +55,12 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 import scipy.optimize
-import scipy.signal
 
 from workbench.analysis import riccati
 from workbench.analysis.covariance import (
     ErrorBudget,
     LinearEstimator,
+    controller_form,
     error_budget,
     estimator_from_gain,
     rms_or_none,
@@ -89,34 +89,6 @@ __all__ = [
 ESTIMATORS = ("kf_full", "kf_reduced", "kf_reduced_optimal", "mc")
 
 
-def _ss(num, den):
-    """Proper SISO ``num/den`` → ``(A, B, C, D)`` float arrays, the controller canonical
-    form of :func:`scipy.signal.tf2ss` (``A[0] = −den[1:]/den[0]``, ``B = e₁``,
-    ``C = n[1:] − n[0]·d[1:]``, ``D = n[0]`` for the normalised ``n``, ``d``), built
-    directly: the cascade's tuning builds it thousands of times."""
-    num = np.trim_zeros(np.atleast_1d(np.asarray(num, float)), "f")
-    den = np.atleast_1d(np.asarray(den, float))
-    n = den.size - 1
-    if n < 1 or num.size > den.size or den[0] == 0.0:
-        A, B, C, D = scipy.signal.tf2ss(num, den)
-        return (np.atleast_2d(A), np.atleast_2d(B).reshape(-1, 1),
-                np.atleast_2d(C).reshape(1, -1), np.atleast_2d(D).reshape(1, 1))
-    d = den / den[0]
-    q = np.zeros(n + 1)
-    q[n + 1 - num.size:] = num / den[0]
-    A = np.zeros((n, n))
-    A[0, :] = -d[1:]
-    A[1:, :-1] = np.eye(n - 1)
-    B = np.zeros((n, 1))
-    B[0, 0] = 1.0
-    return A, B, (q[1:] - q[0] * d[1:]).reshape(1, -1), np.array([[q[0]]])
-
-
-def _lag_over_p(name: str, T: float):
-    """``[1 − F(p)]/p`` as exact coefficients (:func:`workbench.models.filters.lag_over_p`)."""
-    return filters.lag_over_p(name, T)
-
-
 def cascade_channel_tfs(T: float, T2: float, T1: float, acc_filter: str = "paper3",
                         vel_filter: str = "butter2", pos_filter: str = "butter2") -> dict:
     """The cascade's blocks as ``(num, den)`` pairs (descending powers of p).
@@ -132,9 +104,9 @@ def cascade_channel_tfs(T: float, T2: float, T1: float, acc_filter: str = "paper
     return {
         "pF": (np.append(n, 0.0), d),
         "F2": filters.coefficients(vel_filter, T2),
-        "W2": _lag_over_p(vel_filter, T2),
+        "W2": filters.lag_over_p(vel_filter, T2),
         "F1": filters.coefficients(pos_filter, T1),
-        "W1": _lag_over_p(pos_filter, T1),
+        "W1": filters.lag_over_p(pos_filter, T1),
     }
 
 
@@ -157,8 +129,8 @@ def cascade_error_chain(T: float, T2: float, T1: float, acc_filter: str = "paper
         ``(L_a, L_v, L_x)`` for :attr:`LinearEstimator.error_chain`.
     """
     T, T2, T1 = positive("T", T), positive("T2", T2), positive("T1", T1)
-    return (_lag_over_p(acc_filter, T), _lag_over_p(vel_filter, T2),
-            _lag_over_p(pos_filter, T1))
+    return (filters.lag_over_p(acc_filter, T), filters.lag_over_p(vel_filter, T2),
+            filters.lag_over_p(pos_filter, T1))
 
 
 def cascade_estimator(T: float, T2: float, T1: float, acc_filter: str = "paper3",
@@ -175,7 +147,7 @@ def cascade_estimator(T: float, T2: float, T1: float, acc_filter: str = "paper3"
     T, T2, T1 : float
         Time constants (s) of the acceleration, velocity and coordinate filters.
     """
-    b = {k: _ss(*v) for k, v in cascade_channel_tfs(T, T2, T1, acc_filter, vel_filter,
+    b = {k: controller_form(*v) for k, v in cascade_channel_tfs(T, T2, T1, acc_filter, vel_filter,
                                                     pos_filter).items()}
     (Aa, Ba, Ca, Da), (A2, B2, C2, D2), (Aw2, Bw2, Cw2, Dw2) = b["pF"], b["F2"], b["W2"]
     (A1, B1, C1, D1), (Aw1, Bw1, Cw1, Dw1) = b["F1"], b["W1"]

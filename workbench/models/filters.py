@@ -26,9 +26,9 @@ filter ``kf2``) are built on request by :mod:`workbench.analysis.designs`.
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-import sys
 from typing import TYPE_CHECKING, Any, Union
 
 import numpy as np
@@ -242,8 +242,7 @@ def lag_over_p(name: FilterLike, T: float) -> tuple[np.ndarray, np.ndarray]:
         If ``F(0) ≠ 1`` (then ``[1 − F]/p`` is improper at ``p = 0``).
     """
     num, den = coefficients(name, T)
-    c = np.asarray(den, float).copy()
-    c[len(den) - len(num):] -= num
+    c = _complement_coefficients(num, den)
     if c[-1] != 0.0:
         raise ValueError(f"filter {name!r} has F(0) != 1: [1 - F]/p is improper at p = 0")
     return c[:-1], den

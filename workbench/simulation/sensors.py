@@ -287,12 +287,12 @@ def drift_knot_step(tau: float, dt: float, rel: float = DRIFT_INTERP_REL) -> int
 
 
 def gauss_markov_knots(rng: np.random.Generator, n: int, sigma, tau: float, dt: float,
-                       step: int) -> np.ndarray:
+                       step: int, out: np.ndarray | None = None) -> np.ndarray:
     """Gauss–Markov sequence exact on every ``step``-th sample, linear in between.
 
     The knots ``d_{jM}`` are :func:`gauss_markov` at the interval ``M dt`` (``φ^M``);
     sample ``jM + i`` is ``(1 − i/M) d_{jM} + (i/M) d_{(j+1)M}``.  ``step = 1`` is
-    :func:`gauss_markov` itself.
+    :func:`gauss_markov` itself.  ``out`` (n, m), if given, receives the result.
 
     Returns
     -------
@@ -302,10 +302,17 @@ def gauss_markov_knots(rng: np.random.Generator, n: int, sigma, tau: float, dt: 
     if step < 1:
         raise ValueError(f"step must be a positive integer, got {step}")
     if step == 1:
-        return gauss_markov(rng, n, sigma, tau, dt)
+        d = gauss_markov(rng, n, sigma, tau, dt)
+        if out is None:
+            return d
+        out[...] = d
+        return out
     m = (n - 1) // step + 2                       # knots 0 .. m-1 cover samples 0 .. n-1
     k = gauss_markov(rng, m, sigma, tau, dt * step)
-    out = np.empty((n, k.shape[1]))
+    if out is None:
+        out = np.empty((n, k.shape[1]))
+    elif out.shape != (n, k.shape[1]):
+        raise ValueError(f"out must have shape {(n, k.shape[1])}, got {out.shape}")
     _interpolate_knots(k, step, out)
     return out
 
@@ -412,8 +419,8 @@ def _triad(rng_of, truth_u: np.ndarray, dt: float, e: SensorErrors, prefix: str,
     b0 = rng_of(prefix + "turn_on").standard_normal(3) * sig0 if np.any(sig0) else np.zeros(3)
     s = rng_of(prefix + "scale").standard_normal(3) * sigs if np.any(sigs) else np.zeros(3)
     if e.drift_model == "gauss_markov" and np.any(sigd):
-        drift[...] = gauss_markov_knots(rng_of(prefix + "drift"), truth_u.shape[0], sigd,
-                                        e.drift_tau, dt, drift_knot_step(e.drift_tau, dt))
+        gauss_markov_knots(rng_of(prefix + "drift"), truth_u.shape[0], sigd, e.drift_tau, dt,
+                           drift_knot_step(e.drift_tau, dt), out=drift)
     elif e.drift_model == "random_walk" and np.any(e.rw_density):
         drift[...] = random_walk(rng_of(prefix + "drift"), truth_u.shape[0], e.rw_density, dt)
     else:

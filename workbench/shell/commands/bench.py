@@ -84,10 +84,9 @@ def render(r: dict) -> str:
                      + (f"; {lf['note']}" if "note" in lf else
                         f"; C = {lf['estimator']} export, {lf['c_flags']}"))
     if "report" in r:
-        rep = r["report"]
-        warm = f", warm (cached) {rep['warm']['wall_s']:.1f} s" if "warm" in rep else ""
-        lines.append(f"default report: cold {rep['wall_s']:.1f} s{warm}, peak "
-                     f"{rep['peak_rss_bytes'] / 1e6:.0f} MB")
+        cold, warm = r["report"]["cold"], r["report"]["warm"]
+        lines.append(f"default report: cold {cold['wall_s']:.1f} s, warm (cached) "
+                     f"{warm['wall_s']:.1f} s, peak {cold['peak_rss_bytes'] / 1e6:.0f} MB")
     lines.append("")
     lines.append("targets:")
     for k, t in r["targets"].items():
