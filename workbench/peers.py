@@ -73,7 +73,9 @@ PEERS = {
 
 #: Navigation peers: full INS/GNSS filters run at both levels by :func:`workbench.replay.replay`
 #: on recordings with GNSS (:mod:`workbench.peers_pyins`); name -> package.
-NAV_PEERS = {"pyins": "pyins"}
+#: ``pyins_levelled`` is pyins started with accelerometer-levelled roll/pitch
+#: (``run_pyins(start="levelled")``, recordings with a full truth).
+NAV_PEERS = {"pyins": "pyins", "pyins_levelled": "pyins"}
 #: Every peer name :func:`workbench.replay.replay` accepts.
 ALL_PEERS = (*PEERS, *NAV_PEERS)
 

@@ -234,7 +234,7 @@ def _one_blas_thread():
 
 
 def run_pyins(rec: Recording, gnss_valid: np.ndarray | None = None,
-              time_step: float = 0.1) -> PyinsResult:
+              time_step: float = 0.1, start: str = "reference") -> PyinsResult:
     """Run python-ins's feedback EKF on a recording with GNSS (see the module docstring).
 
     Parameters
@@ -245,6 +245,13 @@ def run_pyins(rec: Recording, gnss_valid: np.ndarray | None = None,
         Which GNSS fixes the filter may use (False: blanked, e.g. an outage).
     time_step : float
         pyins's covariance-propagation step (s).
+    start : {"reference", "levelled"}
+        ``"reference"``: the initial state of the module docstring.  ``"levelled"``:
+        the reference's position, velocity and heading, but roll and pitch from
+        levelling the accelerometer at rest, ``d = (g d_ref − b_a)/|·|`` with the
+        realised bias ``b_a`` (:func:`workbench.replay.realised_biases`), and a 2°
+        level standard deviation: the start of a real flight, whose initial tilt
+        carries the accelerometer bias (recordings with a full truth only).
 
     Raises
     ------
@@ -252,13 +259,33 @@ def run_pyins(rec: Recording, gnss_valid: np.ndarray | None = None,
         pyins missing, no or too few GNSS fixes, unordered time stamps, or pyins
         failing (its message is passed on with the step that failed).
     """
+    if start not in ("reference", "levelled"):
+        raise ValueError(f"start must be 'reference' or 'levelled', got {start!r}")
     if pyins_available() is not None:
         raise ValueError(f"pyins: {PYINS_MISSING}")
     with _object_labels():
-        return _run_pyins(rec, gnss_valid, time_step)
+        return _run_pyins(rec, gnss_valid, time_step, start)
 
 
-def _run_pyins(rec: Recording, gnss_valid, time_step: float) -> PyinsResult:
+def _levelled(rec: Recording, pva0, how: str):
+    """Replace roll/pitch of a reference start by the accelerometer-levelled ones."""
+    from workbench import geometry
+    from workbench.replay.estimators import realised_biases
+    from workbench.simulation.strapdown import G0
+
+    if how != "reference":
+        raise ValueError(f"{rec.name}: a levelled start needs a reference initial state")
+    ref = rec.reference
+    d = geometry.down_from_roll_pitch(np.interp(rec.time[:1], ref.time, ref.roll),
+                                      np.interp(rec.time[:1], ref.time, ref.pitch))[0]
+    d = G0 * d - realised_biases(rec)[1]
+    roll, pitch = geometry.roll_pitch_from_down(d[None] / np.linalg.norm(d))
+    pva0 = pva0.copy()
+    pva0["roll"], pva0["pitch"] = np.rad2deg(roll[0]), np.rad2deg(pitch[0])
+    return pva0, 2.0, "reference position/velocity/heading, accelerometer-levelled roll/pitch"
+
+
+def _run_pyins(rec: Recording, gnss_valid, time_step: float, start: str) -> PyinsResult:
     import pandas as pd
     from pyins import filters, inertial_sensor, measurements, strapdown
 
@@ -267,6 +294,8 @@ def _run_pyins(rec: Recording, gnss_valid, time_step: float) -> PyinsResult:
     g = rec.gnss
     lat, lon, alt = _geodetic_fixes(rec)
     pva0, level_sd, az_sd, how = _initial_pva(rec, lat, lon, alt)
+    if start == "levelled":
+        pva0, level_sd, how = _levelled(rec, pva0, how)
     t = np.asarray(rec.time, float)
     imu = pd.DataFrame(np.hstack([rec.gyro, rec.accel]), index=pd.Index(t, name="time"),
                        columns=["gyro_x", "gyro_y", "gyro_z", "accel_x", "accel_y", "accel_z"])

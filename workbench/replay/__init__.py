@@ -99,6 +99,7 @@ from workbench.replay.estimators import (
     Level1Output,
     Tuning,
     _Context as _Context,  # the run context, re-exported for workbench.bench
+    closed_deck_budget,
     error_budget,
     level1_configs,
     realised_biases,
@@ -137,7 +138,8 @@ __all__ = [
     "FAST_PEERS", "ReplayResult", "data_dir", "recordings_in", "level1_configs",
     "run_level1", "run_inertial", "gnss_acceleration_ned", "body_from_ned",
     "double_deck_correction", "bias_estimates",
-    "level2_replay", "realised_biases", "error_budget", "tune_level1", "replay",
+    "level2_replay", "realised_biases", "error_budget", "closed_deck_budget", "tune_level1",
+    "replay",
     "export_columns", "Tuning", "Level1Output", "Estimator", "BodyFrameEstimator",
     "InertialEstimator", "AccelVertical", "BodyDoubleDeck", "ClosedDoubleDeck", "ESTIMATOR_OBJECTS",
     "gnss_problems", "settled_scores", "DD_CLOSED", "REST_ACCEL_TOL", "REST_GYRO_TOL",

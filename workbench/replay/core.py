@@ -16,6 +16,7 @@ from workbench.replay.estimators import (
     Estimator,
     Tuning,
     _Context,
+    closed_deck_budget,
     error_budget,
     realised_biases,
 )
@@ -51,6 +52,9 @@ class ReplayResult:
         Outage label (``"30s"``, ``"60s"``) -> the :func:`level2_replay` scores.
     budget : dict
         :func:`error_budget` (recordings with a full truth), else empty.
+    closed_budget : dict
+        :func:`closed_deck_budget` (recordings with a full truth on which the closed
+        double deck ran), else empty.
     tuning : Tuning
         Settings used and where they came from.
     turning : ndarray, shape (n,), bool
@@ -60,6 +64,8 @@ class ReplayResult:
         What was not run and why (no GNSS, bad GNSS, estimator unavailable).
     pyins : PyinsResult or None
         The python-ins peer's full output when it ran.
+    nav : dict
+        Navigation peer name (``pyins``, ``pyins_levelled``) -> its PyinsResult.
     """
 
     recording: Recording
@@ -72,11 +78,13 @@ class ReplayResult:
     level2_noise: dict = field(default_factory=dict)
     level2_outages: dict = field(default_factory=dict)
     budget: dict = field(default_factory=dict)
+    closed_budget: dict = field(default_factory=dict)
     tuning: Tuning | None = None
     turning: np.ndarray | None = None
     default_estimator: str = DEFAULT_ESTIMATOR
     notes: list = field(default_factory=list)
     pyins: object = None
+    nav: dict = field(default_factory=dict)
 
     def error_deg(self, name: str) -> np.ndarray:
         """Inclination error (deg) of one estimator or peer at every sample, shape (n,)."""
@@ -114,6 +122,8 @@ class ReplayResult:
             out["bias_estimates"] = be
         if self.budget:
             out["error_budget"] = self.budget
+        if self.closed_budget:
+            out["closed_deck_budget"] = self.closed_budget
         if "ardupilot" in rec.metadata:
             out["ardupilot"] = rec.metadata["ardupilot"]
         out["tuning"] = None if self.tuning is None else self.tuning.to_dict()
@@ -191,31 +201,35 @@ def _resolve(rec: Recording, estimators, notes: list) -> list[Estimator]:
     return out
 
 
-def _run_pyins_peer(rec: Recording, res: ReplayResult, l2_ok: bool) -> None:
+def _run_pyins_peer(rec: Recording, res: ReplayResult, l2_ok: bool,
+                    name: str = "pyins") -> None:
     from workbench import peers_pyins
 
     why = peers_pyins.pyins_available()
     if why is not None:
-        res.peer_notes["pyins"] = why
+        res.peer_notes[name] = why
         return
     if rec.gnss is None or gnss_problems(rec):
-        res.peer_notes["pyins"] = "needs GNSS (a full INS/GNSS filter): " + (
+        res.peer_notes[name] = "needs GNSS (a full INS/GNSS filter): " + (
             "; ".join(gnss_problems(rec)) or "the recording has none")
         return
     try:
-        p = peers_pyins.run_pyins(rec)
+        p = peers_pyins.run_pyins(rec, start="levelled" if name == "pyins_levelled"
+                                  else "reference")
     except ValueError as e:
-        res.peer_notes["pyins"] = f"failed: {e}"
+        res.peer_notes[name] = f"failed: {e}"
         return
-    res.pyins = p
-    res.down["peer:pyins"] = p.down
-    res.peers["pyins"] = {**_scores(rec, p.down), "initialisation": p.initialisation,
-                          "run_s": p.run_s, "sensor_model": p.sensor_model["source"]}
+    res.nav[name] = p
+    if name == "pyins":
+        res.pyins = p
+    res.down[f"peer:{name}"] = p.down
+    res.peers[name] = {**_scores(rec, p.down), "initialisation": p.initialisation,
+                       "run_s": p.run_s, "sensor_model": p.sensor_model["source"]}
     if l2_ok:
         tr = rec.reference.track
         x_ref = _interp_rows(p.gnss_time, tr.time, tr.position_ned)
         v_ref = _interp_rows(p.gnss_time, tr.time, tr.velocity_ned)
-        res.level2["pyins"] = _track_scores(p.position_ned, p.velocity_ned, x_ref, v_ref)
+        res.level2[name] = _track_scores(p.position_ned, p.velocity_ned, x_ref, v_ref)
 
 
 def _level1_peers(rec: Recording, res: "ReplayResult", peers, progress) -> None:
@@ -305,9 +319,12 @@ def replay(rec: Recording, estimators: Iterable[str | Estimator] | None = None,
         and rec.reference.track.position_ned is not None and rec.reference.yaw is not None
     if l2_ok:
         _level2(rec, res, ctx, outages_s, progress)
-    if "pyins" in (peers or ()):
-        progress("peer: pyins (INS/GNSS EKF, both levels)")
-        _run_pyins_peer(rec, res, l2_ok)
+    from workbench.peers import NAV_PEERS
+
+    for name in NAV_PEERS:
+        if name in (peers or ()):
+            progress(f"peer: {name} (INS/GNSS EKF, both levels)")
+            _run_pyins_peer(rec, res, l2_ok, name)
     if budget and rec.kind == "navego":
         progress("error budget")
         est = ESTIMATOR_OBJECTS[DEFAULT_ESTIMATOR]
@@ -317,6 +334,12 @@ def replay(rec: Recording, estimators: Iterable[str | Estimator] | None = None,
             res.budget = error_budget(rec, res.down, res.tuning.config, est)
         except ValueError:
             res.budget = {}
+        if "double_deck" in res.outputs:
+            progress("error budget of the closed double deck")
+            try:
+                res.closed_budget = closed_deck_budget(rec)
+            except ValueError as e:
+                res.notes.append(f"closed double-deck budget not computed: {e}")
     return res
 
 
@@ -373,8 +396,8 @@ def settled_scores(res: ReplayResult, names: Iterable[str], skip_fraction: float
             xv = None
             if n == "gnss_alone":
                 xv = g.position_ned[keep], g.velocity_ned[keep]
-            elif n == "peer:pyins" and res.pyins is not None:
-                xv = res.pyins.position_ned, res.pyins.velocity_ned
+            elif n.startswith("peer:") and n[5:] in res.nav:
+                xv = res.nav[n[5:]].position_ned, res.nav[n[5:]].velocity_ned
             elif n in res.down and not n.startswith("peer:"):
                 o = res.outputs.get(n)
                 l2, _ = level2_replay(rec, res.down[n], score_after_s=t_cut,

@@ -242,7 +242,16 @@ class ClosedDoubleDeck(Estimator):
     """The closed double deck (:mod:`workbench.simulation.double_deck`), settings
     :data:`DD_CLOSED`; initial down and north from the reference at the first sample
     when it has an attitude quaternion, else from the first specific force and the
-    sensor x axis; initial gyro bias from an initial rest when there is one."""
+    sensor x axis; initial gyro bias from an initial rest when there is one.
+
+    ``settings`` overrides entries of :data:`DD_CLOSED`.  ``start="levelled"``
+    replaces the reference's initial down by what levelling the accelerometer at
+    rest would give, ``(g d_ref − b_a)/|·|`` with the realised bias ``b_a``
+    (:func:`realised_biases`; recordings with a full truth only): the start of a
+    real flight, whose initial tilt carries the accelerometer bias."""
+
+    settings: dict = field(default_factory=dict, hash=False, compare=False)
+    start: str = "reference"
 
     def unavailable(self, rec: Recording) -> str | None:
         p = gnss_problems(rec)
@@ -266,6 +275,14 @@ class ClosedDoubleDeck(Estimator):
             C0 = kin.quat_to_dcm(ref.quaternion[:1])[0]
             if ref.earth_frame in (None, "NED"):
                 d0, n0, start = C0[2], C0[0], "reference attitude at the first sample"
+        if self.start == "levelled":
+            from workbench.simulation.strapdown import G0
+
+            if d0 is None:
+                raise ValueError(f"{rec.name}: a levelled start needs a reference attitude")
+            d0 = G0 * d0 - realised_biases(rec)[1]
+            d0 = d0 / np.linalg.norm(d0)
+            start = "accelerometer-levelled down (realised bias), reference north"
         # rest: steady IMU (a loose gyro bound: turn-on biases of several deg/s pass) and
         # a GNSS speed below REST_GNSS_SPEED — a steady acceleration or a slow pitch-up
         # looks like rest to the IMU alone (NaveGo starts by accelerating at 3.9 m/s²)
@@ -275,7 +292,7 @@ class ClosedDoubleDeck(Estimator):
         b0 = initial_rest_bias(g, rest, rec.rate_hz)
         org = rec.gnss.origin
         grav = normal_gravity(float(org[0]), float(org[2])) if org is not None else 9.80665
-        kw = dict(DD_CLOSED)
+        kw = {**DD_CLOSED, **self.settings}
         k = min(tu.size, 400)    # compile (numba) on a few samples, outside the timing
         estimate_double_deck(tu[:k], g[:k], a[:k], rec.gnss.time, rec.gnss.velocity_ned,
                              gravity=grav, initial_down=d0, initial_north=n0, gyro_bias=b0,
@@ -287,7 +304,7 @@ class ClosedDoubleDeck(Estimator):
         run_s = time.perf_counter() - t_run
         pick = (lambda x: x) if idx is None else (lambda x: x[idx])
         return Level1Output(pick(r.down), None, pick(r.gyro_bias), pick(r.accel_bias),
-                            info={"settings": DD_CLOSED, "start": start, "gravity_mps2": grav,
+                            info={"settings": kw, "start": start, "gravity_mps2": grav,
                                   "run_s": run_s,
                                   "initial_gyro_bias_dps": None if b0 is None
                                   else np.rad2deg(b0).tolist(),
@@ -384,4 +401,61 @@ def error_budget(rec: Recording, down: dict, config: Level1Config,
         r2 = dataclasses.replace(rec, gyro=rec.gyro - og, accel=rec.accel - oa)
         d = est.run(_Context(r2, config)).down
         out[key] = deg(metrics.inclination_rms(d, ref, m))
+    return out
+
+
+#: Effectively frozen bias channels of :func:`closed_deck_budget` (s): κ ≈ 2e-13.
+_FROZEN_TAU = 1e12
+
+
+def closed_deck_budget(rec: Recording, skip_fraction: float = 0.1) -> dict:
+    """What the closed double deck's tilt error is made of, on a recording with truth.
+
+    The closed double deck (``double_deck``) re-run with the recording's realised
+    constant biases (:func:`realised_biases`) removed from the sensors and the
+    corresponding channels frozen: what is left is the structure (noise, GNSS
+    differencing, heading, dynamics); the difference to the run as is, the
+    convergence of its bias channels.  Inclination RMS (deg) after the first
+    ``skip_fraction`` of the recording (as :func:`workbench.replay.settled_scores`):
+
+    ``as_run_deg``; ``biases_given_deg`` (both removed, all bias channels frozen);
+    ``gyro_bias_given_deg`` (gyro bias removed, gyro calibration frozen);
+    ``accel_bias_given_deg`` (accelerometer bias removed, its channel frozen);
+    ``levelled_start_deg`` (initial down from levelling the accelerometer at rest,
+    ``start="levelled"``); ``first_turn_s`` — when the reference yaw rate first
+    exceeds :data:`BUDGET_TURN_RATE`, measured from the start: before it the
+    horizontal accelerometer bias is not observable to the deck's channels
+    (``|1 − F(jΩ)|`` with Ω = 0), and the tilt carries ``b_h/g``.
+
+    Raises
+    ------
+    ValueError
+        No full truth (quaternion and velocity at the IMU samples), or no usable GNSS
+        velocity for the closed double deck.
+    """
+    bg, ba = realised_biases(rec)
+    base = ESTIMATOR_OBJECTS["double_deck"]
+    why = base.unavailable(rec)
+    if why is not None:
+        raise ValueError(f"{rec.name}: double_deck {why}")
+    t_cut = rec.time[0] + skip_fraction * (rec.time[-1] - rec.time[0])
+    m = rec.scored_mask & (rec.time >= t_cut)
+    ref = rec.reference_down_imu
+    frozen_g = {"calibration_tau": _FROZEN_TAU}
+    frozen_a = {"accel_bias_tau": _FROZEN_TAU}
+    runs = {"as_run_deg": (rec, base),
+            "biases_given_deg": (dataclasses.replace(rec, gyro=rec.gyro - bg, accel=rec.accel - ba),
+                                 dataclasses.replace(base, settings={**frozen_g, **frozen_a})),
+            "gyro_bias_given_deg": (dataclasses.replace(rec, gyro=rec.gyro - bg),
+                                    dataclasses.replace(base, settings=frozen_g)),
+            "accel_bias_given_deg": (dataclasses.replace(rec, accel=rec.accel - ba),
+                                     dataclasses.replace(base, settings=frozen_a)),
+            "levelled_start_deg": (rec, dataclasses.replace(base, start="levelled"))}
+    out = {"estimator": base.name, "skip_fraction": float(skip_fraction)}
+    for key, (r2, est) in runs.items():
+        d = est.run(_Context(r2, FLIGHT_CONFIG)).down
+        out[key] = float(np.rad2deg(metrics.inclination_rms(d, ref, m)))
+    yaw_rate = np.abs(np.gradient(np.unwrap(rec.reference.yaw), rec.time))
+    turn = yaw_rate > BUDGET_TURN_RATE
+    out["first_turn_s"] = float(rec.time[np.argmax(turn)] - rec.time[0]) if turn.any() else None
     return out

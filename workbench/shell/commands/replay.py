@@ -147,6 +147,14 @@ def render(r: dict) -> str:
                       f"straight; without gyro bias {b['without_gyro_bias_deg']:.2f}, without "
                       f"accel bias {b['without_accel_bias_deg']:.2f}, without both "
                       f"{b['without_both_deg']:.2f} deg"]
+    c = r.get("closed_deck_budget")
+    if c:
+        lines += [f"Closed double deck after the first {100 * c['skip_fraction']:.0f} %: "
+                  f"{c['as_run_deg']:.2f} deg as run; with the realised biases given "
+                  f"{c['biases_given_deg']:.3f} (gyro only {c['gyro_bias_given_deg']:.2f}, "
+                  f"accel only {c['accel_bias_given_deg']:.2f}); from an accelerometer-levelled "
+                  f"start {c['levelled_start_deg']:.2f} deg; first heading change at "
+                  + ("none" if c["first_turn_s"] is None else f"{c['first_turn_s']:.0f} s")]
     t = r["tuning"]
     lines += ["", f"Default level-1 estimator: {r['default_estimator']}",
               f"Settings: T = {t['T']:g} s, tau = {t['calibration_tau']:g} s, threshold "

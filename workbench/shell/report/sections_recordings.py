@@ -105,8 +105,24 @@ def _flight_finding(res, Finding):
         f"{gn['velocity_rms_mps']:.3f} m/s); designed from the flight's identified noise "
         f"(mc_tuned) {tu['position_rms_m']:.2f} m, {tu['velocity_rms_mps']:.3f} m/s, "
         f"kf_full {kf['position_rms_m']:.2f} m, {kf['velocity_rms_mps']:.3f} m/s; "
-        f"level 1 runs {speed:.0f}× faster",
+        f"level 1 runs {speed:.0f}× faster" + _closed_budget_words(res, py["tilt_rms_rad"]),
         "confirmed" if met else "not confirmed")
+
+
+def _closed_budget_words(res, pyins_tilt_rad: float) -> str:
+    """What the closed deck's tilt gap is made of (:func:`closed_deck_budget`), in words."""
+    c = res.closed_budget
+    if not c:
+        return ""
+    py = np.rad2deg(pyins_tilt_rad)
+    turn = "" if c["first_turn_s"] is None else \
+        f"; before the first heading change ({c['first_turn_s']:.0f} s) the horizontal " \
+        "accelerometer bias is not observable to the deck's channels"
+    return (f". With the file's realised biases given, the same closed deck reaches "
+            f"{c['biases_given_deg']:.3f}° ({c['biases_given_deg'] / py:.2g}× python-ins): "
+            f"the gap is the convergence of its bias channels (gyro bias given "
+            f"{c['gyro_bias_given_deg']:.2f}°, accelerometer bias given "
+            f"{c['accel_bias_given_deg']:.2f}°){turn}")
 
 
 def _settings(c) -> str:
@@ -146,7 +162,7 @@ def run_job(job: tuple[str, bool]):
     configuration and code, and the package versions.
     """
     from workbench.data import read_recording
-    from workbench.peers import NAV_PEERS, PEERS
+    from workbench.peers import PEERS
     from workbench.shell.report import cache
 
     path, use_cache = job
@@ -155,13 +171,15 @@ def run_job(job: tuple[str, bool]):
         rec = read_recording(path)
         if rec.reference is None:
             return None
-        nav = tuple(NAV_PEERS) if rec.gnss is not None and rec.kind == "navego" else ()
+        # pyins from the reference start (pyins_levelled, a second 45 s EKF run, is
+        # left to ``workbench replay --peers``)
+        nav = ("pyins",) if rec.gnss is not None and rec.kind == "navego" else ()
         return lib.replay(rec, peers=tuple(PEERS) + nav)
 
     if not use_cache:
         return compute()
     config = {"estimators": list(lib.ESTIMATORS), "peers": list(PEERS),
-              "navego_peers": list(NAV_PEERS), "call": "replay"}
+              "navego_peers": ["pyins"], "call": "replay"}
     return cache.cached(cache.replay_key(path, config), compute)
 
 
@@ -207,6 +225,40 @@ def _broad_default_finding(broad, Finding) -> list:
         f"({1e3 * delay:.1f} ms, identified on the training trials) is removed before the "
         f"workbench's estimators",
         "confirmed" if ours <= vqf else "not confirmed")]
+
+
+def _budget_tables(s, r) -> None:
+    """The error-budget tables of one recording with truth (default estimator, closed deck)."""
+    if r.budget:
+        b = r.budget
+        s.add(Table(["error-budget item", "value"], [
+            ["realised gyro bias (deg/s)", ", ".join(f"{x:.2f}" for x in b["gyro_bias_dps"])],
+            ["realised accel bias (mg)", ", ".join(f"{x:.1f}" for x in b["accel_bias_mg"])],
+            ["accelerometer-bias floor of the AV (deg)", f"{b['accel_bias_floor_deg']:.2f}"],
+            ["time turning", f"{100 * b['turning_fraction']:.0f} %"],
+            [f"{b['estimator']} RMS turning / straight (deg)",
+             f"{b['rms_turning_deg']:.2f} / {b['rms_straight_deg']:.2f}"],
+            ["AV RMS turning / straight (deg)",
+             f"{b['av_rms_turning_deg']:.2f} / {b['av_rms_straight_deg']:.2f}"],
+            [f"{b['estimator']} without gyro bias (deg)", f"{b['without_gyro_bias_deg']:.2f}"],
+            [f"{b['estimator']} without accel bias (deg)",
+             f"{b['without_accel_bias_deg']:.2f}"],
+            [f"{b['estimator']} without both (deg)", f"{b['without_both_deg']:.2f}"]],
+            caption=f"{r.recording.name}: error budget (biases realised in the file, "
+                    f"estimated against the truth)."))
+    if r.closed_budget:
+        c = r.closed_budget
+        s.add(Table(["closed double deck, after the first "
+                     f"{100 * c['skip_fraction']:.0f} %", "inclination RMS (deg)"], [
+            ["as run", f"{c['as_run_deg']:.2f}"],
+            ["realised biases given (bias channels frozen)", f"{c['biases_given_deg']:.3f}"],
+            ["gyro bias given", f"{c['gyro_bias_given_deg']:.2f}"],
+            ["accelerometer bias given", f"{c['accel_bias_given_deg']:.2f}"],
+            ["accelerometer-levelled start", f"{c['levelled_start_deg']:.2f}"]],
+            caption=f"{r.recording.name}: what the closed double deck's tilt error is "
+                    f"made of; first heading change at "
+                    + ("none" if c["first_turn_s"] is None else f"{c['first_turn_s']:.0f} s")
+                    + "."))
 
 
 def assemble(opts, results, progress, why: str | None = None):
@@ -285,23 +337,7 @@ def assemble(opts, results, progress, why: str | None = None):
                 f"GNSS alone {g:.2f} m; mc {l2['mc']['rms_horizontal_m']:.2f} m vs kf_full "
                 f"{l2['kf_full']['rms_horizontal_m']:.2f} m",
                 "confirmed" if l2[best]["rms_horizontal_m"] < g else "not confirmed"))
-        if r.budget:
-            b = r.budget
-            s.add(Table(["error-budget item", "value"], [
-                ["realised gyro bias (deg/s)", ", ".join(f"{x:.2f}" for x in b["gyro_bias_dps"])],
-                ["realised accel bias (mg)", ", ".join(f"{x:.1f}" for x in b["accel_bias_mg"])],
-                ["accelerometer-bias floor of the AV (deg)", f"{b['accel_bias_floor_deg']:.2f}"],
-                ["time turning", f"{100 * b['turning_fraction']:.0f} %"],
-                [f"{b['estimator']} RMS turning / straight (deg)",
-                 f"{b['rms_turning_deg']:.2f} / {b['rms_straight_deg']:.2f}"],
-                ["AV RMS turning / straight (deg)",
-                 f"{b['av_rms_turning_deg']:.2f} / {b['av_rms_straight_deg']:.2f}"],
-                [f"{b['estimator']} without gyro bias (deg)", f"{b['without_gyro_bias_deg']:.2f}"],
-                [f"{b['estimator']} without accel bias (deg)",
-                 f"{b['without_accel_bias_deg']:.2f}"],
-                [f"{b['estimator']} without both (deg)", f"{b['without_both_deg']:.2f}"]],
-                caption=f"{r.recording.name}: error budget (biases realised in the file, "
-                        f"estimated against the truth)."))
+        _budget_tables(s, r)
     broad = [r for r in results if r.recording.kind == "broad"]
     general = ("mahony", "madgwick", "complementary", "imufusion")
     if broad:

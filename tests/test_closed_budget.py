@@ -1,0 +1,82 @@
+"""What the closed double deck's tilt error on NaveGo is made of, and the levelled starts.
+
+The budget re-runs the closed deck with the file's realised biases (from the truth)
+removed and the matching channels frozen.  Checked here: the run as is equals the
+replay's own settled score (one computation, two routes); the structure with both
+biases given is far below the run as is (the gap is the channels' convergence); a
+levelled start begins exactly at the levelling angle of the realised accelerometer
+bias, ``∠(d_ref, g d_ref − b_a)`` — for the closed deck and for python-ins alike.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from workbench import metrics, replay
+from workbench.data import read_recording
+from workbench.simulation.strapdown import G0
+
+
+@pytest.fixture(scope="module")
+def navego(data_dir):
+    return read_recording(data_dir / "navego" / "imu1.mat")
+
+
+def _levelling_angle(rec) -> float:
+    """∠(d_ref, g d_ref − b_a) at the first sample (rad): a static levelling's tilt."""
+    _, ba = replay.realised_biases(rec)
+    d = rec.reference_down_imu[0]
+    v = G0 * d - ba
+    return float(np.arccos(np.clip(d @ v / np.linalg.norm(v), -1.0, 1.0)))
+
+
+def test_closed_budget_decomposes_the_settled_tilt(navego):
+    """As run = the replay's settled score (to 1e-9 deg); both biases given is below a
+    quarter of the run as is and below either single bias given (measured 0.115 against
+    1.89, 2.01, 1.31 deg): with the biases known the structure is at python-ins's level
+    (0.106 deg), and the gap is the bias channels' convergence."""
+    res = replay.replay(navego, estimators=["double_deck"], peers=(), outages_s=(),
+                        budget=True)
+    c = res.closed_budget
+    s = replay.settled_scores(res, ["double_deck"])
+    assert c["as_run_deg"] == pytest.approx(np.rad2deg(s["double_deck"]["tilt_rms_rad"]),
+                                            abs=1e-9)
+    assert c["biases_given_deg"] < 0.25 * c["as_run_deg"]
+    assert c["biases_given_deg"] < min(c["gyro_bias_given_deg"], c["accel_bias_given_deg"])
+    # the first heading change: the reference yaw rate's first crossing of the threshold
+    yaw_rate = np.abs(np.gradient(np.unwrap(navego.reference.yaw), navego.time))
+    k = np.argmax(yaw_rate > replay.BUDGET_TURN_RATE)
+    assert c["first_turn_s"] == pytest.approx(navego.time[k] - navego.time[0])
+    assert "closed_deck_budget" in res.to_dict()
+
+
+def test_closed_deck_levelled_start_begins_at_the_levelling_angle(navego):
+    rec = navego.slice(0, 400)
+    est = dataclasses.replace(replay.ESTIMATOR_OBJECTS["double_deck"], start="levelled")
+    out = est.run(replay._Context(rec, replay.FLIGHT_CONFIG))
+    e0 = metrics.inclination_error(out.down[:1], rec.reference_down_imu[:1])[0]
+    assert e0 == pytest.approx(_levelling_angle(rec), rel=1e-6)
+    assert out.info["start"].startswith("accelerometer-levelled")
+
+
+def test_levelled_start_needs_a_full_truth(navego):
+    bare = dataclasses.replace(navego.slice(0, 400), reference=None)
+    est = dataclasses.replace(replay.ESTIMATOR_OBJECTS["double_deck"], start="levelled")
+    with pytest.raises(ValueError, match="levelled start needs a reference"):
+        est.run(replay._Context(bare, replay.FLIGHT_CONFIG))
+
+
+def test_pyins_levelled_start(navego):
+    pytest.importorskip("pyins")
+    from workbench import peers_pyins
+
+    rec = navego.slice(0, 500)
+    r = peers_pyins.run_pyins(rec, start="levelled")
+    assert r.initialisation.startswith("reference position/velocity/heading")
+    e0 = metrics.inclination_error(r.down[:1], rec.reference_down_imu[:1])[0]
+    assert e0 == pytest.approx(_levelling_angle(rec), rel=1e-3)
+    with pytest.raises(ValueError, match="start must be"):
+        peers_pyins.run_pyins(rec, start="truth")
