@@ -104,3 +104,10 @@ def test_missing_package_note(monkeypatch, capsys, data_dir):
     from workbench.shell.commands import replay as cmd
     text = cmd.render(res.to_dict())
     assert "pyins: not installed (pip install .[peers])" in text
+
+
+def test_time_step_defaults_to_the_gnss_interval_and_is_checked():
+    rec = _rotating()
+    assert peers_pyins._time_step(rec, None) == pytest.approx(0.2)
+    with pytest.raises(ValueError, match="time_step must be positive"):
+        peers_pyins.run_pyins(rec, time_step=-0.1)

@@ -234,7 +234,7 @@ def _one_blas_thread():
 
 
 def run_pyins(rec: Recording, gnss_valid: np.ndarray | None = None,
-              time_step: float = 0.1, start: str = "reference") -> PyinsResult:
+              time_step: float | None = None, start: str = "reference") -> PyinsResult:
     """Run python-ins's feedback EKF on a recording with GNSS (see the module docstring).
 
     Parameters
@@ -243,8 +243,11 @@ def run_pyins(rec: Recording, gnss_valid: np.ndarray | None = None,
         Needs GNSS fixes (position; NED velocity when the recording has it).
     gnss_valid : ndarray of bool, shape (m,), optional
         Which GNSS fixes the filter may use (False: blanked, e.g. an outage).
-    time_step : float
-        pyins's covariance-propagation step (s).
+    time_step : float, optional
+        pyins's covariance-propagation step (s); default: the median GNSS interval
+        (at most 1 s), one propagation per fix.  On NaveGo ``imu1`` (5 Hz fixes) 0.2 s
+        against 0.1 s: tilt 0.10601° against 0.10603°, position and velocity RMS equal
+        to 1e-5, final biases equal to 1e-6 relative, in 33.6 s instead of 44.2 s.
     start : {"reference", "levelled"}
         ``"reference"``: the initial state of the module docstring.  ``"levelled"``:
         the reference's position, velocity and heading, but roll and pitch from
@@ -265,6 +268,15 @@ def run_pyins(rec: Recording, gnss_valid: np.ndarray | None = None,
         raise ValueError(f"pyins: {PYINS_MISSING}")
     with _object_labels():
         return _run_pyins(rec, gnss_valid, time_step, start)
+
+
+def _time_step(rec: Recording, time_step: float | None) -> float:
+    """The covariance-propagation step: given (checked), else the median GNSS interval."""
+    from workbench.validate import positive
+
+    if time_step is not None:
+        return positive("time_step", time_step)
+    return min(float(np.median(np.diff(rec.gnss.time))), 1.0)   # >= 2 increasing fixes
 
 
 def _levelled(rec: Recording, pva0, how: str):
@@ -290,6 +302,7 @@ def _run_pyins(rec: Recording, gnss_valid, time_step: float, start: str) -> Pyin
     from pyins import filters, inertial_sensor, measurements, strapdown
 
     _check_time(rec)
+    time_step = _time_step(rec, time_step)
     _warm_up()
     g = rec.gnss
     lat, lon, alt = _geodetic_fixes(rec)
