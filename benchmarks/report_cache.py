@@ -8,13 +8,14 @@ temporary folder, with ``XDG_CACHE_HOME`` pointing at a temporary cache:
 * **cold** — an empty cache (every recording replayed with every peer);
 * **warm** — the cache the previous cold run filled.
 
-Reported: the median wall time of each (the issue's figure is the median of 5;
+Reported: the median wall time of each (the quoted figure is the median of 5;
 ``--quick`` runs 1 of each); the CPU time of the report process and its workers,
 which does not depend on other jobs sharing the machine (on 2 free cores the wall
 time is at least half of it); and, from the report's progress lines on stderr,
 the share of the wall time between consecutive parts of the main process.  The
-sections run in worker processes and are collected in report order, so a part's
-share is how long the main process waited for it: the critical path.
+sections run in worker processes; the main process assembles the recordings' jobs
+first, then collects the other sections in report order, so a part's share is how
+long the main process waited for it: the critical path.
 """
 
 from __future__ import annotations

@@ -196,6 +196,16 @@ SECTION_BUILDERS: tuple[str, ...] = (
 SPLIT_BUILDERS = ("workbench.shell.report.sections_recordings:section_recordings",)
 #: Worker processes for the split jobs.
 WORKERS = 2
+#: Measured cost (s, cold, one core) of the sections the workers compute, for the
+#: submission order; sections cheaper than :data:`FILLER_S` go after every split job.
+SECTION_COST_S = {
+    "workbench.shell.report.sections_analysis:section_riccati": 0.1,
+    "workbench.shell.report.sections_analysis:section_covariance": 7.0,
+    "workbench.shell.report.sections_simulation:section_simulation": 16.4,
+    "workbench.shell.report.sections_simulation:section_autonomy": 12.0,
+    "workbench.shell.report.sections_sensor:section_sensor": 0.1,
+}
+FILLER_S = 8.0
 
 
 def _resolve(ref: str) -> Callable:
@@ -250,32 +260,44 @@ def build_document(opts: ReportOptions,
     pool = None
     pending: dict[str, tuple] = {}
     whole: dict[str, object] = {}
-    # the split jobs are queued first, the costliest first (``job_cost``: the one long
-    # replay starts at once instead of after everything else), then the independent
-    # sections; the main process runs the first section itself while the workers
-    # start, then collects everything in report order
+    # the tasks are queued the costliest first (``job_cost``, SECTION_COST_S: the one
+    # long replay starts at once instead of after everything else), the cheap sections
+    # last; the main process runs the first section itself while the workers start,
+    # assembles the split jobs as they finish (overlapping the cheap sections still
+    # computed by the workers), then collects the other sections
     to_pool = [ref for ref in SECTION_BUILDERS[1:] if ref not in split] if parallel else []
     try:
         if split or to_pool:
             pool = spawn_pool(WORKERS)
+            # (cost, order, section, job argument or None): the longest first, the cheap
+            # sections after every split job, so that assembling the jobs here overlaps them
+            tasks = []
             for ref, mod in split.items():
                 args, why = mod.jobs(opts)
                 cost = getattr(mod, "job_cost", lambda a: 1.0)
-                futs: dict[int, object] = {}
-                for i in sorted(range(len(args)), key=lambda i: -cost(args[i])):
-                    futs[i] = pool.submit(mod.run_job, args[i])
-                pending[ref] = ([futs[i] for i in range(len(args))], why)
+                tasks += [(cost(a), len(tasks) + i, ref, (i, a)) for i, a in enumerate(args)]
+                pending[ref] = ({}, len(args), why)
             for ref in to_pool:
-                whole[ref] = pool.submit(_run_builder, ref, opts)
+                c = SECTION_COST_S.get(ref, 1.0)
+                tasks.append((c if c > FILLER_S else -1.0 / c, len(tasks), ref, None))
+            for _, _, ref, job in sorted(tasks, key=lambda x: (-x[0], x[1])):
+                if job is None:
+                    whole[ref] = pool.submit(_run_builder, ref, opts)
+                else:
+                    pending[ref][0][job[0]] = pool.submit(split[ref].run_job, job[1])
+        for ref in SECTION_BUILDERS:
+            if ref not in whole and ref not in pending:
+                results[ref] = _run_builder(ref, opts, progress)
+        # the cheap sections were queued after the split jobs: assembling these here
+        # (figures, in this process) overlaps them
+        for ref, (futs, n, why) in pending.items():
+            progress(f"waiting for the {n} jobs of {ref.split(':')[1]}")
+            results[ref] = split[ref].assemble(opts, [futs[i].result() for i in range(n)],
+                                               progress, why)
         for ref in SECTION_BUILDERS:
             if ref in whole:
                 progress(f"waiting for {ref.split(':')[1]} (worker)")
                 results[ref] = whole[ref].result()
-            elif ref not in pending:
-                results[ref] = _run_builder(ref, opts, progress)
-        for ref, (futs, why) in pending.items():
-            progress(f"waiting for the {len(futs)} jobs of {ref.split(':')[1]}")
-            results[ref] = split[ref].assemble(opts, [f.result() for f in futs], progress, why)
     except BaseException:
         # Ctrl-C or a failing section: stop the workers now rather than wait for their
         # running jobs (shutdown(wait=True) would finish them first).

@@ -53,10 +53,21 @@ class Figure:
         import matplotlib.pyplot as plt
 
         try:
-            return cls(figure_svg(fig, close=False), caption,
-                       figure_svg(fig, text=True, close=False))
+            # the tight box once, for both: "tight" costs savefig an extra draw each time
+            box = _tight_box(fig)
+            return cls(figure_svg(fig, close=False, bbox=box), caption,
+                       figure_svg(fig, text=True, close=False, bbox=box))
         finally:
             plt.close(fig)
+
+
+def _tight_box(fig: "matplotlib.figure.Figure"):
+    """The figure's tight bounding box (inches, padded as savefig pads it), or "tight"
+    where the canvas has no renderer of its own (then savefig finds it itself)."""
+    get = getattr(fig.canvas, "get_renderer", None)
+    if get is None:
+        return "tight"
+    return fig.get_tightbbox(get()).padded(matplotlib.rcParams["savefig.pad_inches"])
 
 
 @dataclass
@@ -77,18 +88,19 @@ class Document:
 
 
 def figure_svg(fig: "matplotlib.figure.Figure", text: bool = False,
-               close: bool = True) -> bytes:
+               close: bool = True, bbox="tight") -> bytes:
     """Serialise a Matplotlib figure to byte-stable SVG (fixed hash salt, no date).
 
     ``text``: text as ``<text>`` elements (``svg.fonttype = "none"``) instead of glyph
-    paths.  ``close``: close the figure afterwards.
+    paths.  ``close``: close the figure afterwards.  ``bbox``: savefig's
+    ``bbox_inches`` (a ``Bbox`` in inches, or ``"tight"``).
     """
     import matplotlib.pyplot as plt
 
     with matplotlib.rc_context({"svg.hashsalt": "workbench",
                                 "svg.fonttype": "none" if text else "path"}):
         buf = io.BytesIO()
-        fig.savefig(buf, format="svg", metadata={"Date": None}, bbox_inches="tight")
+        fig.savefig(buf, format="svg", metadata={"Date": None}, bbox_inches=bbox)
     if close:
         plt.close(fig)
     return buf.getvalue()

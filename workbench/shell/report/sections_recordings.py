@@ -184,9 +184,11 @@ def run_job(job: tuple[str, bool]):
 
 
 def job_cost(job: tuple[str, bool]) -> float:
-    """Rough relative cost of a job, for submitting the long ones first: NaveGo runs
-    python-ins (about a minute, most of the section), every other file a few seconds."""
-    return 10.0 if Path(job[0]).suffix.lower() == ".mat" else 1.0
+    """Rough cost (s, cold, one core) of a job, for submitting the long ones first
+    (measured: NaveGo with python-ins 56 s, a BROAD trial 6-11 s, the PX4, ArduPilot and
+    CSV logs 3-4 s)."""
+    suffix = Path(job[0]).suffix.lower()
+    return {".mat": 56.0, ".hdf5": 9.0, ".h5": 9.0}.get(suffix, 3.0)
 
 
 def section_recordings(opts, progress):
