@@ -51,6 +51,10 @@ def test_closed_budget_decomposes_the_settled_tilt(navego):
     k = np.argmax(yaw_rate > replay.BUDGET_TURN_RATE)
     assert c["first_turn_s"] == pytest.approx(navego.time[k] - navego.time[0])
     assert "closed_deck_budget" in res.to_dict()
+    # the method keeps what it computed (the report computes it in its worker)
+    m = res.settled_scores(["double_deck"])
+    assert m is res.settled_scores(("double_deck",))
+    assert m["double_deck"]["tilt_rms_rad"] == s["double_deck"]["tilt_rms_rad"]
 
 
 def test_closed_deck_levelled_start_begins_at_the_levelling_angle(navego):

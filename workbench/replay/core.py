@@ -66,6 +66,8 @@ class ReplayResult:
         The python-ins peer's full output when it ran.
     nav : dict
         Navigation peer name (``pyins``, ``pyins_levelled``) -> its PyinsResult.
+    settled : dict
+        :meth:`settled_scores` results computed so far, by (names, fraction).
     """
 
     recording: Recording
@@ -85,6 +87,7 @@ class ReplayResult:
     notes: list = field(default_factory=list)
     pyins: object = None
     nav: dict = field(default_factory=dict)
+    settled: dict = field(default_factory=dict, repr=False)
 
     def error_deg(self, name: str) -> np.ndarray:
         """Inclination error (deg) of one estimator or peer at every sample, shape (n,)."""
@@ -98,8 +101,12 @@ class ReplayResult:
 
     def settled_scores(self, names: Iterable[str], skip_fraction: float = 0.1) -> dict:
         """Tilt, position and velocity RMS after the first ``skip_fraction`` of the
-        recording (:func:`settled_scores`)."""
-        return settled_scores(self, names, skip_fraction)
+        recording (:func:`settled_scores`); computed once per (names, fraction) and
+        kept with the result (level 2 is re-run for each estimator named)."""
+        key = (tuple(names), float(skip_fraction))
+        if key not in self.settled:
+            self.settled[key] = settled_scores(self, key[0], key[1])
+        return self.settled[key]
 
     def to_dict(self) -> dict:
         """The CLI.md ``replay`` document (plus extras)."""

@@ -82,9 +82,13 @@ def _fig_flight(res):
     return fig
 
 
+#: What the flight verdict compares, after the first 10 % (:func:`_flight_finding`).
+FLIGHT_SCORES = ("double_deck", "peer:pyins", "gnss_alone")
+
+
 def _flight_finding(res, Finding):
     """The verdict "double deck vs a full INS/GNSS Kalman filter on a flight"."""
-    s = lib.settled_scores(res, ["double_deck", "peer:pyins", "gnss_alone"])
+    s = res.settled_scores(FLIGHT_SCORES)
     dd, py, gn = s["double_deck"], s["peer:pyins"], s["gnss_alone"]
     l2, tu, kf = dd["level2"]["mc"], dd["level2"]["mc_tuned"], dd["level2"]["kf_full"]
     tilt = dd["tilt_rms_rad"] / py["tilt_rms_rad"]
@@ -174,7 +178,10 @@ def run_job(job: tuple[str, bool]):
         # pyins from the reference start (pyins_levelled, a second 45 s EKF run, is
         # left to ``workbench replay --peers``)
         nav = ("pyins",) if rec.gnss is not None and rec.kind == "navego" else ()
-        return lib.replay(rec, peers=tuple(PEERS) + nav)
+        res = lib.replay(rec, peers=tuple(PEERS) + nav)
+        if res.pyins is not None and "double_deck" in res.outputs:
+            res.settled_scores(FLIGHT_SCORES)    # here, in the worker, not in assemble
+        return res
 
     if not use_cache:
         return compute()
