@@ -34,16 +34,19 @@ def _levelling_angle(rec) -> float:
 
 
 def test_closed_budget_decomposes_the_settled_tilt(navego):
-    """As run = the replay's settled score (to 1e-9 deg); both biases given is below a
-    quarter of the run as is and below either single bias given (measured 0.115 against
-    1.89, 2.01, 1.31 deg): with the biases known the structure is at python-ins's level
-    (0.106 deg), and the gap is the bias channels' convergence."""
+    """The budget computed on its own (the closed deck run again) gives the replay's
+    settled score as run (to 1e-9 deg) and the replay's budget (which reuses the run);
+    both biases given is below a quarter of the run as is and below either single bias
+    given (measured 0.115 against 1.89, 2.01, 1.31 deg): with the biases known the
+    structure is at python-ins's level (0.106 deg), and the gap is the bias channels'
+    convergence."""
     res = replay.replay(navego, estimators=["double_deck"], peers=(), outages_s=(),
                         budget=True)
-    c = res.closed_budget
+    c = replay.closed_deck_budget(navego)
     s = replay.settled_scores(res, ["double_deck"])
     assert c["as_run_deg"] == pytest.approx(np.rad2deg(s["double_deck"]["tilt_rms_rad"]),
                                             abs=1e-9)
+    assert c == pytest.approx(res.closed_budget, abs=1e-9)
     assert c["biases_given_deg"] < 0.25 * c["as_run_deg"]
     assert c["biases_given_deg"] < min(c["gyro_bias_given_deg"], c["accel_bias_given_deg"])
     # the first heading change: the reference yaw rate's first crossing of the threshold

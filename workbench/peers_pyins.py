@@ -39,6 +39,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from workbench.data.recording import Recording, geodetic_to_ned, static_mask
+from workbench.validate import positive
 from workbench.geometry import down_from_roll_pitch as down_from_euler
 
 __all__ = ["PYINS_MISSING", "PyinsResult", "pyins_available", "run_pyins", "sensor_model"]
@@ -272,8 +273,6 @@ def run_pyins(rec: Recording, gnss_valid: np.ndarray | None = None,
 
 def _time_step(rec: Recording, time_step: float | None) -> float:
     """The covariance-propagation step: given (checked), else the median GNSS interval."""
-    from workbench.validate import positive
-
     if time_step is not None:
         return positive("time_step", time_step)
     return min(float(np.median(np.diff(rec.gnss.time))), 1.0)   # >= 2 increasing fixes
@@ -282,16 +281,11 @@ def _time_step(rec: Recording, time_step: float | None) -> float:
 def _levelled(rec: Recording, pva0, how: str):
     """Replace roll/pitch of a reference start by the accelerometer-levelled ones."""
     from workbench import geometry
-    from workbench.replay.estimators import realised_biases
-    from workbench.simulation.strapdown import G0
+    from workbench.replay.estimators import levelled_down
 
     if how != "reference":
         raise ValueError(f"{rec.name}: a levelled start needs a reference initial state")
-    ref = rec.reference
-    d = geometry.down_from_roll_pitch(np.interp(rec.time[:1], ref.time, ref.roll),
-                                      np.interp(rec.time[:1], ref.time, ref.pitch))[0]
-    d = G0 * d - realised_biases(rec)[1]
-    roll, pitch = geometry.roll_pitch_from_down(d[None] / np.linalg.norm(d))
+    roll, pitch = geometry.roll_pitch_from_down(levelled_down(rec)[None])
     pva0 = pva0.copy()
     pva0["roll"], pva0["pitch"] = np.rad2deg(roll[0]), np.rad2deg(pitch[0])
     return pva0, 2.0, "reference position/velocity/heading, accelerometer-levelled roll/pitch"

@@ -63,7 +63,7 @@ class ReplayResult:
     notes : list of str
         What was not run and why (no GNSS, bad GNSS, estimator unavailable).
     pyins : PyinsResult or None
-        The python-ins peer's full output when it ran.
+        The python-ins peer's full output when it ran (``nav["pyins"]``; a property).
     nav : dict
         Navigation peer name (``pyins``, ``pyins_levelled``) -> its PyinsResult.
     settled : dict
@@ -85,9 +85,13 @@ class ReplayResult:
     turning: np.ndarray | None = None
     default_estimator: str = DEFAULT_ESTIMATOR
     notes: list = field(default_factory=list)
-    pyins: object = None
     nav: dict = field(default_factory=dict)
     settled: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def pyins(self):
+        """The python-ins peer's (reference start) PyinsResult, or None."""
+        return self.nav.get("pyins")
 
     def error_deg(self, name: str) -> np.ndarray:
         """Inclination error (deg) of one estimator or peer at every sample, shape (n,)."""
@@ -227,8 +231,6 @@ def _run_pyins_peer(rec: Recording, res: ReplayResult, l2_ok: bool,
         res.peer_notes[name] = f"failed: {e}"
         return
     res.nav[name] = p
-    if name == "pyins":
-        res.pyins = p
     res.down[f"peer:{name}"] = p.down
     res.peers[name] = {**_scores(rec, p.down), "initialisation": p.initialisation,
                        "run_s": p.run_s, "sensor_model": p.sensor_model["source"]}
@@ -344,7 +346,7 @@ def replay(rec: Recording, estimators: Iterable[str | Estimator] | None = None,
         if "double_deck" in res.outputs:
             progress("error budget of the closed double deck")
             try:
-                res.closed_budget = closed_deck_budget(rec)
+                res.closed_budget = closed_deck_budget(rec, as_run=res.down["double_deck"])
             except ValueError as e:
                 res.notes.append(f"closed double-deck budget not computed: {e}")
     return res

@@ -276,12 +276,9 @@ class ClosedDoubleDeck(Estimator):
             if ref.earth_frame in (None, "NED"):
                 d0, n0, start = C0[2], C0[0], "reference attitude at the first sample"
         if self.start == "levelled":
-            from workbench.simulation.strapdown import G0
-
             if d0 is None:
                 raise ValueError(f"{rec.name}: a levelled start needs a reference attitude")
-            d0 = G0 * d0 - realised_biases(rec)[1]
-            d0 = d0 / np.linalg.norm(d0)
+            d0 = levelled_down(rec)
             start = "accelerometer-levelled down (realised bias), reference north"
         # rest: steady IMU (a loose gyro bound: turn-on biases of several deg/s pass) and
         # a GNSS speed below REST_GNSS_SPEED — a steady acceleration or a slow pitch-up
@@ -362,6 +359,20 @@ def realised_biases(rec: Recording) -> tuple[np.ndarray, np.ndarray]:
     return bg, ba
 
 
+def levelled_down(rec: Recording) -> np.ndarray:
+    """The down a static levelling of the accelerometer gives at the first sample.
+
+    ``d = (g d_ref − b_a)/|g d_ref − b_a|`` (sensor axes, shape (3,)), ``d_ref`` the
+    reference down at the first IMU sample, ``b_a`` the realised accelerometer bias
+    (:func:`realised_biases`: recordings with a full truth only): the initial tilt of
+    a real flight, which carries the accelerometer bias.
+    """
+    from workbench.simulation.strapdown import G0
+
+    d = G0 * rec.reference_down_imu[0] - realised_biases(rec)[1]
+    return d / np.linalg.norm(d)
+
+
 def error_budget(rec: Recording, down: dict, config: Level1Config,
                  estimator: "Estimator | str" = DEFAULT_ESTIMATOR) -> dict:
     """Error budget of one estimator (default: the default) on a recording with truth.
@@ -408,7 +419,8 @@ def error_budget(rec: Recording, down: dict, config: Level1Config,
 _FROZEN_TAU = 1e12
 
 
-def closed_deck_budget(rec: Recording, skip_fraction: float = 0.1) -> dict:
+def closed_deck_budget(rec: Recording, skip_fraction: float = 0.1,
+                       as_run: np.ndarray | None = None) -> dict:
     """What the closed double deck's tilt error is made of, on a recording with truth.
 
     The closed double deck (``double_deck``) re-run with the recording's realised
@@ -427,6 +439,9 @@ def closed_deck_budget(rec: Recording, skip_fraction: float = 0.1) -> dict:
     horizontal accelerometer bias is not observable to the deck's channels
     (``|1 − F(jΩ)|`` with Ω = 0), and the tilt carries ``b_h/g``.
 
+    ``as_run``: the down (shape (n, 3)) of the closed deck already run on ``rec``
+    (:func:`replay` passes it); otherwise it is run here.
+
     Raises
     ------
     ValueError
@@ -443,7 +458,7 @@ def closed_deck_budget(rec: Recording, skip_fraction: float = 0.1) -> dict:
     ref = rec.reference_down_imu
     frozen_g = {"calibration_tau": _FROZEN_TAU}
     frozen_a = {"accel_bias_tau": _FROZEN_TAU}
-    runs = {"as_run_deg": (rec, base),
+    runs = {"as_run_deg": (rec, base if as_run is None else None),
             "biases_given_deg": (dataclasses.replace(rec, gyro=rec.gyro - bg, accel=rec.accel - ba),
                                  dataclasses.replace(base, settings={**frozen_g, **frozen_a})),
             "gyro_bias_given_deg": (dataclasses.replace(rec, gyro=rec.gyro - bg),
@@ -453,7 +468,7 @@ def closed_deck_budget(rec: Recording, skip_fraction: float = 0.1) -> dict:
             "levelled_start_deg": (rec, dataclasses.replace(base, start="levelled"))}
     out = {"estimator": base.name, "skip_fraction": float(skip_fraction)}
     for key, (r2, est) in runs.items():
-        d = est.run(_Context(r2, FLIGHT_CONFIG)).down
+        d = as_run if est is None else est.run(_Context(r2, FLIGHT_CONFIG)).down
         out[key] = float(np.rad2deg(metrics.inclination_rms(d, ref, m)))
     yaw_rate = np.abs(np.gradient(np.unwrap(rec.reference.yaw), rec.time))
     turn = yaw_rate > BUDGET_TURN_RATE

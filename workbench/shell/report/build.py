@@ -197,7 +197,7 @@ SPLIT_BUILDERS = ("workbench.shell.report.sections_recordings:section_recordings
 #: Worker processes for the split jobs.
 WORKERS = 2
 #: Measured cost (s, cold, one core) of the sections the workers compute, for the
-#: submission order; sections cheaper than :data:`FILLER_S` go after every split job.
+#: submission order.
 SECTION_COST_S = {
     "workbench.shell.report.sections_analysis:section_riccati": 0.1,
     "workbench.shell.report.sections_analysis:section_covariance": 7.0,
@@ -205,6 +205,7 @@ SECTION_COST_S = {
     "workbench.shell.report.sections_simulation:section_autonomy": 12.0,
     "workbench.shell.report.sections_sensor:section_sensor": 0.1,
 }
+#: Sections cheaper than this (s) are queued after every split job.
 FILLER_S = 8.0
 
 
@@ -269,18 +270,19 @@ def build_document(opts: ReportOptions,
     try:
         if split or to_pool:
             pool = spawn_pool(WORKERS)
-            # (cost, order, section, job argument or None): the longest first, the cheap
-            # sections after every split job, so that assembling the jobs here overlaps them
+            # (cheap section, cost, section, job argument or None): the longest first,
+            # the cheap sections after every split job, so that assembling the jobs
+            # here overlaps them (the sort is stable: ties keep this order)
             tasks = []
             for ref, mod in split.items():
                 args, why = mod.jobs(opts)
                 cost = getattr(mod, "job_cost", lambda a: 1.0)
-                tasks += [(cost(a), len(tasks) + i, ref, (i, a)) for i, a in enumerate(args)]
+                tasks += [(False, cost(a), ref, (i, a)) for i, a in enumerate(args)]
                 pending[ref] = ({}, len(args), why)
             for ref in to_pool:
                 c = SECTION_COST_S.get(ref, 1.0)
-                tasks.append((c if c > FILLER_S else -1.0 / c, len(tasks), ref, None))
-            for _, _, ref, job in sorted(tasks, key=lambda x: (-x[0], x[1])):
+                tasks.append((c < FILLER_S, c, ref, None))
+            for _, _, ref, job in sorted(tasks, key=lambda x: (x[0], -x[1])):
                 if job is None:
                     whole[ref] = pool.submit(_run_builder, ref, opts)
                 else:

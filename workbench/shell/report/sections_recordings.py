@@ -175,7 +175,7 @@ def run_job(job: tuple[str, bool]):
         rec = read_recording(path)
         if rec.reference is None:
             return None
-        # pyins from the reference start (pyins_levelled, a second 45 s EKF run, is
+        # pyins from the reference start (pyins_levelled, a second 34 s EKF run, is
         # left to ``workbench replay --peers``)
         nav = ("pyins",) if rec.gnss is not None and rec.kind == "navego" else ()
         res = lib.replay(rec, peers=tuple(PEERS) + nav)
