@@ -1,9 +1,11 @@
 """What the closed double deck's tilt error on NaveGo is made of, and the levelled starts.
 
-The budget re-runs the closed deck with the file's realised biases (from the truth)
-removed and the matching channels frozen.  Checked here: the run as is equals the
-replay's own settled score (one computation, two routes); the structure with both
-biases given is far below the run as is (the gap is the channels' convergence); a
+The budget re-runs the closed deck without its in-motion alignment, and without it
+but with the file's realised biases (from the truth) removed and the matching
+channels frozen.  Checked here: the run as is equals the replay's own settled score
+(one computation, two routes); the alignment and, without it, the given biases both
+take the tilt far below the unaligned run (the unaligned gap is the channels'
+convergence); the alignment's bias errors are within its own posterior SDs; a
 levelled start begins exactly at the levelling angle of the realised accelerometer
 bias, ``∠(d_ref, g d_ref − b_a)`` — for the closed deck and for python-ins alike.
 """
@@ -36,19 +38,26 @@ def _levelling_angle(rec) -> float:
 def test_closed_budget_decomposes_the_settled_tilt(navego):
     """The budget computed on its own (the closed deck run again) gives the replay's
     settled score as run (to 1e-9 deg) and the replay's budget (which reuses the run);
-    both biases given is below a quarter of the run as is and below either single bias
-    given (measured 0.115 against 1.89, 2.01, 1.31 deg): with the biases known the
-    structure is at python-ins's level (0.106 deg), and the gap is the bias channels'
-    convergence."""
+    the aligned run and, unaligned, both biases given are each below a quarter of the
+    unaligned run, and both given is below either single bias given (measured 0.144
+    and 0.115 against 1.87; 2.01 and 1.31 deg): with the biases known the structure is
+    at python-ins's level (0.106 deg), and the alignment supplies them."""
     res = replay.replay(navego, estimators=["double_deck"], peers=(), outages_s=(),
                         budget=True)
     c = replay.closed_deck_budget(navego)
     s = replay.settled_scores(res, ["double_deck"])
     assert c["as_run_deg"] == pytest.approx(np.rad2deg(s["double_deck"]["tilt_rms_rad"]),
                                             abs=1e-9)
-    assert c == pytest.approx(res.closed_budget, abs=1e-9)
-    assert c["biases_given_deg"] < 0.25 * c["as_run_deg"]
+    assert c.keys() == res.closed_budget.keys()
+    for k, v in c.items():
+        if isinstance(v, (float, list)):
+            assert np.allclose(v, res.closed_budget[k], rtol=0, atol=1e-9), k
+        else:
+            assert v == res.closed_budget[k], k
+    assert c["as_run_deg"] < 0.25 * c["unaligned_deg"]
+    assert c["biases_given_deg"] < 0.25 * c["unaligned_deg"]
     assert c["biases_given_deg"] < min(c["gyro_bias_given_deg"], c["accel_bias_given_deg"])
+    assert c["alignment_s"] == pytest.approx(replay.DD_ALIGNMENT_S, abs=0.01)
     # the first heading change: the reference yaw rate's first crossing of the threshold
     yaw_rate = np.abs(np.gradient(np.unwrap(navego.reference.yaw), navego.time))
     k = np.argmax(yaw_rate > replay.BUDGET_TURN_RATE)
@@ -58,6 +67,25 @@ def test_closed_budget_decomposes_the_settled_tilt(navego):
     m = res.settled_scores(["double_deck"])
     assert m is res.settled_scores(("double_deck",))
     assert m["double_deck"]["tilt_rms_rad"] == s["double_deck"]["tilt_rms_rad"]
+
+
+def test_alignment_bias_errors_are_within_its_posterior(navego):
+    """The alignment's gyro and horizontal accelerometer bias errors against the
+    realised biases are within 4 posterior SDs; the vertical one is the gravity
+    models' difference — the realised bias is taken against 9.80665 m/s², the deck
+    works with the normal gravity γ of the site — within 4 SDs of ``(γ − 9.80665)/g``."""
+    res = replay.replay(navego, estimators=["double_deck"], peers=(), outages_s=(),
+                        budget=True)
+    c = res.closed_budget
+    eg, sg = (np.array(c[f"alignment_gyro_bias_{k}_dps"]) for k in ("error", "sd"))
+    ea, sa = (np.array(c[f"alignment_accel_bias_{k}_mg"]) for k in ("error", "sd"))
+    assert np.all(np.abs(eg) < 4 * sg), (eg, sg)
+    assert np.all(np.abs(ea[:2]) < 4 * sa[:2]), (ea, sa)
+    gamma = res.outputs["double_deck"].info["gravity_mps2"]
+    assert abs(ea[2] - (gamma - G0) / G0 * 1e3) < 4 * sa[2]
+    al = res.to_dict()["double_deck_alignment"]
+    assert al["fixes"] == int(round(replay.DD_ALIGNMENT_S * 5))
+    assert 0.5 < al["chi2"] < 1.5
 
 
 def test_closed_deck_levelled_start_begins_at_the_levelling_angle(navego):

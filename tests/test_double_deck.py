@@ -103,3 +103,52 @@ def test_bad_gnss_is_refused(tg, msg):
     f = np.tile([0.0, 0.0, -G], (100, 1))
     with pytest.raises(ValueError, match=msg):
         estimate_double_deck(t, np.zeros((100, 3)), f, tg, np.zeros((tg.size, 3)))
+
+
+def test_stale_heading_hold_lowers_the_tilt():
+    """A yaw-gyro bias of 0.02 rad/s over 20 s straight legs (longer than
+    ``stale_heading_s``) turns the heading by ~0.4 rad before each turn; holding the AV
+    for ``turn_hold_s`` = 3 s at turn entry keeps ``δψ |a_h|`` out of it.  Mean over 3
+    seeds after 40 s: the hold below 0.85 of no hold (measured 2.5 against 3.4 deg)."""
+    rms = {0.0: [], 3.0: []}
+    for seed in range(3):
+        s = _flight(True, seed=seed, b_g=(0.004, -0.003, 0.02))
+        for hold in rms:
+            r = _run(s, turn_hold_s=hold)
+            rms[hold].append(metrics.inclination_rms(r.down, s["down"], s["t"] > 40.0))
+    assert np.mean(rms[3.0]) < 0.85 * np.mean(rms[0.0]), rms
+
+
+def test_an_aligned_start_lowers_the_tilt():
+    """The deck started from the in-motion alignment of the first 30 s (biases and
+    attitude, :func:`workbench.simulation.alignment.align_in_motion`) against the deck
+    from the start: below half on each of 3 seeds (measured 0.29-0.44 deg against
+    1.24-1.28 deg)."""
+    from workbench.simulation.alignment import align_in_motion
+
+    for seed in range(3):
+        s = _flight(True, seed=seed)
+        d, n = s["down"][0], s["north"]
+        a = align_in_motion(s["t"], s["gyro"], s["accel"], s["tg"], s["vg"],
+                            np.stack([n, np.cross(d, n), d]), window=30.0, gravity=G,
+                            velocity_sigma=s["sigma_v"], gyro_noise=1e-3 / 10,
+                            accel_noise=0.02 / 10, gyro_bias_sd=math.radians(0.5))
+        k = a.end_index
+        r0 = _run(s)
+        r1 = estimate_double_deck(s["t"][k:], s["gyro"][k:], s["accel"][k:], s["tg"], s["vg"],
+                                  gravity=G, initial_down=a.attitude_end[2],
+                                  initial_north=a.attitude_end[0], gyro_bias=a.gyro_bias,
+                                  accel_bias=a.accel_bias)
+        late = s["t"] > 40.0
+        e0 = metrics.inclination_rms(r0.down, s["down"], late)
+        e1 = metrics.inclination_rms(r1.down, s["down"][k:], late[k:])
+        assert e1 < 0.5 * e0, (seed, np.rad2deg(e0), np.rad2deg(e1))
+
+
+@pytest.mark.parametrize("kw, msg", [({"turn_hold_s": -1.0}, "turn_hold_s"),
+                                     ({"stale_heading_s": 0.0}, "stale_heading_s"),
+                                     ({"accel_bias": [0.0, np.nan, 0.0]}, "accel_bias")])
+def test_bad_settings_are_refused(kw, msg):
+    s = _flight(True, seed=1, duration=20.0)
+    with pytest.raises(ValueError, match=msg):
+        _run(s, **kw)

@@ -264,3 +264,39 @@ def test_share_figure_bars_are_the_shares():
     assert widths == pytest.approx(sorted([36.0, 64.0, 100.0, 0.0]))
     assert any("RMS 5 m" in t.get_text() for t in ax.texts)
     plt.close(fig)
+
+
+class _FlightResult:
+    """What the flight verdict reads from a replay result, with given scores."""
+
+    def __init__(self, dd_tilt, dd_l2, py, gn, run_s=(30.0, 0.2)):
+        from types import SimpleNamespace
+
+        self._s = {"double_deck": {"tilt_rms_rad": dd_tilt, "level2": dd_l2},
+                   "peer:pyins": py, "gnss_alone": gn}
+        self.pyins = SimpleNamespace(run_s=run_s[0])
+        self.outputs = {"double_deck": SimpleNamespace(info={"run_s": run_s[1]})}
+        self.recording = SimpleNamespace(name="flight")
+        self.closed_budget = {}
+
+    def settled_scores(self, names):
+        return self._s
+
+
+@pytest.mark.parametrize("vel, verdict", [(0.041, "confirmed"), (0.05, "not confirmed")])
+def test_flight_verdict_uses_the_designed_cascade_and_the_targets(vel, verdict):
+    """The verdict compares the cascade designed from the flight's noise (mc_tuned)
+    with python-ins: tilt ≤ 2×, position ≤ 1.5×, velocity ≤ 1.5× and below GNSS
+    alone; the ratios in the text are the scores' own."""
+    from workbench.shell.report.build import Finding
+    from workbench.shell.report.sections_recordings import _flight_finding
+
+    py = {"tilt_rms_rad": 0.001, "position_rms_m": 0.44, "velocity_rms_mps": 0.029}
+    l2 = {"mc_tuned": {"position_rms_m": 0.48, "velocity_rms_mps": vel},
+          "mc": {"position_rms_m": 0.9, "velocity_rms_mps": 0.2},
+          "kf_full": {"position_rms_m": 0.4, "velocity_rms_mps": 0.03}}
+    res = _FlightResult(0.0014, l2, py, {"velocity_rms_mps": 0.073})
+    f = _flight_finding(res, Finding)
+    assert f.verdict == verdict
+    assert f"({0.48 / 0.44:.2f}×)" in f.figure and f"({vel / 0.029:.2f}×" in f.figure
+    assert "(1.40×)" in f.figure and "150× faster" in f.figure

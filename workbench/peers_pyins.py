@@ -39,6 +39,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from workbench.data.recording import Recording, geodetic_to_ned, static_mask
+from workbench.replay.settings import DEFAULT_SENSOR, sensor_model  # noqa: F401  (re-exported)
 from workbench.validate import positive
 from workbench.geometry import down_from_roll_pitch as down_from_euler
 
@@ -46,13 +47,6 @@ __all__ = ["PYINS_MISSING", "PyinsResult", "pyins_available", "run_pyins", "sens
 
 #: The note given when the package is absent.
 PYINS_MISSING = "not installed (pip install .[peers])"
-#: A-priori sensor model when the recording has none (MPU-6050 datasheet, data README):
-#: gyro noise density 0.005 deg/s/√Hz, accelerometer 400 µg/√Hz; bias standard
-#: deviations 0.5 deg/s (residual after a static calibration) and 50 mg.
-DEFAULT_SENSOR = {"gyro_noise": np.deg2rad(0.005), "accel_noise": 400e-6 * 9.80665,
-                  "gyro_bias_sd": np.deg2rad(0.5), "accel_bias_sd": 0.05 * 9.80665}
-
-
 def pyins_available() -> str | None:
     """None if ``pyins`` imports, else :data:`PYINS_MISSING`."""
     try:
@@ -95,22 +89,6 @@ class PyinsResult:
     initialisation: str
     sensor_model: dict = field(default_factory=dict)
     run_s: float = float("nan")
-
-
-def sensor_model(rec: Recording) -> dict:
-    """Noise densities N (two-sided S = N²) and bias SDs for the filter, with their source.
-
-    NaveGo recordings carry their simulation's error model (``arw``, ``vrw`` in
-    rad/s/√Hz and m/s²/√Hz; ``gb_sta``, ``ab_sta``); others get :data:`DEFAULT_SENSOR`.
-    """
-    err = rec.metadata.get("sensor_errors") or {}
-    if all(k in err for k in ("arw", "vrw", "gb_sta", "ab_sta")):
-        m = {"gyro_noise": float(np.max(err["arw"])), "accel_noise": float(np.max(err["vrw"])),
-             "gyro_bias_sd": float(np.max(err["gb_sta"])),
-             "accel_bias_sd": float(np.max(err["ab_sta"]))}
-        return {**m, "source": "the recording's sensor error model (arw, vrw, gb_sta, ab_sta)"}
-    return {**{k: float(v) for k, v in DEFAULT_SENSOR.items()},
-            "source": "a priori MPU-6050 datasheet figures"}
 
 
 def _geodetic_fixes(rec: Recording) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

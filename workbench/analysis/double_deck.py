@@ -12,6 +12,11 @@ Model
 -----
 Straight, level, unaccelerated flight; biases at their true values and the
 estimator started from the true attitude, so every channel acts on noise only.
+What the estimator adds outside this regime is not in the model: the in-motion
+alignment of :mod:`workbench.simulation.alignment` is a start-up (it sets the
+initial biases and attitude; its own posterior covariance says how well), and the
+stale-heading hold of the AV acts only when a horizontal acceleration (``w > 1/2``)
+follows a long straight — in this model's flight ``w`` stays near 0.
 Noise (``S`` two-sided PSDs; a discrete σ at rate ``f`` is ``S = σ²/f``):
 
 * gyro angle random walk ``S_g`` (rad²/s);

@@ -83,6 +83,7 @@ budget) and :mod:`~workbench.replay.core` (:func:`replay` and its result).
 
 from workbench.replay.core import (
     ReplayResult,
+    alignment_summary,
     bias_estimates,
     export_columns,
     replay,
@@ -122,6 +123,7 @@ from workbench.replay.settings import (
     BROAD_GYRO_DELAY_S,
     BROAD_TRAINING,
     BUDGET_TURN_RATE,
+    DD_ALIGNMENT_S,
     DD_CLOSED,
     DEFAULT_ESTIMATOR,
     ESTIMATORS,
@@ -137,12 +139,13 @@ __all__ = [
     "BROAD_TRAINING", "BROAD_CONFIG", "FLIGHT_CONFIG", "ESTIMATORS", "DEFAULT_ESTIMATOR",
     "FAST_PEERS", "ReplayResult", "data_dir", "recordings_in", "level1_configs",
     "run_level1", "run_inertial", "gnss_acceleration_ned", "body_from_ned",
-    "double_deck_correction", "bias_estimates",
+    "double_deck_correction", "bias_estimates", "alignment_summary",
     "level2_replay", "realised_biases", "error_budget", "closed_deck_budget", "tune_level1",
     "replay",
     "export_columns", "Tuning", "Level1Output", "Estimator", "BodyFrameEstimator",
     "InertialEstimator", "AccelVertical", "BodyDoubleDeck", "ClosedDoubleDeck", "ESTIMATOR_OBJECTS",
-    "gnss_problems", "settled_scores", "DD_CLOSED", "REST_ACCEL_TOL", "REST_GYRO_TOL",
+    "gnss_problems", "settled_scores", "DD_CLOSED", "DD_ALIGNMENT_S", "REST_ACCEL_TOL",
+    "REST_GYRO_TOL",
     "BUDGET_TURN_RATE", "TUNING_GRID", "BROAD_GYRO_DELAY_S", "GYRO_DELAY_GRID",
     "identify_gyro_delay",
 ]

@@ -135,6 +135,9 @@ class ReplayResult:
             out["error_budget"] = self.budget
         if self.closed_budget:
             out["closed_deck_budget"] = self.closed_budget
+        al = alignment_summary(self)
+        if al:
+            out["double_deck_alignment"] = al
         if "ardupilot" in rec.metadata:
             out["ardupilot"] = rec.metadata["ardupilot"]
         out["tuning"] = None if self.tuning is None else self.tuning.to_dict()
@@ -145,6 +148,36 @@ class ReplayResult:
             out["notes"] = list(self.notes)
         out["issues"] = [str(i) for i in rec.issues]
         return out
+
+
+def alignment_summary(res: ReplayResult) -> dict:
+    """The closed double deck's in-motion alignment (deg, deg/s, mg), or why it did not
+    run; empty when the closed deck did not run.
+
+    Keys: ``window_s``, ``aligned_at_s`` (from the first sample), ``fixes``, ``chi2``
+    (weighted residual square per residual), ``gyro_bias_dps``, ``accel_bias_mg``,
+    ``sd`` (posterior SDs: ``attitude_deg`` N/E/D, ``gyro_bias_dps``,
+    ``accel_bias_mg``, ``velocity_mps``); or ``note`` alone.
+    """
+    from workbench.simulation.strapdown import G0
+
+    o = res.outputs.get("double_deck")
+    if o is None:
+        return {}
+    al = o.info.get("alignment")
+    if al is None:
+        return {"note": f"not aligned: {o.info.get('alignment_note')}"}
+    sd = np.sqrt(np.diag(al.covariance))
+    mg = 1e3 / G0
+    return {"window_s": al.window_s,
+            "aligned_at_s": float(o.info["alignment_time_s"] - res.recording.time[0]),
+            "fixes": al.fixes, "chi2": al.chi2,
+            "gyro_bias_dps": np.rad2deg(al.gyro_bias).tolist(),
+            "accel_bias_mg": (al.accel_bias * mg).tolist(),
+            "sd": {"attitude_deg": np.rad2deg(sd[:3]).tolist(),
+                   "gyro_bias_dps": np.rad2deg(sd[3:6]).tolist(),
+                   "accel_bias_mg": (sd[6:9] * mg).tolist(),
+                   "velocity_mps": sd[9:].tolist()}}
 
 
 def bias_estimates(res: ReplayResult) -> dict:
@@ -346,7 +379,7 @@ def replay(rec: Recording, estimators: Iterable[str | Estimator] | None = None,
         if "double_deck" in res.outputs:
             progress("error budget of the closed double deck")
             try:
-                res.closed_budget = closed_deck_budget(rec, as_run=res.down["double_deck"])
+                res.closed_budget = closed_deck_budget(rec, as_run=res.outputs["double_deck"])
             except ValueError as e:
                 res.notes.append(f"closed double-deck budget not computed: {e}")
     return res

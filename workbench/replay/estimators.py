@@ -26,11 +26,13 @@ from workbench.replay.settings import (
     BROAD_GYRO_DELAY_S,
     BROAD_TRAINING,
     BUDGET_TURN_RATE,
+    DD_ALIGNMENT_S,
     DD_CLOSED,
     DD_FILTER,
     DD_T,
     DEFAULT_ESTIMATOR,
     FLIGHT_CONFIG,
+    sensor_model,
 )
 
 def level1_configs(rec: Recording, scenario: dict | None = None) -> dict[str, Level1Config]:
@@ -240,18 +242,29 @@ class BodyDoubleDeck(Estimator):
 @dataclass(frozen=True)
 class ClosedDoubleDeck(Estimator):
     """The closed double deck (:mod:`workbench.simulation.double_deck`), settings
-    :data:`DD_CLOSED`; initial down and north from the reference at the first sample
-    when it has an attitude quaternion, else from the first specific force and the
-    sensor x axis; initial gyro bias from an initial rest when there is one.
+    :data:`DD_CLOSED`, after an in-motion alignment
+    (:func:`workbench.simulation.alignment.align_in_motion`) over the first
+    ``alignment_s`` seconds.
 
-    ``settings`` overrides entries of :data:`DD_CLOSED`.  ``start="levelled"``
-    replaces the reference's initial down by what levelling the accelerometer at
-    rest would give, ``(g d_ref − b_a)/|·|`` with the realised bias ``b_a``
-    (:func:`realised_biases`; recordings with a full truth only): the start of a
-    real flight, whose initial tilt carries the accelerometer bias."""
+    Start: initial down and north from the reference at the first sample when it has
+    an attitude quaternion (alignment priors 1° level, 2° azimuth, as python-ins is
+    given), else from the first specific force and the sensor x axis (no alignment:
+    the heading is unknown); initial gyro bias from an initial rest when there is one.
+    The alignment fits the gyro and accelerometer biases and the initial attitude to
+    the GNSS velocity (noise figures from :func:`workbench.replay.settings.sensor_model`);
+    the deck runs unaligned up to the window's end (what a real-time system shows
+    meanwhile) and from there on from the aligned attitude and biases.
+
+    ``settings`` overrides entries of :data:`DD_CLOSED`; ``alignment_s=None`` runs the
+    deck without alignment.  ``start="levelled"`` replaces the reference's initial down
+    by what levelling the accelerometer at rest would give, ``(g d_ref − b_a)/|·|``
+    with the realised bias ``b_a`` (:func:`realised_biases`; recordings with a full
+    truth only): the start of a real flight, whose initial tilt carries the
+    accelerometer bias (level prior 2°, as ``pyins_levelled``)."""
 
     settings: dict = field(default_factory=dict, hash=False, compare=False)
     start: str = "reference"
+    alignment_s: float | None = DD_ALIGNMENT_S
 
     def unavailable(self, rec: Recording) -> str | None:
         p = gnss_problems(rec)
@@ -262,24 +275,26 @@ class ClosedDoubleDeck(Estimator):
     def run(self, ctx: _Context) -> Level1Output:
         from workbench.data.recording import static_mask
         from workbench import geometry as kin
+        from workbench.simulation import alignment
         from workbench.simulation.double_deck import estimate_double_deck, normal_gravity
         from workbench.simulation.level1_inertial import initial_rest_bias
 
         rec = ctx.rec
         tu, g, a, idx = _uniform(rec)
         ref = rec.reference
-        d0 = n0 = None
+        C0 = None
         start = "first specific force, sensor x axis as north"
+        level_sd = 1.0
         if ref is not None and ref.quaternion is not None and np.all(np.isfinite(
-                ref.quaternion[0])) and ref.time[0] <= rec.time[0] + 1e-9:
-            C0 = kin.quat_to_dcm(ref.quaternion[:1])[0]
-            if ref.earth_frame in (None, "NED"):
-                d0, n0, start = C0[2], C0[0], "reference attitude at the first sample"
+                ref.quaternion[0])) and ref.time[0] <= rec.time[0] + 1e-9 and \
+                ref.earth_frame in (None, "NED"):
+            C0, start = kin.quat_to_dcm(ref.quaternion[:1])[0], \
+                "reference attitude at the first sample"
         if self.start == "levelled":
-            if d0 is None:
+            if C0 is None:
                 raise ValueError(f"{rec.name}: a levelled start needs a reference attitude")
-            d0 = levelled_down(rec)
-            start = "accelerometer-levelled down (realised bias), reference north"
+            C0 = _with_down(C0, levelled_down(rec))
+            start, level_sd = "accelerometer-levelled down (realised bias), reference north", 2.0
         # rest: steady IMU (a loose gyro bound: turn-on biases of several deg/s pass) and
         # a GNSS speed below REST_GNSS_SPEED — a steady acceleration or a slow pitch-up
         # looks like rest to the IMU alone (NaveGo starts by accelerating at 3.9 m/s²)
@@ -290,22 +305,72 @@ class ClosedDoubleDeck(Estimator):
         org = rec.gnss.origin
         grav = normal_gravity(float(org[0]), float(org[2])) if org is not None else 9.80665
         kw = {**DD_CLOSED, **self.settings}
-        k = min(tu.size, 400)    # compile (numba) on a few samples, outside the timing
-        estimate_double_deck(tu[:k], g[:k], a[:k], rec.gnss.time, rec.gnss.velocity_ned,
-                             gravity=grav, initial_down=d0, initial_north=n0, gyro_bias=b0,
-                             **kw)
+        gnss = (rec.gnss.time, rec.gnss.velocity_ned)
+        W = self.alignment_s
+        why = None if W else "off"
+        if why is None and C0 is None:
+            why = "no initial heading (no reference attitude at the first sample)"
+        if why is None and tu[-1] - tu[0] < 2 * W:
+            why = f"recording shorter than twice the {W:g} s window"
+
+        def deck(k0, C, bg, ba, k1=None):
+            return estimate_double_deck(tu[k0:k1], g[k0:k1], a[k0:k1], *gnss, gravity=grav,
+                                        initial_down=None if C is None else C[2],
+                                        initial_north=None if C is None else C[0],
+                                        gyro_bias=bg, accel_bias=ba, **kw)
+
+        deck(0, C0, b0, None, min(tu.size, 400))  # compile (numba) outside the timing
+        if why is None:
+            alignment.compile_kernels()
         t_run = time.perf_counter()
-        r = estimate_double_deck(tu, g, a, rec.gnss.time, rec.gnss.velocity_ned,
-                                 gravity=grav, initial_down=d0, initial_north=n0,
-                                 gyro_bias=b0, **kw)
+        al = None
+        if why is None:
+            sm = sensor_model(rec)
+            sv = rec.gnss.velocity_std
+            if sv is None:
+                from workbench.scenario import load_scenario
+                sv = load_scenario()["gnss"]["velocity_sigma_mps"]
+            sv = float(np.mean(np.atleast_1d(sv)[:2]))
+            try:
+                al = alignment.align_in_motion(
+                    tu, g, a, *gnss, C0, window=W, gravity=grav,
+                    latitude=None if org is None else float(org[0]), velocity_sigma=sv,
+                    gyro_noise=sm["gyro_noise"], accel_noise=sm["accel_noise"],
+                    attitude_sd=tuple(np.deg2rad([level_sd, level_sd, 2.0])),
+                    gyro_bias_sd=sm["gyro_bias_sd"], accel_bias_sd=sm["accel_bias_sd"],
+                    gyro_bias=b0)
+            except ValueError as e:
+                why = str(e)
+        if al is None:
+            r = deck(0, C0, b0, None)
+            cols = (r.down, r.gyro_bias, r.accel_bias, r.heading_weight)
+        else:   # unaligned until the window's end, then from the aligned state
+            k = al.end_index
+            r0, r = deck(0, C0, b0, None, k), deck(k, al.attitude_end, al.gyro_bias,
+                                                    al.accel_bias)
+            cols = tuple(np.concatenate([x0, x1]) for x0, x1 in (
+                (r0.down, r.down), (r0.gyro_bias, r.gyro_bias),
+                (r0.accel_bias, r.accel_bias), (r0.heading_weight, r.heading_weight)))
         run_s = time.perf_counter() - t_run
         pick = (lambda x: x) if idx is None else (lambda x: x[idx])
-        return Level1Output(pick(r.down), None, pick(r.gyro_bias), pick(r.accel_bias),
+        return Level1Output(pick(cols[0]), None, pick(cols[1]), pick(cols[2]),
                             info={"settings": kw, "start": start, "gravity_mps2": grav,
-                                  "run_s": run_s,
+                                  "run_s": run_s, "alignment": al,
+                                  "alignment_note": why,
+                                  "alignment_time_s": None if al is None
+                                  else float(tu[al.end_index]),
                                   "initial_gyro_bias_dps": None if b0 is None
                                   else np.rad2deg(b0).tolist(),
-                                  "heading_weight": pick(r.heading_weight)})
+                                  "heading_weight": pick(cols[3])})
+
+
+def _with_down(C: np.ndarray, down: np.ndarray) -> np.ndarray:
+    """``C_nb`` whose third row is ``down`` (sensor axes) and whose north is ``C``'s
+    north levelled: the attitude a levelled start gives with a known heading."""
+    d = down / np.linalg.norm(down)
+    n = C[0] - (C[0] @ d) * d
+    n /= np.linalg.norm(n)
+    return np.stack([n, np.cross(d, n), d])
 
 
 #: name -> estimator object (the names :func:`replay` and the CLI accept).
@@ -420,27 +485,33 @@ _FROZEN_TAU = 1e12
 
 
 def closed_deck_budget(rec: Recording, skip_fraction: float = 0.1,
-                       as_run: np.ndarray | None = None) -> dict:
+                       as_run: Level1Output | None = None) -> dict:
     """What the closed double deck's tilt error is made of, on a recording with truth.
 
-    The closed double deck (``double_deck``) re-run with the recording's realised
-    constant biases (:func:`realised_biases`) removed from the sensors and the
-    corresponding channels frozen: what is left is the structure (noise, GNSS
-    differencing, heading, dynamics); the difference to the run as is, the
-    convergence of its bias channels.  Inclination RMS (deg) after the first
-    ``skip_fraction`` of the recording (as :func:`workbench.replay.settled_scores`):
+    The closed double deck (``double_deck``) as run (with its in-motion alignment),
+    without the alignment, and without the alignment but with the recording's
+    realised constant biases (:func:`realised_biases`) removed from the sensors and
+    the corresponding channels frozen: what is left then is the structure (noise,
+    GNSS differencing, heading, dynamics); the difference to the unaligned run, the
+    convergence of its bias channels, which the alignment replaces.  Inclination RMS
+    (deg) after the first ``skip_fraction`` of the recording (as
+    :func:`workbench.replay.settled_scores`):
 
-    ``as_run_deg``; ``biases_given_deg`` (both removed, all bias channels frozen);
-    ``gyro_bias_given_deg`` (gyro bias removed, gyro calibration frozen);
-    ``accel_bias_given_deg`` (accelerometer bias removed, its channel frozen);
+    ``as_run_deg``; ``unaligned_deg`` (alignment off); ``biases_given_deg`` (both
+    removed, all bias channels frozen, no alignment); ``gyro_bias_given_deg``,
+    ``accel_bias_given_deg`` (one removed, its channel frozen, no alignment);
     ``levelled_start_deg`` (initial down from levelling the accelerometer at rest,
-    ``start="levelled"``); ``first_turn_s`` — when the reference yaw rate first
+    ``start="levelled"``, aligned); ``first_turn_s`` — when the reference yaw rate first
     exceeds :data:`BUDGET_TURN_RATE`, measured from the start: before it the
     horizontal accelerometer bias is not observable to the deck's channels
-    (``|1 − F(jΩ)|`` with Ω = 0), and the tilt carries ``b_h/g``.
+    (``|1 − F(jΩ)|`` with Ω = 0), and the tilt carries ``b_h/g``.  When the run was
+    aligned: ``alignment_s`` (when the aligned deck starts, from the first sample),
+    the alignment's bias errors against the realised biases
+    (``alignment_gyro_bias_error_dps``, ``alignment_accel_bias_error_mg``) and its
+    posterior SDs (``alignment_gyro_bias_sd_dps``, ``alignment_accel_bias_sd_mg``).
 
-    ``as_run``: the down (shape (n, 3)) of the closed deck already run on ``rec``
-    (:func:`replay` passes it); otherwise it is run here.
+    ``as_run``: the output of the closed deck already run on ``rec`` (:func:`replay`
+    passes it); otherwise it is run here.
 
     Raises
     ------
@@ -448,6 +519,8 @@ def closed_deck_budget(rec: Recording, skip_fraction: float = 0.1,
         No full truth (quaternion and velocity at the IMU samples), or no usable GNSS
         velocity for the closed double deck.
     """
+    from workbench.simulation.strapdown import G0
+
     bg, ba = realised_biases(rec)
     base = ESTIMATOR_OBJECTS["double_deck"]
     why = base.unavailable(rec)
@@ -458,19 +531,31 @@ def closed_deck_budget(rec: Recording, skip_fraction: float = 0.1,
     ref = rec.reference_down_imu
     frozen_g = {"calibration_tau": _FROZEN_TAU}
     frozen_a = {"accel_bias_tau": _FROZEN_TAU}
+    plain = dataclasses.replace(base, alignment_s=None)
     runs = {"as_run_deg": (rec, base if as_run is None else None),
+            "unaligned_deg": (rec, plain),
             "biases_given_deg": (dataclasses.replace(rec, gyro=rec.gyro - bg, accel=rec.accel - ba),
-                                 dataclasses.replace(base, settings={**frozen_g, **frozen_a})),
+                                 dataclasses.replace(plain, settings={**frozen_g, **frozen_a})),
             "gyro_bias_given_deg": (dataclasses.replace(rec, gyro=rec.gyro - bg),
-                                    dataclasses.replace(base, settings=frozen_g)),
+                                    dataclasses.replace(plain, settings=frozen_g)),
             "accel_bias_given_deg": (dataclasses.replace(rec, accel=rec.accel - ba),
-                                     dataclasses.replace(base, settings=frozen_a)),
+                                     dataclasses.replace(plain, settings=frozen_a)),
             "levelled_start_deg": (rec, dataclasses.replace(base, start="levelled"))}
     out = {"estimator": base.name, "skip_fraction": float(skip_fraction)}
     for key, (r2, est) in runs.items():
-        d = as_run if est is None else est.run(_Context(r2, FLIGHT_CONFIG)).down
-        out[key] = float(np.rad2deg(metrics.inclination_rms(d, ref, m)))
+        o = as_run if est is None else est.run(_Context(r2, FLIGHT_CONFIG))
+        if key == "as_run_deg":
+            as_run = o
+        out[key] = float(np.rad2deg(metrics.inclination_rms(o.down, ref, m)))
     yaw_rate = np.abs(np.gradient(np.unwrap(rec.reference.yaw), rec.time))
     turn = yaw_rate > BUDGET_TURN_RATE
     out["first_turn_s"] = float(rec.time[np.argmax(turn)] - rec.time[0]) if turn.any() else None
+    al = as_run.info.get("alignment")
+    if al is not None:
+        sd = np.sqrt(np.diag(al.covariance))
+        out.update({"alignment_s": float(as_run.info["alignment_time_s"] - rec.time[0]),
+                    "alignment_gyro_bias_error_dps": np.rad2deg(al.gyro_bias - bg).tolist(),
+                    "alignment_accel_bias_error_mg": ((al.accel_bias - ba) / G0 * 1e3).tolist(),
+                    "alignment_gyro_bias_sd_dps": np.rad2deg(sd[3:6]).tolist(),
+                    "alignment_accel_bias_sd_mg": (sd[6:9] / G0 * 1e3).tolist()})
     return out

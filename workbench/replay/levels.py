@@ -256,20 +256,26 @@ def _cascade_for(S_a: float, R_x: float, R_v: float, T: float, T2: float, T1: fl
 
 def level2_replay(rec: Recording, down: np.ndarray, outage_windows: Iterable = (),
                   scenario: dict | None = None, accel_bias: np.ndarray | None = None,
-                  score_after_s: float | None = None) -> tuple[dict, dict]:
+                  score_after_s: float | None = None, ins_start: str | None = None,
+                  ) -> tuple[dict, dict]:
     """Level 2 on a recording with GNSS and a reference trajectory.
 
     Strapdown (:func:`workbench.simulation.strapdown.strapdown_ned`) with roll and
-    pitch from ``down`` (level 1) and the reference yaw, started at the first
-    GNSS fix; ``Z1 = X_INS − X_GNSS`` and ``Z2 = V_INS − V_GNSS`` (north, east) at
-    the GNSS epochs; each estimator's corrected position ``X_INS − ΔX̂`` and
-    velocity ``V_INS − ΔV̂`` are scored against the reference track at every
-    epoch (outages included).  GNSS fixes inside ``outage_windows`` (s) are
+    pitch from ``down`` (level 1) and the reference yaw, started (``ins_start``) from
+    the reference track's position and velocity at the first IMU sample
+    (``"reference"``, the default where the track covers it: the initial state
+    python-ins is given) or from the GNSS fixes interpolated there (``"gnss"``; the
+    steady-state filters then carry the fix's error, σ_x per axis, for about
+    ``1/K_x`` — 100 s on NaveGo); ``Z1 = X_INS − X_GNSS`` and ``Z2 = V_INS − V_GNSS``
+    (north, east) at the GNSS epochs; each estimator's corrected position
+    ``X_INS − ΔX̂`` and velocity ``V_INS − ΔV̂`` are scored against the reference
+    track at every epoch (outages included).  GNSS fixes inside ``outage_windows`` (s) are
     blanked (:meth:`Recording.with_gnss_outages`): the estimators coast there.
 
     ``accel_bias`` (m/s², sensor axes, shape (n, 3)), when given, is removed from the
     specific force before the strapdown (the closed double deck's estimate).
-    ``score_after_s`` (s), when given, restricts the scores to epochs from then on.
+    ``score_after_s`` (s), when given, restricts the scores, and the epochs the design
+    noise is identified from, to epochs from then on.
 
     Returns
     -------
@@ -279,8 +285,9 @@ def level2_replay(rec: Recording, down: np.ndarray, outage_windows: Iterable = (
         ``ins_alone`` and, with outages, ``outage_end_error_m`` per estimator.
     noise : dict
         The level-2 noise intensities used (:func:`level2_estimators`): ``S_a``
-        identified from this ``Z2`` (:func:`identify_from_innovations`) when it can
-        be, else the scenario's (``S_a_note`` says why).
+        identified from this ``Z2`` over the scored epochs
+        (:func:`identify_from_innovations`) when it can be, else the scenario's
+        (``S_a_note`` says why); ``ins_start``.
     """
     from workbench.simulation import level2
     from workbench.simulation.strapdown import strapdown_ned
@@ -302,8 +309,17 @@ def level2_replay(rec: Recording, down: np.ndarray, outage_windows: Iterable = (
     if idx is not None:   # gapped/jittered IMU: strapdown on the level-1 grid (as level 1 runs)
         att = _interp_rows(tu, rec.time, np.unwrap(att, axis=0))
     dt = float((tu[-1] - tu[0]) / (tu.size - 1))
-    r0 = _interp_rows([rec.time[0]], tg, xg)[0]
-    v0 = _interp_rows([rec.time[0]], tg, vg)[0]
+    if ins_start is None:
+        ins_start = "reference" if tr.time[0] <= rec.time[0] + 1e-9 and \
+            tr.velocity_ned is not None else "gnss"
+    if ins_start == "reference":   # where python-ins starts (its reference initial state)
+        r0 = _interp_rows([rec.time[0]], tr.time, tr.position_ned)[0]
+        v0 = _interp_rows([rec.time[0]], tr.time, tr.velocity_ned)[0]
+    elif ins_start == "gnss":
+        r0 = _interp_rows([rec.time[0]], tg, xg)[0]
+        v0 = _interp_rows([rec.time[0]], tg, vg)[0]
+    else:
+        raise ValueError(f"ins_start must be 'reference', 'gnss' or None, got {ins_start!r}")
     if accel_bias is not None:   # the level-1 accelerometer-bias estimate, removed first
         a = a - (accel_bias if idx is None else _interp_rows(tu, rec.time, accel_bias))
     r_ins, v_ins = strapdown_ned(dt, a, att, r0, v0)
@@ -312,15 +328,17 @@ def level2_replay(rec: Recording, down: np.ndarray, outage_windows: Iterable = (
                                                                             tr.velocity_ned)
     # per horizontal axis: z[axis, epoch, (Z1, Z2)]
     z = np.stack([np.stack([xi[:, i] - xg[:, i], vi[:, i] - vg[:, i]], -1) for i in (0, 1)])
-    # the level-2 design noise from this recording's own innovations (every fix, also
-    # those an outage blanks: the design is the recording's, the outage tests it)
-    fit, why = identify_from_innovations(tg, z[:, :, 1])
+    late = np.ones(tg.size, bool) if score_after_s is None else tg >= score_after_s
+    # the level-2 design noise from this recording's own innovations over the epochs
+    # scored (every such fix, also those an outage blanks: the design is the
+    # recording's, the outage tests it); with ``score_after_s`` the start-up (the
+    # level-1 attitude before its alignment) is not the regime the filters run in
+    fit, why = identify_from_innovations(tg[late], z[:, late, 1])
     ests, noise = level2_estimators(rec, scenario, fit)
     if why is not None:
         noise["S_a_note"] = why
+    noise["ins_start"] = ins_start
     dtg = float(np.median(np.diff(tg)))
-
-    late = np.ones(tg.size, bool) if score_after_s is None else tg >= score_after_s
 
     def score(xh, vh, mask=None):
         return _track_scores(xh, vh, x_ref, v_ref, late if mask is None else mask & late)

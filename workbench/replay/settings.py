@@ -49,6 +49,12 @@ DEFAULT_ESTIMATOR = "paper3_inertial_cal"
 #: seeds 1.53°, 1.58°, 1.78°): 30 s fits the one file's 3 °/s turn-on biases.
 DD_CLOSED = {"filter": "paper3", "T": 4.0, "calibration_tau": 45.0, "accel_bias_tau": 30.0,
              "heading_tau": 1.0, "heading_accel": 2.0, "accel_mean_tau": 40.0}
+#: Window (s) of the closed double deck's in-motion alignment
+#: (:func:`workbench.simulation.alignment.align_in_motion`): a common in-motion
+#: alignment time, not fitted (NaveGo ``imu1``, tilt after the first 10 %: 0.186° at
+#: 20 s, 0.237° at 30 s, 0.206° at 40 s — the spread is the realisation of the
+#: weakly observable yaw-gyro bias, not a trend).
+DD_ALIGNMENT_S = 30.0
 #: Peers cheap enough for an interactive replay (the ahrs Mahony/Madgwick loops run
 #: at ~40-50 µs/sample; the report runs every peer).
 FAST_PEERS = ("vqf", "basicvqf", "vqf_offline", "complementary", "imufusion")
@@ -56,6 +62,31 @@ FAST_PEERS = ("vqf", "basicvqf", "vqf_offline", "complementary", "imufusion")
 DD_FILTER, DD_T = "paper3", 0.5
 #: Turn mask of the error budget: reference yaw rate above this (rad/s).
 BUDGET_TURN_RATE = float(np.deg2rad(5.0))
+
+
+#: A-priori sensor model when the recording has none (MPU-6050 datasheet, data README):
+#: gyro noise density 0.005 deg/s/√Hz, accelerometer 400 µg/√Hz; bias standard
+#: deviations 0.5 deg/s (residual after a static calibration) and 50 mg.
+DEFAULT_SENSOR = {"gyro_noise": np.deg2rad(0.005), "accel_noise": 400e-6 * 9.80665,
+                  "gyro_bias_sd": np.deg2rad(0.5), "accel_bias_sd": 0.05 * 9.80665}
+
+
+def sensor_model(rec) -> dict:
+    """Noise densities N (two-sided S = N²) and bias SDs of a recording's IMU, with their source.
+
+    What python-ins and the closed double deck's in-motion alignment are given.
+
+    NaveGo recordings carry their simulation's error model (``arw``, ``vrw`` in
+    rad/s/√Hz and m/s²/√Hz; ``gb_sta``, ``ab_sta``); others get :data:`DEFAULT_SENSOR`.
+    """
+    err = rec.metadata.get("sensor_errors") or {}
+    if all(k in err for k in ("arw", "vrw", "gb_sta", "ab_sta")):
+        m = {"gyro_noise": float(np.max(err["arw"])), "accel_noise": float(np.max(err["vrw"])),
+             "gyro_bias_sd": float(np.max(err["gb_sta"])),
+             "accel_bias_sd": float(np.max(err["ab_sta"]))}
+        return {**m, "source": "the recording's sensor error model (arw, vrw, gb_sta, ab_sta)"}
+    return {**{k: float(v) for k, v in DEFAULT_SENSOR.items()},
+            "source": "a priori MPU-6050 datasheet figures"}
 
 
 def data_dir(root: str | Path | None = None) -> Path:

@@ -20,8 +20,9 @@ differentiated GNSS velocity would carry; the estimate it gives belongs to the
 middle of the interval, which does not matter in ``I`` (the vertical there is
 constant).  ``F`` runs at the GNSS rate (Tustin sections); between fixes the
 vertical is held in ``I`` and carried into the body by the gyros.  Four slow
-channels, all first-order compensation loops (``κ = 1 − e^{−Δt/τ}``), no Kalman
-filter:
+channels, all first-order compensation loops (``κ = 1 − e^{−Δt/τ}``), and one
+disconnection rule; no Kalman filter (the biases' start values may come from the
+in-motion alignment of :mod:`workbench.simulation.alignment`):
 
 * **heading** — the horizontal kinematic acceleration seen in ``I``,
   ``h = f̄_I + g d̂_I`` projected on the horizontal, against ``R̂ ā_n``; the
@@ -35,6 +36,15 @@ filter:
 * **gyro bias about gravity** — the heading channel's correction rate
   ``φ/Δt`` is ``b_I·d`` in steady state: ``b̂ += κ_g C̄ᵀ d̂ (φ/Δt)`` —
   observable when the heading is (under acceleration);
+* **stale heading** — the yaw-gyro bias is not observable in straight flight, so the
+  heading error grows there (``δψ = δb_d t``); the first horizontal acceleration
+  after a long straight (``w > 1/2`` after more than ``stale_heading_s`` without)
+  would put ``δψ |ā_h|`` into the AV.  The AV is disconnected (held at the
+  estimate, ``x_AV = g d̂_I``: the paper's disconnection in turns) for
+  ``turn_hold_s`` ≈ 3 τ_ψ, while the heading channel removes 95 % of ``δψ`` and,
+  through its correction rate, the yaw-gyro bias channel learns ``δb_d`` (the
+  channels keep running: freezing them during the hold was worse on NaveGo and in
+  simulation);
 * **accelerometer bias** — the body-frame residual between the measured specific
   force and the GNSS-derived one, ``r_b = C̄ᵀ(g d̂_I − x_AV)``, integrated,
   ``b̂_a += κ_a r_b``.  Its component along gravity is observable always; the
@@ -113,9 +123,11 @@ def estimate_double_deck(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
                          initial_down: np.ndarray | None = None,
                          initial_north: np.ndarray | None = None,
                          gyro_bias: np.ndarray | None = None,
+                         accel_bias: np.ndarray | None = None,
                          calibration_tau: float = 60.0, accel_bias_tau: float = 30.0,
                          heading_tau: float = 1.0, heading_accel: float = 2.0,
-                         accel_mean_tau: float = 40.0,
+                         accel_mean_tau: float = 40.0, stale_heading_s: float = 10.0,
+                         turn_hold_s: float = 3.0,
                          ) -> DoubleDeckResult:
     """The closed double deck on uniformly sampled IMU data (see the module docstring).
 
@@ -146,6 +158,10 @@ def estimate_double_deck(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
         Time constant (s) of the slow mean of the corrected AV in ``I`` against which
         the horizontal accelerometer-bias residual is formed (a body-fixed bias
         rotates in ``I`` as the heading changes; the slow mean does not follow it).
+    stale_heading_s, turn_hold_s : float
+        The AV is disconnected for ``turn_hold_s`` (s) when horizontal acceleration
+        (``w > 1/2``) appears after the heading has gone unobserved (``w ≤ 1/2``) for
+        longer than ``stale_heading_s`` (s); ``turn_hold_s = 0`` never disconnects.
 
     Returns
     -------
@@ -177,6 +193,9 @@ def estimate_double_deck(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
     dtg = float(np.median(np.diff(tg)))
     positive("T", T)
     positive("gravity", gravity)
+    positive("stale_heading_s", stale_heading_s)
+    if not (math.isfinite(turn_hold_s) and turn_hold_s >= 0):
+        raise ValueError(f"turn_hold_s must be finite and >= 0, got {turn_hold_s!r}")
     kg = -math.expm1(-dtg / positive("calibration_tau", calibration_tau))
     ka = -math.expm1(-dtg / positive("accel_bias_tau", accel_bias_tau))
     kp = -math.expm1(-dtg / positive("heading_tau", heading_tau))
@@ -191,13 +210,17 @@ def estimate_double_deck(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
     n0 = n0 / np.linalg.norm(n0)
     b0 = np.zeros(3) if gyro_bias is None else \
         finite_array("gyro_bias", gyro_bias, ndim=1, shape_tail=(3,))
+    ba0 = np.zeros(3) if accel_bias is None else \
+        finite_array("accel_bias", accel_bias, ndim=1, shape_tail=(3,))
     sos = np.ascontiguousarray(discretize.compensation_sos(filter, T, dtg))
     down, bg, ba, w = _kernel(np.ascontiguousarray(t), np.ascontiguousarray(g),
                               np.ascontiguousarray(f), np.ascontiguousarray(tg),
                               np.ascontiguousarray(vg), dt, dtg, sos, float(gravity),
                               np.array(d0, float), np.array(n0, float), np.array(b0, float),
-                              kg, ka, kp, positive("heading_accel", heading_accel),
-                              -math.expm1(-dtg / positive("accel_mean_tau", accel_mean_tau)))
+                              np.array(ba0, float), kg, ka, kp,
+                              positive("heading_accel", heading_accel),
+                              -math.expm1(-dtg / positive("accel_mean_tau", accel_mean_tau)),
+                              float(turn_hold_s), float(stale_heading_s))
     return DoubleDeckResult(down, bg, ba, w)
 
 
@@ -216,8 +239,8 @@ def _unit(a):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
-def _kernel(t, G, F, tg, vg, dt, dtg, sos, grav, d0, n0, b0, kg, ka, kp, a0,  # noqa: C901
-            ks):  # pragma: no cover - one compiled sample loop, kept flat for numba
+def _kernel(t, G, F, tg, vg, dt, dtg, sos, grav, d0, n0, b0, ba0, kg, ka, kp, a0,  # noqa: C901
+            ks, hold, stale):  # pragma: no cover - one compiled sample loop, kept flat for numba
     n = G.shape[0]
     m = tg.shape[0]
     ns = sos.shape[0]
@@ -229,7 +252,7 @@ def _kernel(t, G, F, tg, vg, dt, dtg, sos, grav, d0, n0, b0, kg, ka, kp, a0,  # 
     q = np.array([1.0, 0.0, 0.0, 0.0])
     C = np.eye(3)
     b = b0.copy()
-    ba = np.zeros(3)
+    ba = ba0.copy()
     dI = d0.copy()
     nI = n0.copy()
     eI = np.empty(3)
@@ -250,6 +273,8 @@ def _kernel(t, G, F, tg, vg, dt, dtg, sos, grav, d0, n0, b0, kg, ka, kp, a0,  # 
         j += 1
     last = j - 1            # index of the fix that opened the current interval (-1: none)
     w = 0.0
+    age = 1e300             # time since the heading was last observed (w > 1/2)
+    cut_end = -1e300        # the AV is disconnected until then
     for k in range(n):
         if k > 0:
             w0x, w0y, w0z = G[k - 1, 0] - b[0], G[k - 1, 1] - b[1], G[k - 1, 2] - b[2]
@@ -296,6 +321,16 @@ def _kernel(t, G, F, tg, vg, dt, dtg, sos, grav, d0, n0, b0, kg, ka, kp, a0,  # 
                 cp, sp = math.cos(phi), math.sin(phi)
                 for r in range(3):
                     nI[r] = cp * nI[r] + sp * eI[r]
+                # stale heading: hold the AV at the estimate while the heading converges
+                if w > 0.5:
+                    if age > stale and hold > 0:
+                        cut_end = t[k] + hold
+                    age = 0.0
+                else:
+                    age += h
+                if t[k] < cut_end:
+                    for r in range(3):
+                        xav[r] = grav * dI[r]
                 # level 1: x = x_GV - F(x_GV - x_AV) at the GNSS rate
                 for r in range(3):
                     x = xgv[r] - xav[r]

@@ -147,10 +147,21 @@ def render(r: dict) -> str:
                       f"straight; without gyro bias {b['without_gyro_bias_deg']:.2f}, without "
                       f"accel bias {b['without_accel_bias_deg']:.2f}, without both "
                       f"{b['without_both_deg']:.2f} deg"]
+    al = r.get("double_deck_alignment")
+    if al and "note" in al:
+        lines.append(f"Closed double deck {al['note']}")
+    elif al:
+        def pm(x, s, spec):
+            return ", ".join(f"{a:{spec}} ± {b:{spec}}" for a, b in zip(x, s, strict=True))
+        lines.append(f"Closed double deck aligned in motion over {al['window_s']:g} s "
+                     f"({al['fixes']} GNSS fixes, chi2/n {al['chi2']:.2f}): gyro bias "
+                     f"{pm(al['gyro_bias_dps'], al['sd']['gyro_bias_dps'], '.3f')} deg/s; "
+                     f"accel bias {pm(al['accel_bias_mg'], al['sd']['accel_bias_mg'], '.1f')} mg")
     c = r.get("closed_deck_budget")
     if c:
         lines += [f"Closed double deck after the first {100 * c['skip_fraction']:.0f} %: "
-                  f"{c['as_run_deg']:.2f} deg as run; with the realised biases given "
+                  f"{c['as_run_deg']:.3f} deg as run, {c['unaligned_deg']:.2f} without the "
+                  f"alignment; unaligned with the realised biases given "
                   f"{c['biases_given_deg']:.3f} (gyro only {c['gyro_bias_given_deg']:.2f}, "
                   f"accel only {c['accel_bias_given_deg']:.2f}); from an accelerometer-levelled "
                   f"start {c['levelled_start_deg']:.2f} deg; first heading change at "

@@ -87,28 +87,37 @@ FLIGHT_SCORES = ("double_deck", "peer:pyins", "gnss_alone")
 
 
 def _flight_finding(res, Finding):
-    """The verdict "double deck vs a full INS/GNSS Kalman filter on a flight"."""
+    """The verdict "double deck vs a full INS/GNSS Kalman filter on a flight".
+
+    The double deck's level 2 is the compensation cascade designed from the flight's
+    identified noise (``mc_tuned``); the cascade at the scenario's time constants
+    (``mc``) and the full steady-state KF (``kf_full``) are given beside it."""
     s = res.settled_scores(FLIGHT_SCORES)
     dd, py, gn = s["double_deck"], s["peer:pyins"], s["gnss_alone"]
-    l2, tu, kf = dd["level2"]["mc"], dd["level2"]["mc_tuned"], dd["level2"]["kf_full"]
+    l2, mc, kf = dd["level2"]["mc_tuned"], dd["level2"]["mc"], dd["level2"]["kf_full"]
     tilt = dd["tilt_rms_rad"] / py["tilt_rms_rad"]
     pos = l2["position_rms_m"] / py["position_rms_m"]
     vel = l2["velocity_rms_mps"] / py["velocity_rms_mps"]
     speed = res.pyins.run_s / res.outputs["double_deck"].info["run_s"]
     met = tilt <= 2 and pos <= 1.5 and vel <= 1.5 and \
         l2["velocity_rms_mps"] < gn["velocity_rms_mps"]
+
+    def ratio(x, key):
+        return f"{x[key]:.3g} ({x[key] / py[key]:.2f}×)"
     return Finding(
         "double deck vs a full INS/GNSS Kalman filter on a flight",
         "“… the proposed compensation scheme … is not inferior to the scheme of optimal "
-        "Kalman filtering” (here against python-ins, a full feedback EKF with bias states)",
+        "Kalman filtering” (here against python-ins, a full feedback EKF with bias states, "
+        "both started from the reference's initial state)",
         f"{res.recording.name}, after the first 10 %: tilt RMS "
-        f"{np.rad2deg(dd['tilt_rms_rad']):.2f}° vs {np.rad2deg(py['tilt_rms_rad']):.3f}° "
-        f"({tilt:.3g}×); horizontal position (level 2 mc) {l2['position_rms_m']:.2f} m vs "
-        f"{py['position_rms_m']:.2f} m ({pos:.3g}×); velocity {l2['velocity_rms_mps']:.3f} vs "
-        f"{py['velocity_rms_mps']:.3f} m/s ({vel:.3g}×; GNSS alone "
-        f"{gn['velocity_rms_mps']:.3f} m/s); designed from the flight's identified noise "
-        f"(mc_tuned) {tu['position_rms_m']:.2f} m, {tu['velocity_rms_mps']:.3f} m/s, "
-        f"kf_full {kf['position_rms_m']:.2f} m, {kf['velocity_rms_mps']:.3f} m/s; "
+        f"{np.rad2deg(dd['tilt_rms_rad']):.3f}° vs {np.rad2deg(py['tilt_rms_rad']):.3f}° "
+        f"({tilt:.2f}×); level 2 designed from the flight's identified noise (mc_tuned): "
+        f"horizontal position {l2['position_rms_m']:.2f} m vs {py['position_rms_m']:.2f} m "
+        f"({pos:.2f}×), velocity {l2['velocity_rms_mps']:.3f} vs "
+        f"{py['velocity_rms_mps']:.3f} m/s ({vel:.2f}×; GNSS alone "
+        f"{gn['velocity_rms_mps']:.3f} m/s); the cascade at the scenario's time constants "
+        f"(mc) {ratio(mc, 'position_rms_m')} m, {ratio(mc, 'velocity_rms_mps')} m/s, "
+        f"kf_full {ratio(kf, 'position_rms_m')} m, {ratio(kf, 'velocity_rms_mps')} m/s; "
         f"level 1 runs {speed:.0f}× faster" + _closed_budget_words(res, py["tilt_rms_rad"]),
         "confirmed" if met else "not confirmed")
 
@@ -122,10 +131,13 @@ def _closed_budget_words(res, pyins_tilt_rad: float) -> str:
     turn = "" if c["first_turn_s"] is None else \
         f"; before the first heading change ({c['first_turn_s']:.0f} s) the horizontal " \
         "accelerometer bias is not observable to the deck's channels"
-    return (f". With the file's realised biases given, the same closed deck reaches "
-            f"{c['biases_given_deg']:.3f}° ({c['biases_given_deg'] / py:.2g}× python-ins): "
-            f"the gap is the convergence of its bias channels (gyro bias given "
-            f"{c['gyro_bias_given_deg']:.2f}°, accelerometer bias given "
+    aligned = "" if "alignment_s" not in c else \
+        (f". The in-motion alignment over the first {c['alignment_s']:.0f} s is what "
+         f"closes the gap: without it the deck reaches {c['unaligned_deg']:.2f}°")
+    return (f"{aligned}; without the alignment but with the file's realised biases "
+            f"given, {c['biases_given_deg']:.3f}° ({c['biases_given_deg'] / py:.2g}× "
+            f"python-ins): the unaligned gap is the convergence of the bias channels "
+            f"(gyro bias given {c['gyro_bias_given_deg']:.2f}°, accelerometer bias given "
             f"{c['accel_bias_given_deg']:.2f}°){turn}")
 
 
@@ -257,17 +269,30 @@ def _budget_tables(s, r) -> None:
                     f"estimated against the truth)."))
     if r.closed_budget:
         c = r.closed_budget
+        rows = [["as run", f"{c['as_run_deg']:.3f}"],
+                ["without the in-motion alignment", f"{c['unaligned_deg']:.2f}"],
+                ["unaligned, realised biases given (bias channels frozen)",
+                 f"{c['biases_given_deg']:.3f}"],
+                ["unaligned, gyro bias given", f"{c['gyro_bias_given_deg']:.2f}"],
+                ["unaligned, accelerometer bias given", f"{c['accel_bias_given_deg']:.2f}"],
+                ["accelerometer-levelled start", f"{c['levelled_start_deg']:.2f}"]]
+        if "alignment_s" in c:
+            def pm(e, sd, spec):
+                return ", ".join(f"{a:{spec}} ({b:{spec}})" for a, b in zip(e, sd, strict=True))
+            rows += [["alignment's gyro-bias error (SD), deg/s",
+                      pm(c["alignment_gyro_bias_error_dps"], c["alignment_gyro_bias_sd_dps"],
+                         ".3f")],
+                     ["alignment's accel-bias error (SD), mg",
+                      pm(c["alignment_accel_bias_error_mg"], c["alignment_accel_bias_sd_mg"],
+                         ".1f")]]
         s.add(Table(["closed double deck, after the first "
-                     f"{100 * c['skip_fraction']:.0f} %", "inclination RMS (deg)"], [
-            ["as run", f"{c['as_run_deg']:.2f}"],
-            ["realised biases given (bias channels frozen)", f"{c['biases_given_deg']:.3f}"],
-            ["gyro bias given", f"{c['gyro_bias_given_deg']:.2f}"],
-            ["accelerometer bias given", f"{c['accel_bias_given_deg']:.2f}"],
-            ["accelerometer-levelled start", f"{c['levelled_start_deg']:.2f}"]],
-            caption=f"{r.recording.name}: what the closed double deck's tilt error is "
-                    f"made of; first heading change at "
-                    + ("none" if c["first_turn_s"] is None else f"{c['first_turn_s']:.0f} s")
-                    + "."))
+                     f"{100 * c['skip_fraction']:.0f} %", "inclination RMS (deg)"], rows,
+                    caption=f"{r.recording.name}: what the closed double deck's tilt error "
+                            f"is made of; first heading change at "
+                            + ("none" if c["first_turn_s"] is None
+                               else f"{c['first_turn_s']:.0f} s")
+                            + ". Bias errors against the biases realised in the file; the "
+                              "SDs are the alignment's own posterior."))
 
 
 def assemble(opts, results, progress, why: str | None = None):
