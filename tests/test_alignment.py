@@ -128,3 +128,21 @@ def test_nan_gyro_is_refused():
     g[10, 1] = np.nan
     with pytest.raises(ValueError, match="gyro"):
         align_in_motion(s["t"], g, s["accel"], s["tg"], s["vg"], _truth_attitude(s))
+
+
+def test_heading_search_finds_an_unknown_heading():
+    """The start attitude's heading 150° off and no azimuth prior: 12 trial headings
+    and the refinement put the start heading within 1° of the truth (the window holds
+    a turn, so heading is observable); the level is kept."""
+    s = coordinated_flight(True, seed=11, duration=60.0)
+    C = _truth_attitude(s)
+    wrong = alignment._rotation(np.array([0.0, 0.0, math.radians(150.0)])) @ C
+    r = align_in_motion(s["t"], s["gyro"], s["accel"], s["tg"], s["vg"], wrong, window=50.0,
+                        velocity_sigma=s["sigma_v"], gravity=G, heading_search=12,
+                        attitude_sd=(math.radians(2.0), math.radians(2.0), math.pi))
+    dC = r.attitude_start @ C.T
+    yaw_err = math.degrees(math.atan2(dC[1, 0], dC[0, 0]))
+    assert abs(yaw_err) < 1.0, yaw_err
+    assert r.heading_searched
+    tilt = math.degrees(math.acos(np.clip(r.attitude_start[2] @ C[2], -1, 1)))
+    assert tilt < 0.5

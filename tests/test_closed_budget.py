@@ -115,3 +115,39 @@ def test_pyins_levelled_start(navego):
     assert e0 == pytest.approx(_levelling_angle(rec), rel=1e-3)
     with pytest.raises(ValueError, match="start must be"):
         peers_pyins.run_pyins(rec, start="truth")
+
+
+def test_an_alignment_the_data_contradict_is_rejected(navego):
+    """GNSS velocity 10× noisier than its stated σ: the alignment's χ²/n is about 100,
+    far above :data:`DD_ALIGNMENT_MAX_CHI2`, so the deck runs unaligned and says why;
+    with the stated noise the same 70 s align (χ²/n near 1)."""
+    rec = navego.slice(0, 14000)
+    est = replay.ESTIMATOR_OBJECTS["double_deck"]
+    ok = est.run(replay._Context(rec, replay.FLIGHT_CONFIG))
+    assert ok.info["alignment"] is not None and ok.info["alignment"].chi2 < 2.0
+    rng = np.random.default_rng(4)
+    g = rec.gnss
+    noisy = dataclasses.replace(g, velocity_ned=g.velocity_ned + rng.normal(
+        0.0, 10 * float(np.max(g.velocity_std)), g.velocity_ned.shape))
+    bad = est.run(replay._Context(dataclasses.replace(rec, gnss=noisy), replay.FLIGHT_CONFIG))
+    assert bad.info["alignment"] is None
+    assert bad.info["alignment_note"].startswith("alignment rejected: chi2/n")
+
+
+def test_without_a_reference_the_heading_is_searched(navego):
+    """NaveGo with its reference removed: the deck starts from the first specific force
+    (tilted 22° by the 3.9 m/s² start) and an unknown heading, the alignment searches
+    the heading, and the tilt after the first 10 % is below a quarter of the unaligned
+    deck's from the same start (measured 0.153° against 1.98°)."""
+    bare = dataclasses.replace(navego, reference=None)
+    est = replay.ESTIMATOR_OBJECTS["double_deck"]
+    o = est.run(replay._Context(bare, replay.FLIGHT_CONFIG))
+    o2 = dataclasses.replace(est, alignment_s=None).run(replay._Context(bare,
+                                                                         replay.FLIGHT_CONFIG))
+    assert o.info["alignment"] is not None and o.info["alignment"].heading_searched
+    assert "heading searched" in o.info["start"]
+    m = navego.time >= navego.time[0] + 0.1 * (navego.time[-1] - navego.time[0])
+    ref = navego.reference_down_imu
+    e = metrics.inclination_rms(o.down, ref, m)
+    e2 = metrics.inclination_rms(o2.down, ref, m)
+    assert e < 0.25 * e2, (np.rad2deg(e), np.rad2deg(e2))

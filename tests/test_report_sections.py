@@ -300,3 +300,4 @@ def test_flight_verdict_uses_the_designed_cascade_and_the_targets(vel, verdict):
     assert f.verdict == verdict
     assert f"({0.48 / 0.44:.2f}×)" in f.figure and f"({vel / 0.029:.2f}×" in f.figure
     assert "(1.40×)" in f.figure and "150× faster" in f.figure
+    assert "0.9 m (2.05×)" in f.figure

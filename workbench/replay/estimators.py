@@ -26,6 +26,7 @@ from workbench.replay.settings import (
     BROAD_GYRO_DELAY_S,
     BROAD_TRAINING,
     BUDGET_TURN_RATE,
+    DD_ALIGNMENT_MAX_CHI2,
     DD_ALIGNMENT_S,
     DD_CLOSED,
     DD_FILTER,
@@ -239,6 +240,13 @@ class BodyDoubleDeck(Estimator):
                             info={"double_deck": {"filter": DD_FILTER, "T": DD_T}})
 
 
+#: How late (s) the reference may begin for its first attitude to start the closed
+#: deck (ArduPilot's EKF attitude begins 37 ms after the IMU on the shared log).
+REF_START_TOL_S = 0.1
+#: Trial headings of the in-motion alignment when no reference gives the heading.
+HEADING_TRIALS = 12
+
+
 @dataclass(frozen=True)
 class ClosedDoubleDeck(Estimator):
     """The closed double deck (:mod:`workbench.simulation.double_deck`), settings
@@ -248,8 +256,10 @@ class ClosedDoubleDeck(Estimator):
 
     Start: initial down and north from the reference at the first sample when it has
     an attitude quaternion (alignment priors 1° level, 2° azimuth, as python-ins is
-    given), else from the first specific force and the sensor x axis (no alignment:
-    the heading is unknown); initial gyro bias from an initial rest when there is one.
+    given), else from the first specific force and the sensor x axis (level prior 2°
+    after an initial rest, 10° otherwise; the heading searched over
+    :data:`HEADING_TRIALS` trials: observable when the window holds horizontal
+    acceleration); initial gyro bias from an initial rest when there is one.
     The alignment fits the gyro and accelerometer biases and the initial attitude to
     the GNSS velocity (noise figures from :func:`workbench.replay.settings.sensor_model`);
     the deck runs unaligned up to the window's end (what a real-time system shows
@@ -286,10 +296,12 @@ class ClosedDoubleDeck(Estimator):
         start = "first specific force, sensor x axis as north"
         level_sd = 1.0
         if ref is not None and ref.quaternion is not None and np.all(np.isfinite(
-                ref.quaternion[0])) and ref.time[0] <= rec.time[0] + 1e-9 and \
+                ref.quaternion[0])) and ref.time[0] <= rec.time[0] + REF_START_TOL_S and \
                 ref.earth_frame in (None, "NED"):
-            C0, start = kin.quat_to_dcm(ref.quaternion[:1])[0], \
-                "reference attitude at the first sample"
+            C0 = kin.quat_to_dcm(ref.quaternion[:1])[0]
+            late = ref.time[0] - rec.time[0]
+            start = "reference attitude at the first sample" if late <= 1e-9 else \
+                f"reference attitude {1e3 * late:.0f} ms after the first sample"
         if self.start == "levelled":
             if C0 is None:
                 raise ValueError(f"{rec.name}: a levelled start needs a reference attitude")
@@ -308,8 +320,20 @@ class ClosedDoubleDeck(Estimator):
         gnss = (rec.gnss.time, rec.gnss.velocity_ned)
         W = self.alignment_s
         why = None if W else "off"
-        if why is None and C0 is None:
-            why = "no initial heading (no reference attitude at the first sample)"
+        search = 0
+        if C0 is None:
+            # no reference: the level of the first specific force (2° prior after an
+            # initial rest, 10° otherwise: an acceleration tilts it), the heading searched
+            d0 = -a[0] / np.linalg.norm(a[0])
+            n0 = np.array([1.0, 0.0, 0.0]) - d0[0] * d0
+            if np.linalg.norm(n0) < 1e-6:
+                n0 = np.array([0.0, 1.0, 0.0]) - d0[1] * d0
+            n0 /= np.linalg.norm(n0)
+            C0 = np.stack([n0, np.cross(d0, n0), d0])
+            k = max(2, int(round(0.5 * rec.rate_hz)))
+            level_sd = 2.0 if rest[:k].all() else 10.0
+            search = HEADING_TRIALS
+            start = "first specific force, sensor x axis as north"
         if why is None and tu[-1] - tu[0] < 2 * W:
             why = f"recording shorter than twice the {W:g} s window"
 
@@ -338,9 +362,16 @@ class ClosedDoubleDeck(Estimator):
                     gyro_noise=sm["gyro_noise"], accel_noise=sm["accel_noise"],
                     attitude_sd=tuple(np.deg2rad([level_sd, level_sd, 2.0])),
                     gyro_bias_sd=sm["gyro_bias_sd"], accel_bias_sd=sm["accel_bias_sd"],
-                    gyro_bias=b0)
-            except ValueError as e:
+                    gyro_bias=b0, heading_search=search)
+                if search:
+                    start += f"; aligned with the heading searched ({search} trials)"
+            except (ValueError, np.linalg.LinAlgError) as e:
                 why = str(e)
+            if al is not None and not (al.chi2 <= DD_ALIGNMENT_MAX_CHI2 and np.all(
+                    np.isfinite(al.covariance)) and np.all(np.isfinite(al.attitude_end))):
+                why = (f"alignment rejected: chi2/n {al.chi2:.3g} > {DD_ALIGNMENT_MAX_CHI2:g}"
+                       " (the velocity model does not describe the data)")
+                al = None
         if al is None:
             r = deck(0, C0, b0, None)
             cols = (r.down, r.gyro_bias, r.accel_bias, r.heading_weight)

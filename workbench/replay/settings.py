@@ -55,6 +55,11 @@ DD_CLOSED = {"filter": "paper3", "T": 4.0, "calibration_tau": 45.0, "accel_bias_
 #: 20 s, 0.237° at 30 s, 0.206° at 40 s — the spread is the realisation of the
 #: weakly observable yaw-gyro bias, not a trend).
 DD_ALIGNMENT_S = 30.0
+#: Largest weighted residual square per residual (χ²/n) at which the closed deck uses
+#: its alignment; above it the model (sensor noise figures, no scale factor, lever arm
+#: or latency) does not describe the data and the deck runs unaligned, saying why.
+#: NaveGo ``imu1``: 0.90; the seeded simulations: 0.85-1.07.
+DD_ALIGNMENT_MAX_CHI2 = 10.0
 #: Peers cheap enough for an interactive replay (the ahrs Mahony/Madgwick loops run
 #: at ~40-50 µs/sample; the report runs every peer).
 FAST_PEERS = ("vqf", "basicvqf", "vqf_offline", "complementary", "imufusion")

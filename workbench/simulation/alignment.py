@@ -41,7 +41,11 @@ weights the fit (generalised least squares), with Gaussian priors on the attitud
 ``(JᵀΣ⁻¹J + P⁻¹)⁻¹`` says what the window made observable: in straight,
 unaccelerated flight the horizontal accelerometer bias and the level are one
 unknown (their split is the attitude prior's), and the bias of the gyro about
-gravity is seen only through the heading under horizontal acceleration.
+gravity is seen only through the heading under horizontal acceleration.  With no
+heading known (``heading_search``), trial headings about the vertical are fitted
+on a subset of the fixes and the least-cost one is refined: under horizontal
+acceleration the wrong headings leave residuals of ``|a_h| δψ`` that the biases
+cannot absorb.
 
 Not modelled: transport rate (``v/R ≈ 3·10⁻⁶ rad/s`` at 20 m/s), scale factors,
 lever arm, GNSS latency.  Inputs in SI: rad/s, m/s², s, m/s (NED).
@@ -95,6 +99,8 @@ class AlignmentResult:
         GNSS fixes used.
     window_s : float
         Length of the window (s).
+    heading_searched : bool
+        The heading came from the search (``heading_search > 0``), not from a prior.
     """
 
     attitude_start: np.ndarray
@@ -107,6 +113,7 @@ class AlignmentResult:
     chi2: float
     fixes: int
     window_s: float
+    heading_searched: bool = False
 
     @property
     def sd(self) -> dict:
@@ -227,6 +234,32 @@ def _residual_covariance(tt, un, sigma_v, gyro_noise, accel_noise):
     return sig
 
 
+def _validated(t, gyro, accel, gnss_time, gnss_velocity_ned, initial_attitude, window):
+    """The inputs of :func:`align_in_motion` as checked float arrays (ValueError naming
+    the problem otherwise)."""
+    t = finite_array("t", t, ndim=1)
+    g = finite_array("gyro", gyro, ndim=2, shape_tail=(3,))
+    f = finite_array("accel", accel, ndim=2, shape_tail=(3,))
+    if g.shape[0] != t.size or f.shape[0] != t.size or t.size < 2:
+        raise ValueError(f"t {t.shape}, gyro {g.shape} and accel {f.shape} must have the same "
+                         f"number (>= 2) of samples")
+    if not np.all(np.diff(t) > 0):
+        raise ValueError("t must be strictly increasing")
+    tg = finite_array("gnss_time", gnss_time, ndim=1)
+    vg = finite_array("gnss_velocity_ned", gnss_velocity_ned, ndim=2, shape_tail=(3,))
+    if vg.shape[0] != tg.size or not np.all(np.diff(tg) > 0):
+        raise ValueError("gnss_time must be strictly increasing with one velocity per fix")
+    C0 = finite_array("initial_attitude", initial_attitude, ndim=2, shape_tail=(3,))
+    if C0.shape != (3, 3) or abs(np.linalg.det(C0) - 1) > 1e-6 or \
+            not np.allclose(C0 @ C0.T, np.eye(3), atol=1e-6):
+        raise ValueError("initial_attitude must be a 3x3 rotation matrix")
+    window = positive("window", window)
+    if t[0] + window > t[-1]:
+        raise ValueError(f"alignment window {window:g} s is longer than the recording "
+                         f"({t[-1] - t[0]:.1f} s)")
+    return t, g, f, tg, vg, C0, window
+
+
 def align_in_motion(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
                     gnss_time: np.ndarray, gnss_velocity_ned: np.ndarray,
                     initial_attitude: np.ndarray, *, window: float = 30.0,
@@ -238,7 +271,7 @@ def align_in_motion(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
                                                               math.radians(2.0)),
                     gyro_bias_sd: float = math.radians(3.0), accel_bias_sd: float = 0.5,
                     gyro_bias: np.ndarray | None = None, max_iterations: int = 8,
-                    ) -> AlignmentResult:
+                    heading_search: int = 0) -> AlignmentResult:
     """Velocity-matching alignment and bias calibration over ``[t[0], t[0] + window]``.
 
     Parameters
@@ -272,6 +305,12 @@ def align_in_motion(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
         Prior mean of the gyro bias (rad/s), e.g. from an initial rest.
     max_iterations : int
         Gauss–Newton iterations per stage at most.
+    heading_search : int
+        0: the heading of ``initial_attitude`` is the prior mean (``attitude_sd[2]``).
+        N > 0: the heading is unknown — N trial headings, evenly spaced about NED down,
+        are fitted on every 5th fix without an azimuth prior, and the least-cost one is
+        refined on all fixes (azimuth prior 30° about it).  Heading is observable only
+        under horizontal acceleration in the window; without it the trials tie.
 
     Returns
     -------
@@ -283,25 +322,8 @@ def align_in_motion(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
         Non-finite or mis-shaped inputs, unordered time, a window longer than the
         recording or with fewer than :data:`MIN_FIXES` GNSS fixes, non-positive SDs.
     """
-    t = finite_array("t", t, ndim=1)
-    g = finite_array("gyro", gyro, ndim=2, shape_tail=(3,))
-    f = finite_array("accel", accel, ndim=2, shape_tail=(3,))
-    if g.shape[0] != t.size or f.shape[0] != t.size or t.size < 2:
-        raise ValueError(f"t {t.shape}, gyro {g.shape} and accel {f.shape} must have the same "
-                         f"number (>= 2) of samples")
-    if not np.all(np.diff(t) > 0):
-        raise ValueError("t must be strictly increasing")
-    tg = finite_array("gnss_time", gnss_time, ndim=1)
-    vg = finite_array("gnss_velocity_ned", gnss_velocity_ned, ndim=2, shape_tail=(3,))
-    if vg.shape[0] != tg.size or not np.all(np.diff(tg) > 0):
-        raise ValueError("gnss_time must be strictly increasing with one velocity per fix")
-    C0 = finite_array("initial_attitude", initial_attitude, ndim=2, shape_tail=(3,))
-    if C0.shape != (3, 3) or abs(np.linalg.det(C0) - 1) > 1e-6:
-        raise ValueError("initial_attitude must be a 3x3 rotation matrix")
-    window = positive("window", window)
-    if t[0] + window > t[-1]:
-        raise ValueError(f"alignment window {window:g} s is longer than the recording "
-                         f"({t[-1] - t[0]:.1f} s)")
+    t, g, f, tg, vg, C0, window = _validated(t, gyro, accel, gnss_time, gnss_velocity_ned,
+                                             initial_attitude, window)
     sv = positive("velocity_sigma", velocity_sigma)
     att_sd = np.array([positive("attitude_sd", s) for s in attitude_sd], float)
     if att_sd.shape != (3,):
@@ -323,41 +345,67 @@ def align_in_motion(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
     cor -= np.array([np.interp(t[0], tg, cor[:, i]) for i in range(3)])
     gn = np.array([0.0, 0.0, positive("gravity", gravity)])
 
-    CnI = C0.copy()
-    bg, ba = bg_prior.copy(), np.zeros(3)
-    v0 = np.array([np.interp(t[0], tg, vg[:, i]) for i in range(3)])
-    alpha = np.zeros(3)                 # rotation of C_nI from the prior, NED
+    v_start = np.array([np.interp(t[0], tg, vg[:, i]) for i in range(3)])
     stages = [s for s in STAGES_S if s < window] + [window]
-    for w in stages:
-        sel = (tg > t[0]) & (tg <= t[0] + w)
-        if sel.sum() < 3:
-            continue
-        tf, tt = tg[sel], tg[sel] - t[0]
-        for _ in range(max_iterations):
-            U, S, GM, _, _ = _integrals(g, f, t, tf, bg, ba, CnI.T @ wie)
-            un = U @ CnI.T
-            r = v0[None] + un + gn[None] * tt[:, None] - cor[sel] - vg[sel]
-            J = np.concatenate([-_skew(un), np.einsum("ij,mjk->mik", CnI, GM),
-                                -np.einsum("ij,mjk->mik", CnI, S),
-                                np.broadcast_to(np.eye(3), (tt.size, 3, 3))], axis=2)
-            L = np.linalg.cholesky(_residual_covariance(tt, un, sv, gyro_noise, accel_noise))
-            Jw = scipy.linalg.solve_triangular(L, J.reshape(-1, 12), lower=True)
-            rw = scipy.linalg.solve_triangular(L, r.reshape(-1), lower=True)
-            H = Jw.T @ Jw + np.diag(prior)
-            dx = -np.linalg.solve(H, Jw.T @ rw + prior * np.r_[alpha, bg - bg_prior, ba,
-                                                                 np.zeros(3)])
-            CnI = _rotation(dx[:3]) @ CnI
-            alpha = alpha + dx[:3]
-            bg, ba, v0 = bg + dx[3:6], ba + dx[6:9], v0 + dx[9:]
-            if np.abs(dx[3:6]).max() < 1e-9 and np.abs(dx[6:9]).max() < 1e-7:
-                break
-    U, S, GM, C_end, k_end = _integrals(g, f, t, tf, bg, ba, CnI.T @ wie)
-    un = U @ CnI.T
-    r = v0[None] + un + gn[None] * tt[:, None] - cor[sel] - vg[sel]
-    rw = scipy.linalg.solve_triangular(
-        np.linalg.cholesky(_residual_covariance(tt, un, sv, gyro_noise, accel_noise)),
-        r.reshape(-1), lower=True)
+
+    def fit(CnI, bg, ba, v0, alpha, every=1):
+        """Gauss–Newton over the growing stages from this start (fixes: every
+        ``every``-th); ``alpha``: the start's rotation from the prior mean (NED), the
+        attitude prior's residual."""
+        alpha = np.array(alpha, float)
+        for w in stages:
+            sel = np.flatnonzero((tg > t[0]) & (tg <= t[0] + w))[every - 1::every]
+            if sel.size < 3:
+                continue
+            tf, tt = tg[sel], tg[sel] - t[0]
+            done = False
+            for it in range(max_iterations + 1):
+                U, S, GM, C_end, k_end = _integrals(g, f, t, tf, bg, ba, CnI.T @ wie)
+                un = U @ CnI.T
+                r = v0[None] + un + gn[None] * tt[:, None] - cor[sel] - vg[sel]
+                J = np.concatenate([-_skew(un), np.einsum("ij,mjk->mik", CnI, GM),
+                                    -np.einsum("ij,mjk->mik", CnI, S),
+                                    np.broadcast_to(np.eye(3), (tt.size, 3, 3))], axis=2)
+                L = np.linalg.cholesky(_residual_covariance(tt, un, sv, gyro_noise,
+                                                            accel_noise))
+                Jw = scipy.linalg.solve_triangular(L, J.reshape(-1, 12), lower=True)
+                rw = scipy.linalg.solve_triangular(L, r.reshape(-1), lower=True)
+                H = Jw.T @ Jw + np.diag(prior)
+                pr = np.r_[alpha, bg - bg_prior, ba, np.zeros(3)]
+                if done or it == max_iterations:
+                    break
+                dx = -np.linalg.solve(H, Jw.T @ rw + prior * pr)
+                CnI = _rotation(dx[:3]) @ CnI
+                alpha = alpha + dx[:3]
+                bg, ba, v0 = bg + dx[3:6], ba + dx[6:9], v0 + dx[9:]
+                done = np.abs(dx[3:6]).max() < 1e-9 and np.abs(dx[6:9]).max() < 1e-7
+        cost = float(rw @ rw + pr @ (prior * pr))
+        return CnI, bg, ba, v0, alpha, H, rw, cost, C_end, k_end, tt.size
+
+    if heading_search:
+        # unknown heading: no azimuth prior; `heading_search` trial headings about NED
+        # down, each fitted on every 5th fix; the least cost is refined on all fixes
+        # with a 30° azimuth prior about the heading found
+        prior[2] = 0.0
+        best = None
+        for k in range(int(heading_search)):
+            psi = 2 * math.pi * k / int(heading_search)
+            try:
+                out = fit(_rotation(np.array([0.0, 0.0, psi])) @ C0, bg_prior.copy(),
+                          np.zeros(3), v_start.copy(), np.zeros(3), every=5)
+            except np.linalg.LinAlgError:
+                continue
+            if np.isfinite(out[7]) and (best is None or out[7] < best[7]):
+                best = out
+        if best is None:
+            raise ValueError("heading search: no trial heading gave a finite fit")
+        prior[2] = 1.0 / math.radians(30.0) ** 2
+        res = fit(best[0], best[1], best[2], best[3], best[4] * [1.0, 1.0, 0.0])
+    else:
+        res = fit(C0.copy(), bg_prior.copy(), np.zeros(3), v_start.copy(), np.zeros(3))
+    CnI, bg, ba, v0, _, H, rw, _, C_end, k_end, nfix = res
     return AlignmentResult(attitude_start=CnI, attitude_end=CnI @ C_end, end_index=int(k_end),
                            gyro_bias=bg, accel_bias=ba, velocity_start=v0,
                            covariance=np.linalg.inv(H), chi2=float(rw @ rw / rw.size),
-                           fixes=int(tt.size), window_s=float(window))
+                           fixes=int(nfix), window_s=float(window),
+                           heading_searched=bool(heading_search))

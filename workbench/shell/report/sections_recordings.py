@@ -72,6 +72,11 @@ def _fig_flight(res):
         if bg is not None:
             ax[1].axhline(np.rad2deg(bg[i]), color=col, lw=0.5, ls="--")
             ax[2].axhline(ba[i] / G0 * 1e3, color=col, lw=0.5, ls="--")
+    t_al = None if dd is None else dd.info.get("alignment_time_s")
+    if t_al is not None and dd.info.get("alignment") is not None:
+        for a in ax:
+            a.axvline(t_al, color="0.4", lw=0.6, ls="-.")
+        ax[0].text(t_al, 40, " aligned", fontsize=6, color="0.3", va="top")
     ax[1].set_ylabel("gyro bias (deg/s)")
     ax[2].set_ylabel("accel bias (mg)")
     ax[1].legend(fontsize=6, ncol=6, loc="lower right")
@@ -102,8 +107,8 @@ def _flight_finding(res, Finding):
     met = tilt <= 2 and pos <= 1.5 and vel <= 1.5 and \
         l2["velocity_rms_mps"] < gn["velocity_rms_mps"]
 
-    def ratio(x, key):
-        return f"{x[key]:.3g} ({x[key] / py[key]:.2f}×)"
+    def ratio(x, key, unit):
+        return f"{x[key]:.3g} {unit} ({x[key] / py[key]:.2f}×)"
     return Finding(
         "double deck vs a full INS/GNSS Kalman filter on a flight",
         "“… the proposed compensation scheme … is not inferior to the scheme of optimal "
@@ -116,8 +121,8 @@ def _flight_finding(res, Finding):
         f"({pos:.2f}×), velocity {l2['velocity_rms_mps']:.3f} vs "
         f"{py['velocity_rms_mps']:.3f} m/s ({vel:.2f}×; GNSS alone "
         f"{gn['velocity_rms_mps']:.3f} m/s); the cascade at the scenario's time constants "
-        f"(mc) {ratio(mc, 'position_rms_m')} m, {ratio(mc, 'velocity_rms_mps')} m/s, "
-        f"kf_full {ratio(kf, 'position_rms_m')} m, {ratio(kf, 'velocity_rms_mps')} m/s; "
+        f"(mc) {ratio(mc, 'position_rms_m', 'm')}, {ratio(mc, 'velocity_rms_mps', 'm/s')}, "
+        f"kf_full {ratio(kf, 'position_rms_m', 'm')}, {ratio(kf, 'velocity_rms_mps', 'm/s')}; "
         f"level 1 runs {speed:.0f}× faster" + _closed_budget_words(res, py["tilt_rms_rad"]),
         "confirmed" if met else "not confirmed")
 
@@ -135,7 +140,7 @@ def _closed_budget_words(res, pyins_tilt_rad: float) -> str:
         (f". The in-motion alignment over the first {c['alignment_s']:.0f} s is what "
          f"closes the gap: without it the deck reaches {c['unaligned_deg']:.2f}°")
     return (f"{aligned}; without the alignment but with the file's realised biases "
-            f"given, {c['biases_given_deg']:.3f}° ({c['biases_given_deg'] / py:.2g}× "
+            f"given, {c['biases_given_deg']:.3f}° ({c['biases_given_deg'] / py:.2f}× "
             f"python-ins): the unaligned gap is the convergence of the bias channels "
             f"(gyro bias given {c['gyro_bias_given_deg']:.2f}°, accelerometer bias given "
             f"{c['accel_bias_given_deg']:.2f}°){turn}")
