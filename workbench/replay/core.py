@@ -155,7 +155,8 @@ def alignment_summary(res: ReplayResult) -> dict:
     run; empty when the closed deck did not run.
 
     Keys: ``window_s``, ``aligned_at_s`` (from the first sample), ``fixes``, ``chi2``
-    (weighted residual square per residual), ``gyro_bias_dps``, ``accel_bias_mg``,
+    (weighted residual square per residual), ``heading_searched`` (no reference gave
+    the heading), ``gyro_bias_dps``, ``accel_bias_mg``,
     ``sd`` (posterior SDs: ``attitude_deg`` N/E/D, ``gyro_bias_dps``,
     ``accel_bias_mg``, ``velocity_mps``); or ``note`` alone.
     """
@@ -171,7 +172,7 @@ def alignment_summary(res: ReplayResult) -> dict:
     mg = 1e3 / G0
     return {"window_s": al.window_s,
             "aligned_at_s": float(o.info["alignment_time_s"] - res.recording.time[0]),
-            "fixes": al.fixes, "chi2": al.chi2,
+            "fixes": al.fixes, "chi2": al.chi2, "heading_searched": al.heading_searched,
             "gyro_bias_dps": np.rad2deg(al.gyro_bias).tolist(),
             "accel_bias_mg": (al.accel_bias * mg).tolist(),
             "sd": {"attitude_deg": np.rad2deg(sd[:3]).tolist(),

@@ -366,8 +366,9 @@ def align_in_motion(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
                 J = np.concatenate([-_skew(un), np.einsum("ij,mjk->mik", CnI, GM),
                                     -np.einsum("ij,mjk->mik", CnI, S),
                                     np.broadcast_to(np.eye(3), (tt.size, 3, 3))], axis=2)
-                L = np.linalg.cholesky(_residual_covariance(tt, un, sv, gyro_noise,
-                                                            accel_noise))
+                if it == 0 or done:     # Σ once per stage, and for the final state
+                    L = np.linalg.cholesky(_residual_covariance(tt, un, sv, gyro_noise,
+                                                                accel_noise))
                 Jw = scipy.linalg.solve_triangular(L, J.reshape(-1, 12), lower=True)
                 rw = scipy.linalg.solve_triangular(L, r.reshape(-1), lower=True)
                 H = Jw.T @ Jw + np.diag(prior)
@@ -378,7 +379,7 @@ def align_in_motion(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
                 CnI = _rotation(dx[:3]) @ CnI
                 alpha = alpha + dx[:3]
                 bg, ba, v0 = bg + dx[3:6], ba + dx[6:9], v0 + dx[9:]
-                done = np.abs(dx[3:6]).max() < 1e-9 and np.abs(dx[6:9]).max() < 1e-7
+                done = np.abs(dx[3:6]).max() < 1e-8 and np.abs(dx[6:9]).max() < 1e-6
         cost = float(rw @ rw + pr @ (prior * pr))
         return CnI, bg, ba, v0, alpha, H, rw, cost, C_end, k_end, tt.size
 
