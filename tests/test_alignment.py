@@ -72,22 +72,35 @@ def test_noise_free_data_give_the_biases_exactly():
 
 
 def test_posterior_covariance_matches_monte_carlo():
-    """40 seeds with gyro, accelerometer and GNSS noise: the errors of the well-observed
-    biases, divided by their posterior SDs, have mean square 1 within ±3√(2/N)."""
+    """40 seeds, each with its biases and start-attitude error drawn from the priors
+    the fit is given (so the posterior covariance is the error's covariance), gyro,
+    accelerometer and GNSS noise, 30 s windows with a turn from 20 s: the errors of
+    the attitude and of the six biases, divided by their posterior SDs, have mean
+    square 1 within ±3√(2/N) each, and within ±3√(2/9N) together."""
     N = 40
+    att_sd = np.deg2rad([1.0, 1.0, 2.0])
+    sg, sa = 0.02, 0.2
     z2 = []
     for seed in range(N):
-        s = coordinated_flight(True, seed=100 + seed, duration=60.0, gyro_noise=1e-3,
-                               accel_noise=0.02)
-        r = _align(s, 50.0, gyro_noise=1e-3 / math.sqrt(100.0),
-                   accel_noise=0.02 / math.sqrt(100.0), gyro_bias_sd=0.05, accel_bias_sd=1.0)
-        err = np.r_[r.gyro_bias - s["b_g"], r.accel_bias - s["b_a"]]
-        sd = np.sqrt(np.diag(r.covariance))[3:9]
+        rng = np.random.default_rng(1000 + seed)
+        s = coordinated_flight(True, seed=100 + seed, duration=35.0, gyro_noise=1e-3,
+                               accel_noise=0.02, b_g=rng.normal(0, sg, 3),
+                               b_a=rng.normal(0, sa, 3))
+        C = _truth_attitude(s)
+        start = alignment._rotation(rng.normal(0, att_sd)) @ C
+        r = align_in_motion(s["t"], s["gyro"], s["accel"], s["tg"], s["vg"], start,
+                            window=30.0, velocity_sigma=s["sigma_v"], gravity=G,
+                            gyro_noise=1e-3 / math.sqrt(100.0),
+                            accel_noise=0.02 / math.sqrt(100.0), attitude_sd=tuple(att_sd),
+                            gyro_bias_sd=sg, accel_bias_sd=sa)
+        dC = r.attitude_start @ C.T            # small rotation, NED: (I + [δ×])
+        d_att = np.array([dC[2, 1], dC[0, 2], dC[1, 0]])
+        err = np.r_[d_att, r.gyro_bias - s["b_g"], r.accel_bias - s["b_a"]]
+        sd = np.sqrt(np.diag(r.covariance))[:9]
         z2.append((err / sd) ** 2)
     ms = np.mean(z2, axis=0)
-    tol = 3 * math.sqrt(2 / N)
-    assert np.all(np.abs(ms - 1) < tol), ms
-    assert np.abs(ms.mean() - 1) < 3 * math.sqrt(2 / (6 * N))
+    assert np.all(np.abs(ms - 1) < 3 * math.sqrt(2 / N)), ms
+    assert np.abs(ms.mean() - 1) < 3 * math.sqrt(2 / (9 * N)), ms.mean()
 
 
 def test_straight_flight_leaves_the_horizontal_accel_bias_to_the_level_prior():

@@ -324,12 +324,7 @@ class ClosedDoubleDeck(Estimator):
         if C0 is None:
             # no reference: the level of the first specific force (2° prior after an
             # initial rest, 10° otherwise: an acceleration tilts it), the heading searched
-            d0 = -a[0] / np.linalg.norm(a[0])
-            n0 = np.array([1.0, 0.0, 0.0]) - d0[0] * d0
-            if np.linalg.norm(n0) < 1e-6:
-                n0 = np.array([0.0, 1.0, 0.0]) - d0[1] * d0
-            n0 /= np.linalg.norm(n0)
-            C0 = np.stack([n0, np.cross(d0, n0), d0])
+            C0 = _with_down(np.eye(3), -a[0])
             k = max(2, int(round(0.5 * rec.rate_hz)))
             level_sd = 2.0 if rest[:k].all() else 10.0
             search = HEADING_TRIALS
@@ -397,9 +392,13 @@ class ClosedDoubleDeck(Estimator):
 
 def _with_down(C: np.ndarray, down: np.ndarray) -> np.ndarray:
     """``C_nb`` whose third row is ``down`` (sensor axes) and whose north is ``C``'s
-    north levelled: the attitude a levelled start gives with a known heading."""
+    north levelled (its east, if north is along ``down``): the attitude a levelled
+    start gives with a known heading; ``C = I`` takes the sensor x axis as north, as
+    :func:`workbench.simulation.double_deck.estimate_double_deck` does by default."""
     d = down / np.linalg.norm(down)
     n = C[0] - (C[0] @ d) * d
+    if np.linalg.norm(n) < 1e-6:
+        n = C[1] - (C[1] @ d) * d
     n /= np.linalg.norm(n)
     return np.stack([n, np.cross(d, n), d])
 
