@@ -151,3 +151,23 @@ def test_without_a_reference_the_heading_is_searched(navego):
     e = metrics.inclination_rms(o.down, ref, m)
     e2 = metrics.inclination_rms(o2.down, ref, m)
     assert e < 0.25 * e2, (np.rad2deg(e), np.rad2deg(e2))
+
+
+def test_level2_ins_start_from_the_reference(navego):
+    """Level 2's INS started from the reference's initial state (as python-ins) and
+    from the GNSS fix: on the truth attitude the steady-state ``kf_full`` carries the
+    fix's 5 m error for ~1/K_x ≈ 100 s, so after the first 10 % its position RMS from
+    the fix is more than twice that from the reference (measured 1.57 against
+    0.42 m), and the velocity is the same to 1 %; the default is the reference."""
+    t_cut = navego.time[0] + 0.1 * (navego.time[-1] - navego.time[0])
+    ref = navego.reference_down_imu
+    _, ba = replay.realised_biases(navego)
+    ab = np.tile(ba, (ref.shape[0], 1))
+    runs = {s: replay.level2_replay(navego, ref, accel_bias=ab, score_after_s=t_cut,
+                                    ins_start=s) for s in (None, "reference", "gnss")}
+    assert runs[None][1]["ins_start"] == "reference"
+    kr, kg = runs["reference"][0]["kf_full"], runs["gnss"][0]["kf_full"]
+    assert kg["rms_horizontal_m"] > 2 * kr["rms_horizontal_m"]
+    assert kg["rms_velocity_mps"] == pytest.approx(kr["rms_velocity_mps"], rel=0.01)
+    with pytest.raises(ValueError, match="ins_start"):
+        replay.level2_replay(navego, ref, ins_start="truth")

@@ -33,6 +33,7 @@ from workbench.replay.settings import (
     DD_T,
     DEFAULT_ESTIMATOR,
     FLIGHT_CONFIG,
+    REF_START_TOL_S,
     sensor_model,
 )
 
@@ -240,9 +241,6 @@ class BodyDoubleDeck(Estimator):
                             info={"double_deck": {"filter": DD_FILTER, "T": DD_T}})
 
 
-#: How late (s) the reference may begin for its first attitude to start the closed
-#: deck (ArduPilot's EKF attitude begins 37 ms after the IMU on the shared log).
-REF_START_TOL_S = 0.1
 #: Trial headings of the in-motion alignment when no reference gives the heading.
 HEADING_TRIALS = 12
 

@@ -17,7 +17,13 @@ from workbench.data.recording import Recording
 from workbench.simulation import level1
 from workbench.simulation.level1 import Level1Config
 from workbench.validate import positive
-from workbench.replay.settings import DD_FILTER, DD_T, GYRO_DELAY_GRID, TUNING_GRID
+from workbench.replay.settings import (
+    DD_FILTER,
+    DD_T,
+    GYRO_DELAY_GRID,
+    REF_START_TOL_S,
+    TUNING_GRID,
+)
 
 if TYPE_CHECKING:
     from workbench.analysis.noise_id import Level2NoiseFit
@@ -263,7 +269,8 @@ def level2_replay(rec: Recording, down: np.ndarray, outage_windows: Iterable = (
     Strapdown (:func:`workbench.simulation.strapdown.strapdown_ned`) with roll and
     pitch from ``down`` (level 1) and the reference yaw, started (``ins_start``) from
     the reference track's position and velocity at the first IMU sample
-    (``"reference"``, the default where the track covers it: the initial state
+    (``"reference"``, the default where the track begins within
+    :data:`~workbench.replay.settings.REF_START_TOL_S` of it: the initial state
     python-ins is given) or from the GNSS fixes interpolated there (``"gnss"``; the
     steady-state filters then carry the fix's error, σ_x per axis, for about
     ``1/K_x`` — 100 s on NaveGo); ``Z1 = X_INS − X_GNSS`` and ``Z2 = V_INS − V_GNSS``
@@ -310,7 +317,7 @@ def level2_replay(rec: Recording, down: np.ndarray, outage_windows: Iterable = (
         att = _interp_rows(tu, rec.time, np.unwrap(att, axis=0))
     dt = float((tu[-1] - tu[0]) / (tu.size - 1))
     if ins_start is None:
-        ins_start = "reference" if tr.time[0] <= rec.time[0] + 1e-9 and \
+        ins_start = "reference" if tr.time[0] <= rec.time[0] + REF_START_TOL_S and \
             tr.velocity_ned is not None else "gnss"
     if ins_start == "reference":   # where python-ins starts (its reference initial state)
         r0 = _interp_rows([rec.time[0]], tr.time, tr.position_ned)[0]

@@ -55,6 +55,10 @@ DD_CLOSED = {"filter": "paper3", "T": 4.0, "calibration_tau": 45.0, "accel_bias_
 #: 20 s, 0.237° at 30 s, 0.206° at 40 s — the spread is the realisation of the
 #: weakly observable yaw-gyro bias, not a trend).
 DD_ALIGNMENT_S = 30.0
+#: How late (s) the reference may begin for its first attitude (the closed deck) and
+#: its first position and velocity (level 2's INS) to serve as the initial state
+#: (ArduPilot's EKF output begins 37 ms after the IMU on the shared log).
+REF_START_TOL_S = 0.1
 #: Largest weighted residual square per residual (χ²/n) at which the closed deck uses
 #: its alignment; above it the model (sensor noise figures, no scale factor, lever arm
 #: or latency) does not describe the data and the deck runs unaligned, saying why.
