@@ -73,7 +73,8 @@ def test_alignment_bias_errors_are_within_its_posterior(navego):
     """The alignment's gyro and horizontal accelerometer bias errors against the
     realised biases are within 4 posterior SDs; the vertical one is the gravity
     models' difference — the realised bias is taken against 9.80665 m/s², the deck
-    works with the normal gravity γ of the site — within 4 SDs of ``(γ − 9.80665)/g``."""
+    works with the normal gravity γ of the site — within 4 SDs of ``(γ − 9.80665)/g``;
+    the fit's χ²/n is within 4 of its own standard deviations of 1 (measured 0.90)."""
     res = replay.replay(navego, estimators=["double_deck"], peers=(), outages_s=(),
                         budget=True)
     c = res.closed_budget
@@ -85,7 +86,9 @@ def test_alignment_bias_errors_are_within_its_posterior(navego):
     assert abs(ea[2] - (gamma - G0) / G0 * 1e3) < 4 * sa[2]
     al = res.to_dict()["double_deck_alignment"]
     assert al["fixes"] == int(round(replay.DD_ALIGNMENT_S * 5))
-    assert 0.5 < al["chi2"] < 1.5
+    # χ²/n of 3·fixes whitened residuals: 1 ± √(2/n) when the noise model fits
+    n = 3 * al["fixes"]
+    assert abs(al["chi2"] - 1) < 4 * np.sqrt(2 / n), al["chi2"]
 
 
 def test_closed_deck_levelled_start_begins_at_the_levelling_angle(navego):

@@ -326,7 +326,6 @@ class ClosedDoubleDeck(Estimator):
             k = max(2, int(round(0.5 * rec.rate_hz)))
             level_sd = 2.0 if rest[:k].all() else 10.0
             search = HEADING_TRIALS
-            start = "first specific force, sensor x axis as north"
         if why is None and tu[-1] - tu[0] < 2 * W:
             why = f"recording shorter than twice the {W:g} s window"
 

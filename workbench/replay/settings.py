@@ -51,9 +51,10 @@ DD_CLOSED = {"filter": "paper3", "T": 4.0, "calibration_tau": 45.0, "accel_bias_
              "heading_tau": 1.0, "heading_accel": 2.0, "accel_mean_tau": 40.0}
 #: Window (s) of the closed double deck's in-motion alignment
 #: (:func:`workbench.simulation.alignment.align_in_motion`): a common in-motion
-#: alignment time, not fitted (NaveGo ``imu1``, tilt after the first 10 %: 0.186° at
-#: 20 s, 0.237° at 30 s, 0.206° at 40 s — the spread is the realisation of the
-#: weakly observable yaw-gyro bias, not a trend).
+#: alignment time, not fitted (NaveGo ``imu1``, tilt after the first 10 %: 0.151° at
+#: 20 s, 0.144° at 30 s, 0.155° at 40 s; without the stale-heading hold 0.186°,
+#: 0.237°, 0.206° — the spread is the realisation of the weakly observable yaw-gyro
+#: bias, not a trend).
 DD_ALIGNMENT_S = 30.0
 #: How late (s) the reference may begin for its first attitude (the closed deck) and
 #: its first position and velocity (level 2's INS) to serve as the initial state

@@ -60,7 +60,9 @@ import numba
 import numpy as np
 import scipy.linalg
 
-from workbench.simulation.level1_inertial import _dcm, _qmul_rotvec
+from workbench import geometry as kin
+
+from workbench.simulation.level1_inertial import _coning_step, _dcm
 from workbench.validate import finite_array, positive
 
 __all__ = ["AlignmentResult", "align_in_motion", "compile_kernels", "EARTH_RATE", "STATE_NAMES"]
@@ -155,14 +157,10 @@ def _integrals(G, F, t, tfix, bg, ba, wI):  # pragma: no cover - compiled
         ez = C[0, 2] * wI[0] + C[1, 2] * wI[1] + C[2, 2] * wI[2]
         w0x, w0y, w0z = G[k - 1, 0] - bg[0] - ex, G[k - 1, 1] - bg[1] - ey, G[k - 1, 2] - bg[2] - ez
         w1x, w1y, w1z = G[k, 0] - bg[0] - ex, G[k, 1] - bg[1] - ey, G[k, 2] - bg[2] - ez
-        h2 = dt * dt / 12.0
-        rx = 0.5 * (w0x + w1x) * dt + (w0y * w1z - w0z * w1y) * h2
-        ry = 0.5 * (w0y + w1y) * dt + (w0z * w1x - w0x * w1z) * h2
-        rz = 0.5 * (w0z + w1z) * dt + (w0x * w1y - w0y * w1x) * h2
         for r in range(3):
             for c in range(3):
                 Cp[r, c] = C[r, c]
-        _qmul_rotvec(q, rx, ry, rz)
+        _coning_step(q, w0x, w0y, w0z, w1x, w1y, w1z, dt)
         _dcm(q, C)
         for r in range(3):
             fr = C[r, 0] * (F[k, 0] - ba[0]) + C[r, 1] * (F[k, 1] - ba[1]) + \
@@ -209,12 +207,8 @@ def _skew(v: np.ndarray) -> np.ndarray:
 
 
 def _rotation(a: np.ndarray) -> np.ndarray:
-    """``exp([a×])`` (Rodrigues), shape (3,) → (3, 3)."""
-    th = float(np.linalg.norm(a))
-    K = _skew(a)
-    if th < 1e-12:
-        return np.eye(3) + K
-    return np.eye(3) + math.sin(th) / th * K + (1 - math.cos(th)) / th ** 2 * (K @ K)
+    """``exp([a×])``, shape (3,) → (3, 3) (:mod:`workbench.geometry`'s exponential map)."""
+    return kin.quat_to_dcm(kin.rotvec_to_quat(a))
 
 
 def _residual_covariance(tt, un, sigma_v, gyro_noise, accel_noise):

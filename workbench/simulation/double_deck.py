@@ -65,7 +65,7 @@ import numba
 import numpy as np
 
 from workbench.simulation import discretize
-from workbench.simulation.level1_inertial import _dcm, _qmul_rotvec
+from workbench.simulation.level1_inertial import _coning_step, _dcm
 from workbench.validate import finite_array, positive
 
 __all__ = ["DoubleDeckResult", "estimate_double_deck", "normal_gravity",
@@ -279,11 +279,7 @@ def _kernel(t, G, F, tg, vg, dt, dtg, sos, grav, d0, n0, b0, ba0, kg, ka, kp, a0
         if k > 0:
             w0x, w0y, w0z = G[k - 1, 0] - b[0], G[k - 1, 1] - b[1], G[k - 1, 2] - b[2]
             w1x, w1y, w1z = G[k, 0] - b[0], G[k, 1] - b[1], G[k, 2] - b[2]
-            h2 = dt * dt / 12.0
-            rx = 0.5 * (w0x + w1x) * dt + (w0y * w1z - w0z * w1y) * h2
-            ry = 0.5 * (w0y + w1y) * dt + (w0z * w1x - w0x * w1z) * h2
-            rz = 0.5 * (w0z + w1z) * dt + (w0x * w1y - w0y * w1x) * h2
-            _qmul_rotvec(q, rx, ry, rz)
+            _coning_step(q, w0x, w0y, w0z, w1x, w1y, w1z, dt)
             _dcm(q, C)
             for r in range(3):
                 # trapezoid: the interval between samples k-1 and k, both ends in I

@@ -342,6 +342,16 @@ def _qmul_rotvec(q, rx, ry, rz):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
+def _coning_step(q, w0x, w0y, w0z, w1x, w1y, w1z, dt):  # pragma: no cover - compiled
+    """``q ← q ⊗ exp(r)`` for the rates ``w0``, ``w1`` (rad/s) at the ends of one step:
+    ``r = (w0 + w1) dt/2 + (w0 × w1) dt²/12`` (trapezoid plus the coning term)."""
+    h2 = dt * dt / 12.0
+    _qmul_rotvec(q, 0.5 * (w0x + w1x) * dt + (w0y * w1z - w0z * w1y) * h2,
+                 0.5 * (w0y + w1y) * dt + (w0z * w1x - w0x * w1z) * h2,
+                 0.5 * (w0z + w1z) * dt + (w0x * w1y - w0y * w1x) * h2)
+
+
+@numba.njit(cache=True)
 def _dcm(q, C):  # pragma: no cover - compiled
     w, x, y, z = q[0], q[1], q[2], q[3]
     C[0, 0] = 1 - 2 * (y * y + z * z)
@@ -408,14 +418,10 @@ def _scheme_kernel(G, F, dt, sos, b0, p):  # pragma: no cover - compiled
     for j in range(3):
         h[j] = F[0, j]
     count = 0
-    h2 = dt * dt / 12.0
     for k in range(1, n):
         w0x, w0y, w0z = G[k - 1, 0] - b[0], G[k - 1, 1] - b[1], G[k - 1, 2] - b[2]
         w1x, w1y, w1z = G[k, 0] - b[0], G[k, 1] - b[1], G[k, 2] - b[2]
-        rx = 0.5 * (w0x + w1x) * dt + (w0y * w1z - w0z * w1y) * h2
-        ry = 0.5 * (w0y + w1y) * dt + (w0z * w1x - w0x * w1z) * h2
-        rz = 0.5 * (w0z + w1z) * dt + (w0x * w1y - w0y * w1x) * h2
-        _qmul_rotvec(q, rx, ry, rz)
+        _coning_step(q, w0x, w0y, w0z, w1x, w1y, w1z, dt)
         _dcm(q, C)
         # turn test: calibrated rate about the last estimated vertical (sensor axes),
         # low-passed (tbeta < 1), with hysteresis (thr_off < thr)
