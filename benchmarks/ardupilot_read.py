@@ -72,7 +72,7 @@ def measure(path: Path, repeats: int = 3) -> dict:
 
 
 def main(argv=None) -> int:
-    from workbench.replay import data_dir
+    from workbench.evaluation.replay import data_dir
 
     ap = argparse.ArgumentParser(prog="python -m benchmarks.ardupilot_read",
                                  description=__doc__.splitlines()[0])

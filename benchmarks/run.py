@@ -1,6 +1,6 @@
 """Run the benchmarks: ``python -m benchmarks.run [--quick] [--json]`` from the project root.
 
-The same measurements as ``workbench bench`` (library: :mod:`workbench.bench`);
+The same measurements as ``workbench bench`` (library: :mod:`workbench.tools.bench`);
 prints the table (or the JSON document) and, with ``--markdown``, the README
 table.  Throughput is measured in a fresh interpreter with one BLAS/OpenMP
 thread, against ``scipy.signal.sosfilt`` measured in that same interpreter.
@@ -56,7 +56,7 @@ def main(argv=None) -> int:
     ap.add_argument("--json", action="store_true", help="print the JSON document")
     ap.add_argument("--markdown", action="store_true", help="print the README table")
     a = ap.parse_args(argv)
-    from workbench.bench import run_bench
+    from workbench.tools.bench import run_bench
     from workbench.shell.commands.bench import render
     from workbench.shell.jsonout import dumps
 

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from workbench.simulation import level2 as l2t
+from workbench.models import level2 as l2t
 
 
 def truth_and_measurements(e, runs: int, m: int, dt: float, rng: np.random.Generator):

@@ -4,7 +4,7 @@ A sensor rotating about its centre (no translation) in FRD axes: the gravity
 direction in the sensor axes ``d`` obeys ``dd/dt = d × ω`` and an ideal
 accelerometer measures the specific force ``f = -g·d`` (m/s²).  A rotation about
 the body x axis at rate ``φ̇`` gives ``d = (0, sin φ, cos φ)``; about body y at
-``θ̇`` gives ``d = (-sin θ, 0, cos θ)`` (:func:`workbench.geometry.down_from_roll_pitch`).
+``θ̇`` gives ``d = (-sin θ, 0, cos θ)`` (:func:`workbench.core.geometry.down_from_roll_pitch`).
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from workbench import geometry as kin
+from workbench.core import geometry as kin
 
 G = 9.80665
 COLUMNS = ("time_s", "gyro_x_rad_s", "gyro_y_rad_s", "gyro_z_rad_s",

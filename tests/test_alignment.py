@@ -1,4 +1,4 @@
-"""In-motion alignment by velocity matching (:mod:`workbench.simulation.alignment`).
+"""In-motion alignment by velocity matching (:mod:`workbench.estimators.double_deck.alignment`).
 
 Checked: the Jacobian of the gyro bias against finite differences of the kernel's
 integrals; exact recovery of the biases and the attitude from noise-free data; the
@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 from _synth import coordinated_flight
 
-from workbench.simulation import alignment
-from workbench.simulation.alignment import align_in_motion
+from workbench.estimators.double_deck import alignment
+from workbench.estimators.double_deck.alignment import align_in_motion
 
 G = 9.80665
 

@@ -21,7 +21,7 @@ import _dataflash as D
 import numpy as np
 import pytest
 
-from workbench import metrics
+from workbench.evaluation import metrics
 from workbench.data import detect_kind, read_recording
 from workbench.data.ardupilot import IMPACT_SPECIFIC_FORCE, board_from_vehicle, read_ardupilot
 from workbench.data.dataflash import FORMAT_CHARS, parse_dataflash, read_dataflash
@@ -375,7 +375,7 @@ def test_replay_json_keys(tmp_path, capsys):
 
 
 def test_shared_log_is_a_replayable_recording(data_dir):
-    from workbench.replay import recordings_in
+    from workbench.evaluation.replay import recordings_in
 
     assert "sample.bin" in [p.name for p in recordings_in(data_dir)]
 
@@ -398,7 +398,7 @@ def test_vibe_clip_increments_flag_samples(tmp_path, layout, messages):
 def test_time_origin_in_replay_json_for_every_reader(data_dir, sample):
     """``time_origin_s``: the recording's own stamp of ``time = 0`` (PX4: boot time of the
     first IMU sample; BROAD: sample index / rate, so 0)."""
-    from workbench.replay import ReplayResult
+    from workbench.evaluation.replay import ReplayResult
 
     px4 = read_recording(data_dir / "px4" / "sample.ulg")
     assert px4.time_origin_s == pytest.approx(px4.metadata["time_origin_us"] * 1e-6)

@@ -8,7 +8,7 @@ import math
 
 import pytest
 
-from workbench import bench
+from workbench.tools import bench
 from workbench.shell.cli import main
 
 CLI_KEYS = ("samples", "level1_samples_per_s", "level2_samples_per_s",
@@ -95,7 +95,7 @@ def test_cli_json_prints_the_interface_keys(capsys):
 
 
 def test_level1_floor_same_data_sosfilt_numba_and_c(tiny):
-    from workbench.export.check import find_compiler
+    from workbench.tools.export.check import find_compiler
 
     f = tiny["level1_floor"]
     assert f["samples"] == tiny["samples"] and f["estimator"] == "paper3_inertial_cal"

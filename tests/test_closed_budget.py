@@ -17,7 +17,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from workbench import metrics, replay
+from workbench.evaluation import metrics, replay
 from workbench.data import read_recording
 from workbench.simulation.strapdown import G0
 
@@ -109,7 +109,7 @@ def test_levelled_start_needs_a_full_truth(navego):
 
 def test_pyins_levelled_start(navego):
     pytest.importorskip("pyins")
-    from workbench import peers_pyins
+    from workbench.evaluation.peers import pyins as peers_pyins
 
     rec = navego.slice(0, 500)
     r = peers_pyins.run_pyins(rec, start="levelled")

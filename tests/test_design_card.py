@@ -8,7 +8,7 @@ import scipy.signal
 
 from workbench.analysis.compare import compare_estimators
 from workbench.shell.documents import compare_document
-from workbench.design_card import card_rows, design_card
+from workbench.evaluation.design_card import card_rows, design_card
 from workbench.models import filters
 from workbench.scenario import load_scenario
 

@@ -14,7 +14,7 @@ from workbench.analysis import designs, exact
 from workbench.models import filters
 from workbench.models.errormodels import noise_model
 from workbench.scenario import default_scenario
-from workbench.simulation import discretize
+from workbench.models import discretize
 
 #: Every level-1 filter, kf2 designed from the default scenario's noise.
 FILTERS = list(designs.level1_filters(noise_model(default_scenario()).level1).values())

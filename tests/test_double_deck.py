@@ -20,8 +20,8 @@ import numpy as np
 import pytest
 from _synth import coordinated_flight
 
-from workbench import metrics
-from workbench.simulation.double_deck import (
+from workbench.evaluation import metrics
+from workbench.estimators.double_deck.engine import (
     estimate_double_deck,
     heading_observability,
     normal_gravity,
@@ -121,10 +121,10 @@ def test_stale_heading_hold_lowers_the_tilt():
 
 def test_an_aligned_start_lowers_the_tilt():
     """The deck started from the in-motion alignment of the first 30 s (biases and
-    attitude, :func:`workbench.simulation.alignment.align_in_motion`) against the deck
+    attitude, :func:`workbench.estimators.double_deck.alignment.align_in_motion`) against the deck
     from the start: below half on each of 3 seeds (measured 0.29-0.44 deg against
     1.24-1.28 deg)."""
-    from workbench.simulation.alignment import align_in_motion
+    from workbench.estimators.double_deck.alignment import align_in_motion
 
     for seed in range(3):
         s = _flight(True, seed=seed)

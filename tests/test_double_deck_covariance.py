@@ -10,7 +10,7 @@ The analysis (:mod:`workbench.analysis.double_deck`) is checked three ways:
   closed forms ``σ² = ¾ S_g T + ¾ S_a/(g²T) + (7/4) S_v/(g²T³)`` (``S_v = σ_v²Δt``;
   residuals of order ``Δt/T``), the gyro part is linear in ``S_g``, a longer ``T``
   lowers the GNSS part;
-* seeded Monte Carlo of :func:`~workbench.simulation.double_deck.estimate_double_deck` on
+* seeded Monte Carlo of :func:`~workbench.estimators.double_deck.engine.estimate_double_deck` on
   straight flights (biases 0, true start), tolerances from the effective number of
   independent samples (:mod:`workbench.simulation.stats`): ``N_eff`` from the model's
   own autocorrelation for the stationary case, from the data when the heading weight
@@ -31,8 +31,9 @@ import scipy.signal
 from _synth import coordinated_flight
 
 from workbench.analysis import double_deck as dd
-from workbench.simulation import discretize, stats
-from workbench.simulation.double_deck import estimate_double_deck
+from workbench.models import discretize
+from workbench.simulation import stats
+from workbench.estimators.double_deck.engine import estimate_double_deck
 
 G = 9.80665
 RATE = 100.0

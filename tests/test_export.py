@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 import scipy.signal
 
-from workbench.export import generate_c, inertial_design, level2_designs
-from workbench.export.check import check_export, compile_export, run_harness
-from workbench.export.codegen import delta_sections
+from workbench.tools.export import generate_c, inertial_design, level2_designs
+from workbench.tools.export.check import check_export, compile_export, run_harness
+from workbench.tools.export.codegen import delta_sections
 from workbench.models import filters
 from workbench.scenario import load_scenario
 
@@ -266,7 +266,7 @@ def test_example_program_builds_and_runs(designs, tmp_path):
     import re
     from pathlib import Path
 
-    from workbench.export.codegen import write_files
+    from workbench.tools.export.codegen import write_files
 
     l1s, mc, kf = designs
     write_files(generate_c(l1s["paper3_inertial_cal"], mc, kf, "double"), tmp_path)
@@ -284,7 +284,7 @@ def test_example_program_builds_and_runs(designs, tmp_path):
 def test_float_export_has_no_hidden_double_arithmetic(designs, tmp_path):
     """Single-precision FPUs: the float export compiles clean with -Wdouble-promotion,
     -Wconversion and -pedantic (no implicit double arithmetic or narrowing)."""
-    from workbench.export.codegen import write_files
+    from workbench.tools.export.codegen import write_files
 
     l1s, mc, kf = designs
     write_files(generate_c(l1s["paper3_inertial_cal"], mc, kf, "float"), tmp_path)

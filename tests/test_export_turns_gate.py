@@ -15,13 +15,13 @@ import subprocess
 import numpy as np
 import pytest
 
-from workbench.export import generate_c, inertial_design, level2_designs
-from workbench.export.check import check_export, compile_export, run_harness
-from workbench.export.codegen import write_files
-from workbench.export.design import design_from_config
+from workbench.tools.export import generate_c, inertial_design, level2_designs
+from workbench.tools.export.check import check_export, compile_export, run_harness
+from workbench.tools.export.codegen import write_files
+from workbench.tools.export.design import design_from_config
 from workbench.scenario import load_scenario
-from workbench.simulation.level1 import Level1Config
-from workbench.simulation.level1_inertial import estimate_inertial_scheme
+from workbench.estimators.level1 import Level1Config
+from workbench.estimators.level1.inertial import estimate_inertial_scheme
 
 pytestmark = pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
 
@@ -52,7 +52,7 @@ def test_check_with_turns_and_gate_over_the_mission(precision, turns):
     assert r.samples == 120000                       # the whole mission at 200 Hz
     assert r.max_angle_diff_rad <= TARGET[precision]
     # the features were exercised: the engine cuts the AV on the flight
-    from workbench.export.check import simulated_imu
+    from workbench.tools.export.check import simulated_imu
     t, g, a = simulated_imu(sc, l1.rate_hz, 1, 600.0)
     cut = estimate_inertial_scheme(t, g, a, **l1.engine_kwargs())[2]
     assert 0.02 < cut.mean() < 0.5

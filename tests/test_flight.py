@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from workbench.scenario import load_scenario
-from workbench import geometry as kin
+from workbench.core import geometry as kin
 from workbench.simulation.flight import (G_NED, GRAVITY, FlightProfile, Segment, Turbulence,
                                          flight_from_scenario, generate_flight,
                                          profile_from_scenario, smoothstep7,

@@ -7,7 +7,7 @@ import pytest
 import scipy.linalg
 from scipy.spatial.transform import Rotation
 
-from workbench import geometry as geo
+from workbench.core import geometry as geo
 
 
 @pytest.fixture

@@ -17,7 +17,7 @@ from workbench.analysis.covariance import estimator_from_gain
 from workbench.models import errormodels
 from workbench.scenario import load_scenario
 from workbench.shell.cli import main
-from workbench.simulation import level2 as l2t
+from workbench.models import level2 as l2t
 from workbench.simulation import stats
 from workbench.simulation.gnss import GnssParams, simulate_gnss
 

@@ -12,7 +12,7 @@ import scipy.signal
 
 from workbench.analysis import allan
 from workbench.data.recording import Recording
-from workbench.identify import identify, rest_segments
+from workbench.evaluation.identify import identify, rest_segments
 from workbench.simulation.sensors import gauss_markov, random_walk, white_sigma
 
 G = 9.80665

@@ -28,19 +28,21 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[1] / "workbench"
 
 LAYERS = {
-    "workbench": 0, "workbench.validate": 0, "workbench.processes": 0,
-    "workbench.scenario": 0, "workbench.scenarios": 0,
+    "workbench": 0, "workbench.core.validate": 0, "workbench.core.processes": 0,
+    "workbench.scenario": 0,
     "workbench.models": 1,
     # the discrete filters as they run (Tustin forms, level-2 state-space estimators):
     # pure definitions on models only, which the exact discrete-time analysis reads
-    "workbench.simulation.discretize": 1, "workbench.simulation.level2": 1,
-    "workbench.simulation._level2_fast": 1,
+    "workbench.models.discretize": 1, "workbench.models.level2": 1,
+    "workbench.models.level2_fast": 1,
     "workbench.analysis": 2,
-    "workbench.simulation": 3, "workbench.metrics": 3,
-    "workbench.data": 4, "workbench.replay": 4, "workbench.peers": 4, "workbench.peers_pyins": 4,
-    "workbench.bench": 4, "workbench.sweep": 4,
-    "workbench.identify": 4, "workbench.spectrum": 4, "workbench.design_card": 4,
-    "workbench.export": 4,
+    "workbench.simulation": 3, "workbench.evaluation.metrics": 3,
+    "workbench.data": 4, "workbench.evaluation.replay": 4,
+    "workbench.evaluation.peers.attitude": 4, "workbench.evaluation.peers.pyins": 4,
+    "workbench.tools.bench": 4, "workbench.tools.sweep": 4,
+    "workbench.evaluation.identify": 4, "workbench.evaluation.spectrum": 4,
+    "workbench.evaluation.design_card": 4,
+    "workbench.tools.export": 4,
     "workbench.api": 5,
     "workbench.shell": 5,
 }

@@ -13,7 +13,8 @@ from workbench.analysis import designs, exact
 from workbench.models import filters
 from workbench.models.errormodels import noise_model
 from workbench.scenario import default_scenario
-from workbench.simulation import discretize, level1
+from workbench.models import discretize
+from workbench.estimators import level1
 
 G = 9.80665
 #: Every level-1 filter, kf2 designed from the default scenario's noise.

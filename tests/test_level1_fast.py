@@ -10,7 +10,7 @@ import pytest
 from workbench.analysis import designs
 from workbench.models.errormodels import noise_model
 from workbench.scenario import default_scenario
-from workbench.simulation import level1
+from workbench.estimators import level1
 
 G = 9.80665
 #: Every level-1 filter, kf2 designed from the default scenario's noise.
@@ -181,7 +181,7 @@ def test_av_invalid_samples_are_cut_like_a_gate(motion, cal):
 
 def test_compiled_parameters_are_built_once_without_sentinels():
     """Level1Params: switches as bools, values in closed form, shared by both engines."""
-    from workbench.simulation.level1.plan import compile_params
+    from workbench.estimators.level1.plan import compile_params
 
     dt = 0.005
     off = compile_params(level1.Level1Config().validated(), dt)

@@ -1,4 +1,4 @@
-"""The paper's formula in the gyro-propagated frame (:mod:`workbench.simulation.level1_inertial`).
+"""The paper's formula in the gyro-propagated frame (:mod:`workbench.estimators.level1.inertial`).
 
 * A sensor that does not rotate: the frame never turns, and the estimate is the
   paper's linear formula ``x̂ = x_GV − F(x_GV − x_AV)`` per component, exactly
@@ -24,8 +24,8 @@ import pytest
 import scipy.signal
 
 from workbench.models import filters
-from workbench.simulation import discretize
-from workbench.simulation.level1_inertial import estimate_inertial, initial_rest_bias
+from workbench.models import discretize
+from workbench.estimators.level1.inertial import estimate_inertial, initial_rest_bias
 
 G = 9.80665
 
@@ -74,7 +74,7 @@ def test_error_from_a_horizontal_oscillation_is_F_of_jw_whatever_the_spin(spin_d
     assert np.sqrt(np.mean(err[tail] ** 2)) == pytest.approx(predicted_rms, rel=1e-3)
     if spin_dps == 360.0:
         # the body-frame scheme (same F, T) does not keep |F(jω)|: it filters at ω ± Ω
-        from workbench.simulation import level1
+        from workbench.estimators import level1
         cfg = level1.Level1Config(filter="paper3", T=T, gv_correction=True,
                                   calibration=False).validated()
         body = level1.estimate(t, gyro, f, cfg).down.reshape(n, 3)
@@ -147,7 +147,7 @@ def test_broad_turning_while_accelerated_beats_the_body_frame_scheme(data_dir, t
     """Trials where the sensor turns while it is accelerated: the frame matters.
 
     Same F, same T (tuned on the rotation trials 02/07 for the body-frame scheme)."""
-    from workbench import replay as R
+    from workbench.evaluation import replay as R
     from workbench.data import read_recording
     path = next((data_dir / "broad").glob(f"{trial}_*.hdf5"))
     rec = read_recording(path)
@@ -160,7 +160,7 @@ def test_broad_turning_while_accelerated_beats_the_body_frame_scheme(data_dir, t
 
 
 # ------------------------------------------------------------------ the whole scheme in frame I
-from workbench.simulation.level1_inertial import estimate_inertial_scheme  # noqa: E402
+from workbench.estimators.level1.inertial import estimate_inertial_scheme  # noqa: E402
 
 
 def test_scheme_without_calibration_or_turns_is_the_formula():
@@ -224,7 +224,7 @@ def test_scheme_bad_options_name_the_field():
 def test_navego_turns_need_the_disconnection_in_frame_I_too(data_dir):
     """Coordinated turns: the formula alone in frame I is no better than the AV; with the
     paper's disconnection and calibration it matches the body-frame scheme."""
-    from workbench import replay as R
+    from workbench.evaluation import replay as R
     from workbench.data import read_recording
     rec = read_recording(data_dir / "navego" / "imu1.mat")
     res = R.replay(rec, estimators=["paper3_inertial", "paper3_inertial_cal", "paper3_cal",

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from workbench.simulation.level1_inertial import estimate_inertial_scheme, scheme_parameters
+from workbench.estimators.level1.inertial import estimate_inertial_scheme, scheme_parameters
 
 G = 9.80665
 DT = 0.005

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from workbench.simulation import level2 as l2
+from workbench.models import level2 as l2
 
 
 def _estimators():

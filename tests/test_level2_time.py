@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from workbench.models import filters
-from workbench.simulation import level2 as l2
+from workbench.models import level2 as l2
 
 
 def _fr(sys, w):

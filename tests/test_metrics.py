@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from workbench import geometry, metrics
+from workbench.core import geometry
+from workbench.evaluation import metrics
 from workbench.data.recording import down_from_quaternion
 
 

@@ -9,7 +9,7 @@ import pytest
 
 from workbench.analysis import gnss_errors as ge
 from workbench.analysis import mission, reduced
-from workbench.simulation import level2 as l2t
+from workbench.models import level2 as l2t
 from workbench.simulation import stats
 
 from _gm_truth import truth_and_measurements

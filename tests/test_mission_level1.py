@@ -8,8 +8,9 @@ import pytest
 import scipy.signal
 
 from workbench.scenario import load_scenario
-from workbench.simulation import discretize, prediction, stats
-from workbench.simulation import level1 as l1
+from workbench.models import discretize
+from workbench.simulation import prediction, stats
+from workbench.estimators import level1 as l1
 from workbench.simulation import montecarlo as mc
 from workbench.simulation.sensors import ImuParams, SensorErrors
 

@@ -9,7 +9,7 @@ import pytest
 
 from workbench.scenario import load_scenario
 from workbench.shell.jsonout import dumps
-from workbench.simulation import level2 as l2
+from workbench.models import level2 as l2
 from workbench.simulation import montecarlo as mc
 
 
@@ -147,11 +147,11 @@ def test_design_model_sampler_has_the_exact_covariance():
 def test_calibration_estimates_the_tilt_plane_gyro_bias():
     """The calibrated scheme's bias estimate converges to the observable part of the true bias.
 
-    Closed-form noise of the estimate (``workbench.simulation.level1``, calibration of time
+    Closed-form noise of the estimate (``workbench.estimators.level1``, calibration of time
     constant τ on filter (1) at T): var = S_av/(2τ²T) + S_g/(2τ).
     """
     from workbench.models.errormodels import noise_model
-    from workbench.simulation.level1 import down_from_roll_pitch
+    from workbench.estimators.level1 import down_from_roll_pitch
 
     sc = load_scenario()
     r = mc.simulate_level1(sc, 1, 2, keep_traces=True, separation=False)
@@ -184,7 +184,7 @@ def test_calibration_extends_autonomy_when_the_gyro_bias_matters(tmp_path):
 
 def test_tilt_error_kernel_equals_wrapped_roll_pitch_difference():
     """The compiled scorer is ``wrap(roll_pitch(down) − truth)``, roll through ±180° included."""
-    from workbench.simulation.level1 import down_from_roll_pitch, roll_pitch
+    from workbench.estimators.level1 import down_from_roll_pitch, roll_pitch
     from workbench.simulation.montecarlo import _tilt_errors
     rng = np.random.default_rng(5)
     n = 4000

@@ -17,7 +17,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from workbench import metrics, peers
+from workbench.evaluation import metrics
+from workbench.evaluation.peers import attitude as peers
 from workbench.data import read_recording
 from workbench.data.recording import static_mask
 

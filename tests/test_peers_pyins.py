@@ -13,10 +13,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from workbench import metrics, peers_pyins, replay
+from workbench.evaluation import metrics, replay
+from workbench.evaluation.peers import pyins as peers_pyins
 from workbench.data import read_recording
 from workbench.data.recording import Recording, Reference, Track
-from workbench.geometry import down_from_roll_pitch as down_from_euler
+from workbench.core.geometry import down_from_roll_pitch as down_from_euler
 
 pyins = pytest.importorskip("pyins")
 
@@ -26,7 +27,7 @@ LAT, LON, H = np.deg2rad(-32.8), np.deg2rad(-68.8), 700.0
 def _rotating(rate=50.0, duration=11.0, start_ok=True):
     from pyins import earth
 
-    from workbench import geometry as kin
+    from workbench.core import geometry as kin
 
     t = np.arange(0.0, duration, 1.0 / rate)
     roll = np.deg2rad(np.clip(10.0 * (t - 1.0), 0.0, 90.0))

@@ -41,7 +41,7 @@ from workbench.analysis import covariance, designs, level2, riccati
 from workbench.analysis.frequency import h2_norm_squared
 from workbench.models import errormodels, filters
 from workbench.scenario import default_scenario
-from workbench.simulation import discretize
+from workbench.models import discretize
 
 INF = float("inf")
 #: Every level-1 filter, kf2 designed from the default scenario's noise.

@@ -18,7 +18,8 @@ import h5py
 import numpy as np
 import pytest
 
-from workbench import geometry, metrics
+from workbench.core import geometry
+from workbench.evaluation import metrics
 from workbench.data import detect_kind, read_recording
 from workbench.data.csvlog import REQUIRED_COLUMNS
 from workbench.data.recording import clean_time, static_mask

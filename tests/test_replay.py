@@ -9,10 +9,10 @@ import json
 import numpy as np
 import pytest
 
-from workbench import metrics, replay
+from workbench.evaluation import metrics, replay
 from workbench.data import read_recording
 from workbench.data.recording import Recording, Reference, Track
-from workbench.geometry import down_from_roll_pitch
+from workbench.core.geometry import down_from_roll_pitch
 from workbench.shell.cli import main
 
 BROAD10 = "broad/10_undisturbed_slow_translation_A.hdf5"
@@ -174,8 +174,8 @@ def test_broad_gyro_latency_helps_on_the_held_out_trials(data_dir):
 def test_replay_reports_vqf_on_the_compensated_gyro(data_dir):
     """With a latency removed, vqf_aligned is VQF on the same advanced gyro as the
     estimators; vqf keeps the raw samples."""
-    from workbench import geometry
-    from workbench.peers import run_peer
+    from workbench.core import geometry
+    from workbench.evaluation.peers.attitude import run_peer
 
     rec = read_recording(data_dir / BROAD10).slice(8000, 11000)
     res = replay.replay(rec, estimators=["av"], peers=("vqf",), level2=False)
@@ -378,7 +378,7 @@ def test_level2_is_designed_from_the_noise_identified_in_the_innovations(data_di
 
 
 def test_level2_falls_back_to_the_scenario_when_s_a_cannot_be_identified():
-    from workbench.replay.levels import identify_from_innovations
+    from workbench.evaluation.replay.levels import identify_from_innovations
 
     t = np.cumsum(np.r_[0.0, np.full(99, 0.2)])
     t[50:] += 0.05                                   # one irregular epoch
@@ -394,7 +394,7 @@ def test_replay_mc_tuned_is_the_cascade_optimum_for_the_recordings_noise(data_di
     the full KF itself, which the cascade's structure cannot reach)."""
     from workbench.analysis.tuning import cascade_cost
     from workbench.models.errormodels import Level2Noise
-    from workbench.replay.levels import level2_estimators
+    from workbench.evaluation.replay.levels import level2_estimators
     from workbench.scenario import load_scenario
 
     rec = read_recording(data_dir / "navego" / "imu1.mat")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from workbench.data import read_recording
-from workbench.identify import identify
+from workbench.evaluation.identify import identify
 from workbench.shell.report.build import ReportOptions
 from workbench.shell.report.content import Figure, Table
 from workbench.shell.report.sections_sensor import TITLE, section_sensor

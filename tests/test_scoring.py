@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from workbench.geometry import roll_pitch_from_down, wrap_angle
+from workbench.core.geometry import roll_pitch_from_down, wrap_angle
 from workbench.simulation.montecarlo import _tilt_errors
 from workbench.simulation.scoring import tilt_scores
 

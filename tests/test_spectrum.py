@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from workbench.data.recording import Recording, Reference
-from workbench.spectrum import predicted_tilt_rms, spectrum, vibration, welch_two_sided
+from workbench.evaluation.spectrum import predicted_tilt_rms, spectrum, vibration, welch_two_sided
 
 G = 9.80665
 

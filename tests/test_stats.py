@@ -9,7 +9,7 @@ import pytest
 import scipy.signal
 import scipy.stats
 
-from workbench import metrics
+from workbench.evaluation import metrics
 from workbench.simulation import stats
 
 
@@ -135,7 +135,7 @@ def test_rms_check_rejects_a_wrong_prediction():
 
 
 def test_mean_square_accumulator_equals_one_shot_statistics():
-    from workbench.metrics import rms
+    from workbench.evaluation.metrics import rms
     from workbench.simulation.stats import MeanSquareAccumulator, n_eff_from_data
 
     rng = np.random.default_rng(4)

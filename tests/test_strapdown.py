@@ -13,7 +13,7 @@ import pytest
 
 from workbench.scenario import load_scenario
 from workbench.simulation.flight import flight_from_scenario
-from workbench.geometry import euler_to_dcm
+from workbench.core.geometry import euler_to_dcm
 from workbench.simulation.strapdown import G0, strapdown_ned
 
 

@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from workbench import sweep
+from workbench.tools import sweep
 from workbench.scenario import flatten, load_scenario
 from workbench.shell.cli import main
 

@@ -11,7 +11,7 @@ Architecture (dependencies point inwards only)::
     workbench.models      transfer-function and state-space models (pure)
     workbench.analysis    exact / frequency-domain / covariance analysis (pure)
     workbench.simulation  flight, sensors and estimators in the time domain
-    workbench.data        readers of real recordings; workbench.replay runs them
+    workbench.data        readers of real recordings; workbench.evaluation.replay runs them
     workbench.api         the public facade: result objects in SI units
     workbench.shell       CLI and report (calls the library, never the reverse)
 

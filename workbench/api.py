@@ -79,7 +79,7 @@ def load_scenario(path: str | Path | None = None) -> dict:
     Returns
     -------
     dict
-        Nested tables as in ``workbench/scenarios/default.toml`` (units named in the keys).
+        Nested tables as in ``workbench/scenario/default.toml`` (units named in the keys).
 
     Examples
     --------
@@ -406,7 +406,8 @@ def replay(recording, **options):
     recording : Recording or path
         From :func:`read_recording`, or a file to read.
     **options
-        Passed to :func:`workbench.replay.replay` (``estimators``, ``peers``, ``level2``, ...).
+        Passed to :func:`workbench.evaluation.replay.replay` (``estimators``, ``peers``,
+        ``level2``, ...).
 
     Returns
     -------
@@ -419,7 +420,7 @@ def replay(recording, **options):
     >>> import workbench.api as wb
     >>> res = wb.replay("flight.ulg", peers=("vqf",))       # doctest: +SKIP
     """
-    from workbench import replay as _replay
+    from workbench.evaluation import replay as _replay
 
     rec = read_recording(recording) if isinstance(recording, (str, Path)) else recording
     return _replay.replay(rec, **options)
@@ -433,7 +434,8 @@ def identify(recording, **options):
     recording : Recording or path
         A static recording (any format :func:`read_recording` reads).
     **options
-        Passed to :func:`workbench.identify.identify` (``segment``, ``tau_range``, ``kind``...).
+        Passed to :func:`workbench.evaluation.identify.identify` (``segment``, ``tau_range``,
+        ``kind``...).
 
     Returns
     -------
@@ -449,7 +451,7 @@ def identify(recording, **options):
     >>> res = wb.identify("bench_static.ulg")                  # doctest: +SKIP
     >>> res.scenario_toml()                                    # doctest: +SKIP
     """
-    from workbench.identify import identify as _identify
+    from workbench.evaluation.identify import identify as _identify
 
     return _identify(recording, **options)
 
@@ -469,7 +471,7 @@ def spectrum(recording, **options):
     >>> import workbench.api as wb
     >>> wb.spectrum("flight.ulg").to_dict()["vibration"]     # doctest: +SKIP
     """
-    from workbench.spectrum import spectrum as _spectrum
+    from workbench.evaluation.spectrum import spectrum as _spectrum
 
     rec = read_recording(recording) if isinstance(recording, (str, Path)) else recording
     return _spectrum(rec, **options)
@@ -494,7 +496,7 @@ def design_card(scenario: Scenario = None, tune: bool = True) -> dict:
     >>> round(sum(card["level1"]["paper3"]["share"].values()), 12)
     1.0
     """
-    from workbench.design_card import design_card as _card
+    from workbench.evaluation.design_card import design_card as _card
     from workbench.shell.documents import compare_document
 
     sc = _scenario(scenario)

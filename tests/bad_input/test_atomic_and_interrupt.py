@@ -193,7 +193,7 @@ def _interrupt_inside_compiled_code():
 
 
 def test_caused_by_interrupt_follows_the_chain():
-    from workbench.processes import caused_by_interrupt
+    from workbench.core.processes import caused_by_interrupt
     with pytest.raises(SystemError) as info:
         _interrupt_inside_compiled_code()
     assert caused_by_interrupt(info.value)

@@ -19,7 +19,8 @@ import _synth as S
 from workbench.analysis import covariance, designs, riccati
 from workbench.models import errormodels
 from workbench.scenario import default_scenario
-from workbench.simulation import discretize, level1
+from workbench.models import discretize
+from workbench.estimators import level1
 
 EXPONENTS = range(-12, 13, 2)
 L1 = errormodels.noise_model(default_scenario()).level1
@@ -150,7 +151,7 @@ def test_level1_through_vertical_pitch_and_inverted_roll(axis, filt, cal):
 
 @pytest.mark.parametrize("axis", sorted(SWEEPS))
 def test_replay_through_vertical_pitch_and_inverted_roll(tmp_path, axis):
-    from workbench import replay
+    from workbench.evaluation import replay
     from workbench.data import read_recording
     ax, knots = SWEEPS[axis]
     t, g, a, d, _ = S.single_axis_sweep(ax, knots)
@@ -185,7 +186,7 @@ def test_clipping_flags_are_read_and_reported_by_replay(tmp_path, capsys):
 def test_replay_honours_accel_clipping(tmp_path):
     """Honoured = the AV is disconnected on flagged samples, as during a turn: a level
     sensor at rest then keeps its vertical although the saturated x reading says 63°."""
-    from workbench import replay
+    from workbench.evaluation import replay
     from workbench.data import read_recording
     f, _ = _clipped_recording(tmp_path, True)
     res = replay.replay(read_recording(f), estimators=["paper3"], peers=(), level2=False)

@@ -57,7 +57,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.optimize
 
-from workbench.validate import positive
+from workbench.core.validate import positive
 
 __all__ = [
     "AllanCurve",

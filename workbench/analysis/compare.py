@@ -37,7 +37,7 @@ from workbench.analysis.covariance import AngleErrorRMS, level1_error_rms
 from workbench.analysis.exact import astatism_order
 from workbench.models import errormodels
 from workbench.models.filters import FilterLike
-from workbench.validate import positive
+from workbench.core.validate import positive
 
 __all__ = ["CompareResult", "Level1Row", "Level2Row", "compare_estimators",
            "paper_claim_level1", "paper_claim_level2", "NOT_INFERIOR_TOL",

@@ -45,7 +45,7 @@ from workbench.analysis import designs
 from workbench.models import errormodels, filters
 from workbench.models.errormodels import Level1Noise, TruthModel
 from workbench.models.filters import FilterLike
-from workbench.validate import positive
+from workbench.core.validate import positive
 
 __all__ = [
     "LinearEstimator",
@@ -356,7 +356,7 @@ def calibrated_coefficients(num, den, tau: float) -> tuple[np.ndarray, np.ndarra
     .. math:: F_{eff}(p) = \\frac{N(p)(\\tau p + 1)}{\\tau p D(p) + N(p)},
               \\qquad 1 - F_{eff} = \\frac{\\tau p (D - N)}{\\tau p D + N},
 
-    one astatism order more than F (see :mod:`workbench.simulation.level1`).
+    one astatism order more than F (see :mod:`workbench.estimators.level1`).
     """
     tau = positive("calibration_tau", tau)
     num, den = np.asarray(num, float), np.asarray(den, float)

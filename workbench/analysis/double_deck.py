@@ -1,9 +1,9 @@
 """Tilt error covariance of the closed double deck in straight, unaccelerated flight.
 
-The estimator is :func:`workbench.simulation.double_deck.estimate_double_deck`: the
+The estimator is :func:`workbench.estimators.double_deck.engine.estimate_double_deck`: the
 paper's level 1 ``x̂ = x_GV − F(x_GV − x_AV)`` run at the GNSS period ``Δt`` on
 gravity vectors in the gyro-propagated frame ``I`` (``F`` the Tustin sections of
-:func:`workbench.simulation.discretize.compensation_sos`), ``x_GV = g d₀`` constant
+:func:`workbench.models.discretize.compensation_sos`), ``x_GV = g d₀`` constant
 in ``I``, ``x_AV = R̂ ā_n − f̄_I`` with ``ā_n = (V_j − V_{j−1})/Δt`` and ``f̄_I`` the
 trapezoidal mean over the interval of ``C_Ib (f_b − b̂_a)``; first-order channels
 (``κ = 1 − e^{−Δt/τ}``) for the gyro bias, the accelerometer bias and heading.
@@ -13,7 +13,7 @@ Model
 Straight, level, unaccelerated flight; biases at their true values and the
 estimator started from the true attitude, so every channel acts on noise only.
 What the estimator adds outside this regime is not in the model: the in-motion
-alignment of :mod:`workbench.simulation.alignment` is a start-up (it sets the
+alignment of :mod:`workbench.estimators.double_deck.alignment` is a start-up (it sets the
 initial biases and attitude; its own posterior covariance says how well), and the
 stale-heading hold of the AV acts only when a horizontal acceleration (``w > 1/2``)
 follows a long straight — in this model's flight ``w`` stays near 0.
@@ -116,8 +116,8 @@ import numpy as np
 import scipy.integrate
 import scipy.linalg
 
-from workbench.simulation import discretize
-from workbench.validate import nonnegative, positive
+from workbench.models import discretize
+from workbench.core.validate import nonnegative, positive
 
 __all__ = [
     "SOURCES",
@@ -462,7 +462,7 @@ def closed_deck_tilt_covariance(filter: str = "paper3", T: float = 4.0, dtg: flo
         ``g`` (m/s²).
     calibration_tau, accel_bias_tau, accel_mean_tau : float
         Time constants (s) of the gyro-bias channel, the accelerometer-bias channel and
-        its slow mean, as :func:`~workbench.simulation.double_deck.estimate_double_deck`
+        its slow mean, as :func:`~workbench.estimators.double_deck.engine.estimate_double_deck`
         (``inf`` switches a channel off).
     heading_accel : float
         ``a_0`` (m/s²) of the heading weight (``inf``: ``w ≡ 0``).
@@ -673,7 +673,7 @@ def closed_deck_tilt_history(duration: float, filter: str = "paper3", T: float =
         ``g`` (m/s²).
     calibration_tau, accel_bias_tau, accel_mean_tau : float
         Time constants (s) of the gyro-bias channel, the accelerometer-bias channel and
-        its slow mean, as :func:`~workbench.simulation.double_deck.estimate_double_deck`
+        its slow mean, as :func:`~workbench.estimators.double_deck.engine.estimate_double_deck`
         (``inf`` switches a channel off).
     heading_accel : float
         ``a_0`` (m/s²) of the heading weight (``inf``: ``w ≡ 0``).

@@ -25,7 +25,7 @@ import scipy.linalg
 import scipy.optimize
 
 from workbench.models import filters
-from workbench.validate import positive
+from workbench.core.validate import positive
 
 __all__ = [
     "h2_norm_squared",

@@ -38,7 +38,7 @@ from workbench.analysis.covariance import (
     estimator_from_gain,
 )
 from workbench.models.errormodels import TruthModel
-from workbench.validate import nonnegative, positive
+from workbench.core.validate import nonnegative, positive
 
 __all__ = [
     "GnssErrors",
@@ -307,7 +307,7 @@ def level2_rms(est: LinearEstimator, truth: TruthModel, P_star: np.ndarray) -> L
 
 
 def as_linear(est) -> LinearEstimator:
-    """A time-domain :class:`~workbench.simulation.level2.Level2Estimator` as a LinearEstimator.
+    """A time-domain :class:`~workbench.models.level2.Level2Estimator` as a LinearEstimator.
 
     The innovation form ``x' = A x + B z``, ``[ΔX̂, ΔV̂, Δâ] = C x`` is already a
     state-space estimator with no feed-through.
@@ -323,7 +323,7 @@ def augmented_time_estimator(e: GnssErrors, name: str = "kf_full"):
     States ``[ΔX̂, ΔV̂, Δâ, ĝ...]``; during an outage ``[ΔX̂, ΔV̂, Δâ]`` coast on
     the model (``Δâ`` held) and each ``ĝ`` decays as ``ĝ' = −ĝ/τ`` (its prediction).
     """
-    from workbench.simulation.level2 import ERROR_MODEL_A, Level2Estimator
+    from workbench.models.level2 import ERROR_MODEL_A, Level2Estimator
 
     sol, lin = augmented_kalman(e)
     A, _, _, _, _ = augmented_matrices(e)
@@ -346,7 +346,7 @@ def _sampled_chain(dt: float, S_a: float):
 class Tustin:
     """``s_{k+1} = Φ s_k + Γ (z_k + z_{k+1})``, ``q̂_k = output · s_k`` at period ``dt`` (s).
 
-    The same recursion as :class:`workbench.simulation.level2.DiscreteLevel2`
+    The same recursion as :class:`workbench.models.level2.DiscreteLevel2`
     with GNSS at every epoch (no coasting matrix).
     """
 
@@ -446,7 +446,7 @@ def discrete_covariance(disc, e: GnssErrors) -> np.ndarray | None:
     whose covariance solves a discrete Lyapunov equation.  The error of
     ``[ΔX̂, ΔV̂, Δâ]`` is ``C ε`` when ``C M = I`` (discrete astatism), otherwise
     unbounded.  With no GM part this is
-    :func:`workbench.simulation.level2.discrete_error_covariance`.
+    :func:`workbench.models.level2.discrete_error_covariance`.
 
     Returns
     -------

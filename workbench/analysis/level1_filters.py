@@ -11,7 +11,7 @@ from workbench.analysis import designs, exact, frequency
 from workbench.models import filters
 from workbench.models.errormodels import Level1Noise
 from workbench.models.filters import FilterLike
-from workbench.validate import positive
+from workbench.core.validate import positive
 
 __all__ = ["FilterAnalysis", "FiltersAnalysis", "analyze_filter", "analyze_filters"]
 

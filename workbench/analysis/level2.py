@@ -67,7 +67,7 @@ from workbench.analysis.covariance import (
 )
 from workbench.models import errormodels, filters
 from workbench.models.errormodels import Level2Noise
-from workbench.validate import choice, positive
+from workbench.core.validate import choice, positive
 
 __all__ = [
     "ESTIMATORS",

@@ -24,8 +24,8 @@ from workbench.analysis import gnss_errors as ge
 from workbench.analysis import level2, reduced, riccati, tuning
 from workbench.analysis.covariance import LinearEstimator
 from workbench.models.errormodels import Level2Noise
-from workbench.simulation import level2 as l2t
-from workbench.validate import positive
+from workbench.models import level2 as l2t
+from workbench.core.validate import positive
 
 __all__ = ["level2_estimators", "mc_entry", "COST_J", "COST_J_DISCRETE"]
 

@@ -1,6 +1,6 @@
 """Level-2 error predicted through a GNSS outage: the exact discrete covariance propagated in time.
 
-The discretised estimator (:class:`workbench.simulation.level2.DiscreteLevel2`)
+The discretised estimator (:class:`workbench.models.level2.DiscreteLevel2`)
 runs its innovation recursion while GNSS is valid at both ends of a step and
 coasts on ``Φ_coast`` otherwise.  With the joint state ``s = [ε, g, ζ_k]`` of
 :func:`workbench.analysis.gnss_errors.joint_matrices` (``ε = x̂ − M x``, the GM

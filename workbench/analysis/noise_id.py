@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from workbench.validate import finite_array, positive
+from workbench.core.validate import finite_array, positive
 
 __all__ = ["Level2NoiseFit", "third_difference_variance", "identify_level2_noise"]
 

@@ -37,8 +37,8 @@ import scipy.optimize
 from workbench.analysis import gnss_errors as ge
 from workbench.analysis import riccati
 from workbench.analysis.covariance import estimator_from_gain
-from workbench.simulation import level2 as l2t
-from workbench.validate import choice
+from workbench.models import level2 as l2t
+from workbench.core.validate import choice
 
 __all__ = [
     "STRUCTURES",

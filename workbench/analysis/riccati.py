@@ -26,7 +26,7 @@ import numpy as np
 import scipy.linalg
 
 from workbench.models import errormodels, filters
-from workbench.validate import finite_array, positive
+from workbench.core.validate import finite_array, positive
 
 __all__ = [
     "KalmanSolution",

@@ -39,7 +39,7 @@ from workbench.analysis import level2 as l2a
 from workbench.analysis.covariance import error_budget, estimator_from_gain, estimator_from_tf
 from workbench.models import errormodels, filters
 from workbench.models.errormodels import Level1Noise, Level2Noise
-from workbench.validate import positive
+from workbench.core.validate import positive
 
 __all__ = ["DEFAULT_FACTORS", "parse_factors", "RobustnessResult", "robustness", "figure",
            "LEVEL1_PARAMETERS", "LEVEL2_PARAMETERS"]

@@ -24,7 +24,7 @@ from workbench.analysis.covariance import error_budget, level1_error_rms
 from workbench.models import errormodels
 from workbench.models.errormodels import Level1Noise, Level2Noise
 from workbench.models.filters import FilterLike
-from workbench.validate import positive
+from workbench.core.validate import positive
 
 __all__ = ["T_BOUNDS", "FilterTuning", "CascadeTuning", "tune_filter_T", "tune_cascade",
            "cascade_cost"]

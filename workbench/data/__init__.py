@@ -16,7 +16,7 @@ from pathlib import Path
 from workbench.data.recording import (
     KINDS, ReaderIssue, Recording, Reference, Track, down_from_quaternion,
 )
-from workbench.validate import choice
+from workbench.core.validate import choice
 
 __all__ = ["read_recording", "detect_kind", "Recording", "Reference", "Track", "ReaderIssue",
            "KINDS", "down_from_quaternion"]

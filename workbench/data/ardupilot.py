@@ -169,7 +169,7 @@ def _choose_imu(df: DataFlash, params: dict, imu: int | None) -> tuple[int, str]
 
 def _dcm(roll, pitch, yaw) -> np.ndarray:
     """``C_nb = R_z(yaw) R_y(pitch) R_x(roll)``, shape (k, 3, 3)."""
-    from workbench.geometry import euler_to_dcm
+    from workbench.core.geometry import euler_to_dcm
 
     return euler_to_dcm(np.stack([roll, pitch, yaw], axis=-1))
 

@@ -24,7 +24,7 @@ import numpy as np
 from workbench.data.recording import (
     ReaderIssue, Recording, Reference, Track, clean_imu,
 )
-from workbench.processes import reraise_interrupt
+from workbench.core.processes import reraise_interrupt
 
 __all__ = ["read_broad"]
 

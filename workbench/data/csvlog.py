@@ -54,8 +54,8 @@ import numpy as np
 from workbench.data.recording import (
     ReaderIssue, Recording, Reference, Track, clean_imu, down_from_quaternion, geodetic_to_ned,
 )
-from workbench.geometry import down_from_roll_pitch, euler_to_quat
-from workbench.processes import reraise_interrupt
+from workbench.core.geometry import down_from_roll_pitch, euler_to_quat
+from workbench.core.processes import reraise_interrupt
 
 __all__ = ["read_csv", "REQUIRED_COLUMNS", "OPTIONAL_COLUMNS", "STANDARD_GRAVITY"]
 

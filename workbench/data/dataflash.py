@@ -347,7 +347,7 @@ def text_to_binary(path: str | Path) -> bytes:
     import contextlib
     import io
 
-    from workbench.processes import reraise_interrupt
+    from workbench.core.processes import reraise_interrupt
 
     hint = (f"convert it to binary with pymavlink, 'mavlogdump.py -o {Path(path).stem}.bin "
             f"{Path(path).name}', and read the .bin")

@@ -36,7 +36,7 @@ from workbench.data.recording import (
     geodetic_to_ned, nan_rows,
 )
 from workbench.data.ulog_scan import rebuild, scan_ulog
-from workbench.processes import reraise_interrupt
+from workbench.core.processes import reraise_interrupt
 
 __all__ = ["read_ulog", "ulog_integrity"]
 

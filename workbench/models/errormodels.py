@@ -40,7 +40,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from workbench.validate import choice, nonnegative, positive
+from workbench.core.validate import choice, nonnegative, positive
 
 __all__ = [
     "G0",

@@ -34,7 +34,7 @@ from typing import TYPE_CHECKING, Any, Union
 import numpy as np
 import sympy as sp
 
-from workbench.validate import choice, positive
+from workbench.core.validate import choice, positive
 
 if TYPE_CHECKING:   # python-control is imported where a transfer function is built
     import control

@@ -14,7 +14,7 @@ import pkgutil
 import sys
 import traceback
 
-from workbench.processes import caused_by_interrupt
+from workbench.core.processes import caused_by_interrupt
 from workbench.shell import commands as _commands
 from workbench.shell.jsonout import dumps
 

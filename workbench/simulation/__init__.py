@@ -79,7 +79,7 @@ def stream(seed: SeedLike, name: str, *key: int) -> np.random.SeedSequence:
         ``SeedSequence(root.entropy, spawn_key=root.spawn_key + (STREAMS[name], *key))``.
     """
     if name not in STREAMS:
-        from workbench.validate import choice
+        from workbench.core.validate import choice
         choice("random stream", name, STREAMS)
     root = _root(seed)
     return np.random.SeedSequence(root.entropy,

@@ -66,8 +66,8 @@ import numpy as np
 from scipy.integrate import cumulative_simpson
 
 from workbench.simulation import SeedLike, generator
-from workbench import geometry as kin
-from workbench.validate import finite, nonnegative, positive
+from workbench.core import geometry as kin
+from workbench.core.validate import finite, nonnegative, positive
 
 __all__ = [
     "GRAVITY",
@@ -249,7 +249,7 @@ class Truth:
         """Boolean mask (n,) of the samples in the segments labelled ``label``."""
         ids = [i for i, lab in enumerate(self.segment_labels) if lab == label]
         if not ids:
-            from workbench.validate import choice
+            from workbench.core.validate import choice
             choice("segment label", label, sorted(set(self.segment_labels)))
         return np.isin(self.segment_id, ids)
 

@@ -38,7 +38,7 @@ from scipy.interpolate import CubicHermiteSpline
 
 from workbench.simulation import SeedLike, generator, run_ids
 from workbench.simulation.sensors import gauss_markov
-from workbench.validate import finite_array, nonnegative, positive
+from workbench.core.validate import finite_array, nonnegative, positive
 
 __all__ = ["COMPONENTS", "GnssParams", "GnssOutput", "gnss_params_from_scenario", "simulate_gnss"]
 

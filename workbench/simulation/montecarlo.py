@@ -36,7 +36,7 @@ Level 2 (:func:`simulate_level2`)
     Strapdown in NED with the level-1 attitude (paper's scheme with in-flight
     calibration and turn disconnection; true yaw), GNSS differences
     ``Z1 = X_INS − X_SNS`` and ``Z2 = V_INS − V_SNS`` per horizontal axis at the
-    GNSS epochs, and the estimators of :mod:`workbench.simulation.level2`.  The
+    GNSS epochs, and the estimators of :mod:`workbench.models.level2`.  The
     error is ``ΔX̂ − ΔX`` with ``ΔX = X_INS − X``.  ``estimators`` is the full
     system (Δa from attitude errors through gravity, sensor biases, scale
     factors) over the stationary leg; ``separation`` runs the same discrete
@@ -68,15 +68,15 @@ from workbench.analysis import gnss_errors as ge
 from workbench.analysis import reduced, riccati, tuning
 from workbench.models import errormodels, filters
 from workbench.simulation import chunks, generator, scoring, stats
-from workbench.simulation import level1 as l1
-from workbench.simulation import level2 as l2
+from workbench.estimators import level1 as l1
+from workbench.models import level2 as l2
 from workbench.simulation.flight import (FlightProfile, Segment, Turbulence, flight_from_scenario,
                                          generate_flight)
 from workbench.simulation.gnss import GnssParams, gnss_params_from_scenario, simulate_gnss
 from workbench.simulation.sensors import (ImuParams, gauss_markov, imu_params_from_scenario,
                                           simulate_imu)
 from workbench.simulation.strapdown import G0, strapdown_ned
-from workbench.validate import positive
+from workbench.core.validate import positive
 
 __all__ = [
     "LEVEL1_ESTIMATORS",
@@ -122,7 +122,7 @@ def _deferred(workers: int, local: Callable[[], dict], remote, *args):
     import multiprocessing
 
     if int(workers) > 1 and multiprocessing.parent_process() is None:
-        from workbench.processes import spawn_pool
+        from workbench.core.processes import spawn_pool
 
         pool = spawn_pool(1)
         fut = pool.submit(remote, *args, _no_progress)
@@ -229,7 +229,7 @@ def _tilt_errors_kernel(down, roll_t, pitch_t):  # pragma: no cover - compiled
 def _tilt_errors(down: np.ndarray, attitude: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Wrapped roll and pitch errors (rad, (R, n)) of down vectors (R, n, 3) vs the truth.
 
-    Same as ``wrap_angle(roll_pitch_from_down(down) - truth)`` (:mod:`workbench.geometry`),
+    Same as ``wrap_angle(roll_pitch_from_down(down) - truth)`` (:mod:`workbench.core.geometry`),
     in one compiled pass: kept compiled because the Monte Carlo calls it on every chunk of
     runs, where the numpy form makes several (R, n) temporaries and is about 2.5x slower
     (16 runs x 120 000 samples).

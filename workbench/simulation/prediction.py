@@ -1,9 +1,9 @@
 """The level-1 error predicted over the whole mission: mean along the truth plus covariance.
 
 For one tilt axis the estimator's error obeys, linearised, a discrete linear
-time-varying system — the recursion of :mod:`workbench.simulation.level1` as it
+time-varying system — the recursion of :mod:`workbench.estimators.level1` as it
 runs (Tustin integrator chain ``Σ k_j/p^j`` and ``C0_d`` of
-:func:`workbench.simulation.discretize.correction`, trapezoid GV and correction
+:func:`workbench.models.discretize.correction`, trapezoid GV and correction
 integration, the calibration ``b̂_k = b̂_{k-1} − (Δt/τ) ū_k``, the states held
 while the AV is cut in a turn, the rollback at a turn onset, the calibration
 hold-off) — with the state
@@ -56,7 +56,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from workbench.simulation import level1 as l1
+from workbench.estimators import level1 as l1
 from workbench.simulation.sensors import GRAVITY, ImuParams, SensorErrors
 
 __all__ = ["MissionPrediction", "predict_level1", "predict_av", "ideal_run", "mode_sequence",
@@ -309,7 +309,7 @@ def _av_disturbance(truth) -> tuple[np.ndarray, np.ndarray]:
     """Roll and pitch error (rad) of the error-free AV along the truth."""
     d = l1.down_from_specific_force(truth.specific_force)
     r, q = l1.roll_pitch(d)
-    from workbench.geometry import wrap_angle
+    from workbench.core.geometry import wrap_angle
 
     return wrap_angle(r - truth.attitude[:, 0]), wrap_angle(q - truth.attitude[:, 1])
 
@@ -365,7 +365,7 @@ def predict_av(truth, imu: ImuParams) -> MissionPrediction:
     """The accelerometer vertical alone along the flight: mean = its error on the
     error-free specific force, variance = white noise, drift and turn-on bias over g²
     plus the scale factors' first-order effect (central differences at ``±σ_s``)."""
-    from workbench.geometry import wrap_angle
+    from workbench.core.geometry import wrap_angle
 
     f = truth.specific_force
     mr, mp = _av_disturbance(truth)
@@ -398,7 +398,7 @@ def ideal_run(truth, cfg: l1.Level1Config, imu: ImuParams | None = None):
     scale factors, ``Var_k = Σ_i ((e_k(+σ_i) − e_k(−σ_i))/2)²`` (first order, with the
     three-dimensional kinematics of the turns).
     """
-    from workbench.geometry import wrap_angle
+    from workbench.core.geometry import wrap_angle
 
     w, f = truth.body_rate, truth.specific_force
     gyro, accel = [w], [f]

@@ -53,7 +53,7 @@ import numpy as np
 import scipy.signal
 
 from workbench.simulation import SeedLike, generator, run_ids
-from workbench.validate import choice, finite_array, nonnegative, positive
+from workbench.core.validate import choice, finite_array, nonnegative, positive
 
 __all__ = [
     "GRAVITY",

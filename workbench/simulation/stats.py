@@ -2,7 +2,7 @@
 
 Mean ± kσ envelopes, percentiles across runs, and the statistical tolerance
 for comparing a Monte Carlo RMS with a predicted one (the RMS itself is
-:func:`workbench.metrics.rms`).
+:func:`workbench.evaluation.metrics.rms`).
 
 Tolerance of a Monte Carlo RMS (derivation)
 -------------------------------------------
@@ -48,7 +48,7 @@ import numpy as np
 import scipy.fft
 import scipy.stats
 
-from workbench.validate import finite_array, positive
+from workbench.core.validate import finite_array, positive
 
 __all__ = [
     "Envelope",
@@ -345,7 +345,7 @@ def n_eff_decimated_exponential(n_samples: int, dt: float, tau: float, q: int,
 class MeanSquareAccumulator:
     """Mean square and pooled autocorrelation of (runs, samples) windows, chunk by chunk.
 
-    Adding the runs of a Monte Carlo in chunks gives :func:`workbench.metrics.rms` and
+    Adding the runs of a Monte Carlo in chunks gives :func:`workbench.evaluation.metrics.rms` and
     :func:`n_eff_from_data` of the concatenated array (same pooled
     autocorrelation about zero, summed over runs in the frequency domain), while
     memory stays that of one chunk.  Sums are taken run by run in run order, so

@@ -23,7 +23,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from workbench.validate import finite_array, positive
+from workbench.core.validate import finite_array, positive
 
 __all__ = ["G0", "strapdown_ned"]
 

@@ -21,7 +21,7 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> dict:
-    from workbench.bench import run_bench
+    from workbench.tools.bench import run_bench
 
     if args.seed < 0:
         raise ValueError(f"--seed must be non-negative, got {args.seed}")

@@ -21,7 +21,7 @@ def run(args) -> dict:
     from workbench.scenario import load_scenario
     from workbench.shell.documents import compare_document
 
-    from workbench.design_card import design_card
+    from workbench.evaluation.design_card import design_card
 
     scenario = load_scenario(args.scenario)
     out = compare_document(compare_estimators(scenario, tune=args.tune))
@@ -71,7 +71,7 @@ def render(r: dict) -> str:
 
 
 def _card(r: dict) -> list[str]:
-    from workbench.design_card import card_rows
+    from workbench.evaluation.design_card import card_rows
 
     card = r.get("design_card")
     if not card:

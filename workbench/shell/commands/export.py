@@ -15,8 +15,8 @@ TARGETS_RAD = {"double": 1e-9, "float": 1e-4}
 
 
 def _default_estimator() -> str:
-    from workbench.export import LEVEL1_ESTIMATORS
-    from workbench.replay import DEFAULT_ESTIMATOR
+    from workbench.tools.export import LEVEL1_ESTIMATORS
+    from workbench.evaluation.replay import DEFAULT_ESTIMATOR
 
     return DEFAULT_ESTIMATOR if DEFAULT_ESTIMATOR in LEVEL1_ESTIMATORS else LEVEL1_ESTIMATORS[0]
 
@@ -52,9 +52,9 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> dict:
-    from workbench.export import LEVEL1_ESTIMATORS, PRECISIONS, generate_c
-    from workbench.export.codegen import write_files
-    from workbench.export.design import inertial_design, level2_designs
+    from workbench.tools.export import LEVEL1_ESTIMATORS, PRECISIONS, generate_c
+    from workbench.tools.export.codegen import write_files
+    from workbench.tools.export.design import inertial_design, level2_designs
     from workbench.scenario import load_scenario
 
     if args.target != "c":
@@ -88,7 +88,7 @@ def run(args) -> dict:
         paths = write_files(generate_c(l1, mc, kf, args.precision), args.out)
         out["files"] = [str(p) for p in paths]
     if args.check:
-        from workbench.export.check import check_export
+        from workbench.tools.export.check import check_export
 
         print("export: compiling and running the check ...", file=sys.stderr)
         r = check_export(l1, mc, kf, args.precision, sc, seed=args.seed,

@@ -28,7 +28,7 @@ def add_arguments(p) -> None:
 
 def run(args) -> dict:
     from workbench.data import read_recording
-    from workbench.identify import identify, parse_segment
+    from workbench.evaluation.identify import identify, parse_segment
     from workbench.scenario import load_scenario
     from workbench.shell.report.write import write_atomic
 

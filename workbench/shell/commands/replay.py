@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from workbench import replay as lib
+from workbench.evaluation import replay as lib
 from workbench.shell.tables import text_table
 
 NAME = "replay"
@@ -40,7 +40,7 @@ def add_arguments(p) -> None:
 
 
 def _peers(spec: str):
-    from workbench.peers import ALL_PEERS
+    from workbench.evaluation.peers.attitude import ALL_PEERS
 
     s = spec.strip().lower()
     if s in ("none", ""):

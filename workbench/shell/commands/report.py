@@ -6,7 +6,7 @@ import sys
 import time
 from pathlib import Path
 
-from workbench.validate import positive
+from workbench.core.validate import positive
 
 NAME = "report"
 HELP = "write the design-review report (report.html, report.pdf)"

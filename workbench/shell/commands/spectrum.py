@@ -9,7 +9,7 @@ HELP = ("Welch PSDs of the gyro rates and of the accelerometer-vertical disturba
 
 
 def add_arguments(p) -> None:
-    from workbench.spectrum import FILTER_ESTIMATORS
+    from workbench.evaluation.spectrum import FILTER_ESTIMATORS
 
     p.add_argument("file", metavar="FILE", help="the recording (any kind replay reads)")
     p.add_argument("--kind", default="auto", help="auto|ulog|broad|navego|csv|... (default auto)")
@@ -21,7 +21,7 @@ def add_arguments(p) -> None:
 
 def run(args) -> dict:
     from workbench.data import read_recording
-    from workbench.spectrum import FILTER_ESTIMATORS, spectrum
+    from workbench.evaluation.spectrum import FILTER_ESTIMATORS, spectrum
 
     rec = read_recording(args.file, kind=args.kind)
     est = [args.estimator] if args.estimator else FILTER_ESTIMATORS

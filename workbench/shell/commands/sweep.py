@@ -1,7 +1,7 @@
 """``workbench sweep [SPEC.toml] [--set KEY=V1,V2 ...]``: Monte Carlo over a parameter grid.
 
 Writes ``sweep.csv``, ``sweep.json`` and ``sweep_heatmap.svg`` into ``--out``
-atomically (all or nothing); see :mod:`workbench.sweep` for the grid, seeds and
+atomically (all or nothing); see :mod:`workbench.tools.sweep` for the grid, seeds and
 where the points run (local processes, or ``--scheduler`` a Dask cluster).
 """
 
@@ -63,7 +63,7 @@ def _grid(items: list[str]) -> dict:
 
 
 def run(args) -> dict:
-    from workbench import sweep
+    from workbench.tools import sweep
     from workbench.shell.report.write import write_atomic
 
     grid = _grid(args.set)

@@ -169,7 +169,7 @@ def _section_reproducibility(opts: ReportOptions, elapsed_s: float) -> Section:
     s.add(Table(["package", "version"], rows))
     s.add(Table(["item", "value"], [
         ["seed", str(opts.seed)], ["Monte Carlo runs", str(opts.runs)],
-        ["scenario", opts.scenario or "default (workbench/scenarios/default.toml)"],
+        ["scenario", opts.scenario or "default (workbench/scenario/default.toml)"],
         ["source revision", _git_revision()], ["run time", f"{elapsed_s:.1f} s"]]))
     sc = flatten(load_scenario(opts.scenario))
     s.add(Table(["scenario key", "value"], [[k, str(v)] for k, v in sc.items()],
@@ -252,7 +252,7 @@ def build_document(opts: ReportOptions,
     """
     import importlib
 
-    from workbench.processes import spawn_pool
+    from workbench.core.processes import spawn_pool
 
     t0 = time.perf_counter()
     results: dict[str, tuple] = {}

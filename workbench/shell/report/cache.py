@@ -2,7 +2,7 @@
 
 A replay of one recording (every estimator and peer library) is a pure function
 of the recording's bytes, the estimator configuration and code, and the versions
-of the libraries that compute it.  Its :class:`~workbench.replay.ReplayResult`
+of the libraries that compute it.  Its :class:`~workbench.evaluation.replay.ReplayResult`
 is pickled under a key hashing exactly those:
 
 * SHA-256 of the file, and of the NaveGo companions (``gnss.mat``, ``ref.mat``)
@@ -104,7 +104,7 @@ def replay_key(path: str | Path, config: dict) -> str:
 
 def _data_listing() -> list:
     """(path, size, mtime) of every file of the shared recordings folder, if there is one."""
-    from workbench.replay import data_dir
+    from workbench.evaluation.replay import data_dir
 
     try:
         folder = data_dir()

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from workbench import replay as lib
+from workbench.evaluation import replay as lib
 from workbench.shell.report.content import Figure, Paragraph, Section, Table
 
 __all__ = ["section_recordings"]
@@ -183,7 +183,7 @@ def run_job(job: tuple[str, bool]):
     configuration and code, and the package versions.
     """
     from workbench.data import read_recording
-    from workbench.peers import PEERS
+    from workbench.evaluation.peers.attitude import PEERS
     from workbench.shell.report import cache
 
     path, use_cache = job
@@ -302,7 +302,7 @@ def _budget_tables(s, r) -> None:
 
 def assemble(opts, results, progress, why: str | None = None):
     """The section from the replay results of :func:`run_job` (in :func:`jobs` order)."""
-    from workbench.peers import PEERS
+    from workbench.evaluation.peers.attitude import PEERS
     from workbench.shell.report.build import SECTION_TITLES, Finding
 
     s = Section(SECTION_TITLES[6])

@@ -34,9 +34,9 @@ def section_sensor(opts: "ReportOptions", progress) -> tuple[Section | None, lis
         return None, []
     progress("your sensor: identification")
     from workbench.analysis.compare import compare_estimators
-    from workbench.design_card import card_rows, design_card
+    from workbench.evaluation.design_card import card_rows, design_card
     from workbench.data import read_recording
-    from workbench.identify import identify
+    from workbench.evaluation.identify import identify
 
     s = Section(TITLE)
     seg = prov.get("segment_s") or None

@@ -1,0 +1,2 @@
+"""Innermost layer: geometry, input validation, random processes, physical constants and
+shared numerical kernels."""

@@ -1,0 +1,1 @@
+"""The closed double-deck estimator engine and its in-motion alignment."""

@@ -1,0 +1,2 @@
+"""Evaluation on recordings: replay, peer libraries, metrics, noise identification, spectra
+and design cards."""

@@ -1,0 +1,1 @@
+"""Peer libraries run on a recording: attitude filters and python-ins."""

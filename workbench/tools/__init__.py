@@ -1,0 +1,1 @@
+"""Tools built on the library: the benchmark, the parameter sweep and the C export."""
