@@ -19,7 +19,7 @@ import pytest
 
 from workbench.evaluation import metrics, replay
 from workbench.data import read_recording
-from workbench.simulation.strapdown import G0
+from workbench.core.constants import G0
 
 
 @pytest.fixture(scope="module")
@@ -94,7 +94,7 @@ def test_alignment_bias_errors_are_within_its_posterior(navego):
 def test_closed_deck_levelled_start_begins_at_the_levelling_angle(navego):
     rec = navego.slice(0, 400)
     est = dataclasses.replace(replay.ESTIMATOR_OBJECTS["double_deck"], start="levelled")
-    out = est.run(replay._Context(rec, replay.FLIGHT_CONFIG))
+    out = est.run(replay.Context(rec, replay.FLIGHT_CONFIG))
     e0 = metrics.inclination_error(out.down[:1], rec.reference_down_imu[:1])[0]
     assert e0 == pytest.approx(_levelling_angle(rec), rel=1e-6)
     assert out.info["start"].startswith("accelerometer-levelled")
@@ -104,7 +104,7 @@ def test_levelled_start_needs_a_full_truth(navego):
     bare = dataclasses.replace(navego.slice(0, 400), reference=None)
     est = dataclasses.replace(replay.ESTIMATOR_OBJECTS["double_deck"], start="levelled")
     with pytest.raises(ValueError, match="levelled start needs a reference"):
-        est.run(replay._Context(bare, replay.FLIGHT_CONFIG))
+        est.run(replay.Context(bare, replay.FLIGHT_CONFIG))
 
 
 def test_pyins_levelled_start(navego):
@@ -126,13 +126,13 @@ def test_an_alignment_the_data_contradict_is_rejected(navego):
     with the stated noise the same 70 s align (χ²/n near 1)."""
     rec = navego.slice(0, 14000)
     est = replay.ESTIMATOR_OBJECTS["double_deck"]
-    ok = est.run(replay._Context(rec, replay.FLIGHT_CONFIG))
+    ok = est.run(replay.Context(rec, replay.FLIGHT_CONFIG))
     assert ok.info["alignment"] is not None and ok.info["alignment"].chi2 < 2.0
     rng = np.random.default_rng(4)
     g = rec.gnss
     noisy = dataclasses.replace(g, velocity_ned=g.velocity_ned + rng.normal(
         0.0, 10 * float(np.max(g.velocity_std)), g.velocity_ned.shape))
-    bad = est.run(replay._Context(dataclasses.replace(rec, gnss=noisy), replay.FLIGHT_CONFIG))
+    bad = est.run(replay.Context(dataclasses.replace(rec, gnss=noisy), replay.FLIGHT_CONFIG))
     assert bad.info["alignment"] is None
     assert bad.info["alignment_note"].startswith("alignment rejected: chi2/n")
 
@@ -144,8 +144,8 @@ def test_without_a_reference_the_heading_is_searched(navego):
     deck's from the same start (measured 0.153° against 1.98°)."""
     bare = dataclasses.replace(navego, reference=None)
     est = replay.ESTIMATOR_OBJECTS["double_deck"]
-    o = est.run(replay._Context(bare, replay.FLIGHT_CONFIG))
-    o2 = dataclasses.replace(est, alignment_s=None).run(replay._Context(bare,
+    o = est.run(replay.Context(bare, replay.FLIGHT_CONFIG))
+    o2 = dataclasses.replace(est, alignment_s=None).run(replay.Context(bare,
                                                                          replay.FLIGHT_CONFIG))
     assert o.info["alignment"] is not None and o.info["alignment"].heading_searched
     assert "heading searched" in o.info["start"]

@@ -24,8 +24,8 @@ from workbench.evaluation import metrics
 from workbench.estimators.double_deck.engine import (
     estimate_double_deck,
     heading_observability,
-    normal_gravity,
 )
+from workbench.core.constants import normal_gravity
 
 G = 9.80665
 V = 16.0

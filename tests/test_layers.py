@@ -1,19 +1,29 @@
 """The package's imports point inwards only and form no circle (read with ast, nothing imported).
 
-Layers, innermost first; a module may import modules of its own layer or of an
-inner one, never of an outer one::
+One folder, one layer.  Layers, innermost first; a module may import modules of its own
+layer or of an inner one, never of an outer one::
 
-    0 base        workbench, validate, processes, scenario, scenarios
-    1 models      transfer-function and error models (pure), and the discrete forms of the
-                  filters as they run (simulation.discretize, simulation.level2: pure,
-                  built on models only; the exact discrete-time analysis reads them)
-    2 analysis    frequency-domain, Riccati and covariance analysis
-    3 simulation  time-domain flight, sensors, estimators; metrics
-    4 data        readers, replay, peers, bench, sweep; identify, spectrum, design card and
-                  the C export (they read recordings or run the engines)
-    5 front ends  workbench.api (the public facade) and workbench.shell (CLI and
-                  report); nothing in the library (layers 0-4) imports either, and
+    0 core        workbench (the root package), workbench.core: geometry, validation,
+                  random processes, physical constants, shared compiled kernels
+    1 scenario    the scenario loader and the shipped scenario TOMLs
+    2 models      transfer-function and error models, the discrete filters as they run
+                  (discretize, the level-2 state-space estimators): pure definitions
+    3 analysis    frequency-domain, Riccati, covariance, tuning, robustness, claims
+    4 estimators  estimator engines: level 1 (GV/AV, inertial), the closed double deck
+                  and its alignment
+    5 simulation  flight, sensors, GNSS, strapdown, Monte Carlo, prediction, statistics,
+                  scoring, results and figures
+    6 data        readers of real recordings, the Recording type, what a recording says
+                  about its IMU
+    7 evaluation  replay on recordings, peer libraries, metrics, noise identification,
+                  spectra, design cards
+    8 tools       the benchmark, the parameter sweep, the C export
+    9 front ends  workbench.api (the public facade) and workbench.shell (CLI and
+                  report); nothing in the library (layers 0-8) imports either, and
                   the facade uses the shell only to write the report
+
+Inside a layer the folders' sub-packages and loose modules (``workbench.evaluation.replay``,
+``workbench.evaluation.peers``, ``workbench.evaluation.metrics``...) form no circle either.
 
 Imports inside functions count: a deferred import is still a dependency.
 """
@@ -28,24 +38,20 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[1] / "workbench"
 
 LAYERS = {
-    "workbench": 0, "workbench.core.validate": 0, "workbench.core.processes": 0,
-    "workbench.scenario": 0,
-    "workbench.models": 1,
-    # the discrete filters as they run (Tustin forms, level-2 state-space estimators):
-    # pure definitions on models only, which the exact discrete-time analysis reads
-    "workbench.models.discretize": 1, "workbench.models.level2": 1,
-    "workbench.models.level2_fast": 1,
-    "workbench.analysis": 2,
-    "workbench.simulation": 3, "workbench.evaluation.metrics": 3,
-    "workbench.data": 4, "workbench.evaluation.replay": 4,
-    "workbench.evaluation.peers.attitude": 4, "workbench.evaluation.peers.pyins": 4,
-    "workbench.tools.bench": 4, "workbench.tools.sweep": 4,
-    "workbench.evaluation.identify": 4, "workbench.evaluation.spectrum": 4,
-    "workbench.evaluation.design_card": 4,
-    "workbench.tools.export": 4,
-    "workbench.api": 5,
-    "workbench.shell": 5,
+    "workbench": 0, "workbench.core": 0,
+    "workbench.scenario": 1,
+    "workbench.models": 2,
+    "workbench.analysis": 3,
+    "workbench.estimators": 4,
+    "workbench.simulation": 5,
+    "workbench.data": 6,
+    "workbench.evaluation": 7,
+    "workbench.tools": 8,
+    "workbench.api": 9,
+    "workbench.shell": 9,
 }
+#: The outermost layer (the front ends).
+FRONT = max(LAYERS.values())
 
 
 def _modules() -> dict[str, Path]:
@@ -132,20 +138,72 @@ def test_no_import_circle():
     assert c is None, "import circle: " + " -> ".join(c)
 
 
+def _outward(graph: dict[str, set[str]]) -> list[str]:
+    """The imports of ``graph`` that run back up (to an outer layer)."""
+    return [f"{m} (layer {layer(m)}) imports {t} (layer {layer(t)})"
+            for m, targets in graph.items() for t in targets if layer(t) > layer(m)]
+
+
+def _unit(module: str) -> str:
+    """The folder-level unit of a module: ``workbench.<folder>.<module or sub-package>``."""
+    return ".".join(module.split(".")[:3])
+
+
+def _unit_graph(graph: dict[str, set[str]]) -> dict[str, set[str]]:
+    out: dict[str, set[str]] = {}
+    for m, ts in graph.items():
+        out.setdefault(_unit(m), set()).update(_unit(t) for t in ts if _unit(t) != _unit(m))
+    return out
+
+
 def test_imports_point_inwards():
-    bad = [f"{m} (layer {layer(m)}) imports {t} (layer {layer(t)})"
-           for m, targets in GRAPH.items() for t in targets if layer(t) > layer(m)]
+    bad = _outward(GRAPH)
     assert not bad, "\n".join(bad)
 
 
+def test_no_circle_between_units():
+    c = _cycle(_unit_graph(GRAPH))
+    assert c is None, "circle between sub-packages: " + " -> ".join(c)
+
+
+def test_every_folder_is_a_layer():
+    folders = {p.name for p in PACKAGE.iterdir() if (p / "__init__.py").is_file()}
+    assert {f"workbench.{f}" for f in folders} <= set(LAYERS)
+    loose = [p.name for p in PACKAGE.glob("*.py") if p.name not in ("__init__.py", "api.py")]
+    assert len(loose) <= 6, loose
+
+
+@pytest.mark.parametrize("module,target", [
+    ("workbench.analysis.covariance", "workbench.simulation.montecarlo"),
+    ("workbench.models.filters", "workbench.analysis.riccati"),
+    ("workbench.core.geometry", "workbench.data.recording"),
+    ("workbench.data.recording", "workbench.evaluation.metrics"),
+])
+def test_an_import_back_up_would_fail(module, target):
+    g = {k: set(v) for k, v in GRAPH.items()}
+    g[module].add(target)
+    assert _outward(g) == [f"{module} (layer {layer(module)}) imports {target} "
+                           f"(layer {layer(target)})"]
+
+
+def test_peers_and_replay_circle_would_be_caught():
+    """The circle the package once had: the peers importing the replay's settings."""
+    assert not any(t.startswith("workbench.evaluation.replay")
+                   for m, ts in GRAPH.items() if m.startswith("workbench.evaluation.peers")
+                   for t in ts)
+    g = {k: set(v) for k, v in GRAPH.items()}
+    g["workbench.evaluation.peers.pyins"].add("workbench.evaluation.replay.settings")
+    assert _cycle(_unit_graph(g)) is not None
+
+
 def test_library_never_imports_the_front_ends():
-    bad = [(m, t) for m, ts in GRAPH.items() if layer(m) < 5 for t in ts if layer(t) == 5]
+    bad = [(m, t) for m, ts in GRAPH.items() if layer(m) < FRONT for t in ts if layer(t) == FRONT]
     assert not bad
     # the facade reaches the shell only for the report writer and the design card's document
     assert {t for t in GRAPH["workbench.api"] if t.startswith("workbench.shell")} <= {
         "workbench.shell.documents", "workbench.shell.report.build", "workbench.shell.report.write",
         "workbench.shell.report.html", "workbench.shell.report.pdf"}
-    assert not any(t == "workbench.api" for m, ts in GRAPH.items() if layer(m) < 5 for t in ts)
+    assert not any(t == "workbench.api" for m, ts in GRAPH.items() if layer(m) < FRONT for t in ts)
 
 
 @pytest.mark.parametrize("graph,expect", [

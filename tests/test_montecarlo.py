@@ -11,6 +11,7 @@ from workbench.scenario import load_scenario
 from workbench.shell.jsonout import dumps
 from workbench.models import level2 as l2
 from workbench.simulation import montecarlo as mc
+from workbench.simulation import montecarlo_level2 as mc2
 
 
 @pytest.fixture(scope="module")
@@ -54,14 +55,14 @@ def test_level1_separation_with_default_sensors_includes_the_accelerometer_floor
 @pytest.fixture(scope="module")
 def level2_run():
     # white GNSS errors: the position errors decorrelate in tens of seconds, so N_eff is large
-    return mc.simulate_level2(load_scenario("white_gnss"), 4, 3, outage_durations=(30.0,),
+    return mc2.simulate_level2(load_scenario("white_gnss"), 4, 3, outage_durations=(30.0,),
                               tuned=False)
 
 
 @pytest.fixture(scope="module")
 def level2_gm_run():
     # the default receiver: Gauss-Markov position error (tau 180 s) in truth and analysis
-    return mc.simulate_level2(load_scenario(), 6, 3, outage_durations=(30.0,), tuned=False)
+    return mc2.simulate_level2(load_scenario(), 6, 3, outage_durations=(30.0,), tuned=False)
 
 
 @pytest.mark.parametrize("name", ["kf_full", "kf_reduced_optimal", "mc"])
@@ -86,11 +87,11 @@ def test_level2_augmented_kf_beats_the_unaugmented_with_gm_errors(level2_gm_run)
 
 
 def test_level2_discrete_prediction_converges_to_the_continuous_analysis():
-    est = mc.level2_time_estimators(load_scenario(), tuned=False)["kf_reduced_optimal"][0]
+    est = mc2.level2_time_estimators(load_scenario(), tuned=False)["kf_reduced_optimal"][0]
     from workbench.analysis.level2 import level2_error_rms
     from workbench.models.errormodels import noise_model
     n = noise_model(load_scenario()).level2
-    red = mc.level2_time_estimators(load_scenario(), tuned=False)["kf_reduced_optimal"][1]
+    red = mc2.level2_time_estimators(load_scenario(), tuned=False)["kf_reduced_optimal"][1]
     cont = level2_error_rms("kf_reduced_optimal", red, n).to_dict()
     errs = []
     for dt in (0.02, 0.01):
@@ -131,13 +132,13 @@ def test_bad_runs():
     with pytest.raises(ValueError, match="runs must be at least 1"):
         mc.simulate_level1(load_scenario(), 0, 1)
     with pytest.raises(ValueError, match="do not fit"):
-        mc.simulate_level2(load_scenario(), 1, 1, outage_durations=(1000.0,))
+        mc2.simulate_level2(load_scenario(), 1, 1, outage_durations=(1000.0,))
 
 
 def test_design_model_sampler_has_the_exact_covariance():
     # Var ΔV(t) = S_a t³/3 and Var ΔX(t) = S_a t⁵/20 for ΔV̇ = Δa, Δȧ = ξ from rest
     S_a, dt, m = 2.0, 0.5, 40
-    x, v = mc._design_model_errors(5, np.arange(400), m, dt, S_a)
+    x, v = mc2._design_model_errors(5, np.arange(400), m, dt, S_a)
     t = m * dt
     rel = np.sqrt(2 / v[..., -1].size)  # relative std of a variance estimate
     assert np.var(v[..., -1]) == pytest.approx(S_a * t**3 / 3, rel=4 * rel)
@@ -174,7 +175,7 @@ def test_calibration_extends_autonomy_when_the_gyro_bias_matters(tmp_path):
     on the raw gyros in the turn and the INS error grows much faster."""
     p = tmp_path / "bias.toml"
     p.write_text("[imu.gyro]\nturn_on_bias_dps = 0.5\n")
-    r = mc.simulate_level2(load_scenario(p), 4, 1, outage_durations=(30.0,), tuned=False,
+    r = mc2.simulate_level2(load_scenario(p), 4, 1, outage_durations=(30.0,), tuned=False,
                            separation=False)
     for est in ("mc", "kf_full"):
         row = r["outages"][est]["30"]

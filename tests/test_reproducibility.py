@@ -37,7 +37,7 @@ import pytest
 import _synth as S
 from workbench.scenario import load_scenario
 from workbench.shell.jsonout import dumps
-from workbench.simulation import montecarlo
+from workbench.simulation import montecarlo, montecarlo_level2
 
 BROAD = "broad/02_undisturbed_slow_rotation_B.hdf5"
 
@@ -145,7 +145,7 @@ _CHUNKED: dict = {}
 def _chunked(sc: dict, level: str) -> tuple[str, str]:
     """JSON of a 2-run simulation (seed 3) in chunks of 1 and of 2 runs (computed once)."""
     if level not in _CHUNKED:
-        fn = montecarlo.simulate_level1 if level == "level1" else montecarlo.simulate_level2
+        fn = montecarlo.simulate_level1 if level == "level1" else montecarlo_level2.simulate_level2
         _CHUNKED[level] = tuple(dumps(fn(_with_chunk(sc, n), 2, 3)) for n in (1, 2))
     return _CHUNKED[level]
 
@@ -170,7 +170,7 @@ def test_a_different_seed_gives_a_different_simulation(two_runs, mission_scenari
 def test_simulate_does_not_depend_on_the_worker_process(mission_scenario, level):
     """``workers=2`` runs the frequency-separation check in a spawned process; the JSON
     is that of one process, byte for byte (its random streams are the run's own)."""
-    fn = montecarlo.simulate_level1 if level == "level1" else montecarlo.simulate_level2
+    fn = montecarlo.simulate_level1 if level == "level1" else montecarlo_level2.simulate_level2
     one = _chunked(mission_scenario, level)[1]
     two = dumps(fn(_with_chunk(mission_scenario, 2), 2, 3, workers=2))
     assert one == two

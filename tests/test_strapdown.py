@@ -14,7 +14,8 @@ import pytest
 from workbench.scenario import load_scenario
 from workbench.simulation.flight import flight_from_scenario
 from workbench.core.geometry import euler_to_dcm
-from workbench.simulation.strapdown import G0, strapdown_ned
+from workbench.core.constants import G0
+from workbench.simulation.strapdown import strapdown_ned
 
 
 def _vectorised(dt, accel, euler, r0, v0, g=G0):

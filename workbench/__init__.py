@@ -6,12 +6,17 @@ systems for unmanned aerial vehicles": level 1 fuses a gyro vertical (GV) and
 an accelerometer vertical (AV) by a mutual-compensation (complementary) scheme,
 level 2 estimates the INS coordinate and velocity errors from GNSS.
 
-Architecture (dependencies point inwards only)::
+Architecture (one folder, one layer; dependencies point inwards only, see docs/layout.md)::
 
-    workbench.models      transfer-function and state-space models (pure)
+    workbench.core        geometry, validation, processes, constants, shared kernels
+    workbench.scenario    the scenario loader and the shipped TOMLs
+    workbench.models      transfer-function, error and discrete filter models (pure)
     workbench.analysis    exact / frequency-domain / covariance analysis (pure)
-    workbench.simulation  flight, sensors and estimators in the time domain
-    workbench.data        readers of real recordings; workbench.evaluation.replay runs them
+    workbench.estimators  level-1 and closed double-deck estimator engines
+    workbench.simulation  flight, sensors, GNSS, strapdown, Monte Carlo in the time domain
+    workbench.data        readers of real recordings into one Recording type
+    workbench.evaluation  replay on recordings, peers, metrics, identification, spectra
+    workbench.tools       benchmarks, sweeps, the C export
     workbench.api         the public facade: result objects in SI units
     workbench.shell       CLI and report (calls the library, never the reverse)
 

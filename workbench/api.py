@@ -355,7 +355,8 @@ def simulate(level: str = "level1", scenario: Scenario = None, runs: int = 20, s
     keep_traces : bool
         Keep the time histories (needed by ``.plot()``).
     **options
-        Passed to :func:`workbench.simulation.montecarlo.simulate_level1` / ``simulate_level2``.
+        Passed to :func:`workbench.simulation.montecarlo.simulate_level1` /
+        :func:`workbench.simulation.montecarlo_level2.simulate_level2`.
 
     Returns
     -------
@@ -370,9 +371,9 @@ def simulate(level: str = "level1", scenario: Scenario = None, runs: int = 20, s
     >>> sim = wb.simulate("level1", runs=2, seed=1)         # doctest: +SKIP
     >>> sim.table("separation")["rms_roll_deg"]             # doctest: +SKIP
     """
-    from workbench.simulation import montecarlo
+    from workbench.simulation import montecarlo, montecarlo_level2
 
-    fns = {"level1": montecarlo.simulate_level1, "level2": montecarlo.simulate_level2}
+    fns = {"level1": montecarlo.simulate_level1, "level2": montecarlo_level2.simulate_level2}
     if level not in fns:
         raise ValueError(f"level must be 'level1' or 'level2', got {level!r}")
     doc = fns[level](_scenario(scenario), runs, seed, keep_traces=keep_traces, **options)

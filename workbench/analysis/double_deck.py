@@ -118,6 +118,7 @@ import scipy.linalg
 
 from workbench.models import discretize
 from workbench.core.validate import nonnegative, positive
+from workbench.core.constants import G0
 
 __all__ = [
     "SOURCES",
@@ -428,7 +429,7 @@ class ClosedDeckTiltCovariance:
 
 def closed_deck_tilt_covariance(filter: str = "paper3", T: float = 4.0, dtg: float = 0.2,
                                 imu_rate_hz: float = 100.0, *, gyro_psd: float,
-                                accel_psd: float, sigma_v: float, gravity: float = 9.80665,
+                                accel_psd: float, sigma_v: float, gravity: float = G0,
                                 calibration_tau: float = 60.0, accel_bias_tau: float = 30.0,
                                 accel_mean_tau: float = 40.0, heading_accel: float = 2.0,
                                 ) -> ClosedDeckTiltCovariance:
@@ -528,7 +529,7 @@ def _freq_response(sos: np.ndarray, w: np.ndarray) -> np.ndarray:
 def closed_deck_tilt_variance_frequency(filter: str = "paper3", T: float = 4.0,
                                         dtg: float = 0.2, imu_rate_hz: float = 100.0, *,
                                         gyro_psd: float, accel_psd: float, sigma_v: float,
-                                        gravity: float = 9.80665, calibration_tau: float = 60.0,
+                                        gravity: float = G0, calibration_tau: float = 60.0,
                                         ) -> dict[str, float]:
     """The ``w = 0`` tilt variance per source from the transfer functions on the unit circle.
 
@@ -642,7 +643,7 @@ class ClosedDeckTiltHistory:
 def closed_deck_tilt_history(duration: float, filter: str = "paper3", T: float = 4.0,
                              dtg: float = 0.2, imu_rate_hz: float = 100.0, *,
                              gyro_psd: float, accel_psd: float, sigma_v: float,
-                             gravity: float = 9.80665, calibration_tau: float = 60.0,
+                             gravity: float = G0, calibration_tau: float = 60.0,
                              accel_bias_tau: float = 30.0, accel_mean_tau: float = 40.0,
                              heading_accel: float = 2.0) -> ClosedDeckTiltHistory:
     """Mean-square tilt error at every fix of a straight flight started from the truth.

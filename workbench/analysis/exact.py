@@ -129,7 +129,7 @@ def residual(name: str, k: int, T: float | None = None) -> Residual:
     if not spec.parametric:
         value = float(expr)
     elif T is not None:
-        value = float(expr.subs(T_SYMBOL, filters._check_T(T)))
+        value = float(expr.subs(T_SYMBOL, filters.check_T(T)))
     else:
         value = None
     return Residual(expr, value)

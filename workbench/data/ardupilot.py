@@ -66,6 +66,7 @@ from workbench.data.recording import (
     ReaderIssue, Recording, Reference, Track, clean_time, down_from_quaternion,
     geodetic_to_ned, implausible_rows, nan_rows,
 )
+from workbench.core.constants import G0
 
 __all__ = ["read_ardupilot", "REFERENCE_ORDER", "IMPACT_SPECIFIC_FORCE", "board_from_vehicle"]
 
@@ -79,7 +80,7 @@ REFERENCE_ORDER = (
 )
 #: A specific force this large (m/s^2, 8 g) is an impact, not flight (hand launches
 #: reach 2-5 g); the samples from it on are not scored.
-IMPACT_SPECIFIC_FORCE = 8.0 * 9.80665
+IMPACT_SPECIFIC_FORCE = 8.0 * G0
 _EV_ARMED, _EV_DISARMED = 10, 11
 
 

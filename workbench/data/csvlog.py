@@ -56,10 +56,11 @@ from workbench.data.recording import (
 )
 from workbench.core.geometry import down_from_roll_pitch, euler_to_quat
 from workbench.core.processes import reraise_interrupt
+from workbench.core.constants import G0
 
 __all__ = ["read_csv", "REQUIRED_COLUMNS", "OPTIONAL_COLUMNS", "STANDARD_GRAVITY"]
 
-STANDARD_GRAVITY = 9.80665
+STANDARD_GRAVITY = G0
 REQUIRED_COLUMNS = ("time_s", "gyro_x_rad_s", "gyro_y_rad_s", "gyro_z_rad_s",
                     "accel_x_m_s2", "accel_y_m_s2", "accel_z_m_s2")
 _QUAT = {fr: tuple(f"ref_q{c}_{fr.lower()}" for c in "wxyz") for fr in ("NED", "ENU")}

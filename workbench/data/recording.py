@@ -37,6 +37,8 @@ from typing import Any
 
 import numpy as np
 
+from workbench.core.constants import WGS84_A, WGS84_E2
+
 __all__ = [
     "ReaderIssue",
     "Track",
@@ -73,9 +75,6 @@ MAX_SPAN_SLACK = 2 ** 20
 _DUP_FRACTION = 1e-6
 #: Most stray clusters peeled off before the time stamps are refused as a whole.
 _MAX_PEELS = 64
-#: WGS-84 semi-major axis (m) and first eccentricity squared.
-_WGS84_A = 6378137.0
-_WGS84_E2 = 6.69437999014e-3
 
 
 @dataclass(frozen=True)
@@ -493,10 +492,10 @@ def down_from_quaternion(q: np.ndarray, earth_frame: str) -> np.ndarray:
 
 
 def _ecef(lat, lon, h):
-    n = _WGS84_A / np.sqrt(1.0 - _WGS84_E2 * np.sin(lat) ** 2)
+    n = WGS84_A / np.sqrt(1.0 - WGS84_E2 * np.sin(lat) ** 2)
     return np.stack([(n + h) * np.cos(lat) * np.cos(lon),
                      (n + h) * np.cos(lat) * np.sin(lon),
-                     (n * (1.0 - _WGS84_E2) + h) * np.sin(lat)], axis=-1)
+                     (n * (1.0 - WGS84_E2) + h) * np.sin(lat)], axis=-1)
 
 
 def geodetic_to_ned(lat, lon, h, origin: tuple) -> np.ndarray:

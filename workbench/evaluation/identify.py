@@ -38,6 +38,7 @@ import numpy as np
 from workbench.analysis import allan
 from workbench.data.recording import GAP_FACTOR, Recording
 from workbench.core.validate import positive
+from workbench.core.constants import G0
 
 __all__ = [
     "IdentifyResult",
@@ -49,8 +50,6 @@ __all__ = [
     "scenario_to_toml",
 ]
 
-#: Standard gravity (m/s²).
-G0 = 9.80665
 _DEG = math.pi / 180.0
 _UG = 1e-6 * G0
 #: Shortest rest (s) from which anything is fitted: white noise needs seconds.

@@ -28,11 +28,11 @@ import numpy as np
 import scipy.signal
 
 from workbench.data.recording import Recording
+from workbench.core.constants import G0
 
 __all__ = ["SpectrumResult", "spectrum", "welch_two_sided", "predicted_tilt_rms",
            "FILTER_ESTIMATORS", "vibration"]
 
-G0 = 9.80665
 #: Replay estimators that are one compensation filter F(p) at one T (no calibration/turn logic).
 FILTER_ESTIMATORS = ("paper3", "aperiodic", "astatic3", "kf2")
 #: Common accelerometer full-scale ranges (g) checked for saturation.

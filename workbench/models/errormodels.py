@@ -41,6 +41,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from workbench.core.validate import choice, nonnegative, positive
+from workbench.core.constants import G0
 
 __all__ = [
     "G0",
@@ -57,8 +58,6 @@ __all__ = [
     "BIAS_MODELS",
 ]
 
-#: Standard gravity (m/s²), used to turn accelerometer noise into AV angle noise.
-G0 = 9.80665
 #: One degree in radians.
 DEG = math.pi / 180.0
 #: Truth models of the level-1 gyro drift.

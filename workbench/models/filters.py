@@ -181,7 +181,7 @@ def resolve(f: FilterLike) -> FilterSpec:
                      f"got {type(f).__name__}")
 
 
-def _check_T(T) -> Any:
+def check_T(T) -> Any:
     if isinstance(T, sp.Basic):
         return T
     return positive("T", T)
@@ -201,7 +201,7 @@ def exact_polynomials(name: FilterLike, T=T_SYMBOL) -> tuple[sp.Poly, sp.Poly]:
         Time constant in s, or the symbol ``T`` for closed forms.
     """
     spec = resolve(name)
-    T = _check_T(T)
+    T = check_T(T)
     if isinstance(T, float):
         T = sp.Rational(T)
     num, den = spec.build(T)

@@ -291,8 +291,8 @@ def run_estimator(disc: DiscreteLevel2, z: np.ndarray, valid: np.ndarray | None 
         np.broadcast_to(x0, lead + (n,)), dtype=float).reshape(-1, n)
     step_ok = valid[:, :-1] & valid[:, 1:]
     if engine == "fast":
-        from workbench.models import level2_fast as _level2_fast
-        return _level2_fast.run(disc, zz, step_ok, x).reshape(lead + (m, 3))
+        from workbench.models import level2_fast
+        return level2_fast.run(disc, zz, step_ok, x).reshape(lead + (m, 3))
     PhiT, GamT, PhicT = disc.Phi.T, disc.Gamma.T, disc.Phi_coast.T
     states = np.empty((zz.shape[0], m, n))
     states[:, 0] = x

@@ -2,8 +2,6 @@
 
 Modules
 -------
-level1
-    Level-1 estimator (GV/AV compensation), reference and compiled engines.
 flight
     Smooth flight profiles (flat-Earth local NED) and their exact truth.
 sensors

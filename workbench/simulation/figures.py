@@ -1,7 +1,7 @@
 """Figures of the paper's experiments, reproduced (Fig. 2, Fig. 3, Fig. 5, autonomy).
 
 Each function takes the result of :func:`workbench.simulation.montecarlo.simulate_level1`
-or :func:`~workbench.simulation.montecarlo.simulate_level2` computed with
+or :func:`~workbench.simulation.montecarlo_level2.simulate_level2` computed with
 ``keep_traces=True`` and returns a Matplotlib figure (never shown).  Angles are
 displayed in degrees, time in seconds.
 """

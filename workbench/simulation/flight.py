@@ -68,6 +68,7 @@ from scipy.integrate import cumulative_simpson
 from workbench.simulation import SeedLike, generator
 from workbench.core import geometry as kin
 from workbench.core.validate import finite, nonnegative, positive
+from workbench.core.constants import G0
 
 __all__ = [
     "GRAVITY",
@@ -84,7 +85,7 @@ __all__ = [
 ]
 
 #: Standard gravity (m/s²) and the gravity vector in NED (down positive).
-GRAVITY = 9.80665
+GRAVITY = G0
 G_NED = np.array([0.0, 0.0, GRAVITY])
 
 _DEG = math.pi / 180.0

@@ -1,6 +1,7 @@
 """The Monte Carlo result as an object: the ``simulate`` document with tables and figures.
 
-:func:`workbench.simulation.montecarlo.simulate_level1` and ``simulate_level2``
+:func:`workbench.simulation.montecarlo.simulate_level1` and
+:func:`workbench.simulation.montecarlo_level2.simulate_level2`
 return JSON-ready documents (the keys of ``shared/CLI.md``);
 :class:`MonteCarloResult` wraps one so that a notebook reads rows as
 DataFrames and draws the paper's figures without handling the nesting.

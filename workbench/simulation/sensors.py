@@ -54,6 +54,7 @@ import scipy.signal
 
 from workbench.simulation import SeedLike, generator, run_ids
 from workbench.core.validate import choice, finite_array, nonnegative, positive
+from workbench.core.constants import G0
 
 __all__ = [
     "GRAVITY",
@@ -79,7 +80,7 @@ __all__ = [
 ]
 
 #: Standard gravity (m/s²) used for g-based units.
-GRAVITY = 9.80665
+GRAVITY = G0
 #: Unit conversions to SI: multiply a value in the named unit.
 DEG = math.pi / 180.0                 # deg -> rad (deg/s -> rad/s)
 DEG_PER_HOUR = DEG / 3600.0           # deg/h -> rad/s

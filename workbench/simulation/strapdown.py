@@ -24,11 +24,10 @@ import numba
 import numpy as np
 
 from workbench.core.validate import finite_array, positive
+from workbench.core.constants import G0
 
-__all__ = ["G0", "strapdown_ned"]
+__all__ = ["strapdown_ned"]
 
-#: Standard gravity (m/s²), positive down in NED.
-G0 = 9.80665
 
 
 def strapdown_ned(dt: float, accel: np.ndarray, euler: np.ndarray, r0: np.ndarray,

@@ -66,6 +66,7 @@ import scipy.signal
 from workbench.models import discretize as l1d
 from workbench.estimators import level1 as l1
 from workbench.models import level2 as l2
+from workbench.core.constants import G0
 
 __all__ = ["MODES", "BenchMode", "level1_data", "level2_data", "best_time", "bench_level1",
            "bench_level2", "bench_level1_floor", "bench_montecarlo", "bench_report",
@@ -74,7 +75,6 @@ __all__ = ["MODES", "BenchMode", "level1_data", "level2_data", "best_time", "ben
 #: NaveGo samples of :func:`bench_flight` per mode (None: the whole recording).
 FLIGHT_SAMPLES = {"full": None, "quick": 20000, "tiny": 1000}
 
-G0 = 9.80665
 
 
 @dataclass(frozen=True)
@@ -292,7 +292,7 @@ def bench_level1_floor(mode: BenchMode, seed: int = 0) -> dict:
                                         "double", cc)
             ns["c"] = min(xcheck.run_harness(exe, gyro, accel).ns_per_sample
                           for _ in range(max(1, mode.repeats)))
-        out["c_compiler"] = xcheck._compiler_version(cc)
+        out["c_compiler"] = xcheck.compiler_version(cc)
         out["c_flags"] = " ".join(xcheck.CFLAGS)
     except (ValueError, RuntimeError, OSError) as e:
         out["note"] = f"exported C not measured: {e}"
@@ -302,7 +302,7 @@ def bench_level1_floor(mode: BenchMode, seed: int = 0) -> dict:
 
 def _level2_estimators() -> dict[str, l2.Level2Estimator]:
     from workbench.scenario import load_scenario
-    from workbench.simulation.montecarlo import level2_time_estimators
+    from workbench.simulation.montecarlo_level2 import level2_time_estimators
 
     ests = level2_time_estimators(load_scenario(), tuned=False)
     return {k: ests[k][0] for k in ("kf_full", "kf_reduced", "mc")}
@@ -397,10 +397,10 @@ def _child(code: str, timeout: float, env: dict | None = None) -> dict:
 _MC_CODE = """
 import json, resource, time
 from workbench.scenario import load_scenario
-from workbench.simulation import montecarlo
+from workbench.simulation import montecarlo, montecarlo_level2
 sc = load_scenario()
 t0 = time.perf_counter(); montecarlo.simulate_level1(sc, {runs}, 1); t1 = time.perf_counter()
-montecarlo.simulate_level2(sc, {runs}, 1); t2 = time.perf_counter()
+montecarlo_level2.simulate_level2(sc, {runs}, 1); t2 = time.perf_counter()
 print(json.dumps({{"level1_s": t1 - t0, "level2_s": t2 - t1,
                    "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}}))
 """
@@ -479,15 +479,15 @@ def bench_flight(mode: str = "quick") -> dict:
     dd = replay.ESTIMATOR_OBJECTS["double_deck"]
     cfg = replay.Tuning.for_recording(rec).config
     t0 = time.perf_counter()
-    dd.run(replay._Context(rec.slice(0, min(400, rec.n)), cfg))
+    dd.run(replay.Context(rec.slice(0, min(400, rec.n)), cfg))
     out = {"samples": rec.n, "double_deck_compile_s": time.perf_counter() - t0}
-    t_dd = best_time(lambda: dd.run(replay._Context(rec, cfg)), 3)
+    t_dd = best_time(lambda: dd.run(replay.Context(rec, cfg)), 3)
     out["double_deck_samples_per_s"] = _rate(rec.n, t_dd)
     why = peers_pyins.pyins_available()
     if why is not None:
         out["note"] = f"pyins: {why}"
         return out
-    out["pyins_compile_s"] = peers_pyins._warm_up()
+    out["pyins_compile_s"] = peers_pyins.warm_up()
     r = peers_pyins.run_pyins(rec)
     out["pyins_samples_per_s"] = _rate(rec.n, r.run_s)
     out["speed_ratio"] = out["double_deck_samples_per_s"] / out["pyins_samples_per_s"]

@@ -240,7 +240,7 @@ def run_point(task: dict) -> dict:
     ``level2.<estimator>.rms_x_m`` / ``rms_v_mps``,
     ``level2.outage.<calibrated|uncalibrated>.final_error_m`` / ``autonomy_s``.
     """
-    from workbench.simulation import montecarlo
+    from workbench.simulation import montecarlo, montecarlo_level2
 
     sc, runs, seed = task["scenario"], task["runs"], task["seed"]
     out: dict = {}
@@ -250,8 +250,8 @@ def run_point(task: dict) -> dict:
             out[f"level1.{name}.rms_roll_deg"] = e["rms_roll_deg"]
             out[f"level1.{name}.rms_pitch_deg"] = e["rms_pitch_deg"]
     if "level2" in task["levels"]:
-        r = montecarlo.simulate_level2(sc, runs, seed, outage_durations=(task["outage_s"],),
-                                       tuned=False)
+        r = montecarlo_level2.simulate_level2(sc, runs, seed,
+                                              outage_durations=(task["outage_s"],), tuned=False)
         for name, e in r["estimators"].items():
             out[f"level2.{name}.rms_x_m"] = e["rms_x_m"]
             out[f"level2.{name}.rms_v_mps"] = e["rms_v_mps"]

@@ -62,13 +62,12 @@ import scipy.linalg
 
 from workbench.core import geometry as kin
 
-from workbench.estimators.level1.inertial import _coning_step, _dcm
+from workbench.core.constants import EARTH_RATE, G0
+from workbench.core.kernels import coning_step, dcm
 from workbench.core.validate import finite_array, positive
 
 __all__ = ["AlignmentResult", "align_in_motion", "compile_kernels", "EARTH_RATE", "STATE_NAMES"]
 
-#: Earth rotation rate (rad/s, WGS-84).
-EARTH_RATE = 7.292115e-5
 #: Names of the 12 unknowns, in the order of :attr:`AlignmentResult.covariance`.
 STATE_NAMES = ("attitude_n", "attitude_e", "attitude_d", "gyro_bias_x", "gyro_bias_y",
                "gyro_bias_z", "accel_bias_x", "accel_bias_y", "accel_bias_z",
@@ -160,8 +159,8 @@ def _integrals(G, F, t, tfix, bg, ba, wI):  # pragma: no cover - compiled
         for r in range(3):
             for c in range(3):
                 Cp[r, c] = C[r, c]
-        _coning_step(q, w0x, w0y, w0z, w1x, w1y, w1z, dt)
-        _dcm(q, C)
+        coning_step(q, w0x, w0y, w0z, w1x, w1y, w1z, dt)
+        dcm(q, C)
         for r in range(3):
             fr = C[r, 0] * (F[k, 0] - ba[0]) + C[r, 1] * (F[k, 1] - ba[1]) + \
                 C[r, 2] * (F[k, 2] - ba[2])
@@ -257,7 +256,7 @@ def _validated(t, gyro, accel, gnss_time, gnss_velocity_ned, initial_attitude, w
 def align_in_motion(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
                     gnss_time: np.ndarray, gnss_velocity_ned: np.ndarray,
                     initial_attitude: np.ndarray, *, window: float = 30.0,
-                    latitude: float | None = None, gravity: float = 9.80665,
+                    latitude: float | None = None, gravity: float = G0,
                     velocity_sigma: float = 0.05, gyro_noise: float = 0.0,
                     accel_noise: float = 0.0,
                     attitude_sd: tuple[float, float, float] = (math.radians(1.0),

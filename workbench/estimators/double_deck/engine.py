@@ -65,22 +65,11 @@ import numba
 import numpy as np
 
 from workbench.models import discretize
-from workbench.estimators.level1.inertial import _coning_step, _dcm
+from workbench.core.constants import G0
+from workbench.core.kernels import coning_step, dcm
 from workbench.core.validate import finite_array, positive
 
-__all__ = ["DoubleDeckResult", "estimate_double_deck", "normal_gravity",
-           "heading_observability"]
-
-
-def normal_gravity(lat: float, h: float) -> float:
-    """WGS-84 normal gravity (m/s²) at geodetic latitude ``lat`` (rad), height ``h`` (m).
-
-    Somigliana ``γ = γ_e(1 + k sin²φ)/√(1 − e² sin²φ)`` with the free-air term
-    ``−3.086e-6 h``.
-    """
-    s2 = math.sin(lat) ** 2
-    return 9.7803253359 * (1 + 0.00193185265241 * s2) / math.sqrt(
-        1 - 0.00669437999013 * s2) - 3.086e-6 * h
+__all__ = ["DoubleDeckResult", "estimate_double_deck", "heading_observability"]
 
 
 def heading_observability(accel_ned: np.ndarray, a0: float = 1.0) -> np.ndarray:
@@ -119,7 +108,7 @@ class DoubleDeckResult:
 def estimate_double_deck(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
                          gnss_time: np.ndarray, gnss_velocity_ned: np.ndarray, *,
                          filter: str = "paper3", T: float = 4.0,
-                         gravity: float = 9.80665,
+                         gravity: float = G0,
                          initial_down: np.ndarray | None = None,
                          initial_north: np.ndarray | None = None,
                          gyro_bias: np.ndarray | None = None,
@@ -144,7 +133,7 @@ def estimate_double_deck(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
     filter, T
         Compensation filter ``F(p)`` and its time constant (s), run at the GNSS rate.
     gravity : float
-        Local gravity magnitude (m/s², e.g. :func:`normal_gravity`).
+        Local gravity magnitude (m/s², e.g. :func:`workbench.core.constants.normal_gravity`).
     initial_down, initial_north : ndarray, shape (3,), optional
         Initial down and north directions in the sensor axes (default: the first
         specific force's vertical; north: the sensor x axis levelled).
@@ -279,8 +268,8 @@ def _kernel(t, G, F, tg, vg, dt, dtg, sos, grav, d0, n0, b0, ba0, kg, ka, kp, a0
         if k > 0:
             w0x, w0y, w0z = G[k - 1, 0] - b[0], G[k - 1, 1] - b[1], G[k - 1, 2] - b[2]
             w1x, w1y, w1z = G[k, 0] - b[0], G[k, 1] - b[1], G[k, 2] - b[2]
-            _coning_step(q, w0x, w0y, w0z, w1x, w1y, w1z, dt)
-            _dcm(q, C)
+            coning_step(q, w0x, w0y, w0z, w1x, w1y, w1z, dt)
+            dcm(q, C)
             for r in range(3):
                 # trapezoid: the interval between samples k-1 and k, both ends in I
                 fr = C[r, 0] * (F[k, 0] - ba[0]) + C[r, 1] * (F[k, 1] - ba[1]) + \

@@ -15,6 +15,7 @@ import numpy as np
 from workbench.analysis import designs
 from workbench.models import filters
 from workbench.core.validate import nonnegative, positive
+from workbench.core.constants import G0
 
 __all__ = ["Level1Config", "calibration_characteristic", "resolve_config", "ENGINES"]
 
@@ -91,7 +92,7 @@ class Level1Config:
     angle_gate: float | None = None
     gate_timeout: float | None = None
     gate_tau: float | None = None
-    gravity: float = 9.80665
+    gravity: float = G0
     turn_tau: float | None = None
     turn_release: float | None = None
     turn_rollback: float = 0.0

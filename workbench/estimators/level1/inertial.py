@@ -82,9 +82,11 @@ import numba
 import numpy as np
 import scipy.signal
 
+from workbench.core.kernels import coning_step, dcm
 from workbench.models import discretize
 from workbench.core.geometry import integrate_body_rates, quat_to_dcm
 from workbench.core.validate import finite_array, positive
+from workbench.core.constants import G0
 
 __all__ = ["estimate_inertial", "estimate_inertial_scheme", "initial_rest_bias",
            "SchemeParameters", "scheme_parameters"]
@@ -214,7 +216,7 @@ def scheme_parameters(dt: float, *, calibration_tau: float | None = None,
                       turn_threshold: float | None = None, turn_tau: float | None = None,
                       turn_release: float | None = None, accel_gate: float | None = None,
                       angle_gate: float | None = None, gate_timeout: float | None = None,
-                      gate_tau: float | None = None, gravity: float = 9.80665,
+                      gate_tau: float | None = None, gravity: float = G0,
                       ) -> SchemeParameters:
     """Checked kernel record of :func:`estimate_inertial_scheme` at the sample period ``dt``.
 
@@ -270,7 +272,7 @@ def estimate_inertial_scheme(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
                              angle_gate: float | None = None,
                              gate_timeout: float | None = None,
                              gate_tau: float | None = None,
-                             gravity: float = 9.80665,
+                             gravity: float = G0,
                              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The paper's level 1 in frame ``I``: formula, turn disconnection, calibration, gate.
 
@@ -323,46 +325,6 @@ def estimate_inertial_scheme(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
     sos = np.ascontiguousarray(discretize.compensation_sos(filter, T, dt))
     return _scheme_kernel(np.ascontiguousarray(g), np.ascontiguousarray(f), dt, sos,
                           np.array(b0, dtype=float), p)
-
-
-@numba.njit(cache=True)
-def _qmul_rotvec(q, rx, ry, rz):  # pragma: no cover - compiled
-    """``q ⊗ exp(r)`` normalised (series of sin(a/2)/a below 1e-4, as rotvec_to_quat)."""
-    a2 = rx * rx + ry * ry + rz * rz
-    a = math.sqrt(a2)
-    k = 0.5 - a2 / 48.0 if a < 1e-4 else math.sin(a / 2) / a
-    w1, x1, y1, z1 = math.cos(a / 2), k * rx, k * ry, k * rz
-    w0, x0, y0, z0 = q[0], q[1], q[2], q[3]
-    w = w0 * w1 - x0 * x1 - y0 * y1 - z0 * z1
-    x = w0 * x1 + x0 * w1 + y0 * z1 - z0 * y1
-    y = w0 * y1 - x0 * z1 + y0 * w1 + z0 * x1
-    z = w0 * z1 + x0 * y1 - y0 * x1 + z0 * w1
-    s = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
-    q[0], q[1], q[2], q[3] = w * s, x * s, y * s, z * s
-
-
-@numba.njit(cache=True)
-def _coning_step(q, w0x, w0y, w0z, w1x, w1y, w1z, dt):  # pragma: no cover - compiled
-    """``q ← q ⊗ exp(r)`` for the rates ``w0``, ``w1`` (rad/s) at the ends of one step:
-    ``r = (w0 + w1) dt/2 + (w0 × w1) dt²/12`` (trapezoid plus the coning term)."""
-    h2 = dt * dt / 12.0
-    _qmul_rotvec(q, 0.5 * (w0x + w1x) * dt + (w0y * w1z - w0z * w1y) * h2,
-                 0.5 * (w0y + w1y) * dt + (w0z * w1x - w0x * w1z) * h2,
-                 0.5 * (w0z + w1z) * dt + (w0x * w1y - w0y * w1x) * h2)
-
-
-@numba.njit(cache=True)
-def _dcm(q, C):  # pragma: no cover - compiled
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    C[0, 0] = 1 - 2 * (y * y + z * z)
-    C[0, 1] = 2 * (x * y - w * z)
-    C[0, 2] = 2 * (x * z + w * y)
-    C[1, 0] = 2 * (x * y + w * z)
-    C[1, 1] = 1 - 2 * (x * x + z * z)
-    C[1, 2] = 2 * (y * z - w * x)
-    C[2, 0] = 2 * (x * z - w * y)
-    C[2, 1] = 2 * (y * z + w * x)
-    C[2, 2] = 1 - 2 * (x * x + y * y)
 
 
 @numba.njit(cache=True)
@@ -421,8 +383,8 @@ def _scheme_kernel(G, F, dt, sos, b0, p):  # pragma: no cover - compiled
     for k in range(1, n):
         w0x, w0y, w0z = G[k - 1, 0] - b[0], G[k - 1, 1] - b[1], G[k - 1, 2] - b[2]
         w1x, w1y, w1z = G[k, 0] - b[0], G[k, 1] - b[1], G[k, 2] - b[2]
-        _coning_step(q, w0x, w0y, w0z, w1x, w1y, w1z, dt)
-        _dcm(q, C)
+        coning_step(q, w0x, w0y, w0z, w1x, w1y, w1z, dt)
+        dcm(q, C)
         # turn test: calibrated rate about the last estimated vertical (sensor axes),
         # low-passed (tbeta < 1), with hysteresis (thr_off < thr)
         if thr >= 0.0:

@@ -53,11 +53,12 @@ import numpy as np
 from workbench.data.recording import Recording, down_from_quaternion
 from workbench.core.geometry import down_from_roll_pitch
 from workbench.core.validate import choice, positive
+from workbench.core.constants import G0
 
 __all__ = ["PEERS", "NAV_PEERS", "ALL_PEERS", "PeerOutcome", "available", "run_peer",
            "run_peers"]
 
-STANDARD_GRAVITY = 9.80665
+STANDARD_GRAVITY = G0
 
 #: peer name -> Python package it needs.
 PEERS = {

@@ -39,7 +39,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from workbench.data.recording import Recording, geodetic_to_ned, static_mask
-from workbench.evaluation.replay.settings import DEFAULT_SENSOR, sensor_model  # noqa: F401  (re-exported)
+from workbench.data.sensor import DEFAULT_SENSOR, sensor_model  # noqa: F401  (re-exported)
 from workbench.core.validate import positive
 from workbench.core.geometry import down_from_roll_pitch as down_from_euler
 
@@ -160,7 +160,7 @@ def _initial_pva(rec: Recording, lat, lon, alt):
     return pd.Series(vals, index=cols, name=t0), 2.0 if static else 5.0, az_sd, how
 
 
-def _warm_up() -> float:
+def warm_up() -> float:
     """Integrate a few samples so pyins's numba kernels compile; returns the seconds taken.
 
     (pyins's filter itself refuses an empty measurement list, so the strapdown is used.)
@@ -259,7 +259,7 @@ def _time_step(rec: Recording, time_step: float | None) -> float:
 def _levelled(rec: Recording, pva0, how: str):
     """Replace roll/pitch of a reference start by the accelerometer-levelled ones."""
     from workbench.core import geometry
-    from workbench.evaluation.replay.estimators import levelled_down
+    from workbench.data.sensor import levelled_down
 
     if how != "reference":
         raise ValueError(f"{rec.name}: a levelled start needs a reference initial state")
@@ -275,7 +275,7 @@ def _run_pyins(rec: Recording, gnss_valid, time_step: float, start: str) -> Pyin
 
     _check_time(rec)
     time_step = _time_step(rec, time_step)
-    _warm_up()
+    warm_up()
     g = rec.gnss
     lat, lon, alt = _geodetic_fixes(rec)
     pva0, level_sd, az_sd, how = _initial_pva(rec, lat, lon, alt)

@@ -99,12 +99,12 @@ from workbench.evaluation.replay.estimators import (
     InertialEstimator,
     Level1Output,
     Tuning,
-    _Context as _Context,  # the run context, re-exported for workbench.tools.bench
+    Context,  # the run context (workbench.tools.bench builds one)
     closed_deck_budget,
     error_budget,
     level1_configs,
-    realised_biases,
 )
+from workbench.data.sensor import realised_biases
 from workbench.evaluation.replay.levels import (
     REST_ACCEL_TOL,
     REST_GYRO_TOL,
@@ -141,7 +141,7 @@ __all__ = [
     "run_level1", "run_inertial", "gnss_acceleration_ned", "body_from_ned",
     "double_deck_correction", "bias_estimates", "alignment_summary",
     "level2_replay", "realised_biases", "error_budget", "closed_deck_budget", "tune_level1",
-    "replay",
+    "replay", "Context",
     "export_columns", "Tuning", "Level1Output", "Estimator", "BodyFrameEstimator",
     "InertialEstimator", "AccelVertical", "BodyDoubleDeck", "ClosedDoubleDeck", "ESTIMATOR_OBJECTS",
     "gnss_problems", "settled_scores", "DD_CLOSED", "DD_ALIGNMENT_S", "REST_ACCEL_TOL",

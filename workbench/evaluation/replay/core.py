@@ -16,14 +16,14 @@ from workbench.evaluation.replay.estimators import (
     ESTIMATOR_OBJECTS,
     Estimator,
     Tuning,
-    _Context,
+    Context,
     closed_deck_budget,
     error_budget,
-    realised_biases,
 )
+from workbench.data.sensor import realised_biases
 from workbench.evaluation.replay.levels import (
-    _interp_rows,
-    _track_scores,
+    interp_rows,
+    track_scores,
     gnss_problems,
     level2_replay,
 )
@@ -166,7 +166,7 @@ def alignment_summary(res: ReplayResult) -> dict:
     ``sd`` (posterior SDs: ``attitude_deg`` N/E/D, ``gyro_bias_dps``,
     ``accel_bias_mg``, ``velocity_mps``); or ``note`` alone.
     """
-    from workbench.simulation.strapdown import G0
+    from workbench.core.constants import G0
 
     o = res.outputs.get("double_deck")
     if o is None:
@@ -193,7 +193,7 @@ def bias_estimates(res: ReplayResult) -> dict:
     The truth is the recording's realised constant biases (:func:`realised_biases`)
     where it has a full truth, else absent.
     """
-    from workbench.simulation.strapdown import G0
+    from workbench.core.constants import G0
 
     out = {}
     for name, o in res.outputs.items():
@@ -276,9 +276,9 @@ def _run_pyins_peer(rec: Recording, res: ReplayResult, l2_ok: bool,
                        "run_s": p.run_s, "sensor_model": p.sensor_model["source"]}
     if l2_ok:
         tr = rec.reference.track
-        x_ref = _interp_rows(p.gnss_time, tr.time, tr.position_ned)
-        v_ref = _interp_rows(p.gnss_time, tr.time, tr.velocity_ned)
-        res.level2[name] = _track_scores(p.position_ned, p.velocity_ned, x_ref, v_ref)
+        x_ref = interp_rows(p.gnss_time, tr.time, tr.position_ned)
+        v_ref = interp_rows(p.gnss_time, tr.time, tr.velocity_ned)
+        res.level2[name] = track_scores(p.position_ned, p.velocity_ned, x_ref, v_ref)
 
 
 def _level1_peers(rec: Recording, res: "ReplayResult", peers, progress) -> None:
@@ -355,7 +355,7 @@ def replay(rec: Recording, estimators: Iterable[str | Estimator] | None = None,
     elif bad:
         res.notes.append("GNSS unusable (" + "; ".join(bad) + "): level 1 only")
     ests = _resolve(rec, estimators, res.notes)
-    ctx = _Context(rec, res.tuning.config, res.tuning.gyro_delay)
+    ctx = Context(rec, res.tuning.config, res.tuning.gyro_delay)
     for e in ests:
         progress(f"level 1: {e.name}")
         o = ctx.output(e)
@@ -441,8 +441,8 @@ def settled_scores(res: ReplayResult, names: Iterable[str], skip_fraction: float
             keep = (g.time >= rec.time[0]) & (g.time <= rec.time[-1])
             tg = g.time[keep]
             late = tg >= t_cut
-            x_ref = _interp_rows(tg, tr.time, tr.position_ned)
-            v_ref = _interp_rows(tg, tr.time, tr.velocity_ned)
+            x_ref = interp_rows(tg, tr.time, tr.position_ned)
+            v_ref = interp_rows(tg, tr.time, tr.velocity_ned)
             xv = None
             if n == "gnss_alone":
                 xv = g.position_ned[keep], g.velocity_ned[keep]
@@ -457,7 +457,7 @@ def settled_scores(res: ReplayResult, names: Iterable[str], skip_fraction: float
                                for k, v in l2.items()
                                if k in ("kf_full", "kf_reduced", "mc", "mc_tuned")}
             if xv is not None:
-                sc = _track_scores(*xv, x_ref, v_ref, late)
+                sc = track_scores(*xv, x_ref, v_ref, late)
                 s["position_rms_m"], s["velocity_rms_mps"] = (sc["rms_horizontal_m"],
                                                               sc["rms_velocity_mps"])
         out[n] = s

@@ -15,8 +15,8 @@ from workbench.estimators.level1 import Level1Config
 from workbench.evaluation.replay.levels import (
     REST_ACCEL_TOL,
     REST_GNSS_SPEED,
-    _run_inertial,
-    _uniform,
+    inertial_outputs,
+    uniform_imu,
     double_deck_correction,
     gnss_problems,
     run_level1,
@@ -34,8 +34,8 @@ from workbench.evaluation.replay.settings import (
     DEFAULT_ESTIMATOR,
     FLIGHT_CONFIG,
     REF_START_TOL_S,
-    sensor_model,
 )
+from workbench.data.sensor import levelled_down, realised_biases, sensor_model
 
 def level1_configs(rec: Recording, scenario: dict | None = None) -> dict[str, Level1Config]:
     """Level-1 configuration of each body-frame estimator for this recording.
@@ -130,7 +130,7 @@ class Level1Output:
     info: dict = field(default_factory=dict)
 
 
-class _Context:
+class Context:
     """A recording, its level-1 settings and the outputs computed so far (by name)."""
 
     def __init__(self, rec: Recording, config: Level1Config, gyro_delay: float = 0.0):
@@ -164,7 +164,7 @@ class Estimator:
     def unavailable(self, rec: Recording) -> str | None:
         return None
 
-    def run(self, ctx: _Context) -> Level1Output:  # pragma: no cover - abstract
+    def run(self, ctx: Context) -> Level1Output:  # pragma: no cover - abstract
         raise NotImplementedError
 
 
@@ -193,7 +193,7 @@ class BodyFrameEstimator(Estimator):
                                     gate_tau=None)
         return c
 
-    def run(self, ctx: _Context) -> Level1Output:
+    def run(self, ctx: Context) -> Level1Output:
         r = run_level1(ctx.rec, self.config(ctx.config, ctx.level1_noise),
                        gyro_delay=ctx.gyro_delay)
         return Level1Output(r.down, r.turning, r.gyro_bias)
@@ -206,8 +206,8 @@ class InertialEstimator(Estimator):
 
     scheme: bool = False
 
-    def run(self, ctx: _Context) -> Level1Output:
-        d, b0, turning = _run_inertial(ctx.rec, ctx.config, self.scheme, ctx.gyro_delay)
+    def run(self, ctx: Context) -> Level1Output:
+        d, b0, turning = inertial_outputs(ctx.rec, ctx.config, self.scheme, ctx.gyro_delay)
         return Level1Output(d, turning, info={"inertial_gyro_bias_dps": b0})
 
 
@@ -215,7 +215,7 @@ class InertialEstimator(Estimator):
 class AccelVertical(Estimator):
     """The accelerometer vertical ``−f/|f|`` alone."""
 
-    def run(self, ctx: _Context) -> Level1Output:
+    def run(self, ctx: Context) -> Level1Output:
         return Level1Output(ctx.rec.accel_down)
 
 
@@ -232,7 +232,7 @@ class BodyDoubleDeck(Estimator):
         p = gnss_problems(rec)
         return "; ".join(p) if p else None
 
-    def run(self, ctx: _Context) -> Level1Output:
+    def run(self, ctx: Context) -> Level1Output:
         first = ESTIMATOR_OBJECTS[self.first_pass]
         corr = double_deck_correction(ctx.rec, ctx.output(first).down)
         r = run_level1(ctx.rec, first.config(ctx.config, ctx.level1_noise),
@@ -260,7 +260,7 @@ class ClosedDoubleDeck(Estimator):
     acceleration); initial gyro bias from an initial rest when there is one.
     The alignment fits the gyro and accelerometer biases and the initial attitude to
     the GNSS velocity (noise figures from
-    :func:`workbench.evaluation.replay.settings.sensor_model`);
+    :func:`workbench.data.sensor.sensor_model`);
     the deck runs unaligned up to the window's end (what a real-time system shows
     meanwhile) and from there on from the aligned attitude and biases.
 
@@ -281,15 +281,16 @@ class ClosedDoubleDeck(Estimator):
             return "needs GNSS velocity"
         return "; ".join(p) if p else None
 
-    def run(self, ctx: _Context) -> Level1Output:
+    def run(self, ctx: Context) -> Level1Output:
         from workbench.data.recording import static_mask
         from workbench.core import geometry as kin
         from workbench.estimators.double_deck import alignment
-        from workbench.estimators.double_deck.engine import estimate_double_deck, normal_gravity
+        from workbench.core.constants import G0, normal_gravity
+        from workbench.estimators.double_deck.engine import estimate_double_deck
         from workbench.estimators.level1.inertial import initial_rest_bias
 
         rec = ctx.rec
-        tu, g, a, idx = _uniform(rec)
+        tu, g, a, idx = uniform_imu(rec)
         ref = rec.reference
         C0 = None
         start = "first specific force, sensor x axis as north"
@@ -314,7 +315,7 @@ class ClosedDoubleDeck(Estimator):
         rest &= np.interp(tu, rec.gnss.time, speed) < REST_GNSS_SPEED
         b0 = initial_rest_bias(g, rest, rec.rate_hz)
         org = rec.gnss.origin
-        grav = normal_gravity(float(org[0]), float(org[2])) if org is not None else 9.80665
+        grav = normal_gravity(float(org[0]), float(org[2])) if org is not None else G0
         kw = {**DD_CLOSED, **self.settings}
         gnss = (rec.gnss.time, rec.gnss.velocity_ned)
         W = self.alignment_s
@@ -421,51 +422,6 @@ ESTIMATOR_OBJECTS: dict[str, Estimator] = {
 
 # ------------------------------------------------------------------------------ error budget
 
-def realised_biases(rec: Recording) -> tuple[np.ndarray, np.ndarray]:
-    """Constant gyro and accelerometer biases of a recording with a full truth (NaveGo).
-
-    True body rate from consecutive reference quaternions,
-    ``ω_k = rotvec(q_kᵀ ⊗ q_{k+1})/Δt`` (at mid-interval), true specific force
-    ``f = C_nbᵀ(a_n − g_n)`` with ``a_n`` the central difference of the reference
-    NED velocity; biases = mean of measured minus true (rad/s, m/s²), shape (3,) each.
-    """
-    from workbench.core import geometry as kin
-    from workbench.simulation.strapdown import G0
-
-    ref = rec.reference
-    if ref is None or ref.quaternion is None or ref.track is None or \
-            ref.track.velocity_ned is None or not np.array_equal(ref.time, rec.time):
-        raise ValueError(f"{rec.name}: realised biases need a truth quaternion and velocity "
-                         f"at the IMU samples")
-    q = ref.quaternion
-    dq = kin.quat_multiply(kin.quat_conjugate(q[:-1]), q[1:])
-    dt = np.diff(rec.time)[:, None]
-    w_true = kin.quat_to_rotvec(dq) / dt
-    w_meas = 0.5 * (rec.gyro[:-1] + rec.gyro[1:])
-    bg = np.mean(w_meas - w_true, axis=0)
-    v = ref.track.velocity_ned
-    a_n = np.gradient(v, rec.time, axis=0)
-    a_n[:, 2] -= G0
-    C = kin.quat_to_dcm(q)
-    f_true = np.einsum("nji,nj->ni", C, a_n)
-    ba = np.mean((rec.accel - f_true)[1:-1], axis=0)
-    return bg, ba
-
-
-def levelled_down(rec: Recording) -> np.ndarray:
-    """The down a static levelling of the accelerometer gives at the first sample.
-
-    ``d = (g d_ref − b_a)/|g d_ref − b_a|`` (sensor axes, shape (3,)), ``d_ref`` the
-    reference down at the first IMU sample, ``b_a`` the realised accelerometer bias
-    (:func:`realised_biases`: recordings with a full truth only): the initial tilt of
-    a real flight, which carries the accelerometer bias.
-    """
-    from workbench.simulation.strapdown import G0
-
-    d = G0 * rec.reference_down_imu[0] - realised_biases(rec)[1]
-    return d / np.linalg.norm(d)
-
-
 def error_budget(rec: Recording, down: dict, config: Level1Config,
                  estimator: "Estimator | str" = DEFAULT_ESTIMATOR) -> dict:
     """Error budget of one estimator (default: the default) on a recording with truth.
@@ -479,7 +435,7 @@ def error_budget(rec: Recording, down: dict, config: Level1Config,
     ``without_both_deg`` — the same estimator re-run with the realised biases
     removed from the sensors (what is left is noise, dynamics and turns).
     """
-    from workbench.simulation.strapdown import G0
+    from workbench.core.constants import G0
 
     est = ESTIMATOR_OBJECTS[estimator] if isinstance(estimator, str) else estimator
     bg, ba = realised_biases(rec)
@@ -503,7 +459,7 @@ def error_budget(rec: Recording, down: dict, config: Level1Config,
                           ("without_accel_bias_deg", (0.0, ba)),
                           ("without_both_deg", (bg, ba))):
         r2 = dataclasses.replace(rec, gyro=rec.gyro - og, accel=rec.accel - oa)
-        d = est.run(_Context(r2, config)).down
+        d = est.run(Context(r2, config)).down
         out[key] = deg(metrics.inclination_rms(d, ref, m))
     return out
 
@@ -547,7 +503,7 @@ def closed_deck_budget(rec: Recording, skip_fraction: float = 0.1,
         No full truth (quaternion and velocity at the IMU samples), or no usable GNSS
         velocity for the closed double deck.
     """
-    from workbench.simulation.strapdown import G0
+    from workbench.core.constants import G0
 
     bg, ba = realised_biases(rec)
     base = ESTIMATOR_OBJECTS["double_deck"]
@@ -571,7 +527,7 @@ def closed_deck_budget(rec: Recording, skip_fraction: float = 0.1,
             "levelled_start_deg": (rec, dataclasses.replace(base, start="levelled"))}
     out = {"estimator": base.name, "skip_fraction": float(skip_fraction)}
     for key, (r2, est) in runs.items():
-        o = as_run if est is None else est.run(_Context(r2, FLIGHT_CONFIG))
+        o = as_run if est is None else est.run(Context(r2, FLIGHT_CONFIG))
         if key == "as_run_deg":
             as_run = o
         out[key] = float(np.rad2deg(metrics.inclination_rms(o.down, ref, m)))

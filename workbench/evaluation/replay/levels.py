@@ -31,7 +31,7 @@ if TYPE_CHECKING:
 
 # ------------------------------------------------------------------------------ level 1
 
-def _uniform(rec: Recording) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+def uniform_imu(rec: Recording) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
     """(t, gyro, accel, idx): the IMU on a uniform grid; ``idx`` maps samples to the grid.
 
     ``idx`` is None when the recording is already uniform (within 1e-3 of the mean step).
@@ -73,7 +73,7 @@ def run_level1(rec: Recording, config: Level1Config, accel_correction: np.ndarra
     Level1Result
         ``down``, ``gyro_bias`` shape (n, 3), ``turning`` shape (n,), at ``rec.time``.
     """
-    tu, g, a, idx = _uniform(rec)
+    tu, g, a, idx = uniform_imu(rec)
     g = geometry.advance_samples(tu, g, gyro_delay) if gyro_delay else g
     if gyro_offset is not None:
         g = g - np.asarray(gyro_offset, float)
@@ -115,7 +115,7 @@ def run_inertial(rec: Recording, config: Level1Config, scheme: bool = False,
     for the scheme, the turn threshold and the calibration time constant; the gyro is
     advanced by ``gyro_delay`` (s) after the rest is found on the samples as measured.
     """
-    d, b, _ = _run_inertial(rec, config, scheme, gyro_delay)
+    d, b, _ = inertial_outputs(rec, config, scheme, gyro_delay)
     return d, b
 
 
@@ -174,7 +174,7 @@ def double_deck_correction(rec: Recording, down: np.ndarray, gnss=None) -> np.nd
 
 # ------------------------------------------------------------------------------ level 2
 
-def _interp_rows(t_new, t, x):
+def interp_rows(t_new, t, x):
     return np.stack([np.interp(t_new, t, x[:, i]) for i in range(x.shape[1])], axis=-1)
 
 
@@ -312,27 +312,27 @@ def level2_replay(rec: Recording, down: np.ndarray, outage_windows: Iterable = (
     xg, vg = g.position_ned[keep], g.velocity_ned[keep]
     roll, pitch = geometry.roll_pitch_from_down(down)
     yaw = _reference_yaw(rec)
-    tu, _, a, idx = _uniform(rec)
+    tu, _, a, idx = uniform_imu(rec)
     att = np.stack([roll, pitch, yaw], -1)
     if idx is not None:   # gapped/jittered IMU: strapdown on the level-1 grid (as level 1 runs)
-        att = _interp_rows(tu, rec.time, np.unwrap(att, axis=0))
+        att = interp_rows(tu, rec.time, np.unwrap(att, axis=0))
     dt = float((tu[-1] - tu[0]) / (tu.size - 1))
     if ins_start is None:
         ins_start = "reference" if tr.time[0] <= rec.time[0] + REF_START_TOL_S and \
             tr.velocity_ned is not None else "gnss"
     if ins_start == "reference":   # where python-ins starts (its reference initial state)
-        r0 = _interp_rows([rec.time[0]], tr.time, tr.position_ned)[0]
-        v0 = _interp_rows([rec.time[0]], tr.time, tr.velocity_ned)[0]
+        r0 = interp_rows([rec.time[0]], tr.time, tr.position_ned)[0]
+        v0 = interp_rows([rec.time[0]], tr.time, tr.velocity_ned)[0]
     elif ins_start == "gnss":
-        r0 = _interp_rows([rec.time[0]], tg, xg)[0]
-        v0 = _interp_rows([rec.time[0]], tg, vg)[0]
+        r0 = interp_rows([rec.time[0]], tg, xg)[0]
+        v0 = interp_rows([rec.time[0]], tg, vg)[0]
     else:
         raise ValueError(f"ins_start must be 'reference', 'gnss' or None, got {ins_start!r}")
     if accel_bias is not None:   # the level-1 accelerometer-bias estimate, removed first
-        a = a - (accel_bias if idx is None else _interp_rows(tu, rec.time, accel_bias))
+        a = a - (accel_bias if idx is None else interp_rows(tu, rec.time, accel_bias))
     r_ins, v_ins = strapdown_ned(dt, a, att, r0, v0)
-    xi, vi = _interp_rows(tg, tu, r_ins), _interp_rows(tg, tu, v_ins)
-    x_ref, v_ref = _interp_rows(tg, tr.time, tr.position_ned), _interp_rows(tg, tr.time,
+    xi, vi = interp_rows(tg, tu, r_ins), interp_rows(tg, tu, v_ins)
+    x_ref, v_ref = interp_rows(tg, tr.time, tr.position_ned), interp_rows(tg, tr.time,
                                                                             tr.velocity_ned)
     # per horizontal axis: z[axis, epoch, (Z1, Z2)]
     z = np.stack([np.stack([xi[:, i] - xg[:, i], vi[:, i] - vg[:, i]], -1) for i in (0, 1)])
@@ -349,7 +349,7 @@ def level2_replay(rec: Recording, down: np.ndarray, outage_windows: Iterable = (
     dtg = float(np.median(np.diff(tg)))
 
     def score(xh, vh, mask=None):
-        return _track_scores(xh, vh, x_ref, v_ref, late if mask is None else mask & late)
+        return track_scores(xh, vh, x_ref, v_ref, late if mask is None else mask & late)
 
     out = {}
     ends = [float(w[1]) for w in outage_windows]
@@ -368,7 +368,7 @@ def level2_replay(rec: Recording, down: np.ndarray, outage_windows: Iterable = (
     return out, noise
 
 
-def _track_scores(xh, vh, x_ref, v_ref, mask=None) -> dict:
+def track_scores(xh, vh, x_ref, v_ref, mask=None) -> dict:
     """Horizontal position/velocity RMS (m, m/s) and max (m) against the reference."""
     ex = np.linalg.norm(xh[:, :2] - x_ref[:, :2], axis=1)
     ev = np.linalg.norm(vh[:, :2] - v_ref[:, :2], axis=1)
@@ -449,7 +449,7 @@ def tune_level1(recs: list[Recording], grid: dict | None = None,
 
 
 
-def _run_inertial(rec: Recording, config: Level1Config, scheme: bool, gyro_delay: float = 0.0):
+def inertial_outputs(rec: Recording, config: Level1Config, scheme: bool, gyro_delay: float = 0.0):
     """(down, start-up bias deg/s or None, turning or None) of the frame-I estimators."""
     from workbench.data.recording import static_mask
     from workbench.estimators.level1.inertial import (
@@ -458,7 +458,7 @@ def _run_inertial(rec: Recording, config: Level1Config, scheme: bool, gyro_delay
         initial_rest_bias,
     )
 
-    tu, g, a, idx = _uniform(rec)
+    tu, g, a, idx = uniform_imu(rec)
     rest = static_mask(g, a, rec.rate_hz, gyro_tol=REST_GYRO_TOL, accel_tol=REST_ACCEL_TOL)
     bias = initial_rest_bias(g, rest, rec.rate_hz)
     if gyro_delay:   # after the rest test: extrapolation raises the per-sample noise
@@ -501,7 +501,7 @@ def identify_gyro_delay(recs: list[Recording], config: Level1Config,
     costs = {}
     for c in grid:
         c = float(c)
-        e = [metrics.inclination_rms(_run_inertial(r, config, True, c * dt)[0],
+        e = [metrics.inclination_rms(inertial_outputs(r, config, True, c * dt)[0],
                                      r.reference_down_imu, r.scored_mask) for r in recs]
         costs[c] = float(np.rad2deg(np.sqrt(np.mean(np.square(e)))))
     best = min(costs, key=costs.get)      # the first of least cost: the smaller delay

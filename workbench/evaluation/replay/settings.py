@@ -74,31 +74,6 @@ DD_FILTER, DD_T = "paper3", 0.5
 BUDGET_TURN_RATE = float(np.deg2rad(5.0))
 
 
-#: A-priori sensor model when the recording has none (MPU-6050 datasheet, data README):
-#: gyro noise density 0.005 deg/s/√Hz, accelerometer 400 µg/√Hz; bias standard
-#: deviations 0.5 deg/s (residual after a static calibration) and 50 mg.
-DEFAULT_SENSOR = {"gyro_noise": np.deg2rad(0.005), "accel_noise": 400e-6 * 9.80665,
-                  "gyro_bias_sd": np.deg2rad(0.5), "accel_bias_sd": 0.05 * 9.80665}
-
-
-def sensor_model(rec) -> dict:
-    """Noise densities N (two-sided S = N²) and bias SDs of a recording's IMU, with their source.
-
-    What python-ins and the closed double deck's in-motion alignment are given.
-
-    NaveGo recordings carry their simulation's error model (``arw``, ``vrw`` in
-    rad/s/√Hz and m/s²/√Hz; ``gb_sta``, ``ab_sta``); others get :data:`DEFAULT_SENSOR`.
-    """
-    err = rec.metadata.get("sensor_errors") or {}
-    if all(k in err for k in ("arw", "vrw", "gb_sta", "ab_sta")):
-        m = {"gyro_noise": float(np.max(err["arw"])), "accel_noise": float(np.max(err["vrw"])),
-             "gyro_bias_sd": float(np.max(err["gb_sta"])),
-             "accel_bias_sd": float(np.max(err["ab_sta"]))}
-        return {**m, "source": "the recording's sensor error model (arw, vrw, gb_sta, ab_sta)"}
-    return {**{k: float(v) for k, v in DEFAULT_SENSOR.items()},
-            "source": "a priori MPU-6050 datasheet figures"}
-
-
 def data_dir(root: str | Path | None = None) -> Path:
     """The shared recordings folder: ``$WORKBENCH_DATA``, else ``<root>/../shared/data``.
 

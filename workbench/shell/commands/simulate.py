@@ -26,7 +26,7 @@ def run(args) -> dict:
     from tqdm import tqdm
 
     from workbench.scenario import load_scenario
-    from workbench.simulation import montecarlo
+    from workbench.simulation import montecarlo, montecarlo_level2
 
     if args.runs < 1:
         raise ValueError(f"--runs must be at least 1, got {args.runs}")
@@ -42,7 +42,8 @@ def run(args) -> dict:
         bar.refresh()
 
     try:
-        fn = montecarlo.simulate_level1 if args.level == "level1" else montecarlo.simulate_level2
+        fn = (montecarlo.simulate_level1 if args.level == "level1"
+              else montecarlo_level2.simulate_level2)
         out = fn(sc, args.runs, args.seed, progress=progress, workers=args.workers)
     finally:
         bar.close()

@@ -40,7 +40,7 @@ def _fig_flight(res):
     """Tilt error over time (double deck, pyins, VQF) and bias estimates against the truth."""
     import matplotlib.pyplot as plt
 
-    from workbench.simulation.strapdown import G0
+    from workbench.core.constants import G0
 
     rec = res.recording
     fig, ax = plt.subplots(3, 1, figsize=(8, 6.2), sharex=True)

@@ -227,7 +227,7 @@ int main(int argc, char **argv)
 """
 
 
-def _compiler_version(cc: str) -> str:
+def compiler_version(cc: str) -> str:
     try:
         p = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30)
     except (OSError, subprocess.TimeoutExpired) as exc:
@@ -409,7 +409,7 @@ def check_export(level1: InertialDesign, level2: Level2Design, level2_kf: Level2
     if not (math.isfinite(duration_s) and duration_s > 0):
         raise ValueError(f"duration_s must be positive and finite, got {duration_s!r}")
     cc = find_compiler()
-    version = _compiler_version(cc)
+    version = compiler_version(cc)
     if recording is None:
         t, g, a = simulated_imu(scenario, level1.rate_hz, seed, duration_s)
         bias = np.zeros(3)

@@ -43,6 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from workbench.core.validate import choice, positive
+from workbench.core.constants import G0
 
 __all__ = ["InertialDesign", "Level2Design", "Provenance", "LEVEL1_ESTIMATORS",
            "scenario_provenance", "inertial_design", "design_from_config", "level2_designs"]
@@ -117,7 +118,7 @@ class InertialDesign:
     angle_gate: float | None = None
     gate_timeout: float | None = None
     gate_tau: float | None = None
-    gravity: float = 9.80665
+    gravity: float = G0
     notes: tuple[str, ...] = field(default=(), compare=False)
 
     @property
