@@ -73,9 +73,10 @@ PEERS = {
 
 #: Navigation peers: full INS/GNSS filters run at both levels by :func:`workbench.replay.replay`
 #: on recordings with GNSS (:mod:`workbench.peers_pyins`); name -> package.
-#: ``pyins_levelled`` is pyins started with accelerometer-levelled roll/pitch
-#: (``run_pyins(start="levelled")``, recordings with a full truth).
-NAV_PEERS = {"pyins": "pyins", "pyins_levelled": "pyins"}
+#: ``pyins`` starts from the aircraft's own data; ``pyins_oracle`` is the diagnostic
+#: started from the reference (``run_pyins(start="reference")``): the upper anchor,
+#: shown apart, never a verdict.
+NAV_PEERS = {"pyins": "pyins", "pyins_oracle": "pyins"}
 #: Every peer name :func:`workbench.replay.replay` accepts.
 ALL_PEERS = (*PEERS, *NAV_PEERS)
 

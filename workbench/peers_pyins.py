@@ -21,13 +21,17 @@ Conventions (checked by the tests on a static segment and a synthetic rotation):
   dropped; the index must be float seconds and increasing, otherwise pyins fails
   deep inside pandas — :func:`run_pyins` checks this first and says what is wrong.
 
-Initial state (:attr:`PyinsResult.initialisation`): ``"reference"`` — the
-recording's reference position, velocity and attitude at the first IMU sample
-(NaveGo truth); ``"gnss+static alignment"`` — position and velocity of the first
-fix, roll/pitch levelled from the mean specific force over an initial rest,
-heading from the reference if it has one, else 0 with a 180° standard deviation;
-``"gnss+in-motion alignment"`` — no initial rest: roll/pitch from the first
-0.5 s of specific force (assumed unaccelerated) and heading from the GNSS course.
+Initial state (:attr:`PyinsResult.initialisation`), from what the aircraft has
+(``start="aircraft"``, the default): ``"gnss+static alignment"`` — position and
+velocity of the GNSS at the first IMU sample, roll/pitch levelled from the mean
+specific force over an initial rest, heading from the GNSS course of the first fix
+faster than 2 m/s (10° standard deviation; 0 with 180° when there is none);
+``"gnss+in-motion alignment"`` — no initial rest: roll/pitch from the first 0.5 s of
+specific force (assumed unaccelerated), the same heading.  The sensor model is the
+log's own (:func:`workbench.data.sensor_model.sensor_model`).  ``start="reference"``
+is the diagnostic ``pyins_oracle``: the recording's reference position, velocity and
+attitude at the first IMU sample and the file's own error model where it has one
+(a simulator's truth) — the upper anchor, never a verdict.
 """
 
 from __future__ import annotations
@@ -39,11 +43,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from workbench.data.recording import Recording, geodetic_to_ned, static_mask
-from workbench.replay.settings import DEFAULT_SENSOR, sensor_model  # noqa: F401  (re-exported)
+from workbench.data.sensor_model import file_sensor_model, sensor_model
 from workbench.validate import positive
 from workbench.geometry import down_from_roll_pitch as down_from_euler
 
-__all__ = ["PYINS_MISSING", "PyinsResult", "pyins_available", "run_pyins", "sensor_model"]
+__all__ = ["PYINS_MISSING", "PyinsResult", "pyins_available", "run_pyins", "START_MODES"]
+
+#: Initial states of :func:`run_pyins`.
+START_MODES = ("aircraft", "reference")
 
 #: The note given when the package is absent.
 PYINS_MISSING = "not installed (pip install .[peers])"
@@ -120,7 +127,7 @@ def _check_time(rec: Recording) -> None:
                          f"({t[0]:.3f} s): pyins starts at the first IMU sample")
 
 
-def _initial_pva(rec: Recording, lat, lon, alt):
+def _initial_pva(rec: Recording, lat, lon, alt, start: str = "aircraft"):
     """(pva Series named by the first IMU time, level_sd_deg, azimuth_sd_deg, how)."""
     import pandas as pd
 
@@ -128,9 +135,13 @@ def _initial_pva(rec: Recording, lat, lon, alt):
     g = rec.gnss
     ref = rec.reference
     cols = ["lat", "lon", "alt", "VN", "VE", "VD", "roll", "pitch", "heading"]
-    tr = None if ref is None else ref.track
-    if ref is not None and ref.roll is not None and ref.yaw is not None and tr is not None \
-            and tr.lat is not None and tr.velocity_ned is not None:
+    if start == "reference":
+        tr = None if ref is None else ref.track
+        if ref is None or ref.roll is None or ref.yaw is None or tr is None \
+                or tr.lat is None or tr.velocity_ned is None:
+            raise ValueError(f"{rec.name}: a reference start needs the reference's attitude, "
+                             f"geodetic position and velocity")
+
         def at(x, tt=ref.time):
             return float(np.interp(t0, tt, x))
         vals = [np.rad2deg(at(tr.lat, tr.time)), np.rad2deg(at(tr.lon, tr.time)), at(tr.h, tr.time),
@@ -147,12 +158,12 @@ def _initial_pva(rec: Recording, lat, lon, alt):
     f = rec.accel[:k].mean(axis=0)
     roll = np.arctan2(-f[1], -f[2])
     pitch = np.arctan2(f[0], np.hypot(f[1], f[2]))
-    if ref is not None and ref.yaw is not None:
-        head, az_sd = float(np.interp(t0, ref.time, np.unwrap(ref.yaw))), 5.0
+    fast = np.hypot(v[:, 0], v[:, 1]) > 2.0
+    if fast.any():
+        j = int(np.argmax(fast))
+        head, az_sd = float(np.arctan2(v[j, 1], v[j, 0])), 10.0
     else:
-        j = int(np.argmax(np.hypot(v[:, 0], v[:, 1]) > 2.0))
-        head = float(np.arctan2(v[j, 1], v[j, 0]))
-        az_sd = 10.0 if np.hypot(v[j, 0], v[j, 1]) > 2.0 else 180.0
+        head, az_sd = 0.0, 180.0
     vals = [*(float(np.interp(t0, g.time, x)) for x in (lat, lon, alt)),
             *(float(np.interp(t0, g.time, v[:, i])) for i in range(3)),
             np.rad2deg(roll), np.rad2deg(pitch), np.rad2deg(head)]
@@ -213,7 +224,8 @@ def _one_blas_thread():
 
 
 def run_pyins(rec: Recording, gnss_valid: np.ndarray | None = None,
-              time_step: float | None = None, start: str = "reference") -> PyinsResult:
+              time_step: float | None = None, start: str = "aircraft",
+              notes: list | None = None) -> PyinsResult:
     """Run python-ins's feedback EKF on a recording with GNSS (see the module docstring).
 
     Parameters
@@ -227,13 +239,13 @@ def run_pyins(rec: Recording, gnss_valid: np.ndarray | None = None,
         (at most 1 s), one propagation per fix.  On NaveGo ``imu1`` (5 Hz fixes) 0.2 s
         against 0.1 s: tilt 0.10601° against 0.10603°, position and velocity RMS equal
         to 1e-5, final biases equal to 1e-6 relative, in 33.6 s instead of 44.2 s.
-    start : {"reference", "levelled"}
-        ``"reference"``: the initial state of the module docstring.  ``"levelled"``:
-        the reference's position, velocity and heading, but roll and pitch from
-        levelling the accelerometer at rest, ``d = (g d_ref − b_a)/|·|`` with the
-        realised bias ``b_a`` (:func:`workbench.replay.realised_biases`), and a 2°
-        level standard deviation: the start of a real flight, whose initial tilt
-        carries the accelerometer bias (recordings with a full truth only).
+    start : {"aircraft", "reference"}
+        The initial state and sensor model of the module docstring: the aircraft's
+        own data, or (a diagnostic, ``pyins_oracle``) the reference and the file's
+        error model.
+    notes : list, optional
+        Receives a note for each of the file's error-model fields that is negative,
+        missing or not finite (``start="reference"``).
 
     Raises
     ------
@@ -241,12 +253,12 @@ def run_pyins(rec: Recording, gnss_valid: np.ndarray | None = None,
         pyins missing, no or too few GNSS fixes, unordered time stamps, or pyins
         failing (its message is passed on with the step that failed).
     """
-    if start not in ("reference", "levelled"):
-        raise ValueError(f"start must be 'reference' or 'levelled', got {start!r}")
+    if start not in START_MODES:
+        raise ValueError(f"start must be one of {', '.join(START_MODES)}, got {start!r}")
     if pyins_available() is not None:
         raise ValueError(f"pyins: {PYINS_MISSING}")
     with _object_labels():
-        return _run_pyins(rec, gnss_valid, time_step, start)
+        return _run_pyins(rec, gnss_valid, time_step, start, notes)
 
 
 def _time_step(rec: Recording, time_step: float | None) -> float:
@@ -256,20 +268,8 @@ def _time_step(rec: Recording, time_step: float | None) -> float:
     return min(float(np.median(np.diff(rec.gnss.time))), 1.0)   # >= 2 increasing fixes
 
 
-def _levelled(rec: Recording, pva0, how: str):
-    """Replace roll/pitch of a reference start by the accelerometer-levelled ones."""
-    from workbench import geometry
-    from workbench.replay.estimators import levelled_down
-
-    if how != "reference":
-        raise ValueError(f"{rec.name}: a levelled start needs a reference initial state")
-    roll, pitch = geometry.roll_pitch_from_down(levelled_down(rec)[None])
-    pva0 = pva0.copy()
-    pva0["roll"], pva0["pitch"] = np.rad2deg(roll[0]), np.rad2deg(pitch[0])
-    return pva0, 2.0, "reference position/velocity/heading, accelerometer-levelled roll/pitch"
-
-
-def _run_pyins(rec: Recording, gnss_valid, time_step: float, start: str) -> PyinsResult:
+def _run_pyins(rec: Recording, gnss_valid, time_step: float, start: str,
+               notes: list | None) -> PyinsResult:
     import pandas as pd
     from pyins import filters, inertial_sensor, measurements, strapdown
 
@@ -278,9 +278,7 @@ def _run_pyins(rec: Recording, gnss_valid, time_step: float, start: str) -> Pyin
     _warm_up()
     g = rec.gnss
     lat, lon, alt = _geodetic_fixes(rec)
-    pva0, level_sd, az_sd, how = _initial_pva(rec, lat, lon, alt)
-    if start == "levelled":
-        pva0, level_sd, how = _levelled(rec, pva0, how)
+    pva0, level_sd, az_sd, how = _initial_pva(rec, lat, lon, alt, start)
     t = np.asarray(rec.time, float)
     imu = pd.DataFrame(np.hstack([rec.gyro, rec.accel]), index=pd.Index(t, name="time"),
                        columns=["gyro_x", "gyro_y", "gyro_z", "accel_x", "accel_y", "accel_z"])
@@ -289,14 +287,14 @@ def _run_pyins(rec: Recording, gnss_valid, time_step: float, start: str) -> Pyin
     if gnss_valid is not None:
         use &= np.asarray(gnss_valid, bool)
     tg = g.time[use]
-    sx = 5.0 if g.position_std is None else float(np.mean(np.atleast_1d(g.position_std)[:2]))
-    sv = 0.1 if g.velocity_std is None else float(np.mean(np.atleast_1d(g.velocity_std)[:2]))
+    sx = g.horizontal_sigma("position") or 5.0
+    sv = g.horizontal_sigma("velocity") or 0.1
     meas = [measurements.Position(pd.DataFrame({"lat": lat[use], "lon": lon[use],
                                                 "alt": alt[use]}, index=tg), sx)]
     if g.velocity_ned is not None:
         meas.append(measurements.NedVelocity(pd.DataFrame(
             g.velocity_ned[use], index=tg, columns=["VN", "VE", "VD"]), sv))
-    sm = sensor_model(rec)
+    sm = (file_sensor_model(rec, notes) if start == "reference" else None) or sensor_model(rec)
     gm = inertial_sensor.EstimationModel(bias_sd=sm["gyro_bias_sd"], noise=sm["gyro_noise"])
     am = inertial_sensor.EstimationModel(bias_sd=sm["accel_bias_sd"], noise=sm["accel_noise"])
     t_start = _time.perf_counter()
@@ -326,9 +324,13 @@ def _run_pyins(rec: Recording, gnss_valid, time_step: float, start: str) -> Pyin
     pos = geodetic_to_ned(np.deg2rad(lla[:, 0]), np.deg2rad(lla[:, 1]), lla[:, 2], origin)
     vel = np.stack([np.interp(tgs, tt, traj[c].to_numpy(float)) for c in ("VN", "VE", "VD")],
                    -1)
+    bias = {}
+    for key, frame in (("gyro", out.gyro), ("accel", out.accel)):
+        cols = [c for c in ("bias_x", "bias_y", "bias_z") if c in frame]
+        bias[key] = frame[cols].to_numpy(float) if len(cols) == 3 else \
+            np.full((len(frame.index), 3), np.nan)   # pyins kept no bias state
     return PyinsResult(
         down=d, gnss_time=tgs, position_ned=pos, velocity_ned=vel,
         bias_time=out.gyro.index.to_numpy(float),
-        gyro_bias=out.gyro[["bias_x", "bias_y", "bias_z"]].to_numpy(float),
-        accel_bias=out.accel[["bias_x", "bias_y", "bias_z"]].to_numpy(float),
+        gyro_bias=bias["gyro"], accel_bias=bias["accel"],
         initialisation=how, sensor_model=sm, run_s=run_s)

@@ -24,10 +24,17 @@ Optional columns (empty cells allowed where marked *):
 ``gnss_lat_rad, gnss_lon_rad, gnss_h_m``            * GNSS fix (rows without a fix left empty)
 ``gnss_n_m, gnss_e_m, gnss_d_m``                    * GNSS position, local NED
 ``gnss_vn_m_s, gnss_ve_m_s, gnss_vd_m_s``           * GNSS velocity NED
+``gnss_std_n_m, gnss_std_e_m, gnss_std_d_m``        * one-sigma position error the receiver states
+``gnss_std_vn_m_s, gnss_std_ve_m_s, gnss_std_vd_m_s``  * one-sigma velocity error it states
 ================================================  =========================================
 
 Metadata keys: ``sensor_frame`` (``FRD`` marks body FRD axes; any other text is
-kept as the description), ``name``, ``reference_source``.
+kept as the description), ``name``, ``reference_source``, ``time_origin_s`` (the
+log's own time stamp of ``time_s = 0``).
+
+:func:`write_csv` writes any :class:`Recording` in this schema (with or without its
+reference), every number to 17 significant digits so that reading it back gives the
+same bits.
 
 Units
 -----
@@ -57,7 +64,7 @@ from workbench.data.recording import (
 from workbench.geometry import down_from_roll_pitch, euler_to_quat
 from workbench.processes import reraise_interrupt
 
-__all__ = ["read_csv", "REQUIRED_COLUMNS", "OPTIONAL_COLUMNS", "STANDARD_GRAVITY"]
+__all__ = ["read_csv", "write_csv", "REQUIRED_COLUMNS", "OPTIONAL_COLUMNS", "STANDARD_GRAVITY"]
 
 STANDARD_GRAVITY = 9.80665
 REQUIRED_COLUMNS = ("time_s", "gyro_x_rad_s", "gyro_y_rad_s", "gyro_z_rad_s",
@@ -68,8 +75,10 @@ _DOWN = ("ref_down_x", "ref_down_y", "ref_down_z")
 _GEO = ("gnss_lat_rad", "gnss_lon_rad", "gnss_h_m")
 _GPOS = ("gnss_n_m", "gnss_e_m", "gnss_d_m")
 _GVEL = ("gnss_vn_m_s", "gnss_ve_m_s", "gnss_vd_m_s")
+_GSTD = ("gnss_std_n_m", "gnss_std_e_m", "gnss_std_d_m")
+_GVSTD = ("gnss_std_vn_m_s", "gnss_std_ve_m_s", "gnss_std_vd_m_s")
 OPTIONAL_COLUMNS = (*_QUAT["NED"], *_QUAT["ENU"], *_EULER, *_DOWN, "score", "accel_clipped",
-                    "gyro_clipped", *_GEO, *_GPOS, *_GVEL)
+                    "gyro_clipped", *_GEO, *_GPOS, *_GVEL, *_GSTD, *_GVSTD)
 _ALL = REQUIRED_COLUMNS + OPTIONAL_COLUMNS
 
 # (regex on a column name, canonical unit suffix, {other unit suffix: factor to SI})
@@ -185,7 +194,20 @@ def read_csv(path: str | Path, convert_units: bool = False) -> Recording:
         gyro=gyro[sel], accel=accel[sel], rate_hz=rate,
         sensor_frame="body FRD (x forward, y right, z down)" if frd else frame_txt, frd=frd,
         gnss=gnss, reference=reference, score=score, accel_clipped=aclip, gyro_clipped=gclip,
-        issues=tuple(issues), metadata={"time_origin_s": float(t0), "csv_metadata": meta})
+        issues=tuple(issues), metadata={"time_origin_s": _time_origin(path, meta, t0),
+                                        "csv_metadata": meta})
+
+
+def _time_origin(path, meta: dict, t0: float) -> float:
+    """The log's own time stamp of ``time_s = 0``: ``t0`` plus the ``time_origin_s``
+    metadata when given."""
+    if "time_origin_s" not in meta:
+        return float(t0)
+    try:
+        return float(meta["time_origin_s"]) + float(t0)
+    except ValueError:
+        raise ValueError(f"{path}: metadata time_origin_s is not a number: "
+                         f"{meta['time_origin_s']!r}") from None
 
 
 def _read_text(path: Path) -> str:
@@ -350,4 +372,99 @@ def _csv_gnss(col, sel, time, issues):
         kw["position_ned"] = np.stack([col[c][sel][fix] for c in _GPOS], 1)
     if has_vel:
         kw["velocity_ned"] = np.stack([col[c][sel][fix] for c in _GVEL], 1)
+    for key, names in (("position_std", _GSTD), ("velocity_std", _GVSTD)):
+        if all(c in col for c in names):
+            v = np.stack([col[c][sel][fix] for c in names], 1)
+            # one figure for the whole log is kept as one row (as the readers of
+            # receivers that state a constant accuracy do)
+            kw[key] = v[0].copy() if np.all(v == v[0]) else v
     return Track(**kw)
+
+
+def _fmt(x: np.ndarray) -> np.ndarray:
+    """Numbers as text, 17 significant digits (exact round trip), '' for NaN."""
+    out = np.char.mod("%.17g", np.asarray(x, float))
+    out[~np.isfinite(x)] = ""
+    return out
+
+
+def write_csv(rec: Recording, path: str | Path, reference: bool = True) -> Path:
+    """Write ``rec`` in this module's schema; :func:`read_csv` reads back the same bits.
+
+    Parameters
+    ----------
+    rec : Recording
+        Any reader's output.  GNSS fixes go on the IMU rows whose time stamps they
+        carry (``ValueError`` when a fix falls between IMU samples: the schema has one
+        time column).
+    path : str or Path
+        The ``.csv`` to write.
+    reference : bool
+        Write the reference's attitude (``ref_roll/pitch/yaw_rad`` or the quaternion)
+        when the recording has one; False writes what the aircraft alone recorded.
+
+    Returns
+    -------
+    Path
+    """
+    path = Path(path)
+    cols: dict[str, np.ndarray] = {"time_s": rec.time}
+    for i, c in enumerate("xyz"):
+        cols[f"gyro_{c}_rad_s"] = rec.gyro[:, i]
+    for i, c in enumerate("xyz"):
+        cols[f"accel_{c}_m_s2"] = rec.accel[:, i]
+    for nm, m in (("accel_clipped", rec.accel_clipped), ("gyro_clipped", rec.gyro_clipped)):
+        if m is not None and np.any(m):
+            cols[nm] = np.asarray(m, float)
+    ref = rec.reference
+    if reference and ref is not None:
+        if ref.roll is not None and ref.pitch is not None and ref.yaw is not None:
+            for nm, x in zip(_EULER, (ref.roll, ref.pitch, ref.yaw), strict=True):
+                cols[nm] = np.interp(rec.time, ref.time, x)
+        else:
+            for i, nm in enumerate(_DOWN):
+                cols[nm] = rec.reference_down_imu[:, i]
+    g = rec.gnss
+    if g is not None:
+        row = np.searchsorted(rec.time, g.time)
+        inside = (row < rec.n) & (g.time >= rec.time[0])
+        if not np.array_equal(rec.time[np.clip(row, 0, rec.n - 1)][inside], g.time[inside]):
+            raise ValueError(f"{rec.name}: GNSS fixes fall between IMU samples; the CSV schema "
+                             f"puts each fix on the IMU row of its time stamp")
+        row = row[inside]
+
+        def put(names, x):
+            for i, nm in enumerate(names):
+                c = np.full(rec.n, np.nan)
+                c[row] = x[inside, i] if x.ndim == 2 else x[i]
+                cols[nm] = c
+        if g.lat is not None:
+            put(_GEO, np.stack([g.lat, g.lon, g.h], 1))
+        elif g.position_ned is not None:
+            put(_GPOS, g.position_ned)
+        if g.velocity_ned is not None:
+            put(_GVEL, g.velocity_ned)
+        for names, v in ((_GSTD, g.position_std), (_GVSTD, g.velocity_std)):
+            if v is not None and np.size(v) in (3, 3 * g.time.size):
+                put(names, np.asarray(v, float))
+    head = ["# sensor_frame: " + ("FRD" if rec.frd else rec.sensor_frame),
+            f"# name: {rec.name}", f"# time_origin_s: {rec.time_origin_s!r}"]
+    if reference and ref is not None:
+        head.append(f"# reference_source: {ref.source}")
+    body = np.column_stack([_fmt(v) for v in cols.values()])
+    lines = head + [",".join(cols)] + [",".join(r) for r in body]
+    import os
+    import tempfile
+
+    fd, tmp = tempfile.mkstemp(dir=path.parent if str(path.parent) else ".", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write("\n".join(lines) + "\n")
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+    return path

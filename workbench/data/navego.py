@@ -225,7 +225,7 @@ def _read_gnss(path: Path, issues: list, origin) -> tuple[Track | None, tuple | 
                  position_std=std("stdm"), velocity_std=std("stdv"), origin=tuple(origin)), origin
 
 
-def _read_ref(path: Path, issues: list) -> tuple[Reference, tuple]:
+def _read_ref(path: Path, issues: list, origin=None) -> tuple[Reference, tuple]:
     m = _load(path)
     cands = _structs_with(m, ("t", "roll", "pitch", "yaw"))
     if not cands:
@@ -247,7 +247,8 @@ def _read_ref(path: Path, issues: list) -> tuple[Reference, tuple]:
     names = r._fieldnames
     if all(k in names for k in ("lat", "lon", "h")):
         lat, lon, h = (_arr(path, name, r, k)[idx] for k in ("lat", "lon", "h"))
-        origin = (lat[0], lon[0], h[0])
+        if origin is None:
+            origin = (lat[0], lon[0], h[0])
         vel = _arr(path, name, r, "vel", (3,))[idx] if "vel" in names else None
         track = Track(time=t, lat=lat, lon=lon, h=h, velocity_ned=vel,
                       position_ned=geodetic_to_ned(lat, lon, h, origin), origin=origin)
@@ -311,28 +312,30 @@ def read_navego(path: str | Path, gnss: str | Path | None = "auto",
               if k in s._fieldnames}
 
     folder = path.parent
-    reference, origin = None, None
-    ref_path = folder / "ref.mat" if ref == "auto" else (Path(ref) if ref else None)
-    if ref_path is not None:
-        if ref_path.is_file():
-            reference, origin = _read_ref(ref_path, issues)
-            reference = _shift(reference, t0)
-        elif ref != "auto":
-            raise ValueError(f"{ref_path}: file not found")
-        else:
-            issues.append(ReaderIssue("missing_file", "reference", f"no {ref_path.name} beside "
-                                      f"{path.name}", "no reference: nothing can be scored", 0))
-    track = None
+    # the local NED origin is the first GNSS fix (what the aircraft has); the reference's
+    # track is expressed about the same origin
+    track, origin = None, None
     gnss_path = folder / "gnss.mat" if gnss == "auto" else (Path(gnss) if gnss else None)
     if gnss_path is not None:
         if gnss_path.is_file():
-            track, _ = _read_gnss(gnss_path, issues, origin)
+            track, origin = _read_gnss(gnss_path, issues, None)
             track = Track(**{**track.__dict__, "time": track.time - t0})
         elif gnss != "auto":
             raise ValueError(f"{gnss_path}: file not found")
         else:
             issues.append(ReaderIssue("missing_file", "gnss", f"no {gnss_path.name} beside "
                                       f"{path.name}", "no GNSS", 0))
+    reference = None
+    ref_path = folder / "ref.mat" if ref == "auto" else (Path(ref) if ref else None)
+    if ref_path is not None:
+        if ref_path.is_file():
+            reference, _ = _read_ref(ref_path, issues, origin)
+            reference = _shift(reference, t0)
+        elif ref != "auto":
+            raise ValueError(f"{ref_path}: file not found")
+        else:
+            issues.append(ReaderIssue("missing_file", "reference", f"no {ref_path.name} beside "
+                                      f"{path.name}", "no reference: nothing can be scored", 0))
     return Recording(
         name=path.stem, kind="navego", path=str(path), time=time, gyro=wb[sel], accel=fb[sel],
         rate_hz=rate, sensor_frame="NaveGo body FRD (x forward, y right, z down)", frd=True,

@@ -170,6 +170,20 @@ class Track:
             if v is not None:
                 object.__setattr__(self, k, np.asarray(v, dtype=float))
 
+    def horizontal_sigma(self, which: str) -> float | None:
+        """The one-sigma horizontal error the source states, one number (m or m/s).
+
+        ``which``: ``"position"`` or ``"velocity"``.  The mean of the north and east
+        entries over every fix (``(3,)`` or ``(m, 3)`` arrays alike), finite and
+        positive ones only; None when the source states none.
+        """
+        v = {"position": self.position_std, "velocity": self.velocity_std}[which]
+        if v is None:
+            return None
+        h = np.atleast_2d(np.asarray(v, float))[:, :2]
+        h = h[np.isfinite(h) & (h > 0)]
+        return float(np.mean(h)) if h.size else None
+
     def select(self, keep: np.ndarray) -> "Track":
         """A track with only the rows where ``keep`` (bool, shape (m,)) is true."""
         kw = {}

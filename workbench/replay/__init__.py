@@ -82,10 +82,14 @@ budget) and :mod:`~workbench.replay.core` (:func:`replay` and its result).
 """
 
 from workbench.replay.core import (
+    NAV_COLUMNS,
     ReplayResult,
     alignment_summary,
     bias_estimates,
     export_columns,
+    is_oracle,
+    level2_attitude,
+    navigation_solution,
     replay,
     settled_scores,
 )
@@ -112,7 +116,11 @@ from workbench.replay.levels import (
     double_deck_correction,
     gnss_acceleration_ned,
     gnss_problems,
+    Level2Run,
+    course_heading,
+    heading_for_level2,
     level2_replay,
+    level2_run,
     run_inertial,
     identify_gyro_delay,
     run_level1,
@@ -126,8 +134,10 @@ from workbench.replay.settings import (
     DD_ALIGNMENT_S,
     DD_CLOSED,
     DEFAULT_ESTIMATOR,
+    DEFAULT_LEVEL2_ESTIMATOR,
     ESTIMATORS,
     FAST_PEERS,
+    default_for,
     FLIGHT_CONFIG,
     GYRO_DELAY_GRID,
     TUNING_GRID,
@@ -147,5 +157,7 @@ __all__ = [
     "gnss_problems", "settled_scores", "DD_CLOSED", "DD_ALIGNMENT_S", "REST_ACCEL_TOL",
     "REST_GYRO_TOL",
     "BUDGET_TURN_RATE", "TUNING_GRID", "BROAD_GYRO_DELAY_S", "GYRO_DELAY_GRID",
-    "identify_gyro_delay",
+    "identify_gyro_delay", "DEFAULT_LEVEL2_ESTIMATOR", "default_for", "Level2Run",
+    "level2_run", "course_heading", "heading_for_level2", "is_oracle", "NAV_COLUMNS",
+    "navigation_solution", "level2_attitude",
 ]

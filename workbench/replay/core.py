@@ -20,8 +20,20 @@ from workbench.replay.estimators import (
     error_budget,
     realised_biases,
 )
-from workbench.replay.levels import _interp_rows, _track_scores, gnss_problems, level2_replay
-from workbench.replay.settings import DEFAULT_ESTIMATOR, ESTIMATORS, FAST_PEERS
+from workbench.replay.levels import (
+    _interp_rows,
+    _track_scores,
+    gnss_problems,
+    level2_replay,
+    level2_run,
+)
+from workbench.replay.settings import (
+    DEFAULT_ESTIMATOR,
+    DEFAULT_LEVEL2_ESTIMATOR,
+    ESTIMATORS,
+    FAST_PEERS,
+    default_for,
+)
 
 # ------------------------------------------------------------------------------ replay
 
@@ -68,6 +80,20 @@ class ReplayResult:
         Navigation peer name (``pyins``, ``pyins_levelled``) -> its PyinsResult.
     settled : dict
         :meth:`settled_scores` results computed so far, by (names, fraction).
+    default_reason : str
+        Why :attr:`default_estimator` was chosen for this log (:func:`default_for`).
+    default_level2_estimator : str or None
+        The level-2 estimator whose solution ``--export`` writes (None without level 2).
+    oracles : dict
+        Diagnostics fed with the truth (``*_oracle``) -> their scores; never a verdict.
+    level2_run : Level2Run or None
+        Level 2 with the level-2 attitude (navigation solution, innovations).
+    unscored : dict
+        What is judged without truth: ``innovation`` (level 2's consistency),
+        ``agreement_rad`` (each estimator against the default), ``av_misfit_rad``,
+        ``double_deck_channels``.
+    streams : dict or None
+        The stream checks (GNSS delay, reference clock and mounting) when run.
     """
 
     recording: Recording
@@ -87,6 +113,17 @@ class ReplayResult:
     notes: list = field(default_factory=list)
     nav: dict = field(default_factory=dict)
     settled: dict = field(default_factory=dict, repr=False)
+    default_reason: str = ""
+    default_level2_estimator: str | None = None
+    oracles: dict = field(default_factory=dict)
+    level2_run: object = None
+    unscored: dict = field(default_factory=dict)
+    streams: dict | None = None
+
+    @property
+    def scored(self) -> bool:
+        """Whether the recording had a reference to score against."""
+        return self.recording.reference is not None and bool(self.recording.scored_mask.any())
 
     @property
     def pyins(self):
@@ -94,7 +131,8 @@ class ReplayResult:
         return self.nav.get("pyins")
 
     def error_deg(self, name: str) -> np.ndarray:
-        """Inclination error (deg) of one estimator or peer at every sample, shape (n,)."""
+        """Inclination error (deg) of one estimator or peer at every sample, shape (n,);
+        NaN where the recording has no reference."""
         return np.rad2deg(metrics.inclination_error(self.down[name],
                                                     self.recording.reference_down_imu))
 
@@ -118,13 +156,21 @@ class ReplayResult:
         out = {"kind": rec.kind, "name": rec.name, "duration_s": rec.duration_s,
                "rate_hz": rec.rate_hz, "time_origin_s": rec.time_origin_s,
                "reference": None if rec.reference is None else rec.reference.source,
+               "scored": self.scored,
                "samples": rec.n, "scored_samples": int(rec.scored_mask.sum()),
                "default_estimator": self.default_estimator,
+               "default_reason": self.default_reason,
+               "default_level2_estimator": self.default_level2_estimator,
                "estimators": self.estimators, "peers": self.peers}
+        extras = {"oracles": self.oracles or None,
+                  "unscored": _unscored_doc(self.unscored) if self.unscored else None,
+                  "streams": self.streams}
+        out.update({k: v for k, v in extras.items() if v is not None})
         if self.peer_notes:
             out["peer_notes"] = self.peer_notes
         if self.level2:
             out["level2"] = self.level2
+        if self.level2_noise:
             out["level2_noise"] = self.level2_noise
         if self.level2_outages:
             out["level2_outages"] = self.level2_outages
@@ -208,7 +254,32 @@ def bias_estimates(res: ReplayResult) -> dict:
     return out
 
 
+def _unscored_doc(u: dict) -> dict:
+    """The no-truth judgements for the JSON document (angles in degrees)."""
+    out = {}
+    if "innovation" in u:
+        out["innovation"] = u["innovation"]
+    if "agreement_rad" in u:
+        out["agreement_with"] = u["agreement_with"]
+        out["agreement_deg"] = {k: float(np.rad2deg(v)) for k, v in u["agreement_rad"].items()}
+    if "av_misfit_rad" in u:
+        out["av_misfit_deg"] = {k: float(np.rad2deg(v)) for k, v in u["av_misfit_rad"].items()}
+    if "double_deck_channels" in u:
+        c = dict(u["double_deck_channels"])
+        for k in ("gyro_bias_final", "gyro_bias_sd_last_half"):
+            c[k.replace("final", "final_dps").replace("half", "half_dps")] = \
+                np.rad2deg(c.pop(k)).tolist()
+        for k in ("accel_bias_final", "accel_bias_sd_last_half"):
+            c[k.replace("final", "final_mg").replace("half", "half_mg")] = \
+                (np.asarray(c.pop(k)) / 9.80665 * 1e3).tolist()
+        out["double_deck_channels"] = c
+    return out
+
+
 def _scores(rec: Recording, d: np.ndarray) -> dict:
+    """Inclination (and roll/pitch) RMS against the reference; ``{}`` without one."""
+    if rec.reference is None or not rec.scored_mask.any():
+        return {}
     ref = rec.reference_down_imu
     m = rec.scored_mask
     s = {"rms_inclination_deg": float(np.rad2deg(metrics.inclination_rms(d, ref, m))),
@@ -221,6 +292,11 @@ def _scores(rec: Recording, d: np.ndarray) -> dict:
         s["rms_roll_deg"] = float(np.rad2deg(metrics.rms(er, m)))
         s["rms_pitch_deg"] = float(np.rad2deg(metrics.rms(ep, m)))
     return s
+
+
+def is_oracle(name: str) -> bool:
+    """Whether an estimator or peer is a diagnostic fed with the truth (``*_oracle``)."""
+    return name.endswith("_oracle")
 
 
 def _resolve(rec: Recording, estimators, notes: list) -> list[Estimator]:
@@ -258,18 +334,20 @@ def _run_pyins_peer(rec: Recording, res: ReplayResult, l2_ok: bool,
         res.peer_notes[name] = "needs GNSS (a full INS/GNSS filter): " + (
             "; ".join(gnss_problems(rec)) or "the recording has none")
         return
+    start = "reference" if is_oracle(name) else "aircraft"
     try:
-        p = peers_pyins.run_pyins(rec, start="levelled" if name == "pyins_levelled"
-                                  else "reference")
+        p = peers_pyins.run_pyins(rec, start=start, notes=res.notes if is_oracle(name)
+                                  else None)
     except ValueError as e:
         res.peer_notes[name] = f"failed: {e}"
         return
     res.nav[name] = p
     res.down[f"peer:{name}"] = p.down
-    res.peers[name] = {**_scores(rec, p.down), "initialisation": p.initialisation,
-                       "run_s": p.run_s, "sensor_model": p.sensor_model["source"]}
-    if l2_ok:
-        tr = rec.reference.track
+    entry = {**_scores(rec, p.down), "initialisation": p.initialisation,
+             "run_s": p.run_s, "sensor_model": p.sensor_model["source"]}
+    (res.oracles if is_oracle(name) else res.peers)[name] = entry
+    tr = None if rec.reference is None else rec.reference.track
+    if l2_ok and tr is not None and tr.position_ned is not None and tr.velocity_ned is not None:
         x_ref = _interp_rows(p.gnss_time, tr.time, tr.position_ned)
         v_ref = _interp_rows(p.gnss_time, tr.time, tr.velocity_ned)
         res.level2[name] = _track_scores(p.position_ned, p.velocity_ned, x_ref, v_ref)
@@ -286,7 +364,11 @@ def _level1_peers(rec: Recording, res: "ReplayResult", peers, progress) -> None:
         if p in peerlib.NAV_PEERS:
             continue
         progress(f"peer: {p}")
-        out = peerlib.run_peers(rec, [p])
+        try:
+            out = peerlib.run_peers(rec, [p])
+        except Exception as e:   # a peer's failure is the peer's, never the replay's
+            res.peer_notes[p] = f"failed: {type(e).__name__}: {e}"
+            continue
         if p in out.down:
             res.down[f"peer:{p}"] = out.down[p]
             res.peers[p] = _scores(rec, out.down[p])
@@ -307,46 +389,57 @@ def _level1_peers(rec: Recording, res: "ReplayResult", peers, progress) -> None:
                          f"estimators see it; vqf has the samples as recorded")
 
 
+def _level2_ok(rec: Recording, level2: bool) -> bool:
+    g = rec.gnss
+    return level2 and g is not None and not gnss_problems(rec) and \
+        g.position_ned is not None and g.velocity_ned is not None
+
+
 def replay(rec: Recording, estimators: Iterable[str | Estimator] | None = None,
            peers: Iterable[str] | None = FAST_PEERS, level2: bool = True,
            outages_s: Iterable[float] = (30.0, 60.0), budget: bool = True,
-           progress: Callable[[str], None] = lambda msg: None) -> ReplayResult:
-    """Run the estimators (and peers, level 2) on one recording and score them.
+           progress: Callable[[str], None] = lambda msg: None,
+           check_streams: bool = True) -> ReplayResult:
+    """Run the estimators (and peers, level 2) on one recording; score them where it has
+    a reference.
+
+    No estimator reads the reference: heading, initial state, sensor model and noise
+    come from the aircraft's own data.  A reference only scores; the diagnostics fed
+    with it end in ``_oracle`` and are kept apart (:attr:`ReplayResult.oracles`).
+    Without a reference, what can be judged without truth is in
+    :attr:`ReplayResult.unscored`.
 
     Parameters
     ----------
     rec : Recording
-        Any reader's output; scoring needs ``rec.reference``.
+        Any reader's output.
     estimators : iterable of str or Estimator, optional
         Names of :data:`ESTIMATORS` or :class:`Estimator` objects (default: every
         registered one whose inputs the recording has).
     peers : iterable of str or None
-        Peer libraries (:data:`workbench.peers.PEERS` and ``pyins``); None or empty: none.
+        Peer libraries (:data:`workbench.peers.PEERS`, ``pyins``, ``pyins_oracle``);
+        None or empty: none.
     level2 : bool
-        Run level 2 when usable GNSS and a reference trajectory exist.
+        Run level 2 when the recording has usable GNSS position and velocity.
     outages_s : iterable of float
-        GNSS outage lengths (s) inserted, centred at mid-recording, for level 2.
+        GNSS outage lengths (s) inserted, centred at mid-recording, for level 2
+        (scored only with a reference track).
     budget : bool
         Compute :func:`error_budget` when the recording has a full truth.
     progress : callable
         Called with a short message before each step.
+    check_streams : bool
+        Identify the GNSS delay (applied when significant) and, with a reference,
+        its clock offset and mounting rotation (:mod:`workbench.streams`).
 
     Raises
     ------
     ValueError
-        No reference to score against, unknown estimator or peer, an estimator
-        asked for whose inputs the recording lacks.
+        Unknown estimator or peer, an estimator asked for whose inputs the recording
+        lacks.
     """
-    if rec.reference is None:
-        raise ValueError(f"{rec.name}: the recording has no reference attitude to score against")
-    if not rec.scored_mask.any():
-        raise ValueError(f"{rec.name}: no sample has both a score flag and a reference")
-    res = ReplayResult(rec, tuning=Tuning.for_recording(rec))
-    bad = gnss_problems(rec)
-    if rec.gnss is None:
-        res.notes.append("no GNSS in the recording: level 1 only")
-    elif bad:
-        res.notes.append("GNSS unusable (" + "; ".join(bad) + "): level 1 only")
+    res = _start(rec, check_streams, progress)
+    rec = res.recording
     ests = _resolve(rec, estimators, res.notes)
     ctx = _Context(rec, res.tuning.config, res.tuning.gyro_delay)
     for e in ests:
@@ -354,12 +447,15 @@ def replay(rec: Recording, estimators: Iterable[str | Estimator] | None = None,
         o = ctx.output(e)
         res.outputs[e.name] = o
         res.down[e.name] = o.down
-        res.estimators[e.name] = _scores(rec, o.down)
+        (res.oracles if is_oracle(e.name) else res.estimators)[e.name] = _scores(rec, o.down)
         if e.name == DEFAULT_ESTIMATOR:
             res.turning = o.turning
+    if estimators is not None and res.default_estimator not in res.down:
+        res.default_estimator = next(iter(n for n in res.outputs if not is_oracle(n)),
+                                     res.default_estimator)
+        res.default_reason = "the only estimator asked for"
     _level1_peers(rec, res, peers, progress)
-    l2_ok = level2 and rec.gnss is not None and not bad and rec.reference.track is not None \
-        and rec.reference.track.position_ned is not None and rec.reference.yaw is not None
+    l2_ok = _level2_ok(rec, level2)
     if l2_ok:
         _level2(rec, res, ctx, outages_s, progress)
     from workbench.peers import NAV_PEERS
@@ -367,8 +463,12 @@ def replay(rec: Recording, estimators: Iterable[str | Estimator] | None = None,
     for name in NAV_PEERS:
         if name in (peers or ()):
             progress(f"peer: {name} (INS/GNSS EKF, both levels)")
-            _run_pyins_peer(rec, res, l2_ok, name)
-    if budget and rec.kind == "navego":
+            try:
+                _run_pyins_peer(rec, res, l2_ok, name)
+            except Exception as e:   # a peer's failure never ends the replay
+                res.peer_notes[name] = f"failed: {type(e).__name__}: {e}"
+    _unscored(rec, res)
+    if budget and rec.kind == "navego" and res.scored:
         progress("error budget")
         est = ESTIMATOR_OBJECTS[DEFAULT_ESTIMATOR]
         if est.name not in res.down:
@@ -386,16 +486,106 @@ def replay(rec: Recording, estimators: Iterable[str | Estimator] | None = None,
     return res
 
 
+def _start(rec: Recording, check_streams: bool, progress) -> ReplayResult:
+    """The result with its notes, the streams checked and the default chosen."""
+    res = ReplayResult(rec, tuning=Tuning.for_recording(rec))
+    if rec.reference is None:
+        res.notes.append("no reference in the recording: nothing is scored; the "
+                         "estimators run and are judged without truth (unscored)")
+    elif not rec.scored_mask.any():
+        res.notes.append("no sample has both a score flag and a reference: nothing is scored")
+    if check_streams:
+        rec = _streams(rec, res, progress)
+        res.recording = rec
+    bad = gnss_problems(rec)
+    if rec.gnss is None:
+        res.notes.append("no GNSS in the recording: level 1 only")
+    elif bad:
+        res.notes.append("GNSS unusable (" + "; ".join(bad) + "): level 1 only")
+    res.default_estimator, res.default_reason = default_for(rec)
+    return res
+
+
+def _streams(rec: Recording, res: ReplayResult, progress) -> Recording:
+    """Check the streams; returns the recording with a significant GNSS delay removed."""
+    try:
+        from workbench import streams
+    except ImportError:      # pragma: no cover - the module ships with the package
+        return rec
+    progress("streams")
+    try:
+        rep = streams.check_streams(rec)
+    except ValueError as e:
+        res.streams = {"gnss_delay_s": None, "gnss_delay_sd_s": None,
+                       "gnss_delay_applied": False, "reference_delay_s": None,
+                       "reference_rotation_deg": None, "notes": [f"not checked: {e}"]}
+        return rec
+    res.streams = rep.to_dict()
+    d = rep.gnss_delay
+    if d is not None and d.applied:
+        rec = streams.apply_gnss_delay(rec, d.delay_s)
+        res.notes.append(f"GNSS delay {1e3 * d.delay_s:.0f} ± {1e3 * d.sd_s:.0f} ms identified "
+                         f"and removed (fix time stamps moved back)")
+    for w in rep.warnings:
+        res.notes.append(f"streams: {w}")
+    return rec
+
+
+def _unscored(rec: Recording, res: ReplayResult) -> None:
+    """What can be judged without truth (:mod:`workbench.replay.consistency`)."""
+    from workbench.replay import consistency
+
+    u = {}
+    names = {n: d for n, d in res.down.items() if not is_oracle(n.removeprefix("peer:"))}
+    if res.default_estimator in names:
+        u["agreement_with"] = res.default_estimator
+        u["agreement_rad"] = consistency.agreement(names, res.default_estimator)
+    u["av_misfit_rad"] = {n: consistency.av_misfit(d, rec.accel_down) for n, d in names.items()}
+    o = res.outputs.get("double_deck")
+    if o is not None and o.accel_bias is not None:
+        u["double_deck_channels"] = consistency.deck_channel_statistics(
+            o.info, o.gyro_bias, o.accel_bias, rec.time)
+    r = res.level2_run
+    if r is not None:
+        n = res.level2_noise
+        try:
+            u["innovation"] = consistency.innovation_statistics(
+                r.gnss_time, r.z, r.valid, n["S_a"], n["sigma_x_m"], n["sigma_v_mps"])
+        except ValueError as e:
+            u["innovation"] = {"note": f"not checked: {e}"}
+    res.unscored = u
+
+
+def level2_attitude(res: ReplayResult) -> str | None:
+    """The level-1 estimator level 2 takes its attitude from: the closed double deck, else
+    the open one, else the default (with the GNSS course as heading)."""
+    return next((n for n in ("double_deck", "paper3_cal_dd", res.default_estimator)
+                 if n in res.down), None)
+
+
 def _level2(rec, res, ctx, outages_s, progress) -> None:
     """Level 2 with the best attitude run (closed double deck > open > default)."""
-    att = next((n for n in ("double_deck", "paper3_cal_dd") if n in res.down), DEFAULT_ESTIMATOR)
-    if att not in res.down:
-        res.down[att] = ctx.output(ESTIMATOR_OBJECTS[att]).down
-    ab = res.outputs[att].accel_bias if att in res.outputs else None
+    att = level2_attitude(res)
+    if att is None:
+        att = res.default_estimator
+        res.outputs[att] = ctx.output(ESTIMATOR_OBJECTS[att])
+        res.down[att] = res.outputs[att].down
+    o = res.outputs.get(att)
+    ab = None if o is None else o.accel_bias
+    yaw = None if o is None else o.yaw
     progress(f"level 2 (attitude from {att})")
-    res.level2, noise = level2_replay(rec, res.down[att], accel_bias=ab)
-    res.level2_noise = {**noise, "attitude_from": att,
+    try:
+        run = level2_run(rec, res.down[att], accel_bias=ab, yaw=yaw)
+    except ValueError as e:
+        res.notes.append(f"level 2 not run: {e}")
+        return
+    res.level2_run = run
+    res.level2 = run.scores or {}
+    res.default_level2_estimator = DEFAULT_LEVEL2_ESTIMATOR
+    res.level2_noise = {**run.noise, "attitude_from": att,
                         "accel_bias_removed": ab is not None}
+    if run.scores is None:
+        return
     mid = 0.5 * (rec.time[0] + rec.time[-1])
     for L in outages_s:
         L = positive("outage length", L)
@@ -404,7 +594,8 @@ def _level2(rec, res, ctx, outages_s, progress) -> None:
                              "allows (fixes needed on both sides)")
             continue
         progress(f"level 2 with a {L:g} s GNSS outage")
-        d, _ = level2_replay(rec, res.down[att], [(mid - L / 2, mid + L / 2)], accel_bias=ab)
+        d, _ = level2_replay(rec, res.down[att], [(mid - L / 2, mid + L / 2)], accel_bias=ab,
+                             yaw=yaw)
         d["window_s"] = [mid - L / 2, mid + L / 2]
         res.level2_outages[f"{L:g}s"] = d
 
@@ -420,6 +611,8 @@ def settled_scores(res: ReplayResult, names: Iterable[str], skip_fraction: float
     through :func:`level2_replay`; pyins uses its own position and velocity.
     """
     rec = res.recording
+    if not res.scored:
+        raise ValueError(f"{rec.name}: no reference to score against")
     t_cut = rec.time[0] + skip_fraction * (rec.time[-1] - rec.time[0])
     m = rec.scored_mask & (rec.time >= t_cut)
     ref = rec.reference_down_imu
@@ -444,7 +637,8 @@ def settled_scores(res: ReplayResult, names: Iterable[str], skip_fraction: float
             elif n in res.down and not n.startswith("peer:"):
                 o = res.outputs.get(n)
                 l2, _ = level2_replay(rec, res.down[n], score_after_s=t_cut,
-                                      accel_bias=None if o is None else o.accel_bias)
+                                      accel_bias=None if o is None else o.accel_bias,
+                                      yaw=None if o is None else o.yaw)
                 s["level2"] = {k: {"position_rms_m": v["rms_horizontal_m"],
                                    "velocity_rms_mps": v["rms_velocity_mps"]}
                                for k, v in l2.items()
@@ -457,15 +651,51 @@ def settled_scores(res: ReplayResult, names: Iterable[str], skip_fraction: float
     return out
 
 
+#: The navigation columns of ``--export`` (the default level-2 estimator's solution).
+NAV_COLUMNS = ("nav_lat_rad", "nav_lon_rad", "nav_h_m", "nav_vn_m_s", "nav_ve_m_s",
+               "nav_vd_m_s")
+
+
+def navigation_solution(res: ReplayResult, name: str | None = None,
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The level-2 solution of ``name`` (default :attr:`default_level2_estimator`) at
+    every IMU sample: latitude, longitude (rad), height (m), NED velocity (m/s).
+
+    Horizontal: the INS corrected by the estimator, propagated causally between fixes
+    (:meth:`Level2Run.solution_at`); vertical (height, down velocity): the last GNSS
+    fix's, since level 2 is horizontal.  NaN before level 2 starts.  Shapes (n,),
+    (n,), (n,), (n, 3).
+    """
+    from workbench.data.geodesy import ned_to_geodetic
+
+    run = res.level2_run
+    if run is None:
+        raise ValueError(f"{res.recording.name}: level 2 did not run")
+    name = res.default_level2_estimator if name is None else name
+    rec = res.recording
+    x, v = run.solution_at(name, rec.time)
+    g = rec.gnss
+    j = np.searchsorted(g.time, rec.time, side="right") - 1
+    ok = j >= 0
+    jj = np.clip(j, 0, None)
+    x[:, 2] = np.where(ok, g.position_ned[jj, 2], np.nan)
+    v[:, 2] = np.where(ok, g.velocity_ned[jj, 2], np.nan)
+    org = g.origin if g.origin is not None else (0.0, 0.0, 0.0)
+    lat, lon, h = ned_to_geodetic(x, org)
+    return lat, lon, h, v
+
+
 def export_columns(res: ReplayResult, estimator: str | None = None) -> tuple[list, np.ndarray]:
     """Columns and rows of ``--export``: ``time_s, down_x, down_y, down_z`` then extras.
 
-    ``estimator`` defaults to :data:`DEFAULT_ESTIMATOR`.  Extras: ``ref_down_x/y/z``
-    (NaN where no reference), ``inclination_error_deg``, ``av_down_x/y/z``,
-    ``scored`` (0/1) and, when the estimator disconnects its AV, ``turning`` (0/1).
+    ``estimator`` defaults to the replay's :attr:`~ReplayResult.default_estimator`.
+    Extras: ``ref_down_x/y/z`` (NaN where no reference), ``inclination_error_deg``,
+    ``av_down_x/y/z``, ``scored`` (0/1), when the estimator disconnects its AV
+    ``turning`` (0/1), and, when level 2 ran, :data:`NAV_COLUMNS`
+    (:func:`navigation_solution`; NaN before level 2 starts).
     Returns ``(header, array of shape (n, k))``.
     """
-    estimator = DEFAULT_ESTIMATOR if estimator is None else estimator
+    estimator = res.default_estimator if estimator is None else estimator
     if estimator not in res.down or estimator.startswith("peer:"):
         raise ValueError(f"estimator {estimator!r} was not run (ran: "
                          f"{', '.join(k for k in res.down if not k.startswith('peer:'))})")
@@ -479,4 +709,8 @@ def export_columns(res: ReplayResult, estimator: str | None = None) -> tuple[lis
     if o is not None and o.turning is not None:
         cols.append(o.turning[:, None].astype(float))
         head.append("turning")
+    if res.level2_run is not None:
+        lat, lon, h, v = navigation_solution(res)
+        cols.append(np.column_stack([lat, lon, h, v]))
+        head += list(NAV_COLUMNS)
     return head, np.hstack(cols)

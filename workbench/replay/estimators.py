@@ -34,8 +34,8 @@ from workbench.replay.settings import (
     DEFAULT_ESTIMATOR,
     FLIGHT_CONFIG,
     REF_START_TOL_S,
-    sensor_model,
 )
+from workbench.data.sensor_model import file_sensor_model, sensor_model
 
 def level1_configs(rec: Recording, scenario: dict | None = None) -> dict[str, Level1Config]:
     """Level-1 configuration of each body-frame estimator for this recording.
@@ -120,7 +120,8 @@ class Level1Output:
     """One estimator's output at the recording's samples (SI, sensor axes).
 
     ``down`` (n, 3); ``turning`` (n,) bool or None; ``gyro_bias``, ``accel_bias``
-    (n, 3) rad/s and m/s² or None; ``info``: settings and start-up facts.
+    (n, 3) rad/s and m/s² or None; ``info``: settings and start-up facts; ``yaw``
+    (n,) rad, the estimator's own heading where it has one (the closed double deck).
     """
 
     down: np.ndarray
@@ -128,6 +129,7 @@ class Level1Output:
     gyro_bias: np.ndarray | None = None
     accel_bias: np.ndarray | None = None
     info: dict = field(default_factory=dict)
+    yaw: np.ndarray | None = None
 
 
 class _Context:
@@ -221,24 +223,26 @@ class AccelVertical(Estimator):
 
 @dataclass(frozen=True)
 class BodyDoubleDeck(Estimator):
-    """``paper3_cal`` whose AV is corrected by ``â_b`` (open loop, reference yaw)."""
+    """``paper3_cal`` whose AV is corrected by ``â_b`` (open loop), rotated into the body
+    with the closed double deck's own heading (no reference)."""
 
     first_pass: str = "paper3_cal"
 
     def unavailable(self, rec: Recording) -> str | None:
-        if rec.gnss is None or rec.gnss.velocity_ned is None or rec.reference is None or \
-                rec.reference.yaw is None or not rec.frd:
-            return "needs GNSS velocity, a reference yaw and FRD axes"
+        if rec.gnss is None or rec.gnss.velocity_ned is None or not rec.frd:
+            return "needs GNSS velocity and FRD axes"
         p = gnss_problems(rec)
         return "; ".join(p) if p else None
 
     def run(self, ctx: _Context) -> Level1Output:
         first = ESTIMATOR_OBJECTS[self.first_pass]
-        corr = double_deck_correction(ctx.rec, ctx.output(first).down)
+        yaw = ctx.output(ESTIMATOR_OBJECTS["double_deck"]).yaw
+        corr = double_deck_correction(ctx.rec, ctx.output(first).down, yaw=yaw)
         r = run_level1(ctx.rec, first.config(ctx.config, ctx.level1_noise),
                        accel_correction=corr, gyro_delay=ctx.gyro_delay)
-        return Level1Output(r.down, r.turning, r.gyro_bias,
-                            info={"double_deck": {"filter": DD_FILTER, "T": DD_T}})
+        return Level1Output(r.down, r.turning, r.gyro_bias, yaw=yaw,
+                            info={"double_deck": {"filter": DD_FILTER, "T": DD_T,
+                                                  "heading": "the closed double deck's"}})
 
 
 #: Trial headings of the in-motion alignment when no reference gives the heading.
@@ -252,32 +256,38 @@ class ClosedDoubleDeck(Estimator):
     (:func:`workbench.simulation.alignment.align_in_motion`) over the first
     ``alignment_s`` seconds.
 
-    Start: initial down and north from the reference at the first sample when it has
-    an attitude quaternion (alignment priors 1° level, 2° azimuth, as python-ins is
-    given), else from the first specific force and the sensor x axis (level prior 2°
-    after an initial rest, 10° otherwise; the heading searched over
-    :data:`HEADING_TRIALS` trials: observable when the window holds horizontal
-    acceleration); initial gyro bias from an initial rest when there is one.
-    The alignment fits the gyro and accelerometer biases and the initial attitude to
-    the GNSS velocity (noise figures from :func:`workbench.replay.settings.sensor_model`);
-    the deck runs unaligned up to the window's end (what a real-time system shows
-    meanwhile) and from there on from the aligned attitude and biases.
+    Start, from what the aircraft has (``start="aircraft"``, the default): the level of
+    the first specific force (prior 2° after an initial rest, 10° otherwise) with the
+    heading searched over :data:`HEADING_TRIALS` trials (observable when the window
+    holds horizontal acceleration); initial gyro bias from an initial rest when there
+    is one; noise figures and bias priors from the log's own samples
+    (:func:`workbench.data.sensor_model.sensor_model`).  The alignment fits the gyro
+    and accelerometer biases and the initial attitude to the GNSS velocity; the deck
+    runs unaligned up to the window's end (what a real-time system shows meanwhile)
+    and from there on from the aligned attitude and biases.
+
+    ``start="reference"`` is the diagnostic ``double_deck_oracle``: the reference's
+    attitude at the first sample (alignment priors 1° level, 2° azimuth) and the
+    file's own error model where it has one (a simulator's truth).  ``start="levelled"``
+    (error budget only) replaces the reference's initial down by what levelling the
+    accelerometer at rest would give, ``(g d_ref − b_a)/|·|`` with the realised bias
+    ``b_a`` (:func:`realised_biases`).
 
     ``settings`` overrides entries of :data:`DD_CLOSED`; ``alignment_s=None`` runs the
-    deck without alignment.  ``start="levelled"`` replaces the reference's initial down
-    by what levelling the accelerometer at rest would give, ``(g d_ref − b_a)/|·|``
-    with the realised bias ``b_a`` (:func:`realised_biases`; recordings with a full
-    truth only): the start of a real flight, whose initial tilt carries the
-    accelerometer bias (level prior 2°, as ``pyins_levelled``)."""
+    deck without alignment."""
 
     settings: dict = field(default_factory=dict, hash=False, compare=False)
-    start: str = "reference"
+    start: str = "aircraft"
     alignment_s: float | None = DD_ALIGNMENT_S
 
     def unavailable(self, rec: Recording) -> str | None:
         p = gnss_problems(rec)
         if rec.gnss is None or rec.gnss.velocity_ned is None:
             return "needs GNSS velocity"
+        ref = rec.reference
+        if self.start != "aircraft" and (ref is None or ref.quaternion is None or
+                                         ref.time[0] > rec.time[0] + REF_START_TOL_S):
+            return "needs a reference attitude at the first sample (a diagnostic of the truth)"
         return "; ".join(p) if p else None
 
     def run(self, ctx: _Context) -> Level1Output:
@@ -291,18 +301,22 @@ class ClosedDoubleDeck(Estimator):
         tu, g, a, idx = _uniform(rec)
         ref = rec.reference
         C0 = None
-        start = "first specific force, sensor x axis as north"
+        start = "first specific force, heading searched"
         level_sd = 1.0
-        if ref is not None and ref.quaternion is not None and np.all(np.isfinite(
-                ref.quaternion[0])) and ref.time[0] <= rec.time[0] + REF_START_TOL_S and \
-                ref.earth_frame in (None, "NED"):
+        if self.start not in ("aircraft", "reference", "levelled"):
+            raise ValueError(f"start must be 'aircraft', 'reference' or 'levelled', "
+                             f"got {self.start!r}")
+        if self.start != "aircraft":       # diagnostics fed with the truth (oracle, budget)
+            if not (ref is not None and ref.quaternion is not None and np.all(np.isfinite(
+                    ref.quaternion[0])) and ref.time[0] <= rec.time[0] + REF_START_TOL_S and
+                    ref.earth_frame in (None, "NED")):
+                raise ValueError(f"{rec.name}: a {self.start} start needs a reference "
+                                 f"attitude at the first sample")
             C0 = kin.quat_to_dcm(ref.quaternion[:1])[0]
             late = ref.time[0] - rec.time[0]
             start = "reference attitude at the first sample" if late <= 1e-9 else \
                 f"reference attitude {1e3 * late:.0f} ms after the first sample"
         if self.start == "levelled":
-            if C0 is None:
-                raise ValueError(f"{rec.name}: a levelled start needs a reference attitude")
             C0 = _with_down(C0, levelled_down(rec))
             start, level_sd = "accelerometer-levelled down (realised bias), reference north", 2.0
         # rest: steady IMU (a loose gyro bound: turn-on biases of several deg/s pass) and
@@ -340,13 +354,14 @@ class ClosedDoubleDeck(Estimator):
             alignment.compile_kernels()
         t_run = time.perf_counter()
         al = None
+        sm = None
         if why is None:
-            sm = sensor_model(rec)
-            sv = rec.gnss.velocity_std
+            sm = (file_sensor_model(rec) if self.start != "aircraft" else None) or \
+                sensor_model(rec)
+            sv = rec.gnss.horizontal_sigma("velocity")
             if sv is None:
                 from workbench.scenario import load_scenario
-                sv = load_scenario()["gnss"]["velocity_sigma_mps"]
-            sv = float(np.mean(np.atleast_1d(sv)[:2]))
+                sv = float(load_scenario()["gnss"]["velocity_sigma_mps"])
             try:
                 al = alignment.align_in_motion(
                     tu, g, a, *gnss, C0, window=W, gravity=grav,
@@ -366,18 +381,21 @@ class ClosedDoubleDeck(Estimator):
                 al = None
         if al is None:
             r = deck(0, C0, b0, None)
-            cols = (r.down, r.gyro_bias, r.accel_bias, r.heading_weight)
+            cols = (r.down, r.gyro_bias, r.accel_bias, r.heading_weight, r.yaw)
         else:   # unaligned until the window's end, then from the aligned state
             k = al.end_index
             r0, r = deck(0, C0, b0, None, k), deck(k, al.attitude_end, al.gyro_bias,
                                                     al.accel_bias)
             cols = tuple(np.concatenate([x0, x1]) for x0, x1 in (
                 (r0.down, r.down), (r0.gyro_bias, r.gyro_bias),
-                (r0.accel_bias, r.accel_bias), (r0.heading_weight, r.heading_weight)))
+                (r0.accel_bias, r.accel_bias), (r0.heading_weight, r.heading_weight),
+                (r0.yaw, r.yaw)))
         run_s = time.perf_counter() - t_run
         pick = (lambda x: x) if idx is None else (lambda x: x[idx])
         return Level1Output(pick(cols[0]), None, pick(cols[1]), pick(cols[2]),
+                            yaw=pick(cols[4]),
                             info={"settings": kw, "start": start, "gravity_mps2": grav,
+                                  "sensor_model": sm,
                                   "run_s": run_s, "alignment": al,
                                   "alignment_note": why,
                                   "alignment_time_s": None if al is None
@@ -414,6 +432,9 @@ ESTIMATOR_OBJECTS: dict[str, Estimator] = {
     "av": AccelVertical("av", any_orientation=True),
     "paper3_cal_dd": BodyDoubleDeck("paper3_cal_dd"),
     "double_deck": ClosedDoubleDeck("double_deck", any_orientation=True),
+    # diagnostic: started from the reference's attitude and the file's own error model
+    "double_deck_oracle": ClosedDoubleDeck("double_deck_oracle", any_orientation=True,
+                                           start="reference"),
 }
 
 

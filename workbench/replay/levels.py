@@ -149,11 +149,45 @@ def gnss_acceleration_ned(rec: Recording, filter_name: str = DD_FILTER, T: float
     return out
 
 
-def _reference_yaw(rec: Recording) -> np.ndarray:
-    ref = rec.reference
-    if ref is None or ref.yaw is None:
-        raise ValueError(f"{rec.name}: no reference yaw (needed to rotate NED into the body)")
-    return np.interp(rec.time, ref.time, np.unwrap(ref.yaw))
+#: GNSS ground speed (m/s) above which the course is taken as the heading.
+COURSE_MIN_SPEED = 2.0
+
+
+def course_heading(rec: Recording) -> tuple[np.ndarray, np.ndarray]:
+    """The GNSS course ``χ = atan2(v_E, v_N)`` at the IMU samples, and where it holds.
+
+    The heading of a vehicle that moves along its x axis (fixed wing in coordinated
+    flight, car): the course of the fixes faster than :data:`COURSE_MIN_SPEED`,
+    interpolated (unwrapped) between them and held before the first and after the
+    last.  Returns ``(yaw (n,) rad, valid (n,) bool)``; ``valid`` is False where the
+    nearest fix is slower.  Raises ``ValueError`` when no fix is fast enough.
+    """
+    g = rec.gnss
+    if g is None or g.velocity_ned is None:
+        raise ValueError(f"{rec.name}: no GNSS velocity for a course heading")
+    v = g.velocity_ned
+    fast = np.hypot(v[:, 0], v[:, 1]) > COURSE_MIN_SPEED
+    if not fast.any():
+        raise ValueError(f"{rec.name}: no GNSS fix faster than {COURSE_MIN_SPEED:g} m/s "
+                         f"gives a course")
+    chi = np.unwrap(np.arctan2(v[fast, 1], v[fast, 0]))
+    yaw = np.interp(rec.time, g.time[fast], chi)
+    j = np.clip(np.searchsorted(g.time, rec.time), 0, g.time.size - 1)
+    return yaw, fast[j]
+
+
+def heading_for_level2(rec: Recording, yaw: np.ndarray | None) -> tuple[np.ndarray, str]:
+    """The heading (rad, shape (n,)) level 2 rotates with, and its source.
+
+    ``yaw`` (an estimator's own heading, e.g. the closed double deck's) when given,
+    else the GNSS course (:func:`course_heading`).  Never the reference.
+    """
+    if yaw is not None:
+        y = np.asarray(yaw, float)
+        if y.shape != rec.time.shape or not np.all(np.isfinite(y)):
+            raise ValueError(f"yaw must be finite with shape {rec.time.shape}, got {y.shape}")
+        return y, "the estimator's own heading"
+    return course_heading(rec)[0], "the GNSS course"
 
 
 def body_from_ned(v_ned: np.ndarray, roll: np.ndarray, pitch: np.ndarray,
@@ -165,10 +199,14 @@ def body_from_ned(v_ned: np.ndarray, roll: np.ndarray, pitch: np.ndarray,
     return np.einsum("nji,nj->ni", C, v_ned)
 
 
-def double_deck_correction(rec: Recording, down: np.ndarray, gnss=None) -> np.ndarray:
-    """``â_b`` (m/s², sensor FRD, shape (n, 3)) from GNSS velocity and the attitude ``down``."""
+def double_deck_correction(rec: Recording, down: np.ndarray, gnss=None,
+                           yaw: np.ndarray | None = None) -> np.ndarray:
+    """``â_b`` (m/s², sensor FRD, shape (n, 3)) from GNSS velocity and the attitude ``down``
+    with the heading ``yaw`` (rad, shape (n,); default the GNSS course,
+    :func:`heading_for_level2`)."""
     roll, pitch = geometry.roll_pitch_from_down(down)
-    return body_from_ned(gnss_acceleration_ned(rec, gnss=gnss), roll, pitch, _reference_yaw(rec))
+    return body_from_ned(gnss_acceleration_ned(rec, gnss=gnss), roll, pitch,
+                         heading_for_level2(rec, yaw)[0])
 
 
 # ------------------------------------------------------------------------------ level 2
@@ -200,10 +238,8 @@ def level2_estimators(rec: Recording, scenario: dict | None = None,
     l2 = sc["level2"]
     g = rec.gnss
     f = 1.0 / float(np.median(np.diff(g.time)))
-    sx = float(np.mean(np.atleast_1d(g.position_std)[:2])) if g.position_std is not None else \
-        float(sc["gnss"]["position_sigma_m"])
-    sv = float(np.mean(np.atleast_1d(g.velocity_std)[:2])) if g.velocity_std is not None else \
-        float(sc["gnss"]["velocity_sigma_mps"])
+    sx = g.horizontal_sigma("position") or float(sc["gnss"]["position_sigma_m"])
+    sv = g.horizontal_sigma("velocity") or float(sc["gnss"]["velocity_sigma_mps"])
     S_a = float(l2["accel_error_psd"]) if identified is None else identified.S_a
     noise = Level2Noise(S_a=S_a, R_x=sx ** 2 / f, R_v=sv ** 2 / f)
     K = riccati.level2_kalman(noise.S_a, noise.R_x, noise.R_v).K
@@ -260,23 +296,100 @@ def _cascade_for(S_a: float, R_x: float, R_v: float, T: float, T2: float, T1: fl
     return t.T, t.T2, t.T1
 
 
+@dataclasses.dataclass
+class Level2Run:
+    """Level 2 on one recording: every estimator's corrected navigation and its scores.
+
+    Attributes
+    ----------
+    gnss_time : ndarray, shape (m,)
+        GNSS epochs inside the IMU record (s).
+    valid : ndarray of bool, shape (m,)
+        Fixes used (False: blanked by an outage).
+    z : ndarray, shape (2, m, 2)
+        ``[Z1, Z2] = [X_INS − X_GNSS, V_INS − V_GNSS]`` (m, m/s) per horizontal axis
+        (north, east) at the epochs.
+    ins_time : ndarray, shape (k,)
+        The strapdown's (uniform) time grid (s).
+    ins_position, ins_velocity : ndarray, shape (k, 3)
+        The uncorrected INS (m from the GNSS origin, m/s; NED).
+    states : dict
+        Estimator -> ``[ΔX̂, ΔV̂, Δâ]`` at the epochs, shape (2, m, 3).
+    position, velocity : dict
+        Estimator -> corrected ``X_INS − ΔX̂``, ``V_INS − ΔV̂`` at the epochs, (m, 3).
+    scores : dict or None
+        :func:`level2_replay`'s scores against the reference track (None without one).
+    noise : dict
+        The noise intensities used and their sources, ``ins_start``, ``heading``.
+    """
+
+    gnss_time: np.ndarray
+    valid: np.ndarray
+    z: np.ndarray
+    ins_time: np.ndarray
+    ins_position: np.ndarray
+    ins_velocity: np.ndarray
+    states: dict
+    position: dict
+    velocity: dict
+    scores: dict | None
+    noise: dict
+
+    def solution_at(self, name: str, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Estimator ``name``'s corrected horizontal solution at times ``t`` (s), causal.
+
+        Between epochs the error estimate is propagated by its own model,
+        ``ΔX(t) = ΔX̂_j + ΔV̂_j τ + Δâ_j τ²/2``, ``ΔV(t) = ΔV̂_j + Δâ_j τ``
+        (``τ = t − t_j``, ``t_j`` the last epoch), and removed from the INS there.
+        NaN before the first epoch.  Returns NED position (m) and velocity (m/s),
+        shape (len(t), 3); the vertical is the INS's (uncorrected).
+        """
+        t = np.asarray(t, float)
+        q = self.states[name]
+        j = np.searchsorted(self.gnss_time, t, side="right") - 1
+        ok = j >= 0
+        jj = np.clip(j, 0, None)
+        tau = (t - self.gnss_time[jj])[None, :]
+        qx, qv, qa = q[:, jj, 0], q[:, jj, 1], q[:, jj, 2]
+        dx = qx + qv * tau + 0.5 * qa * tau ** 2
+        dv = qv + qa * tau
+        x = _interp_rows(t, self.ins_time, self.ins_position)
+        v = _interp_rows(t, self.ins_time, self.ins_velocity)
+        x[:, :2] -= dx.T
+        v[:, :2] -= dv.T
+        x[~ok] = np.nan
+        v[~ok] = np.nan
+        return x, v
+
+
 def level2_replay(rec: Recording, down: np.ndarray, outage_windows: Iterable = (),
                   scenario: dict | None = None, accel_bias: np.ndarray | None = None,
                   score_after_s: float | None = None, ins_start: str | None = None,
-                  ) -> tuple[dict, dict]:
-    """Level 2 on a recording with GNSS and a reference trajectory.
+                  yaw: np.ndarray | None = None) -> tuple[dict, dict]:
+    """Level 2's scores and noise on a recording (:func:`level2_run`); ``({}, noise)``
+    without a reference track."""
+    r = level2_run(rec, down, outage_windows, scenario, accel_bias, score_after_s,
+                   ins_start, yaw)
+    return (r.scores or {}), r.noise
+
+
+def level2_run(rec: Recording, down: np.ndarray, outage_windows: Iterable = (),
+               scenario: dict | None = None, accel_bias: np.ndarray | None = None,
+               score_after_s: float | None = None, ins_start: str | None = None,
+               yaw: np.ndarray | None = None) -> Level2Run:
+    """Level 2 on a recording with GNSS, from the aircraft's own data.
 
     Strapdown (:func:`workbench.simulation.strapdown.strapdown_ned`) with roll and
-    pitch from ``down`` (level 1) and the reference yaw, started (``ins_start``) from
-    the reference track's position and velocity at the first IMU sample
-    (``"reference"``, the default where the track begins within
-    :data:`~workbench.replay.settings.REF_START_TOL_S` of it: the initial state
-    python-ins is given) or from the GNSS fixes interpolated there (``"gnss"``; the
-    steady-state filters then carry the fix's error, σ_x per axis, for about
-    ``1/K_x`` — 100 s on NaveGo); ``Z1 = X_INS − X_GNSS`` and ``Z2 = V_INS − V_GNSS``
-    (north, east) at the GNSS epochs; each estimator's corrected position
-    ``X_INS − ΔX̂`` and velocity ``V_INS − ΔV̂`` are scored against the reference
-    track at every epoch (outages included).  GNSS fixes inside ``outage_windows`` (s) are
+    pitch from ``down`` (level 1) and the heading ``yaw`` (rad, shape (n,): the
+    attitude estimator's own, e.g. the closed double deck's; default the GNSS course,
+    :func:`heading_for_level2`), started (``ins_start``, default ``"gnss"``) from the
+    GNSS fixes interpolated at the first IMU sample (the steady-state filters then
+    carry the fix's error, σ_x per axis, for about ``1/K_x``), or — a diagnostic fed
+    with the truth, ``"reference"`` — from the reference track there;
+    ``Z1 = X_INS − X_GNSS`` and ``Z2 = V_INS − V_GNSS`` (north, east) at the GNSS
+    epochs.  Where the recording has a reference track, each estimator's corrected
+    position ``X_INS − ΔX̂`` and velocity ``V_INS − ΔV̂`` are scored against it at
+    every epoch (outages included).  GNSS fixes inside ``outage_windows`` (s) are
     blanked (:meth:`Recording.with_gnss_outages`): the estimators coast there.
 
     ``accel_bias`` (m/s², sensor axes, shape (n, 3)), when given, is removed from the
@@ -286,53 +399,53 @@ def level2_replay(rec: Recording, down: np.ndarray, outage_windows: Iterable = (
 
     Returns
     -------
-    scores : dict
-        ``{name: {rms_horizontal_m, rms_velocity_mps, max_horizontal_m}}`` plus
-        ``gnss_alone`` (RMS of the GNSS fixes themselves over the fixes kept),
-        ``ins_alone`` and, with outages, ``outage_end_error_m`` per estimator.
-    noise : dict
-        The level-2 noise intensities used (:func:`level2_estimators`): ``S_a``
-        identified from this ``Z2`` over the scored epochs
-        (:func:`identify_from_innovations`) when it can be, else the scenario's
-        (``S_a_note`` says why); ``ins_start``.
+    Level2Run
+        ``scores`` (with a reference track): ``{name: {rms_horizontal_m,
+        rms_velocity_mps, max_horizontal_m}}`` plus ``gnss_alone`` (the fixes' own
+        errors over the fixes kept), ``ins_alone`` and, with outages,
+        ``outage_end_error_m`` per estimator.  ``noise``: the level-2 noise
+        intensities (:func:`level2_estimators`), ``S_a`` identified from this ``Z2``
+        over the scored epochs (:func:`identify_from_innovations`) when it can be,
+        else the scenario's (``S_a_note`` says why); ``ins_start``; ``heading``.
     """
     from workbench.simulation import level2
     from workbench.simulation.strapdown import strapdown_ned
 
-    if rec.gnss is None or rec.reference is None or rec.reference.track is None:
-        raise ValueError(f"{rec.name}: level 2 needs GNSS and a reference trajectory")
     g = rec.gnss
+    if g is None or g.position_ned is None or g.velocity_ned is None:
+        raise ValueError(f"{rec.name}: level 2 needs GNSS position and velocity")
     blank = rec.with_gnss_outages(outage_windows) if tuple(outage_windows) else rec
     valid = np.isin(g.time, blank.gnss.time)
-    tr = rec.reference.track
+    tr = None if rec.reference is None else rec.reference.track
+    if tr is not None and (tr.position_ned is None or tr.velocity_ned is None):
+        tr = None
     keep = (g.time >= rec.time[0]) & (g.time <= rec.time[-1])
     tg = g.time[keep]
     valid = valid[keep]
     xg, vg = g.position_ned[keep], g.velocity_ned[keep]
     roll, pitch = geometry.roll_pitch_from_down(down)
-    yaw = _reference_yaw(rec)
+    yaw, heading = heading_for_level2(rec, yaw)
     tu, _, a, idx = _uniform(rec)
     att = np.stack([roll, pitch, yaw], -1)
     if idx is not None:   # gapped/jittered IMU: strapdown on the level-1 grid (as level 1 runs)
         att = _interp_rows(tu, rec.time, np.unwrap(att, axis=0))
     dt = float((tu[-1] - tu[0]) / (tu.size - 1))
-    if ins_start is None:
-        ins_start = "reference" if tr.time[0] <= rec.time[0] + REF_START_TOL_S and \
-            tr.velocity_ned is not None else "gnss"
-    if ins_start == "reference":   # where python-ins starts (its reference initial state)
+    ins_start = "gnss" if ins_start is None else ins_start
+    if ins_start == "reference":   # diagnostic: where python-ins's oracle starts
+        if tr is None or tr.time[0] > rec.time[0] + REF_START_TOL_S:
+            raise ValueError(f"{rec.name}: a reference INS start needs a reference track "
+                             f"at the first sample")
         r0 = _interp_rows([rec.time[0]], tr.time, tr.position_ned)[0]
         v0 = _interp_rows([rec.time[0]], tr.time, tr.velocity_ned)[0]
     elif ins_start == "gnss":
         r0 = _interp_rows([rec.time[0]], tg, xg)[0]
         v0 = _interp_rows([rec.time[0]], tg, vg)[0]
     else:
-        raise ValueError(f"ins_start must be 'reference', 'gnss' or None, got {ins_start!r}")
+        raise ValueError(f"ins_start must be 'gnss', 'reference' or None, got {ins_start!r}")
     if accel_bias is not None:   # the level-1 accelerometer-bias estimate, removed first
         a = a - (accel_bias if idx is None else _interp_rows(tu, rec.time, accel_bias))
     r_ins, v_ins = strapdown_ned(dt, a, att, r0, v0)
     xi, vi = _interp_rows(tg, tu, r_ins), _interp_rows(tg, tu, v_ins)
-    x_ref, v_ref = _interp_rows(tg, tr.time, tr.position_ned), _interp_rows(tg, tr.time,
-                                                                            tr.velocity_ned)
     # per horizontal axis: z[axis, epoch, (Z1, Z2)]
     z = np.stack([np.stack([xi[:, i] - xg[:, i], vi[:, i] - vg[:, i]], -1) for i in (0, 1)])
     late = np.ones(tg.size, bool) if score_after_s is None else tg >= score_after_s
@@ -345,26 +458,36 @@ def level2_replay(rec: Recording, down: np.ndarray, outage_windows: Iterable = (
     if why is not None:
         noise["S_a_note"] = why
     noise["ins_start"] = ins_start
+    noise["heading"] = heading
     dtg = float(np.median(np.diff(tg)))
-
-    def score(xh, vh, mask=None):
-        return _track_scores(xh, vh, x_ref, v_ref, late if mask is None else mask & late)
-
-    out = {}
-    ends = [float(w[1]) for w in outage_windows]
+    states, pos, vel = {}, {}, {}
     for name, est in ests.items():
         q = level2.run_estimator(level2.discretize(est, dtg), z, valid)   # (2, m, 3)
         xh, vh = xi.copy(), vi.copy()
         xh[:, :2] -= q[:, :, 0].T
         vh[:, :2] -= q[:, :, 1].T
-        out[name] = score(xh, vh)
-        if ends:
-            ex = np.linalg.norm(xh[:, :2] - x_ref[:, :2], axis=1)
-            out[name]["outage_end_error_m"] = [float(ex[np.searchsorted(tg, e) - 1]) for e in ends]
-            out[name]["rms_in_outages_m"] = metrics.rms(ex, ~valid)
-    out["gnss_alone"] = score(xg, vg, valid)
-    out["ins_alone"] = score(xi, vi)
-    return out, noise
+        states[name], pos[name], vel[name] = q, xh, vh
+    scores = None
+    if tr is not None:
+        x_ref = _interp_rows(tg, tr.time, tr.position_ned)
+        v_ref = _interp_rows(tg, tr.time, tr.velocity_ned)
+
+        def score(xh, vh, mask=None):
+            return _track_scores(xh, vh, x_ref, v_ref, late if mask is None else mask & late)
+
+        scores = {}
+        ends = [float(w[1]) for w in outage_windows]
+        for name in ests:
+            xh, vh = pos[name], vel[name]
+            scores[name] = score(xh, vh)
+            if ends:
+                ex = np.linalg.norm(xh[:, :2] - x_ref[:, :2], axis=1)
+                scores[name]["outage_end_error_m"] = [float(ex[np.searchsorted(tg, e) - 1])
+                                                      for e in ends]
+                scores[name]["rms_in_outages_m"] = metrics.rms(ex, ~valid)
+        scores["gnss_alone"] = score(xg, vg, valid)
+        scores["ins_alone"] = score(xi, vi)
+    return Level2Run(tg, valid, z, tu, r_ins, v_ins, states, pos, vel, scores, noise)
 
 
 def _track_scores(xh, vh, x_ref, v_ref, mask=None) -> dict:

@@ -34,7 +34,8 @@ BROAD_GYRO_DELAY_S = 0.0035
 #: Candidate gyro latencies of ``identify_gyro_delay``, in sample periods.
 GYRO_DELAY_GRID = (0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5)
 ESTIMATORS = ("paper3_cal", "paper3_cal_nogate", "paper3", "aperiodic", "astatic3", "kf2",
-              "paper3_inertial", "paper3_inertial_cal", "av", "paper3_cal_dd", "double_deck")
+              "paper3_inertial", "paper3_inertial_cal", "av", "paper3_cal_dd", "double_deck",
+              "double_deck_oracle")
 #: The best any-orientation form on the BROAD tuning trials 02 and 07 (inclination RMS
 #: over the two, deg, gyro latency removed: paper3_inertial_cal 0.538, paper3_inertial
 #: 0.556, body-frame paper3_cal 1.365; before it was removed 1.207, 1.217, 1.47); chosen
@@ -74,29 +75,31 @@ DD_FILTER, DD_T = "paper3", 0.5
 BUDGET_TURN_RATE = float(np.deg2rad(5.0))
 
 
-#: A-priori sensor model when the recording has none (MPU-6050 datasheet, data README):
-#: gyro noise density 0.005 deg/s/√Hz, accelerometer 400 µg/√Hz; bias standard
-#: deviations 0.5 deg/s (residual after a static calibration) and 50 mg.
-DEFAULT_SENSOR = {"gyro_noise": np.deg2rad(0.005), "accel_noise": 400e-6 * 9.80665,
-                  "gyro_bias_sd": np.deg2rad(0.5), "accel_bias_sd": 0.05 * 9.80665}
+#: The level-2 estimator whose corrected solution ``--export`` writes (``nav_*``): the
+#: steady-state Kalman filter designed from the log's own identified noise.
+DEFAULT_LEVEL2_ESTIMATOR = "kf_full"
 
 
-def sensor_model(rec) -> dict:
-    """Noise densities N (two-sided S = N²) and bias SDs of a recording's IMU, with their source.
+def default_for(rec) -> tuple[str, str]:
+    """The level-1 estimator a log's own flight gets by default, and why.
 
-    What python-ins and the closed double deck's in-motion alignment are given.
-
-    NaveGo recordings carry their simulation's error model (``arw``, ``vrw`` in
-    rad/s/√Hz and m/s²/√Hz; ``gb_sta``, ``ab_sta``); others get :data:`DEFAULT_SENSOR`.
+    GNSS velocity present and usable -> the closed double deck (``double_deck``): it
+    corrects the accelerometer vertical for the manoeuvre acceleration GNSS shows and
+    calibrates the IMU in flight; otherwise the best any-orientation scheme on the
+    BROAD tuning trials (:data:`DEFAULT_ESTIMATOR`).
     """
-    err = rec.metadata.get("sensor_errors") or {}
-    if all(k in err for k in ("arw", "vrw", "gb_sta", "ab_sta")):
-        m = {"gyro_noise": float(np.max(err["arw"])), "accel_noise": float(np.max(err["vrw"])),
-             "gyro_bias_sd": float(np.max(err["gb_sta"])),
-             "accel_bias_sd": float(np.max(err["ab_sta"]))}
-        return {**m, "source": "the recording's sensor error model (arw, vrw, gb_sta, ab_sta)"}
-    return {**{k: float(v) for k, v in DEFAULT_SENSOR.items()},
-            "source": "a priori MPU-6050 datasheet figures"}
+    from workbench.replay.levels import gnss_problems
+
+    g = rec.gnss
+    if g is not None and g.velocity_ned is not None and not gnss_problems(rec):
+        return "double_deck", ("the log has GNSS velocity: the closed double deck corrects "
+                               "the accelerometer vertical for the manoeuvre acceleration "
+                               "and calibrates the IMU in flight")
+    why = "no GNSS in the log" if g is None else (
+        "no GNSS velocity in the log" if g.velocity_ned is None else
+        "the GNSS is unusable (" + "; ".join(gnss_problems(rec)) + ")")
+    return DEFAULT_ESTIMATOR, (f"{why}: the best any-orientation scheme on the BROAD "
+                               f"tuning trials")
 
 
 def data_dir(root: str | Path | None = None) -> Path:

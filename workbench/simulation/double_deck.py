@@ -69,7 +69,7 @@ from workbench.simulation.level1_inertial import _coning_step, _dcm
 from workbench.validate import finite_array, positive
 
 __all__ = ["DoubleDeckResult", "estimate_double_deck", "normal_gravity",
-           "heading_observability"]
+           "heading_observability", "yaw_from_down_north"]
 
 
 def normal_gravity(lat: float, h: float) -> float:
@@ -108,12 +108,35 @@ class DoubleDeckResult:
         Accelerometer bias estimate (m/s², sensor axes).
     heading_weight : ndarray, shape (n,)
         ``w`` of the last GNSS update (0: heading unobservable, 1: fully).
+    north : ndarray, shape (n, 3)
+        Unit vector along the estimated north (horizontal) in the sensor axes: with
+        ``down`` it gives the whole attitude, ``C_nb = [north; down × north; down]``
+        (rows in sensor axes), and the heading :attr:`yaw`.
     """
 
     down: np.ndarray
     gyro_bias: np.ndarray
     accel_bias: np.ndarray
     heading_weight: np.ndarray
+    north: np.ndarray
+
+    @property
+    def yaw(self) -> np.ndarray:
+        """Heading ψ (rad, shape (n,)) of ``C_nb = R_z(ψ) R_y(θ) R_x(φ)``:
+        ``ψ = atan2(C_nb[1, 0], C_nb[0, 0])``, the sensor x axis's east and north parts."""
+        return yaw_from_down_north(self.down, self.north)
+
+
+def yaw_from_down_north(down: np.ndarray, north: np.ndarray) -> np.ndarray:
+    """Heading ψ (rad) from the down and north unit vectors in sensor axes, shape (n, 3).
+
+    The rows of ``C_nb`` are north, east ``= down × north`` and down in sensor axes,
+    so ``ψ = atan2(e_x, n_x)`` (first column of ``C_nb``).  Shape (n,).
+    """
+    d = np.asarray(down, float)
+    nn = np.asarray(north, float)
+    e = np.cross(d, nn)
+    return np.arctan2(e[..., 0], nn[..., 0])
 
 
 def estimate_double_deck(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
@@ -213,7 +236,7 @@ def estimate_double_deck(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
     ba0 = np.zeros(3) if accel_bias is None else \
         finite_array("accel_bias", accel_bias, ndim=1, shape_tail=(3,))
     sos = np.ascontiguousarray(discretize.compensation_sos(filter, T, dtg))
-    down, bg, ba, w = _kernel(np.ascontiguousarray(t), np.ascontiguousarray(g),
+    down, bg, ba, w, north = _kernel(np.ascontiguousarray(t), np.ascontiguousarray(g),
                               np.ascontiguousarray(f), np.ascontiguousarray(tg),
                               np.ascontiguousarray(vg), dt, dtg, sos, float(gravity),
                               np.array(d0, float), np.array(n0, float), np.array(b0, float),
@@ -221,7 +244,7 @@ def estimate_double_deck(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
                               positive("heading_accel", heading_accel),
                               -math.expm1(-dtg / positive("accel_mean_tau", accel_mean_tau)),
                               float(turn_hold_s), float(stale_heading_s))
-    return DoubleDeckResult(down, bg, ba, w)
+    return DoubleDeckResult(down, bg, ba, w, north)
 
 
 @numba.njit(cache=True)
@@ -245,6 +268,7 @@ def _kernel(t, G, F, tg, vg, dt, dtg, sos, grav, d0, n0, b0, ba0, kg, ka, kp, a0
     m = tg.shape[0]
     ns = sos.shape[0]
     down = np.empty((n, 3))
+    north = np.empty((n, 3))
     bias = np.empty((n, 3))
     abias = np.empty((n, 3))
     wout = np.zeros(n)
@@ -383,7 +407,8 @@ def _kernel(t, G, F, tg, vg, dt, dtg, sos, grav, d0, n0, b0, ba0, kg, ka, kp, a0
             acc_t = 0.0
         for r in range(3):
             down[k, r] = C[0, r] * dI[0] + C[1, r] * dI[1] + C[2, r] * dI[2]
+            north[k, r] = C[0, r] * nI[0] + C[1, r] * nI[1] + C[2, r] * nI[2]
             bias[k, r] = b[r]
             abias[k, r] = ba[r]
         wout[k] = w
-    return down, bias, abias, wout
+    return down, bias, abias, wout, north
