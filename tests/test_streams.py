@@ -1,0 +1,182 @@
+"""Stream checks: GNSS delay, reference clock offset and IMU mounting (workbench.streams)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from workbench import streams
+from workbench.data import read_recording
+from workbench.data.recording import Recording, Reference, Track, down_from_quaternion
+from workbench.geometry import euler_rates_to_body_rates, euler_to_dcm
+
+G = 9.80665
+RATE = 100.0
+
+
+def _profile(t, turns: bool = True):
+    """Speed V (m/s), course χ (rad) and pitch θ (rad) of a coordinated flight, closed form."""
+    v = 20.0 + 2.0 * np.sin(2 * np.pi * t / 37.0)
+    if turns:
+        chi = -0.15 * 23.0 / (2 * np.pi) * np.cos(2 * np.pi * t / 23.0) \
+            - 0.10 * 9.1 / (2 * np.pi) * np.cos(2 * np.pi * t / 9.1 + 1.0)
+        chidot = 0.15 * np.sin(2 * np.pi * t / 23.0) + 0.10 * np.sin(2 * np.pi * t / 9.1 + 1.0)
+    else:
+        chi, chidot = np.full_like(t, 0.3), np.zeros_like(t)
+    return v, chi, chidot, 0.05 * np.sin(2 * np.pi * t / 31.0)
+
+
+def _synthetic(gnss_delay: float = 0.0, seed: int = 0, duration: float = 240.0,
+               turns: bool = True, ref_shift: float = 0.0, mount: Rotation | None = None,
+               with_ref: bool = True) -> Recording:
+    """A 100 Hz IMU (noise, bias) on a turning, speed-varying flight; 5 Hz GNSS velocity whose
+    fix stamped t is the vehicle's velocity at t − gnss_delay; the truth attitude as a
+    reference stamped ``ref_shift`` late; IMU axes ``v_imu = mount⁻¹ v_body``."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(0.0, duration, 1.0 / RATE)
+    v, chi, chidot, theta = _profile(t, turns)
+    phi = np.arctan(v * chidot / G)                        # coordinated turn
+    euler = np.stack([phi, theta, chi], axis=1)
+    rates = np.gradient(euler, t, axis=0)
+    omega = euler_rates_to_body_rates(euler, rates)
+    vel = np.stack([v * np.cos(chi), v * np.sin(chi), np.zeros_like(t)], axis=1)
+    acc = np.gradient(vel, t, axis=0)
+    c_nb = euler_to_dcm(euler)
+    f = np.einsum("nji,nj->ni", c_nb, acc - np.array([0.0, 0.0, G]))
+    gyro = omega + np.deg2rad([0.5, -0.3, 0.4]) + rng.normal(0, np.deg2rad(0.02), omega.shape)
+    accel = f + rng.normal(0, 0.02, f.shape)
+    if mount is not None:
+        gyro, accel = mount.inv().apply(gyro), mount.inv().apply(accel)
+    tg = np.arange(0.0, duration - 1.0, 0.2)
+    vg, cg, _, _ = _profile(tg - gnss_delay, turns)
+    gvel = np.stack([vg * np.cos(cg), vg * np.sin(cg), np.zeros_like(tg)], axis=1)
+    gvel += rng.normal(0, 0.05, gvel.shape)
+    ref = None
+    if with_ref:
+        q = Rotation.from_euler("ZYX", euler[:, ::-1]).as_quat()[:, [3, 0, 1, 2]]
+        ref = Reference("truth", t + ref_shift, down_from_quaternion(q, "NED"), quaternion=q,
+                        earth_frame="NED")
+    return Recording(name="synthetic", kind="csv", time=t, gyro=gyro, accel=accel, rate_hz=RATE,
+                     sensor_frame="FRD", frd=True, gnss=Track(time=tg, velocity_ned=gvel),
+                     reference=ref)
+
+
+@pytest.fixture(scope="module")
+def navego(data_dir):
+    return read_recording(data_dir / "navego" / "imu1.mat")
+
+
+# --- GNSS delay ------------------------------------------------------------------------
+@pytest.mark.parametrize("delay", [0.1, 0.2, 0.3])
+def test_gnss_delay_recovered_on_synthetic_flight(delay):
+    est = streams.identify_gnss_delay(_synthetic(delay, seed=int(delay * 10)))
+    assert abs(est.delay_s - delay) < 0.010
+    assert est.significant and est.applied and est.correction_s == est.delay_s
+    assert 0 < est.sd_s < 0.010 and est.r2 > 0.9
+    assert abs(est.gnss_period_s - 0.2) < 1e-9
+
+
+def test_applying_the_identified_delay_removes_it():
+    rec = _synthetic(0.2, seed=5)
+    est = streams.identify_gnss_delay(rec)
+    fixed = streams.apply_gnss_delay(rec, est.delay_s)
+    np.testing.assert_allclose(fixed.gnss.time, rec.gnss.time - est.delay_s, rtol=0, atol=1e-12)
+    assert fixed.reference is rec.reference and fixed.gyro is rec.gyro
+    again = streams.identify_gnss_delay(fixed)
+    assert abs(again.delay_s) < 0.005 and not again.significant
+
+
+def test_gnss_delay_without_turns_is_not_significant():
+    est = streams.identify_gnss_delay(_synthetic(0.2, seed=3, turns=False))
+    assert not est.significant
+    assert any("excitation" in n or "singular" in n for n in est.notes)
+
+
+def test_gnss_delay_differs_by_the_artificial_delay_on_navego(navego):
+    orig = streams.identify_gnss_delay(navego)
+    late = streams.identify_gnss_delay(streams.apply_gnss_delay(navego, -0.15))
+    assert abs((late.delay_s - orig.delay_s) - 0.15) < 0.01
+    assert late.significant and orig.r2 > 0.9 and late.r2 > 0.9
+    # the original is within two GNSS periods/10 of zero (simulated without latency)
+    assert abs(orig.delay_s) < 0.02
+
+
+def test_gnss_delay_bad_arguments_and_missing_gnss():
+    rec = _synthetic(0.1, duration=60.0)
+    with pytest.raises(ValueError, match="max_delay_s"):
+        streams.identify_gnss_delay(rec, max_delay_s=0.0)
+    with pytest.raises(ValueError, match="segments"):
+        streams.identify_gnss_delay(rec, segments=1)
+    bare = dataclasses.replace(rec, gnss=None)
+    assert streams.identify_gnss_delay(bare) is None
+    with pytest.raises(ValueError, match="no GNSS"):
+        streams.apply_gnss_delay(bare, 0.1)
+
+
+# --- reference alignment -------------------------------------------------------------
+def test_aligned_reference_gives_zero_offset_and_identity():
+    ra = streams.identify_reference_alignment(_synthetic(seed=7))
+    assert abs(ra.reference_delay_s) < 0.002
+    assert ra.angle_rad < np.deg2rad(0.2)
+    np.testing.assert_allclose(ra.gyro_bias, np.deg2rad([0.5, -0.3, 0.4]), atol=np.deg2rad(0.02))
+    assert ra.correlation > 0.99
+    rep = streams.check_streams(_synthetic(seed=7))
+    assert not any("reference" in w or "rotated" in w for w in rep.warnings)
+
+
+def test_shifted_and_rotated_reference_detected_on_synthetic_flight():
+    mount = Rotation.from_euler("z", -90.0, degrees=True)
+    rec = _synthetic(seed=8, ref_shift=4.7, mount=mount)
+    rep = streams.check_streams(rec)
+    ra = rep.reference
+    assert abs(ra.reference_delay_s - 4.7) < 0.005
+    assert np.rad2deg((ra.rotation * mount.inv()).magnitude()) < 0.2
+    assert abs(np.rad2deg(ra.yaw) + 90.0) < 0.2
+    assert abs(ra.roll) < np.deg2rad(0.2) and abs(ra.pitch) < np.deg2rad(0.2)
+    # the bias is estimated in the IMU's own axes
+    np.testing.assert_allclose(ra.gyro_bias, mount.inv().apply(np.deg2rad([0.5, -0.3, 0.4])),
+                               atol=np.deg2rad(0.02))
+    assert any(w.startswith("reference clock offset 4.70") for w in rep.warnings)
+    assert any(w.startswith("IMU axes rotated 90.0 deg") for w in rep.warnings)
+
+
+def test_shifted_and_rotated_reference_detected_on_navego(navego):
+    mount = Rotation.from_euler("z", -90.0, degrees=True)
+    ref = dataclasses.replace(navego.reference, time=navego.reference.time + 4.7)
+    rec = dataclasses.replace(navego, reference=ref, gyro=mount.inv().apply(navego.gyro),
+                              accel=mount.inv().apply(navego.accel))
+    base = streams.identify_reference_alignment(navego)
+    rep = streams.check_streams(rec)
+    ra = rep.reference
+    assert abs(ra.reference_delay_s - base.reference_delay_s - 4.7) < 0.005
+    assert abs(ra.reference_delay_s - 4.7) < 0.005          # the original is within 5 ms
+    assert np.rad2deg((ra.rotation * mount.inv()).magnitude()) < 0.2
+    assert ra.reference_delay_sd_s < 0.005 and np.all(ra.rotation_sd_rad < np.deg2rad(0.2))
+    assert len([w for w in rep.warnings if "reference clock offset" in w or "rotated" in w]) == 2
+    # the unmodified recording raises neither
+    assert abs(base.reference_delay_s) < 0.005 and base.angle_rad < np.deg2rad(0.2)
+
+
+def test_no_reference_gives_nulls():
+    rec = _synthetic(0.1, duration=60.0, with_ref=False)
+    assert streams.identify_reference_alignment(rec) is None
+    rep = streams.check_streams(rec)
+    assert rep.reference is None and rep.to_dict()["reference"] is None
+    bare = dataclasses.replace(rec, gnss=None)
+    rep = streams.check_streams(bare)
+    assert rep.gnss_delay is None and rep.reference is None and rep.warnings == []
+
+
+def test_reference_residual_beyond_gyro_noise_is_reported():
+    rec = _synthetic(seed=9, duration=120.0)
+    # a gyro model 100x quieter than the simulated 0.02 deg/s per 100 Hz sample
+    quiet = {"gyro_noise": np.deg2rad(0.02) / np.sqrt(RATE) / 100.0}
+    rep = streams.check_streams(rec, sensor_model=quiet)
+    assert any(w.startswith("gyro and reference rates differ") for w in rep.warnings)
+    honest = {"gyro_noise": np.deg2rad(0.02) / np.sqrt(RATE)}
+    ra = streams.identify_reference_alignment(rec, sensor_model=honest)
+    # the residual is the gyro noise averaged on the grid (same rate here): ratio ~1
+    assert 0.8 < ra.residual_rms / ra.gyro_noise_rms < 1.5
