@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import signal
-from scipy.spatial.transform import Rotation, Slerp
+from scipy.spatial.transform import Rotation
 
 from workbench.data.recording import Recording
 from workbench.geometry import wrap_angle
@@ -691,23 +691,37 @@ def _reference_rotations(ref) -> tuple[np.ndarray, Rotation] | None:
     return None
 
 
-def _reference_rates(t_ref: np.ndarray, rot: Rotation, grid: np.ndarray, shift: float
-                     ) -> tuple[np.ndarray, np.ndarray]:
-    """Reference body rates on the grid's intervals, the reference stamps moved by ``-shift``.
+def _reference_increments(t_ref: np.ndarray, rot: Rotation) -> tuple[np.ndarray, np.ndarray]:
+    """The reference's integrated body rate and its gap counter, at the reference times.
 
-    .. math:: \\omega_{ref,j} = \\mathrm{rotvec}(R_j^{-1} R_{j+1}) / \\Delta t
+    .. math:: \\Theta_{ref}(t_k) = \\sum_{i<k} \\mathrm{rotvec}(R_i^{-1} R_{i+1}),\\qquad
+              B(t_k) = \\#\\{i < k: t_{i+1} - t_i > 3\\,\\mathrm{median}\\}
 
-    with ``R_j`` the reference attitude slerped at ``grid[j]``.  Returns the rates
-    (len(grid) - 1, 3) and their validity (no reference gap > 3 median periods).
+    (the same small-increment sum as the gyro's trapezoid integral).  Returns
+    ``Θ_ref`` (k, 3) in rad and ``B`` (k,).
     """
-    tr = t_ref - shift
-    valid = (grid >= tr[0]) & (grid <= tr[-1])
-    j = np.clip(np.searchsorted(tr, grid, side="right"), 1, tr.size - 1)
-    valid &= (tr[j] - tr[j - 1]) <= 3.0 * _median_period(tr)
-    r = Slerp(tr, rot)(np.clip(grid, tr[0], tr[-1]))
-    dt = np.diff(grid)
-    w = (r[:-1].inv() * r[1:]).as_rotvec() / dt[:, None]
-    return w, valid[:-1] & valid[1:]
+    inc = (rot[:-1].inv() * rot[1:]).as_rotvec()
+    theta = np.concatenate([np.zeros((1, 3)), np.cumsum(inc, axis=0)])
+    gap = np.diff(t_ref) > 3.0 * _median_period(t_ref)
+    return theta, np.concatenate([[0.0], np.cumsum(gap)])
+
+
+def _reference_rates(t_ref: np.ndarray, theta: np.ndarray, gaps: np.ndarray, grid: np.ndarray,
+                     shift: float) -> tuple[np.ndarray, np.ndarray]:
+    """Mean reference body rate over each grid interval, the reference stamps moved by ``-shift``.
+
+    .. math:: \\bar\\omega_{ref,j} = \\frac{\\Theta_{ref}(t_{j+1} + d) - \\Theta_{ref}(t_j + d)}
+                                       {\\Delta t}
+
+    with ``Θ_ref`` from :func:`_reference_increments` interpolated linearly.  Returns the
+    rates (len(grid) - 1, 3) and their validity (inside the reference span, no gap).
+    """
+    tg = grid + shift
+    th = np.stack([np.interp(tg, t_ref, theta[:, c]) for c in range(3)], axis=1)
+    w = np.diff(th, axis=0) / np.diff(grid)[:, None]
+    inside = (tg >= t_ref[0]) & (tg <= t_ref[-1])
+    nogap = np.diff(np.interp(tg, t_ref, gaps)) == 0
+    return w, inside[:-1] & inside[1:] & nogap
 
 
 def _imu_rates(rec: Recording, grid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -785,7 +799,7 @@ def identify_reference_alignment(rec: Recording, max_lag_s: float = 10.0,
     """The reference's clock offset and the rotation from the IMU axes to its axes.
 
     Gyro and reference body rates are put on one uniform grid (the gyro averaged over
-    each grid interval, the reference differenced between slerped attitudes,
+    each grid interval, the reference's summed rotation increments likewise,
     :func:`_reference_rates`), each minus its mean (which removes a constant gyro
     bias).  For every lag ``L`` the 3×3 cross-covariance ``H(L)`` is formed by FFT and
     Wahba's problem solved in closed form (:func:`_wahba_scores`); the reference delay
@@ -837,7 +851,8 @@ def identify_reference_alignment(rec: Recording, max_lag_s: float = 10.0,
     if grid.size < 20:
         return None
     xi, mi = _imu_rates(rec, grid)
-    xr, mr = _reference_rates(t_ref, rot, grid, 0.0)
+    theta_ref, gaps = _reference_increments(t_ref, rot)
+    xr, mr = _reference_rates(t_ref, theta_ref, gaps, grid, 0.0)
     overlap = min(rec.time[-1], t_ref[-1]) - max(rec.time[0], t_ref[0])
     max_lag = int(round(min(max_lag_s, max(overlap, (hi - lo) / 3.0)) / dt))
 
@@ -847,7 +862,8 @@ def identify_reference_alignment(rec: Recording, max_lag_s: float = 10.0,
             out = np.where(m[:, None], out - out[m].mean(axis=0), 0.0)
         return out
 
-    lags, rho, cnt = _wahba_scores(centred(xr, mr), mr, centred(xi, mi), mi, max_lag)
+    c_r, c_i = centred(xr, mr), centred(xi, mi)
+    lags, rho, cnt = _wahba_scores(c_r, mr, c_i, mi, max_lag)
     rho = np.where(cnt >= max(20, 0.2 * cnt.max()), rho, np.nan)
     if not np.isfinite(rho).any():
         return None
@@ -859,36 +875,38 @@ def identify_reference_alignment(rec: Recording, max_lag_s: float = 10.0,
         notes.append(f"best reference lag at the edge of the search (±{max_lag * dt:g} s)")
     delay = float((lags[k] + off) * dt)
     # rates again with the reference stamps moved back by the delay
-    xr, mr = _reference_rates(t_ref, rot, grid, delay)
-    both = mr & mi
+    xs, ms = _reference_rates(t_ref, theta_ref, gaps, grid, delay)
+    both = ms & mi
     n_used = int(both.sum())
     if n_used < 20:
         return None
-    a, b = xr[both], xi[both]
+    a, b = xs[both], xi[both]
     am, bm = a.mean(axis=0), b.mean(axis=0)
     rot_ir, _ = Rotation.align_vectors(a - am, b - bm)
     bias = bm - rot_ir.inv().apply(am)
     res = a - rot_ir.apply(b - bias)
     resid = float(np.sqrt(np.mean(res ** 2)))
-    # jackknife over contiguous blocks of the jointly valid samples
+    # jackknife over contiguous blocks of the jointly valid samples: rotations refitted
+    # without each block; delays from the unshifted series' scores at 5 lags about the
+    # best, the block's contributions (by IMU sample) taken out
     idx = np.flatnonzero(both)
     blk = np.minimum((np.arange(idx.size) * segments) // idx.size, segments - 1)
-    d_loo, r_loo = [], []
-    c_r, c_i = centred(xr, mr), centred(xi, mi)
+    r_loo = []
     for kk in range(segments):
         keep = blk != kk
         rk, _ = Rotation.align_vectors(a[keep] - a[keep].mean(0), b[keep] - b[keep].mean(0))
         r_loo.append((rk * rot_ir.inv()).as_rotvec())
-        # delete-one delay: scores at 5 lags about the best, without block kk
-        ex = np.zeros(grid.size - 1, dtype=bool)
-        ex[idx[blk == kk]] = True
-        sc = []
-        for ll in (-2, -1, 0, 1, 2):
-            sc.append(_score_at(c_r, mr, c_i, mi & ~ex, lags[k] + ll))
-        sc = np.array(sc)
+    owner = np.full(grid.size - 1, -1)
+    owner[idx] = blk
+    owner = np.maximum.accumulate(np.where(owner >= 0, owner, 0))
+    parts = [_block_sums(c_r, mr, c_i, mi, int(lags[k]) + ll, owner, segments)
+             for ll in (-2, -1, 0, 1, 2)]
+    d_loo = []
+    for kk in range(segments):
+        sc = np.array([_score(h.sum(0) - h[kk], er.sum() - er[kk], ei.sum() - ei[kk])
+                       for h, er, ei in parts])
         j = int(np.nanargmax(sc)) if np.isfinite(sc).any() else 2
         o = _parabola(sc[j - 1], sc[j], sc[j + 1]) if 0 < j < 4 else 0.0
-        # re-centre on the refined delay of this shift (the -2..2 lags are relative to k)
         d_loo.append((lags[k] + (j - 2) + o) * dt)
     d_sd = _jackknife_sd(np.array(d_loo))
     r_loo = np.array(r_loo)
@@ -920,22 +938,31 @@ def _mean_noise(density: float, imu_period: float, grid_period: float) -> float:
     return float(density / np.sqrt(imu_period) * np.sqrt(m - 0.5) / m)
 
 
-def _score_at(xr: np.ndarray, mr: np.ndarray, xi: np.ndarray, mi: np.ndarray, lag: int) -> float:
-    """The normalised Wahba score of :func:`_wahba_scores` at one lag (samples)."""
+def _score(h: np.ndarray, er: float, ei: float) -> float:
+    """Normalised Wahba score ``(σ1 + σ2 + sign(det UVᵀ) σ3) / sqrt(E_r E_i)`` of one ``H``."""
+    u, sv, vt = np.linalg.svd(h)
+    num = sv[0] + sv[1] + np.sign(np.linalg.det(u @ vt)) * sv[2]
+    den = np.sqrt(er * ei)
+    return float(num / den) if den > 0 else float("nan")
+
+
+def _block_sums(xr: np.ndarray, mr: np.ndarray, xi: np.ndarray, mi: np.ndarray, lag: int,
+                owner: np.ndarray, blocks: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-block ``H``, ``E_r``, ``E_i`` of :func:`_wahba_scores` at one lag (samples).
+
+    The terms ``x_r[j+L] x_i[j]ᵀ`` are summed by the block ``owner[j]`` of IMU sample ``j``.
+    Returns arrays of shape (blocks, 3, 3), (blocks,), (blocks,).
+    """
     n = xr.shape[0]
-    if abs(lag) >= n:
-        return float("nan")
-    if lag >= 0:
-        a, ma, b, mb = xr[lag:], mr[lag:], xi[:n - lag], mi[:n - lag]
-    else:
-        a, ma, b, mb = xr[:n + lag], mr[:n + lag], xi[-lag:], mi[-lag:]
-    m = ma & mb
-    if m.sum() < 3:
-        return float("nan")
-    h = a[m].T @ b[m]
-    u, s, vt = np.linalg.svd(h)
-    num = s[0] + s[1] + np.sign(np.linalg.det(u @ vt)) * s[2]
-    return float(num / np.sqrt(np.sum(a[m] ** 2) * np.sum(b[m] ** 2)))
+    j = np.arange(max(0, -lag), min(n, n - lag))
+    m = mr[j + lag] & mi[j]
+    j = j[m]
+    a, b, o = xr[j + lag], xi[j], owner[j]
+    h = np.zeros((blocks, 3, 3))
+    np.add.at(h, o, a[:, :, None] * b[:, None, :])
+    er = np.bincount(o, np.sum(a * a, axis=1), minlength=blocks)
+    ei = np.bincount(o, np.sum(b * b, axis=1), minlength=blocks)
+    return h, er, ei
 
 
 # ---------------------------------------------------------------------------------------
