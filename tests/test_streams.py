@@ -179,4 +179,4 @@ def test_reference_residual_beyond_gyro_noise_is_reported():
     honest = {"gyro_noise": np.deg2rad(0.02) / np.sqrt(RATE)}
     ra = streams.identify_reference_alignment(rec, sensor_model=honest)
     # the residual is the gyro noise averaged on the grid (same rate here): ratio ~1
-    assert 0.8 < ra.residual_rms / ra.gyro_noise_rms < 1.5
+    assert 0.8 < ra.residual_rms / ra.allowed_rms < 1.5

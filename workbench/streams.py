@@ -20,9 +20,10 @@ A delay ``d > 0`` (s) means that a sample stamped ``t`` describes the vehicle at
 ``t - d``: the stream is late.  :func:`apply_gnss_delay` removes it (stamps ``t - d``).
 The mounting rotation ``R`` maps IMU-frame vectors to the reference's body frame,
 ``v_ref = R v_imu``; roll/pitch/yaw are its 3-2-1 (z-y-x) Euler angles (rad).
-Standard deviations are delete-one-segment jackknife estimates over contiguous
-segments of the recording, so they grow honestly where the motion gives little to
-fit.  Everything is SI (s, rad, rad/s, m/s).
+The GNSS delay's SD is a delete-one-segment jackknife over contiguous segments of
+the recording; the reference's SDs are sandwich (autocorrelation-consistent) estimates
+of the linearised fits.  Both grow honestly where the motion gives little to fit.
+Everything is SI (s, rad, rad/s, m/s).
 """
 
 from __future__ import annotations
@@ -53,12 +54,16 @@ __all__ = [
 #: A-priori gyro noise density (rad/s/√Hz, two-sided S = N²) when neither the caller nor
 #: the recording gives one: MPU-6050 datasheet, 0.005 deg/s/√Hz.
 DEFAULT_GYRO_NOISE = float(np.deg2rad(0.005))
+#: A-priori relative gyro scale-factor SD (MPU-6050 datasheet sensitivity tolerance ±3 %).
+DEFAULT_GYRO_SCALE = 0.03
 #: A mounting rotation above this angle (rad) is reported (and more than 3 SD).
 MAX_ROTATION_RAD = float(np.deg2rad(2.0))
 #: A reference delay above this many IMU sample periods is reported (and more than 3 SD).
 MAX_REFERENCE_DELAY_SAMPLES = 2.0
 #: A gyro-vs-reference rate residual above this multiple of the gyro noise is reported.
 MAX_RESIDUAL_RATIO = 10.0
+#: More than this fraction of grid samples dropped as gross outliers is reported.
+MAX_TRIM_FRACTION = 0.01
 #: Least fraction of the course-increment variance (bias term removed) the IMU's turn must
 #: explain for a GNSS delay to count as identified.
 MIN_GNSS_R2 = 0.3
@@ -136,14 +141,15 @@ class ReferenceAlignment:
         ``d`` (s): a reference sample stamped ``t`` describes the vehicle at ``t - d``
         (a reference clock that starts 4.7 s after the IMU's gives +4.7 s).
     reference_delay_sd_s : float
-        Jackknife standard deviation of ``reference_delay_s`` (s).
+        Standard deviation of ``reference_delay_s`` (s): sandwich (autocorrelation-
+        consistent) estimate of the linearised fit.
     rotation : scipy.spatial.transform.Rotation
         ``R`` with ``v_ref = R v_imu`` (IMU axes to the reference's body axes).
     roll, pitch, yaw : float
         3-2-1 Euler angles of ``R`` (rad).
     rotation_sd_rad : ndarray, shape (3,)
-        Jackknife SD of the small rotation ``R_(-k) R^{-1}`` about the reference's
-        x, y, z axes (rad).
+        SD of the small rotation error of ``R`` about the reference's x, y, z axes (rad),
+        sandwich estimate.
     angle_rad : float
         Rotation angle of ``R`` (rad).
     gyro_bias : ndarray, shape (3,)
@@ -151,10 +157,12 @@ class ReferenceAlignment:
         :math:`\\omega_{ref} = R(\\omega_{gyro} - b)`.
     residual_rms : float
         RMS of :math:`\\omega_{ref} - R(\\omega_{gyro} - b)` per axis on the grid (rad/s).
-    gyro_noise_rms : float
-        What the gyro's white noise alone gives on the grid (rad/s; about
-        :math:`N/\\sqrt{\\Delta t}`, N the noise density, two-sided PSD S = N²; see
-        :func:`_mean_noise`).
+    allowed_rms : float
+        What the gyro model allows per axis on the grid (rad/s):
+        :math:`\\sqrt{\\sigma_T^2 + (k\\,\\omega_{rms})^2}`, ``σ_T`` the white noise
+        averaged over a grid interval (about :math:`N/\\sqrt{\\Delta t}`, N the noise density,
+        two-sided PSD S = N²; :func:`_mean_noise`), ``k`` the scale-factor SD and
+        ``ω_rms`` the reference rate's RMS per axis.  The reference's own noise is not in it.
     correlation : float
         Normalised Wahba score at the best lag,
         :math:`\\sum_i s_i / \\sqrt{E_{ref} E_{gyro}}` in [-1, 1] (1: identical up to ``R``).
@@ -163,7 +171,9 @@ class ReferenceAlignment:
     imu_period_s : float
         Median IMU sample period (s).
     n_used : int
-        Grid samples where both rates were available (at the best lag).
+        Grid samples where both rates were available (at the best lag) and used.
+    n_trimmed : int
+        Grid samples dropped as gross outliers before the second pass.
     notes : list of str
     """
 
@@ -177,11 +187,12 @@ class ReferenceAlignment:
     angle_rad: float
     gyro_bias: np.ndarray
     residual_rms: float
-    gyro_noise_rms: float
+    allowed_rms: float
     correlation: float
     grid_rate_hz: float
     imu_period_s: float
     n_used: int
+    n_trimmed: int = 0
     notes: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
@@ -195,9 +206,10 @@ class ReferenceAlignment:
                 "angle_rad": _num(self.angle_rad),
                 "gyro_bias": [_num(v) for v in self.gyro_bias],
                 "residual_rms": _num(self.residual_rms),
-                "gyro_noise_rms": _num(self.gyro_noise_rms),
+                "allowed_rms": _num(self.allowed_rms),
                 "correlation": _num(self.correlation), "grid_rate_hz": _num(self.grid_rate_hz),
                 "imu_period_s": _num(self.imu_period_s), "n_used": int(self.n_used),
+                "n_trimmed": int(self.n_trimmed),
                 "notes": list(self.notes)}
 
 
@@ -782,19 +794,21 @@ def _wahba_scores(xr: np.ndarray, mr: np.ndarray, xi: np.ndarray, mi: np.ndarray
     return lags, rho, cnt
 
 
-def _gyro_noise(rec: Recording, sensor_model: dict | None) -> tuple[float, str]:
-    """Gyro noise density N (rad/s/√Hz) and where it came from."""
+def _gyro_model(rec: Recording, sensor_model: dict | None) -> tuple[float, float, str]:
+    """Gyro noise density N (rad/s/√Hz), relative scale-factor SD, and where they came from."""
     if sensor_model and "gyro_noise" in sensor_model:
-        return float(sensor_model["gyro_noise"]), "the sensor model given"
+        return (float(sensor_model["gyro_noise"]), float(sensor_model.get("gyro_scale", 0.0)),
+                "the sensor model given")
     err = rec.metadata.get("sensor_errors") or {}
     if "arw" in err:
-        return float(np.max(err["arw"])), "the recording's sensor error model (arw)"
-    return DEFAULT_GYRO_NOISE, "a priori MPU-6050 datasheet figure (0.005 deg/s/√Hz)"
+        return float(np.max(err["arw"])), 0.0, "the recording's sensor error model (arw)"
+    return DEFAULT_GYRO_NOISE, DEFAULT_GYRO_SCALE, \
+        "a priori MPU-6050 datasheet figures (0.005 deg/s/√Hz, 3 % sensitivity)"
 
 
 def identify_reference_alignment(rec: Recording, max_lag_s: float = 10.0,
-                                 grid_rate_hz: float | None = None, segments: int = 10,
-                                 sensor_model: dict | None = None
+                                 grid_rate_hz: float | None = None,
+                                 sensor_model: dict | None = None, trim: float = 20.0
                                  ) -> ReferenceAlignment | None:
     """The reference's clock offset and the rotation from the IMU axes to its axes.
 
@@ -810,22 +824,33 @@ def identify_reference_alignment(rec: Recording, max_lag_s: float = 10.0,
                                       - R(\\omega_{gyro,j} - \\bar\\omega_{gyro})\\rVert^2
 
     (``scipy.spatial.transform.Rotation.align_vectors``), and the gyro offset
-    ``b = ω̄_gyro − R^T ω̄_ref``.  SDs: delete-one jackknife over ``segments`` blocks.
+    ``b = ω̄_gyro − R^T ω̄_ref``.  Grid samples whose residual exceeds ``trim`` robust
+    SDs (an impact, a reference glitch) are then dropped and the search and fit done
+    once more.
+
+    The SDs are sandwich (heteroscedasticity- and autocorrelation-consistent)
+    estimates of the linearised fits, :math:`\\mathrm{Cov} = A^{-1} B A^{-1}` with
+    ``A = Σ J_jᵀJ_j`` and ``B`` the Bartlett-weighted sum of the lagged products of the
+    scores ``s_j = J_jᵀ e_j`` (:func:`_sandwich`): for the delay
+    ``J_j = R\\,\\dot\\omega_{gyro,j}`` (the rate's time derivative, low-passed), for the
+    rotation ``J_j = -[R(\\omega_{gyro,j} - b)]_\\times`` (small rotation about the
+    reference axes).
 
     Parameters
     ----------
     rec : Recording
     max_lag_s : float
         Reference delays searched: ``[-max_lag_s, max_lag_s]`` (s), within a third of the
-        overlap.
+        span.
     grid_rate_hz : float, optional
         Rate of the comparison grid (Hz); default the smaller of the reference rate, the
         IMU rate and 100 Hz.
-    segments : int
-        Jackknife blocks.
     sensor_model : dict, optional
-        ``gyro_noise`` (rad/s/√Hz); default the recording's own error model, else the
-        MPU-6050 datasheet figure.
+        ``gyro_noise`` (rad/s/√Hz), ``gyro_scale`` (relative SD); default the
+        recording's own error model, else the MPU-6050 datasheet figures.
+    trim : float
+        Residual norm, in robust per-axis SDs (median norm / 1.538), beyond which a grid
+        sample is dropped before the second pass; ``inf`` keeps every sample.
 
     Returns
     -------
@@ -833,8 +858,8 @@ def identify_reference_alignment(rec: Recording, max_lag_s: float = 10.0,
         None without a reference attitude (quaternion or Euler angles), or when the
         reference and the IMU overlap too little.
     """
-    if max_lag_s <= 0 or segments < 2:
-        raise ValueError(f"max_lag_s must be > 0 and segments >= 2, got {max_lag_s}, {segments}")
+    if not (max_lag_s > 0 and trim > 0):
+        raise ValueError(f"max_lag_s and trim must be > 0, got {max_lag_s}, {trim}")
     ref = rec.reference
     if ref is None:
         return None
@@ -853,8 +878,45 @@ def identify_reference_alignment(rec: Recording, max_lag_s: float = 10.0,
     xi, mi = _imu_rates(rec, grid)
     theta_ref, gaps = _reference_increments(t_ref, rot)
     xr, mr = _reference_rates(t_ref, theta_ref, gaps, grid, 0.0)
-    overlap = min(rec.time[-1], t_ref[-1]) - max(rec.time[0], t_ref[0])
-    max_lag = int(round(min(max_lag_s, max(overlap, (hi - lo) / 3.0)) / dt))
+    max_lag = int(round(min(max_lag_s, (hi - lo) / 3.0) / dt))
+    fit = _align_pass(grid, xi, mi, xr, mr, t_ref, theta_ref, gaps, max_lag, dt)
+    if fit is None:
+        return None
+    res = fit["res_full"]
+    norm = np.linalg.norm(res, axis=1)
+    used = fit["both"]
+    # robust per-axis SD: the median of a 3-D Gaussian residual's norm is 1.538 σ
+    sigma = float(np.median(norm[used])) / 1.538
+    out = used & (norm > trim * sigma)
+    n_trim = 0
+    if out.any() and np.isfinite(trim):
+        # drop the outlying grid samples (both series, at the IMU index) and redo
+        again = _align_pass(grid, xi, mi & ~out, xr, mr, t_ref, theta_ref, gaps, max_lag, dt)
+        if again is not None:
+            notes.append(f"{int(out.sum())} grid sample(s) with residual > {trim:g} robust SD "
+                         f"dropped ({100.0 * out.sum() / used.sum():.1f} %), fit repeated")
+            fit, n_trim = again, int(out.sum())
+    if fit["edge"]:
+        notes.append(f"best reference lag at the edge of the search (±{max_lag * dt:g} s)")
+    rot_ir = fit["rotation"]
+    yaw, pitch, roll = rot_ir.as_euler("ZYX")
+    nd, ks, src = _gyro_model(rec, sensor_model)
+    notes.append(f"gyro noise density {np.rad2deg(nd):.3g} deg/s/√Hz, scale-factor SD "
+                 f"{ks:g} from {src}")
+    w_rms = float(np.sqrt(np.mean(fit["a"] ** 2)))
+    allowed = float(np.hypot(_mean_noise(nd, imu_per, dt), ks * w_rms))
+    return ReferenceAlignment(
+        reference_delay_s=fit["delay"], reference_delay_sd_s=fit["delay_sd"], rotation=rot_ir,
+        roll=float(roll), pitch=float(pitch), yaw=float(yaw), rotation_sd_rad=fit["rot_sd"],
+        angle_rad=float(rot_ir.magnitude()), gyro_bias=fit["bias"],
+        residual_rms=fit["resid"], allowed_rms=allowed, correlation=fit["rho"],
+        grid_rate_hz=fs, imu_period_s=imu_per, n_used=fit["n_used"], n_trimmed=n_trim,
+        notes=notes)
+
+
+def _align_pass(grid, xi, mi, xr, mr, t_ref, theta_ref, gaps, max_lag: int, dt: float
+                ) -> dict | None:
+    """One lag search and rotation fit of :func:`identify_reference_alignment`."""
 
     def centred(x, m):
         out = np.where(m[:, None], x, 0.0)
@@ -862,19 +924,15 @@ def identify_reference_alignment(rec: Recording, max_lag_s: float = 10.0,
             out = np.where(m[:, None], out - out[m].mean(axis=0), 0.0)
         return out
 
-    c_r, c_i = centred(xr, mr), centred(xi, mi)
-    lags, rho, cnt = _wahba_scores(c_r, mr, c_i, mi, max_lag)
+    lags, rho, cnt = _wahba_scores(centred(xr, mr), mr, centred(xi, mi), mi, max_lag)
     rho = np.where(cnt >= max(20, 0.2 * cnt.max()), rho, np.nan)
     if not np.isfinite(rho).any():
         return None
     k = int(np.nanargmax(rho))
-    off = 0.0
+    off, edge = 0.0, True
     if 0 < k < lags.size - 1 and np.isfinite(rho[k - 1]) and np.isfinite(rho[k + 1]):
-        off = _parabola(rho[k - 1], rho[k], rho[k + 1])
-    else:
-        notes.append(f"best reference lag at the edge of the search (±{max_lag * dt:g} s)")
+        off, edge = _parabola(rho[k - 1], rho[k], rho[k + 1]), False
     delay = float((lags[k] + off) * dt)
-    # rates again with the reference stamps moved back by the delay
     xs, ms = _reference_rates(t_ref, theta_ref, gaps, grid, delay)
     both = ms & mi
     n_used = int(both.sum())
@@ -884,45 +942,50 @@ def identify_reference_alignment(rec: Recording, max_lag_s: float = 10.0,
     am, bm = a.mean(axis=0), b.mean(axis=0)
     rot_ir, _ = Rotation.align_vectors(a - am, b - bm)
     bias = bm - rot_ir.inv().apply(am)
-    res = a - rot_ir.apply(b - bias)
-    resid = float(np.sqrt(np.mean(res ** 2)))
-    # jackknife over contiguous blocks of the jointly valid samples: rotations refitted
-    # without each block; delays from the unshifted series' scores at 5 lags about the
-    # best, the block's contributions (by IMU sample) taken out
-    idx = np.flatnonzero(both)
-    blk = np.minimum((np.arange(idx.size) * segments) // idx.size, segments - 1)
-    r_loo = []
-    for kk in range(segments):
-        keep = blk != kk
-        rk, _ = Rotation.align_vectors(a[keep] - a[keep].mean(0), b[keep] - b[keep].mean(0))
-        r_loo.append((rk * rot_ir.inv()).as_rotvec())
-    owner = np.full(grid.size - 1, -1)
-    owner[idx] = blk
-    owner = np.maximum.accumulate(np.where(owner >= 0, owner, 0))
-    parts = [_block_sums(c_r, mr, c_i, mi, int(lags[k]) + ll, owner, segments)
-             for ll in (-2, -1, 0, 1, 2)]
-    d_loo = []
-    for kk in range(segments):
-        sc = np.array([_score(h.sum(0) - h[kk], er.sum() - er[kk], ei.sum() - ei[kk])
-                       for h, er, ei in parts])
-        j = int(np.nanargmax(sc)) if np.isfinite(sc).any() else 2
-        o = _parabola(sc[j - 1], sc[j], sc[j + 1]) if 0 < j < 4 else 0.0
-        d_loo.append((lags[k] + (j - 2) + o) * dt)
-    d_sd = _jackknife_sd(np.array(d_loo))
-    r_loo = np.array(r_loo)
-    r_sd = np.sqrt((segments - 1) / segments *
-                   np.sum((r_loo - r_loo.mean(axis=0)) ** 2, axis=0))
-    yaw, pitch, roll = rot_ir.as_euler("ZYX")
-    nd, src = _gyro_noise(rec, sensor_model)
-    notes.append(f"gyro noise density {np.rad2deg(nd):.3g} deg/s/√Hz from {src}")
-    if not np.isfinite(d_sd):
-        notes.append("reference delay SD not available")
-    return ReferenceAlignment(
-        reference_delay_s=delay, reference_delay_sd_s=d_sd, rotation=rot_ir,
-        roll=float(roll), pitch=float(pitch), yaw=float(yaw), rotation_sd_rad=r_sd,
-        angle_rad=float(rot_ir.magnitude()), gyro_bias=bias, residual_rms=resid,
-        gyro_noise_rms=_mean_noise(nd, imu_per, dt), correlation=float(rho[k]), grid_rate_hz=fs,
-        imu_period_s=imu_per, n_used=n_used, notes=notes)
+    rb = np.zeros_like(xi)
+    rb[both] = rot_ir.apply(b - bias)
+    res_full = np.where(both[:, None], xs - rb, 0.0)
+    # sandwich SDs: delay (J = R dω/dt, low-passed) and rotation (J = -[R ω]x)
+    n = grid.size - 1
+    kmax = max(int(4.0 * (n_used / 100.0) ** (2.0 / 9.0)), int(round(0.5 / dt)), 1)
+    wdot = np.zeros_like(xi)
+    filled = np.where(mi[:, None], xi - bias, 0.0)
+    if n > 30:
+        sos = signal.butter(2, 0.2, output="sos")     # corner at 0.1 of the grid rate
+        filled = signal.sosfiltfilt(sos, filled, axis=0)
+    wdot[1:-1] = (filled[2:] - filled[:-2]) / (2.0 * dt)
+    g = np.where(both[:, None], rot_ir.apply(wdot), 0.0)
+    var_d = _sandwich(g[:, None, :], res_full, kmax)
+    jr = np.zeros((n, 3, 3))
+    v = rb
+    jr[:, 0, 1], jr[:, 0, 2] = v[:, 2], -v[:, 1]
+    jr[:, 1, 0], jr[:, 1, 2] = -v[:, 2], v[:, 0]
+    jr[:, 2, 0], jr[:, 2, 1] = v[:, 1], -v[:, 0]
+    cov_r = _sandwich(jr, res_full, kmax)
+    return {"delay": delay, "delay_sd": float(np.sqrt(var_d[0, 0])), "edge": edge,
+            "rotation": rot_ir, "rot_sd": np.sqrt(np.diag(cov_r)), "bias": bias,
+            "resid": float(np.sqrt(np.mean(res_full[both] ** 2))), "rho": float(rho[k]),
+            "n_used": n_used, "both": both, "res_full": res_full, "a": a}
+
+
+def _sandwich(jac: np.ndarray, res: np.ndarray, kmax: int) -> np.ndarray:
+    """HAC covariance ``A⁻¹ B A⁻¹`` of a linearised least-squares fit.
+
+    .. math:: A = \\sum_j J_j^T J_j,\\quad
+              B = \\sum_{|k|\\le K} \\Big(1 - \\frac{|k|}{K+1}\\Big) \\sum_j s_j s_{j+k}^T,
+              \\quad s_j = J_j^T e_j
+
+    (Newey–West, Bartlett weights).  ``J`` shape (n, 3, p) (zero where unused), ``e``
+    shape (n, 3) (zero where unused); returns (p, p).
+    """
+    a = np.einsum("nip,niq->pq", jac, jac)
+    sc = np.einsum("nip,ni->np", jac, res)
+    bm = sc.T @ sc
+    for k in range(1, min(kmax, sc.shape[0] - 1) + 1):
+        c = sc[:-k].T @ sc[k:]
+        bm += (1.0 - k / (kmax + 1.0)) * (c + c.T)
+    ainv = np.linalg.pinv(a)
+    return ainv @ bm @ ainv
 
 
 def _mean_noise(density: float, imu_period: float, grid_period: float) -> float:
@@ -938,33 +1001,6 @@ def _mean_noise(density: float, imu_period: float, grid_period: float) -> float:
     return float(density / np.sqrt(imu_period) * np.sqrt(m - 0.5) / m)
 
 
-def _score(h: np.ndarray, er: float, ei: float) -> float:
-    """Normalised Wahba score ``(σ1 + σ2 + sign(det UVᵀ) σ3) / sqrt(E_r E_i)`` of one ``H``."""
-    u, sv, vt = np.linalg.svd(h)
-    num = sv[0] + sv[1] + np.sign(np.linalg.det(u @ vt)) * sv[2]
-    den = np.sqrt(er * ei)
-    return float(num / den) if den > 0 else float("nan")
-
-
-def _block_sums(xr: np.ndarray, mr: np.ndarray, xi: np.ndarray, mi: np.ndarray, lag: int,
-                owner: np.ndarray, blocks: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per-block ``H``, ``E_r``, ``E_i`` of :func:`_wahba_scores` at one lag (samples).
-
-    The terms ``x_r[j+L] x_i[j]ᵀ`` are summed by the block ``owner[j]`` of IMU sample ``j``.
-    Returns arrays of shape (blocks, 3, 3), (blocks,), (blocks,).
-    """
-    n = xr.shape[0]
-    j = np.arange(max(0, -lag), min(n, n - lag))
-    m = mr[j + lag] & mi[j]
-    j = j[m]
-    a, b, o = xr[j + lag], xi[j], owner[j]
-    h = np.zeros((blocks, 3, 3))
-    np.add.at(h, o, a[:, :, None] * b[:, None, :])
-    er = np.bincount(o, np.sum(a * a, axis=1), minlength=blocks)
-    ei = np.bincount(o, np.sum(b * b, axis=1), minlength=blocks)
-    return h, er, ei
-
-
 # ---------------------------------------------------------------------------------------
 # Everything together
 # ---------------------------------------------------------------------------------------
@@ -978,14 +1014,16 @@ def check_streams(rec: Recording, sensor_model: dict | None = None) -> StreamRep
       3 SD;
     * the IMU-to-reference rotation exceeds :data:`MAX_ROTATION_RAD` and 3 SD (of its
       largest axis);
-    * the rate residual after alignment exceeds :data:`MAX_RESIDUAL_RATIO` times the
-      gyro's white noise on the comparison grid.
+    * the rate residual after alignment exceeds :data:`MAX_RESIDUAL_RATIO` times what
+      the gyro model allows (white noise and scale factor, ``allowed_rms``);
+    * more than :data:`MAX_TRIM_FRACTION` of the grid samples had to be dropped as gross
+      outliers (``n_trimmed``: an impact, reference glitches).
 
     Parameters
     ----------
     rec : Recording
     sensor_model : dict, optional
-        ``gyro_noise`` (rad/s/√Hz, two-sided S = N²); see
+        ``gyro_noise`` (rad/s/√Hz, two-sided S = N²), ``gyro_scale`` (relative SD); see
         :func:`identify_reference_alignment`.
 
     Returns
@@ -1012,9 +1050,13 @@ def check_streams(rec: Recording, sensor_model: dict | None = None) -> StreamRep
             warn.append(f"IMU axes rotated {np.rad2deg(ra.angle_rad):.1f} deg from the "
                         f"reference's (roll {np.rad2deg(ra.roll):.1f}, pitch "
                         f"{np.rad2deg(ra.pitch):.1f}, yaw {np.rad2deg(ra.yaw):.1f} deg)")
-        if ra.residual_rms > MAX_RESIDUAL_RATIO * ra.gyro_noise_rms:
+        if ra.residual_rms > MAX_RESIDUAL_RATIO * ra.allowed_rms:
             warn.append(f"gyro and reference rates differ by {np.rad2deg(ra.residual_rms):.3g} "
-                        f"deg/s RMS after alignment, {ra.residual_rms / ra.gyro_noise_rms:.0f}× "
-                        f"the gyro noise ({np.rad2deg(ra.gyro_noise_rms):.3g} deg/s at "
-                        f"{ra.grid_rate_hz:.0f} Hz)")
+                        f"deg/s RMS after alignment, {ra.residual_rms / ra.allowed_rms:.0f}× "
+                        f"what the gyro model allows ({np.rad2deg(ra.allowed_rms):.3g} deg/s "
+                        f"at {ra.grid_rate_hz:.0f} Hz, noise and scale factor)")
+        if ra.n_trimmed > MAX_TRIM_FRACTION * (ra.n_used + ra.n_trimmed):
+            warn.append(f"{ra.n_trimmed} of {ra.n_used + ra.n_trimmed} grid samples "
+                        f"({100.0 * ra.n_trimmed / (ra.n_used + ra.n_trimmed):.1f} %) where gyro "
+                        f"and reference disagree grossly were left out of the alignment")
     return StreamReport(gnss_delay=gd, reference=ra, warnings=warn)
