@@ -180,3 +180,40 @@ def test_reference_residual_beyond_gyro_noise_is_reported():
     ra = streams.identify_reference_alignment(rec, sensor_model=honest)
     # the residual is the gyro noise averaged on the grid (same rate here): ratio ~1
     assert 0.8 < ra.residual_rms / ra.allowed_rms < 1.5
+
+
+def test_reported_sds_match_the_spread_over_seeds():
+    """Seeded Monte Carlo: the spread of the estimates over 10 runs against the mean reported
+    SD.  For n = 10 a sample SD over the true one lies in [0.52, 1.45] with 95 % (χ², 9
+    degrees of freedom): a ratio above 1.45 means an optimistic SD.  Both SDs are known to
+    be conservative (jackknife and sandwich: ratios 0.5-0.7 here, 1.2 for two rotation
+    axes), so the lower bound only rules out SDs more than three times too large."""
+    d_g, sd_g, d_r, sd_r, rv, sd_rv = [], [], [], [], [], []
+    for seed in range(10):
+        rec = _synthetic(0.2, seed=100 + seed, duration=120.0)
+        g = streams.identify_gnss_delay(rec)
+        a = streams.identify_reference_alignment(rec)
+        d_g.append(g.delay_s)
+        sd_g.append(g.sd_s)
+        d_r.append(a.reference_delay_s)
+        sd_r.append(a.reference_delay_sd_s)
+        rv.append(a.rotation.as_rotvec())
+        sd_rv.append(a.rotation_sd_rad)
+    ratios = np.r_[np.std(d_g, ddof=1) / np.mean(sd_g), np.std(d_r, ddof=1) / np.mean(sd_r),
+                   np.std(rv, axis=0, ddof=1) / np.mean(sd_rv, axis=0)]
+    assert np.all((ratios > 0.3) & (ratios < 1.45)), ratios
+    # unbiased: the mean GNSS delay within 3 standard errors (+1 ms for the method)
+    assert abs(np.mean(d_g) - 0.2) < 3 * np.std(d_g, ddof=1) / np.sqrt(10) + 0.001
+    assert abs(np.mean(d_r)) < 3 * np.std(d_r, ddof=1) / np.sqrt(10) + 1e-4
+
+
+def test_ardupilot_streams(data_dir):
+    """A 5 s flight: too few fast GNSS fixes for a delay; the EKF3 board attitude (XKQ) is
+    the IMU's own, so neither a clock offset nor a rotation is reported."""
+    rec = read_recording(data_dir / "ardupilot" / "sample.bin")
+    rep = streams.check_streams(rec)
+    g = rep.gnss_delay
+    assert not g.significant and np.isnan(g.delay_s) and "only" in g.notes[0]
+    assert not any("reference clock" in w or "rotated" in w for w in rep.warnings)
+    ra = rep.reference
+    assert ra.n_trimmed > 0     # the impact (rates up to 51 rad/s) is left out
