@@ -217,3 +217,24 @@ def test_ardupilot_streams(data_dir):
     assert not any("reference clock" in w or "rotated" in w for w in rep.warnings)
     ra = rep.reference
     assert ra.n_trimmed > 0     # the impact (rates up to 51 rad/s) is left out
+
+
+def test_euler_reference_equals_quaternion_reference():
+    rec = _synthetic(seed=11, duration=60.0, ref_shift=0.3)
+    q = rec.reference.quaternion
+    yaw, pitch, roll = Rotation.from_quat(q[:, [1, 2, 3, 0]]).as_euler("ZYX").T
+    euler = Reference("truth", rec.reference.time, rec.reference.down, roll=roll, pitch=pitch,
+                      yaw=yaw)
+    a = streams.identify_reference_alignment(rec)
+    b = streams.identify_reference_alignment(dataclasses.replace(rec, reference=euler))
+    assert abs(a.reference_delay_s - 0.3) < 0.002
+    assert abs(a.reference_delay_s - b.reference_delay_s) < 1e-9
+    assert (a.rotation * b.rotation.inv()).magnitude() < 1e-9
+
+
+def test_unidentified_delay_is_null_in_the_dictionary():
+    rec = _synthetic(0.1, duration=60.0, turns=False)
+    rec = dataclasses.replace(rec, gnss=Track(time=rec.gnss.time,
+                                              velocity_ned=rec.gnss.velocity_ned * 0.05))
+    d = streams.check_streams(rec).to_dict()["gnss_delay"]
+    assert d["delay_s"] is None and d["significant"] is False and "only 0" in d["notes"][0]
