@@ -11,7 +11,7 @@ from scipy.spatial.transform import Rotation
 from workbench import streams
 from workbench.data import read_recording
 from workbench.data.recording import Recording, Reference, Track, down_from_quaternion
-from workbench.geometry import euler_rates_to_body_rates, euler_to_dcm
+from workbench.geometry import down_from_roll_pitch, euler_rates_to_body_rates, euler_to_dcm
 
 G = 9.80665
 RATE = 100.0
@@ -67,6 +67,32 @@ def _synthetic(gnss_delay: float = 0.0, seed: int = 0, duration: float = 240.0,
 @pytest.fixture(scope="module")
 def navego(data_dir):
     return read_recording(data_dir / "navego" / "imu1.mat")
+
+
+# --- the IMU's own vertical and heading rate ------------------------------------------
+def test_horizontal_gyro_bias_recovers_the_bias_across_the_vertical():
+    """Without linear acceleration the accelerometer vertical is the true one, and the
+    steps ``d_{k+1} - d_k - d_k × Δθ_k`` determine the bias across the vertical."""
+    t = np.arange(0.0, 200.0, 0.02)
+    phi, theta = 0.3 * np.sin(2 * np.pi * t / 7.0), 0.2 * np.sin(2 * np.pi * t / 11.0 + 1.0)
+    euler = np.stack([phi, theta, 0.1 * t], axis=1)
+    bias = np.deg2rad([1.0, -2.0, 0.5])
+    gyro = euler_rates_to_body_rates(euler, np.gradient(euler, t, axis=0)) + bias
+    angle = np.concatenate([np.zeros((1, 3)),
+                            np.cumsum(0.5 * (gyro[1:] + gyro[:-1]) * 0.02, axis=0)])
+    est = streams.horizontal_gyro_bias(t, np.diff(angle, axis=0), down_from_roll_pitch(phi, theta))
+    np.testing.assert_allclose(est[:2], bias[:2], atol=np.deg2rad(0.03))
+    assert abs(est[2]) < 0.1 * abs(bias[2])     # along the (mean) vertical: held at zero
+
+
+def test_heading_rate_of_a_coordinated_flight():
+    """The complementary vertical keeps the bank the accelerometer does not see: the heading
+    rate is right to 3 % of the turn rate, up to the constant bias along the vertical."""
+    rec = _synthetic(seed=1)
+    _, _, chidot, _ = _profile(rec.time)
+    err = streams.vertical_rate(rec.time, rec.gyro, rec.accel, rec.rate_hz) - chidot
+    assert np.std(err) < 0.03 * np.sqrt(np.mean(chidot ** 2))
+    assert abs(np.mean(err) - np.deg2rad(0.4)) < np.deg2rad(0.1)   # the z bias, 0.4 deg/s
 
 
 # --- GNSS delay ------------------------------------------------------------------------
