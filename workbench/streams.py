@@ -5,8 +5,8 @@ estimator runs on it:
 
 * **GNSS delay** (:func:`identify_gnss_delay`): by how much do the GNSS fixes lag the
   IMU?  Found from the IMU and the GNSS alone (no reference attitude), by fitting the
-  lag that makes the GNSS course increments agree best with the IMU's turn about the
-  vertical.
+  lag that makes the GNSS course increments agree best with the IMU's heading rate
+  (gyro and a zero-phase complementary vertical).
 * **Reference alignment** (:func:`identify_reference_alignment`): is the reference
   attitude on the IMU's clock, and does it describe the IMU's axes?  Found by
   cross-correlating the gyro rates with the body rates of the reference quaternions
@@ -545,18 +545,19 @@ def identify_gnss_delay(rec: Recording, max_delay_s: float = 1.0, step_s: float 
                         tau_s: float = 10.0) -> DelayEstimate | None:
     """The GNSS delay relative to the IMU, from the IMU and the GNSS only.
 
-    The GNSS course increment over a window is compared with the IMU's turn about the
-    vertical over the same window taken ``d`` earlier:
+    The GNSS course increment over a window is compared with the IMU's heading change
+    over the same window taken ``d`` earlier:
 
     .. math::
 
         \\Delta\\chi_k = s\\,[\\Psi(t_{k+m} - d) - \\Psi(t_{k-m} - d)]
                          + c\\,(t_{k+m} - t_{k-m}) + e_k, \\qquad
-        \\Psi(t) = \\int_0^t \\omega\\cdot\\hat d\\,dt'
+        \\Psi(t) = \\int_0^t \\dot\\psi\\,dt'
 
-    (:func:`gnss_course_increments`, :func:`vertical_rate`; the scale ``s`` absorbs the
-    turn geometry — sideslip, a coordinated turn's bank seen by the accelerometer
-    vertical — and ``c`` the gyro bias and earth rate).  For every lag ``d`` of the grid
+    (:func:`gnss_course_increments`; ``ψ̇`` the heading rate of :func:`vertical_rate`,
+    from the gyro and a zero-phase complementary vertical; the scale ``s`` absorbs the
+    turn geometry — sideslip, a residual error of the vertical in banks — and ``c`` the
+    gyro bias and earth rate).  For every lag ``d`` of the grid
     the two parameters are fitted by weighted least squares (weights ``V²``), and the
     delay is the lag of least residual, refined by a parabola through the three best
     grid points.  Its SD is the delete-one jackknife over ``segments`` contiguous
@@ -604,7 +605,7 @@ def identify_gnss_delay(rec: Recording, max_delay_s: float = 1.0, step_s: float 
     per = _median_period(g.time)
     m = max(1, int(round(0.5 * window_s / per)))
     method = (f"least-squares lag of the course increments ({source}, {2 * m} fixes = "
-              f"{2 * m * per:.3g} s) against the IMU's turn about the accelerometer vertical")
+              f"{2 * m * per:.3g} s) against the IMU's heading rate (complementary vertical)")
     notes: list[str] = []
     t0, t1, y, w = gnss_course_increments(g.time, vel, m, min_speed)
     lags = np.arange(-max_delay_s, max_delay_s + 0.5 * step_s, step_s)
@@ -625,10 +626,16 @@ def identify_gnss_delay(rec: Recording, max_delay_s: float = 1.0, step_s: float 
          np.interp((t0[None, :] - lags[:, None]).ravel(), rec.time, psi)).reshape(lags.size, n)
     z = t1 - t0
     seg = np.minimum((np.arange(n) * segments) // n, segments - 1)
-    terms = np.stack([x * x, x * z, np.broadcast_to(z * z, x.shape), x * y,
-                      np.broadcast_to(z * y, x.shape), np.broadcast_to(y * y, x.shape)], -1)
-    terms = terms * w[None, :, None]
-    st = np.stack([terms[:, seg == k].sum(axis=1) for k in range(segments)])  # (K, L, 6)
+    st = np.empty((segments, lags.size, 6))       # weighted sums per segment and lag
+    for k in range(segments):
+        sel = seg == k
+        xs, wk, zk, yk = x[:, sel], w[sel], z[sel], y[sel]
+        st[k, :, 0] = (xs * xs) @ wk
+        st[k, :, 1] = xs @ (wk * zk)
+        st[k, :, 2] = np.sum(wk * zk * zk)
+        st[k, :, 3] = xs @ (wk * yk)
+        st[k, :, 4] = np.sum(wk * zk * yk)
+        st[k, :, 5] = np.sum(wk * yk * yk)
     total = st.sum(axis=0)
     cost, base = _ls_cost(total)
     d, i = _best_lag(cost, lags)
