@@ -107,15 +107,17 @@ def test_levelled_start_needs_a_full_truth(navego):
         est.run(replay._Context(bare, replay.FLIGHT_CONFIG))
 
 
-def test_pyins_levelled_start(navego):
+def test_pyins_start_modes(navego):
     pytest.importorskip("pyins")
     from workbench import peers_pyins
 
     rec = navego.slice(0, 500)
-    r = peers_pyins.run_pyins(rec, start="levelled")
-    assert r.initialisation.startswith("reference position/velocity/heading")
-    e0 = metrics.inclination_error(r.down[:1], rec.reference_down_imu[:1])[0]
-    assert e0 == pytest.approx(_levelling_angle(rec), rel=1e-3)
+    r = peers_pyins.run_pyins(rec, start="reference")
+    assert r.initialisation == "reference"
+    assert metrics.inclination_error(r.down[:1], rec.reference_down_imu[:1])[0] < 1e-9
+    notes = []
+    peers_pyins.run_pyins(rec, start="reference", notes=notes)
+    assert notes == []                      # NaveGo's error-model fields are all well formed
     with pytest.raises(ValueError, match="start must be"):
         peers_pyins.run_pyins(rec, start="truth")
 
@@ -157,18 +159,19 @@ def test_without_a_reference_the_heading_is_searched(navego):
 
 
 def test_level2_ins_start_from_the_reference(navego):
-    """Level 2's INS started from the reference's initial state (as python-ins) and
-    from the GNSS fix: on the truth attitude the steady-state ``kf_full`` carries the
-    fix's 5 m error for ~1/K_x ≈ 100 s, so after the first 10 % its position RMS from
-    the fix is more than twice that from the reference (measured 1.57 against
-    0.42 m), and the velocity is the same to 1 %; the default is the reference."""
+    """Level 2's INS started from the GNSS fix (the default, what the aircraft has) and,
+    as a diagnostic, from the reference's initial state: on the truth attitude the
+    steady-state ``kf_full`` carries the fix's 5 m error for ~1/K_x ≈ 100 s, so after
+    the first 10 % its position RMS from the fix is more than twice that from the
+    reference (measured 1.57 against 0.42 m), and the velocity is the same to 1 %."""
     t_cut = navego.time[0] + 0.1 * (navego.time[-1] - navego.time[0])
     ref = navego.reference_down_imu
+    yaw = np.interp(navego.time, navego.reference.time, np.unwrap(navego.reference.yaw))
     _, ba = replay.realised_biases(navego)
     ab = np.tile(ba, (ref.shape[0], 1))
     runs = {s: replay.level2_replay(navego, ref, accel_bias=ab, score_after_s=t_cut,
-                                    ins_start=s) for s in (None, "reference", "gnss")}
-    assert runs[None][1]["ins_start"] == "reference"
+                                    ins_start=s, yaw=yaw) for s in (None, "reference", "gnss")}
+    assert runs[None][1]["ins_start"] == "gnss"
     kr, kg = runs["reference"][0]["kf_full"], runs["gnss"][0]["kf_full"]
     assert kg["rms_horizontal_m"] > 2 * kr["rms_horizontal_m"]
     assert kg["rms_velocity_mps"] == pytest.approx(kr["rms_velocity_mps"], rel=0.01)

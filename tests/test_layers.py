@@ -40,6 +40,7 @@ LAYERS = {
     "workbench.data": 4, "workbench.replay": 4, "workbench.peers": 4, "workbench.peers_pyins": 4,
     "workbench.bench": 4, "workbench.sweep": 4,
     "workbench.identify": 4, "workbench.spectrum": 4, "workbench.design_card": 4,
+    "workbench.streams": 4,
     "workbench.export": 4,
     "workbench.api": 5,
     "workbench.shell": 5,

@@ -58,7 +58,7 @@ def _rotating(rate=50.0, duration=11.0, start_ok=True):
 
 def test_frames_on_a_synthetic_rotation():
     rec = _rotating()
-    r = peers_pyins.run_pyins(rec)
+    r = peers_pyins.run_pyins(rec, start="reference")
     assert r.initialisation == "reference"
     e = np.rad2deg(metrics.inclination_error(r.down, rec.reference_down_imu))
     assert e.max() < 0.05, e.max()
@@ -71,6 +71,9 @@ def test_without_reference_aligns_from_gnss_and_static_rest():
     bare = dataclasses.replace(rec, reference=None)
     r = peers_pyins.run_pyins(bare)
     assert r.initialisation == "gnss+static alignment"
+    # the aircraft start reads no reference: the same numbers with and without one
+    r2 = peers_pyins.run_pyins(rec)
+    assert np.array_equal(r.down, r2.down) and np.array_equal(r.position_ned, r2.position_ned)
     e = np.rad2deg(metrics.inclination_error(r.down, rec.reference_down_imu))
     assert e[rec.time > 2.0].max() < 0.1, e.max()
 
@@ -86,7 +89,7 @@ def test_static_rest_of_navego(data_dir):
     drifts at most as fast as the unaided gyros would with the file's ~3 deg/s biases
     (|b| t; a wrong frame would give tens of degrees at once) and starts on the truth."""
     rec = read_recording(data_dir / "navego" / "imu1.mat").slice(0, 500)
-    r = peers_pyins.run_pyins(rec)
+    r = peers_pyins.run_pyins(rec, start="reference")
     assert r.initialisation == "reference"
     e = metrics.inclination_error(r.down, rec.reference_down_imu)
     bg, _ = replay.realised_biases(rec)

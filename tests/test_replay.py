@@ -210,11 +210,24 @@ def test_gnss_acceleration_recovers_constant_acceleration():
 
 def test_double_deck_restores_the_vertical():
     rec = _synthetic()
-    corr = replay.double_deck_correction(rec, rec.reference_down_imu)
+    # the heading is the estimator's own (here the known 0); no reference is read
+    corr = replay.double_deck_correction(rec, rec.reference_down_imu, yaw=np.zeros(rec.n))
     later = rec.time > 10.0
     d = -(rec.accel - corr) / np.linalg.norm(rec.accel - corr, axis=1, keepdims=True)
     assert np.rad2deg(metrics.inclination_error(d, rec.reference_down_imu)[later]).max() < 1e-4
     assert np.rad2deg(metrics.inclination_error(rec.accel_down, rec.reference_down_imu)).min() > 3
+
+
+def test_course_heading_is_the_heading_of_a_vehicle_moving_along_its_x_axis():
+    # yaw 0.3 rad, accelerating along the body x axis: the course is the heading
+    psi = 0.3
+    rec = _synthetic(accel_n=(0.5 * np.cos(psi), 0.5 * np.sin(psi), 0.0))
+    yaw, valid = replay.course_heading(rec)
+    fast = rec.time > 5.0          # 2 m/s (COURSE_MIN_SPEED) is passed at t = 4 s
+    np.testing.assert_allclose(yaw[fast & valid], psi, atol=1e-12)
+    assert not valid[rec.time < 3.0].any()
+    with pytest.raises(ValueError, match="faster than"):
+        replay.course_heading(_synthetic(n=200))
 
 
 def test_body_from_ned_gravity_is_down_vector():

@@ -804,11 +804,9 @@ def _wahba_scores(xr: np.ndarray, mr: np.ndarray, xi: np.ndarray, mi: np.ndarray
 def _gyro_model(rec: Recording, sensor_model: dict | None) -> tuple[float, float, str]:
     """Gyro noise density N (rad/s/√Hz), relative scale-factor SD, and where they came from."""
     if sensor_model and "gyro_noise" in sensor_model:
-        return (float(sensor_model["gyro_noise"]), float(sensor_model.get("gyro_scale", 0.0)),
+        return (float(sensor_model["gyro_noise"]),
+                float(sensor_model.get("gyro_scale", DEFAULT_GYRO_SCALE)),
                 "the sensor model given")
-    err = rec.metadata.get("sensor_errors") or {}
-    if "arw" in err:
-        return float(np.max(err["arw"])), 0.0, "the recording's sensor error model (arw)"
     return DEFAULT_GYRO_NOISE, DEFAULT_GYRO_SCALE, \
         "a priori MPU-6050 datasheet figures (0.005 deg/s/√Hz, 3 % sensitivity)"
 

@@ -388,6 +388,70 @@ def _fmt(x: np.ndarray) -> np.ndarray:
     return out
 
 
+def _imu_columns(rec: Recording) -> dict:
+    cols: dict[str, np.ndarray] = {"time_s": rec.time}
+    for i, c in enumerate("xyz"):
+        cols[f"gyro_{c}_rad_s"] = rec.gyro[:, i]
+    for i, c in enumerate("xyz"):
+        cols[f"accel_{c}_m_s2"] = rec.accel[:, i]
+    for nm, m in (("accel_clipped", rec.accel_clipped), ("gyro_clipped", rec.gyro_clipped)):
+        if m is not None and np.any(m):
+            cols[nm] = np.asarray(m, float)
+    return cols
+
+
+def _reference_columns(rec: Recording) -> dict:
+    ref = rec.reference
+    if ref.roll is not None and ref.pitch is not None and ref.yaw is not None:
+        return {nm: np.interp(rec.time, ref.time, x)
+                for nm, x in zip(_EULER, (ref.roll, ref.pitch, ref.yaw), strict=True)}
+    return {nm: rec.reference_down_imu[:, i] for i, nm in enumerate(_DOWN)}
+
+
+def _gnss_columns(rec: Recording) -> dict:
+    g = rec.gnss
+    row = np.searchsorted(rec.time, g.time)
+    inside = (row < rec.n) & (g.time >= rec.time[0])
+    if not np.array_equal(rec.time[np.clip(row, 0, rec.n - 1)][inside], g.time[inside]):
+        raise ValueError(f"{rec.name}: GNSS fixes fall between IMU samples; the CSV schema "
+                         f"puts each fix on the IMU row of its time stamp")
+    row = row[inside]
+    cols = {}
+
+    def put(names, x):
+        for i, nm in enumerate(names):
+            c = np.full(rec.n, np.nan)
+            c[row] = x[inside, i] if x.ndim == 2 else x[i]
+            cols[nm] = c
+    if g.lat is not None:
+        put(_GEO, np.stack([g.lat, g.lon, g.h], 1))
+    elif g.position_ned is not None:
+        put(_GPOS, g.position_ned)
+    if g.velocity_ned is not None:
+        put(_GVEL, g.velocity_ned)
+    for names, v in ((_GSTD, g.position_std), (_GVSTD, g.velocity_std)):
+        if v is not None and np.size(v) in (3, 3 * g.time.size):
+            put(names, np.asarray(v, float))
+    return cols
+
+
+def _write_text_atomic(path: Path, text: str) -> None:
+    import os
+    import tempfile
+
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+
+
 def write_csv(rec: Recording, path: str | Path, reference: bool = True) -> Path:
     """Write ``rec`` in this module's schema; :func:`read_csv` reads back the same bits.
 
@@ -398,9 +462,9 @@ def write_csv(rec: Recording, path: str | Path, reference: bool = True) -> Path:
         carry (``ValueError`` when a fix falls between IMU samples: the schema has one
         time column).
     path : str or Path
-        The ``.csv`` to write.
+        The ``.csv`` to write (atomically: a finished file or none).
     reference : bool
-        Write the reference's attitude (``ref_roll/pitch/yaw_rad`` or the quaternion)
+        Write the reference's attitude (``ref_roll/pitch/yaw_rad``, else ``ref_down_*``)
         when the recording has one; False writes what the aircraft alone recorded.
 
     Returns
@@ -408,63 +472,17 @@ def write_csv(rec: Recording, path: str | Path, reference: bool = True) -> Path:
     Path
     """
     path = Path(path)
-    cols: dict[str, np.ndarray] = {"time_s": rec.time}
-    for i, c in enumerate("xyz"):
-        cols[f"gyro_{c}_rad_s"] = rec.gyro[:, i]
-    for i, c in enumerate("xyz"):
-        cols[f"accel_{c}_m_s2"] = rec.accel[:, i]
-    for nm, m in (("accel_clipped", rec.accel_clipped), ("gyro_clipped", rec.gyro_clipped)):
-        if m is not None and np.any(m):
-            cols[nm] = np.asarray(m, float)
-    ref = rec.reference
-    if reference and ref is not None:
-        if ref.roll is not None and ref.pitch is not None and ref.yaw is not None:
-            for nm, x in zip(_EULER, (ref.roll, ref.pitch, ref.yaw), strict=True):
-                cols[nm] = np.interp(rec.time, ref.time, x)
-        else:
-            for i, nm in enumerate(_DOWN):
-                cols[nm] = rec.reference_down_imu[:, i]
-    g = rec.gnss
-    if g is not None:
-        row = np.searchsorted(rec.time, g.time)
-        inside = (row < rec.n) & (g.time >= rec.time[0])
-        if not np.array_equal(rec.time[np.clip(row, 0, rec.n - 1)][inside], g.time[inside]):
-            raise ValueError(f"{rec.name}: GNSS fixes fall between IMU samples; the CSV schema "
-                             f"puts each fix on the IMU row of its time stamp")
-        row = row[inside]
-
-        def put(names, x):
-            for i, nm in enumerate(names):
-                c = np.full(rec.n, np.nan)
-                c[row] = x[inside, i] if x.ndim == 2 else x[i]
-                cols[nm] = c
-        if g.lat is not None:
-            put(_GEO, np.stack([g.lat, g.lon, g.h], 1))
-        elif g.position_ned is not None:
-            put(_GPOS, g.position_ned)
-        if g.velocity_ned is not None:
-            put(_GVEL, g.velocity_ned)
-        for names, v in ((_GSTD, g.position_std), (_GVSTD, g.velocity_std)):
-            if v is not None and np.size(v) in (3, 3 * g.time.size):
-                put(names, np.asarray(v, float))
+    cols = _imu_columns(rec)
+    with_ref = reference and rec.reference is not None
+    if with_ref:
+        cols.update(_reference_columns(rec))
+    if rec.gnss is not None:
+        cols.update(_gnss_columns(rec))
     head = ["# sensor_frame: " + ("FRD" if rec.frd else rec.sensor_frame),
             f"# name: {rec.name}", f"# time_origin_s: {rec.time_origin_s!r}"]
-    if reference and ref is not None:
-        head.append(f"# reference_source: {ref.source}")
+    if with_ref:
+        head.append(f"# reference_source: {rec.reference.source}")
     body = np.column_stack([_fmt(v) for v in cols.values()])
     lines = head + [",".join(cols)] + [",".join(r) for r in body]
-    import os
-    import tempfile
-
-    fd, tmp = tempfile.mkstemp(dir=path.parent if str(path.parent) else ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write("\n".join(lines) + "\n")
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
+    _write_text_atomic(path, "\n".join(lines) + "\n")
     return path

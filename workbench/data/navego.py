@@ -243,7 +243,7 @@ def _read_ref(path: Path, issues: list, origin=None) -> tuple[Reference, tuple]:
         issues.append(ReaderIssue("reference_gap", "reference",
                                   f"{int((~fin).sum())} reference sample(s) with NaN angles",
                                   "kept as NaN: not scored", int((~fin).sum())))
-    track, origin = None, None
+    track = None
     names = r._fieldnames
     if all(k in names for k in ("lat", "lon", "h")):
         lat, lon, h = (_arr(path, name, r, k)[idx] for k in ("lat", "lon", "h"))

@@ -506,21 +506,43 @@ def _start(rec: Recording, check_streams: bool, progress) -> ReplayResult:
     return res
 
 
+def streams_document(rep) -> dict:
+    """The CLI.md ``streams`` section of a :class:`workbench.streams.StreamReport`."""
+    d, ra = rep.gnss_delay, rep.reference
+    notes = list(rep.warnings) + ([] if d is None else list(d.notes)) + (
+        [] if ra is None else list(ra.notes))
+    if d is None:
+        notes.insert(0, "no GNSS in the recording: no delay to identify")
+    return {"gnss_delay_s": None if d is None else _finite(d.delay_s),
+            "gnss_delay_sd_s": None if d is None else _finite(d.sd_s),
+            "gnss_delay_applied": bool(d is not None and d.applied),
+            "reference_delay_s": None if ra is None else _finite(ra.reference_delay_s),
+            "reference_delay_sd_s": None if ra is None else _finite(ra.reference_delay_sd_s),
+            "reference_rotation_deg": None if ra is None else
+            [float(np.rad2deg(x)) for x in (ra.roll, ra.pitch, ra.yaw)],
+            "notes": notes}
+
+
+def _finite(x) -> float | None:
+    return float(x) if x is not None and np.isfinite(x) else None
+
+
 def _streams(rec: Recording, res: ReplayResult, progress) -> Recording:
     """Check the streams; returns the recording with a significant GNSS delay removed."""
-    try:
-        from workbench import streams
-    except ImportError:      # pragma: no cover - the module ships with the package
-        return rec
+    from workbench import streams
+    from workbench.data.sensor_model import sensor_model
+
     progress("streams")
+    sm = {"gyro_noise": sensor_model(rec)["gyro_noise"], "gyro_scale": streams.DEFAULT_GYRO_SCALE}
     try:
-        rep = streams.check_streams(rec)
+        rep = streams.check_streams(rec, sensor_model=sm)
     except ValueError as e:
         res.streams = {"gnss_delay_s": None, "gnss_delay_sd_s": None,
                        "gnss_delay_applied": False, "reference_delay_s": None,
-                       "reference_rotation_deg": None, "notes": [f"not checked: {e}"]}
+                       "reference_delay_sd_s": None, "reference_rotation_deg": None,
+                       "notes": [f"not checked: {e}"]}
         return rec
-    res.streams = rep.to_dict()
+    res.streams = streams_document(rep)
     d = rep.gnss_delay
     if d is not None and d.applied:
         rec = streams.apply_gnss_delay(rec, d.delay_s)

@@ -12,8 +12,8 @@ from workbench.shell.tables import text_table
 
 NAME = "replay"
 HELP = ("run the level-1 (and level-2) estimators and peer libraries on a real recording "
-        "(PX4 .ulg, BROAD .hdf5, NaveGo .mat, schema CSV, ArduPilot .bin) and score them "
-        "against its reference")
+        "(PX4 .ulg, BROAD .hdf5, NaveGo .mat, schema CSV, ArduPilot .bin): scored against "
+        "its reference where it has one, judged without truth where it has none")
 
 
 def add_arguments(p) -> None:
@@ -105,6 +105,68 @@ def _f(x, spec=".3f"):
     return "—" if x is None else format(x, spec)
 
 
+def _scored_table(r: dict) -> str:
+    rows = [[n, _f(s["rms_inclination_deg"]), _f(s["max_inclination_deg"], ".2f"),
+             _f(s.get("rms_roll_deg")), _f(s.get("rms_pitch_deg"))]
+            for n, s in r["estimators"].items()]
+    rows += [[f"peer {n}", _f(s["rms_inclination_deg"]), _f(s["max_inclination_deg"], ".2f"),
+              _f(s.get("rms_roll_deg")), _f(s.get("rms_pitch_deg"))]
+             for n, s in r["peers"].items()]
+    rows += [[f"oracle {n} (fed with the truth)", _f(s["rms_inclination_deg"]),
+              _f(s["max_inclination_deg"], ".2f"), _f(s.get("rms_roll_deg")),
+              _f(s.get("rms_pitch_deg"))] for n, s in r.get("oracles", {}).items()]
+    return text_table(["estimator", "incl RMS deg", "max deg", "roll RMS deg",
+                       "pitch RMS deg"], rows)
+
+
+def _unscored_lines(r: dict) -> list[str]:
+    """What is judged without a truth (the JSON's ``unscored``)."""
+    u = r.get("unscored", {})
+    lines = []
+    ag, av = u.get("agreement_deg", {}), u.get("av_misfit_deg", {})
+    if ag or av:
+        names = [n for n in av if not n.startswith("peer:")] + \
+            [n for n in av if n.startswith("peer:")]
+        rows = [[n + (" (default)" if n == r["default_estimator"] else ""),
+                 _f(ag.get(n), ".2f"), _f(av.get(n), ".2f")] for n in names]
+        lines += [f"Without a truth: each estimator against {u.get('agreement_with')} and "
+                  f"against the accelerometer vertical (whole run):",
+                  text_table(["estimator", "vs default deg", "vs AV deg"], rows)]
+    inn = u.get("innovation")
+    if inn and "nis_mean" in inn:
+        lo, hi = inn["nis_band"]
+        lines.append(f"Level-2 innovations: NIS mean {inn['nis_mean']:.3f} over "
+                     f"{inn['epochs']} axis-epochs (95 % band {lo:.3f}-{hi:.3f}: "
+                     f"{'consistent' if inn['consistent'] else 'NOT consistent'}); lag-1 "
+                     f"autocorrelation {inn['lag1_autocorrelation']:+.3f} (band "
+                     f"±{inn['whiteness_band']:.3f}; {'white' if inn['white'] else 'not white'})")
+    elif inn:
+        lines.append(f"Level-2 innovations: {inn.get('note')}")
+    c = u.get("double_deck_channels")
+    if c:
+        lines.append("Closed double deck: heading observable "
+                     f"{100 * (c['heading_observable_fraction'] or 0):.0f} % of the time; final "
+                     "gyro bias " + ", ".join(f"{x:.3f}" for x in c["gyro_bias_final_dps"])
+                     + " deg/s (SD over the last half " + ", ".join(
+                         f"{x:.3f}" for x in c["gyro_bias_sd_last_half_dps"]) + ")")
+    return lines
+
+
+def _streams_lines(r: dict) -> list[str]:
+    st = r.get("streams")
+    if not st:
+        return []
+    d = st.get("gnss_delay_s")
+    out = ["Streams: GNSS delay " + ("not identified" if d is None else
+           f"{1e3 * d:.0f} ± {1e3 * (st.get('gnss_delay_sd_s') or 0):.0f} ms "
+           f"({'applied' if st['gnss_delay_applied'] else 'not significant, not applied'})")]
+    if st.get("reference_delay_s") is not None:
+        rot = st.get("reference_rotation_deg") or [0, 0, 0]
+        out[-1] += (f"; reference clock {1e3 * st['reference_delay_s']:+.1f} ms, mounting "
+                    f"roll/pitch/yaw {rot[0]:.2f}/{rot[1]:.2f}/{rot[2]:.2f} deg")
+    return out
+
+
 def render(r: dict) -> str:
     lines = [f"{r['name']} ({r['kind']}): {r['duration_s']:.1f} s at {r['rate_hz']:.3f} Hz, "
              f"reference {r['reference']}, {r['scored_samples']} scored samples", ""]
@@ -113,14 +175,10 @@ def render(r: dict) -> str:
         lines[-1:-1] = [f"IMU {ap['imu_instance']} of {ap['imu_instances']} ({ap['imu_choice']}); "
                         f"reference {ap.get('reference_attitude')}; scored while "
                         f"{ap['phases']['scoring']}"]
-    rows = [[n, _f(s["rms_inclination_deg"]), _f(s["max_inclination_deg"], ".2f"),
-             _f(s.get("rms_roll_deg")), _f(s.get("rms_pitch_deg"))]
-            for n, s in r["estimators"].items()]
-    rows += [[f"peer {n}", _f(s["rms_inclination_deg"]), _f(s["max_inclination_deg"], ".2f"),
-              _f(s.get("rms_roll_deg")), _f(s.get("rms_pitch_deg"))]
-             for n, s in r["peers"].items()]
-    lines.append(text_table(["estimator", "incl RMS deg", "max deg", "roll RMS deg",
-                             "pitch RMS deg"], rows))
+    if r.get("scored", True):
+        lines.append(_scored_table(r))
+    lines += _unscored_lines(r) if not r.get("scored", True) else []
+    lines += _streams_lines(r)
     for n, why in r.get("peer_notes", {}).items():
         lines.append(f"  peer {n}: {why}")
     for note in r.get("notes", []):
@@ -167,7 +225,8 @@ def render(r: dict) -> str:
                   f"start {c['levelled_start_deg']:.2f} deg; first heading change at "
                   + ("none" if c["first_turn_s"] is None else f"{c['first_turn_s']:.0f} s")]
     t = r["tuning"]
-    lines += ["", f"Default level-1 estimator: {r['default_estimator']}",
+    lines += ["", f"Default level-1 estimator: {r['default_estimator']} "
+                  f"({r.get('default_reason', '')})",
               f"Settings: T = {t['T']:g} s, tau = {t['calibration_tau']:g} s, threshold "
                   f"{_f(t['turn_threshold_dps'], '.0f')} deg/s"
               + (f", gyro latency {1e3 * t['gyro_delay_s']:.1f} ms removed"
