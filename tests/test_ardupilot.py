@@ -259,13 +259,14 @@ def test_trim_matters(tmp_path):
     assert r.size and np.allclose(p, -0.05, atol=1e-3)        # the board pitch of static_log
 
 
-def test_no_reference_and_cli_exit_2(tmp_path, capsys):
+def test_no_reference_replays_unscored(tmp_path, capsys):
     p = _write(tmp_path, D.static_log(messages=("IMU",)))
     rec = read_ardupilot(p)
     assert rec.reference is None and "missing_topic" in _codes(rec)
-    assert main(["replay", str(p), "--peers", "none"]) == 2
-    err = capsys.readouterr().err
-    assert len(err.strip().splitlines()) == 1 and "no reference" in err
+    assert main(["replay", str(p), "--peers", "none", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["reference"] is None and d["scored"] is False
+    assert d["default_estimator"] == "paper3_inertial_cal" and "no GNSS" in d["default_reason"]
 
 
 def test_no_imu(tmp_path):

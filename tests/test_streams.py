@@ -199,10 +199,10 @@ def test_no_reference_gives_nulls():
 def test_reference_residual_beyond_gyro_noise_is_reported():
     rec = _synthetic(seed=9, duration=120.0)
     # a gyro model 100x quieter than the simulated 0.02 deg/s per 100 Hz sample
-    quiet = {"gyro_noise": np.deg2rad(0.02) / np.sqrt(RATE) / 100.0}
+    quiet = {"gyro_noise": np.deg2rad(0.02) / np.sqrt(RATE) / 100.0, "gyro_scale": 0.0}
     rep = streams.check_streams(rec, sensor_model=quiet)
     assert any(w.startswith("gyro and reference rates differ") for w in rep.warnings)
-    honest = {"gyro_noise": np.deg2rad(0.02) / np.sqrt(RATE)}
+    honest = {"gyro_noise": np.deg2rad(0.02) / np.sqrt(RATE), "gyro_scale": 0.0}
     ra = streams.identify_reference_alignment(rec, sensor_model=honest)
     # the residual is the gyro noise averaged on the grid (same rate here): ratio ~1
     assert 0.8 < ra.residual_rms / ra.allowed_rms < 1.5

@@ -32,7 +32,6 @@ from workbench.replay.settings import (
     DEFAULT_LEVEL2_ESTIMATOR,
     ESTIMATORS,
     FAST_PEERS,
-    default_for,
 )
 
 # ------------------------------------------------------------------------------ replay
@@ -254,6 +253,26 @@ def bias_estimates(res: ReplayResult) -> dict:
     return out
 
 
+def default_for(rec: Recording) -> tuple[str, str]:
+    """The level-1 estimator a log's own flight gets by default, and why.
+
+    GNSS velocity present and usable -> the closed double deck (``double_deck``): it
+    corrects the accelerometer vertical for the manoeuvre acceleration GNSS shows and
+    calibrates the IMU in flight; otherwise the best any-orientation scheme on the
+    BROAD tuning trials (:data:`DEFAULT_ESTIMATOR`).
+    """
+    g = rec.gnss
+    if g is not None and g.velocity_ned is not None and not gnss_problems(rec):
+        return "double_deck", ("the log has GNSS velocity: the closed double deck corrects "
+                               "the accelerometer vertical for the manoeuvre acceleration "
+                               "and calibrates the IMU in flight")
+    why = "no GNSS in the log" if g is None else (
+        "no GNSS velocity in the log" if g.velocity_ned is None else
+        "the GNSS is unusable (" + "; ".join(gnss_problems(rec)) + ")")
+    return DEFAULT_ESTIMATOR, (f"{why}: the best any-orientation scheme on the BROAD "
+                               f"tuning trials")
+
+
 def _unscored_doc(u: dict) -> dict:
     """The no-truth judgements for the JSON document (angles in degrees)."""
     out = {}
@@ -447,6 +466,7 @@ def replay(rec: Recording, estimators: Iterable[str | Estimator] | None = None,
         o = ctx.output(e)
         res.outputs[e.name] = o
         res.down[e.name] = o.down
+        res.notes += [f"{e.name}: {n}" for n in o.info.get("notes", ())]
         (res.oracles if is_oracle(e.name) else res.estimators)[e.name] = _scores(rec, o.down)
         if e.name == DEFAULT_ESTIMATOR:
             res.turning = o.turning
@@ -605,7 +625,9 @@ def _level2(rec, res, ctx, outages_s, progress) -> None:
     res.level2 = run.scores or {}
     res.default_level2_estimator = DEFAULT_LEVEL2_ESTIMATOR
     res.level2_noise = {**run.noise, "attitude_from": att,
-                        "accel_bias_removed": ab is not None}
+                        "accel_bias_removed": ab is not None,
+                        "heading": f"{att}'s own heading" if yaw is not None
+                        else run.noise["heading"]}
     if run.scores is None:
         return
     mid = 0.5 * (rec.time[0] + rec.time[-1])

@@ -355,8 +355,9 @@ class ClosedDoubleDeck(Estimator):
         t_run = time.perf_counter()
         al = None
         sm = None
+        fnotes: list = []
         if why is None:
-            sm = (file_sensor_model(rec) if self.start != "aircraft" else None) or \
+            sm = (file_sensor_model(rec, fnotes) if self.start != "aircraft" else None) or \
                 sensor_model(rec)
             sv = rec.gnss.horizontal_sigma("velocity")
             if sv is None:
@@ -395,7 +396,7 @@ class ClosedDoubleDeck(Estimator):
         return Level1Output(pick(cols[0]), None, pick(cols[1]), pick(cols[2]),
                             yaw=pick(cols[4]),
                             info={"settings": kw, "start": start, "gravity_mps2": grav,
-                                  "sensor_model": sm,
+                                  "sensor_model": sm, "notes": fnotes,
                                   "run_s": run_s, "alignment": al,
                                   "alignment_note": why,
                                   "alignment_time_s": None if al is None

@@ -180,14 +180,19 @@ def heading_for_level2(rec: Recording, yaw: np.ndarray | None) -> tuple[np.ndarr
     """The heading (rad, shape (n,)) level 2 rotates with, and its source.
 
     ``yaw`` (an estimator's own heading, e.g. the closed double deck's) when given,
-    else the GNSS course (:func:`course_heading`).  Never the reference.
+    else the GNSS course (:func:`course_heading`); when the vehicle never moves fast
+    enough for a course, 0 (a vehicle at rest, whose horizontal specific force is
+    nearly zero, is hardly affected).  Never the reference.
     """
     if yaw is not None:
         y = np.asarray(yaw, float)
         if y.shape != rec.time.shape or not np.all(np.isfinite(y)):
             raise ValueError(f"yaw must be finite with shape {rec.time.shape}, got {y.shape}")
         return y, "the estimator's own heading"
-    return course_heading(rec)[0], "the GNSS course"
+    try:
+        return course_heading(rec)[0], "the GNSS course"
+    except ValueError as e:
+        return np.zeros(rec.time.shape), f"unknown ({e}): 0 assumed"
 
 
 def body_from_ned(v_ned: np.ndarray, roll: np.ndarray, pitch: np.ndarray,

@@ -80,28 +80,6 @@ BUDGET_TURN_RATE = float(np.deg2rad(5.0))
 DEFAULT_LEVEL2_ESTIMATOR = "kf_full"
 
 
-def default_for(rec) -> tuple[str, str]:
-    """The level-1 estimator a log's own flight gets by default, and why.
-
-    GNSS velocity present and usable -> the closed double deck (``double_deck``): it
-    corrects the accelerometer vertical for the manoeuvre acceleration GNSS shows and
-    calibrates the IMU in flight; otherwise the best any-orientation scheme on the
-    BROAD tuning trials (:data:`DEFAULT_ESTIMATOR`).
-    """
-    from workbench.replay.levels import gnss_problems
-
-    g = rec.gnss
-    if g is not None and g.velocity_ned is not None and not gnss_problems(rec):
-        return "double_deck", ("the log has GNSS velocity: the closed double deck corrects "
-                               "the accelerometer vertical for the manoeuvre acceleration "
-                               "and calibrates the IMU in flight")
-    why = "no GNSS in the log" if g is None else (
-        "no GNSS velocity in the log" if g.velocity_ned is None else
-        "the GNSS is unusable (" + "; ".join(gnss_problems(rec)) + ")")
-    return DEFAULT_ESTIMATOR, (f"{why}: the best any-orientation scheme on the BROAD "
-                               f"tuning trials")
-
-
 def data_dir(root: str | Path | None = None) -> Path:
     """The shared recordings folder: ``$WORKBENCH_DATA``, else ``<root>/../shared/data``.
 

@@ -88,7 +88,7 @@ def _fig_flight(res):
 
 
 #: What the flight verdict compares, after the first 10 % (:func:`_flight_finding`).
-FLIGHT_SCORES = ("double_deck", "peer:pyins", "gnss_alone")
+FLIGHT_SCORES = ("double_deck", "peer:pyins", "peer:pyins_oracle", "gnss_alone")
 
 
 def _flight_finding(res, Finding):
@@ -99,6 +99,7 @@ def _flight_finding(res, Finding):
     (``mc``) and the full steady-state KF (``kf_full``) are given beside it."""
     s = res.settled_scores(FLIGHT_SCORES)
     dd, py, gn = s["double_deck"], s["peer:pyins"], s["gnss_alone"]
+    orc = s.get("peer:pyins_oracle", {})
     l2, mc, kf = dd["level2"]["mc_tuned"], dd["level2"]["mc"], dd["level2"]["kf_full"]
     tilt = dd["tilt_rms_rad"] / py["tilt_rms_rad"]
     pos = l2["position_rms_m"] / py["position_rms_m"]
@@ -113,7 +114,8 @@ def _flight_finding(res, Finding):
         "double deck vs a full INS/GNSS Kalman filter on a flight",
         "“… the proposed compensation scheme … is not inferior to the scheme of optimal "
         "Kalman filtering” (here against python-ins, a full feedback EKF with bias states, "
-        "both started from the reference's initial state)",
+        "both started only from what the aircraft has: GNSS, the IMU's own levelling and "
+        "heading search, the log's own noise figures)",
         f"{res.recording.name}, after the first 10 %: tilt RMS "
         f"{np.rad2deg(dd['tilt_rms_rad']):.3f}° vs {np.rad2deg(py['tilt_rms_rad']):.3f}° "
         f"({tilt:.2f}×); level 2 designed from the flight's identified noise (mc_tuned): "
@@ -123,8 +125,19 @@ def _flight_finding(res, Finding):
         f"{gn['velocity_rms_mps']:.3f} m/s); the cascade at the scenario's time constants "
         f"(mc) {ratio(mc, 'position_rms_m', 'm')}, {ratio(mc, 'velocity_rms_mps', 'm/s')}, "
         f"kf_full {ratio(kf, 'position_rms_m', 'm')}, {ratio(kf, 'velocity_rms_mps', 'm/s')}; "
-        f"level 1 runs {speed:.0f}× faster" + _closed_budget_words(res, py["tilt_rms_rad"]),
+        f"level 1 runs {speed:.0f}× faster" + _oracle_words(orc)
+        + _closed_budget_words(res, py["tilt_rms_rad"]),
         "confirmed" if met else "not confirmed")
+
+
+def _oracle_words(orc: dict) -> str:
+    """python-ins started from the truth: the upper anchor, shown beside, never judged."""
+    if "tilt_rms_rad" not in orc:
+        return ""
+    return (f". Upper anchor (not in the verdict): python-ins started from the truth's "
+            f"initial state and the file's own error model, tilt "
+            f"{np.rad2deg(orc['tilt_rms_rad']):.3f}°, position {orc['position_rms_m']:.2f} m, "
+            f"velocity {orc['velocity_rms_mps']:.3f} m/s")
 
 
 def _closed_budget_words(res, pyins_tilt_rad: float) -> str:
@@ -192,9 +205,9 @@ def run_job(job: tuple[str, bool]):
         rec = read_recording(path)
         if rec.reference is None:
             return None
-        # pyins from the reference start (pyins_levelled, a second 34 s EKF run, is
-        # left to ``workbench replay --peers``)
-        nav = ("pyins",) if rec.gnss is not None and rec.kind == "navego" else ()
+        # pyins from the aircraft's data, and from the truth (the oracle, shown beside)
+        nav = ("pyins", "pyins_oracle") if rec.gnss is not None and rec.kind == "navego" \
+            else ()
         res = lib.replay(rec, peers=tuple(PEERS) + nav)
         if res.pyins is not None and "double_deck" in res.outputs:
             res.settled_scores(FLIGHT_SCORES)    # here, in the worker, not in assemble
@@ -203,16 +216,16 @@ def run_job(job: tuple[str, bool]):
     if not use_cache:
         return compute()
     config = {"estimators": list(lib.ESTIMATORS), "peers": list(PEERS),
-              "navego_peers": ["pyins"], "call": "replay"}
+              "navego_peers": ["pyins", "pyins_oracle"], "call": "replay"}
     return cache.cached(cache.replay_key(path, config), compute)
 
 
 def job_cost(job: tuple[str, bool]) -> float:
     """Rough cost (s, cold, one core) of a job, for submitting the long ones first
-    (measured: NaveGo with python-ins 56 s, a BROAD trial 6-11 s, the PX4, ArduPilot and
-    CSV logs 3-4 s)."""
+    (measured: NaveGo with python-ins twice about 90 s, a BROAD trial 6-11 s, the PX4,
+    ArduPilot and CSV logs 3-4 s)."""
     suffix = Path(job[0]).suffix.lower()
-    return {".mat": 56.0, ".hdf5": 9.0, ".h5": 9.0}.get(suffix, 3.0)
+    return {".mat": 90.0, ".hdf5": 9.0, ".h5": 9.0}.get(suffix, 3.0)
 
 
 def section_recordings(opts, progress):
