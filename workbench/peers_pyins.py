@@ -27,7 +27,8 @@ velocity of the GNSS at the first IMU sample, roll/pitch levelled from the mean
 specific force over an initial rest, heading from the GNSS course of the first fix
 faster than 2 m/s (10° standard deviation; 0 with 180° when there is none);
 ``"gnss+in-motion alignment"`` — no initial rest: roll/pitch from the first 0.5 s of
-specific force (assumed unaccelerated), the same heading.  The sensor model is the
+specific force (10° standard deviation, as the closed deck's alignment: an acceleration
+tilts it), the same heading.  The sensor model is the
 log's own (:func:`workbench.data.sensor_model.sensor_model`).  ``start="reference"``
 is the diagnostic ``pyins_oracle``: the recording's reference position, velocity and
 attitude at the first IMU sample and the file's own error model where it has one
@@ -168,7 +169,9 @@ def _initial_pva(rec: Recording, lat, lon, alt, start: str = "aircraft"):
             *(float(np.interp(t0, g.time, v[:, i])) for i in range(3)),
             np.rad2deg(roll), np.rad2deg(pitch), np.rad2deg(head)]
     how = "gnss+static alignment" if static else "gnss+in-motion alignment"
-    return pd.Series(vals, index=cols, name=t0), 2.0 if static else 5.0, az_sd, how
+    # level SDs as the closed deck's alignment is given: 2° after a rest, 10° otherwise
+    # (an acceleration at the start tilts the specific force)
+    return pd.Series(vals, index=cols, name=t0), 2.0 if static else 10.0, az_sd, how
 
 
 def _warm_up() -> float:
