@@ -10,7 +10,8 @@ inner one, never of an outer one::
     2 analysis    frequency-domain, Riccati and covariance analysis
     3 simulation  time-domain flight, sensors, estimators; metrics
     4 data        readers, replay, peers, bench, sweep; identify, spectrum, design card and
-                  the C export (they read recordings or run the engines)
+                  the C export (they read recordings or run the engines); the simulated
+                  multicopter recording (simulation.multicopter builds a Recording)
     5 front ends  workbench.api (the public facade) and workbench.shell (CLI and
                   report); nothing in the library (layers 0-4) imports either, and
                   the facade uses the shell only to write the report
@@ -41,6 +42,8 @@ LAYERS = {
     "workbench.bench": 4, "workbench.sweep": 4,
     "workbench.identify": 4, "workbench.spectrum": 4, "workbench.design_card": 4,
     "workbench.streams": 4,
+    # the simulated multicopter flight returns a Recording (the data layer's type)
+    "workbench.simulation.multicopter": 4,
     "workbench.export": 4,
     "workbench.api": 5,
     "workbench.shell": 5,
