@@ -239,10 +239,11 @@ def test_bad_input():
                             dataclasses.replace(MulticopterProfile(), blade_pass_hz=(100., 100.)))
 
 
-def test_replay_runs_on_it(rec):
+def test_replay_runs_on_it():
     from workbench.replay import replay
 
-    res = replay(rec, peers=("vqf",), budget=False)
+    rec = simulate_multicopter(7, 90.0, 100.0)
+    res = replay(rec, peers=("vqf",), budget=False, outages_s=())
     assert res.default_estimator == "double_deck"
     for name in ("double_deck", "kf2", "paper3_inertial_cal"):
         assert np.isfinite(res.estimators[name]["rms_inclination_deg"])
