@@ -151,6 +151,11 @@ def test_same_seed_same_bits():
         assert np.array_equal(x, y)
     assert not np.array_equal(a.gyro, c.gyro)
     assert not np.array_equal(a.reference.quaternion, c.reference.quaternion)
+    # a Generator contributes one draw: equal states, equal recordings
+    d = simulate_multicopter(np.random.default_rng(5), 70.0, 100.0)
+    e = simulate_multicopter(np.random.default_rng(5), 70.0, 100.0)
+    assert np.array_equal(d.accel, e.accel) and np.array_equal(d.gnss.velocity_ned,
+                                                               e.gnss.velocity_ned)
 
 
 def test_recording_layout(rec):

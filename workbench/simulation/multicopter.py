@@ -402,6 +402,14 @@ def _schedule(rng, duration: float, p: MulticopterProfile):
             t_to, t_land, phases)
 
 
+def _one_root(seed: SeedLike) -> SeedLike:
+    """A Generator becomes one SeedSequence (one draw), so that every stream of one
+    simulation derives from the same root; ints and SeedSequences pass unchanged."""
+    if isinstance(seed, np.random.Generator):
+        return np.random.SeedSequence(int(seed.integers(0, 2**63)))
+    return seed
+
+
 def multicopter_truth(seed: SeedLike, duration_s: float = 300.0, rate_hz: float = 200.0,
                       profile: MulticopterProfile | None = None) -> MulticopterTruth:
     """The exact truth of a seeded multicopter flight (model in the module docstring).
@@ -421,6 +429,7 @@ def multicopter_truth(seed: SeedLike, duration_s: float = 300.0, rate_hz: float 
     MulticopterTruth
     """
     p = profile or MulticopterProfile()
+    seed = _one_root(seed)
     duration_s, rate_hz = positive("duration_s", duration_s), positive("rate_hz", rate_hz)
     n = int(math.ceil(duration_s * rate_hz - 1e-9))
     t = np.arange(n) / rate_hz
@@ -559,6 +568,7 @@ def multicopter_sensors(truth: MulticopterTruth, seed: SeedLike,
         ``imu_params``, ``gnss_params``.
     """
     p = profile or MulticopterProfile()
+    seed = _one_root(seed)
     imu = imu or default_imu_params()
     gnss = gnss or default_gnss_params()
     out = simulate_imu(truth, imu, seed, runs=1)
@@ -611,6 +621,7 @@ def simulate_multicopter(seed: SeedLike, duration_s: float = 300.0, rate_hz: flo
         receiver σ; no estimator reads it.
     """
     p = profile or MulticopterProfile()
+    seed = _one_root(seed)
     truth = multicopter_truth(seed, duration_s, rate_hz, p)
     s = multicopter_sensors(truth, seed, p, imu, gnss)
     g, gp = s["gnss"], s["gnss_params"]
@@ -632,8 +643,9 @@ def simulate_multicopter(seed: SeedLike, duration_s: float = 300.0, rate_hz: flo
                     quaternion=truth.quaternion, earth_frame="NED", roll=e[:, 0],
                     pitch=e[:, 1], yaw=e[:, 2], track=ref_track)
     meta = {"simulation": {
-        "model": "workbench.simulation.multicopter", "seed": seed if isinstance(seed, int)
-        else None, "profile": asdict(p), "gyro_turn_on_bias_rad_s": s["gyro_bias"].tolist(),
+        "model": "workbench.simulation.multicopter",
+        "seed": int(seed) if isinstance(seed, (int, np.integer)) else None,
+        "profile": asdict(p), "gyro_turn_on_bias_rad_s": s["gyro_bias"].tolist(),
         "accel_turn_on_bias_m_s2": s["accel_bias"].tolist(),
         "blade_pass_hz": s["blade_pass_hz"].tolist(), "gnss_position_sigma_m": sig_p,
         "gnss_velocity_sigma_mps": sig_v, "takeoff": list(to)}}
