@@ -197,6 +197,19 @@ def test_gnss_noise_matches_the_stated_sigma(rec):
                        math.hypot(gp.position_sigma, gp.gm_position_sigma) * scale)
 
 
+def test_gnss_latency_and_outage_leave_no_invalid_fix():
+    gp = dataclasses.replace(default_gnss_params(), latency=0.1, outages=((20.0, 30.0),))
+    r = simulate_multicopter(9, 70.0, 100.0, gnss=gp)
+    g = r.gnss
+    assert np.all(np.isfinite(g.position_ned)) and np.all(np.isfinite(g.velocity_ned))
+    assert g.time[0] >= 0.1 and not np.any((g.time >= 20.0) & (g.time < 30.0))
+    assert np.allclose(g.position_ned[0], 0.0, atol=1e-6)
+    # the fix stamped t reports the truth at t - latency (+ the receiver's error)
+    k = np.searchsorted(r.time, g.time - 0.1)
+    ev = g.velocity_ned - r.reference.track.velocity_ned[k]
+    assert np.all(np.abs(ev) < 6 * g.velocity_std)
+
+
 def test_gnss_position_sigma_over_seeds():
     # the stationary Gauss–Markov + white error at the first fix, pooled over seeds and
     # axes (normalised by the stated σ): variance 1 within 4 standard errors

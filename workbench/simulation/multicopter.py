@@ -611,8 +611,9 @@ def simulate_multicopter(seed: SeedLike, duration_s: float = 300.0, rate_hz: flo
     -------
     Recording
         ``kind="simulation"``, body FRD; ``gyro`` (n, 3) rad/s, ``accel`` (n, 3) m/s²;
-        ``gnss``: Track at the receiver rate with ``position_ned`` (m, about the first
-        fix), ``velocity_ned`` (m/s), ``lat``, ``lon`` (rad), ``h`` (m), constant
+        ``gnss``: Track at the receiver rate (valid fixes only: none in an outage or
+        before the latency has passed) with ``position_ned`` (m, about the first fix),
+        ``velocity_ned`` (m/s), ``lat``, ``lon`` (rad), ``h`` (m), constant
         ``position_std``, ``velocity_std`` (3,) (m, m/s), ``origin`` the first fix;
         ``reference``: source ``truth``, ``quaternion`` (``q_nb``, NED), roll, pitch,
         yaw (rad), ``down``, and a ``track`` at the IMU samples (position about the same
@@ -626,14 +627,17 @@ def simulate_multicopter(seed: SeedLike, duration_s: float = 300.0, rate_hz: flo
     s = multicopter_sensors(truth, seed, p, imu, gnss)
     g, gp = s["gnss"], s["gnss_params"]
     to = p.takeoff
-    pos_fix = g.pos[0]
+    ok = g.valid                                  # a receiver reports no fix in an outage
+    if not ok.any():
+        raise ValueError("the receiver gave no valid fix (outages or latency cover the flight)")
+    pos_fix = g.pos[0, ok]
     lat, lon, h = ned_to_geodetic(pos_fix, to)
     origin = (float(lat[0]), float(lon[0]), float(h[0]))
     sig_p = math.hypot(gp.position_sigma, gp.gm_position_sigma)
     sig_v = math.hypot(gp.velocity_sigma, gp.gm_velocity_sigma)
     vs = np.array([1.0, 1.0, gp.vertical_scale])
-    track = Track(time=g.time, position_ned=geodetic_to_ned(lat, lon, h, origin),
-                  velocity_ned=g.vel[0], lat=lat, lon=lon, h=h, position_std=sig_p * vs,
+    track = Track(time=g.time[ok], position_ned=geodetic_to_ned(lat, lon, h, origin),
+                  velocity_ned=g.vel[0, ok], lat=lat, lon=lon, h=h, position_std=sig_p * vs,
                   velocity_std=sig_v * vs, origin=origin)
     tl, tn, th = ned_to_geodetic(truth.position, to)
     ref_track = Track(time=truth.time, position_ned=geodetic_to_ned(tl, tn, th, origin),
