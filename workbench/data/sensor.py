@@ -1,8 +1,9 @@
-"""What a recording says about its IMU: the sensor model the estimators are given (noise
-densities and bias SDs, from the recording or a priori) and, on recordings with a full truth,
-the realised constant biases and the accelerometer-levelled start.
+"""What a recording's truth says about its IMU: on recordings with a full truth, the
+realised constant biases and the accelerometer-levelled start.
 
-Shared by the replay and the peer libraries (python-ins is given the same figures).
+Diagnostics of the truth (error budgets, the ``*_oracle`` starts): no estimator scored
+against that truth is given them.  The sensor model the estimators are given comes from
+the log's own samples (:mod:`workbench.data.sensor_model`).
 """
 
 from __future__ import annotations
@@ -12,32 +13,7 @@ import numpy as np
 from workbench.core.constants import G0
 from workbench.data.recording import Recording
 
-__all__ = ["DEFAULT_SENSOR", "sensor_model", "realised_biases", "levelled_down"]
-
-
-#: A-priori sensor model when the recording has none (MPU-6050 datasheet, data README):
-#: gyro noise density 0.005 deg/s/√Hz, accelerometer 400 µg/√Hz; bias standard
-#: deviations 0.5 deg/s (residual after a static calibration) and 50 mg.
-DEFAULT_SENSOR = {"gyro_noise": np.deg2rad(0.005), "accel_noise": 400e-6 * G0,
-                  "gyro_bias_sd": np.deg2rad(0.5), "accel_bias_sd": 0.05 * G0}
-
-
-def sensor_model(rec) -> dict:
-    """Noise densities N (two-sided S = N²) and bias SDs of a recording's IMU, with their source.
-
-    What python-ins and the closed double deck's in-motion alignment are given.
-
-    NaveGo recordings carry their simulation's error model (``arw``, ``vrw`` in
-    rad/s/√Hz and m/s²/√Hz; ``gb_sta``, ``ab_sta``); others get :data:`DEFAULT_SENSOR`.
-    """
-    err = rec.metadata.get("sensor_errors") or {}
-    if all(k in err for k in ("arw", "vrw", "gb_sta", "ab_sta")):
-        m = {"gyro_noise": float(np.max(err["arw"])), "accel_noise": float(np.max(err["vrw"])),
-             "gyro_bias_sd": float(np.max(err["gb_sta"])),
-             "accel_bias_sd": float(np.max(err["ab_sta"]))}
-        return {**m, "source": "the recording's sensor error model (arw, vrw, gb_sta, ab_sta)"}
-    return {**{k: float(v) for k, v in DEFAULT_SENSOR.items()},
-            "source": "a priori MPU-6050 datasheet figures"}
+__all__ = ["realised_biases", "levelled_down"]
 
 
 def realised_biases(rec: Recording) -> tuple[np.ndarray, np.ndarray]:

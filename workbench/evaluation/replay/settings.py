@@ -34,7 +34,8 @@ BROAD_GYRO_DELAY_S = 0.0035
 #: Candidate gyro latencies of ``identify_gyro_delay``, in sample periods.
 GYRO_DELAY_GRID = (0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5)
 ESTIMATORS = ("paper3_cal", "paper3_cal_nogate", "paper3", "aperiodic", "astatic3", "kf2",
-              "paper3_inertial", "paper3_inertial_cal", "av", "paper3_cal_dd", "double_deck")
+              "paper3_inertial", "paper3_inertial_cal", "av", "paper3_cal_dd", "double_deck",
+              "double_deck_oracle")
 #: The best any-orientation form on the BROAD tuning trials 02 and 07 (inclination RMS
 #: over the two, deg, gyro latency removed: paper3_inertial_cal 0.538, paper3_inertial
 #: 0.556, body-frame paper3_cal 1.365; before it was removed 1.207, 1.217, 1.47); chosen
@@ -72,6 +73,11 @@ FAST_PEERS = ("vqf", "basicvqf", "vqf_offline", "complementary", "imufusion")
 DD_FILTER, DD_T = "paper3", 0.5
 #: Turn mask of the error budget: reference yaw rate above this (rad/s).
 BUDGET_TURN_RATE = float(np.deg2rad(5.0))
+
+
+#: The level-2 estimator whose corrected solution ``--export`` writes (``nav_*``): the
+#: steady-state Kalman filter designed from the log's own identified noise.
+DEFAULT_LEVEL2_ESTIMATOR = "kf_full"
 
 
 def data_dir(root: str | Path | None = None) -> Path:
