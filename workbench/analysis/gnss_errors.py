@@ -52,6 +52,9 @@ __all__ = [
     "as_linear",
     "augmented_time_estimator",
     "discrete_covariance",
+    "sampled_model",
+    "DiscreteKalman",
+    "discrete_kalman",
     "Tustin",
     "tustin",
     "SOURCES",
@@ -461,3 +464,102 @@ def discrete_covariance(disc, e: GnssErrors) -> np.ndarray | None:
     P = scipy.linalg.solve_discrete_lyapunov(A, B @ W @ B.T)
     out = C @ P[:n, :n] @ C.T
     return 0.5 * (out + out.T)
+
+
+def sampled_model(e: GnssErrors, dt: float | None = None) -> dict:
+    """The augmented truth sampled exactly at period ``dt`` (default the GNSS period).
+
+    ``x_{k+1} = F x_k + w_k``, ``z_k = H x_k − ζ_k`` with ``x = [ΔX, ΔV, Δa, g...]``,
+    ``Cov w = Q`` (the chain's ``S_a Q₀(dt)`` and, per GM part, ``σ²(1 − φ²)``,
+    ``φ = e^{−dt/τ}``) and ``Cov ζ = R = diag(R_x/dt, R_v/dt)`` (the per-fix
+    variances of the two-sided intensities).  The same sampling as
+    :func:`discrete_covariance`.
+
+    Returns
+    -------
+    dict
+        ``F`` (n, n), ``Q`` (n, n), ``H`` (2, n), ``R`` (2, 2), ``dt`` (s) and
+        ``blocks``: source name → index array of its entries of ``w`` (``"Q"``) or
+        of ``ζ`` (``"R"``), as ``(kind, indices)``.
+    """
+    dt = 1.0 / e.rate if dt is None else positive("dt", dt)
+    Phi, Qx = _sampled_chain(dt, e.S_a)
+    gm = e.gm
+    ng = len(gm)
+    phi = [math.exp(-dt / tau) for _, _, tau in gm]
+    F = scipy.linalg.block_diag(Phi, np.diag(phi)) if ng else Phi
+    Q = scipy.linalg.block_diag(Qx, np.diag([s**2 * (1 - p**2) for (_, s, _), p
+                                             in zip(gm, phi, strict=True)])) if ng else Qx
+    H = np.zeros((2, 3 + ng))
+    H[0, 0] = H[1, 1] = 1.0
+    blocks = {"accel_error": ("Q", np.arange(3)), "gnss_pos_noise": ("R", np.array([0])),
+              "gnss_vel_noise": ("R", np.array([1]))}
+    for i, (row, _, _) in enumerate(gm):
+        H[row, 3 + i] = -1.0
+        blocks["gnss_pos_gm" if row == 0 else "gnss_vel_gm"] = ("Q", np.array([3 + i]))
+    return {"F": F, "Q": Q, "H": H, "R": np.diag([e.R_x / dt, e.R_v / dt]), "dt": dt,
+            "blocks": blocks}
+
+
+@dataclass(frozen=True)
+class DiscreteKalman:
+    """Steady-state discrete-time KF of the sampled augmented model (SI).
+
+    Attributes
+    ----------
+    dt : float
+        Period (s), the GNSS period.
+    K : ndarray (n, 2)
+        Kalman gain, ``x̂_k = x̂_k⁻ + K (z_k − H x̂_k⁻)``, ``x̂_k⁻ = F x̂_{k−1}``.
+    P_prior, P_post : ndarray (n, n)
+        Error covariance before and after the update at a fix.
+    contributions : dict
+        Source → its part of ``P_post`` (n, n); they sum to ``P_post``.
+    """
+
+    dt: float
+    K: np.ndarray
+    P_prior: np.ndarray
+    P_post: np.ndarray
+    contributions: dict
+
+    @property
+    def P(self) -> np.ndarray:
+        """Error covariance of ``[ΔX̂, ΔV̂, Δâ]`` after the update (m², m²/s², m²/s⁴)."""
+        return self.P_post[:3, :3]
+
+
+def discrete_kalman(e: GnssErrors) -> DiscreteKalman:
+    """The optimum of every linear filter that runs at the GNSS rate: the discrete KF.
+
+    ``P⁻`` solves the discrete algebraic Riccati equation
+    ``P⁻ = F (P⁻ − P⁻Hᵀ(H P⁻ Hᵀ + R)⁻¹ H P⁻) Fᵀ + Q`` of :func:`sampled_model`
+    (``scipy.linalg.solve_discrete_are``); ``K = P⁻Hᵀ(H P⁻ Hᵀ + R)⁻¹`` and
+    ``P⁺ = (I − K H) P⁻``.  The a-posteriori estimate uses every fix up to and
+    including the current one, as the Tustin-discretised filters do, so no
+    filter fed by the same fixes has a smaller error covariance at the fixes
+    (``P_filter − P⁺ ⪰ 0``).  The error ``ε_k = (I − KH) F ε_{k−1} + (I − KH) w + K ζ_k``
+    splits by source into discrete Lyapunov equations (``contributions``).
+    """
+    m = sampled_model(e)
+    F, Q, H, R = m["F"], m["Q"], m["H"], m["R"]
+    Pm = scipy.linalg.solve_discrete_are(F.T, H.T, Q, R)
+    Pm = 0.5 * (Pm + Pm.T)
+    K = np.linalg.solve(H @ Pm @ H.T + R, H @ Pm).T
+    n = F.shape[0]
+    IKH = np.eye(n) - K @ H
+    Acl = IKH @ F
+    contrib = {}
+    for src, (kind, idx) in m["blocks"].items():
+        if kind == "Q":
+            Wq = np.zeros_like(Q)
+            Wq[np.ix_(idx, idx)] = Q[np.ix_(idx, idx)]
+            drive = IKH @ Wq @ IKH.T
+        else:
+            Wr = np.zeros_like(R)
+            Wr[np.ix_(idx, idx)] = R[np.ix_(idx, idx)]
+            drive = K @ Wr @ K.T
+        Pc = scipy.linalg.solve_discrete_lyapunov(Acl, drive)
+        contrib[src] = 0.5 * (Pc + Pc.T)
+    Pp = IKH @ Pm
+    return DiscreteKalman(m["dt"], K, Pm, 0.5 * (Pp + Pp.T), contrib)

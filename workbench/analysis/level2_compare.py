@@ -7,6 +7,13 @@
   white model, run against the coloured truth (a mismatched design).
 * the readings of the reduced filter (:mod:`workbench.analysis.reduced`);
   ``kf_reduced`` is reading (a), the paper's.
+* ``kf_discrete``: the discrete-time steady-state KF of the same augmented model
+  sampled at the GNSS rate (:func:`workbench.analysis.gnss_errors.discrete_kalman`),
+  the optimum of every filter that runs at that rate and the ``P*`` of every
+  discrete ratio and of ``J_d`` (so ``J_d ≥ 2``, with 2 for ``kf_discrete``).  It
+  has no continuous-time analysis: its ``rms_x_m``, ``rms_v_mps``, ``cost_J`` and
+  the values in ``contrib``/``gnss_noise`` are None, the per-source discrete
+  parts are in ``contrib_discrete``/``gnss_noise_discrete``.
 * ``mc``: the compensation cascade, at the scenario's time constants or tuned
   for the continuous cost ``J`` against the same truth.
 
@@ -27,7 +34,7 @@ from workbench.models.errormodels import Level2Noise
 from workbench.simulation import level2 as l2t
 from workbench.validate import positive
 
-__all__ = ["level2_estimators", "mc_entry", "COST_J", "COST_J_DISCRETE"]
+__all__ = ["level2_estimators", "mc_entry", "kf_discrete_entry", "COST_J", "COST_J_DISCRETE"]
 
 COST_J = ("J = var_x/P*_xx + var_v/P*_vv, continuous-time steady state against the scenario's "
           "truth; P* of kf_full (the optimal filter for that truth), so J >= 2")
@@ -51,6 +58,32 @@ def _entry(lin: LinearEstimator, est_t, e, truth, P_cont, P_disc, cost: str) -> 
     d.update(_discrete(est_t, e, P_disc))
     d["cost"] = cost
     return d
+
+
+def kf_discrete_entry(e: ge.GnssErrors) -> dict:
+    """The entry of ``kf_discrete`` (module docstring), keys as every other entry."""
+    kd = ge.discrete_kalman(e)
+    P = kd.P
+    keys = {0: "x_m", 1: "v_mps", 2: "a_mps2"}
+    contrib_d = {s: {u: float(math.sqrt(max(C[i, i], 0.0))) for i, u in keys.items()}
+                 for s, C in kd.contributions.items()}
+    gn = [C for s, C in kd.contributions.items() if s.startswith("gnss")]
+    return {"rms_x_m": None, "rms_v_mps": None, "rms_a_mps2": None,
+            "contrib": {s: dict.fromkeys(keys.values()) for s in kd.contributions},
+            "gnss_noise": {"x_m": None, "v_mps": None}, "cost_J": None,
+            "rms_x_m_discrete": float(math.sqrt(P[0, 0])),
+            "rms_v_mps_discrete": float(math.sqrt(P[1, 1])),
+            "rms_a_mps2_discrete": float(math.sqrt(P[2, 2])),
+            "cost_J_discrete": 2.0,
+            "contrib_discrete": contrib_d,
+            "gnss_noise_discrete": {u: float(math.sqrt(sum(C[i, i] for C in gn)))
+                                    for i, u in ((0, "x_m"), (1, "v_mps"))},
+            "cost": "none: steady-state discrete-time Kalman filter of the scenario's model"
+                    + (" augmented with its Gauss-Markov GNSS states" if e.coloured else "")
+                    + f", sampled at the GNSS rate ({e.rate:g} Hz); the optimum of the "
+                      "filters that run at that rate",
+            "gain": kd.K.tolist(), "augmented": e.coloured, "discrete_only": True,
+            "period_s": kd.dt}
 
 
 def level2_estimators(scenario: dict, tune: bool) -> tuple[dict, tuning.CascadeTuning]:
@@ -90,6 +123,7 @@ def level2_estimators(scenario: dict, tune: bool) -> tuple[dict, tuning.CascadeT
                                       if e.coloured else ""))}
     est["kf_full"]["gain"] = sol.K.tolist()
     est["kf_full"]["augmented"] = e.coloured
+    est["kf_discrete"] = kf_discrete_entry(e)
     if e.coloured:
         _, lin_u = ge.kf_unaugmented(e)
         est["kf_unaugmented"] = _entry(lin_u, l2t.kalman_estimator(sol_w.K, "kf_unaugmented"),
@@ -102,7 +136,7 @@ def level2_estimators(scenario: dict, tune: bool) -> tuple[dict, tuning.CascadeT
     est["kf_reduced"] = dict(est["kf_reduced_a"], variant="a")
     est["kf_reduced_optimal"]["variant"] = "b"
     est["kf_reduced_optimal"]["distance_from_continuous_optimum"] = reduced.continuous_distance(
-        e, est["kf_reduced_optimal"]["gains"], level2.reduced_gains_optimal(white))
+        e, est["kf_reduced_optimal"]["gains"], reduced.continuous_optimum_b(e))
     l2 = scenario["level2"]
     T_sc = {"T": positive("level2.T_accel", l2["T_accel"]),
             "T2": positive("level2.T_velocity", l2["T_velocity"]),

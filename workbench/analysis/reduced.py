@@ -16,8 +16,9 @@ Readings (gains of the white design model of the paper, ``Δȧ = ξ``, white ζ)
 (d) ``kf_reduced_d``: structure d with ``K11, K22, K32``;
 ``kf_reduced_optimal``: structure b with the gains minimising the *discrete* cost
     ``J_d = var_x/P*_xx + var_v/P*_vv`` of the Tustin-discretised filter at the GNSS
-    rate against the scenario's truth (GM errors included), ``P*`` the exact discrete
-    covariance of the discretised optimal filter ``kf_full``; every variance is
+    rate against the scenario's truth (GM errors included), ``P*`` the error
+    covariance of the discrete-time KF at the GNSS rate (``kf_discrete``, the optimum
+    of the filters that run at that rate, so ``J_d ≥ 2``); every variance is
     the exact discrete Lyapunov solution of
     :func:`workbench.analysis.gnss_errors.discrete_covariance`;
 ``kf_reduced_d_optimal``: the same for structure d.
@@ -50,8 +51,12 @@ __all__ = [
     "gains_d",
     "discrete_cost",
     "optimise_discrete",
+    "optimal_discrete_P",
+    "tustin_kf_discrete_P",
     "Reading",
     "readings",
+    "continuous_optimum_b",
+    "continuous_distance",
     "DISCRETE_COST",
 ]
 
@@ -61,7 +66,8 @@ READINGS = ("kf_reduced_a", "kf_reduced_c", "kf_reduced_d", "kf_reduced_optimal"
 #: Name of the cost the optimised readings minimise.
 DISCRETE_COST = ("J_d = var_x/P*_xx + var_v/P*_vv of the filter discretised (Tustin) at the "
                  "GNSS rate, exact discrete covariance (discrete Lyapunov) against the "
-                 "scenario's truth; P* of the discretised kf_full")
+                 "scenario's truth; P* of kf_discrete, the discrete-time KF at the GNSS rate "
+                 "(the optimum of the filters that run at that rate), so J_d >= 2")
 
 _A = np.diag([1.0, 1.0], k=1)
 _H = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
@@ -109,7 +115,16 @@ def _disc(structure: str, gains, dt: float) -> ge.Tustin:
 
 
 def optimal_discrete_P(e: ge.GnssErrors) -> np.ndarray:
-    """Exact discrete error covariance of the discretised optimal filter ``kf_full``."""
+    """``P*`` of ``J_d``: error covariance of the discrete-time KF at the GNSS rate.
+
+    :func:`workbench.analysis.gnss_errors.discrete_kalman` (``kf_discrete``), the
+    optimum of every filter that runs at that rate, so ``J_d ≥ 2`` for all of them.
+    """
+    return ge.discrete_kalman(e).P
+
+
+def tustin_kf_discrete_P(e: ge.GnssErrors) -> np.ndarray:
+    """Exact discrete error covariance of the Tustin-discretised continuous KF ``kf_full``."""
     est = ge.augmented_time_estimator(e) if e.coloured else \
         l2t.kalman_estimator(riccati.level2_kalman(e.S_a, e.R_x, e.R_v).K, "kf_full")
     P = ge.discrete_covariance(l2t.discretize(est, 1.0 / e.rate), e)
@@ -246,6 +261,45 @@ def readings(e: ge.GnssErrors) -> dict[str, Reading]:
         "kf_reduced_d_optimal": _reading("kf_reduced_d_optimal", gdo, DISCRETE_COST, e, truth,
                                          P_cont, P_disc),
     }
+
+
+def continuous_optimum_b(e: ge.GnssErrors) -> dict[str, float]:
+    """Structure-b gains minimising the *continuous* cost ``J`` against the truth of ``e``.
+
+    ``J = var_x/P*_xx + var_v/P*_vv`` (continuous-time Lyapunov against
+    :func:`workbench.analysis.gnss_errors.level2_truth`, Gauss–Markov errors
+    included; ``P*`` of the continuous optimal filter of that truth).  With white
+    GNSS errors this is :func:`workbench.analysis.level2.reduced_gains_optimal`
+    (``gain_reduced_optimal_continuous`` of ``riccati``).  Nelder–Mead on log K from
+    that white optimum and from reading (a).
+    """
+    from workbench.analysis.level2 import reduced_gains_optimal
+    from workbench.models.errormodels import Level2Noise
+
+    gw = reduced_gains_optimal(Level2Noise(e.S_a, e.R_x, e.R_v))
+    if not e.coloured:
+        return gw
+    truth = ge.level2_truth(e)
+    P_cont = ge.augmented_kalman(e)[0].P
+
+    def f(lk):
+        K = np.exp(lk)
+        if not is_stable("b", *K):
+            return math.inf
+        J = ge.level2_rms(estimator_from_gain(_A, gain_matrix("b", *K), _H), truth,
+                          P_cont).cost_J
+        return math.inf if J is None else J
+
+    best_x, best_f = None, math.inf
+    for g in (gw, gains_a(e)):
+        x0 = np.log([g["K1"], g["K2"], g["K3"]])
+        res = scipy.optimize.minimize(f, x0, method="Nelder-Mead",
+                                      options={"xatol": 1e-6, "fatol": 1e-10, "maxiter": 2000})
+        for x, fx in ((res.x, float(res.fun)), (x0, f(x0))):
+            if fx < best_f:
+                best_x, best_f = x, fx
+    K = np.exp(best_x)
+    return {"K1": float(K[0]), "K2": float(K[1]), "K3": float(K[2])}
 
 
 def continuous_distance(e: ge.GnssErrors, discrete_gains: dict, continuous_gains: dict) -> dict:

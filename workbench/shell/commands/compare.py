@@ -43,6 +43,10 @@ def render(r: dict) -> str:
     l2 = r["level2"]["estimators"]
     rows2 = []
     for n, e in l2.items():
+        if e.get("discrete_only"):
+            rows2.append([n + " (discrete)", _f(e["rms_x_m_discrete"]),
+                          _f(e["rms_v_mps_discrete"]), *(["-"] * 5), "-"])
+            continue
         c = e["contrib"]
         rows2.append([n, _f(e["rms_x_m"]), _f(e["rms_v_mps"]),
                       _f(c["accel_error"]["x_m"]), _f(c["gnss_pos_noise"]["x_m"]),

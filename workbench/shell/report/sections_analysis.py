@@ -306,20 +306,22 @@ def _l2_sources(entries: dict) -> list[str]:
 
 def _readings_table(est: dict) -> Table:
     rows = []
-    for name in ("kf_full", "kf_unaugmented", "kf_reduced_a", "kf_reduced_c", "kf_reduced_d",
-                 "kf_reduced_optimal", "kf_reduced_d_optimal", "mc"):
+    for name in ("kf_discrete", "kf_full", "kf_unaugmented", "kf_reduced_a", "kf_reduced_c",
+                 "kf_reduced_d", "kf_reduced_optimal", "kf_reduced_d_optimal", "mc"):
         if name not in est:
             continue
         e = est[name]
         g = e.get("gains")
         rows.append([name, e.get("reading", "—") if g else "—",
                      "—" if not g else f"{g['K1']:.3g}, {g['K2']:.3g}, {g['K3']:.3g}",
-                     _g(e["rms_x_m"], ".3g"), _g(e["rms_v_mps"], ".3g"),
+                     *(("—", "—") if e.get("discrete_only") else
+                       (_g(e["rms_x_m"], ".3g"), _g(e["rms_v_mps"], ".3g"))),
                      _g(e["rms_x_m_discrete"], ".3g"), _g(e["rms_v_mps_discrete"], ".3g"),
                      _g(e["cost_J_discrete"], ".3g"), e["cost"]])
     return Table(["estimator", "reading", "K1, K2, K3", "x (m)", "v (m/s)", "x discrete (m)",
                   "v discrete (m/s)", "J_d", "cost minimised"], rows,
-                 caption="Every reading of the reduced filter beside the optimal filter, the KF "
+                 caption="Every reading of the reduced filter beside the discrete-time KF at the "
+                         "GNSS rate (kf_discrete, the P* of J_d), the optimal filter, the KF "
                          "that ignores the Gauss–Markov GNSS errors and the tuned cascade: "
                          "continuous analysis and the exact discrete covariance of the filter "
                          "as it runs at the GNSS rate (discrete Lyapunov).")
