@@ -238,3 +238,32 @@ def test_monte_carlo_matches_the_history_with_the_heading_weight():
     assert tilt.ok, tilt
     assert bias.ok, bias
     assert late.rms() > hi, (late.rms(), hi)
+
+
+# --------------------------------------------------------------------------- one record
+def test_the_analysis_describes_exactly_the_replayed_deck():
+    """The covariance analysis, the engine and the replay take the same settings: every deck
+    parameter of the analysis functions and of ``estimate_double_deck`` defaults to the
+    replay's ``DD_CLOSED``, which the replay unpacks into the engine; and the analysis at
+    its defaults equals the analysis given ``DD_CLOSED`` explicitly."""
+    import inspect
+
+    from workbench.replay.settings import DD_CLOSED
+    from workbench.simulation.double_deck import CLOSED_DECK, DoubleDeckConfig
+
+    assert DD_CLOSED is CLOSED_DECK and isinstance(DD_CLOSED, DoubleDeckConfig)
+    names = list(DD_CLOSED.keys())
+    assert DD_CLOSED.as_dict() == {**DD_CLOSED}
+    engine = inspect.signature(estimate_double_deck).parameters
+    assert {k: engine[k].default for k in names} == DD_CLOSED.as_dict()
+    for fn in (dd.closed_deck_tilt_covariance, dd.closed_deck_tilt_history,
+               dd.closed_deck_tilt_variance_frequency):
+        p = inspect.signature(fn).parameters
+        shared = [k for k in names if k in p]
+        assert {"filter", "T", "calibration_tau"} <= set(shared), fn.__name__
+        assert {k: p[k].default for k in shared} == {k: DD_CLOSED[k] for k in shared}, fn
+    kw = {k: DD_CLOSED[k] for k in ("filter", "T", "calibration_tau", "accel_bias_tau",
+                                    "accel_mean_tau", "heading_accel")}
+    assert dd.closed_deck_tilt_covariance(**NOISE).variance == \
+        dd.closed_deck_tilt_covariance(**kw, **NOISE).variance
+    assert DD_CLOSED.calibration_tau == 45.0

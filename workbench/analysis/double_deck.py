@@ -8,6 +8,11 @@ in ``I``, ``x_AV = R̂ ā_n − f̄_I`` with ``ā_n = (V_j − V_{j−1})/Δt`` 
 trapezoidal mean over the interval of ``C_Ib (f_b − b̂_a)``; first-order channels
 (``κ = 1 − e^{−Δt/τ}``) for the gyro bias, the accelerometer bias and heading.
 
+Every function's deck settings (filter, T and the channels' time constants) default
+to :data:`workbench.simulation.double_deck.CLOSED_DECK`, the record the replay runs
+as ``double_deck`` and the engine's own defaults: the analysis describes the deck
+whose flight figures it explains.
+
 Model
 -----
 Straight, level, unaccelerated flight; biases at their true values and the
@@ -117,6 +122,7 @@ import scipy.integrate
 import scipy.linalg
 
 from workbench.simulation import discretize
+from workbench.simulation.double_deck import CLOSED_DECK as _DD
 from workbench.validate import nonnegative, positive
 
 __all__ = [
@@ -426,11 +432,13 @@ class ClosedDeckTiltCovariance:
     dt: float
 
 
-def closed_deck_tilt_covariance(filter: str = "paper3", T: float = 4.0, dtg: float = 0.2,
+def closed_deck_tilt_covariance(filter: str = _DD.filter, T: float = _DD.T, dtg: float = 0.2,
                                 imu_rate_hz: float = 100.0, *, gyro_psd: float,
                                 accel_psd: float, sigma_v: float, gravity: float = 9.80665,
-                                calibration_tau: float = 60.0, accel_bias_tau: float = 30.0,
-                                accel_mean_tau: float = 40.0, heading_accel: float = 2.0,
+                                calibration_tau: float = _DD.calibration_tau,
+                                accel_bias_tau: float = _DD.accel_bias_tau,
+                                accel_mean_tau: float = _DD.accel_mean_tau,
+                                heading_accel: float = _DD.heading_accel,
                                 ) -> ClosedDeckTiltCovariance:
     """Steady-state tilt error covariance of the closed double deck (module docstring).
 
@@ -525,10 +533,11 @@ def _freq_response(sos: np.ndarray, w: np.ndarray) -> np.ndarray:
     return F
 
 
-def closed_deck_tilt_variance_frequency(filter: str = "paper3", T: float = 4.0,
+def closed_deck_tilt_variance_frequency(filter: str = _DD.filter, T: float = _DD.T,
                                         dtg: float = 0.2, imu_rate_hz: float = 100.0, *,
                                         gyro_psd: float, accel_psd: float, sigma_v: float,
-                                        gravity: float = 9.80665, calibration_tau: float = 60.0,
+                                        gravity: float = 9.80665,
+                                        calibration_tau: float = _DD.calibration_tau,
                                         ) -> dict[str, float]:
     """The ``w = 0`` tilt variance per source from the transfer functions on the unit circle.
 
@@ -572,7 +581,7 @@ def closed_deck_tilt_variance_frequency(filter: str = "paper3", T: float = 4.0,
         ``variance_at_fixes``.
     """
     st = _setup(filter, T, dtg, imu_rate_hz, gyro_psd, accel_psd, sigma_v, gravity,
-                calibration_tau, 30.0, 40.0, math.inf)
+                calibration_tau, _DD.accel_bias_tau, _DD.accel_mean_tau, math.inf)
     g, M, dt, kg = st.g, st.M, st.dt, st.kg
     sub = np.arange(M) / M * dt
     s1, s2 = float(sub.mean()), float((sub**2).mean())
@@ -639,12 +648,14 @@ class ClosedDeckTiltHistory:
     accel_bias_variance: np.ndarray
 
 
-def closed_deck_tilt_history(duration: float, filter: str = "paper3", T: float = 4.0,
+def closed_deck_tilt_history(duration: float, filter: str = _DD.filter, T: float = _DD.T,
                              dtg: float = 0.2, imu_rate_hz: float = 100.0, *,
                              gyro_psd: float, accel_psd: float, sigma_v: float,
-                             gravity: float = 9.80665, calibration_tau: float = 60.0,
-                             accel_bias_tau: float = 30.0, accel_mean_tau: float = 40.0,
-                             heading_accel: float = 2.0) -> ClosedDeckTiltHistory:
+                             gravity: float = 9.80665,
+                             calibration_tau: float = _DD.calibration_tau,
+                             accel_bias_tau: float = _DD.accel_bias_tau,
+                             accel_mean_tau: float = _DD.accel_mean_tau,
+                             heading_accel: float = _DD.heading_accel) -> ClosedDeckTiltHistory:
     """Mean-square tilt error at every fix of a straight flight started from the truth.
 
     The full linearised loop (with the statistically linearised heading weight and the

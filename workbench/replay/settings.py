@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from workbench.simulation.double_deck import CLOSED_DECK
 from workbench.simulation.level1 import Level1Config
 
 BROAD_TRAINING = ("02", "07")
@@ -40,15 +41,10 @@ ESTIMATORS = ("paper3_cal", "paper3_cal_nogate", "paper3", "aperiodic", "astatic
 #: 0.556, body-frame paper3_cal 1.365; before it was removed 1.207, 1.217, 1.47); chosen
 #: on those trials only.  Body-frame forms stay available by name.
 DEFAULT_ESTIMATOR = "paper3_inertial_cal"
-#: Settings of the closed double deck (``double_deck``), chosen on the seeded simulation
-#: with turns of ``tests/test_double_deck.py``: F = paper3 with T = 4 s at the GNSS rate
-#: (the AV is corrected for manoeuvres, so T need not be short), accelerometer-bias
-#: channel 30 s, heading channel 1 s with a_0 = 2 m/s², slow AV mean 40 s; gyro
-#: calibration 45 s, chosen on NaveGo ``imu1`` (tilt after the first 10 %: 3.20° at
-#: 60 s, 1.89° at 45 s, 1.64° at 30 s) with the simulation as the check (mean of six
-#: seeds 1.53°, 1.58°, 1.78°): 30 s fits the one file's 3 °/s turn-on biases.
-DD_CLOSED = {"filter": "paper3", "T": 4.0, "calibration_tau": 45.0, "accel_bias_tau": 30.0,
-             "heading_tau": 1.0, "heading_accel": 2.0, "accel_mean_tau": 40.0}
+#: Settings of the closed double deck (``double_deck``): the one record
+#: :data:`workbench.simulation.double_deck.CLOSED_DECK` (why each value, there), also
+#: the engine's defaults and what the covariance analysis describes.
+DD_CLOSED = CLOSED_DECK
 #: Window (s) of the closed double deck's in-motion alignment
 #: (:func:`workbench.simulation.alignment.align_in_motion`): a common in-motion
 #: alignment time, not fitted (NaveGo ``imu1``, tilt after the first 10 %: 0.151° at

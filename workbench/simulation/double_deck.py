@@ -59,7 +59,7 @@ Inputs in SI: rad/s, m/s², s; NED GNSS velocity in m/s.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, fields, replace
 
 import numba
 import numpy as np
@@ -68,8 +68,76 @@ from workbench.simulation import discretize
 from workbench.simulation.level1_inertial import _coning_step, _dcm
 from workbench.validate import finite_array, positive
 
-__all__ = ["DoubleDeckResult", "estimate_double_deck", "normal_gravity",
-           "heading_observability"]
+__all__ = ["DoubleDeckConfig", "CLOSED_DECK", "DoubleDeckResult", "estimate_double_deck",
+           "normal_gravity", "heading_observability"]
+
+
+@dataclass(frozen=True)
+class DoubleDeckConfig:
+    """Settings of the closed double deck: one record for the replay, the engine and the analysis.
+
+    :func:`estimate_double_deck` takes its defaults from :data:`CLOSED_DECK`, the replay
+    runs ``double_deck`` with it (``workbench.replay.settings.DD_CLOSED`` is this
+    record) and the covariance analysis of :mod:`workbench.analysis.double_deck`
+    describes it by default.  The record unpacks as keyword arguments
+    (``estimate_double_deck(..., **config)``).
+
+    Attributes
+    ----------
+    filter : str
+        Compensation filter ``F(p)`` of level 1, run at the GNSS rate.
+    T : float
+        Its time constant (s).
+    calibration_tau : float
+        Gyro-bias channel (s).
+    accel_bias_tau : float
+        Accelerometer-bias channel (s).
+    heading_tau : float
+        Heading channel (s).
+    heading_accel : float
+        ``a_0`` (m/s²) of the heading weight.
+    accel_mean_tau : float
+        Slow mean of the corrected AV (s).
+    stale_heading_s, turn_hold_s : float
+        Stale-heading hold of the AV (s): after ``stale_heading_s`` without heading
+        information the AV is disconnected for ``turn_hold_s`` when a manoeuvre starts.
+    """
+
+    filter: str = "paper3"
+    T: float = 4.0
+    calibration_tau: float = 45.0
+    accel_bias_tau: float = 30.0
+    heading_tau: float = 1.0
+    heading_accel: float = 2.0
+    accel_mean_tau: float = 40.0
+    stale_heading_s: float = 10.0
+    turn_hold_s: float = 3.0
+
+    def keys(self):
+        """Field names, so that ``**config`` and ``{**config}`` work as with a dict."""
+        return [f.name for f in fields(self)]
+
+    def __getitem__(self, key: str):
+        if key not in self.keys():
+            raise KeyError(key)
+        return getattr(self, key)
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+    def with_(self, **changes) -> "DoubleDeckConfig":
+        """A copy with some settings changed (unknown names raise ``TypeError``)."""
+        return replace(self, **changes)
+
+
+#: The closed double deck as replayed (``double_deck``), chosen on the seeded simulation
+#: with turns of ``tests/test_double_deck.py``: F = paper3 with T = 4 s at the GNSS rate
+#: (the AV is corrected for manoeuvres, so T need not be short), accelerometer-bias
+#: channel 30 s, heading channel 1 s with a_0 = 2 m/s², slow AV mean 40 s; gyro
+#: calibration 45 s, chosen on NaveGo ``imu1`` (tilt after the first 10 %: 3.20° at
+#: 60 s, 1.89° at 45 s, 1.64° at 30 s) with the simulation as the check (mean of six
+#: seeds 1.53°, 1.58°, 1.78°): 30 s fits the one file's 3 °/s turn-on biases.
+CLOSED_DECK = DoubleDeckConfig()
 
 
 def normal_gravity(lat: float, h: float) -> float:
@@ -118,18 +186,23 @@ class DoubleDeckResult:
 
 def estimate_double_deck(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
                          gnss_time: np.ndarray, gnss_velocity_ned: np.ndarray, *,
-                         filter: str = "paper3", T: float = 4.0,
+                         filter: str = CLOSED_DECK.filter, T: float = CLOSED_DECK.T,
                          gravity: float = 9.80665,
                          initial_down: np.ndarray | None = None,
                          initial_north: np.ndarray | None = None,
                          gyro_bias: np.ndarray | None = None,
                          accel_bias: np.ndarray | None = None,
-                         calibration_tau: float = 60.0, accel_bias_tau: float = 30.0,
-                         heading_tau: float = 1.0, heading_accel: float = 2.0,
-                         accel_mean_tau: float = 40.0, stale_heading_s: float = 10.0,
-                         turn_hold_s: float = 3.0,
+                         calibration_tau: float = CLOSED_DECK.calibration_tau,
+                         accel_bias_tau: float = CLOSED_DECK.accel_bias_tau,
+                         heading_tau: float = CLOSED_DECK.heading_tau,
+                         heading_accel: float = CLOSED_DECK.heading_accel,
+                         accel_mean_tau: float = CLOSED_DECK.accel_mean_tau,
+                         stale_heading_s: float = CLOSED_DECK.stale_heading_s,
+                         turn_hold_s: float = CLOSED_DECK.turn_hold_s,
                          ) -> DoubleDeckResult:
     """The closed double deck on uniformly sampled IMU data (see the module docstring).
+
+    The settings default to :data:`CLOSED_DECK`, the deck the replay runs.
 
     Parameters
     ----------
