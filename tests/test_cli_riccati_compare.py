@@ -102,6 +102,15 @@ def test_compare_tune_has_the_cli_keys(compare_tuned):
         assert {"rms_x_m", "rms_v_mps", "contrib"} <= set(e)
         for src in ("accel_error", "gnss_pos_noise", "gnss_vel_noise"):
             assert {"x_m", "v_mps"} <= set(e["contrib"][src])
+        r = e["ratios"][e["ratio_cost"]]    # the ratio under the design's own cost
+        assert r["reference"] == {"continuous": "kf_full", "discrete": "kf_discrete"}[
+            e["ratio_cost"]]
+        if e.get("discrete_only"):   # kf_discrete: no continuous-time analysis
+            assert e["rms_x_m"] is None and e["cost_J"] is None and r["v"] == 1.0
+            for key, u in (("rms_x_m_discrete", "x_m"), ("rms_v_mps_discrete", "v_mps")):
+                tot = math.sqrt(sum(c[u] ** 2 for c in e["contrib_discrete"].values()))
+                assert e[key] == pytest.approx(tot, rel=1e-9)
+            continue
         for key, u in (("rms_x_m", "x_m"), ("rms_v_mps", "v_mps")):
             tot = math.sqrt(sum(c[u] ** 2 for c in e["contrib"].values()))
             assert e[key] == pytest.approx(tot, rel=1e-9)

@@ -190,9 +190,18 @@ def test_compare_level2_has_every_reading_and_the_augmented_kf(compare_docs):
                   "kf_reduced", "kf_unaugmented", "kf_full", "mc"):
             assert isinstance(est[k]["cost"], str) and est[k]["cost"], k
         assert est["kf_full"]["augmented"]
+        kd = est["kf_discrete"]
+        assert kd["discrete_only"] and kd["cost_J_discrete"] == 2.0
         for k, e in est.items():   # the scenario's own KF ranks first, in x and in v
+            if e.get("discrete_only"):
+                continue
             assert e["rms_x_m"] >= est["kf_full"]["rms_x_m"] * (1 - 1e-6), k
             assert e["rms_v_mps"] >= est["kf_full"]["rms_v_mps"] * (1 - 1e-6), k
+            # as the filters run at the GNSS rate, the discrete KF ranks first
+            if e["rms_x_m_discrete"] is not None:
+                assert e["rms_x_m_discrete"] >= kd["rms_x_m_discrete"] * (1 - 1e-9), k
+                assert e["rms_v_mps_discrete"] >= kd["rms_v_mps_discrete"] * (1 - 1e-9), k
+                assert e["cost_J_discrete"] >= 2.0 - 1e-9, k
         d = est["kf_reduced_optimal"]["distance_from_continuous_optimum"]
         assert d["cost_J_discrete_at_discrete_gains"] <= d["cost_J_discrete_at_continuous_gains"]
 

@@ -49,8 +49,10 @@ NOT_INFERIOR_TOL = 0.05
 REDUCED_VARIANT = (
     "a: K1 = K11, K2 = K22, K3 = K31 of the full steady-state gain, because the paper says "
     "its coefficients 'can be obtained as constants from steady-state Riccati equations'; "
-    "variant b (gains minimising the reduced filter's own error as the discrete filter at the "
-    "GNSS rate) is kf_reduced_optimal; kf_reduced_a/c/d are the other readings")
+    "variant b with the discrete cost (gains minimising J_d, the reduced filter's own error "
+    "as the discrete filter at the GNSS rate against kf_discrete) is kf_reduced_optimal "
+    "(riccati's gain_reduced_optimal is variant b with the continuous cost J); "
+    "kf_reduced_a/c/d are the other readings")
 
 #: The cost the level-2 cascade is tuned for (continuous time, against the scenario's truth).
 COST = level2_compare.COST_J

@@ -380,7 +380,9 @@ class RiccatiResult:
     reduced : dict or None
         Both measurements: variant (a) gains ``K1, K2, K3`` (entries of ``K``).
     reduced_optimal : dict or None
-        Both measurements: variant (b) gains minimising the reduced filter's ``J``.
+        Both measurements: variant (b) with the continuous cost, the gains minimising the
+        continuous-time reduced filter's ``J`` (not ``compare``'s ``kf_reduced_optimal``,
+        which minimises the discrete cost ``J_d``).
     """
 
     S_a: float
@@ -437,6 +439,10 @@ class RiccatiResult:
             out["gain_reduced_variant"] = "a: entries K11, K22, K31 of the full steady-state gain"
             out["gain_reduced_optimal"] = gb
             out["gain_reduced_optimal_stable"] = riccati.reduced_is_stable(**gb)
+            out["gain_reduced_optimal_cost"] = (
+                "continuous: J = var_x/P*_xx + var_v/P*_vv of the continuous-time reduced "
+                "filter, P* of the full KF (variant (b), continuous cost; compare's "
+                "kf_reduced_optimal is variant (b) with the discrete cost J_d)")
         return out
 
     def table(self):

@@ -17,6 +17,10 @@
 * ``mc``: the compensation cascade, at the scenario's time constants or tuned
   for the continuous cost ``J`` against the same truth.
 
+Every entry also has ``ratios`` (RMS over ``kf_full``'s, cost ``J``, and as it runs
+over ``kf_discrete``'s, cost ``J_d``) and ``ratio_cost``, the cost its parameters were
+chosen by (:func:`add_ratios`): quote that ratio, name the other when it is given.
+
 Every entry holds the continuous-time analysis (``rms_*``, ``contrib``,
 ``gnss_noise``, ``cost_J``), the exact discrete analysis at the GNSS rate
 (``rms_x_m_discrete``, ``rms_v_mps_discrete``, ``cost_J_discrete``) and
@@ -36,8 +40,36 @@ from workbench.validate import positive
 
 __all__ = ["level2_estimators", "mc_entry", "kf_discrete_entry", "COST_J", "COST_J_DISCRETE"]
 
-COST_J = ("J = var_x/P*_xx + var_v/P*_vv, continuous-time steady state against the scenario's "
+COST_J = ("J = var_x/P*_xx + var_v/P*_vv, equal weights on x and v (each relative to the "
+          "optimum's variance), continuous-time steady state against the scenario's "
           "truth; P* of kf_full (the optimal filter for that truth), so J >= 2")
+#: Entries whose parameters minimise the discrete cost ``J_d`` (or are its optimum); every
+#: other entry was designed in continuous time (Riccati, ``J``, or the scenario's values).
+DISCRETE_DESIGNS = ("kf_discrete", "kf_reduced_optimal", "kf_reduced_d_optimal")
+
+
+def _ratio(a, b):
+    return None if a is None or b is None or b == 0 else float(a / b)
+
+
+def add_ratios(d: dict, name: str, P_cont, P_disc) -> dict:
+    """``d`` with ``ratios`` under both costs and ``ratio_cost`` naming its own.
+
+    ``ratios["continuous"]``: RMS over ``kf_full``'s (continuous-time analysis, the
+    cost ``J``); ``ratios["discrete"]``: RMS as the filter runs at the GNSS rate over
+    ``kf_discrete``'s (the cost ``J_d``).  ``ratio_cost`` is the one its parameters
+    were chosen by (:data:`DISCRETE_DESIGNS` → ``"discrete"``), the ratio to quote first.
+    """
+    sx, sv = (P_cont[0, 0] ** 0.5, P_cont[1, 1] ** 0.5)
+    dx, dv = (P_disc[0, 0] ** 0.5, P_disc[1, 1] ** 0.5)
+    d["ratios"] = {
+        "continuous": {"reference": "kf_full", "cost": "J", "x": _ratio(d.get("rms_x_m"), sx),
+                       "v": _ratio(d.get("rms_v_mps"), sv)},
+        "discrete": {"reference": "kf_discrete", "cost": "J_d",
+                     "x": _ratio(d.get("rms_x_m_discrete"), dx),
+                     "v": _ratio(d.get("rms_v_mps_discrete"), dv)}}
+    d["ratio_cost"] = "discrete" if name in DISCRETE_DESIGNS else "continuous"
+    return d
 COST_J_DISCRETE = reduced.DISCRETE_COST
 #: Nelder-Mead options of the cascade tuning: J to 1e-6 (with Gauss-Markov errors the
 #: optimum is flat along T1, and the default tolerances cost minutes for digits nobody reads).
@@ -145,6 +177,8 @@ def level2_estimators(scenario: dict, tune: bool) -> tuple[dict, tuning.CascadeT
                                 P_star=P_cont, options=TUNE_OPTIONS)
     T_mc = tuned.time_constants if tune else T_sc
     est["mc"] = _mc_entry(T_mc, e, truth, P_cont, P_disc, tune)
+    for name, d in est.items():
+        add_ratios(d, name, P_cont, P_disc)
     return est, tuned
 
 
@@ -154,8 +188,9 @@ def _mc_entry(T_mc: dict, e, truth, P_cont, P_disc, tuned: bool) -> dict:
     d = _entry(lin, t_est, e, truth, P_cont, P_disc,
                COST_J if tuned else "none: the scenario's time constants")
     d.update(T_mc, tuned=tuned, filters={"acceleration": "paper3", "velocity": "butter2",
-                                         "position": "butter2"})
-    return d
+                                         "position": "butter2"},
+             weights={"x": 1.0, "v": 1.0})
+    return add_ratios(d, "mc", P_cont, P_disc)
 
 
 def mc_entry(scenario: dict, T_mc: dict, tuned: bool) -> dict:

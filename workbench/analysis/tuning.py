@@ -115,18 +115,23 @@ def tune_filter_T(filter_name: FilterLike, noise: Level1Noise, bounds=T_BOUNDS) 
                         bool(abs(x - grid[0]) < 1e-3 or abs(x - grid[-1]) < 1e-3))
 
 
-def cascade_cost(Ts, noise: Level2Noise, P_star=None, truth=None, **filters_kw) -> float:
+def cascade_cost(Ts, noise: Level2Noise, P_star=None, truth=None, weights=(1.0, 1.0),
+                 **filters_kw) -> float:
     """Normalised cost ``J`` of the cascade with ``Ts = (T, T2, T1)`` (s); ``inf`` if unbounded.
 
-    ``truth`` (default the white model of ``noise``) and ``P_star`` (default the
-    white KF's covariance) let the cascade be judged against another truth, e.g.
-    with Gauss–Markov GNSS errors (:mod:`workbench.analysis.gnss_errors`).
+    ``J = w_x σ_x²/P*_xx + w_v σ_v²/P*_vv`` with ``weights = (w_x, w_v)``, equal
+    weights (1, 1) by default: position and velocity count alike, each relative to
+    the optimum's variance.  ``truth`` (default the white model of ``noise``) and
+    ``P_star`` (default the white KF's covariance) let the cascade be judged against
+    another truth, e.g. with Gauss–Markov GNSS errors
+    (:mod:`workbench.analysis.gnss_errors`).
     """
     est = level2.cascade_estimator(*Ts, **filters_kw)
     b = error_budget(errormodels.level2_truth(noise) if truth is None else truth, est)
     if P_star is None:
         P_star = riccati.level2_kalman(noise.S_a, noise.R_x, noise.R_v).P
-    return float(b.variance("x") / P_star[0, 0] + b.variance("v") / P_star[1, 1])
+    wx, wv = weights
+    return float(wx * b.variance("x") / P_star[0, 0] + wv * b.variance("v") / P_star[1, 1])
 
 
 @dataclass(frozen=True)
@@ -168,7 +173,7 @@ class CascadeTuning:
 
 def tune_cascade(noise: Level2Noise, start=(1.0, 2.0, 5.0), bounds=T_BOUNDS,
                  truth=None, P_star=None, options: dict | None = None,
-                 **filters_kw) -> CascadeTuning:
+                 weights=(1.0, 1.0), **filters_kw) -> CascadeTuning:
     """``(T, T2, T1)`` minimising the cascade's normalised cost ``J``.
 
     Parameters
@@ -183,6 +188,9 @@ def tune_cascade(noise: Level2Noise, start=(1.0, 2.0, 5.0), bounds=T_BOUNDS,
         Truth model and normaliser of :func:`cascade_cost` (default: white model).
     options : dict, optional
         Overrides of the Nelder–Mead options (``xatol``, ``fatol``, ``maxiter``).
+    weights : (float, float)
+        ``(w_x, w_v)`` of :func:`cascade_cost`; equal by default.  ``(1, 0)`` or
+        ``(0, 1)`` give the best the cascade can do in position or velocity alone.
 
     Returns
     -------
@@ -209,7 +217,7 @@ def tune_cascade(noise: Level2Noise, start=(1.0, 2.0, 5.0), bounds=T_BOUNDS,
     def f(x):
         if np.any(x < lb) or np.any(x > ub):
             return np.inf
-        return cascade_cost(np.exp(x), noise, P_star, truth, **filters_kw)
+        return cascade_cost(np.exp(x), noise, P_star, truth, weights, **filters_kw)
 
     fine = {"xatol": 1e-5, "fatol": 1e-9, "maxiter": 2000, **(options or {})}
     # every start to a coarse optimum, then only the best one refined to ``fine``

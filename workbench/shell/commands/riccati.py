@@ -44,7 +44,7 @@ def render(r: dict) -> str:
         rows = [[name, f"{g['K1']:.6g}", f"{g['K2']:.6g}", f"{g['K3']:.6g}",
                  "yes" if st else "NO"]
                 for name, g, st in (("a (paper's)", r["gain_reduced"], r["gain_reduced_stable"]),
-                                    ("b (optimal)", r["gain_reduced_optimal"],
+                                    ("b (optimal, continuous cost J)", r["gain_reduced_optimal"],
                                      r["gain_reduced_optimal_stable"]))]
         lines += ["", "reduced filter [[K1,0],[0,K2],[K3,0]]:",
                   text_table(["variant", "K1", "K2", "K3", "stable"], rows)]

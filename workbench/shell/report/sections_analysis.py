@@ -201,8 +201,11 @@ def section_riccati(opts: "ReportOptions", progress) -> tuple[Section, list["Fin
         "The paper's reduced filter keeps the gain structure K = [[K1, 0], [0, K2], [K3, 0]]; its "
         "error dynamics have the characteristic polynomial below (Routh–Hurwitz: stable iff all "
         "coefficients are positive and (K1 + K2)·K1K2 > K3). Variant (a) takes K11, K22, K31 of "
-        "the full gain; variant (b) minimises the reduced filter's own normalised error "
-        "J = σ_x²/P*_xx + σ_v²/P*_vv (P* of the full KF, J ≥ 2) from the Lyapunov equation."))
+        "the full gain; variant (b) with the continuous cost (riccati's gain_reduced_optimal) "
+        "minimises the reduced filter's own normalised error J = σ_x²/P*_xx + σ_v²/P*_vv (P* "
+        "of the full KF, J ≥ 2) from the continuous Lyapunov equation. It is not compare's "
+        "kf_reduced_optimal, variant (b) with the discrete cost J_d (the filter as it runs at "
+        "the GNSS rate, P* of the discrete-time KF kf_discrete), shown in section 4."))
     s.add(Equation("ΔX̂' = ΔV̂ + K1(Z1 − ΔX̂),  ΔV̂' = Δâ + K2(Z2 − ΔV̂),  Δâ' = K3(Z1 − ΔX̂)\n"
                    "det(pI − A + KH) = p³ + (K1 + K2)p² + K1K2·p + K3"))
     ga = riccati.reduced_gains_from_full(sf.K)
@@ -210,7 +213,7 @@ def section_riccati(opts: "ReportOptions", progress) -> tuple[Section, list["Fin
     rows = []
     red = {}
     for lab, g, est in (("(a) Riccati entries", ga, "kf_reduced"),
-                        ("(b) optimised", gb, "kf_reduced_optimal")):
+                        ("(b) continuous-cost optimum", gb, "kf_reduced_optimal")):
         poly = riccati.reduced_characteristic_polynomial(**g)
         roots = np.sort_complex(np.roots(poly))
         J = level2.reduced_cost((g["K1"], g["K2"], g["K3"]), n2)
@@ -258,7 +261,7 @@ def section_riccati(opts: "ReportOptions", progress) -> tuple[Section, list["Fin
         PAPER_WORDS["reduced_riccati"],
         f"variant (a) K1 = {ga['K1']:.3g}, K2 = {ga['K2']:.3g}, K3 = {ga['K3']:.3g}: RMS x "
         f"{_g(rx, '.3g')} m ({_g(rx_ratio, '.3g')}× the full KF), v {_g(rv, '.3g')} m/s "
-        f"({_g(rv_ratio, '.3g')}×); variant (b) x {_g(rbx, '.3g')} m "
+        f"({_g(rv_ratio, '.3g')}×); variant (b), continuous cost J, x {_g(rbx, '.3g')} m "
         f"({_g(None if rbx is None else rbx / math.sqrt(sf.P[0, 0]), '.3g')}×).",
         reduced_riccati_verdict(rx_ratio, rv_ratio, NOT_INFERIOR_TOL))
     return s, [finding]
@@ -304,6 +307,14 @@ def _l2_sources(entries: dict) -> list[str]:
     return [k for k in _L2_LABELS if all(k in e["contrib"] for e in entries.values())]
 
 
+def _ratio_cell(e: dict, cost: str) -> str:
+    r = (e.get("ratios") or {}).get(cost)
+    if not r or r["x"] is None and r["v"] is None:
+        return "—"
+    return (f"{_g(r['x'], '.3g')}, {_g(r['v'], '.3g')}"
+            + (" *" if e.get("ratio_cost") == cost else ""))
+
+
 def _readings_table(est: dict) -> Table:
     rows = []
     for name in ("kf_discrete", "kf_full", "kf_unaugmented", "kf_reduced_a", "kf_reduced_c",
@@ -317,14 +328,18 @@ def _readings_table(est: dict) -> Table:
                      *(("—", "—") if e.get("discrete_only") else
                        (_g(e["rms_x_m"], ".3g"), _g(e["rms_v_mps"], ".3g"))),
                      _g(e["rms_x_m_discrete"], ".3g"), _g(e["rms_v_mps_discrete"], ".3g"),
-                     _g(e["cost_J_discrete"], ".3g"), e["cost"]])
+                     _g(e["cost_J_discrete"], ".3g"), *(_ratio_cell(e, c) for c in
+                                                         ("continuous", "discrete")),
+                     e["cost"]])
     return Table(["estimator", "reading", "K1, K2, K3", "x (m)", "v (m/s)", "x discrete (m)",
-                  "v discrete (m/s)", "J_d", "cost minimised"], rows,
+                  "v discrete (m/s)", "J_d", "x, v / kf_full (cost J)",
+                  "x, v / kf_discrete (cost J_d)", "cost minimised"], rows,
                  caption="Every reading of the reduced filter beside the discrete-time KF at the "
                          "GNSS rate (kf_discrete, the P* of J_d), the optimal filter, the KF "
                          "that ignores the Gauss–Markov GNSS errors and the tuned cascade: "
                          "continuous analysis and the exact discrete covariance of the filter "
-                         "as it runs at the GNSS rate (discrete Lyapunov).")
+                         "as it runs at the GNSS rate (discrete Lyapunov). Ratios under both "
+                         "costs, the one the design was chosen by marked *.")
 
 
 def covariance_data(opts: "ReportOptions") -> dict:
