@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 
 import pytest
 
@@ -80,3 +81,42 @@ def test_figure_has_one_heat_map_per_level():
     n_cells = [next(c for c in a.collections if isinstance(c, QuadMesh)).get_array().size
                for a in maps]
     assert n_cells[0] == len(r.level1) * len(next(iter(r.level1.values()))) * len(r.factors)
+
+
+@pytest.fixture(scope="module")
+def tuned_doc():
+    import io
+    from contextlib import redirect_stdout
+
+    buf = io.StringIO()
+    with redirect_stdout(buf):
+        assert main(["robustness", "--factors", "0.1,1,10", "--tune", "--json"]) == 0
+    return json.loads(buf.getvalue())
+
+
+def test_tune_judges_each_design_at_its_tuned_time_constants(tuned_doc, doc):
+    """``--tune``: every compensation filter at the T minimising its own error for the scenario
+    (the T of ``compare --tune``, :func:`tuning.tune_filter_T`), the cascade at the time
+    constants minimising J; the JSON says which design was judged, and the error at factor 1
+    is that of the filter at the T named."""
+    from workbench.analysis import tuning
+    from workbench.analysis.covariance import estimator_from_tf
+    from workbench.models import errormodels, filters
+
+    assert doc["designed_at"] == "scenario" and tuned_doc["designed_at"] == "tuned"
+    sc = load_scenario(None)
+    noise = errormodels.noise_model(sc).level1
+    assert set(doc["design"]["level1"].values()) == {load_scenario("white_gnss")["level1"]["T"]}
+    for n, T in tuned_doc["design"]["level1"].items():
+        T_tuned = tuning.tune_filter_T(n, noise).T
+        assert T_tuned == pytest.approx(T, rel=1e-9), n
+        at1 = [r for r in tuned_doc["level1"][n]["gyro_noise"] if r["factor"] == 1.0][0]
+        rms = rb._l1_rms(estimator_from_tf(*filters.coefficients(n, T)), noise)
+        assert at1["rms_angle_deg"] == pytest.approx(math.degrees(rms), rel=1e-9), n
+    mc = tuned_doc["design"]["mc"]
+    assert set(mc) == {"T", "T2", "T1"} and all(v > 0 for v in mc.values())
+    # paper3 at its tuned T: bounded and within the robust ratio (gyro noise x10 the worst)
+    v = tuned_doc["verdicts"]["level1"]["paper3"]
+    worst = max(r["ratio_to_optimal"] for rows in tuned_doc["level1"]["paper3"].values()
+                for r in rows)
+    assert v["worst_ratio"] == pytest.approx(worst) and v["robust"] == (worst <= 2.0)

@@ -7,10 +7,18 @@ truth (continuous-time Lyapunov analysis, :mod:`workbench.analysis.covariance`)
 is divided by the error of the Kalman filter designed *for that truth*
 (``ratio_to_optimal`` ≥ 1 up to the optimal filter's own model, see below).
 
+Which design is judged (``designed_at``): ``"scenario"`` — the compensation filters
+at the scenario's ``level1.T`` and the cascade at the scenario's time constants;
+``"tuned"`` — each compensation filter at the T minimising its own error for the
+scenario (:func:`workbench.analysis.tuning.tune_filter_T`) and the cascade at the
+time constants minimising ``J`` (:func:`workbench.analysis.tuning.tune_cascade`),
+what a designer would fly.  ``kf2``, ``kf_full`` and the reduced readings have no
+time constant: the same design either way.
+
 Level 1 (one tilt axis, :func:`workbench.models.errormodels.level1_truth`):
 parameters ``gyro_noise`` (S_g), ``gyro_bias_drift`` (S_b), ``accel_noise``
-(S_av); estimators ``aperiodic``, ``paper3``, ``astatic3``, ``butter2`` at the
-scenario's ``level1.T`` and ``kf2``, the steady-state KF
+(S_av); estimators ``aperiodic``, ``paper3``, ``astatic3``, ``butter2`` (at the
+T of ``designed_at``) and ``kf2``, the steady-state KF
 ``(k1 p + k2)/(p² + k1 p + k2)`` of the scenario's noise.  The reference is
 ``kf2`` redesigned for the truth; its model has a random-walk drift, so against
 a Gauss–Markov drift truth a ratio can fall slightly below 1.  The turn-on
@@ -21,8 +29,8 @@ Level 2 (:func:`workbench.analysis.gnss_errors.level2_truth`): parameters
 when the scenario has them, ``gm_position_sigma``, ``gm_position_tau``,
 ``gm_velocity_sigma``, ``gm_velocity_tau``; estimators ``kf_full`` (augmented
 KF of the scenario), ``kf_unaugmented`` (with GM errors), the reduced readings
-(:mod:`workbench.analysis.reduced`) and ``mc`` (the cascade tuned for the
-scenario).  The reference is the KF of the scaled truth, augmented when it has
+(:mod:`workbench.analysis.reduced`) and ``mc`` (the cascade, at the time constants
+of ``designed_at``).  The reference is the KF of the scaled truth, augmented when it has
 GM errors: exactly optimal, so every ratio is ≥ 1.
 """
 
@@ -42,6 +50,7 @@ from workbench.models.errormodels import Level1Noise, Level2Noise
 from workbench.validate import positive
 
 __all__ = ["DEFAULT_FACTORS", "parse_factors", "RobustnessResult", "robustness", "figure",
+           "level1_design_T", "cascade_design",
            "LEVEL1_PARAMETERS", "LEVEL2_PARAMETERS"]
 
 DEFAULT_FACTORS = (0.1, 0.3, 1.0, 3.0, 10.0)
@@ -88,15 +97,22 @@ class RobustnessResult:
     verdicts : dict
         level → estimator → ``{"worst_ratio", "worst_parameter", "worst_factor",
         "bounded_everywhere", "robust"}`` (robust: bounded and worst ratio ≤ ROBUST_RATIO).
+    designed_at : str
+        ``"tuned"`` or ``"scenario"`` (module docstring).
+    design : dict
+        The time constants judged (s): ``level1`` filter → T, ``mc`` → ``T``, ``T2``, ``T1``.
     """
 
     factors: tuple
     level1: dict
     level2: dict
     verdicts: dict = field(default_factory=dict)
+    designed_at: str = "scenario"
+    design: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
-        return {"factors": list(self.factors), "level1": self.level1, "level2": self.level2,
+        return {"factors": list(self.factors), "designed_at": self.designed_at,
+                "design": self.design, "level1": self.level1, "level2": self.level2,
                 "verdicts": self.verdicts, "robust_ratio": ROBUST_RATIO}
 
 
@@ -114,10 +130,23 @@ def _kf2(noise: Level1Noise):
     return estimator_from_tf([k1, k2], [1.0, k1, k2], name="kf2")
 
 
-def _level1(scenario: dict, factors) -> dict:
+def level1_design_T(scenario: dict, tune: bool) -> dict[str, float]:
+    """T (s) of each compensation filter: the scenario's, or the one minimising its error."""
     noise = errormodels.noise_model(scenario).level1
-    T = positive("level1.T", scenario["level1"]["T"])
-    ests = {n: estimator_from_tf(*filters.coefficients(n, T), name=n) for n in _L1_FILTERS}
+    T0 = positive("level1.T", scenario["level1"]["T"])
+    if not tune:
+        return dict.fromkeys(_L1_FILTERS, T0)
+    out = {}
+    for n in _L1_FILTERS:
+        t = tuning.tune_filter_T(n, noise)
+        out[n] = float(t.T) if t.T is not None else T0
+    return out
+
+
+def _level1(scenario: dict, factors, T_design: dict) -> dict:
+    noise = errormodels.noise_model(scenario).level1
+    ests = {n: estimator_from_tf(*filters.coefficients(n, T_design[n]), name=n)
+            for n in _L1_FILTERS}
     ests["kf2"] = _kf2(noise)
     out: dict = {n: {} for n in ests}
     for par, fld in LEVEL1_PARAMETERS.items():
@@ -136,7 +165,24 @@ def _level1(scenario: dict, factors) -> dict:
     return out
 
 
-def _level2_designs(e: ge.GnssErrors, scenario: dict) -> dict:
+def cascade_design(e: ge.GnssErrors, scenario: dict, tune: bool) -> dict[str, float]:
+    """``T``, ``T2``, ``T1`` (s) of the cascade: the scenario's, or those minimising ``J``."""
+    from workbench.analysis.level2_compare import TUNE_OPTIONS
+
+    l2 = scenario["level2"]
+    T_sc = {"T": positive("level2.T_accel", l2["T_accel"]),
+            "T2": positive("level2.T_velocity", l2["T_velocity"]),
+            "T1": positive("level2.T_position", l2["T_position"])}
+    if not tune:
+        return T_sc
+    t = tuning.tune_cascade(Level2Noise(e.S_a, e.R_x, e.R_v),
+                            start=(T_sc["T"], T_sc["T2"], T_sc["T1"]),
+                            truth=ge.level2_truth(e), P_star=ge.augmented_kalman(e)[0].P,
+                            options=TUNE_OPTIONS)
+    return t.time_constants
+
+
+def _level2_designs(e: ge.GnssErrors, T_mc: dict) -> dict:
     A = np.diag([1.0, 1.0], k=1)
     H = np.eye(2, 3)
     d = {"kf_full": ge.augmented_kalman(e)[1]}
@@ -144,20 +190,13 @@ def _level2_designs(e: ge.GnssErrors, scenario: dict) -> dict:
         d["kf_unaugmented"] = ge.kf_unaugmented(e)[1]
     for name, r in reduced.readings(e).items():
         d[name] = estimator_from_gain(A, reduced.gain_matrix(r.structure, **r.gains), H, name)
-    from workbench.analysis.level2_compare import TUNE_OPTIONS
-
-    l2 = scenario["level2"]
-    t = tuning.tune_cascade(Level2Noise(e.S_a, e.R_x, e.R_v),
-                            start=(l2["T_accel"], l2["T_velocity"], l2["T_position"]),
-                            truth=ge.level2_truth(e), P_star=ge.augmented_kalman(e)[0].P,
-                            options=TUNE_OPTIONS)
-    d["mc"] = l2a.cascade_estimator(t.T, t.T2, t.T1)
+    d["mc"] = l2a.cascade_estimator(T_mc["T"], T_mc["T2"], T_mc["T1"])
     return d
 
 
-def _level2(scenario: dict, factors) -> dict:
+def _level2(scenario: dict, factors, T_mc: dict) -> dict:
     e = ge.gnss_errors(scenario)
-    designs = _level2_designs(e, scenario)
+    designs = _level2_designs(e, T_mc)
     out: dict = {n: {} for n in designs}
     for par, fld in LEVEL2_PARAMETERS.items():
         if fld.startswith(("sigma_g", "tau_g")):
@@ -198,7 +237,8 @@ def _verdicts(level: dict, keys) -> dict:
     return out
 
 
-def robustness(scenario: dict, factors=DEFAULT_FACTORS) -> RobustnessResult:
+def robustness(scenario: dict, factors=DEFAULT_FACTORS, tune: bool = False
+               ) -> RobustnessResult:
     """Errors of every estimator designed at ``scenario`` against truths scaled by ``factors``.
 
     Parameters
@@ -207,17 +247,24 @@ def robustness(scenario: dict, factors=DEFAULT_FACTORS) -> RobustnessResult:
         From :func:`workbench.scenario.load_scenario`; every design comes from it.
     factors : sequence of float or str
         Multipliers of one truth parameter at a time (each finite and > 0).
+    tune : bool
+        Judge each compensation filter at its tuned T and the cascade at its tuned
+        time constants (``designed_at = "tuned"``); else at the scenario's.
 
     Returns
     -------
     RobustnessResult
     """
     factors = parse_factors(factors)
-    l1 = _level1(scenario, factors)
-    l2 = _level2(scenario, factors)
+    T1 = level1_design_T(scenario, tune)
+    T_mc = cascade_design(ge.gnss_errors(scenario), scenario, tune)
+    l1 = _level1(scenario, factors, T1)
+    l2 = _level2(scenario, factors, T_mc)
     return RobustnessResult(factors, l1, l2, {
         "level1": _verdicts(l1, ("ratio_to_optimal",)),
-        "level2": _verdicts(l2, ("ratio_to_optimal_x", "ratio_to_optimal_v"))})
+        "level2": _verdicts(l2, ("ratio_to_optimal_x", "ratio_to_optimal_v"))},
+        designed_at="tuned" if tune else "scenario",
+        design={"level1": T1, "mc": dict(T_mc)})
 
 
 def figure(result: RobustnessResult):

@@ -503,24 +503,44 @@ def section_covariance(opts: "ReportOptions", progress) -> tuple[Section, list["
 
 
 def _robustness_part(s: Section, opts: "ReportOptions", progress) -> None:
-    """Robustness to model mismatch: heat map and verdict rows (workbench.analysis.robustness)."""
+    """Robustness to model mismatch: heat map and verdict rows (workbench.analysis.robustness).
+
+    Both designs are shown, the tuned one (each filter at its best T, the cascade at its
+    tuned time constants: what a designer would fly) decides the verdict.
+    """
     from workbench.analysis import robustness as rb
 
     progress("robustness to model mismatch")
     sc, _ = _noise(opts)
-    r = rb.robustness(sc)
+    r = rb.robustness(sc, tune=True)
+    r_sc = rb.robustness(sc, tune=False)
     s.add(Paragraph(
         "Robustness to model mismatch: every estimator designed at the scenario, evaluated against "
         "truths with one noise intensity (or Gauss–Markov σ, τ) multiplied by "
         + ", ".join(f"{f:g}" for f in r.factors) + "; the ratio divides by the RMS of the "
         "Kalman filter designed for that truth. An estimator is called robust when its error "
-        f"stays bounded and within {rb.ROBUST_RATIO:g}× that optimum everywhere."))
+        f"stays bounded and within {rb.ROBUST_RATIO:g}× that optimum everywhere. Each "
+        "compensation filter is judged at its tuned T ("
+        + ", ".join(f"{n} {T:.3g} s" for n, T in r.design["level1"].items())
+        + ") and the cascade at its tuned time constants (T = "
+        + ", ".join(f"{r.design['mc'][k]:.3g}" for k in ("T", "T2", "T1"))
+        + " s), the design a designer would fly; the verdict uses it. The scenario's design "
+        f"(T = {r_sc.design['level1']['paper3']:g} s; cascade "
+        + ", ".join(f"{r_sc.design['mc'][k]:g}" for k in ("T", "T2", "T1"))
+        + " s) is shown beside it."))
     s.add(Figure.of(rb.figure(r),
                  caption="log10 of the ratio to the optimal filter for the truth, per estimator, "
-                         "parameter and factor."))
-    rows = [[lvl.replace("level", "level "), n, _g(v["worst_ratio"], ".3g"),
-             str(v["worst_parameter"]), _g(v["worst_factor"], "g"),
-             "robust" if v["robust"] else "not robust"]
+                         "parameter and factor (tuned designs)."))
+
+    def cell(v):
+        return (f"{_g(v['worst_ratio'], '.3g')} ({v['worst_parameter']} ×"
+                f"{_g(v['worst_factor'], 'g')})")
+
+    rows = [[lvl.replace("level", "level "), n, cell(v), cell(r_sc.verdicts[lvl][n]),
+             "robust" if v["robust"] else "not robust",
+             "robust" if r_sc.verdicts[lvl][n]["robust"] else "not robust"]
             for lvl in ("level1", "level2") for n, v in r.verdicts[lvl].items()]
-    s.add(Table(["level", "estimator", "worst ratio", "parameter", "factor", "verdict"], rows,
-                caption="Verdict per estimator: the worst ratio over every parameter and factor."))
+    s.add(Table(["level", "estimator", "worst ratio, tuned design", "worst ratio, scenario's "
+                 "design", "verdict (tuned design)", "scenario's design"], rows,
+                caption="Verdict per estimator: the worst ratio over every parameter and factor; "
+                        "the verdict is that of the tuned design."))
