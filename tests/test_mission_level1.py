@@ -144,3 +144,83 @@ def test_row_of_an_estimator_outside_the_model_is_null_with_a_reason():
     assert "open-loop" in row["predicted_reason"]
     assert row["predicted_steady_rms_roll_deg"] == pytest.approx(np.degrees(0.01))
     assert "check_roll" not in row
+
+
+# ------------------------------------------------------------- the engine, an independent route
+@pytest.mark.parametrize("name, num, den", [
+    ("paper3", lambda T: [3 * T, 1.0], lambda T: [T**3, 3 * T**2, 3 * T, 1.0]),
+    ("aperiodic", lambda T: [1.0], lambda T: [T, 1.0]),
+    ("butter2", lambda T: [1.0], lambda T: [T**2, np.sqrt(2.0) * T, 1.0]),
+])
+def test_engine_error_is_the_forced_response_of_the_transfer_functions(name, num, den):
+    """The engine itself, not its linearised copy: level, at rest, gyro and accelerometer
+    white noise only.  The error of x̂ = x_GV − F(x_GV − x_AV) is F e_AV + (1 − F) e_GV with
+    e_GV the trapezoidal integral of the gyro noise (the Tustin integrator) and e_AV the
+    accelerometer vertical's error; python-control's forced_response of the Tustin image of
+    F(p), written here from the paper's formulas, on the same noise reproduces the engine's
+    roll and pitch error after the start transient (40 T) to 1e-4 of its RMS (what is left
+    is second order in the angles)."""
+    import control
+
+    from workbench.geometry import down_from_specific_force, roll_pitch_from_down
+
+    rate, T, dur = 200.0, 1.0, 80.0
+    dt = 1.0 / rate
+    n = int(dur * rate)
+    t = np.arange(n) * dt
+    rng = np.random.default_rng(11)
+    gyro = np.zeros((n, 3))
+    accel = np.zeros((n, 3))
+    accel[:, 2] = -9.80665
+    gyro[:, :2] = 1e-3 * rng.standard_normal((n, 2))
+    accel[:, :2] += 0.02 * rng.standard_normal((n, 2))
+    res = l1.estimate(t, gyro, accel, l1.Level1Config(filter=name, T=T, calibration=False,
+                                                      turn_threshold=None))
+    est = roll_pitch_from_down(res.down)
+    av = roll_pitch_from_down(down_from_specific_force(accel))
+    Fd = control.sample_system(control.tf(num(T), den(T)), dt, method="tustin")
+    late = t >= 40 * T
+    for ax in (0, 1):        # roll from gyro x, pitch from gyro y
+        w = gyro[:, ax]
+        gv = np.concatenate([[0.0], np.cumsum(0.5 * dt * (w[1:] + w[:-1]))])
+        ref = (control.forced_response(Fd, t, av[ax]).outputs
+               + control.forced_response(1 - Fd, t, gv).outputs)
+        rms = np.sqrt(np.mean(est[ax][late] ** 2))
+        assert rms > 1e-5
+        assert np.sqrt(np.mean((est[ax][late] - ref[late]) ** 2)) < 1e-4 * rms, (name, ax)
+
+
+# ------------------------------------------------------------- the shipped scenario
+RUNS_SHIPPED = 16
+
+
+@pytest.fixture(scope="module")
+def shipped():
+    return mc.simulate_level1(load_scenario(None), RUNS_SHIPPED, 3, separation=False)
+
+
+@pytest.mark.parametrize("name", [*mc.LEVEL1_ESTIMATORS, "av"])
+def test_mission_prediction_on_the_shipped_scenario(shipped, name):
+    """The shipped default, per-run constants on: on the scored leg the turn-on
+    accelerometer bias is almost all of the predicted mean square (one draw per run), so
+    the band is that of R samples (N_eff ≤ R/c²), and the Monte Carlo falls in it, scored
+    and over the whole flight (N_eff of the scored samples, at most R/c²: conservative where
+    the turns' deterministic error dominates); for the filters (c > 0.9) the prediction
+    without the constants' variance is rejected by the same band (the test can fail)."""
+    row = shipped["estimators"][name]
+    R = RUNS_SHIPPED
+    for axis in ("roll", "pitch"):
+        c = row["predicted_constant_share"][axis]
+        chk = row[f"check_{axis}"]
+        assert c > 0.4 and chk["n_eff"] <= R / c**2 * (1 + 1e-9), (name, axis, c, chk)
+        assert chk["ok"], (name, axis, chk)
+        pred = np.radians(row[f"predicted_rms_{axis}_deg"])
+        assert chk["predicted"] == pytest.approx(pred)
+        if c > 0.9:     # the filters: the constants' variance left out is rejected
+            without = pred * np.sqrt(1.0 - c)
+            assert not stats.rms_check(chk["simulated"], without, chk["n_eff"]).ok, (name, axis)
+        fl = row[f"check_{axis}_flight"]
+        assert fl["ok"], (name, axis, fl)
+        assert fl["predicted"] == pytest.approx(np.radians(row[f"predicted_rms_{axis}_deg_flight"]))
+        assert fl["simulated"] == pytest.approx(np.radians(row[f"rms_{axis}_deg_flight"]))
+    assert shipped["estimators"]["gv"]["predicted_rms_roll_deg_flight"] is None

@@ -338,17 +338,48 @@ def _rms_rows(er: stats.MeanSquareAccumulator, ep: stats.MeanSquareAccumulator,
             row["predicted_reason"] = mission
             return row
         pr_, pp_ = mission.rms(mask)
+        # the mission's constant share holds the turn-on biases and the scale factors
         cr, cp = mission.constant_share(mask)
         row["predicted_rms_roll_deg"] = float(np.degrees(pr_))
         row["predicted_rms_pitch_deg"] = float(np.degrees(pp_))
+        row["predicted_constant_share"] = {"roll": cr, "pitch": cp}
         row["predicted_source"] = f"mission ({mission.mean_source} mean + covariance)"
-        axes = {"roll": (er, pr_, min(1.0, const + cr)), "pitch": (ep, pp_, min(1.0, const + cp))}
+        axes = {"roll": (er, pr_, min(1.0, cr)), "pitch": (ep, pp_, min(1.0, cp))}
     for axis, (e, pa, c) in axes.items():
         n_eff = e.n_eff()
         if c > 0:
             n_eff = min(n_eff, e.R / c**2)
         row[f"check_{axis}"] = stats.rms_check(e.rms(), pa, n_eff).as_dict()
     return row
+
+
+def _flight_rows(row: dict, er: stats.MeanSquareAccumulator, ep: stats.MeanSquareAccumulator,
+                 mission, flight: np.ndarray, runs: int) -> None:
+    """``predicted_rms_*_flight`` (the mission prediction over the whole flight, exactly the
+    samples of ``rms_*_flight``) and ``check_*_flight`` beside ``rms_*_flight``.
+
+    The flight's N_eff: that of the scored samples (``er``/``ep``, where the random part
+    is almost all of the mean square), at most ``R/c²`` with ``c`` the per-run
+    constants' share of the flight's predicted mean square (one draw per run).  Over
+    the flight the deterministic error of the turns (the same in every run) is most of
+    the mean square, so the band is conservative: it is that of the random part alone
+    at least, and leaves room for the second-order effect of the noise on the mean in
+    the turns, which the mission model (mean of the error-free run plus covariance)
+    does not have.
+    """
+    if mission is None or isinstance(mission, str):
+        row["predicted_rms_roll_deg_flight"] = row["predicted_rms_pitch_deg_flight"] = None
+        return
+    pr_, pp_ = mission.rms(flight)
+    cr, cp = mission.constant_share(flight)
+    row["predicted_rms_roll_deg_flight"] = float(np.degrees(pr_))
+    row["predicted_rms_pitch_deg_flight"] = float(np.degrees(pp_))
+    for axis, e, pa, c in (("roll", er, pr_, cr), ("pitch", ep, pp_, cp)):
+        n_eff = e.n_eff()
+        if c > 0:
+            n_eff = min(n_eff, runs / min(1.0, c) ** 2)
+        sim = float(np.radians(row[f"rms_{axis}_deg_flight"]))
+        row[f"check_{axis}_flight"] = stats.rms_check(sim, pa, n_eff).as_dict()
 
 
 def _mission_predictions(truth, cfgs: dict, params: ImuParams) -> dict:
@@ -483,6 +514,8 @@ def simulate_level1(scenario: dict, runs: int, seed: int, *, progress: Progress 
         sr, sp, cnt = flight_ms[name]
         row["rms_roll_deg_flight"] = float(np.degrees(np.sqrt(sr / cnt)))
         row["rms_pitch_deg_flight"] = float(np.degrees(np.sqrt(sp / cnt)))
+        if not ideal:
+            _flight_rows(row, er, ep, mission.get(name), flight, runs)
         row["settle_s"] = settle[name]
         out["estimators"][name] = row
     if sep is not None:

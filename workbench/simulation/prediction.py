@@ -38,6 +38,13 @@ over g: coordinated turns, accelerations, turbulence).
   banked turns, where the yaw rate acts on a wrong vertical, by an order of magnitude).
 * Scale factors (per-run constants, ``N(0, σ_s²)`` per axis of each triad): their
   variance is added from the engine's own first-order sensitivity (:func:`ideal_run`).
+* Per-run constants: the turn-on gyro and accelerometer biases (states ``b_g0``,
+  ``b_a0``, in ``P_k`` from their initial variances) and the scale factors are one
+  draw per run.  The variance they add, ``P_k`` propagated from their initial
+  covariance alone with no drive (the system is linear, the parts independent) plus
+  the scale-factor variance, is kept apart (``const_roll``, ``const_pitch``): a
+  Monte Carlo of R runs holds only R samples of it, which bounds its effective
+  number of independent samples (:meth:`MissionPrediction.constant_share`).
 
 The predicted mean square over the samples scored is
 ``mean_k (m_k² + P_k[0, 0])``.  Not modelled: the acceleration/angle gates and the
@@ -60,7 +67,7 @@ from workbench.simulation import level1 as l1
 from workbench.simulation.sensors import GRAVITY, ImuParams, SensorErrors
 
 __all__ = ["MissionPrediction", "predict_level1", "predict_av", "ideal_run", "mode_sequence",
-           "step_matrices", "not_predicted_reason", "band_figure"]
+           "step_matrices", "constant_initial_covariance", "not_predicted_reason", "band_figure"]
 
 #: Modes of one step: AV connected and the calibration updated / connected, held / AV cut.
 CONNECTED_UPDATE, CONNECTED, CUT = 0, 1, 2
@@ -87,14 +94,21 @@ class MissionPrediction:
     mean_source: str
     scale_roll: np.ndarray | None = None
     scale_pitch: np.ndarray | None = None
+    const_roll: np.ndarray | None = None
+    const_pitch: np.ndarray | None = None
 
     def constant_share(self, mask: np.ndarray) -> tuple[float, float]:
         """Share of the predicted mean square (roll, pitch) over ``mask`` due to the
-        per-run scale factors (one sample per run: it bounds the Monte Carlo N_eff)."""
+        per-run constants (turn-on biases and scale factors, ``const_*``; the scale
+        factors alone when ``const_*`` is not given): one sample per run, it bounds the
+        Monte Carlo N_eff by ``R/c²``."""
         m = np.asarray(mask, bool)
         out = []
-        for mean, var, sc in ((self.mean_roll, self.var_roll, self.scale_roll),
-                              (self.mean_pitch, self.var_pitch, self.scale_pitch)):
+        for mean, var, sc in ((self.mean_roll, self.var_roll,
+                               self.scale_roll if self.const_roll is None else self.const_roll),
+                              (self.mean_pitch, self.var_pitch,
+                               self.scale_pitch if self.const_pitch is None
+                               else self.const_pitch)):
             ms = np.mean(mean[m] ** 2 + var[m])
             out.append(0.0 if sc is None or ms <= 0 else float(np.mean(sc[m]) / ms))
         return out[0], out[1]
@@ -237,6 +251,22 @@ def step_matrices(p: l1.Level1Params, imu: ImuParams, gyro_axis: int, accel_axis
     return Phi, Gam, W, P0
 
 
+def constant_initial_covariance(p: l1.Level1Params, imu: ImuParams, gyro_axis: int,
+                                accel_axis: int) -> np.ndarray:
+    """The part of :func:`step_matrices`' initial covariance due to the turn-on biases.
+
+    ``b_g0`` (rad²/s²) and ``b_a0`` over g (rad²), with ``e_0 ∋ b_a0``: propagated with
+    no drive it is the variance the per-run turn-on biases add at every sample.
+    """
+    ix = _layout(p)
+    g0 = _axis(imu.gyro.turn_on_sigma, gyro_axis) ** 2
+    a0 = _axis(imu.accel.turn_on_sigma, accel_axis) ** 2 / GRAVITY**2
+    P0 = np.zeros((ix["dim"], ix["dim"]))
+    P0[ix["g0"], ix["g0"]] = g0
+    P0[ix["a0"], ix["a0"]] = P0[0, 0] = P0[0, ix["a0"]] = P0[ix["a0"], 0] = a0
+    return P0
+
+
 def mode_sequence(p: l1.Level1Params, turning: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Mode per sample and rollback length at each turn onset, from the turn flags.
 
@@ -345,11 +375,14 @@ def predict_level1(truth, cfg: l1.Level1Config, imu: ImuParams, *, mean: str = "
     mode, back = mode_sequence(p, turning)
     ring = p.rollback + 1
     adet = _av_disturbance(truth) if mean == "linear" else None
-    means, vars_ = [], []
+    means, vars_, consts = [], [], []
     for ax, (gax, aax) in enumerate(((0, 1), (1, 0))):
         Phi, Gam, W, P0 = step_matrices(p, imu, gax, aax)
         Q = np.einsum("mik,k,mjk->mij", Gam, W, Gam)
         vars_.append(_lyapunov(Phi, Q, mode, back, P0, ring) + scale_var[ax])
+        consts.append(_lyapunov(Phi, np.zeros_like(Q), mode, back,
+                                constant_initial_covariance(p, imu, gax, aax), ring)
+                      + scale_var[ax])
         if mean == "linear":
             x0 = np.zeros(P0.shape[0])
             x0[0] = adet[ax][0]
@@ -358,7 +391,7 @@ def predict_level1(truth, cfg: l1.Level1Config, imu: ImuParams, *, mean: str = "
         else:
             means.append(np.asarray(ideal_errors[ax], float))
     return MissionPrediction(means[0], means[1], vars_[0], vars_[1], mean,
-                             scale_var[0], scale_var[1])
+                             scale_var[0], scale_var[1], consts[0], consts[1])
 
 
 def predict_av(truth, imu: ImuParams) -> MissionPrediction:
@@ -369,12 +402,13 @@ def predict_av(truth, imu: ImuParams) -> MissionPrediction:
 
     f = truth.specific_force
     mr, mp = _av_disturbance(truth)
-    var = []
+    var, const = [], []
     for aax in (1, 0):
         _, _, pa = _drift(imu.accel, aax, 1.0 / truth.rate_hz)
         white = _axis(imu.accel.noise_density, aax) ** 2 * truth.rate_hz
-        v = (white + pa + _axis(imu.accel.turn_on_sigma, aax) ** 2) / GRAVITY**2
-        var.append(np.full(truth.n, v))
+        c = _axis(imu.accel.turn_on_sigma, aax) ** 2 / GRAVITY**2
+        var.append(np.full(truth.n, (white + pa) / GRAVITY**2 + c))
+        const.append(np.full(truth.n, c))
     sc = [np.zeros(truth.n), np.zeros(truth.n)]
     sig = np.broadcast_to(np.asarray(imu.accel.scale_factor_sigma, float), (3,))
     for i in np.flatnonzero(sig > 0):
@@ -385,7 +419,8 @@ def predict_av(truth, imu: ImuParams) -> MissionPrediction:
             tilt.append(l1.roll_pitch(l1.down_from_specific_force(f * scale)))
         for ax in (0, 1):
             sc[ax] += (0.5 * wrap_angle(tilt[0][ax] - tilt[1][ax])) ** 2
-    return MissionPrediction(mr, mp, var[0] + sc[0], var[1] + sc[1], "engine", sc[0], sc[1])
+    return MissionPrediction(mr, mp, var[0] + sc[0], var[1] + sc[1], "engine", sc[0], sc[1],
+                             const[0] + sc[0], const[1] + sc[1])
 
 
 def ideal_run(truth, cfg: l1.Level1Config, imu: ImuParams | None = None):
