@@ -9,7 +9,9 @@ design (shown only), so a claim has one verdict whatever ``--tune`` says.
   iff ratio ≤ 1 + tol.  Tuned design: paper3 at the T minimising its own error.
 * ``reduced_gains_from_riccati``: reading (a) of the reduced filter (K11, K22,
   K31) over ``kf_full`` in x and v; confirmed iff both ≤ 1 + tol (it has no
-  time constant: tuned = scenario design).
+  time constant: tuned = scenario design).  With Gauss–Markov GNSS errors the two
+  R_x readings are shown: designed from the receiver's white part (the verdict) and
+  from the total error taken as white (``total_R_x``).
 * ``cascade_not_inferior_and_filters_gnss_better``: cascade ``mc`` over
   ``kf_full``; confirmed iff both RMS ratios ≤ 1 + tol and the GNSS-noise part is
   below the KF's (ratio < 1) in x or v.  Tuned design: T, T2, T1 minimising J.
@@ -115,13 +117,23 @@ def claim_rows(scenario: dict, level2_estimators: dict, mc_scenario: dict, mc_tu
     ra = level2_estimators["kf_reduced_a"]
     rx, rv = _ratio(ra["rms_x_m"], full["rms_x_m"]), _ratio(ra["rms_v_mps"], full["rms_v_mps"])
     ok2 = all(x is not None and x <= 1 + tol for x in (rx, rv))
-    d = {"rms_x_ratio": rx, "rms_v_ratio": rv}
+    d = {"rms_x_ratio": rx, "rms_v_ratio": rv, "R_x_reading": "white part"}
+    other = ""
+    tot = level2_estimators.get("kf_reduced_a_total")
+    if tot is not None:
+        tx = _ratio(tot["rms_x_m"], full["rms_x_m"])
+        tv = _ratio(tot["rms_v_mps"], full["rms_v_mps"])
+        d["total_R_x"] = {"rms_x_ratio": tx, "rms_v_ratio": tv}
+        other = (f"; designed from the total GNSS error taken as white (kf_reduced_a_total, "
+                 f"shown only) x {_fmt(tx)}x, v {_fmt(tv)}x")
     rows.append(ClaimRow(
         "reduced_gains_from_riccati",
         "the reduced filter's coefficients can be obtained from steady-state Riccati equations",
         f"confirmed iff reading (a) / kf_full <= 1 + {tol:g} in x and in v",
-        "reading (a): K11, K22, K31 of the full gain (no time constant to tune)",
-        d, d, ok2, ("confirmed" if ok2 else "not confirmed") + f": x {_fmt(rx)}x, v {_fmt(rv)}x"))
+        "reading (a): K11, K22, K31 of the full gain designed with R_x, R_v of the receiver's "
+        "white part (no time constant to tune)",
+        d, d, ok2, ("confirmed" if ok2 else "not confirmed") + f": x {_fmt(rx)}x, v {_fmt(rv)}x"
+        + (" (R_x of the white part, which the verdict uses" + other + ")" if other else "")))
 
     def ratios(mc):
         return {"rms_x_ratio": _ratio(mc["rms_x_m"], full["rms_x_m"]),

@@ -8,7 +8,13 @@ The paper's reduced filter keeps three gains.  Two gain structures
 
 Readings (gains of the white design model of the paper, ``Δȧ = ξ``, white ζ):
 
-(a) ``kf_reduced_a``: structure b with ``K11, K22, K31`` of the full steady-state gain;
+(a) ``kf_reduced_a``: structure b with ``K11, K22, K31`` of the full steady-state gain
+    designed with the receiver's *white* part ``R_x``, ``R_v`` (the paper's model has
+    white GNSS errors; the Gauss–Markov part is left out of the design);
+    ``kf_reduced_a_total`` (only with Gauss–Markov errors): the same with the *total*
+    per-fix variance taken as white, ``R_x + σ_gx²/f``, ``R_v + σ_gv²/f`` (2.09 m per fix
+    for the default receiver).  Both are readings of "the coefficients from the
+    steady-state Riccati equations"; the verdict uses the first;
 (c) ``kf_reduced_c``: structure b with the Riccati solutions of the sub-problems the
     structure implies: the position-only chain (Z1 only) gives ``K1, K3``
     (closed form ``2ω, ω³``, ``ω = (S_a/R_x)^{1/6}``); the velocity-only double
@@ -47,6 +53,8 @@ __all__ = [
     "gain_matrix",
     "is_stable",
     "gains_a",
+    "gains_a_total",
+    "total_white_intensities",
     "gains_c",
     "gains_d",
     "discrete_cost",
@@ -61,8 +69,8 @@ __all__ = [
 ]
 
 STRUCTURES = ("b", "d")
-READINGS = ("kf_reduced_a", "kf_reduced_c", "kf_reduced_d", "kf_reduced_optimal",
-            "kf_reduced_d_optimal")
+READINGS = ("kf_reduced_a", "kf_reduced_a_total", "kf_reduced_c", "kf_reduced_d",
+            "kf_reduced_optimal", "kf_reduced_d_optimal")
 #: Name of the cost the optimised readings minimise.
 DISCRETE_COST = ("J_d = var_x/P*_xx + var_v/P*_vv of the filter discretised (Tustin) at the "
                  "GNSS rate, exact discrete covariance (discrete Lyapunov) against the "
@@ -91,6 +99,17 @@ def is_stable(structure: str, K1: float, K2: float, K3: float) -> bool:
 def gains_a(e: ge.GnssErrors) -> dict[str, float]:
     """Reading (a): ``K11, K22, K31`` of the white-model full gain."""
     return riccati.reduced_gains_from_full(riccati.level2_kalman(e.S_a, e.R_x, e.R_v).K)
+
+
+def total_white_intensities(e: ge.GnssErrors) -> tuple[float, float]:
+    """``(R_x, R_v)`` of the total GNSS error taken as white: ``R + σ_g²/f`` (m²·s, m²/s)."""
+    return e.R_x + e.sigma_gx**2 / e.rate, e.R_v + e.sigma_gv**2 / e.rate
+
+
+def gains_a_total(e: ge.GnssErrors) -> dict[str, float]:
+    """Reading (a) designed from the total GNSS error as if white (module docstring)."""
+    Rx, Rv = total_white_intensities(e)
+    return riccati.reduced_gains_from_full(riccati.level2_kalman(e.S_a, Rx, Rv).K)
 
 
 def gains_c(e: ge.GnssErrors) -> dict[str, float]:
@@ -209,7 +228,10 @@ class Reading:
 
 
 _WHAT = {
-    "kf_reduced_a": ("b", "(a) K11, K22, K31 of the full steady-state gain (paper's model)"),
+    "kf_reduced_a": ("b", "(a) K11, K22, K31 of the full steady-state gain (paper's model), "
+                     "R_x, R_v of the receiver's white part"),
+    "kf_reduced_a_total": ("b", "(a) K11, K22, K31 of the full steady-state gain, R_x, R_v of "
+                           "the total GNSS error (white + Gauss-Markov) taken as white"),
     "kf_reduced_c": ("b", "(c) position-only Riccati K1, K3; velocity-only Riccati K2"),
     "kf_reduced_d": ("d", "(d) Δâ from the velocity residual; K11, K22, K32 of the full gain"),
     "kf_reduced_optimal": ("b", "(b) structure b optimised as the discrete filter"),
@@ -249,7 +271,7 @@ def readings(e: ge.GnssErrors) -> dict[str, Reading]:
     v = lambda g: [g["K1"], g["K2"], g["K3"]]  # noqa: E731
     gb = optimise_discrete("b", e, [v(gc), v(ga)], P_disc)
     gdo = optimise_discrete("d", e, [v(gd)], P_disc)
-    return {
+    out = {
         "kf_reduced_a": _reading("kf_reduced_a", ga, "none: read off the Riccati solution",
                                  e, truth, P_cont, P_disc),
         "kf_reduced_c": _reading("kf_reduced_c", gc, "none: Riccati solutions of the "
@@ -261,6 +283,11 @@ def readings(e: ge.GnssErrors) -> dict[str, Reading]:
         "kf_reduced_d_optimal": _reading("kf_reduced_d_optimal", gdo, DISCRETE_COST, e, truth,
                                          P_cont, P_disc),
     }
+    if e.coloured:
+        out["kf_reduced_a_total"] = _reading(
+            "kf_reduced_a_total", gains_a_total(e), "none: read off the Riccati solution of "
+            "the total GNSS error taken as white", e, truth, P_cont, P_disc)
+    return out
 
 
 def continuous_optimum_b(e: ge.GnssErrors) -> dict[str, float]:

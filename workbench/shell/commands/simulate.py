@@ -62,14 +62,19 @@ def _chk(row: dict, key: str) -> str:
 def render(r: dict) -> str:
     lines = [f"{r['level']}: {r['runs']} runs, seed {r['seed']}", ""]
     if r["level"] == "level1":
-        rows = [[k, _g(e["rms_roll_deg_flight"]), _g(e["rms_roll_deg"]),
-                 _g(e["predicted_rms_roll_deg"]), _chk(e, "check_roll"), _g(e["rms_pitch_deg"]),
-                 _g(e["predicted_rms_pitch_deg"]), _chk(e, "check_pitch")]
+        rows = [[k, _g(e["rms_roll_deg_flight"]), _g(e.get("predicted_rms_roll_deg_flight")),
+                 _chk(e, "check_roll_flight"), _g(e["rms_pitch_deg_flight"]),
+                 _g(e.get("predicted_rms_pitch_deg_flight")), _chk(e, "check_pitch_flight"),
+                 _g(e["rms_roll_deg"]), _g(e["predicted_rms_roll_deg"]), _chk(e, "check_roll"),
+                 _g(e["rms_pitch_deg"]), _g(e["predicted_rms_pitch_deg"]),
+                 _chk(e, "check_pitch")]
                 for k, e in r["estimators"].items()]
-        lines += ["Mission (deg): whole flight and the stationary leg, predicted = mission "
-                  "prediction (mean along the truth + covariance through the flight)",
-                  text_table(["estimator", "roll flight", "roll stationary", "predicted",
-                              "MC/pred", "pitch stationary", "predicted", "MC/pred"], rows), ""]
+        lines += ["Mission (deg): whole flight and the scored stationary leg, predicted = mission "
+                  "prediction (mean along the truth + covariance through the flight, per-run "
+                  "constants included)",
+                  text_table(["estimator", "roll flight", "predicted", "MC/pred", "pitch flight",
+                              "predicted", "MC/pred", "roll scored", "predicted", "MC/pred",
+                              "pitch scored", "predicted", "MC/pred"], rows), ""]
         sep = {k: v for k, v in r["separation"].items() if isinstance(v, dict)}
         rows = [[k, _g(e["rms_roll_deg"]), _g(e["rms_pitch_deg"]), _g(e["predicted_rms_roll_deg"]),
                  _chk(e, "check_roll"), _chk(e, "check_pitch")] for k, e in sep.items()]

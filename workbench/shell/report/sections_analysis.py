@@ -317,7 +317,8 @@ def _ratio_cell(e: dict, cost: str) -> str:
 
 def _readings_table(est: dict) -> Table:
     rows = []
-    for name in ("kf_discrete", "kf_full", "kf_unaugmented", "kf_reduced_a", "kf_reduced_c",
+    for name in ("kf_discrete", "kf_full", "kf_unaugmented", "kf_reduced_a",
+                 "kf_reduced_a_total", "kf_reduced_c",
                  "kf_reduced_d", "kf_reduced_optimal", "kf_reduced_d_optimal", "mc"):
         if name not in est:
             continue

@@ -95,6 +95,18 @@ def section_simulation(opts, progress):
                         "switching where the scheme switches; predicted RMS = √mean(m² + P) over "
                         "exactly the samples scored. The steady-state value ignores the transient "
                         "the leg inherits from the turns and accelerations before it."))
+    rows = [[name, _g(m["rms_roll_deg_flight"]), _g(m["predicted_rms_roll_deg_flight"]),
+             _check_cell(m, "check_roll_flight"), _g(m["rms_pitch_deg_flight"]),
+             _g(m["predicted_rms_pitch_deg_flight"]), _check_cell(m, "check_pitch_flight")]
+            for name, m in r1["estimators"].items()
+            if m.get("predicted_rms_roll_deg_flight") is not None]
+    s.add(Table(["estimator", "roll MC, whole flight (deg)", "predicted",
+                 "MC/predicted [3σ bounds]", "pitch MC", "predicted", "MC/predicted [3σ bounds]"],
+                rows,
+                caption="The same prediction over the whole flight (the samples of the whole-"
+                        "flight RMS). The per-run constants (turn-on biases, scale factors) are "
+                        "one draw per run: their share c of the predicted mean square bounds "
+                        "the effective number of samples by R/c², which sets the bounds."))
     s.add(Figure.of(figures.mission_prediction_figure(r1),
                  caption="Mission prediction (mean ± σ band) against the Monte Carlo mean ± σ. "
                          "Inside turns the per-axis covariance over-states σ of the calibrated "
