@@ -17,6 +17,10 @@ design (shown only), so a claim has one verdict whatever ``--tune`` says.
   below the KF's (ratio < 1) in x or v.  Tuned design: T, T2, T1 minimising J.
 
 ``tol`` is :data:`workbench.analysis.compare.NOT_INFERIOR_TOL` (5 %).
+
+A claim judged on a real recording needs data that can support it
+(:func:`recording_support`): at least :data:`MIN_SETTLED_FLIGHT_S` of settled,
+airborne flight with GNSS and no crash; elsewhere the row says "not judged" and why.
 """
 
 from __future__ import annotations
@@ -30,7 +34,17 @@ from workbench.analysis import riccati, tuning
 from workbench.analysis.covariance import error_budget, estimator_from_tf, level1_error_rms
 from workbench.models import errormodels
 
-__all__ = ["ClaimRow", "claim_rows", "kf2_rms_rad"]
+__all__ = ["ClaimRow", "claim_rows", "kf2_rms_rad", "RecordingSupport", "recording_support",
+           "MIN_SETTLED_FLIGHT_S", "SETTLE_S", "GNSS_GAP_S"]
+
+#: Least settled, airborne flight with GNSS (s) on which a real-recording claim is judged:
+#: a few minutes, many times the level-2 filters' time constants (tens of seconds).
+MIN_SETTLED_FLIGHT_S = 180.0
+#: Time (s) after the first airborne sample before the flight counts as settled (the
+#: take-off or launch transient and the filters' start-up).
+SETTLE_S = 30.0
+#: A sample has GNSS when a fix lies within this time (s) of it.
+GNSS_GAP_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -62,6 +76,73 @@ class ClaimRow:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+@dataclass(frozen=True)
+class RecordingSupport:
+    """Whether a recording can support a real-recording claim.
+
+    Attributes
+    ----------
+    judged : bool
+    reason : str
+        Why not (or what was found).
+    settled_flight_s : float
+        Settled, airborne time with GNSS (s).
+    """
+
+    judged: bool
+    reason: str
+    settled_flight_s: float
+
+
+def recording_support(time: np.ndarray, airborne: np.ndarray, gnss_time: np.ndarray | None,
+                      crashed: bool, min_flight_s: float = MIN_SETTLED_FLIGHT_S,
+                      settle_s: float = SETTLE_S) -> RecordingSupport:
+    """Settled, airborne flight with GNSS in a recording, and whether it supports a claim.
+
+    Parameters
+    ----------
+    time : ndarray, shape (n,)
+        IMU sample times (s), increasing.
+    airborne : ndarray of bool, shape (n,)
+        Samples in flight (the reader's flying phase and scoring mask).
+    gnss_time : ndarray, shape (m,) or None
+        GNSS epochs (s).
+    crashed : bool
+        The recording ends in an impact.
+    min_flight_s, settle_s : float
+        Least settled flight (s) and the settling time after the first airborne sample (s).
+
+    Returns
+    -------
+    RecordingSupport
+        Settled = airborne, at least ``settle_s`` after the first airborne sample, and
+        within :data:`GNSS_GAP_S` of a GNSS fix; judged iff no crash and at least
+        ``min_flight_s`` of it.
+    """
+    t = np.asarray(time, float)
+    air = np.asarray(airborne, bool)
+    if t.shape != air.shape or t.size < 2:
+        raise ValueError(f"time {t.shape} and airborne {air.shape} must be the same length >= 2")
+    dt = float(np.median(np.diff(t)))
+    if gnss_time is None or np.size(gnss_time) == 0:
+        return RecordingSupport(False, "no GNSS", 0.0)
+    if not air.any():
+        return RecordingSupport(False, "never airborne", 0.0)
+    tg = np.sort(np.asarray(gnss_time, float))
+    i = np.clip(np.searchsorted(tg, t), 1, tg.size - 1)
+    near = np.minimum(np.abs(t - tg[i - 1]), np.abs(t - tg[i])) <= GNSS_GAP_S
+    settled = air & near & (t >= t[np.argmax(air)] + settle_s)
+    flight = float(settled.sum() * dt)
+    total = float(t[-1] - t[0] + dt)
+    what = (f"{flight:.0f} s of settled airborne flight with GNSS in a {total:.0f} s recording"
+            + (", ending in a crash" if crashed else ""))
+    if crashed:
+        return RecordingSupport(False, what + ": a crash", flight)
+    if flight < min_flight_s:
+        return RecordingSupport(False, f"{what}: under the {min_flight_s:.0f} s needed", flight)
+    return RecordingSupport(True, what, flight)
 
 
 def kf2_rms_rad(noise: errormodels.Level1Noise) -> float | None:

@@ -253,6 +253,17 @@ def _broad_default_finding(broad, Finding) -> list:
         "confirmed" if ours <= vqf else "not confirmed")]
 
 
+def _recording_support(rec):
+    """:func:`workbench.analysis.claims.recording_support` of a recording: airborne = its
+    scored samples (ArduPilot: flying and armed, before an impact), a crash = an impact."""
+    from workbench.analysis.claims import recording_support
+
+    phases = (rec.metadata.get("ardupilot") or {}).get("phases") or {}
+    return recording_support(rec.time, rec.scored_mask,
+                             None if rec.gnss is None else rec.gnss.time,
+                             crashed=phases.get("impact_s") is not None)
+
+
 def _budget_tables(s, r) -> None:
     """The error-budget tables of one recording with truth (default estimator, closed deck)."""
     if r.budget:
@@ -367,6 +378,7 @@ def assemble(opts, results, progress, why: str | None = None):
             best = min((k for k in l2 if k not in ("gnss_alone", "ins_alone", "pyins")),
                        key=lambda k: l2[k]["rms_horizontal_m"])
             g = l2["gnss_alone"]["rms_horizontal_m"]
+            sup = _recording_support(r.recording)
             findings.append(Finding(
                 "Level 2 improves on GNSS alone; compensation cascade vs Kalman (real recording)",
                 "“… by the accuracy of the error estimate of the coordinate and velocity, the "
@@ -374,8 +386,9 @@ def assemble(opts, results, progress, why: str | None = None):
                 "filtration …”",
                 f"{r.recording.name}: best {best} {l2[best]['rms_horizontal_m']:.2f} m RMS vs "
                 f"GNSS alone {g:.2f} m; mc {l2['mc']['rms_horizontal_m']:.2f} m vs kf_full "
-                f"{l2['kf_full']['rms_horizontal_m']:.2f} m",
-                "confirmed" if l2[best]["rms_horizontal_m"] < g else "not confirmed"))
+                f"{l2['kf_full']['rms_horizontal_m']:.2f} m; {sup.reason}",
+                ("confirmed" if l2[best]["rms_horizontal_m"] < g else "not confirmed")
+                if sup.judged else f"not judged: {sup.reason}"))
         _budget_tables(s, r)
     broad = [r for r in results if r.recording.kind == "broad"]
     general = ("mahony", "madgwick", "complementary", "imufusion")
