@@ -24,8 +24,13 @@ states are frozen and ``[ΔX̂, ΔV̂, Δâ]`` coast on the model (``Δâ`` held
   The last line is the acceleration channel of the paper: because
   ``V_INS`` is the integral of ``a_INS``, ``a_INS − p V_SNS = p Z2`` exactly.
 
-Discretisation: zero-order hold at the GNSS rate (``scipy.signal.cont2discrete``
-method ``zoh``), exact for measurements held between fixes.
+Discretisation: the bilinear (Tustin, trapezoidal) map at the GNSS rate in the
+estimator's own coordinates, ``x[k+1] = Φ x[k] + Γ (z[k] + z[k+1])`` with
+``Φ = (I − hA)⁻¹(I + hA)``, ``Γ = (I − hA)⁻¹ h B``, ``h = Δt/2``
+(:func:`discretize`, :class:`DiscreteLevel2`): it keeps every estimator's astatism;
+an outage coasts on the exact ``exp(A_coast Δt)``.  The discrete-time optimum at
+the same rate is the discrete Kalman filter of the sampled model
+(:func:`workbench.analysis.gnss_errors.discrete_kalman`, ``kf_discrete`` of ``compare``).
 """
 
 from __future__ import annotations
