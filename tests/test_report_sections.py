@@ -96,14 +96,14 @@ def test_reduced_table_gains_and_stability(riccati_section, noise):
     rows = _rows(_table(riccati_section[0], "reduced filter"))
     a = rows["(a) Riccati entries"]
     assert [_num(c) for c in a[1:4]] == pytest.approx([K[0, 0], K[1, 1], K[2, 0]], rel=1e-3)
-    for lab in ("(a) Riccati entries", "(b) optimised"):
+    for lab in ("(a) Riccati entries", "(b) continuous-cost optimum"):
         K1, K2, K3 = (_num(c) for c in rows[lab][1:4])
         roots = np.roots([1.0, K1 + K2, K1 * K2, K3])
         assert rows[lab][5] == ("yes" if np.all(roots.real < 0) else "NO")
     # J of the full KF is 2 by construction; (b) is never worse than (a)
     J = {lab: _num(r[6]) for lab, r in rows.items()}
     assert J["full KF"] == 2
-    assert 2 <= J["(b) optimised"] <= J["(a) Riccati entries"]
+    assert 2 <= J["(b) continuous-cost optimum"] <= J["(a) Riccati entries"]
     # the section says which variant is the paper's
     text = " ".join(b.text for b in riccati_section[0].blocks if hasattr(b, "text"))
     assert "Which variant is the paper's: a:" in text
