@@ -24,7 +24,10 @@ filtering the SNS noise", with the *tuned* cascade: ratios of total RMS and of
 the GNSS-noise part (the RMS of the ζx and ζv contributions together) of the
 cascade to those of the full and reduced KF.  "Not inferior" is read as a
 total-RMS ratio ≤ 1 + ``NOT_INFERIOR_TOL`` in both position and velocity;
-"exceeds in filtering the SNS noise" as a GNSS-noise ratio < 1.
+"exceeds in filtering the SNS noise" as a GNSS-noise ratio < 1.  The ratios are those
+of the cascade's own cost (continuous time, ``J``); the same ratios as both filters run
+at the GNSS rate are beside them (``*_ratio_discrete``), the cost ``kf_reduced_optimal``
+was chosen by.
 """
 
 from __future__ import annotations
@@ -267,10 +270,15 @@ def paper_claim_level2(est: dict) -> dict:
     for ref in ("kf_full", "kf_reduced", "kf_reduced_optimal"):
         r = est[ref]
         d = {
+            "cost": "J: continuous-time RMS of both (the cascade's tuning cost)",
             "rms_x_ratio": ratio(mc["rms_x_m"], r["rms_x_m"]),
             "rms_v_ratio": ratio(mc["rms_v_mps"], r["rms_v_mps"]),
             "gnss_noise_x_ratio": ratio(mc["gnss_noise"]["x_m"], r["gnss_noise"]["x_m"]),
             "gnss_noise_v_ratio": ratio(mc["gnss_noise"]["v_mps"], r["gnss_noise"]["v_mps"]),
+            # both as they run at the GNSS rate: the cost the reference may have been chosen by
+            "rms_x_ratio_discrete": ratio(mc.get("rms_x_m_discrete"), r.get("rms_x_m_discrete")),
+            "rms_v_ratio_discrete": ratio(mc.get("rms_v_mps_discrete"),
+                                          r.get("rms_v_mps_discrete")),
         }
         acc = [d["rms_x_ratio"], d["rms_v_ratio"]]
         gn = [d["gnss_noise_x_ratio"], d["gnss_noise_v_ratio"]]
