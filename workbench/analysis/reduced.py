@@ -8,7 +8,13 @@ The paper's reduced filter keeps three gains.  Two gain structures
 
 Readings (gains of the white design model of the paper, ``Δȧ = ξ``, white ζ):
 
-(a) ``kf_reduced_a``: structure b with ``K11, K22, K31`` of the full steady-state gain;
+(a) ``kf_reduced_a``: structure b with ``K11, K22, K31`` of the full steady-state gain
+    designed with the receiver's *white* part ``R_x``, ``R_v`` (the paper's model has
+    white GNSS errors; the Gauss–Markov part is left out of the design);
+    ``kf_reduced_a_total`` (only with Gauss–Markov errors): the same with the *total*
+    per-fix variance taken as white, ``R_x + σ_gx²/f``, ``R_v + σ_gv²/f`` (2.09 m per fix
+    for the default receiver).  Both are readings of "the coefficients from the
+    steady-state Riccati equations"; the verdict uses the first;
 (c) ``kf_reduced_c``: structure b with the Riccati solutions of the sub-problems the
     structure implies: the position-only chain (Z1 only) gives ``K1, K3``
     (closed form ``2ω, ω³``, ``ω = (S_a/R_x)^{1/6}``); the velocity-only double
@@ -16,8 +22,9 @@ Readings (gains of the white design model of the paper, ``Δȧ = ξ``, white ζ)
 (d) ``kf_reduced_d``: structure d with ``K11, K22, K32``;
 ``kf_reduced_optimal``: structure b with the gains minimising the *discrete* cost
     ``J_d = var_x/P*_xx + var_v/P*_vv`` of the Tustin-discretised filter at the GNSS
-    rate against the scenario's truth (GM errors included), ``P*`` the exact discrete
-    covariance of the discretised optimal filter ``kf_full``; every variance is
+    rate against the scenario's truth (GM errors included), ``P*`` the error
+    covariance of the discrete-time KF at the GNSS rate (``kf_discrete``, the optimum
+    of the filters that run at that rate, so ``J_d ≥ 2``); every variance is
     the exact discrete Lyapunov solution of
     :func:`workbench.analysis.gnss_errors.discrete_covariance`;
 ``kf_reduced_d_optimal``: the same for structure d.
@@ -46,22 +53,29 @@ __all__ = [
     "gain_matrix",
     "is_stable",
     "gains_a",
+    "gains_a_total",
+    "total_white_intensities",
     "gains_c",
     "gains_d",
     "discrete_cost",
     "optimise_discrete",
+    "optimal_discrete_P",
+    "tustin_kf_discrete_P",
     "Reading",
     "readings",
+    "continuous_optimum_b",
+    "continuous_distance",
     "DISCRETE_COST",
 ]
 
 STRUCTURES = ("b", "d")
-READINGS = ("kf_reduced_a", "kf_reduced_c", "kf_reduced_d", "kf_reduced_optimal",
-            "kf_reduced_d_optimal")
+READINGS = ("kf_reduced_a", "kf_reduced_a_total", "kf_reduced_c", "kf_reduced_d",
+            "kf_reduced_optimal", "kf_reduced_d_optimal")
 #: Name of the cost the optimised readings minimise.
 DISCRETE_COST = ("J_d = var_x/P*_xx + var_v/P*_vv of the filter discretised (Tustin) at the "
                  "GNSS rate, exact discrete covariance (discrete Lyapunov) against the "
-                 "scenario's truth; P* of the discretised kf_full")
+                 "scenario's truth; P* of kf_discrete, the discrete-time KF at the GNSS rate "
+                 "(the optimum of the filters that run at that rate), so J_d >= 2")
 
 _A = np.diag([1.0, 1.0], k=1)
 _H = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
@@ -87,6 +101,17 @@ def gains_a(e: ge.GnssErrors) -> dict[str, float]:
     return riccati.reduced_gains_from_full(riccati.level2_kalman(e.S_a, e.R_x, e.R_v).K)
 
 
+def total_white_intensities(e: ge.GnssErrors) -> tuple[float, float]:
+    """``(R_x, R_v)`` of the total GNSS error taken as white: ``R + σ_g²/f`` (m²·s, m²/s)."""
+    return e.R_x + e.sigma_gx**2 / e.rate, e.R_v + e.sigma_gv**2 / e.rate
+
+
+def gains_a_total(e: ge.GnssErrors) -> dict[str, float]:
+    """Reading (a) designed from the total GNSS error as if white (module docstring)."""
+    Rx, Rv = total_white_intensities(e)
+    return riccati.reduced_gains_from_full(riccati.level2_kalman(e.S_a, Rx, Rv).K)
+
+
 def gains_c(e: ge.GnssErrors) -> dict[str, float]:
     """Reading (c): Riccati solutions of the position-only and velocity-only sub-problems."""
     Kx = riccati.level2_kalman(e.S_a, e.R_x).K[:, 0]
@@ -109,7 +134,16 @@ def _disc(structure: str, gains, dt: float) -> ge.Tustin:
 
 
 def optimal_discrete_P(e: ge.GnssErrors) -> np.ndarray:
-    """Exact discrete error covariance of the discretised optimal filter ``kf_full``."""
+    """``P*`` of ``J_d``: error covariance of the discrete-time KF at the GNSS rate.
+
+    :func:`workbench.analysis.gnss_errors.discrete_kalman` (``kf_discrete``), the
+    optimum of every filter that runs at that rate, so ``J_d ≥ 2`` for all of them.
+    """
+    return ge.discrete_kalman(e).P
+
+
+def tustin_kf_discrete_P(e: ge.GnssErrors) -> np.ndarray:
+    """Exact discrete error covariance of the Tustin-discretised continuous KF ``kf_full``."""
     est = ge.augmented_time_estimator(e) if e.coloured else \
         l2t.kalman_estimator(riccati.level2_kalman(e.S_a, e.R_x, e.R_v).K, "kf_full")
     P = ge.discrete_covariance(l2t.discretize(est, 1.0 / e.rate), e)
@@ -194,7 +228,10 @@ class Reading:
 
 
 _WHAT = {
-    "kf_reduced_a": ("b", "(a) K11, K22, K31 of the full steady-state gain (paper's model)"),
+    "kf_reduced_a": ("b", "(a) K11, K22, K31 of the full steady-state gain (paper's model), "
+                     "R_x, R_v of the receiver's white part"),
+    "kf_reduced_a_total": ("b", "(a) K11, K22, K31 of the full steady-state gain, R_x, R_v of "
+                           "the total GNSS error (white + Gauss-Markov) taken as white"),
     "kf_reduced_c": ("b", "(c) position-only Riccati K1, K3; velocity-only Riccati K2"),
     "kf_reduced_d": ("d", "(d) Δâ from the velocity residual; K11, K22, K32 of the full gain"),
     "kf_reduced_optimal": ("b", "(b) structure b optimised as the discrete filter"),
@@ -234,7 +271,7 @@ def readings(e: ge.GnssErrors) -> dict[str, Reading]:
     v = lambda g: [g["K1"], g["K2"], g["K3"]]  # noqa: E731
     gb = optimise_discrete("b", e, [v(gc), v(ga)], P_disc)
     gdo = optimise_discrete("d", e, [v(gd)], P_disc)
-    return {
+    out = {
         "kf_reduced_a": _reading("kf_reduced_a", ga, "none: read off the Riccati solution",
                                  e, truth, P_cont, P_disc),
         "kf_reduced_c": _reading("kf_reduced_c", gc, "none: Riccati solutions of the "
@@ -246,6 +283,50 @@ def readings(e: ge.GnssErrors) -> dict[str, Reading]:
         "kf_reduced_d_optimal": _reading("kf_reduced_d_optimal", gdo, DISCRETE_COST, e, truth,
                                          P_cont, P_disc),
     }
+    if e.coloured:
+        out["kf_reduced_a_total"] = _reading(
+            "kf_reduced_a_total", gains_a_total(e), "none: read off the Riccati solution of "
+            "the total GNSS error taken as white", e, truth, P_cont, P_disc)
+    return out
+
+
+def continuous_optimum_b(e: ge.GnssErrors) -> dict[str, float]:
+    """Structure-b gains minimising the *continuous* cost ``J`` against the truth of ``e``.
+
+    ``J = var_x/P*_xx + var_v/P*_vv`` (continuous-time Lyapunov against
+    :func:`workbench.analysis.gnss_errors.level2_truth`, Gauss–Markov errors
+    included; ``P*`` of the continuous optimal filter of that truth).  With white
+    GNSS errors this is :func:`workbench.analysis.level2.reduced_gains_optimal`
+    (``gain_reduced_optimal_continuous`` of ``riccati``).  Nelder–Mead on log K from
+    that white optimum and from reading (a).
+    """
+    from workbench.analysis.level2 import reduced_gains_optimal
+    from workbench.models.errormodels import Level2Noise
+
+    gw = reduced_gains_optimal(Level2Noise(e.S_a, e.R_x, e.R_v))
+    if not e.coloured:
+        return gw
+    truth = ge.level2_truth(e)
+    P_cont = ge.augmented_kalman(e)[0].P
+
+    def f(lk):
+        K = np.exp(lk)
+        if not is_stable("b", *K):
+            return math.inf
+        J = ge.level2_rms(estimator_from_gain(_A, gain_matrix("b", *K), _H), truth,
+                          P_cont).cost_J
+        return math.inf if J is None else J
+
+    best_x, best_f = None, math.inf
+    for g in (gw, gains_a(e)):
+        x0 = np.log([g["K1"], g["K2"], g["K3"]])
+        res = scipy.optimize.minimize(f, x0, method="Nelder-Mead",
+                                      options={"xatol": 1e-6, "fatol": 1e-10, "maxiter": 2000})
+        for x, fx in ((res.x, float(res.fun)), (x0, f(x0))):
+            if fx < best_f:
+                best_x, best_f = x, fx
+    K = np.exp(best_x)
+    return {"K1": float(K[0]), "K2": float(K[1]), "K3": float(K[2])}
 
 
 def continuous_distance(e: ge.GnssErrors, discrete_gains: dict, continuous_gains: dict) -> dict:
