@@ -38,7 +38,7 @@ LAYERS = {
     "workbench.analysis": 2,
     "workbench.simulation": 3, "workbench.metrics": 3,
     "workbench.data": 4, "workbench.replay": 4, "workbench.peers": 4, "workbench.peers_pyins": 4,
-    "workbench.bench": 4, "workbench.sweep": 4,
+    "workbench.bench": 4, "workbench.sweep": 4, "workbench.fleet": 4,
     "workbench.identify": 4, "workbench.spectrum": 4, "workbench.design_card": 4,
     "workbench.export": 4,
     "workbench.api": 5,

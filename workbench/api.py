@@ -28,6 +28,8 @@ Level 2 (INS error estimation):
     riccati, tune_cascade
 Both levels:
     compare, simulate, replay, read_recording, report
+Many flights:
+    fleet
 Scenario:
     load_scenario, noise_model
 """
@@ -68,6 +70,7 @@ __all__ = [
     "identify",
     "spectrum",
     "design_card",
+    "fleet",
 ]
 
 Scenario = dict | str | Path | None
@@ -538,3 +541,45 @@ def report(out: str | Path = "reports", formats: Iterable[str] = ("html", "pdf")
 
         files[Path(out) / "report.pdf"] = render_pdf(doc)
     return write_atomic(files)
+
+
+def fleet(paths, workers: int | None = None, scheduler: str | None = None, cache: bool = True,
+          peers: Iterable[str] | None = None):
+    """Every recording under ``paths`` replayed and summarised, one entry per file.
+
+    Parameters
+    ----------
+    paths : str, Path or sequence of them
+        Recordings or folders (searched recursively; files no reader knows are listed
+        as ``"skipped"``).
+    workers : int or None
+        Local processes (1: this process; None, the default: one per CPU, at most one
+        per file to compute).
+    scheduler : str, optional
+        Address of a running Dask distributed scheduler (``tcp://host:8786``).
+    cache : bool
+        Reuse the entries cached in the user cache folder (by content hash, path,
+        settings, library source and versions).
+    peers : iterable of str, optional
+        Peer libraries of the replay (default: the replay command's fast ones).
+
+    Returns
+    -------
+    FleetResult
+        ``.files`` (dicts: the default estimator's inclination RMS exactly as
+        ``replay --json`` gives it, the best peer's, vibration RMS (m/s²), clipped
+        samples, GNSS delay (s), noise densities of the longest rest, flags),
+        ``.table()`` (pandas), ``.plot()`` (distributions), ``.flagged()``.
+
+    Examples
+    --------
+    >>> import workbench.api as wb
+    >>> res = wb.fleet("logs/")                               # doctest: +SKIP
+    >>> res.table()[["path", "rms_inclination_deg", "best_peer"]]  # doctest: +SKIP
+    """
+    from workbench import fleet as _fleet
+
+    paths = [paths] if isinstance(paths, (str, Path)) else list(paths)
+    settings = None if peers is None else _fleet.FleetSettings(peers=tuple(peers))
+    return _fleet.run_fleet(paths, workers=workers, scheduler=scheduler, settings=settings,
+                            cache=cache)
