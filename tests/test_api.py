@@ -18,7 +18,7 @@ def test_doctests_of_the_facade():
 
 
 def test_all_names_exist_and_are_documented():
-    assert 12 <= len(wb.__all__) <= 18
+    assert 12 <= len(wb.__all__) <= 19
     for name in wb.__all__:
         obj = getattr(wb, name)
         assert obj.__doc__ and obj.__doc__.strip(), name

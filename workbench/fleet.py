@@ -53,9 +53,9 @@ __all__ = ["FleetSettings", "FlagLimits", "FleetCache", "FleetResult", "discover
 #: Bumped when an entry's content changes (part of the cache key).
 ENTRY_FORMAT = 1
 #: Keys of every entry, in the order of the CSV (and the JSON).
-ENTRY_KEYS = ("path", "kind", "status", "error", "exit_code", "reason", "name", "duration_s", "rate_hz",
-              "reference", "scored", "default_estimator", "rms_inclination_deg", "best_peer",
-              "best_peer_rms_inclination_deg", "default_level2_estimator",
+ENTRY_KEYS = ("path", "kind", "status", "error", "exit_code", "reason", "name", "duration_s",
+              "rate_hz", "reference", "scored", "default_estimator", "rms_inclination_deg",
+              "best_peer", "best_peer_rms_inclination_deg", "default_level2_estimator",
               "level2_rms_horizontal_m", "vibration_accel_rms_mps2",
               "vibration_accel_peak_mps2", "clipped_samples", "clipped_accel_samples",
               "clipped_gyro_samples", "gnss_delay_s", "rest_s", "gyro_noise_density_dps_rthz",
