@@ -65,7 +65,6 @@ CSV_COLUMNS = ENTRY_KEYS
 #: Distributions whose version enters the cache key.
 VERSIONED = ("numpy", "scipy", "numba", "control", "pyulog", "h5py", "vqf", "ahrs",
              "imufusion", "filterpy", "allantools", "python-ins")
-_PACKAGE = Path(__file__).resolve().parent
 
 
 @dataclass(frozen=True)
@@ -337,9 +336,12 @@ def _sha_file(path: Path) -> str:
 @lru_cache(maxsize=1)
 def _code_fingerprint() -> str:
     """SHA-256 of the library's source (every .py and .toml outside ``shell/``)."""
+    import workbench
+
+    package = Path(workbench.__file__).resolve().parent
     h = hashlib.sha256()
-    for p in sorted(_PACKAGE.rglob("*")):
-        rel = p.relative_to(_PACKAGE)
+    for p in sorted(package.rglob("*")):
+        rel = p.relative_to(package)
         if p.suffix in (".py", ".toml") and rel.parts[0] != "shell" and p.is_file():
             h.update(str(rel).encode() + b"\0" + p.read_bytes() + b"\0")
     return h.hexdigest()
@@ -491,7 +493,7 @@ class FleetResult:
 
         matplotlib.use("Agg", force=False)
         import matplotlib.pyplot as plt
-        from matplotlib.ticker import LogLocator, MaxNLocator, NullFormatter
+        from matplotlib.ticker import FuncFormatter, LogLocator, MaxNLocator, NullFormatter
 
         ok = [e for e in self.files if e["status"] == "ok"]
         series = [
@@ -521,10 +523,11 @@ class FleetResult:
             if limit is not None:
                 ax.axvline(1.0, color="0.5", lw=0.8, ls=":")
                 ax.axvline(limit, color="#c44e52", lw=1.0, ls="--", label=f"flag at {limit:g}x")
-                ax.legend(fontsize=8)
+                ax.legend(fontsize=8, loc="upper center")
             ax.set_ylabel("flights", fontsize=9)
             ax.yaxis.set_major_locator(MaxNLocator(integer=True))
             ax.xaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+            ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x:g}"))
             ax.xaxis.set_minor_formatter(NullFormatter())
             ax.grid(True, which="both", alpha=0.3)
         n_noise = sum(1 for e in ok if e["gyro_noise_density_dps_rthz"] is not None)

@@ -35,7 +35,8 @@ table { border-collapse: collapse; font-size: .8rem; margin: .6rem 0; }
 th, td { border: 1px solid #bbb; padding: .2rem .4rem; text-align: left; vertical-align: top; }
 th { background: #f0f0f0; } table.sortable th { cursor: pointer; user-select: none; }
 table.sortable th:after { content: " \\2195"; color: #999; }
-.wrap { overflow-x: auto; } td.msg { max-width: 26rem; font-size: .75rem; }
+.wrap { overflow-x: auto; } #fleet td { white-space: nowrap; }
+#fleet td.msg { white-space: normal; min-width: 24rem; max-width: 34rem; font-size: .75rem; }
 td.num { text-align: right; font-variant-numeric: tabular-nums; }
 tr.error td { background: #fde8e8; } tr.skipped td { color: #777; }
 tr.flagged td { background: #fff5d6; }
