@@ -11,7 +11,7 @@ included), with ``XDG_CACHE_HOME`` in a temporary folder:
 * **speed-up** — ``--workers 1`` and ``--workers 2`` on the first folder (10 copies);
   the target on 2 cores is a ratio of at most 0.7;
 * **growth** — ``--workers 2`` on 10, 30 and 100 copies, and the marginal time per file;
-* **warm** — the 10 copies again with the cache filled (discovery and hashing only);
+* **warm** — 3 copies with the cache filled (start-up, discovery and hashing only);
 * **overhead** — in this process, :func:`workbench.fleet.run_fleet` on 3 copies with one
   worker after a warm-up: per file the replay's own time (``replay()``), the reading,
   the extras (spectrum's vibration, the noise identification) and what the fleet adds
@@ -82,12 +82,12 @@ def run(copies=(10, 30, 100), log: Path | None = None) -> dict:
         if len(growth) > 1:
             a, b = growth[0], growth[-1]
             out["marginal_per_file_s"] = (b["wall_s"] - a["wall_s"]) / (b["files"] - a["files"])
-        cached = ["fleet", "--out", str(tmp / "out"), str(first), "--workers", "2"]
-        _cli(cached, env)                                  # fills the cache
-        ww, dw = _cli(cached, env)
-        out["warm"] = {"files": copies[0], "wall_s": ww, "inner_wall_s": dw["summary"]["wall_s"],
+        out["overhead"], warm_dir = _overhead(tmp, log)
+        ww, dw = _cli(["fleet", "--out", str(tmp / "out"), str(warm_dir), "--workers", "2"],
+                      env)
+        out["warm"] = {"files": len(dw["files"]), "wall_s": ww,
+                       "inner_wall_s": dw["summary"]["wall_s"],
                        "cached": dw["summary"]["cached"]}
-        out["overhead"] = _overhead(tmp, log, env)
         t0 = time.perf_counter()
         p = subprocess.run([sys.executable, "-m", "workbench.shell.cli", "replay", str(log),
                             "--json"], capture_output=True, env=env, cwd=ROOT)
@@ -97,11 +97,12 @@ def run(copies=(10, 30, 100), log: Path | None = None) -> dict:
     return out
 
 
-def _overhead(tmp: Path, log: Path, env: dict) -> dict:
+def _overhead(tmp: Path, log: Path) -> tuple[dict, Path]:
     from workbench import fleet
 
     d = _folder(tmp, log, 3, "overhead")
-    fleet.run_fleet([d], workers=1, cache=False)          # warm-up (imports, numba caches)
+    # warm-up (imports, numba caches), filling the cache the "warm" CLI run then reads
+    fleet.run_fleet([d], workers=1, cache=fleet.FleetCache(tmp / "cache" / "workbench" / "fleet"))
     t0 = time.perf_counter()
     r = fleet.run_fleet([d], workers=1, cache=False)
     wall = time.perf_counter() - t0
@@ -113,7 +114,7 @@ def _overhead(tmp: Path, log: Path, env: dict) -> dict:
     return {"files": len(t), "wall_per_file_s": wall / len(t), "replay_s": mean("replay_s"),
             "read_s": mean("read_s"), "extras_s": mean("extras_s"),
             "worker_total_s": mean("total_s"),
-            "fleet_around_s": wall / len(t) - mean("total_s")}
+            "fleet_around_s": wall / len(t) - mean("total_s")}, d
 
 
 def markdown(r: dict) -> str:

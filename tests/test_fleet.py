@@ -142,6 +142,13 @@ def test_dask_local_cluster_gives_the_same_entries(folder, fresh):
     assert res.files == fresh.files
 
 
+def test_two_local_processes_give_the_same_entries(folder, fresh):
+    # this process and one spawned worker share the files
+    res = fleet.run_fleet([folder], workers=2, cache=False)
+    assert res.computed == 4 and res.workers == 2
+    assert res.files == fresh.files
+
+
 def test_cache_is_used_and_equals_a_fresh_run(folder, fresh, monkeypatch, tmp_path):
     def never(task):
         raise AssertionError(f"{task['path']} recomputed despite the cache")

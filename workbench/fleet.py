@@ -258,7 +258,8 @@ def fleet_file(task: dict) -> dict:
     """Replay and summarise one recording: ``task = {"path", "kind", "settings"}``.
 
     Returns ``{"entry": dict (ENTRY_KEYS), "timing": {"read_s", "replay_s", "extras_s",
-    "total_s"}}``.  A ``ValueError`` of the reader or the replay (bad input) gives
+    "total_s", "pid"}}`` (``pid``: the process that ran it).  A ``ValueError`` of the
+    reader or the replay (bad input) gives
     ``status = "error"`` with ``error`` = its message and ``exit_code`` 2, any other
     exception ``error = "internal error: <type>: <message>"`` and ``exit_code`` 1 — the
     line ``replay`` prints on stderr after ``workbench replay: ``.  A Ctrl-C propagates.
@@ -268,7 +269,7 @@ def fleet_file(task: dict) -> dict:
 
     path, s = task["path"], task["settings"]
     t0 = time.perf_counter()
-    timing = {"read_s": None, "replay_s": None, "extras_s": None}
+    timing = {"read_s": None, "replay_s": None, "extras_s": None, "pid": os.getpid()}
     try:
         rec = read_recording(path, kind="auto")
         t1 = time.perf_counter()
@@ -430,8 +431,8 @@ class FleetResult:
     cached, computed : int
         Entries read from the cache / computed in this run.
     timings : dict
-        Path -> ``{"read_s", "replay_s", "extras_s", "total_s"}`` of the files computed
-        in this run, measured where they ran.
+        Path -> ``{"read_s", "replay_s", "extras_s", "total_s", "pid"}`` of the files
+        computed in this run, measured where they ran.
     limits : FlagLimits
     """
 
@@ -538,27 +539,50 @@ class FleetResult:
 
 
 def _local(tasks, n, on_done) -> None:
-    """Run ``tasks`` here (n == 1) or on ``n`` spawned processes; ``on_done(i, out)``."""
+    """Run ``tasks`` with ``n`` processes: this one and ``n - 1`` spawned ones.
+
+    The spawned workers take the files from the front of the list (the largest); this
+    process, whose imports are already paid for, takes them from the back: it runs
+    every file that no worker has started yet (a queued future it can still cancel),
+    then collects the workers' results.  ``on_done(i, out)`` after each file.
+    """
     if n == 1 or len(tasks) == 1:
         for i, t in enumerate(tasks):
             on_done(i, fleet_file(t))
         return
-    from concurrent.futures import as_completed
+    from concurrent.futures import FIRST_COMPLETED, wait
 
     from workbench.processes import spawn_pool
 
-    pool = spawn_pool(min(n, len(tasks)))
+    pool = spawn_pool(min(n, len(tasks)) - 1)
     try:
         futs = {pool.submit(fleet_file, t): i for i, t in enumerate(tasks)}
-        for fut in as_completed(futs):
-            i = futs[fut]
-            try:
-                out = fut.result()
-            except Exception as exc:  # noqa: BLE001 - a worker lost on one file
-                if caused_by_interrupt(exc):
-                    raise KeyboardInterrupt from exc
-                out = _lost(tasks[i], exc)
-            on_done(i, out)
+        pending = set(futs)
+        order = list(futs)
+
+        def collect(done) -> None:
+            for fut in done:
+                pending.discard(fut)
+                if fut.cancelled():
+                    continue
+                i = futs[fut]
+                try:
+                    out = fut.result()
+                except Exception as exc:  # noqa: BLE001 - a worker lost on one file
+                    if caused_by_interrupt(exc):
+                        raise KeyboardInterrupt from exc
+                    out = _lost(tasks[i], exc)
+                on_done(i, out)
+
+        while order:
+            fut = order.pop()                       # the smallest file not yet taken
+            if fut.cancel():                        # no worker has started it: run it here
+                pending.discard(fut)
+                on_done(futs[fut], fleet_file(tasks[futs[fut]]))
+            collect([f for f in list(pending) if f.done()])
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            collect(done)
     except BaseException:
         # Ctrl-C: stop the workers now rather than let them finish their files
         for proc in list((getattr(pool, "_processes", None) or {}).values()):
@@ -615,8 +639,8 @@ def run_fleet(paths: Sequence[str | Path], workers: int | None = None,
     paths : sequence of str or Path
         Files or folders (searched recursively).
     workers : int or None
-        Local processes (1: this process; None: ``os.cpu_count()``, at most one per file
-        to compute).  Ignored with ``scheduler``.
+        Local processes, this one included (1: this process alone; None:
+        ``os.cpu_count()``), at most one per file to compute.  Ignored with ``scheduler``.
     scheduler : str or None
         Address of a running Dask distributed scheduler (``tcp://host:8786``).
     settings : FleetSettings, optional
