@@ -93,6 +93,17 @@ def test_good_entry_equals_replay_spectrum_and_identify(folder, fresh, capsys, n
     assert e["vibration_accel_peak_mps2"] == v["accel_peak_mps2"]
     assert e["clipped_samples"] == v["clipping"]["accel_samples"] + \
         v["clipping"]["gyro_samples"]
+    # the part above 10 Hz of spectrum's two-sided PSD: at most the whole disturbance across
+    # gravity, whose variance is the PSD's integral (Welch: within a few per cent)
+    from workbench.api import read_recording, spectrum
+    from workbench.spectrum import G0
+
+    sp = spectrum(read_recording(path), estimators=(), replay_errors=False)
+    whole = G0 * np.sqrt(2 * np.trapezoid(sp.tilt_psd, sp.f_hz))
+    m = sp.f_hz >= 10.0
+    assert e["vibration_hf_rms_mps2"] == pytest.approx(
+        G0 * np.sqrt(2 * np.trapezoid(sp.tilt_psd[m], sp.f_hz[m])), rel=1e-12)
+    assert 0 < e["vibration_hf_rms_mps2"] < whole <= e["vibration_accel_rms_mps2"] * 1.05
     i = _cli_json(capsys, ["identify", path, "--json"])
     g = [x for x in i["gyro"]["noise_density_dps_rthz"] if x is not None]
     assert e["rest_s"] == pytest.approx(i["segment_s"][1] - i["segment_s"][0], rel=1e-12)
@@ -101,7 +112,8 @@ def test_good_entry_equals_replay_spectrum_and_identify(folder, fresh, capsys, n
 
 def test_flags_of_the_logs(fresh):
     e = _by_name(fresh)
-    # the phone-vibration trial and the crashed ArduPilot flight shake; the crash clips and
+    # the phone-vibration trial and the crashed ArduPilot flight shake above 10 Hz (the
+    # hand-held rotations and translations of BROAD move below it); the crash clips and
     # its default estimator (32.7 deg against EKF3) is far behind the best peer; PX4 is clean
     assert [f.split(":")[0] for f in e["27_disturbed_phone_vibration_B.hdf5"]["flags"]] \
         == ["vibration"]
@@ -113,7 +125,7 @@ def test_flags_of_the_logs(fresh):
 
 
 def test_flag_rules():
-    lim = fleet.FlagLimits(vibration_rms_mps2=3.0, gnss_delay_s=0.1, worse_ratio=2.0,
+    lim = fleet.FlagLimits(vibration_hf_rms_mps2=2.0, gnss_delay_s=0.1, worse_ratio=2.0,
                            worse_min_deg=0.5)
     base = {"status": "ok", "notes": [], "default_estimator": "a", "best_peer": "b"}
     assert fleet.flags({**base, "rms_inclination_deg": 1.2,
@@ -123,12 +135,12 @@ def test_flag_rules():
                         "best_peer_rms_inclination_deg": 0.2}, lim) == []
     assert len(fleet.flags({**base, "rms_inclination_deg": 2.1,
                             "best_peer_rms_inclination_deg": 1.0}, lim)) == 1
-    f = fleet.flags({**base, "vibration_accel_rms_mps2": 3.01, "clipped_samples": 2,
+    f = fleet.flags({**base, "vibration_hf_rms_mps2": 2.01, "clipped_samples": 2,
                      "clipped_accel_samples": 2, "clipped_gyro_samples": 0,
                      "gnss_delay_s": -0.15}, lim)
     assert [x.split(":")[0] for x in f] == ["vibration", "clipping", "GNSS delay"]
-    assert fleet.flags({**base, "vibration_accel_rms_mps2": 2.99, "gnss_delay_s": 0.1}, lim) \
-        == []
+    assert fleet.flags({**base, "vibration_hf_rms_mps2": 1.99, "vibration_accel_rms_mps2": 9.0,
+                        "gnss_delay_s": 0.1}, lim) == []
     assert fleet.flags({"status": "error"}, lim) == []
 
 

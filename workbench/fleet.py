@@ -51,15 +51,16 @@ __all__ = ["FleetSettings", "FlagLimits", "FleetCache", "FleetResult", "discover
            "fleet_file", "run_fleet", "flags", "ENTRY_KEYS", "CSV_COLUMNS"]
 
 #: Bumped when an entry's content changes (part of the cache key).
-ENTRY_FORMAT = 1
+ENTRY_FORMAT = 2
 #: Keys of every entry, in the order of the CSV (and the JSON).
 ENTRY_KEYS = ("path", "kind", "status", "error", "exit_code", "reason", "name", "duration_s",
               "rate_hz", "reference", "scored", "default_estimator", "rms_inclination_deg",
               "best_peer", "best_peer_rms_inclination_deg", "default_level2_estimator",
               "level2_rms_horizontal_m", "vibration_accel_rms_mps2",
-              "vibration_accel_peak_mps2", "clipped_samples", "clipped_accel_samples",
-              "clipped_gyro_samples", "gnss_delay_s", "rest_s", "gyro_noise_density_dps_rthz",
-              "accel_noise_density_ug_rthz", "noise_note", "issues", "notes", "flags")
+              "vibration_accel_peak_mps2", "vibration_hf_rms_mps2", "clipped_samples",
+              "clipped_accel_samples", "clipped_gyro_samples", "gnss_delay_s", "rest_s",
+              "gyro_noise_density_dps_rthz", "accel_noise_density_ug_rthz", "noise_note",
+              "issues", "notes", "flags")
 #: Columns of ``fleet.csv`` (lists joined by "; ").
 CSV_COLUMNS = ENTRY_KEYS
 #: Distributions whose version enters the cache key.
@@ -79,11 +80,16 @@ class FleetSettings:
         Run level 2 where the log has GNSS (the replay command's default: yes).
     noise : bool
         Identify the noise on the longest rest (:func:`workbench.identify.identify`).
+    vibration_band_hz : float
+        Lower edge (Hz) of the band whose accelerometer disturbance counts as vibration
+        (``vibration_hf_rms_mps2``): above it lie engine, propeller and structure
+        vibration, below it the vehicle's own manoeuvres.
     """
 
     peers: tuple = ()
     level2: bool = True
     noise: bool = True
+    vibration_band_hz: float = 10.0
 
     @classmethod
     def default(cls) -> "FleetSettings":
@@ -92,7 +98,8 @@ class FleetSettings:
         return cls(peers=tuple(FAST_PEERS))
 
     def to_dict(self) -> dict:
-        return {"peers": list(self.peers), "level2": self.level2, "noise": self.noise}
+        return {"peers": list(self.peers), "level2": self.level2, "noise": self.noise,
+                "vibration_band_hz": self.vibration_band_hz}
 
 
 @dataclass(frozen=True)
@@ -101,9 +108,13 @@ class FlagLimits:
 
     Attributes
     ----------
-    vibration_rms_mps2 : float
-        RMS of the specific force minus gravity (spectrum's ``accel_rms_mps2``, m/s²)
-        above which a flight is flagged for vibration.
+    vibration_hf_rms_mps2 : float
+        RMS (m/s²) of the accelerometer disturbance across gravity above
+        :attr:`FleetSettings.vibration_band_hz` (``vibration_hf_rms_mps2``) above which a
+        flight is flagged for vibration.  (The whole disturbance, spectrum's
+        ``accel_rms_mps2``, mixes vibration with manoeuvres: BROAD's hand-held fast
+        translation reaches 10.7 m/s², its phone-vibration trial 3.4 m/s², of which 2.85
+        above 10 Hz against 0.7 for the translation.)
     gnss_delay_s : float
         ``|gnss_delay_s|`` above which the GNSS delay is flagged (s).
     worse_ratio : float
@@ -112,7 +123,7 @@ class FlagLimits:
         ... when it is also this much worse (deg).
     """
 
-    vibration_rms_mps2: float = 3.0
+    vibration_hf_rms_mps2: float = 2.0
     gnss_delay_s: float = 0.1
     worse_ratio: float = 2.0
     worse_min_deg: float = 0.5
@@ -214,16 +225,23 @@ def entry_from_document(path: str, doc: dict) -> dict:
     return e
 
 
-def _vibration(rec, e: dict) -> None:
-    from workbench.spectrum import spectrum
+def _vibration(rec, e: dict, band_hz: float) -> None:
+    """Spectrum's vibration section, and the RMS of the across-gravity disturbance above
+    ``band_hz``: ``g·√(2∫_{band}^{f_s/2} S_δ df)`` (m/s²) from spectrum's two-sided Welch
+    PSD ``S_δ`` of the AV tilt disturbance (rad²/Hz)."""
+    from workbench.spectrum import G0, spectrum
 
     try:
-        v = spectrum(rec, estimators=(), replay_errors=False).vibration
+        sp = spectrum(rec, estimators=(), replay_errors=False)
     except ValueError as exc:
         e["notes"].append(f"vibration not computed: {exc}")
         return
+    v = sp.vibration
     c = v["clipping"]
-    e.update(vibration_accel_rms_mps2=v["accel_rms_mps2"],
+    m = sp.f_hz >= band_hz
+    hf = G0 * float(np.sqrt(2.0 * np.trapezoid(sp.tilt_psd[m], sp.f_hz[m]))) if m.sum() > 1 \
+        else None
+    e.update(vibration_accel_rms_mps2=v["accel_rms_mps2"], vibration_hf_rms_mps2=hf,
              vibration_accel_peak_mps2=v["accel_peak_mps2"],
              clipped_accel_samples=c["accel_samples"], clipped_gyro_samples=c["gyro_samples"],
              clipped_samples=c["accel_samples"] + c["gyro_samples"])
@@ -289,7 +307,7 @@ def fleet_file(task: dict) -> dict:
         e.update(error=f"internal error: {type(exc).__name__}: {exc}", exit_code=1)
         return {"entry": _plain(e), "timing": {**timing, "total_s": time.perf_counter() - t0}}
     e = entry_from_document(path, _plain(doc))
-    _vibration(rec, e)
+    _vibration(rec, e, s.get("vibration_band_hz", 10.0))
     if s.get("noise", True):
         _noise(rec, e)
     else:
@@ -305,10 +323,10 @@ def flags(e: dict, limits: FlagLimits = FlagLimits()) -> list[str]:
     out = []
     if e.get("status") != "ok":
         return out
-    v = e.get("vibration_accel_rms_mps2")
-    if v is not None and v > limits.vibration_rms_mps2:
-        out.append(f"vibration: accelerometer disturbance RMS {v:.2f} m/s² > "
-                   f"{limits.vibration_rms_mps2:g} m/s²")
+    v = e.get("vibration_hf_rms_mps2")
+    if v is not None and v > limits.vibration_hf_rms_mps2:
+        out.append(f"vibration: accelerometer disturbance above the manoeuvre band, RMS "
+                   f"{v:.2f} m/s² > {limits.vibration_hf_rms_mps2:g} m/s²")
     if e.get("clipped_samples"):
         out.append(f"clipping: {e['clipped_accel_samples']} accelerometer and "
                    f"{e['clipped_gyro_samples']} gyro samples flagged by the log")
@@ -434,6 +452,7 @@ class FleetResult:
         Path -> ``{"read_s", "replay_s", "extras_s", "total_s", "pid"}`` of the files
         computed in this run, measured where they ran.
     limits : FlagLimits
+    settings : FleetSettings
     """
 
     files: list
@@ -444,6 +463,7 @@ class FleetResult:
     computed: int = 0
     timings: dict = field(default_factory=dict)
     limits: FlagLimits = field(default_factory=FlagLimits)
+    settings: FleetSettings | None = None
 
     def summary(self) -> dict:
         st = [e["status"] for e in self.files]
@@ -452,7 +472,8 @@ class FleetResult:
                 "flagged": sum(1 for e in self.files if e["flags"]),
                 "wall_s": self.wall_s, "workers": self.workers, "scheduler": self.scheduler,
                 "cached": self.cached, "computed": self.computed,
-                "limits": asdict(self.limits)}
+                "limits": asdict(self.limits),
+                "settings": None if self.settings is None else self.settings.to_dict()}
 
     def to_dict(self) -> dict:
         """The ``fleet --json`` document: ``files`` and ``summary``."""
@@ -706,4 +727,4 @@ def run_fleet(paths: Sequence[str | Path], workers: int | None = None,
     return FleetResult(files=entries, wall_s=time.perf_counter() - t0,
                        workers=0 if scheduler is not None else min(n, max(len(tasks), 1)),
                        scheduler=scheduler, cached=n_cached, computed=len(tasks),
-                       timings=timings, limits=limits)
+                       timings=timings, limits=limits, settings=settings)

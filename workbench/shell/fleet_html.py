@@ -20,7 +20,8 @@ COLUMNS = (
     ("reference", "reference", None), ("default_estimator", "default estimator", None),
     ("rms_inclination_deg", "RMS °", ".3f"), ("best_peer", "best peer", None),
     ("best_peer_rms_inclination_deg", "best peer RMS °", ".3f"),
-    ("vibration_accel_rms_mps2", "vibration RMS m/s²", ".2f"),
+    ("vibration_accel_rms_mps2", "accel disturbance RMS m/s²", ".2f"),
+    ("vibration_hf_rms_mps2", "vibration RMS m/s²", ".2f"),
     ("clipped_samples", "clipped samples", "d"), ("gnss_delay_s", "GNSS delay s", ".3f"),
     ("rest_s", "rest s", ".1f"), ("gyro_noise_density_dps_rthz", "gyro °/s/√Hz", ".3g"),
     ("accel_noise_density_ug_rthz", "accel µg/√Hz", ".3g"), ("flags", "flags / message", None),
@@ -105,9 +106,11 @@ def render_fleet_html(doc: dict, figure_svg: bytes) -> bytes:
         out.append("</tbody></table>")
     else:
         out.append("<p>None.</p>")
-    out.append(f'<p class="note">Flagged when the accelerometer disturbance (specific force '
-               f'minus gravity, as <code>spectrum</code> computes it) has an RMS above '
-               f'{lim["vibration_rms_mps2"]:g} m/s², when the log flags clipped samples or '
+    band = (s.get("settings") or {}).get("vibration_band_hz", 10.0)
+    out.append(f'<p class="note">Flagged when the accelerometer disturbance across gravity '
+               f'(specific force minus gravity, as <code>spectrum</code> computes it) has an RMS '
+               f'above {lim["vibration_hf_rms_mps2"]:g} m/s² in the vibration band (above '
+               f'{band:g} Hz), when the log flags clipped samples or '
                f'readings sit at a full-scale range, when |GNSS delay| exceeds '
                f'{lim["gnss_delay_s"]:g} s, or when the default estimator\'s inclination RMS '
                f'exceeds {lim["worse_ratio"]:g}× the best peer\'s and by more than '

@@ -103,13 +103,15 @@ def render(r: dict) -> str:
         rows.append([Path(e["path"]).name, e["kind"], e["status"],
                      _f(e["duration_s"], ".1f"), _f(e["rms_inclination_deg"], ".3f"),
                      e["best_peer"] or "—", _f(e["best_peer_rms_inclination_deg"], ".3f"),
-                     _f(e["vibration_accel_rms_mps2"], ".2f"), _f(e["clipped_samples"], "d"),
+                     _f(e["vibration_accel_rms_mps2"], ".2f"),
+                     _f(e["vibration_hf_rms_mps2"], ".2f"), _f(e["clipped_samples"], "d"),
                      _f(e["gyro_noise_density_dps_rthz"], ".3g"), what[:70]])
     s = r["summary"]
     lines = [f"fleet: {s['files']} files, {s['ok']} ok, {s['errors']} errors, {s['skipped']} "
              f"skipped, {s['flagged']} flagged; {s['computed']} computed, {s['cached']} cached, "
              f"{s['wall_s']:.1f} s", "",
              text_table(["file", "kind", "status", "dur s", "RMS deg", "best peer", "peer deg",
-                         "vib m/s2", "clipped", "gyro dps/rtHz", "flags / message"], rows),
+                         "accel m/s2", "vib m/s2", "clipped", "gyro dps/rtHz",
+                         "flags / message"], rows),
              "", "written:", *s.get("written", [])]
     return "\n".join(lines)
