@@ -205,8 +205,8 @@ def test_cli_writes_csv_html_json(folder, fresh, tmp_path, capsys):
     page = (out / "fleet.html").read_text()
     table = page.split('id="fleet"')[1].split("</table>")[0]
     assert table.count("<tr") == 1 + len(fresh.files)      # the header and one row a file
-    assert page.count("<svg") == 1 and "<script>" in page and "http" not in page.split(
-        "<svg")[0]
+    assert page.count("<svg") == 1 and "<script>" in page      # figure and sorting inline
+    assert "<link" not in page and " src=" not in page and "url(http" not in page
     assert json.loads((out / "fleet.json").read_text())["files"] == doc["files"]
 
 

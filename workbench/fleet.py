@@ -113,7 +113,7 @@ class FlagLimits:
         :attr:`FleetSettings.vibration_band_hz` (``vibration_hf_rms_mps2``) above which a
         flight is flagged for vibration.  (The whole disturbance, spectrum's
         ``accel_rms_mps2``, mixes vibration with manoeuvres: BROAD's hand-held fast
-        translation reaches 10.7 m/s², its phone-vibration trial 3.4 m/s², of which 2.85
+        translation reaches 10.7 m/s², its phone-vibration trial 3.4 m/s², of which 2.84
         above 10 Hz against 0.7 for the translation.)
     gnss_delay_s : float
         ``|gnss_delay_s|`` above which the GNSS delay is flagged (s).
