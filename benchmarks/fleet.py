@@ -8,9 +8,11 @@ its own to the fleet).  Every run is a fresh ``workbench fleet DIR --no-cache`` 
 (start-up, discovery, the worker processes' start and the writing of fleet.csv/html/json
 included), with ``XDG_CACHE_HOME`` in a temporary folder:
 
-* **speed-up** — ``--workers 1`` and ``--workers 2`` on the first folder (10 copies);
-  the target on 2 cores is a ratio of at most 0.7;
 * **growth** — ``--workers 2`` on 10, 30 and 100 copies, and the marginal time per file;
+* **speed-up** — ``--workers 1`` against ``--workers 2`` on the 10 and the 30 copies
+  (``--speedup``); the target on 2 cores is a ratio of at most 0.7.  The spawned
+  worker's start-up (imports, the first file's compiled-code loading: about 5 s on a
+  free core) is paid once, so the ratio falls towards 0.5 as the folder grows;
 * **warm** — 3 copies with the cache filled (start-up, discovery and hashing only);
 * **overhead** — in this process, :func:`workbench.fleet.run_fleet` on 3 copies with one
   worker after a warm-up: per file the replay's own time (``replay()``), the reading,
@@ -56,7 +58,7 @@ def _cli(args: list[str], env: dict) -> tuple[float, dict]:
     return wall, json.loads(p.stdout)
 
 
-def run(copies=(10, 30, 100), log: Path | None = None) -> dict:
+def run(copies=(10, 30, 100), log: Path | None = None, speedup_sizes=(10, 30)) -> dict:
     log = _data() / "px4" / "sample.ulg" if log is None else Path(log).resolve()
     out: dict = {"log": str(log), "copies": list(copies), "cpus": os.cpu_count(),
                  "load_before": os.getloadavg()}
@@ -65,20 +67,18 @@ def run(copies=(10, 30, 100), log: Path | None = None) -> dict:
         env = {**os.environ, "XDG_CACHE_HOME": str(tmp / "cache"),
                "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
         folders = {n: _folder(tmp, log, n) for n in copies}
-        first = folders[copies[0]]
         fleet = ["fleet", "--out", str(tmp / "out"), "--no-cache"]
-        w1, d1 = _cli([*fleet, str(first), "--workers", "1"], env)
-        w2, d2 = _cli([*fleet, str(first), "--workers", "2"], env)
-        assert d1["files"] == d2["files"], "1 and 2 workers disagree"
-        out["speedup"] = {"files": copies[0], "workers_1_s": w1, "workers_2_s": w2,
-                          "ratio": w2 / w1}
-        growth = [{"files": copies[0], "wall_s": w2, "inner_wall_s": d2["summary"]["wall_s"]}]
-        for n in copies[1:]:
-            w, d = _cli([*fleet, str(folders[n]), "--workers", "2"], env)
-            growth.append({"files": n, "wall_s": w, "inner_wall_s": d["summary"]["wall_s"]})
-        for g in growth:
-            g["per_file_s"] = g["wall_s"] / g["files"]
-        out["growth"] = growth
+        growth, speedup = [], []
+        for n in copies:              # each 1-worker run right after the 2-worker one
+            w2, d2 = _cli([*fleet, str(folders[n]), "--workers", "2"], env)
+            growth.append({"files": n, "wall_s": w2, "per_file_s": w2 / n,
+                           "inner_wall_s": d2["summary"]["wall_s"]})
+            if n in speedup_sizes:
+                w1, d1 = _cli([*fleet, str(folders[n]), "--workers", "1"], env)
+                assert d1["files"] == d2["files"], "1 and 2 workers disagree"
+                speedup.append({"files": n, "workers_1_s": w1, "workers_2_s": w2,
+                                "ratio": w2 / w1})
+        out["growth"], out["speedup"] = growth, speedup
         if len(growth) > 1:
             a, b = growth[0], growth[-1]
             out["marginal_per_file_s"] = (b["wall_s"] - a["wall_s"]) / (b["files"] - a["files"])
@@ -118,21 +118,20 @@ def _overhead(tmp: Path, log: Path) -> tuple[dict, Path]:
 
 
 def markdown(r: dict) -> str:
-    s, o = r["speedup"], r["overhead"]
+    o = r["overhead"]
     lines = [f"Log: `{Path(r['log']).name}` × N symlinks, `--no-cache`, a fresh process per run; "
              f"{r['cpus']} CPUs, load average before {r['load_before'][0]:.1f}, after "
              f"{r['load_after'][0]:.1f}.", "",
-             "| run | files | wall s | per file s |", "|---|---:|---:|---:|",
-             f"| 1 worker | {s['files']} | {s['workers_1_s']:.1f} | "
-             f"{s['workers_1_s'] / s['files']:.2f} |",
-             f"| 2 workers | {s['files']} | {s['workers_2_s']:.1f} | "
-             f"{s['workers_2_s'] / s['files']:.2f} |"]
-    lines += [f"| 2 workers | {g['files']} | {g['wall_s']:.1f} | {g['per_file_s']:.2f} |"
-              for g in r["growth"][1:]]
+             "| files | 2 workers wall s | per file s | 1 worker wall s | 2 / 1 |",
+             "|---:|---:|---:|---:|---:|"]
+    sp = {x["files"]: x for x in r["speedup"]}
+    for g in r["growth"]:
+        x = sp.get(g["files"])
+        lines.append(f"| {g['files']} | {g['wall_s']:.1f} | {g['per_file_s']:.2f} | "
+                     + (f"{x['workers_1_s']:.1f} | **{x['ratio']:.2f}** |" if x else "| |"))
     w = r["warm"]
-    lines += [f"| 2 workers, cache warm | {w['files']} | {w['wall_s']:.1f} | "
-              f"{w['wall_s'] / w['files']:.2f} |", "",
-              f"2 workers / 1 worker: **{s['ratio']:.2f}** (target ≤ 0.7)."]
+    lines += ["", f"Cache warm, {w['files']} files, 2 workers: {w['wall_s']:.1f} s "
+              f"({w['inner_wall_s']:.2f} s inside the command: discovery and hashing)."]
     if "marginal_per_file_s" in r:
         lines.append(f"Marginal time per file, {r['growth'][0]['files']} → "
                      f"{r['growth'][-1]['files']} files: {r['marginal_per_file_s']:.2f} s.")
@@ -149,10 +148,12 @@ def main(argv=None) -> int:
                                  description=__doc__.splitlines()[0])
     ap.add_argument("--copies", default="10,30,100", help="folder sizes (default 10,30,100)")
     ap.add_argument("--log", default=None, help="the log to copy (default px4/sample.ulg)")
+    ap.add_argument("--speedup", default="10,30",
+                    help="folder sizes also run with 1 worker (default 10,30)")
     ap.add_argument("--json", action="store_true", help="print the JSON document")
     a = ap.parse_args(argv)
     copies = tuple(int(x) for x in a.copies.split(",") if x.strip())
-    r = run(copies, a.log)
+    r = run(copies, a.log, tuple(int(x) for x in a.speedup.split(",") if x.strip()))
     print(json.dumps(r, indent=1) if a.json else markdown(r))
     return 0
 
