@@ -559,13 +559,24 @@ class FleetResult:
         return fig
 
 
+def _warm_up() -> int:
+    """A spawned worker's first job: import what :func:`fleet_file` needs (seconds)."""
+    import workbench.data  # noqa: F401
+    import workbench.identify  # noqa: F401
+    import workbench.replay  # noqa: F401
+    import workbench.spectrum  # noqa: F401
+
+    return os.getpid()
+
+
 def _local(tasks, n, on_done) -> None:
     """Run ``tasks`` with ``n`` processes: this one and ``n - 1`` spawned ones.
 
-    The spawned workers take the files from the front of the list (the largest); this
-    process, whose imports are already paid for, takes them from the back: it runs
-    every file that no worker has started yet (a queued future it can still cancel),
-    then collects the workers' results.  ``on_done(i, out)`` after each file.
+    This process, whose imports are paid for, starts at once on the back of the list
+    (the smallest files); the spawned workers first import the libraries and only then
+    get files, from the front (the largest), two each in flight.  So a worker never
+    holds a file while it starts, and a small folder is never slower than one process.
+    ``on_done(i, out)`` after each file.
     """
     if n == 1 or len(tasks) == 1:
         for i, t in enumerate(tasks):
@@ -575,18 +586,16 @@ def _local(tasks, n, on_done) -> None:
 
     from workbench.processes import spawn_pool
 
-    pool = spawn_pool(min(n, len(tasks)) - 1)
+    pool = spawn_pool(n - 1)
+    warm: list = []
     try:
-        futs = {pool.submit(fleet_file, t): i for i, t in enumerate(tasks)}
-        pending = set(futs)
-        order = list(futs)
+        warm += [pool.submit(_warm_up) for _ in range(n - 1)]
+        inflight: dict = {}
+        front, back = 0, len(tasks) - 1
 
         def collect(done) -> None:
             for fut in done:
-                pending.discard(fut)
-                if fut.cancelled():
-                    continue
-                i = futs[fut]
+                i = inflight.pop(fut)
                 try:
                     out = fut.result()
                 except Exception as exc:  # noqa: BLE001 - a worker lost on one file
@@ -595,21 +604,29 @@ def _local(tasks, n, on_done) -> None:
                     out = _lost(tasks[i], exc)
                 on_done(i, out)
 
-        while order:
-            fut = order.pop()                       # the smallest file not yet taken
-            if fut.cancel():                        # no worker has started it: run it here
-                pending.discard(fut)
-                on_done(futs[fut], fleet_file(tasks[futs[fut]]))
-            collect([f for f in list(pending) if f.done()])
-        while pending:
-            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+        def feed() -> None:
+            nonlocal front
+            ready = sum(1 for w in warm if w.done() and w.exception() is None)
+            while ready and front <= back and len(inflight) < 2 * ready:
+                inflight[pool.submit(fleet_file, tasks[front])] = front
+                front += 1
+
+        while front <= back:
+            feed()
+            collect([f for f in list(inflight) if f.done()])
+            if front <= back:
+                i, back = back, back - 1
+                on_done(i, fleet_file(tasks[i]))
+        while inflight:
+            done, _ = wait(list(inflight), return_when=FIRST_COMPLETED)
             collect(done)
-    except BaseException:
-        # Ctrl-C: stop the workers now rather than let them finish their files
-        for proc in list((getattr(pool, "_processes", None) or {}).values()):
-            proc.terminate()
-        raise
     finally:
+        # done, or Ctrl-C: the workers are idle, importing, or on a file not to be waited for
+        procs = list((getattr(pool, "_processes", None) or {}).values())
+        for w in warm:
+            w.cancel()
+        for proc in procs:                      # idle, or still importing: not waited for
+            proc.terminate()
         pool.shutdown(wait=True, cancel_futures=True)
 
 
