@@ -31,6 +31,19 @@ def add_arguments(p) -> None:
                    help="recompute every file (default: reuse cached entries)")
 
 
+def _peers(spec: str) -> tuple:
+    """``--peers``: a comma-separated list, ``all`` or ``none`` (as ``replay --peers``)."""
+    from workbench.peers import ALL_PEERS
+    from workbench.validate import choice
+
+    s = spec.strip().lower()
+    if s in ("none", ""):
+        return ()
+    if s == "all":
+        return tuple(ALL_PEERS)
+    return tuple(choice("peer", x.strip(), ALL_PEERS) for x in s.split(",") if x.strip())
+
+
 class _Bar:
     """tqdm bar on stderr, a file per step."""
 
@@ -69,8 +82,6 @@ def run(args) -> dict:
         raise ValueError(f"--out {out} exists and is not a directory")
     settings = fleet.FleetSettings.default()
     if args.peers is not None:
-        from workbench.shell.commands.replay import _peers
-
         settings = fleet.FleetSettings(peers=_peers(args.peers))
     bar = _Bar()
     try:
