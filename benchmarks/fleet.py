@@ -19,7 +19,10 @@ included), with ``XDG_CACHE_HOME`` in a temporary folder:
   the extras (spectrum's vibration, the noise identification) and what the fleet adds
   around them; beside it a ``workbench replay FILE --json`` process, as run by hand.
 
-The machine's load average is printed with the figures (the cores may be shared).
+The machine's load average is printed with the figures, and the CPU time of each run
+(the command and its workers) over its wall time: the cores it actually obtained.  On
+cores shared with other jobs a second worker may get no second core, and the ratio
+then says nothing about the fleet.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -48,11 +52,21 @@ def _folder(base: Path, log: Path, n: int, tag: str = "copies") -> Path:
     return d
 
 
-def _cli(args: list[str], env: dict) -> tuple[float, dict]:
+def _cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def _cli(args: list[str], env: dict, cpu: list | None = None) -> tuple[float, dict]:
+    """Wall time and JSON of one ``workbench`` process; its CPU time (with its workers')
+    appended to ``cpu``."""
+    c0 = _cpu()
     t0 = time.perf_counter()
     p = subprocess.run([sys.executable, "-m", "workbench.shell.cli", *args, "--json"],
                        capture_output=True, text=True, env=env, cwd=ROOT)
     wall = time.perf_counter() - t0
+    if cpu is not None:
+        cpu.append(_cpu() - c0)
     if p.returncode != 0:
         raise RuntimeError(f"{' '.join(args)} exited {p.returncode}: {p.stderr[-500:]}")
     return wall, json.loads(p.stdout)
@@ -70,14 +84,17 @@ def run(copies=(10, 30, 100), log: Path | None = None, speedup_sizes=(10, 30)) -
         fleet = ["fleet", "--out", str(tmp / "out"), "--no-cache"]
         growth, speedup = [], []
         for n in copies:              # each 1-worker run right after the 2-worker one
-            w2, d2 = _cli([*fleet, str(folders[n]), "--workers", "2"], env)
+            cpu: list = []
+            w2, d2 = _cli([*fleet, str(folders[n]), "--workers", "2"], env, cpu)
             growth.append({"files": n, "wall_s": w2, "per_file_s": w2 / n,
-                           "inner_wall_s": d2["summary"]["wall_s"]})
+                           "inner_wall_s": d2["summary"]["wall_s"], "cpu_s": cpu[0],
+                           "cores_used": cpu[0] / w2})
             if n in speedup_sizes:
-                w1, d1 = _cli([*fleet, str(folders[n]), "--workers", "1"], env)
+                w1, d1 = _cli([*fleet, str(folders[n]), "--workers", "1"], env, cpu)
                 assert d1["files"] == d2["files"], "1 and 2 workers disagree"
                 speedup.append({"files": n, "workers_1_s": w1, "workers_2_s": w2,
-                                "ratio": w2 / w1})
+                                "ratio": w2 / w1, "cpu_1_s": cpu[1], "cpu_2_s": cpu[0],
+                                "cores_used_1": cpu[1] / w1, "cores_used_2": cpu[0] / w2})
         out["growth"], out["speedup"] = growth, speedup
         if len(growth) > 1:
             a, b = growth[0], growth[-1]
@@ -122,13 +139,15 @@ def markdown(r: dict) -> str:
     lines = [f"Log: `{Path(r['log']).name}` × N symlinks, `--no-cache`, a fresh process per run; "
              f"{r['cpus']} CPUs, load average before {r['load_before'][0]:.1f}, after "
              f"{r['load_after'][0]:.1f}.", "",
-             "| files | 2 workers wall s | per file s | 1 worker wall s | 2 / 1 |",
-             "|---:|---:|---:|---:|---:|"]
+             "| files | 2 workers wall s | per file s | CPU s (cores used) | 1 worker wall s | "
+             "CPU s (cores used) | 2 / 1 |", "|---:|---:|---:|---:|---:|---:|---:|"]
     sp = {x["files"]: x for x in r["speedup"]}
     for g in r["growth"]:
         x = sp.get(g["files"])
         lines.append(f"| {g['files']} | {g['wall_s']:.1f} | {g['per_file_s']:.2f} | "
-                     + (f"{x['workers_1_s']:.1f} | **{x['ratio']:.2f}** |" if x else "| |"))
+                     f"{g['cpu_s']:.0f} ({g['cores_used']:.2f}) | "
+                     + (f"{x['workers_1_s']:.1f} | {x['cpu_1_s']:.0f} ({x['cores_used_1']:.2f}) "
+                        f"| **{x['ratio']:.2f}** |" if x else "| | |"))
     w = r["warm"]
     lines += ["", f"Cache warm, {w['files']} files, 2 workers: {w['wall_s']:.1f} s "
               f"({w['inner_wall_s']:.2f} s inside the command: discovery and hashing)."]
