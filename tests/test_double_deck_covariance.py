@@ -249,8 +249,8 @@ def test_the_analysis_describes_exactly_the_replayed_deck():
     its defaults equals the analysis given ``DD_CLOSED`` explicitly."""
     import inspect
 
-    from workbench.replay.settings import DD_CLOSED
-    from workbench.simulation.double_deck import CLOSED_DECK, DoubleDeckConfig
+    from workbench.evaluation.replay.settings import DD_CLOSED
+    from workbench.estimators.double_deck.engine import CLOSED_DECK, DoubleDeckConfig
 
     assert DD_CLOSED is CLOSED_DECK and isinstance(DD_CLOSED, DoubleDeckConfig)
     names = list(DD_CLOSED.keys())

@@ -113,12 +113,12 @@ def test_good_entry_equals_replay_spectrum_and_identify(folder, fresh, capsys, n
 def test_flags_of_the_logs(fresh):
     e = _by_name(fresh)
     # the phone-vibration trial and the crashed ArduPilot flight shake above 10 Hz (the
-    # hand-held rotations and translations of BROAD move below it); the crash clips and
-    # its default estimator (32.7 deg against EKF3) is far behind the best peer; PX4 is clean
+    # hand-held rotations and translations of BROAD move below it); the crash clips, while
+    # its default estimator (the closed double deck: the log has GNSS velocity) is ahead of
+    # the best peer; PX4 is clean
     assert [f.split(":")[0] for f in e["27_disturbed_phone_vibration_B.hdf5"]["flags"]] \
         == ["vibration"]
-    assert [f.split(":")[0] for f in e["sample.bin"]["flags"]] == \
-        ["vibration", "clipping", "estimator"]
+    assert [f.split(":")[0] for f in e["sample.bin"]["flags"]] == ["vibration", "clipping"]
     assert e["sample.ulg"]["flags"] == []
     assert [p for p, _ in fresh.flagged()] == [e["27_disturbed_phone_vibration_B.hdf5"]["path"],
                                                 e["sample.bin"]["path"]]

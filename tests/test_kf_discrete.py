@@ -23,7 +23,7 @@ from hypothesis import strategies as st
 from workbench.analysis import gnss_errors as ge
 from workbench.analysis import level2_compare, reduced, riccati
 from workbench.scenario import load_scenario
-from workbench.simulation import level2 as l2t
+from workbench.models import level2 as l2t
 
 SETTINGS = settings(max_examples=25, deadline=None, derandomize=True)
 

@@ -163,7 +163,7 @@ def test_engine_error_is_the_forced_response_of_the_transfer_functions(name, num
     is second order in the angles)."""
     import control
 
-    from workbench.geometry import down_from_specific_force, roll_pitch_from_down
+    from workbench.core.geometry import down_from_specific_force, roll_pitch_from_down
 
     rate, T, dur = 200.0, 1.0, 80.0
     dt = 1.0 / rate

@@ -9,7 +9,7 @@ trapezoidal mean over the interval of ``C_Ib (f_b − b̂_a)``; first-order chan
 (``κ = 1 − e^{−Δt/τ}``) for the gyro bias, the accelerometer bias and heading.
 
 Every function's deck settings (filter, T and the channels' time constants) default
-to :data:`workbench.simulation.double_deck.CLOSED_DECK`, the record the replay runs
+to :data:`workbench.models.double_deck.CLOSED_DECK`, the record the replay runs
 as ``double_deck`` and the engine's own defaults: the analysis describes the deck
 whose flight figures it explains.
 
@@ -123,7 +123,7 @@ import scipy.linalg
 
 from workbench.core.constants import G0
 from workbench.core.validate import nonnegative, positive
-from workbench.estimators.double_deck.engine import CLOSED_DECK as _DD
+from workbench.models.double_deck import CLOSED_DECK as _DD
 from workbench.models import discretize
 
 __all__ = [
