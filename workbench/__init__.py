@@ -61,4 +61,4 @@ Randomness
     Every random process takes an explicit seed or ``numpy.random.Generator``.
 """
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
