@@ -89,7 +89,7 @@ def test_every_link_target_exists():
 def _requirement_names() -> set[str]:
     meta = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
     reqs = list(meta["dependencies"])
-    for name, extra in meta["optional-dependencies"].items():
+    for extra in meta["optional-dependencies"].values():
         reqs += [r for r in extra if not r.startswith("workbench[")]
     return {re.split(r"[<>=\[ ;]", r)[0] for r in reqs}
 

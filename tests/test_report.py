@@ -10,9 +10,10 @@ from pypdf import PdfReader
 
 from workbench.shell.cli import main
 from workbench.shell.report import build
-from workbench.shell.report.content import Figure, Table
+from workbench.shell.report.content import (VERDICT_COLOURS, VERDICTS, Figure, Paragraph,
+                                            Table, verdict_category)
 from workbench.shell.report.html import render_html
-from workbench.shell.report.pdf import render_pdf
+from workbench.shell.report.pdf import render_pdf, table_layout, table_problems
 
 
 @pytest.fixture(scope="module")
@@ -30,7 +31,11 @@ def _figures(doc) -> int:
 
 
 def test_every_section_in_order(document):
-    assert [s.title for s in document.sections] == build.SECTION_TITLES
+    assert [s.title for s in document.sections] == [build.SUMMARY_TITLE, *build.SECTION_TITLES]
+
+
+def _claims(document) -> Table:
+    return next(b for b in document.sections[1].blocks if isinstance(b, Table))
 
 
 class _Collector(html.parser.HTMLParser):
@@ -67,10 +72,10 @@ def test_pdf_text_has_findings_and_every_section(document, rendered):
     reader = PdfReader(io.BytesIO(pdf))
     text = " ".join(page.extract_text() for page in reader.pages)
     flat = " ".join(text.split())
-    for i, title in enumerate(build.SECTION_TITLES, 1):
+    for i, title in enumerate([build.SUMMARY_TITLE, *build.SECTION_TITLES], 1):
         assert f"{i}. {title}" in flat, title
-    findings = document.sections[0].blocks[1]
-    assert isinstance(findings, Table) and findings.head[0] == "claim"
+    findings = _claims(document)
+    assert findings.head[0] == "claim"
     assert len(findings.rows) >= 8
     for row in findings.rows:  # each claim, as selectable text
         assert " ".join(row[0].split())[:25] in flat, row[0]
@@ -80,12 +85,14 @@ def test_pdf_text_has_findings_and_every_section(document, rendered):
 
 
 def test_findings_cover_the_paper_claims(document):
-    claims = " | ".join(r[0] for r in document.sections[0].blocks[1].rows).lower()
+    claims = " | ".join(r[0] for r in _claims(document).rows).lower()
     for key in ("third-order astatism", "forcing link", "not worse than kalman",
                 "calibration and gv correction", "not inferior to kalman", "autonomous"):
         assert key in claims, key
-    verdicts = [r[3] for r in document.sections[0].blocks[1].rows]
-    assert all(v.strip() for v in verdicts)
+    table = _claims(document)
+    assert [r[2] for r in table.rows] and all(r[2] in VERDICTS for r in table.rows)
+    # every short row has its reasoning in the note under it
+    assert len(table.notes) == len(table.rows) and all("Paper:" in n for n in table.notes)
 
 
 def test_cli_writes_both_files(tmp_path, monkeypatch, capsys):
@@ -104,3 +111,120 @@ def test_bad_options_exit_2(bad, tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "error" in err[0]
     assert not list(tmp_path.iterdir())
+
+
+# --------------------------------------------------------------------------- page 1 and layout
+
+def _pdf_pages(rendered) -> list[str]:
+    return [" ".join(p.extract_text().split()) for p in PdfReader(io.BytesIO(rendered[1])).pages]
+
+
+def test_first_page_is_the_summary(rendered):
+    pages = _pdf_pages(rendered)
+    first = pages[0]
+    assert first.index("1. Summary") < first.index("Verdicts counted")
+    for part in ("The design at a glance", "The recordings at a glance", "inclination RMS"):
+        assert part in first, part
+    assert "2. Claims" not in first and "2. Claims" in pages[1]     # the claims follow
+
+
+def test_verdicts_counted_and_categorised(document):
+    summary = document.sections[0]
+    count = next(b for b in summary.blocks if isinstance(b, Table) and b.head[0] == "verdict")
+    counted = {r[0]: int(r[1]) for r in count.rows}
+    claims = [r[2] for r in _claims(document).rows]
+    assert list(counted) == list(VERDICTS)
+    assert counted == {v: claims.count(v) for v in VERDICTS}
+    assert verdict_category("not significant (threshold ×1.5)") == "not confirmed"
+    assert verdict_category("partly (3/6)") == "partly"
+    assert verdict_category("wrong") == "wrong"
+
+
+def test_verdict_colours_are_the_same_in_both_formats(document, rendered):
+    html_text = rendered[0].decode("utf-8")
+    streams = b"".join(p.get_contents().get_data()
+                       for p in PdfReader(io.BytesIO(rendered[1])).pages[:3])
+    used = {r[2] for r in _claims(document).rows}
+    for v in used:
+        fg, bg = VERDICT_COLOURS[v]
+        assert "background: #{:02x}{:02x}{:02x}".format(*bg) in html_text, v
+        # fpdf2 writes a fill colour as three fractions and "rg"
+        assert ("{:.3f} {:.3f} {:.3f} rg".format(*(c / 255 for c in bg))).encode() in streams, v
+
+
+def _names(document) -> set[str]:
+    from workbench.peers import PEERS
+    from workbench.replay import library as lib
+
+    cells = {c for s in document.sections for b in s.blocks if isinstance(b, Table)
+             for r in b.rows for c in r[:2]}
+    names = {n for n in (*lib.ESTIMATORS, *PEERS) if n in cells or f"{n} (peer)" in cells}
+    key = next((b for s in document.sections for b in s.blocks
+                if isinstance(b, Table) and b.head[:2] == ["label", "recording"]), None)
+    if key is not None:
+        names |= {r[1].rstrip(" *") for r in key.rows}
+    return names
+
+
+def test_every_estimator_and_recording_name_is_whole_in_the_pdf(document, rendered):
+    names = _names(document)
+    assert len(names) >= 5
+    flat = " ".join(_pdf_pages(rendered))
+    for n in names:          # a name broken inside a word would carry a space
+        assert n in flat, n
+
+
+def test_no_table_wider_than_the_page(document):
+    assert table_problems(document) == []
+    from workbench.shell.report.pdf import _new_pdf
+
+    pdf = _new_pdf()
+    pdf.add_page()
+    for s in document.sections:
+        for b in s.blocks:
+            if isinstance(b, Table):
+                size, widths, fits = table_layout(pdf, b, pdf.epw)
+                assert fits and sum(widths) <= pdf.epw + 1e-6, (s.title, b.head)
+
+
+def test_no_raw_python_structures(document):
+    import re
+
+    raw = re.compile(r"[\[{(]\s*['\"{\[]|': |\bNone\b|\bTrue\b|\bFalse\b")
+    for s in document.sections:
+        for b in s.blocks:
+            cells = ([*b.head, *(c for r in b.rows for c in r), b.caption]
+                     if isinstance(b, Table) else [getattr(b, "text", "")])
+            for c in cells:
+                assert not raw.search(str(c)), (s.title, c)
+
+
+def test_every_recording_score_says_whole_run_or_settled(document):
+    recs = next(s for s in document.sections if s.title == "Real recordings")
+    for b in recs.blocks:
+        if isinstance(b, Table) and any(w in (b.caption + " ".join(b.head)).lower()
+                                        for w in ("rms", "error")):
+            text = (b.caption + " " + " ".join(b.head)).lower()
+            assert "whole-run" in text or "settled" in text, b.caption
+    summary = document.sections[0]
+    for b in summary.blocks:
+        if isinstance(b, (Table, Figure)) and "inclination" in b.caption:
+            assert "whole-run" in b.caption or "settled" in b.caption
+        if isinstance(b, Paragraph) and "°" in b.text:
+            assert "settled" in b.text or "whole-run" in b.text
+
+
+def test_no_html_table_needs_more_than_the_page(document):
+    """The HTML page is 62rem (992 px) wide; a table's narrowest layout (its longest word
+    per column at the CSS font, .85rem of 16 px, plus the cells' padding) must fit in it."""
+    from workbench.shell.report.pdf import _new_pdf, _widths_at
+
+    pdf = _new_pdf()
+    pdf.add_page()
+    px_per_mm, font_pt, pad_px = 96 / 25.4, 0.85 * 16 * 0.75, 2 * 8 + 1
+    for s in document.sections:
+        for b in s.blocks:
+            if isinstance(b, Table):
+                lo, _ = _widths_at(pdf, b, font_pt)
+                need = sum(w * px_per_mm + pad_px for w in lo)
+                assert need <= 992, (s.title, b.head, round(need))

@@ -117,8 +117,8 @@ def test_simulate_json_records_its_seed_and_runs(two_runs):
 
 def test_report_findings_are_identical_across_processes(two_runs):
     a, b = (json.loads((d / "report_tables.json").read_text()) for d in two_runs)
-    fa = next(t for t in a["tables"] if t[0] == "Findings")
-    fb = next(t for t in b["tables"] if t[0] == "Findings")
+    fa = next(t for t in a["tables"] if t[0] == "Claims")
+    fb = next(t for t in b["tables"] if t[0] == "Claims")
     assert len(fa[2]) >= 5  # level-1, Riccati, covariance, simulation, autonomy findings
     for ra, rb in zip(fa[2], fb[2], strict=True):
         assert ra == rb

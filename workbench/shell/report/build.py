@@ -15,13 +15,16 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from workbench.shell.report.content import (Document, Equation, Figure, Paragraph, Section,
-                                            Table)
+from workbench.shell.report.content import (VERDICTS, Document, Equation, Figure, Paragraph,
+                                            Section, Table, verdict_category)
 
 __all__ = ["ReportOptions", "build_document", "Finding"]
 
+#: The first page: the answer (verdicts counted, the design and the recordings at a glance).
+SUMMARY_TITLE = "Summary"
+#: Section titles after the summary, in report order.
 SECTION_TITLES = [
-    "Findings",
+    "Claims",
     "Level-1 filter analysis",
     "Riccati gains and poles",
     "Covariance analysis",
@@ -52,6 +55,9 @@ class Finding:
     paper_words: str
     figure: str
     verdict: str
+    #: The figure in a few words, for the claims table (the whole ``figure`` goes in the
+    #: note under the row).
+    short: str = ""
 
 
 def _g(x, spec=".4g") -> str:
@@ -117,7 +123,9 @@ def _section_level1_filters(opts: ReportOptions, progress) -> tuple[Section, lis
         f"(= {_g(a['filters']['paper3']['residual']['parabola'])} at T = "
         f"{opts.T:g} s). Exactly T³p³/(Tp+1)³ is the complement of "
         f"{', '.join(c['filters_with_exact_T3p3_complement'])}.",
-        "wrong" if c["exact_astatism_order"] < 3 else "confirmed")]
+        "wrong" if c["exact_astatism_order"] < 3 else "confirmed",
+        short=f"order {c['exact_astatism_order']}; t²/2 leaves "
+              f"{pretty(c['parabola_residual'])}")]
 
     p3, ap = a["filters"]["paper3"], a["filters"]["aperiodic"]
     ratio = p3["neb_hz"] / ap["neb_hz"]
@@ -132,7 +140,8 @@ def _section_level1_filters(opts: ReportOptions, progress) -> tuple[Section, lis
         f"{ap['hf_slope_F_db_per_decade']:+.0f} for 1/(Tp+1); but white-noise NEB is "
         f"{ratio:.2f}× the aperiodic filter's at equal T (3/(8T) vs 1/(4T)).",
         "partly: the amplification is small and the roll-off steeper, but for white AV noise "
-        f"filter (1) passes {ratio:.2f}× the variance of 1/(Tp+1) at the same T"))
+        f"filter (1) passes {ratio:.2f}× the variance of 1/(Tp+1) at the same T",
+        short=f"peak {p3['peak_gain_db']:+.2f} dB; noise bandwidth {ratio:.2f}× 1/(Tp+1)"))
     return s, findings
 
 
@@ -156,10 +165,12 @@ def _git_revision() -> str:
 def _section_reproducibility(opts: ReportOptions, elapsed_s: float) -> Section:
     from workbench.scenario import flatten, load_scenario
 
+    import workbench
+
     s = Section(SECTION_TITLES[7])
-    pkgs = ["workbench", "numpy", "scipy", "control", "sympy", "matplotlib", "fpdf2", "jinja2",
+    pkgs = ["numpy", "scipy", "control", "sympy", "matplotlib", "fpdf2", "jinja2",
             "pyulog", "h5py", "numba", "vqf", "ahrs", "imufusion"]
-    rows = []
+    rows = [["workbench", workbench.__version__]]
     for p in pkgs:
         try:
             rows.append([p, importlib.metadata.version(p)])
@@ -172,9 +183,32 @@ def _section_reproducibility(opts: ReportOptions, elapsed_s: float) -> Section:
         ["scenario", opts.scenario or "default (workbench/scenarios/default.toml)"],
         ["source revision", _git_revision()], ["run time", f"{elapsed_s:.1f} s"]]))
     sc = flatten(load_scenario(opts.scenario))
-    s.add(Table(["scenario key", "value"], [[k, str(v)] for k, v in sc.items()],
+    records = {k: v for k, v in sc.items()
+               if isinstance(v, list) and v and all(isinstance(x, dict) for x in v)}
+    s.add(Table(["scenario key", "value"],
+                [[k, value_text(v)] for k, v in sc.items() if k not in records],
                 caption="The scenario the report was computed with (units as named in the keys)."))
+    for k, v in records.items():
+        cols = list(dict.fromkeys(c for x in v for c in x))
+        s.add(Table(cols, [[value_text(x.get(c)) for c in cols] for x in v],
+                    caption=f"Scenario key {k}: one row per entry; — where the entry does "
+                            "not set that key."))
     return s
+
+
+def value_text(v) -> str:
+    """A scenario value as text: numbers by ``g``, lists joined, nothing raw."""
+    if v is None or v == "" or v == []:
+        return "—"
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return format(v, "g")
+    if isinstance(v, dict):
+        return ", ".join(f"{k} = {value_text(x)}" for k, x in v.items())
+    if isinstance(v, (list, tuple)):
+        return ", ".join(value_text(x) for x in v)
+    return str(v)
 
 
 # --------------------------------------------------------------------------- assembly
@@ -312,16 +346,113 @@ def build_document(opts: ReportOptions,
     sections = [results[ref][0] for ref in SECTION_BUILDERS
                 if results[ref][0] is not None]        # "Your sensor" only when identified
     findings = [f for ref in SECTION_BUILDERS for f in results[ref][1]]
-    head = Section(SECTION_TITLES[0])
-    head.add(Paragraph(
-        "Each claim of the paper with the paper's words, the workbench's figure and a verdict "
-        "computed from that figure. Matching the paper is not the goal: being right is."))
-    head.add(Table(["claim", "paper's words", "workbench's figure", "verdict"],
-                   [[f.claim, f.paper_words, f.figure, f.verdict] for f in findings]))
+    claims = _claims_section(findings)
     progress("reproducibility")
     tail = _section_reproducibility(opts, time.perf_counter() - t0)
+    summary = _summary_section(findings, sections)
     return Document(
         title="Double-deck estimator: design review",
         subtitle=("Level-1 attitude compensation (GV/AV) and level-2 INS/GNSS error estimation "
                   "of Filyashkin et al., reproduced, checked and extended by the workbench."),
-        sections=[head, *sections, tail])
+        sections=[summary, claims, *sections, tail])
+
+
+# --------------------------------------------------------------------------- summary, claims
+
+def _claims_section(findings: list[Finding]) -> Section:
+    """One short row per claim; the paper's words and the whole figure in a note under it."""
+    s = Section(SECTION_TITLES[0], new_page=True)
+    s.add(Paragraph(
+        "Each claim of the paper with the workbench's figure and a verdict computed from that "
+        "figure; under each row, the paper's words and the reasoning. Matching the paper is not "
+        "the goal: being right is. Scores on recordings are whole-run (every scored sample) "
+        "unless marked settled (after the first 10 % of the run)."))
+    s.add(Table(["claim", "workbench's figure", "verdict"],
+                [[f.claim, f.short or f.figure, verdict_category(f.verdict)] for f in findings],
+                notes=[f"Paper: {f.paper_words}\nWorkbench: {f.figure}\nVerdict: {f.verdict}."
+                       for f in findings],
+                verdict_col=2))
+    return s
+
+
+def _facts(sections: list[Section], key: str):
+    return next((s.facts[key] for s in sections if key in s.facts), None)
+
+
+def _summary_section(findings: list[Finding], sections: list[Section]) -> Section:
+    """Page 1: the verdicts counted, the design and the recordings at a glance, one figure."""
+    s = Section(SUMMARY_TITLE)
+    counts = {v: 0 for v in VERDICTS}
+    for f in findings:
+        counts[verdict_category(f.verdict)] += 1
+    s.add(Paragraph(
+        f"The workbench checked {len(findings)} claims of the paper and its own targets against "
+        "exact analysis, seeded Monte Carlo and real recordings; every verdict below is computed "
+        "from the numbers (the claims table follows on the next page)."))
+    s.add(Table(["verdict", "claims"], [[v, str(counts[v])] for v in VERDICTS],
+                caption="Verdicts counted.", verdict_col=0))
+    design = _facts(sections, "design")
+    if design:
+        a, b = design["level1"], design["level2"]
+        ct = b["T_s"]
+        s.add(Table(
+            ["level", "tuned design", "its error", "optimum", "ratio"],
+            [["level 1 (attitude)", f"filter (1) {a['name']}, T = {a['T_s']:.3g} s",
+              f"{_g(a['rms_deg'], '.3g')}°", f"{a['optimum']} {_g(a['optimum_rms_deg'], '.3g')}°",
+              f"{a['rms_deg'] / a['optimum_rms_deg']:.2f}×"],
+             ["level 2 (INS errors)",
+              f"cascade {b['name']}, T, T2, T1 = {ct['T']:.3g}, {ct['T2']:.3g}, {ct['T1']:.3g} s",
+              f"x {b['rms_x_m']:.3g} m, v {b['rms_v_mps']:.3g} m/s",
+              f"{b['optimum']} x {b['optimum_rms_x_m']:.3g} m, v {b['optimum_rms_v_mps']:.3g} m/s",
+              f"{b['rms_x_m'] / b['optimum_rms_x_m']:.2f}×, "
+              f"{b['rms_v_mps'] / b['optimum_rms_v_mps']:.2f}×"]],
+            caption="The design at a glance: analytic steady-state RMS errors at the scenario's "
+                    "noise, each design at its tuned time constants beside the optimum, the "
+                    "Kalman filter designed for the same noise."))
+    recs = _facts(sections, "recordings")
+    if recs:
+        rows = []
+        for r in recs:
+            ratio = (f"{r['default_deg'] / r['best_peer_deg']:.2f}×"
+                     if r["default_deg"] is not None and r["best_peer_deg"] else "—")
+            rows.append([r["label"], _g(r["default_deg"], ".3g") + "°",
+                         (f"{r['best_peer']} {r['best_peer_deg']:.3g}°" if r["best_peer"]
+                          else "—"), ratio,
+                         f"{r['best_own']} {r['best_own_deg']:.3g}°" if r.get("best_own")
+                         else "—"])
+        d = recs[0]["default"]
+        s.add(Table(["recording", f"default {d}", "best peer", "default / peer",
+                     "best workbench estimator"], rows,
+                    caption="The recordings at a glance: whole-run inclination RMS of the default "
+                            "level-1 estimator against the best peer library on each, and the "
+                            "workbench's best estimator there."))
+        for f in _facts(sections, "settled") or []:
+            s.add(Paragraph(
+                f"{f['name']}, settled (after the first 10 %): the closed double deck "
+                f"{f['double_deck_deg']:.3f}° against python-ins {f['pyins_deg']:.3f}° "
+                f"({f['double_deck_deg'] / f['pyins_deg']:.2f}×)."))
+        s.add(Figure.of(_glance_figure(recs),
+                        caption="Whole-run inclination RMS on each recording (log scale): the "
+                                "default estimator and the best peer."))
+    return s
+
+
+def _glance_figure(recs: list[dict]):
+    """Default estimator against the best peer, one pair of bars per recording."""
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, ax = plt.subplots(figsize=(7.0, 2.4))
+    x = np.arange(len(recs))
+    ours = [r["default_deg"] or np.nan for r in recs]
+    peer = [r["best_peer_deg"] or np.nan for r in recs]
+    ax.bar(x - 0.2, ours, 0.4, label=f"default ({recs[0]['default']})", color="#1f77b4")
+    ax.bar(x + 0.2, peer, 0.4, label="best peer", color="#bbbbbb")
+    ax.set_yscale("log")
+    ax.set_ylabel("inclination RMS (°)")
+    ax.set_xticks(x, [r["label"] for r in recs], fontsize=7)
+    ax.tick_params(axis="y", labelsize=7)
+    ax.legend(fontsize=7, frameon=False)
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    return fig

@@ -7,7 +7,38 @@ from dataclasses import dataclass, field
 
 import matplotlib
 
-__all__ = ["Paragraph", "Equation", "Table", "Figure", "Section", "Document", "figure_svg"]
+__all__ = ["Paragraph", "Equation", "Table", "Figure", "Section", "Document", "figure_svg",
+           "VERDICTS", "VERDICT_COLOURS", "verdict_category"]
+
+#: The four verdict categories, in the order the summary counts them.
+VERDICTS = ("confirmed", "partly", "not confirmed", "wrong")
+#: (text, fill) colours of each verdict, shared by the HTML and the PDF (RGB 0-255).
+VERDICT_COLOURS = {
+    "confirmed": ((20, 100, 40), (212, 240, 218)),
+    "partly": ((120, 80, 0), (252, 236, 190)),
+    "not confirmed": ((150, 55, 0), (255, 218, 190)),
+    "wrong": ((150, 20, 20), (255, 205, 205)),
+}
+
+
+def verdict_category(verdict: str) -> str:
+    """The category of a verdict text: one of :data:`VERDICTS`.
+
+    ``"wrong"``, ``"not …"`` (not confirmed, not a good choice), ``"partly …"`` and
+    ``"confirmed …"`` by their first words; anything else with a qualification is
+    ``"partly"``.
+    """
+    v = " ".join(verdict.lower().split())
+    if v.startswith("wrong"):
+        return "wrong"
+    if v.startswith("not"):
+        return "not confirmed"
+    if v.startswith("partly"):
+        return "partly"
+    if v.startswith("confirmed"):
+        return "confirmed"
+    return "partly"
+
 
 
 @dataclass
@@ -26,11 +57,18 @@ class Equation:
 
 @dataclass
 class Table:
-    """A table of text cells; ``head`` names the columns."""
+    """A table of text cells; ``head`` names the columns.
+
+    ``notes``: one text per row (or ``""``), shown under that row across the whole table
+    (the long reasoning behind a short row).  ``verdict_col``: the column whose cells are
+    verdicts, coloured by :func:`verdict_category` in both formats.
+    """
 
     head: list[str]
     rows: list[list[str]]
     caption: str = ""
+    notes: list[str] | None = None
+    verdict_col: int | None = None
 
 
 @dataclass
@@ -72,8 +110,13 @@ def _tight_box(fig: "matplotlib.figure.Figure"):
 
 @dataclass
 class Section:
+    """A titled run of blocks; ``facts`` carries the figures the summary page quotes;
+    ``new_page``: the PDF starts it on a new page."""
+
     title: str
     blocks: list = field(default_factory=list)
+    facts: dict = field(default_factory=dict)
+    new_page: bool = False
 
     def add(self, block) -> "Section":
         self.blocks.append(block)

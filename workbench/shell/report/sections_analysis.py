@@ -260,7 +260,8 @@ def section_riccati(opts: "ReportOptions", progress) -> tuple[Section, list["Fin
         f"{_g(rx, '.3g')} m ({_g(rx_ratio, '.3g')}× the full KF), v {_g(rv, '.3g')} m/s "
         f"({_g(rv_ratio, '.3g')}×); variant (b) x {_g(rbx, '.3g')} m "
         f"({_g(None if rbx is None else rbx / math.sqrt(sf.P[0, 0]), '.3g')}×).",
-        reduced_riccati_verdict(rx_ratio, rv_ratio, NOT_INFERIOR_TOL))
+        reduced_riccati_verdict(rx_ratio, rv_ratio, NOT_INFERIOR_TOL),
+        short=f"reading (a): x {_g(rx_ratio, '.3g')}×, v {_g(rv_ratio, '.3g')}× the full KF")
     return s, [finding]
 
 
@@ -458,7 +459,8 @@ def section_covariance(opts: "ReportOptions", progress) -> tuple[Section, list["
         f"{_g(None if p3_sc is None or kf_sc is None else p3_sc / kf_sc, '.3g')} at the scenario's "
         f"T = {T0:g} s; best compensation filter {best}: "
         f"{_g(l1t[best]['rms_angle_deg'] / kf if kf else None, '.3g')}.",
-        level1_claim_verdict(ratio1, NOT_INFERIOR_TOL))
+        level1_claim_verdict(ratio1, NOT_INFERIOR_TOL),
+        short=f"{_g(ratio1, '.3g')}× kf2's error at the tuned T")
     pc2 = cmp["level2"]["paper_claim"]
     fig_parts = []
     for lab, key in (("full KF", "vs_kf_full"), ("reduced KF (a)", "vs_kf_reduced"),
@@ -476,12 +478,23 @@ def section_covariance(opts: "ReportOptions", progress) -> tuple[Section, list["
         f"ratios of the tuned cascade "
         f"(T = {ct['T']:.3g}, T2 = {ct['T2']:.3g}, T1 = {ct['T1']:.3g} s): "
         + "; ".join(fig_parts) + ".",
-        level2_claim_verdict(pc2))
+        level2_claim_verdict(pc2),
+        short=f"tuned cascade: x {_g(pc2['vs_kf_full']['rms_x_ratio'], '.3g')}×, "
+              f"v {_g(pc2['vs_kf_full']['rms_v_ratio'], '.3g')}× the full KF")
     crow = [[c["claim"], c["judged_at"], c["tolerance_rule"], c["verdict"]] for c in cmp["claims"]]
     s.add(Table(["claim", "judged at", "tolerance rule", "verdict (tuned; scenario design shown)"],
                 crow, caption="One verdict per claim: judged at the tuned design, the scenario's "
                               "design shown in the same row (workbench.analysis.claims)."))
     _robustness_part(s, opts, progress)
+    l2e = cmp["level2"]["estimators"]
+    s.facts["design"] = {
+        "level1": {"name": "paper3", "T_s": pc1["paper3_T"],
+                   "rms_deg": l1t["paper3"]["rms_angle_deg"], "optimum": "kf2",
+                   "optimum_rms_deg": kf},
+        "level2": {"name": "mc", "T_s": ct, "rms_x_m": l2e["mc"]["rms_x_m"],
+                   "rms_v_mps": l2e["mc"]["rms_v_mps"], "optimum": "kf_full",
+                   "optimum_rms_x_m": l2e["kf_full"]["rms_x_m"],
+                   "optimum_rms_v_mps": l2e["kf_full"]["rms_v_mps"]}}
     return s, [f1, f2]
 
 

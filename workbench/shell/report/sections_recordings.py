@@ -114,7 +114,7 @@ def _flight_finding(res, Finding):
         "“… the proposed compensation scheme … is not inferior to the scheme of optimal "
         "Kalman filtering” (here against python-ins, a full feedback EKF with bias states, "
         "both started from the reference's initial state)",
-        f"{res.recording.name}, after the first 10 %: tilt RMS "
+        f"{res.recording.name}, settled (after the first 10 %): tilt RMS "
         f"{np.rad2deg(dd['tilt_rms_rad']):.3f}° vs {np.rad2deg(py['tilt_rms_rad']):.3f}° "
         f"({tilt:.2f}×); level 2 designed from the flight's identified noise (mc_tuned): "
         f"horizontal position {l2['position_rms_m']:.2f} m vs {py['position_rms_m']:.2f} m "
@@ -124,7 +124,9 @@ def _flight_finding(res, Finding):
         f"(mc) {ratio(mc, 'position_rms_m', 'm')}, {ratio(mc, 'velocity_rms_mps', 'm/s')}, "
         f"kf_full {ratio(kf, 'position_rms_m', 'm')}, {ratio(kf, 'velocity_rms_mps', 'm/s')}; "
         f"level 1 runs {speed:.0f}× faster" + _closed_budget_words(res, py["tilt_rms_rad"]),
-        "confirmed" if met else "not confirmed")
+        "confirmed" if met else "not confirmed",
+        short=f"settled: tilt {tilt:.2f}×, position {pos:.2f}×, velocity {vel:.2f}× "
+              f"python-ins")
 
 
 def _closed_budget_words(res, pyins_tilt_rad: float) -> str:
@@ -225,6 +227,74 @@ def section_recordings(opts, progress):
     return assemble(opts, results, progress, why)
 
 
+#: Recordings per table of the inclination comparison (keeps every table on the page).
+RECORDINGS_PER_TABLE = 5
+
+
+def recording_labels(results) -> list[str]:
+    """Short column labels: "BROAD 02" from the trial number, else the kind; unique."""
+    kinds = {"broad": "BROAD", "navego": "NaveGo", "ulog": "PX4", "ardupilot": "ArduPilot",
+             "csv": "CSV"}
+    out = []
+    for r in results:
+        k = kinds.get(r.recording.kind, r.recording.kind)
+        lab = f"{k} {r.recording.name.split('_')[0]}" if r.recording.kind == "broad" else k
+        n = sum(o == lab or o.startswith(lab + " (") for o in out)
+        out.append(lab if n == 0 else f"{lab} ({n + 1})")
+    return out
+
+
+def _glance(label: str, r) -> dict:
+    """The default estimator against the best peer on one recording (whole-run)."""
+    d = lib.DEFAULT_ESTIMATOR
+    ours = r.estimators.get(d, {}).get("rms_inclination_deg")
+    scored = {n: v["rms_inclination_deg"] for n, v in r.peers.items()
+              if v.get("rms_inclination_deg") is not None and n != "vqf_aligned"}
+    best = min(scored, key=scored.get) if scored else None
+    own = {n: v["rms_inclination_deg"] for n, v in r.estimators.items()
+           if v.get("rms_inclination_deg") is not None and not n.endswith("_oracle")}
+    best_own = min(own, key=own.get) if own else None
+    return {"label": label, "name": r.recording.name, "default": d, "default_deg": ours,
+            "best_peer": best, "best_peer_deg": scored.get(best),
+            "best_own": best_own, "best_own_deg": own.get(best_own)}
+
+
+def _inclination_tables(s, results, names, peers) -> list[str]:
+    """The recordings' key table, then estimators as rows and at most
+    :data:`RECORDINGS_PER_TABLE` recordings as columns per table; returns the labels."""
+    labels = recording_labels(results)
+    s.add(Table(["label", "recording", "kind", "reference"],
+                [[labels[i], r.recording.name + (" *" if r.tuning.is_training_data else ""),
+                  r.recording.kind,
+                  r.recording.reference.source if r.recording.reference is not None else "—"]
+                 for i, r in enumerate(results)],
+                caption="The recordings, by the labels the tables below use (* tuning data)."))
+    # estimators as rows, recordings as columns, at most RECORDINGS_PER_TABLE per table
+    for k in range(0, len(results), RECORDINGS_PER_TABLE):
+        part = list(range(k, min(k + RECORDINGS_PER_TABLE, len(results))))
+        rows = []
+        for n in [*names, *peers]:
+            is_peer = n in peers and n not in names
+            cells = [(results[i].peers if is_peer else results[i].estimators).get(n)
+                     for i in part]
+            if all(c is None for c in cells):
+                continue
+            rows.append([n + (" (peer)" if is_peer else ""),
+                         *("—" if c is None else f"{c['rms_inclination_deg']:.2f}"
+                           for c in cells)])
+        s.add(Table(["estimator", *(labels[i] for i in part)], rows,
+                    caption="Whole-run inclination RMS (deg, every scored sample) of every "
+                            "estimator and peer."))
+    return labels
+
+
+def _share_verdict(wins: int, of: int) -> str:
+    """Confirmed on every trial, partly on some, not confirmed on none."""
+    if wins == of:
+        return "confirmed"
+    return f"{'partly' if wins else 'not confirmed'} ({wins}/{of})"
+
+
 def _broad_default_finding(broad, Finding) -> list:
     """The default estimator against VQF over the BROAD trials not used for tuning."""
     d = lib.DEFAULT_ESTIMATOR
@@ -250,7 +320,8 @@ def _broad_default_finding(broad, Finding) -> list:
         f"tuning, VQF {vqf:.3f}° ({ours / vqf:.2f}×){aligned}; the gyro's latency "
         f"({1e3 * delay:.1f} ms, identified on the training trials) is removed before the "
         f"workbench's estimators",
-        "confirmed" if ours <= vqf else "not confirmed")]
+        "confirmed" if ours <= vqf else "not confirmed",
+        short=f"{ours:.3f}° against VQF's {vqf:.3f}° (whole-run)")]
 
 
 def _budget_tables(s, r) -> None:
@@ -290,8 +361,8 @@ def _budget_tables(s, r) -> None:
                      ["alignment's accel-bias error (SD), mg",
                       pm(c["alignment_accel_bias_error_mg"], c["alignment_accel_bias_sd_mg"],
                          ".1f")]]
-        s.add(Table(["closed double deck, after the first "
-                     f"{100 * c['skip_fraction']:.0f} %", "inclination RMS (deg)"], rows,
+        s.add(Table(["closed double deck, settled (after the first "
+                     f"{100 * c['skip_fraction']:.0f} %)", "inclination RMS (deg)"], rows,
                     caption=f"{r.recording.name}: what the closed double deck's tilt error "
                             f"is made of; first heading change at "
                             + ("none" if c["first_turn_s"] is None
@@ -336,16 +407,8 @@ def assemble(opts, results, progress, why: str | None = None):
         "rate of the filtered vertical), with paper3_cal's threshold and τ."))
     names = [n for n in lib.ESTIMATORS if any(n in r.estimators for r in results)]
     peers = [n for n in (*PEERS, "vqf_aligned") if any(n in r.peers for r in results)]
-    head = ["recording", *names, *(f"{p} (peer)" for p in peers)]
-    rows = []
-    for r in results:
-        tag = r.recording.name + (" *" if r.tuning.is_training_data else "")
-        cells = [f"{r.estimators[n]['rms_inclination_deg']:.2f}" if n in r.estimators else "—"
-                 for n in names]
-        cells += [f"{r.peers[n]['rms_inclination_deg']:.2f}" if n in r.peers else "—"
-                  for n in peers]
-        rows.append([tag, *cells])
-    s.add(Table(head, rows, caption="Inclination RMS (deg) of every estimator and peer."))
+    labels = _inclination_tables(s, results, names, peers)
+    s.facts["recordings"] = [_glance(labels[i], r) for i, r in enumerate(results)]
     for r in results:
         for n, why in r.peer_notes.items():
             s.add(Paragraph(f"{r.recording.name}: peer {n} did not run ({why})."))
@@ -359,7 +422,8 @@ def assemble(opts, results, progress, why: str | None = None):
                        for o in r.level2_outages)] for k, v in l2.items()]
             s.add(Table(["level 2", "pos RMS (m)", "vel RMS (m/s)",
                          *(f"pos RMS with {o} outage (m)" for o in r.level2_outages)], rows,
-                        caption=f"{r.recording.name}: horizontal errors against the reference "
+                        caption=f"{r.recording.name}: whole-run horizontal errors against the "
+                                f"reference "
                                 f"track (S_a {r.level2_noise['S_a']:.2g} m²/s⁵, "
                                 f"{r.level2_noise['S_a_source']}; "
                                 f"attitude from {r.level2_noise['attitude_from']}, yaw "
@@ -372,10 +436,13 @@ def assemble(opts, results, progress, why: str | None = None):
                 "“… by the accuracy of the error estimate of the coordinate and velocity, the "
                 "proposed compensation scheme … is not inferior to the scheme of optimal Kalman "
                 "filtration …”",
-                f"{r.recording.name}: best {best} {l2[best]['rms_horizontal_m']:.2f} m RMS vs "
+                f"{r.recording.name}, whole-run: best {best} "
+                f"{l2[best]['rms_horizontal_m']:.2f} m RMS vs "
                 f"GNSS alone {g:.2f} m; mc {l2['mc']['rms_horizontal_m']:.2f} m vs kf_full "
                 f"{l2['kf_full']['rms_horizontal_m']:.2f} m",
-                "confirmed" if l2[best]["rms_horizontal_m"] < g else "not confirmed"))
+                "confirmed" if l2[best]["rms_horizontal_m"] < g else "not confirmed",
+                short=f"{r.recording.name}: {best} {l2[best]['rms_horizontal_m']:.2f} m "
+                      f"against GNSS {g:.2f} m (whole-run)"))
         _budget_tables(s, r)
     broad = [r for r in results if r.recording.kind == "broad"]
     general = ("mahony", "madgwick", "complementary", "imufusion")
@@ -388,7 +455,8 @@ def assemble(opts, results, progress, why: str | None = None):
             "(a workbench target, not the paper's claim)",
             f"paper3_cal below Mahony, Madgwick, Complementary and imufusion on {len(wins)} of "
             f"{len(broad)} BROAD trials",
-            "confirmed" if len(wins) == len(broad) else f"partly ({len(wins)}/{len(broad)})"))
+            _share_verdict(len(wins), len(broad)),
+            short=f"paper3_cal wins {len(wins)} of {len(broad)} trials"))
         if all("paper3_inertial" in r.estimators for r in broad):
             def rms(r, n):
                 return r.estimators[n]["rms_inclination_deg"]
@@ -407,8 +475,9 @@ def assemble(opts, results, progress, why: str | None = None):
                 f"{len(vq)} (" + ", ".join(
                     f"{r.recording.name[:2]} {rms(r, 'paper3_inertial'):.2f}° vs "
                     f"{r.peers['vqf']['rms_inclination_deg']:.2f}°" for r in vq) + ")",
-                "confirmed" if len(wins_i) == len(broad) else
-                f"partly ({len(wins_i)}/{len(broad)})"))
+                _share_verdict(len(wins_i), len(broad)),
+                short=f"wins {len(wins_i)} of {len(broad)}; within 25 % of VQF on "
+                      f"{len(near)} of {len(vq)}"))
         findings.extend(_broad_default_finding(broad, Finding))
     nav = [r for r in results if r.budget]
     for r in nav:
@@ -417,7 +486,7 @@ def assemble(opts, results, progress, why: str | None = None):
             "Turn disconnection keeps the vertical through coordinated turns",
             "“… under certain fixed values of the angular velocity of the turn ψ the "
             "compensation scheme is disconnect.”",
-            f"{r.recording.name}: AV {e['av']['rms_inclination_deg']:.2f}°, paper3_cal "
+            f"{r.recording.name}, whole-run: AV {e['av']['rms_inclination_deg']:.2f}°, paper3_cal "
             f"{e['paper3_cal']['rms_inclination_deg']:.2f}°, double deck "
             f"{e.get('paper3_cal_dd', {}).get('rms_inclination_deg', float('nan')):.2f}°, "
             f"VQF {r.peers.get('vqf', {}).get('rms_inclination_deg', float('nan')):.2f}°; "
@@ -427,10 +496,17 @@ def assemble(opts, results, progress, why: str | None = None):
             f"{e.get('paper3_inertial_cal', {}).get('rms_inclination_deg', float('nan')):.2f}°; "
             f"accelerometer-bias floor {r.budget['accel_bias_floor_deg']:.2f}°",
             "confirmed" if e["paper3_cal"]["rms_inclination_deg"] <
-            0.6 * e["av"]["rms_inclination_deg"] else "not confirmed"))
+            0.6 * e["av"]["rms_inclination_deg"] else "not confirmed",
+            short=f"{r.recording.name}: paper3_cal {e['paper3_cal']['rms_inclination_deg']:.2f}° "
+                  f"against the AV's {e['av']['rms_inclination_deg']:.2f}° (whole-run)"))
     for r in results:
         if r.pyins is not None and "double_deck" in r.outputs:
             findings.append(_flight_finding(r, Finding))
+            sc = r.settled_scores(FLIGHT_SCORES)
+            s.facts.setdefault("settled", []).append({
+                "name": r.recording.name,
+                "double_deck_deg": float(np.rad2deg(sc["double_deck"]["tilt_rms_rad"])),
+                "pyins_deg": float(np.rad2deg(sc["peer:pyins"]["tilt_rms_rad"]))})
             s.add(Figure.of(_fig_flight(r), caption=(
                 f"{r.recording.name}: tilt error of the closed double deck, python-ins and VQF; "
                 "gyro and accelerometer bias estimates of the double deck (solid) and python-ins "

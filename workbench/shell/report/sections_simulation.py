@@ -142,14 +142,16 @@ def section_simulation(opts, progress):
         f"{e1['kf2']['rms_roll_deg']:.3f}° (ratio {ratio:.3f}); both dominated by the "
         f"accelerometer-bias floor {e1['paper3']['predicted_contrib_deg']['accel_bias']:.3f}°.",
         "confirmed, because the accelerometer floor dominates both" if ratio <= 1 + NOT_WORSE_TOL
-        else f"not confirmed: {ratio:.2f}× the Kalman filter's error"))
+        else f"not confirmed: {ratio:.2f}× the Kalman filter's error",
+        short=f"steady cruise: {ratio:.3f}× kf2's roll error"))
     m1 = r1["estimators"]
     cal, unc = m1["paper3_calibrated"]["rms_roll_deg_flight"], m1["paper3"]["rms_roll_deg_flight"]
     findings.append(Finding(
         "In-flight calibration and GV correction reduce the error", _PAPER["calibration"],
         f"whole-flight roll RMS: {cal:.3g}° with calibration, GV correction and turn "
         f"disconnection vs {unc:.3g}° for paper3 alone (ratio {cal / unc:.2f}).",
-        "confirmed" if cal < unc else "not confirmed"))
+        "confirmed" if cal < unc else "not confirmed",
+        short=f"whole-flight roll {cal:.3g}° against {unc:.3g}°"))
     sep2 = r2["separation"]
     best = "mc_tuned" if "mc_tuned" in sep2 else "mc"
     rx = sep2[best]["rms_x_m"] / sep2["kf_full"]["rms_x_m"]
@@ -160,7 +162,8 @@ def section_simulation(opts, progress):
         f"Monte Carlo on the design model: {best} / kf_full = {rx:.3f} (position), {rv:.3f} "
         f"(velocity).",
         "confirmed" if max(rx, rv) <= 1 + NOT_WORSE_TOL else
-        f"not confirmed: the tuned cascade is {max(rx, rv):.2f}× the optimal filter's error"))
+        f"not confirmed: the tuned cascade is {max(rx, rv):.2f}× the optimal filter's error",
+        short=f"{best}: x {rx:.2f}×, v {rv:.2f}× kf_full"))
     return s, findings
 
 
@@ -203,5 +206,6 @@ def section_autonomy(opts, progress):
         f"{u:.3g} s "
         f"uncalibrated (×{gain:.2f}); final error {o['calibrated']['final_error_m']:.3g} m vs "
         f"{o['uncalibrated']['final_error_m']:.3g} m.",
-        f"{verdict} (threshold ×{AUTONOMY_GAIN:g})")
+        f"{verdict} (threshold ×{AUTONOMY_GAIN:g})",
+        short=f"{c:.3g} s calibrated against {u:.3g} s (×{gain:.2f})")
     return s, [finding]
