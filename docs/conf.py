@@ -47,9 +47,10 @@ myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence", "deflist"]
 myst_heading_anchors = 3
 # GitHub-style ```math blocks render as display maths (pages read well on GitHub too)
 myst_fence_as_directive = ["math"]
-# a page's heading levels are its own business (pages written for GitHub skip levels);
-# broken links and every other warning stay errors
-suppress_warnings = ["myst.header"]
+# a page's heading levels are its own business (pages written for GitHub skip levels), and
+# a code block that its lexer cannot parse (JSON with "..." placeholders) is shown plain;
+# broken links, missing pages and every other warning stay errors
+suppress_warnings = ["myst.header", "misc.highlighting_failure"]
 
 # --- notebooks: rendered as stored, never executed here (the tests execute them) ------
 nb_execution_mode = "off"
