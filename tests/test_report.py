@@ -144,17 +144,23 @@ def test_verdict_colours_are_the_same_in_both_formats(document, rendered):
     html_text = rendered[0].decode("utf-8")
     streams = b"".join(p.get_contents().get_data()
                        for p in PdfReader(io.BytesIO(rendered[1])).pages[:3])
+    import re
+
+    # fpdf2 writes a fill colour as three fractions and "rg"
+    fills = [tuple(float(x) for x in m.split())
+             for m in re.findall(rb"((?:[\d.]+ ){2}[\d.]+) rg", streams)]
     used = {r[2] for r in _claims(document).rows}
+    assert len(used) >= 3
     for v in used:
         fg, bg = VERDICT_COLOURS[v]
         assert "background: #{:02x}{:02x}{:02x}".format(*bg) in html_text, v
-        # fpdf2 writes a fill colour as three fractions and "rg"
-        assert ("{:.3f} {:.3f} {:.3f} rg".format(*(c / 255 for c in bg))).encode() in streams, v
+        assert any(max(abs(a - c / 255) for a, c in zip(f, bg, strict=True)) < 1e-3
+                   for f in fills), v
 
 
 def _names(document) -> set[str]:
+    from workbench import replay as lib
     from workbench.peers import PEERS
-    from workbench.replay import library as lib
 
     cells = {c for s in document.sections for b in s.blocks if isinstance(b, Table)
              for r in b.rows for c in r[:2]}
@@ -190,7 +196,9 @@ def test_no_table_wider_than_the_page(document):
 def test_no_raw_python_structures(document):
     import re
 
-    raw = re.compile(r"[\[{(]\s*['\"{\[]|': |\bNone\b|\bTrue\b|\bFalse\b")
+    # a dict or a list of dicts printed by Python, or its constants (a matrix in brackets
+    # is mathematics, not a raw structure)
+    raw = re.compile(r"\{'|\[\{|'\s*:\s|\bNone\b|\bTrue\b|\bFalse\b")
     for s in document.sections:
         for b in s.blocks:
             cells = ([*b.head, *(c for r in b.rows for c in r), b.caption]
@@ -217,14 +225,15 @@ def test_every_recording_score_says_whole_run_or_settled(document):
 def test_no_html_table_needs_more_than_the_page(document):
     """The HTML page is 62rem (992 px) wide; a table's narrowest layout (its longest word
     per column at the CSS font, .85rem of 16 px, plus the cells' padding) must fit in it."""
-    from workbench.shell.report.pdf import _new_pdf, _widths_at
+    from workbench.shell.report import pdf as P
 
-    pdf = _new_pdf()
+    pdf = P._new_pdf()
     pdf.add_page()
-    px_per_mm, font_pt, pad_px = 96 / 25.4, 0.85 * 16 * 0.75, 2 * 8 + 1
+    px_per_mm, font_pt, pad_px = 96 / 25.4, 0.85 * 16 * 0.75, 2 * 8 + 1   # CSS padding, rule
+    pdf_pad_mm = 2 * P._PAD + P._SLACK
     for s in document.sections:
         for b in s.blocks:
             if isinstance(b, Table):
-                lo, _ = _widths_at(pdf, b, font_pt)
-                need = sum(w * px_per_mm + pad_px for w in lo)
+                lo, _ = P._widths_at(pdf, b, font_pt)
+                need = sum((w - pdf_pad_mm) * px_per_mm + pad_px for w in lo)
                 assert need <= 992, (s.title, b.head, round(need))

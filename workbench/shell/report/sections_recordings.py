@@ -341,8 +341,8 @@ def _budget_tables(s, r) -> None:
             [f"{b['estimator']} without accel bias (deg)",
              f"{b['without_accel_bias_deg']:.2f}"],
             [f"{b['estimator']} without both (deg)", f"{b['without_both_deg']:.2f}"]],
-            caption=f"{r.recording.name}: error budget (biases realised in the file, "
-                    f"estimated against the truth)."))
+            caption=f"{r.recording.name}: whole-run error budget (biases realised in the "
+                    f"file, estimated against the truth)."))
     if r.closed_budget:
         c = r.closed_budget
         rows = [["as run", f"{c['as_run_deg']:.3f}"],

@@ -117,21 +117,26 @@ def section_simulation(opts, progress):
                         "from the errors' autocorrelation."))
     s.add(Figure.of(figures.fig5_level2(r2),
                  caption="Fig. 5 analogue: level-2 estimation of the INS coordinate error."))
-    rows = []
+    rows_x, rows_v = [], []
     for name, m in r2["estimators"].items():
         sep = r2["separation"][name]
-        rows.append([name, _g(m["rms_x_m"]), _g(m["rms_v_mps"]), _g(sep["rms_x_m"]),
-                     _g(sep.get("predicted_discrete_rms_x_m")), _g(sep["predicted_rms_x_m"]),
-                     _check_cell(sep, "check_x"), _g(sep["rms_v_mps"]),
-                     _g(sep.get("predicted_discrete_rms_v_mps")), _check_cell(sep, "check_v")])
+        rows_x.append([name, _g(m["rms_x_m"]), _g(m["rms_v_mps"]), _g(sep["rms_x_m"]),
+                       _g(sep.get("predicted_discrete_rms_x_m")), _g(sep["predicted_rms_x_m"]),
+                       _check_cell(sep, "check_x")])
+        rows_v.append([name, _g(sep["rms_v_mps"]), _g(sep.get("predicted_discrete_rms_v_mps")),
+                       _g(sep.get("predicted_rms_v_mps")), _check_cell(sep, "check_v")])
     s.add(Table(["estimator", "system x (m)", "system v (m/s)", "model x MC",
-                 "x predicted (discrete)", "x predicted (continuous)", "MC/discrete [bounds]",
-                 "model v MC", "v predicted (discrete)", "MC/discrete [bounds]"], rows,
-                caption="Level-2 table. System: the full simulation (strapdown with the level-1 "
-                        "attitude) over the stationary leg. Model: the same discrete estimators on "
-                        "the design error model (Δȧ = ξ, S_a of the scenario, white GNSS noise), "
-                        "against the exact discrete-time covariance and the continuous analysis "
-                        "of `compare`; their difference is the 5 Hz sampling."))
+                 "x predicted (discrete)", "x predicted (continuous)", "MC/discrete [bounds]"],
+                rows_x,
+                caption="Level-2 table, position. System: the full simulation (strapdown with the "
+                        "level-1 attitude) over the stationary leg. Model: the same discrete "
+                        "estimators on the design error model (Δȧ = ξ, S_a of the scenario, white "
+                        "GNSS noise), against the exact discrete-time covariance and the "
+                        "continuous analysis of `compare`; their difference is the 5 Hz "
+                        "sampling."))
+    s.add(Table(["estimator", "model v MC", "v predicted (discrete)", "v predicted (continuous)",
+                 "MC/discrete [bounds]"], rows_v,
+                caption="Level-2 table, velocity, on the design error model as above."))
 
     findings = []
     e1 = r1["separation"]
