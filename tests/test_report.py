@@ -217,9 +217,9 @@ def test_every_recording_score_says_whole_run_or_settled(document):
     summary = document.sections[0]
     for b in summary.blocks:
         if isinstance(b, (Table, Figure)) and "inclination" in b.caption:
-            assert "whole-run" in b.caption or "settled" in b.caption
+            assert "whole-run" in b.caption.lower() or "settled" in b.caption.lower()
         if isinstance(b, Paragraph) and "°" in b.text:
-            assert "settled" in b.text or "whole-run" in b.text
+            assert "settled" in b.text.lower() or "whole-run" in b.text.lower()
 
 
 def test_no_html_table_needs_more_than_the_page(document):
