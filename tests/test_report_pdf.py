@@ -9,6 +9,7 @@ import matplotlib
 matplotlib.use("Agg")
 
 import matplotlib.pyplot as plt  # noqa: E402
+import pytest  # noqa: E402
 from pypdf import PdfReader  # noqa: E402
 
 from workbench.shell.report.content import Document, Figure, Section  # noqa: E402
@@ -44,3 +45,21 @@ def test_pdf_falls_back_to_the_path_svg():
     text = PdfReader(io.BytesIO(render_pdf(doc))).pages[0].extract_text()
     assert "roll error" not in text            # glyph paths carry no text
 
+
+
+def test_constrained_layout_figure_keeps_its_tight_box():
+    import re
+
+    fig, axs = plt.subplots(2, 1, figsize=(8, 6), layout="constrained")
+    for a in axs:
+        a.plot([0, 1], [0, 1], label="a long legend entry " * 2)
+        a.legend(loc="upper left", bbox_to_anchor=(1, 1))
+    buf = io.BytesIO()
+    fig.savefig(buf, format="svg", bbox_inches="tight")      # what "tight" alone gives
+
+    def size(svg):
+        return [float(x) for x in re.search(rb'width="([\d.]+)pt" height="([\d.]+)pt"',
+                                            svg).groups()]
+    f = Figure.of(fig)
+    for svg in (f.svg, f.svg_text):
+        assert size(svg) == pytest.approx(size(buf.getvalue()), abs=0.5)

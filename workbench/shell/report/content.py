@@ -105,6 +105,10 @@ def _tight_box(fig: "matplotlib.figure.Figure"):
     get = getattr(fig.canvas, "get_renderer", None)
     if get is None:
         return "tight"
+    if fig.get_layout_engine() is not None:
+        # a constrained or tight layout moves the axes at draw time: lay it out first, or the
+        # box is the pre-layout one and the saved figure comes out clipped
+        fig.draw_without_rendering()
     return fig.get_tightbbox(get()).padded(matplotlib.rcParams["savefig.pad_inches"])
 
 
