@@ -129,21 +129,26 @@ def section_simulation(opts, progress):
                         "from the errors' autocorrelation."))
     s.add(Figure.of(figures.fig5_level2(r2),
                  caption="Fig. 5 analogue: level-2 estimation of the INS coordinate error."))
-    rows = []
+    rows_x, rows_v = [], []
     for name, m in r2["estimators"].items():
         sep = r2["separation"][name]
-        rows.append([name, _g(m["rms_x_m"]), _g(m["rms_v_mps"]), _g(sep["rms_x_m"]),
-                     _g(sep.get("predicted_discrete_rms_x_m")), _g(sep["predicted_rms_x_m"]),
-                     _check_cell(sep, "check_x"), _g(sep["rms_v_mps"]),
-                     _g(sep.get("predicted_discrete_rms_v_mps")), _check_cell(sep, "check_v")])
+        rows_x.append([name, _g(m["rms_x_m"]), _g(m["rms_v_mps"]), _g(sep["rms_x_m"]),
+                       _g(sep.get("predicted_discrete_rms_x_m")), _g(sep["predicted_rms_x_m"]),
+                       _check_cell(sep, "check_x")])
+        rows_v.append([name, _g(sep["rms_v_mps"]), _g(sep.get("predicted_discrete_rms_v_mps")),
+                       _g(sep.get("predicted_rms_v_mps")), _check_cell(sep, "check_v")])
     s.add(Table(["estimator", "system x (m)", "system v (m/s)", "model x MC",
-                 "x predicted (discrete)", "x predicted (continuous)", "MC/discrete [bounds]",
-                 "model v MC", "v predicted (discrete)", "MC/discrete [bounds]"], rows,
-                caption="Level-2 table. System: the full simulation (strapdown with the level-1 "
-                        "attitude) over the stationary leg. Model: the same discrete estimators on "
-                        "the design error model (Δȧ = ξ, S_a of the scenario, white GNSS noise), "
-                        "against the exact discrete-time covariance and the continuous analysis "
-                        "of `compare`; their difference is the 5 Hz sampling."))
+                 "x predicted (discrete)", "x predicted (continuous)", "MC/discrete [bounds]"],
+                rows_x,
+                caption="Level-2 table, position. System: the full simulation (strapdown with the "
+                        "level-1 attitude) over the stationary leg. Model: the same discrete "
+                        "estimators on the design error model (Δȧ = ξ, S_a of the scenario, white "
+                        "GNSS noise), against the exact discrete-time covariance and the "
+                        "continuous analysis of `compare`; their difference is the 5 Hz "
+                        "sampling."))
+    s.add(Table(["estimator", "model v MC", "v predicted (discrete)", "v predicted (continuous)",
+                 "MC/discrete [bounds]"], rows_v,
+                caption="Level-2 table, velocity, on the design error model as above."))
 
     findings = []
     e1 = r1["separation"]
@@ -154,14 +159,16 @@ def section_simulation(opts, progress):
         f"{e1['kf2']['rms_roll_deg']:.3f}° (ratio {ratio:.3f}); both dominated by the "
         f"accelerometer-bias floor {e1['paper3']['predicted_contrib_deg']['accel_bias']:.3f}°.",
         "confirmed, because the accelerometer floor dominates both" if ratio <= 1 + NOT_WORSE_TOL
-        else f"not confirmed: {ratio:.2f}× the Kalman filter's error"))
+        else f"not confirmed: {ratio:.2f}× the Kalman filter's error",
+        short=f"steady cruise: {ratio:.3f}× kf2's roll error"))
     m1 = r1["estimators"]
     cal, unc = m1["paper3_calibrated"]["rms_roll_deg_flight"], m1["paper3"]["rms_roll_deg_flight"]
     findings.append(Finding(
         "In-flight calibration and GV correction reduce the error", _PAPER["calibration"],
         f"whole-flight roll RMS: {cal:.3g}° with calibration, GV correction and turn "
         f"disconnection vs {unc:.3g}° for paper3 alone (ratio {cal / unc:.2f}).",
-        "confirmed" if cal < unc else "not confirmed"))
+        "confirmed" if cal < unc else "not confirmed",
+        short=f"whole-flight roll {cal:.3g}° against {unc:.3g}°"))
     sep2 = r2["separation"]
     best = "mc_tuned" if "mc_tuned" in sep2 else "mc"
     rx = sep2[best]["rms_x_m"] / sep2["kf_full"]["rms_x_m"]
@@ -172,7 +179,8 @@ def section_simulation(opts, progress):
         f"Monte Carlo on the design model: {best} / kf_full = {rx:.3f} (position), {rv:.3f} "
         f"(velocity).",
         "confirmed" if max(rx, rv) <= 1 + NOT_WORSE_TOL else
-        f"not confirmed: the tuned cascade is {max(rx, rv):.2f}× the optimal filter's error"))
+        f"not confirmed: the tuned cascade is {max(rx, rv):.2f}× the optimal filter's error",
+        short=f"{best}: x {rx:.2f}×, v {rv:.2f}× kf_full"))
     return s, findings
 
 
@@ -215,5 +223,6 @@ def section_autonomy(opts, progress):
         f"{u:.3g} s "
         f"uncalibrated (×{gain:.2f}); final error {o['calibrated']['final_error_m']:.3g} m vs "
         f"{o['uncalibrated']['final_error_m']:.3g} m.",
-        f"{verdict} (threshold ×{AUTONOMY_GAIN:g})")
+        f"{verdict} (threshold ×{AUTONOMY_GAIN:g})",
+        short=f"{c:.3g} s calibrated against {u:.3g} s (×{gain:.2f})")
     return s, [finding]
