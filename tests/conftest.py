@@ -51,6 +51,80 @@ def _close_figures():
     plt.close("all")
 
 
+def _blas_threads() -> dict:
+    """``library path -> thread count`` of every loaded BLAS/OpenMP pool (threadpoolctl)."""
+    from threadpoolctl import threadpool_info
+
+    return {(i["filepath"], i["user_api"]): i["num_threads"] for i in threadpool_info()}
+
+
+def _numba_threads() -> int | None:
+    """numba's thread count, None while its pool is not started (reading it would start it)."""
+    import sys
+
+    par = sys.modules.get("numba.np.ufunc.parallel")
+    if par is None or not getattr(par, "_is_initialized", False):
+        return None
+    import numba
+
+    return int(numba.get_num_threads())
+
+
+def _global_state() -> dict:
+    """What a test may change for the tests after it in the same process."""
+    from workbench.models import filters
+
+    return {
+        "environment variables": {k: v for k, v in os.environ.items()
+                                  if k != "PYTEST_CURRENT_TEST"},  # pytest's own
+        "working directory": os.getcwd(),
+        "numpy error state (np.seterr)": np.geterr(),
+        "numpy print options": np.get_printoptions(),
+        "matplotlib rcParams": dict(matplotlib.rcParams),
+        "matplotlib backend": matplotlib.get_backend(),
+        "filter registry": dict(filters._REGISTRY),
+        "BLAS/OpenMP thread limits (threadpoolctl)": _blas_threads(),
+        "numba thread count": _numba_threads(),
+    }
+
+
+def _leaks(before: dict, after: dict) -> list[str]:
+    """One line per piece of global state that differs, naming the keys that changed."""
+    out, unset = [], "<unset>"
+    for what, a in before.items():
+        b = after[what]
+        if what.startswith("BLAS"):     # libraries loaded during the test are not a leak
+            b = {k: v for k, v in b.items() if k in a}
+        elif what == "numba thread count" and (a is None or b is None):
+            continue                    # the pool started during the test: nothing to compare
+        if a == b:
+            continue
+        if isinstance(a, dict):
+            keys = sorted((k for k in set(a) | set(b) if a.get(k, unset) != b.get(k, unset)),
+                          key=str)
+            names_only = what.startswith(("environment", "filter"))  # values may be long
+            detail = ", ".join(str(k) if names_only else
+                               f"{k}: {a.get(k, unset)!r} -> {b.get(k, unset)!r}"
+                               for k in keys[:8])
+            out.append(f"{what} ({detail})")
+        else:
+            out.append(f"{what} ({a!r} -> {b!r})")
+    return out
+
+
+@pytest.fixture(autouse=True)
+def _no_leaked_global_state():
+    """Fail the test that leaves process-wide state changed for the tests after it (the
+    same worker runs many test files: a leaked thread limit, error state, registry entry,
+    rcParam or environment variable would make later results depend on test order)."""
+    before = _global_state()
+    yield
+    leaked = _leaks(before, _global_state())
+    if leaked:
+        pytest.fail("the test changed global state without restoring it: " + "; ".join(leaked),
+                    pytrace=False)
+
+
 @pytest.fixture
 def filter_registry():
     """The filter registry, restored to its state before the test whatever the test adds."""

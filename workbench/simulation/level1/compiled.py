@@ -30,7 +30,7 @@ __all__ = ["run", "core", "core_serial", "time_check"]
 #: Below this squared rotation angle (rad²) Rodrigues' coefficients use their series.
 _SERIES_A2 = 1e-3
 
-_FAST = dict(cache=True, inline="always", error_model="numpy", fastmath=True)
+_FAST = dict(cache=True, inline="always", error_model="numpy")
 
 
 @numba.njit(cache=True)
@@ -158,7 +158,7 @@ def _sos3(sos, z, x0, x1, x2):
     return x0, x1, x2
 
 
-@numba.njit(cache=True, error_model="numpy", fastmath=True)
+@numba.njit(cache=True, error_model="numpy")
 def _one(r, inputs, p, diag, out):
     """Run run ``r``.  ``inputs = (G, Fz, d0, b0, avbad)``: G, Fz (R, n, 3); d0, b0 (R, 3);
     avbad (R, n) bool.  ``out = (down, bias, turn, gv, av, bad, gated)``: down, bias, gv,
