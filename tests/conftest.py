@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import random
 from pathlib import Path
 
 import matplotlib
@@ -11,6 +12,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
+import threadpoolctl  # noqa: E402  (sets KMP_DUPLICATE_LIB_OK on import: before any snapshot)
 from hypothesis import settings  # noqa: E402
 
 # Property tests draw their examples deterministically (the same examples on every run
@@ -18,6 +20,27 @@ from hypothesis import settings  # noqa: E402
 settings.register_profile("seeded", derandomize=True, database=None)
 settings.register_profile("explore", derandomize=False)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "seeded"))
+
+
+
+def pytest_addoption(parser):
+    parser.addoption("--shuffle", type=int, default=None, metavar="SEED",
+                     help="run the tests of every file in an order shuffled with SEED (files "
+                          "keep the command-line order); default: the order in the file")
+
+
+def pytest_collection_modifyitems(config, items):
+    """With ``--shuffle SEED``: each file's tests in a seeded random order, files contiguous
+    (module fixtures are still set up once) and in the order given."""
+    seed = config.getoption("--shuffle")
+    if seed is None:
+        return
+    rng = random.Random(seed)
+    files: dict = {}
+    for item in items:
+        files.setdefault(item.path, []).append(item)
+    items[:] = [it for group in files.values() for it in rng.sample(group, len(group))]
+
 
 ROOT = Path(__file__).resolve().parents[1]
 #: Real recordings: $WORKBENCH_DATA, default ../shared/data from the project root.
@@ -53,9 +76,8 @@ def _close_figures():
 
 def _blas_threads() -> dict:
     """``library path -> thread count`` of every loaded BLAS/OpenMP pool (threadpoolctl)."""
-    from threadpoolctl import threadpool_info
-
-    return {(i["filepath"], i["user_api"]): i["num_threads"] for i in threadpool_info()}
+    return {(i["filepath"], i["user_api"]): i["num_threads"]
+            for i in threadpoolctl.threadpool_info()}
 
 
 def _numba_threads() -> int | None:

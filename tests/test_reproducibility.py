@@ -22,6 +22,10 @@ frequency-separation check runs in a worker process (``workers=2``)
 workers — the sweep tests cover worker processes): the per-run random streams
 are derived from the seed and the run index, not from the chunk, and every sum
 is taken run by run, so the JSON is byte-identical.
+
+The compiled level-1 kernels give the same bits freshly compiled and loaded from numba's
+cache (a fresh interpreter on an empty cache, then one loading it), and no compiled
+kernel uses ``fastmath`` (docs/reproducibility.md).
 """
 
 from __future__ import annotations
@@ -175,3 +179,80 @@ def test_simulate_does_not_depend_on_the_worker_process(mission_scenario, level)
     two = dumps(fn(_with_chunk(mission_scenario, 2), 2, 3, workers=2))
     assert one == two
     assert "separation" in json.loads(two)
+
+
+#: Child program for the compiled-kernel test: the level-1 engine on two runs, either
+#: both at once (``numba.prange`` kernel ``core``) or run by run (``core_serial``, the
+#: kernel of a one-run chunk); prints the SHA-256 of every run's output bytes.
+KERNEL_CHILD = r"""
+import hashlib, json, sys
+import numpy as np
+from workbench.simulation import level1 as l1
+rng = np.random.default_rng(7)
+n = 24000                                    # 120 s at 200 Hz, two 15 s turns
+t = np.arange(n) / 200.0
+gyro = 0.01 + 0.02 * rng.standard_normal((2, n, 3))
+gyro[..., 2] += np.where((t % 60.0) < 15.0, 0.2, 0.0)
+accel = np.array([0.0, 0.0, -9.80665]) + 0.3 * rng.standard_normal((2, n, 3))
+cfg = l1.Level1Config(filter="paper3", T=1.0, gv_correction=True, calibration=True,
+                      calibration_tau=20.0, turn_threshold=float(np.deg2rad(5.0))).validated()
+
+def digests(res, runs):
+    return [hashlib.sha256(b"".join(np.ascontiguousarray(np.asarray(x)[r]).tobytes()
+                                    for x in (res.down, res.gyro_bias, res.turning,
+                                              res.gv_down, res.av_down))).hexdigest()
+            for r in runs]
+
+out = {"both": digests(l1.estimate(t, gyro, accel, cfg), (0, 1))}
+if sys.argv[1] == "single":
+    out["single"] = [digests(l1.estimate(t, gyro[r:r + 1], accel[r:r + 1], cfg), (0,))[0]
+                     for r in (0, 1)]
+print(json.dumps(out))
+"""
+
+
+def _kernel_child(mode: str, cache_dir: Path) -> dict:
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache_dir))
+    p = subprocess.run([sys.executable, "-c", KERNEL_CHILD, mode], env=env,
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    return json.loads(p.stdout.splitlines()[-1])
+
+
+def test_compiled_level1_gives_the_same_bits_fresh_and_from_the_cache(tmp_path):
+    """numba's machine code for a kernel differs between a fresh compilation and one
+    loaded from its cache (and between the serial and the ``prange`` kernel); only
+    IEEE-ordered arithmetic (no ``fastmath``) makes both give the same bits.  The first
+    interpreter compiles the two-run kernel into an empty cache; the second loads it and
+    compiles the one-run kernel afresh, as a test worker does after another has filled
+    the cache."""
+    first = _kernel_child("both", tmp_path)
+    assert any(tmp_path.rglob("*.nbi")), "the first interpreter wrote no numba cache"
+    second = _kernel_child("single", tmp_path)
+    assert second["both"] == first["both"]        # cached vs freshly compiled `core`
+    assert second["single"] == first["both"]      # `core_serial` vs `core`, run by run
+    assert first["both"][0] != first["both"][1]   # the two runs do differ
+
+
+def _numba_modules() -> list[str]:
+    root = Path(__file__).resolve().parents[1] / "workbench"
+    return sorted(".".join(p.relative_to(root.parent).with_suffix("").parts)
+                  for p in root.rglob("*.py") if "numba" in p.read_text(encoding="utf-8"))
+
+
+def test_no_compiled_kernel_uses_fastmath():
+    """``fastmath`` lets LLVM reassociate and fuse (FMA) as each compilation sees fit,
+    which is what made one-run and two-run chunks differ in the last bits; every
+    compiled kernel of the library keeps IEEE order."""
+    import importlib
+
+    from numba.core.registry import CPUDispatcher
+
+    kernels = {}
+    for mod in _numba_modules():
+        m = importlib.import_module(mod.removesuffix(".__init__"))
+        kernels.update({f"{mod}.{k}": v for k, v in vars(m).items()
+                        if isinstance(v, CPUDispatcher) and v.__module__ == m.__name__})
+    assert len(kernels) >= 10
+    fast = sorted(k for k, v in kernels.items() if v.targetoptions.get("fastmath"))
+    assert not fast, f"compiled with fastmath: {fast}"

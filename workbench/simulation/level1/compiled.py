@@ -30,6 +30,9 @@ __all__ = ["run", "core", "core_serial", "time_check"]
 #: Below this squared rotation angle (rad²) Rodrigues' coefficients use their series.
 _SERIES_A2 = 1e-3
 
+#: No ``fastmath``: it lets LLVM reassociate and fuse multiply-adds per compilation, so
+#: the cached and a fresh compilation (and ``core`` vs ``core_serial``) gave different
+#: last bits; IEEE order costs ~5 % here (docs/reproducibility.md).
 _FAST = dict(cache=True, inline="always", error_model="numpy")
 
 
