@@ -15,6 +15,7 @@ Tolerances
 from __future__ import annotations
 
 import json
+import os
 import struct
 
 import _dataflash as D
@@ -131,8 +132,10 @@ def test_sample_instances_clipping_phases(sample, data_dir):
     assert armed.score[t < 444.0].all() and not armed.score[t > 444.06].any()
 
 
-def test_numpy_decoding_equals_pymavlink(data_dir):
+def test_numpy_decoding_equals_pymavlink(data_dir, monkeypatch):
     """The FMT-driven numpy decoding gives pymavlink's values (scaled columns included)."""
+    # pymavlink's import sets MAVLINK_DIALECT (to "all") when unset: restored after the test
+    monkeypatch.setenv("MAVLINK_DIALECT", os.environ.get("MAVLINK_DIALECT", "all"))
     DFReader = pytest.importorskip("pymavlink.DFReader")
     for ch, (dt, div, count) in FORMAT_CHARS.items():
         s, mult, _ = DFReader.FORMAT_TO_STRUCT[ch]

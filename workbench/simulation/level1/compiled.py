@@ -30,9 +30,12 @@ __all__ = ["run", "core", "core_serial", "time_check"]
 #: Below this squared rotation angle (rad²) Rodrigues' coefficients use their series.
 _SERIES_A2 = 1e-3
 
+_R6, _R20, _R42, _R24, _R30, _R56 = (1.0 / k for k in (6.0, 20.0, 42.0, 24.0, 30.0, 56.0))
+
 #: No ``fastmath``: it lets LLVM reassociate and fuse multiply-adds per compilation, so
 #: the cached and a fresh compilation (and ``core`` vs ``core_serial``) gave different
-#: last bits; IEEE order costs ~5 % here (docs/reproducibility.md).
+#: last bits (docs/reproducibility.md).  Its speed came from ``arcp`` (x/6 -> x*(1/6)),
+#: written out in :func:`_coef`.
 _FAST = dict(cache=True, inline="always", error_model="numpy")
 
 
@@ -55,9 +58,9 @@ def time_check(t, rtol):  # pragma: no cover - compiled
 
 @numba.njit(**_FAST)
 def _coef(a2):
-    if a2 < _SERIES_A2:
-        sa = 1.0 - a2 / 6.0 * (1.0 - a2 / 20.0 * (1.0 - a2 / 42.0))
-        ca = 0.5 - a2 / 24.0 * (1.0 - a2 / 30.0 * (1.0 - a2 / 56.0))
+    if a2 < _SERIES_A2:   # by reciprocals: a division is several multiplications slow
+        sa = 1.0 - a2 * _R6 * (1.0 - a2 * _R20 * (1.0 - a2 * _R42))
+        ca = 0.5 - a2 * _R24 * (1.0 - a2 * _R30 * (1.0 - a2 * _R56))
     else:
         a = math.sqrt(a2)
         sa = math.sin(a) / a
