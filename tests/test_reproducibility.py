@@ -99,7 +99,7 @@ def two_runs(tmp_path_factory, data_dir):
                                       stderr=subprocess.PIPE, text=True))
         dirs.append(d)
     for p in procs:
-        _, err = p.communicate(timeout=300)
+        _, err = p.communicate(timeout=900)  # a cold numba cache compiles every kernel
         assert p.returncode == 0, err[-3000:]
     return dirs
 
