@@ -159,8 +159,8 @@ def test_verdict_colours_are_the_same_in_both_formats(document, rendered):
 
 
 def _names(document) -> set[str]:
-    from workbench import replay as lib
-    from workbench.peers import PEERS
+    from workbench.evaluation import replay as lib
+    from workbench.evaluation.peers.attitude import PEERS
 
     cells = {c for s in document.sections for b in s.blocks if isinstance(b, Table)
              for r in b.rows for c in r[:2]}

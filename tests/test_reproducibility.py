@@ -187,7 +187,7 @@ def test_simulate_does_not_depend_on_the_worker_process(mission_scenario, level)
 KERNEL_CHILD = r"""
 import hashlib, json, sys
 import numpy as np
-from workbench.simulation import level1 as l1
+from workbench.estimators import level1 as l1
 rng = np.random.default_rng(7)
 n = 24000                                    # 120 s at 200 Hz, two 15 s turns
 t = np.arange(n) / 200.0
