@@ -145,11 +145,18 @@ def test_flag_rules():
 
 
 def test_dask_local_cluster_gives_the_same_entries(folder, fresh):
+    import os
+
     distributed = pytest.importorskip("dask.distributed")
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  protocol="tcp", host="127.0.0.1",
-                                  dashboard_address=None) as cluster:
-        res = fleet.run_fleet([folder], scheduler=cluster.scheduler_address, cache=False)
+    saved = dict(os.environ)      # dask's nannies set thread limits in this process's env
+    try:
+        with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                      protocol="tcp", host="127.0.0.1",
+                                      dashboard_address=None) as cluster:
+            res = fleet.run_fleet([folder], scheduler=cluster.scheduler_address, cache=False)
+    finally:
+        os.environ.clear()
+        os.environ.update(saved)
     assert res.computed == 4 and res.workers == 0
     assert res.files == fresh.files
 
