@@ -344,7 +344,8 @@ def flags(e: dict, limits: FlagLimits = FlagLimits()) -> list[str]:
 
 
 # ---------------------------------------------------------------------------- cache
-def _sha_file(path: Path) -> str:
+def sha_file(path: Path) -> str:
+    """SHA-256 (hex) of a file's bytes, read in 1 MiB blocks."""
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):
@@ -400,11 +401,11 @@ class FleetCache:
         """Hex SHA-256 of the file's bytes (and NaveGo companions), its absolute path,
         the settings, the library's source and the versions."""
         path = Path(path)
-        files = {"file": _sha_file(path)}
+        files = {"file": sha_file(path)}
         if path.suffix.lower() == ".mat":
             for comp in ("gnss.mat", "ref.mat"):
                 if (path.parent / comp).is_file() and path.name != comp:
-                    files[comp] = _sha_file(path.parent / comp)
+                    files[comp] = sha_file(path.parent / comp)
         material = {"files": files, "path": str(path.absolute()), "format": ENTRY_FORMAT,
                     "settings": settings.to_dict(), "code": _code_fingerprint(),
                     "versions": _versions()}
@@ -596,13 +597,7 @@ def _local(tasks, n, on_done) -> None:
         def collect(done) -> None:
             for fut in done:
                 i = inflight.pop(fut)
-                try:
-                    out = fut.result()
-                except Exception as exc:  # noqa: BLE001 - a worker lost on one file
-                    if caused_by_interrupt(exc):
-                        raise KeyboardInterrupt from exc
-                    out = _lost(tasks[i], exc)
-                on_done(i, out)
+                on_done(i, _result_or_lost(fut, tasks[i]))
 
         def feed() -> None:
             nonlocal front
@@ -630,6 +625,17 @@ def _local(tasks, n, on_done) -> None:
         pool.shutdown(wait=True, cancel_futures=True)
 
 
+def _result_or_lost(fut, task: dict) -> dict:
+    """A finished future's result; a worker lost on the file gives its error entry, an
+    interrupt is raised as one."""
+    try:
+        return fut.result()
+    except Exception as exc:  # noqa: BLE001 - a worker lost on one file
+        if caused_by_interrupt(exc):
+            raise KeyboardInterrupt from exc
+        return _lost(task, exc)
+
+
 def _lost(task: dict, exc: BaseException) -> dict:
     e = _blank(task["path"], task.get("kind"), "error")
     e.update(error=f"internal error: {type(exc).__name__}: {exc}", exit_code=1)
@@ -637,29 +643,17 @@ def _lost(task: dict, exc: BaseException) -> dict:
 
 
 def _dask(tasks, scheduler: str, on_done) -> None:
-    try:
-        from dask.distributed import Client, as_completed
-    except ImportError:
-        raise ValueError("--scheduler needs dask.distributed (install the 'dask' extra)") \
-            from None
-    try:
-        client = Client(scheduler, timeout="10s")
-    except (OSError, TimeoutError) as exc:
-        raise ValueError(f"cannot connect to the Dask scheduler at {scheduler!r}: {exc}") \
-            from None
-    with client:
+    from workbench.tools.sweep import connect_scheduler
+
+    with connect_scheduler(scheduler) as client:
+        from dask.distributed import as_completed
+
         futs = client.map(fleet_file, tasks, pure=False)
         index = {f.key: i for i, f in enumerate(futs)}
         try:
             for fut in as_completed(futs):
                 i = index[fut.key]
-                try:
-                    out = fut.result()
-                except Exception as exc:  # noqa: BLE001 - a worker lost on one file
-                    if caused_by_interrupt(exc):
-                        raise KeyboardInterrupt from exc
-                    out = _lost(tasks[i], exc)
-                on_done(i, out)
+                on_done(i, _result_or_lost(fut, tasks[i]))
         except BaseException:
             client.cancel(futs)
             raise

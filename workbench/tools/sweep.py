@@ -300,17 +300,9 @@ def run_sweep(spec: SweepSpec, workers: int | None = 1, scheduler: str | None = 
     total = len(tasks)
     results: list = [None] * total
     if scheduler is not None:
-        try:
-            from dask.distributed import Client, as_completed
-        except ImportError:
-            raise ValueError("--scheduler needs dask.distributed (install the 'dask' extra)") \
-                from None
-        try:
-            client = Client(scheduler, timeout="10s")
-        except (OSError, TimeoutError) as exc:
-            raise ValueError(f"cannot connect to the Dask scheduler at {scheduler!r}: {exc}") \
-                from None
-        with client:
+        from dask.distributed import as_completed
+
+        with connect_scheduler(scheduler) as client:
             futs = client.map(run_point, tasks, pure=False)
             index = {f.key: i for i, f in enumerate(futs)}
             for done, fut in enumerate(as_completed(futs), 1):
@@ -422,3 +414,21 @@ def heatmap(result: dict, metric: str | None = None):
     fig.suptitle(f"{metric}\n{result['runs']} runs per point, seed {result['seed']} "
                  f"({result['seed_mode']} seeds)", fontsize=10)
     return fig
+
+
+def connect_scheduler(scheduler: str):
+    """A ``dask.distributed.Client`` on an existing scheduler (address ``scheduler``).
+
+    Raises ``ValueError`` naming the problem when dask.distributed is missing or the
+    scheduler does not answer within 10 s.
+    """
+    try:
+        from dask.distributed import Client
+    except ImportError:
+        raise ValueError("--scheduler needs dask.distributed (install the 'dask' extra)") \
+            from None
+    try:
+        return Client(scheduler, timeout="10s")
+    except (OSError, TimeoutError) as exc:
+        raise ValueError(f"cannot connect to the Dask scheduler at {scheduler!r}: {exc}") \
+            from None

@@ -37,6 +37,8 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
+from workbench.tools.fleet import sha_file
+
 __all__ = ["cache_dir", "replay_key", "section_key", "cached", "VERSIONED"]
 
 #: Distributions whose version is part of the key.
@@ -52,12 +54,6 @@ def cache_dir() -> Path:
     return Path(platformdirs.user_cache_path("workbench")) / "replay"
 
 
-def _sha_file(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 @lru_cache(maxsize=2)
@@ -92,11 +88,11 @@ def replay_key(path: str | Path, config: dict) -> str:
         JSON-serialisable replay arguments (estimator and peer names, options).
     """
     path = Path(path)
-    files = {"file": _sha_file(path)}
+    files = {"file": sha_file(path)}
     if path.suffix.lower() == ".mat":
         for comp in ("gnss.mat", "ref.mat"):
             if (path.parent / comp).is_file() and path.name != comp:
-                files[comp] = _sha_file(path.parent / comp)
+                files[comp] = sha_file(path.parent / comp)
     material = {"files": files, "config": config, "code": _code_fingerprint(),
                 "versions": _versions()}
     return hashlib.sha256(json.dumps(material, sort_keys=True).encode()).hexdigest()
@@ -124,7 +120,7 @@ def section_key(ref: str, options: dict) -> str:
     """
     scen = options.get("scenario")
     material = {"section": ref, "options": options, "code": _code_fingerprint(True),
-                "scenario": _sha_file(Path(scen)) if scen else None,
+                "scenario": sha_file(Path(scen)) if scen else None,
                 "versions": _versions(), "data": _data_listing()}
     return hashlib.sha256(json.dumps(material, sort_keys=True, default=str).encode()).hexdigest()
 
