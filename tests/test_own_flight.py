@@ -123,9 +123,9 @@ def test_imu_only_log_runs_with_the_any_orientation_default(navego):
 
 
 def test_noise_density_from_second_differences():
-    """White noise of σ = 0.01: the robust estimate is within 4 SE of σ (the MAD's
-    standard error is about 1.17 σ/√(2n/3) for second differences, conservatively
-    taken with n/3 independent samples)."""
+    """White noise of σ = 0.01: the robust estimate is within 4 SE of σ.  The MAD's
+    standard error for n independent normal samples is 1.17 σ/√n; second differences are
+    correlated (lag-1 ρ = −2/3), so n/3 independent samples are taken, conservatively."""
     rng = np.random.default_rng(5)
     n = 30000
     t = np.arange(n) / 200.0
