@@ -128,6 +128,22 @@ def test_first_page_is_the_summary(rendered):
     assert "2. Claims" not in first and "2. Claims" in pages[1]     # the claims follow
 
 
+def test_the_recordings_at_a_glance_name_the_log_chosen_default(document):
+    """Each recording's row shows the estimator the replay chose for that log: the closed
+    deck where the log has GNSS velocity (NaveGo, ArduPilot), the any-orientation scheme on
+    BROAD (no GNSS)."""
+    from workbench.evaluation.replay.settings import DEFAULT_ESTIMATOR
+
+    recs = build._facts(document.sections, "recordings")
+    by_kind = {r["label"].split()[0]: r["default"] for r in recs}
+    assert by_kind["NaveGo"] == by_kind["ArduPilot"] == "double_deck"
+    assert {r["default"] for r in recs if r["label"].startswith("BROAD")} == {DEFAULT_ESTIMATOR}
+    glance = next(b for b in document.sections[0].blocks
+                  if isinstance(b, Table) and b.head[0] == "recording")
+    for row, r in zip(glance.rows, recs, strict=True):
+        assert row[0] == r["label"] and row[1].startswith(r["default"] + " ")
+
+
 def test_verdicts_counted_and_categorised(document):
     summary = document.sections[0]
     count = next(b for b in summary.blocks if isinstance(b, Table) and b.head[0] == "verdict")

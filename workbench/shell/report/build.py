@@ -415,17 +415,18 @@ def _summary_section(findings: list[Finding], sections: list[Section]) -> Sectio
         for r in recs:
             ratio = (f"{r['default_deg'] / r['best_peer_deg']:.2f}×"
                      if r["default_deg"] is not None and r["best_peer_deg"] else "—")
-            rows.append([r["label"], _g(r["default_deg"], ".3g") + "°",
+            rows.append([r["label"], f"{r['default']} {_g(r['default_deg'], '.3g')}°",
                          (f"{r['best_peer']} {r['best_peer_deg']:.3g}°" if r["best_peer"]
                           else "—"), ratio,
                          f"{r['best_own']} {r['best_own_deg']:.3g}°" if r.get("best_own")
                          else "—"])
-        d = recs[0]["default"]
-        s.add(Table(["recording", f"default {d}", "best peer", "default / peer",
+        s.add(Table(["recording", "default (the log's)", "best peer", "default / peer",
                      "best workbench estimator"], rows,
                     caption="The recordings at a glance: whole-run inclination RMS of the default "
-                            "level-1 estimator against the best peer library on each, and the "
-                            "workbench's best estimator there."))
+                            "level-1 estimator, the one the replay chooses for each log (the "
+                            "closed double deck where the log has GNSS velocity), against the "
+                            "best peer library on each, and the workbench's best estimator "
+                            "there."))
         for f in _facts(sections, "settled") or []:
             s.add(Paragraph(
                 f"{f['name']}, settled (after the first 10 %): the closed double deck "
@@ -433,7 +434,7 @@ def _summary_section(findings: list[Finding], sections: list[Section]) -> Sectio
                 f"({f['double_deck_deg'] / f['pyins_deg']:.2f}×)."))
         s.add(Figure.of(_glance_figure(recs),
                         caption="Whole-run inclination RMS on each recording (log scale): the "
-                                "default estimator and the best peer."))
+                                "estimator the replay chooses for the log and the best peer."))
     return s
 
 
@@ -446,7 +447,7 @@ def _glance_figure(recs: list[dict]):
     x = np.arange(len(recs))
     ours = [r["default_deg"] or np.nan for r in recs]
     peer = [r["best_peer_deg"] or np.nan for r in recs]
-    ax.bar(x - 0.2, ours, 0.4, label=f"default ({recs[0]['default']})", color="#1f77b4")
+    ax.bar(x - 0.2, ours, 0.4, label="default (the log's)", color="#1f77b4")
     ax.bar(x + 0.2, peer, 0.4, label="best peer", color="#bbbbbb")
     ax.set_yscale("log")
     ax.set_ylabel("inclination RMS (°)")

@@ -317,7 +317,7 @@ def _ratio_cell(e: dict, cost: str) -> str:
 
 
 def _readings_table(est: dict) -> Table:
-    rows = []
+    rows, notes = [], []
     for name in ("kf_discrete", "kf_full", "kf_unaugmented", "kf_reduced_a",
                  "kf_reduced_a_total", "kf_reduced_c",
                  "kf_reduced_d", "kf_reduced_optimal", "kf_reduced_d_optimal", "mc"):
@@ -325,22 +325,24 @@ def _readings_table(est: dict) -> Table:
             continue
         e = est[name]
         g = e.get("gains")
-        rows.append([name, e.get("reading", "—") if g else "—",
+        rows.append([name,
                      "—" if not g else f"{g['K1']:.3g}, {g['K2']:.3g}, {g['K3']:.3g}",
                      *(("—", "—") if e.get("discrete_only") else
                        (_g(e["rms_x_m"], ".3g"), _g(e["rms_v_mps"], ".3g"))),
                      _g(e["rms_x_m_discrete"], ".3g"), _g(e["rms_v_mps_discrete"], ".3g"),
                      _g(e["cost_J_discrete"], ".3g"), *(_ratio_cell(e, c) for c in
-                                                         ("continuous", "discrete")),
-                     e["cost"]])
-    return Table(["estimator", "reading", "K1, K2, K3", "x (m)", "v (m/s)", "x discrete (m)",
+                                                         ("continuous", "discrete"))])
+        reading = e.get("reading") if g else None
+        notes.append((f"Reading {reading}. " if reading else "") + f"Cost minimised: {e['cost']}.")
+    return Table(["estimator", "K1, K2, K3", "x (m)", "v (m/s)", "x discrete (m)",
                   "v discrete (m/s)", "J_d", "x, v / kf_full (cost J)",
-                  "x, v / kf_discrete (cost J_d)", "cost minimised"], rows,
+                  "x, v / kf_discrete (cost J_d)"], rows, notes=notes,
                  caption="Every reading of the reduced filter beside the discrete-time KF at the "
                          "GNSS rate (kf_discrete, the P* of J_d), the optimal filter, the KF "
                          "that ignores the Gauss–Markov GNSS errors and the tuned cascade: "
                          "continuous analysis and the exact discrete covariance of the filter "
-                         "as it runs at the GNSS rate (discrete Lyapunov). Ratios under both "
+                         "as it runs at the GNSS rate (discrete Lyapunov); under each row the "
+                         "reading and the cost its gains minimise. Ratios under both "
                          "costs, the one the design was chosen by marked *.")
 
 

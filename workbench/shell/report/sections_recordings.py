@@ -258,8 +258,9 @@ def recording_labels(results) -> list[str]:
 
 
 def _glance(label: str, r) -> dict:
-    """The default estimator against the best peer on one recording (whole-run)."""
-    d = lib.DEFAULT_ESTIMATOR
+    """The estimator the replay chose for this log (``default_estimator``: the closed deck
+    where the log has GNSS velocity) against the best peer on it (whole-run)."""
+    d = r.default_estimator
     ours = r.estimators.get(d, {}).get("rms_inclination_deg")
     scored = {n: v["rms_inclination_deg"] for n, v in r.peers.items()
               if v.get("rms_inclination_deg") is not None and n != "vqf_aligned"}
