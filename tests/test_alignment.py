@@ -19,6 +19,7 @@ from _synth import coordinated_flight
 
 from workbench.estimators.double_deck import alignment
 from workbench.estimators.double_deck.alignment import align_in_motion
+from workbench.models.double_deck import DEFAULT_ALIGNMENT, AlignmentSettings
 
 G = 9.80665
 
@@ -30,9 +31,10 @@ def _truth_attitude(s):
 
 
 def _align(s, window, **kw):
-    kw = {"velocity_sigma": s["sigma_v"], "gravity": G, **kw}
+    """The alignment on flight ``s`` with settings ``kw`` (GNSS noise: the flight's)."""
+    st = AlignmentSettings(window=window, **{"velocity_sigma": s["sigma_v"], **kw})
     return align_in_motion(s["t"], s["gyro"], s["accel"], s["tg"], s["vg"],
-                           _truth_attitude(s), window=window, **kw)
+                           _truth_attitude(s), settings=st, gravity=G)
 
 
 def test_gyro_bias_jacobian_matches_finite_differences():
@@ -88,11 +90,12 @@ def test_posterior_covariance_matches_monte_carlo():
                                b_a=rng.normal(0, sa, 3))
         C = _truth_attitude(s)
         start = alignment._rotation(rng.normal(0, att_sd)) @ C
+        st = AlignmentSettings(window=30.0, velocity_sigma=s["sigma_v"],
+                               gyro_noise=1e-3 / math.sqrt(100.0),
+                               accel_noise=0.02 / math.sqrt(100.0), attitude_sd=tuple(att_sd),
+                               gyro_bias_sd=sg, accel_bias_sd=sa)
         r = align_in_motion(s["t"], s["gyro"], s["accel"], s["tg"], s["vg"], start,
-                            window=30.0, velocity_sigma=s["sigma_v"], gravity=G,
-                            gyro_noise=1e-3 / math.sqrt(100.0),
-                            accel_noise=0.02 / math.sqrt(100.0), attitude_sd=tuple(att_sd),
-                            gyro_bias_sd=sg, accel_bias_sd=sa)
+                            settings=st, gravity=G)
         dC = r.attitude_start @ C.T            # small rotation, NED: (I + [δ×])
         d_att = np.array([dC[2, 1], dC[0, 2], dC[1, 0]])
         err = np.r_[d_att, r.gyro_bias - s["b_g"], r.accel_bias - s["b_a"]]
@@ -131,8 +134,10 @@ def test_straight_flight_leaves_the_horizontal_accel_bias_to_the_level_prior():
 def test_bad_input_is_refused(kw, msg):
     s = coordinated_flight(True, seed=2, duration=40.0)
     args = {"window": 30.0, "initial_attitude": _truth_attitude(s), **kw}
+    C = args.pop("initial_attitude")
     with pytest.raises(ValueError, match=msg):
-        align_in_motion(s["t"], s["gyro"], s["accel"], s["tg"], s["vg"], **args)
+        align_in_motion(s["t"], s["gyro"], s["accel"], s["tg"], s["vg"], C,
+                        settings=DEFAULT_ALIGNMENT.with_(**args))
 
 
 def test_nan_gyro_is_refused():
@@ -150,9 +155,10 @@ def test_heading_search_finds_an_unknown_heading():
     s = coordinated_flight(True, seed=11, duration=60.0)
     C = _truth_attitude(s)
     wrong = alignment._rotation(np.array([0.0, 0.0, math.radians(150.0)])) @ C
-    r = align_in_motion(s["t"], s["gyro"], s["accel"], s["tg"], s["vg"], wrong, window=50.0,
-                        velocity_sigma=s["sigma_v"], gravity=G, heading_search=12,
-                        attitude_sd=(math.radians(2.0), math.radians(2.0), math.pi))
+    st = AlignmentSettings(window=50.0, velocity_sigma=s["sigma_v"], heading_search=12,
+                           attitude_sd=(math.radians(2.0), math.radians(2.0), math.pi))
+    r = align_in_motion(s["t"], s["gyro"], s["accel"], s["tg"], s["vg"], wrong, settings=st,
+                        gravity=G)
     dC = r.attitude_start @ C.T
     yaw_err = math.degrees(math.atan2(dC[1, 0], dC[0, 0]))
     assert abs(yaw_err) < 1.0, yaw_err

@@ -22,9 +22,11 @@ from _synth import coordinated_flight
 
 from workbench.evaluation import metrics
 from workbench.estimators.double_deck.engine import (
+    CLOSED_DECK,
     estimate_double_deck,
     heading_observability,
 )
+from workbench.models.double_deck import AlignmentSettings
 from workbench.core.constants import normal_gravity
 
 G = 9.80665
@@ -36,8 +38,11 @@ def _flight(turns: bool, seed: int, **kw):
 
 
 def _run(s, **kw):
+    """The deck on flight ``s``; deck settings in ``kw`` change :data:`CLOSED_DECK`."""
+    deck = {k: kw.pop(k) for k in list(kw) if k in CLOSED_DECK.keys()}
     return estimate_double_deck(s["t"], s["gyro"], s["accel"], s["tg"], s["vg"], gravity=G,
-                                initial_down=s["down"][0], initial_north=s["north"], **kw)
+                                initial_down=s["down"][0], initial_north=s["north"],
+                                config=CLOSED_DECK.with_(**deck), **kw)
 
 
 def _sigma_b(s, tau=30.0, dtg=0.2):
@@ -130,9 +135,11 @@ def test_an_aligned_start_lowers_the_tilt():
         s = _flight(True, seed=seed)
         d, n = s["down"][0], s["north"]
         a = align_in_motion(s["t"], s["gyro"], s["accel"], s["tg"], s["vg"],
-                            np.stack([n, np.cross(d, n), d]), window=30.0, gravity=G,
-                            velocity_sigma=s["sigma_v"], gyro_noise=1e-3 / 10,
-                            accel_noise=0.02 / 10, gyro_bias_sd=math.radians(0.5))
+                            np.stack([n, np.cross(d, n), d]), gravity=G,
+                            settings=AlignmentSettings(
+                                window=30.0, velocity_sigma=s["sigma_v"],
+                                gyro_noise=1e-3 / 10, accel_noise=0.02 / 10,
+                                gyro_bias_sd=math.radians(0.5)))
         k = a.end_index
         r0 = _run(s)
         r1 = estimate_double_deck(s["t"][k:], s["gyro"][k:], s["accel"][k:], s["tg"], s["vg"],

@@ -33,7 +33,7 @@ from _synth import coordinated_flight
 from workbench.analysis import double_deck as dd
 from workbench.models import discretize
 from workbench.simulation import stats
-from workbench.estimators.double_deck.engine import estimate_double_deck
+from workbench.estimators.double_deck.engine import CLOSED_DECK, estimate_double_deck
 
 G = 9.80665
 RATE = 100.0
@@ -44,6 +44,25 @@ def _rel(a, b):
     return abs(a / b - 1.0)
 
 
+def _split(kw: dict) -> dict:
+    """``kw`` with its deck settings gathered into ``deck`` (changes of ``CLOSED_DECK``)."""
+    deck = {k: v for k, v in kw.items() if k in CLOSED_DECK.keys()}
+    return {**{k: v for k, v in kw.items() if k not in deck},
+            "deck": CLOSED_DECK.with_(**deck)}
+
+
+def _cov(**kw):
+    return dd.closed_deck_tilt_covariance(**_split(kw))
+
+
+def _freq(**kw):
+    return dd.closed_deck_tilt_variance_frequency(**_split(kw))
+
+
+def _hist(duration, **kw):
+    return dd.closed_deck_tilt_history(duration, **_split(kw))
+
+
 @pytest.mark.parametrize("filter, T, dtg, rate, tau_g", [
     ("paper3", 4.0, 0.2, 100.0, 60.0),
     ("paper3", 4.0, 0.2, 100.0, math.inf),
@@ -52,8 +71,8 @@ def _rel(a, b):
 ])
 def test_lyapunov_equals_frequency_integral(filter, T, dtg, rate, tau_g):
     kw = dict(filter=filter, T=T, dtg=dtg, imu_rate_hz=rate, calibration_tau=tau_g, **NOISE)
-    c = dd.closed_deck_tilt_covariance(heading_accel=math.inf, **kw)
-    f = dd.closed_deck_tilt_variance_frequency(**kw)
+    c = _cov(heading_accel=math.inf, **kw)
+    f = _freq(**kw)
     for s in dd.SOURCES:
         assert _rel(f[s], getattr(c, s)) < 1e-6, (s, f[s], getattr(c, s))
     assert _rel(f["variance"], c.variance) < 1e-6
@@ -67,7 +86,7 @@ def test_complementary_form_without_gyro_calibration():
     """κ_g = 0: the tilt error at the fixes is e = F v − (1 − FH) y with y a random walk,
     σ² = (1/π)∫_0^π |F|² γ_AV + |1 − FH|² S_gΔt/|1 − z⁻¹|² dω (F from the SOS here)."""
     dtg, M = 0.2, 20
-    c = dd.closed_deck_tilt_covariance(dtg=dtg, imu_rate_hz=RATE, calibration_tau=math.inf,
+    c = _cov(dtg=dtg, imu_rate_hz=RATE, calibration_tau=math.inf,
                                        heading_accel=math.inf, **NOISE)
     sos = discretize.compensation_sos("paper3", 4.0, dtg)
     w = np.linspace(1e-9, math.pi, 2**17 + 1)
@@ -95,7 +114,7 @@ def test_continuous_limit_of_the_paper_filter():
     for name, (kw, closed) in cases.items():
         err = {}
         for dt in (0.04, 0.01):
-            c = dd.closed_deck_tilt_covariance(T=T, dtg=dt, imu_rate_hz=1000.0,
+            c = _cov(T=T, dtg=dt, imu_rate_hz=1000.0,
                                                calibration_tau=math.inf,
                                                heading_accel=math.inf, **kw)
             err[dt] = _rel(getattr(c, name), closed(dt))
@@ -104,16 +123,16 @@ def test_continuous_limit_of_the_paper_filter():
 
 
 def test_gyro_part_scales_with_the_psd_and_a_longer_T_lowers_the_gnss_part():
-    a = dd.closed_deck_tilt_covariance(heading_accel=math.inf, **NOISE)
-    b = dd.closed_deck_tilt_covariance(heading_accel=math.inf,
+    a = _cov(heading_accel=math.inf, **NOISE)
+    b = _cov(heading_accel=math.inf,
                                        **{**NOISE, "gyro_psd": 3 * NOISE["gyro_psd"]})
     assert b.gyro == pytest.approx(3 * a.gyro, rel=1e-9)
     assert b.gnss_velocity == pytest.approx(a.gnss_velocity, rel=1e-9)
-    slow = dd.closed_deck_tilt_covariance(T=8.0, heading_accel=math.inf, **NOISE)
+    slow = _cov(T=8.0, heading_accel=math.inf, **NOISE)
     assert slow.gnss_velocity < 0.25 * a.gnss_velocity        # ~(4/8)³ in the continuous limit
     assert slow.accel < a.accel and slow.gyro > a.gyro
     # the gyro-bias channel (proportional feedback of ŷ on the frame's rate) is in the model
-    off = dd.closed_deck_tilt_covariance(calibration_tau=math.inf, heading_accel=math.inf,
+    off = _cov(calibration_tau=math.inf, heading_accel=math.inf,
                                          **NOISE)
     assert off.gyro != pytest.approx(a.gyro, rel=1e-3)
 
@@ -143,12 +162,12 @@ def test_heading_weight_statistics_against_sampling():
 
 def test_history_converges_without_heading_weight_and_grows_with_it():
     kw = dict(**NOISE)
-    st = dd.closed_deck_tilt_covariance(**kw)
-    h0 = dd.closed_deck_tilt_history(400.0, heading_accel=math.inf, **kw)
+    st = _cov(**kw)
+    h0 = _hist(400.0, heading_accel=math.inf, **kw)
     assert _rel(h0.variance[-1], st.variance) < 1e-6
     assert _rel(h0.variance_at_fixes[-1], st.variance_at_fixes) < 1e-6
     assert np.all(h0.accel_bias_variance == 0.0)
-    h = dd.closed_deck_tilt_history(600.0, **kw)
+    h = _hist(600.0, **kw)
     assert st.heading_weight == pytest.approx(dd.heading_weight_statistics(0.05, 0.2, 2.0).mean)
     late = h.time > 400.0
     slope = np.polyfit(h.time[late], h.variance[late], 1)[0]
@@ -167,12 +186,12 @@ def test_history_converges_without_heading_weight_and_grows_with_it():
 ])
 def test_bad_input_is_refused(kw, msg):
     with pytest.raises(ValueError, match=msg):
-        dd.closed_deck_tilt_covariance(**kw)
+        _cov(**kw)
 
 
 def test_history_refuses_a_duration_below_one_fix():
     with pytest.raises(ValueError, match="shorter than one GNSS period"):
-        dd.closed_deck_tilt_history(0.1, **NOISE)
+        _hist(0.1, **NOISE)
 
 
 # --------------------------------------------------------------------------- Monte Carlo
@@ -191,7 +210,8 @@ def _monte_carlo(runs: int, duration: float, seed0: int, **kw):
                                b_a=(0.0, 0.0, 0.0), b_g=(0.0, 0.0, 0.0))
         res = estimate_double_deck(s["t"], s["gyro"], s["accel"], s["tg"], s["vg"],
                                    gravity=G, initial_down=s["down"][0],
-                                   initial_north=s["north"], gyro_bias=np.zeros(3), **kw)
+                                   initial_north=s["north"], gyro_bias=np.zeros(3),
+                                   config=CLOSED_DECK.with_(**kw))
         e = (res.down - s["down"])[:, :2].T
         acc.add(e[:, s["t"] >= T0])
         late.add(e[:, s["t"] >= duration - 100.0])
@@ -204,9 +224,9 @@ def test_monte_carlo_matches_the_steady_state_covariance():
     after the transient; its MC mean square against ``closed_deck_tilt_covariance``."""
     runs, duration = 96, 300.0
     kw = dict(heading_accel=1e4)
-    c = dd.closed_deck_tilt_covariance(**kw, **NOISE)
+    c = _cov(**kw, **NOISE)
     assert c.tilt_variance_rate * duration < 1e-3 * c.variance
-    h = dd.closed_deck_tilt_history(duration, **kw, **NOISE)
+    h = _hist(duration, **kw, **NOISE)
     win = (h.time >= T0) & (h.time < duration)
     assert _rel(h.variance[win].mean(), c.variance) < 5e-3
     acc, _, _ = _monte_carlo(runs, duration, 5000, **kw)
@@ -224,14 +244,14 @@ def test_monte_carlo_matches_the_history_with_the_heading_weight():
     ``closed_deck_tilt_history`` (tilt over the window, N_eff from the data; the bias at the
     end, 2·runs independent values), and well above the w = 0 steady state late on."""
     runs, duration = 128, 400.0
-    h = dd.closed_deck_tilt_history(duration, **NOISE)
+    h = _hist(duration, **NOISE)
     win = (h.time >= T0) & (h.time < duration)
     lwin = (h.time >= duration - 100.0) & (h.time < duration)
     acc, late, b_end = _monte_carlo(runs, duration, 7000)
     tilt = stats.rms_check(acc.rms(), math.sqrt(h.variance[win].mean()), acc.n_eff(), k=3.0)
     bias = stats.rms_check(math.sqrt(np.mean(b_end**2)),
                            math.sqrt(h.accel_bias_variance[lwin][-1]), b_end.size, k=3.0)
-    st = dd.closed_deck_tilt_covariance(**NOISE)
+    st = _cov(**NOISE)
     _, hi = stats.rms_bounds(st.rms, late.n_eff(), k=3.0)
     print(f"with heading weight: MC/prediction tilt variance {tilt.ratio**2:.4f} "
           f"(N_eff {tilt.n_eff:.0f}), accel-bias variance {bias.ratio**2:.4f} (N {b_end.size}); "
@@ -243,10 +263,11 @@ def test_monte_carlo_matches_the_history_with_the_heading_weight():
 
 # --------------------------------------------------------------------------- one record
 def test_the_analysis_describes_exactly_the_replayed_deck():
-    """The covariance analysis, the engine and the replay take the same settings: every deck
-    parameter of the analysis functions and of ``estimate_double_deck`` defaults to the
-    replay's ``DD_CLOSED``, which the replay unpacks into the engine; and the analysis at
-    its defaults equals the analysis given ``DD_CLOSED`` explicitly."""
+    """The covariance analysis, the engine and the replay take the same settings: the deck
+    record of the analysis functions (``deck``) and of ``estimate_double_deck``
+    (``config``) defaults to the replay's ``DD_CLOSED``, which the replay hands to the
+    engine; and the analysis at its defaults equals the analysis given ``DD_CLOSED``
+    explicitly."""
     import inspect
 
     from workbench.evaluation.replay.settings import DD_CLOSED
@@ -256,15 +277,14 @@ def test_the_analysis_describes_exactly_the_replayed_deck():
     names = list(DD_CLOSED.keys())
     assert DD_CLOSED.as_dict() == {**DD_CLOSED}
     engine = inspect.signature(estimate_double_deck).parameters
-    assert {k: engine[k].default for k in names} == DD_CLOSED.as_dict()
+    assert engine["config"].default is DD_CLOSED
+    assert not set(names) & set(engine), "deck settings are the record's, not keywords"
     for fn in (dd.closed_deck_tilt_covariance, dd.closed_deck_tilt_history,
                dd.closed_deck_tilt_variance_frequency):
         p = inspect.signature(fn).parameters
-        shared = [k for k in names if k in p]
-        assert {"filter", "T", "calibration_tau"} <= set(shared), fn.__name__
-        assert {k: p[k].default for k in shared} == {k: DD_CLOSED[k] for k in shared}, fn
-    kw = {k: DD_CLOSED[k] for k in ("filter", "T", "calibration_tau", "accel_bias_tau",
-                                    "accel_mean_tau", "heading_accel")}
+        assert p["deck"].default is DD_CLOSED, fn.__name__
+        assert not set(names) & set(p), fn.__name__
+    same = DoubleDeckConfig(**DD_CLOSED.as_dict())
     assert dd.closed_deck_tilt_covariance(**NOISE).variance == \
-        dd.closed_deck_tilt_covariance(**kw, **NOISE).variance
+        dd.closed_deck_tilt_covariance(deck=same, **NOISE).variance
     assert DD_CLOSED.calibration_tau == 45.0

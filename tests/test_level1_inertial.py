@@ -17,6 +17,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import warnings
 
 import numpy as np
@@ -160,7 +162,18 @@ def test_broad_turning_while_accelerated_beats_the_body_frame_scheme(data_dir, t
 
 
 # ------------------------------------------------------------------ the whole scheme in frame I
-from workbench.estimators.level1.inertial import estimate_inertial_scheme  # noqa: E402
+from workbench.estimators.level1.inertial import (  # noqa: E402
+    SchemeSettings,
+    estimate_inertial_scheme,
+)
+
+
+def _scheme(t, gyro, accel, **kw):
+    """``estimate_inertial_scheme`` with the settings of :class:`SchemeSettings` in ``kw``
+    gathered into its record (the rest passed as they are)."""
+    names = {f.name for f in dataclasses.fields(SchemeSettings)}
+    st = SchemeSettings(**{k: kw.pop(k) for k in list(kw) if k in names})
+    return estimate_inertial_scheme(t, gyro, accel, scheme=st, **kw)
 
 
 def test_scheme_without_calibration_or_turns_is_the_formula():
@@ -171,7 +184,7 @@ def test_scheme_without_calibration_or_turns_is_the_formula():
     f = -G * d + rng.normal(0.0, 0.3, (n, 3))
     g = np.array([0.3, -0.5, 1.0]) + rng.normal(0.0, 0.01, (n, 3))   # turning all the time
     a = estimate_inertial(t, g, f, T=1.5)
-    b, bias, turning = estimate_inertial_scheme(t, g, f, T=1.5)
+    b, bias, turning = _scheme(t, g, f, T=1.5)
     np.testing.assert_allclose(b, a, rtol=0, atol=1e-9)
     assert not turning.any() and np.all(bias == 0.0)
 
@@ -185,7 +198,7 @@ def test_calibration_converges_to_the_bias_across_the_vertical():
     b = np.deg2rad([0.5, -0.3, 0.2])
     g = b + rng.normal(0.0, 1e-3, (n, 3))
     f = -G * d + rng.normal(0.0, 0.05, (n, 3))
-    down, bias, _ = estimate_inertial_scheme(t, g, f, T=1.0, calibration_tau=tau)
+    down, bias, _ = _scheme(t, g, f, T=1.0, calibration_tau=tau)
     b_perp = b - (b @ d) * d
     tail = bias[-3000:].mean(0)
     np.testing.assert_allclose(tail, b_perp, rtol=0, atol=np.deg2rad(0.01))
@@ -204,7 +217,7 @@ def test_turn_disconnection_holds_the_vertical_through_a_coordinated_turn():
     f = np.column_stack([np.zeros(n), ac, -G * np.ones(n)])
     gyro = np.column_stack([np.zeros(n), np.zeros(n), rate])
     plain = estimate_inertial(t, gyro, f, T=T)
-    down, _, turning = estimate_inertial_scheme(t, gyro, f, T=T,
+    down, _, turning = _scheme(t, gyro, f, T=T,
                                                 turn_threshold=np.deg2rad(10.0))
     err = lambda x: np.degrees(np.arccos(np.clip(x[:, 2], -1, 1)))   # noqa: E731
     in_turn = (t > 12.0) & (t < 30.0)
@@ -216,9 +229,9 @@ def test_turn_disconnection_holds_the_vertical_through_a_coordinated_turn():
 def test_scheme_bad_options_name_the_field():
     t, g, f = np.arange(4) * 0.01, np.zeros((4, 3)), np.tile([0.0, 0.0, -G], (4, 1))
     with pytest.raises(ValueError, match="calibration_tau"):
-        estimate_inertial_scheme(t, g, f, calibration_tau=0.0)
+        _scheme(t, g, f, calibration_tau=0.0)
     with pytest.raises(ValueError, match="turn_threshold"):
-        estimate_inertial_scheme(t, g, f, turn_threshold=-1.0)
+        _scheme(t, g, f, turn_threshold=-1.0)
 
 
 def test_navego_turns_need_the_disconnection_in_frame_I_too(data_dir):

@@ -13,14 +13,28 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from workbench.estimators.level1.inertial import estimate_inertial_scheme, scheme_parameters
+from workbench.estimators.level1.inertial import (
+    SchemeSettings,
+    estimate_inertial_scheme,
+    scheme_parameters,
+)
 
 G = 9.80665
 DT = 0.005
+
+
+def _scheme(t, gyro, accel, **kw):
+    """``estimate_inertial_scheme`` with the settings of :class:`SchemeSettings` in ``kw``
+    gathered into its record (the rest passed as they are)."""
+    names = {f.name for f in dataclasses.fields(SchemeSettings)}
+    st = SchemeSettings(**{k: kw.pop(k) for k in list(kw) if k in names})
+    return estimate_inertial_scheme(t, gyro, accel, scheme=st, **kw)
 
 
 def _yaw_profile(segments):
@@ -41,7 +55,7 @@ def test_hysteresis_keeps_the_cut_between_release_and_threshold():
     """20 deg/s (above 10), then 7 deg/s (between release 5 and threshold 10), then 2 deg/s."""
     t, gyro, f = _yaw_profile([(5.0, 0.0), (5.0, 20.0), (5.0, 7.0), (5.0, 2.0)])
     thr, rel = np.deg2rad(10.0), np.deg2rad(5.0)
-    _, _, cut = estimate_inertial_scheme(t, gyro, f, turn_threshold=thr, turn_release=rel)
+    _, _, cut = _scheme(t, gyro, f, turn_threshold=thr, turn_release=rel)
     k = np.arange(t.size)
     n5 = int(round(5.0 / DT))
     # the raw rate of sample k (calibrated, about the last vertical = +z) decides sample k
@@ -49,7 +63,7 @@ def test_hysteresis_keeps_the_cut_between_release_and_threshold():
     assert cut[(k >= n5) & (k < 3 * n5)].all()
     assert not cut[k >= 3 * n5].any()
     # without hysteresis the 7 deg/s segment reconnects
-    _, _, cut0 = estimate_inertial_scheme(t, gyro, f, turn_threshold=thr)
+    _, _, cut0 = _scheme(t, gyro, f, turn_threshold=thr)
     assert cut0[(k >= n5) & (k < 2 * n5)].all() and not cut0[k >= 2 * n5].any()
 
 
@@ -57,7 +71,7 @@ def test_turn_lowpass_cuts_and_reconnects_at_the_predicted_samples():
     tau, r1, r2 = 0.5, 20.0, 1.0
     thr, rel = np.deg2rad(10.0), np.deg2rad(5.0)
     t, gyro, f = _yaw_profile([(5.0, 0.0), (5.0, r1), (5.0, r2)])
-    _, _, cut = estimate_inertial_scheme(t, gyro, f, turn_threshold=thr, turn_release=rel,
+    _, _, cut = _scheme(t, gyro, f, turn_threshold=thr, turn_release=rel,
                                          turn_tau=tau)
     beta = -np.expm1(-DT / tau)
     n5 = int(round(5.0 / DT))
@@ -95,8 +109,8 @@ def test_gate_cuts_a_constant_acceleration_and_the_estimate_follows_the_gyros():
     t, gyro, f, truth, acc = _accelerated_roll()
     kw = dict(T=1.0, calibration_tau=20.0, accel_gate=1.0, angle_gate=np.deg2rad(20.0),
               gate_tau=0.05)
-    down, bias, cut = estimate_inertial_scheme(t, gyro, f, **kw)
-    plain, _, _ = estimate_inertial_scheme(t, gyro, f, T=1.0, calibration_tau=20.0)
+    down, bias, cut = _scheme(t, gyro, f, **kw)
+    plain, _, _ = _scheme(t, gyro, f, T=1.0, calibration_tau=20.0)
     runs = _runs(cut)
     assert len(runs) == 1
     k0, k1 = runs[0]
@@ -128,7 +142,7 @@ def test_gate_cuts_a_constant_acceleration_and_the_estimate_follows_the_gyros():
 def test_gate_timeout_reconnects_after_timeout_s_with_calibration_frozen():
     t, gyro, f, _, acc = _accelerated_roll(roll_dps=0.0)
     kw = dict(T=1.0, calibration_tau=20.0, accel_gate=1.0, gate_timeout=1.0)
-    _, bias, cut = estimate_inertial_scheme(t, gyro, f, **kw)
+    _, bias, cut = _scheme(t, gyro, f, **kw)
     runs = _runs(cut)
     assert len(runs) == 1
     k0, k1 = runs[0]
@@ -151,8 +165,8 @@ def test_a_gate_that_never_fires_changes_nothing_bit_for_bit():
     f = f + rng.normal(0.0, 0.2, f.shape)
     kw = dict(T=1.0, calibration_tau=20.0, turn_threshold=np.deg2rad(10.0),
               turn_release=np.deg2rad(5.0), turn_tau=0.5)
-    ref = estimate_inertial_scheme(t, gyro, f, **kw)
-    gated = estimate_inertial_scheme(t, gyro, f, accel_gate=1e6, angle_gate=3.14,
+    ref = _scheme(t, gyro, f, **kw)
+    gated = _scheme(t, gyro, f, accel_gate=1e6, angle_gate=3.14,
                                      gate_timeout=1.0, gate_tau=0.05, **kw)
     for a, b in zip(ref, gated, strict=True):
         np.testing.assert_array_equal(a, b)
@@ -172,7 +186,7 @@ def test_bad_gate_options_name_the_field(kw, needle):
         scheme_parameters(DT, **kw)
     t, g, f = np.arange(4) * DT, np.zeros((4, 3)), np.tile([0.0, 0.0, -G], (4, 1))
     with pytest.raises(ValueError, match=needle):
-        estimate_inertial_scheme(t, g, f, **kw)
+        _scheme(t, g, f, **kw)
 
 
 def test_scheme_parameters_are_the_discrete_coefficients():

@@ -8,10 +8,10 @@ in ``I``, ``x_AV = R̂ ā_n − f̄_I`` with ``ā_n = (V_j − V_{j−1})/Δt`` 
 trapezoidal mean over the interval of ``C_Ib (f_b − b̂_a)``; first-order channels
 (``κ = 1 − e^{−Δt/τ}``) for the gyro bias, the accelerometer bias and heading.
 
-Every function's deck settings (filter, T and the channels' time constants) default
-to :data:`workbench.models.double_deck.CLOSED_DECK`, the record the replay runs
-as ``double_deck`` and the engine's own defaults: the analysis describes the deck
-whose flight figures it explains.
+Every function takes the deck's settings as one record, ``deck`` (filter, T and the
+channels' time constants), by default :data:`workbench.models.double_deck.CLOSED_DECK`,
+the record the replay runs as ``double_deck`` and the engine's own default: the analysis
+describes the deck whose flight figures it explains.
 
 Model
 -----
@@ -124,6 +124,7 @@ import scipy.linalg
 from workbench.core.constants import G0
 from workbench.core.validate import nonnegative, positive
 from workbench.models.double_deck import CLOSED_DECK as _DD
+from workbench.models.double_deck import DoubleDeckConfig
 from workbench.models import discretize
 
 __all__ = [
@@ -277,18 +278,20 @@ class _Setup:
     hw: HeadingWeightStatistics
 
 
-def _setup(filter, T, dtg, imu_rate_hz, gyro_psd, accel_psd, sigma_v, gravity,
-           calibration_tau, accel_bias_tau, accel_mean_tau, heading_accel) -> _Setup:
+def _setup(deck: DoubleDeckConfig, dtg, imu_rate_hz, gyro_psd, accel_psd, sigma_v,
+           gravity) -> _Setup:
+    if not isinstance(deck, DoubleDeckConfig):
+        raise TypeError(f"deck must be a DoubleDeckConfig, got {type(deck).__name__}")
     dt = positive("dtg", dtg)
     f = positive("imu_rate_hz", imu_rate_hz)
     M = max(1, int(round(f * dt)))
-    sos = np.asarray(discretize.compensation_sos(filter, positive("T", T), dt), float)
+    sos = np.asarray(discretize.compensation_sos(deck.filter, positive("T", deck.T), dt), float)
     sv = nonnegative("sigma_v", sigma_v)
-    hw = heading_weight_statistics(sv, dt, heading_accel)
+    hw = heading_weight_statistics(sv, dt, deck.heading_accel)
     return _Setup(sos, dt, M, positive("gravity", gravity),
-                  _rate("calibration_tau", calibration_tau, dt),
-                  _rate("accel_bias_tau", accel_bias_tau, dt),
-                  _rate("accel_mean_tau", accel_mean_tau, dt),
+                  _rate("calibration_tau", deck.calibration_tau, dt),
+                  _rate("accel_bias_tau", deck.accel_bias_tau, dt),
+                  _rate("accel_mean_tau", deck.accel_mean_tau, dt),
                   nonnegative("gyro_psd", gyro_psd), nonnegative("accel_psd", accel_psd) * f,
                   sv, hw)
 
@@ -433,13 +436,9 @@ class ClosedDeckTiltCovariance:
     dt: float
 
 
-def closed_deck_tilt_covariance(filter: str = _DD.filter, T: float = _DD.T, dtg: float = 0.2,
-                                imu_rate_hz: float = 100.0, *, gyro_psd: float,
-                                accel_psd: float, sigma_v: float, gravity: float = G0,
-                                calibration_tau: float = _DD.calibration_tau,
-                                accel_bias_tau: float = _DD.accel_bias_tau,
-                                accel_mean_tau: float = _DD.accel_mean_tau,
-                                heading_accel: float = _DD.heading_accel,
+def closed_deck_tilt_covariance(dtg: float = 0.2, imu_rate_hz: float = 100.0, *,
+                                gyro_psd: float, accel_psd: float, sigma_v: float,
+                                gravity: float = G0, deck: DoubleDeckConfig = _DD,
                                 ) -> ClosedDeckTiltCovariance:
     """Steady-state tilt error covariance of the closed double deck (module docstring).
 
@@ -455,8 +454,6 @@ def closed_deck_tilt_covariance(filter: str = _DD.filter, T: float = _DD.T, dtg:
 
     Parameters
     ----------
-    filter, T : str, float
-        Compensation filter ``F(p)`` and its time constant (s).
     dtg : float
         GNSS period ``Δt`` (s).
     imu_rate_hz : float
@@ -469,12 +466,16 @@ def closed_deck_tilt_covariance(filter: str = _DD.filter, T: float = _DD.T, dtg:
         GNSS velocity noise per fix and axis (m/s), white.
     gravity : float
         ``g`` (m/s²).
-    calibration_tau, accel_bias_tau, accel_mean_tau : float
-        Time constants (s) of the gyro-bias channel, the accelerometer-bias channel and
-        its slow mean, as :func:`~workbench.estimators.double_deck.engine.estimate_double_deck`
-        (``inf`` switches a channel off).
-    heading_accel : float
-        ``a_0`` (m/s²) of the heading weight (``inf``: ``w ≡ 0``).
+    deck : DoubleDeckConfig
+        The deck's settings, as
+        :func:`~workbench.estimators.double_deck.engine.estimate_double_deck` takes them
+        (:data:`~workbench.models.double_deck.CLOSED_DECK` by default): the compensation
+        filter ``F(p)`` and its time constant ``T`` (s); the time constants (s) of the
+        gyro-bias channel ``calibration_tau``, the accelerometer-bias channel
+        ``accel_bias_tau`` and its slow mean ``accel_mean_tau`` (``inf`` switches a
+        channel off); ``heading_accel``, ``a_0`` (m/s²) of the heading weight (``inf``:
+        ``w ≡ 0``), e.g. ``CLOSED_DECK.with_(heading_accel=math.inf)``.  The heading
+        gain and the stale-heading hold are not in the model.
 
     Returns
     -------
@@ -485,12 +486,12 @@ def closed_deck_tilt_covariance(filter: str = _DD.filter, T: float = _DD.T, dtg:
     ValueError
         Non-positive periods, rates or time constants, negative noise, an unstable loop.
     """
-    st = _setup(filter, T, dtg, imu_rate_hz, gyro_psd, accel_psd, sigma_v, gravity,
-                calibration_tau, accel_bias_tau, accel_mean_tau, heading_accel)
+    st = _setup(deck, dtg, imu_rate_hz, gyro_psd, accel_psd, sigma_v, gravity)
     m = _model(st, heading=False)
     A, B = m["A"], m["B"]
     if np.max(np.abs(np.linalg.eigvals(A))) >= 1.0:
-        raise ValueError(f"the loop of {filter!r} at T={T!r} s, dtg={dtg!r} s is not stable")
+        raise ValueError(f"the loop of {deck.filter!r} at T={deck.T!r} s, dtg={dtg!r} s is "
+                         f"not stable")
     parts, fix = {}, 0.0
     Ptot = np.zeros_like(A)
     for s in SOURCES:
@@ -534,11 +535,9 @@ def _freq_response(sos: np.ndarray, w: np.ndarray) -> np.ndarray:
     return F
 
 
-def closed_deck_tilt_variance_frequency(filter: str = _DD.filter, T: float = _DD.T,
-                                        dtg: float = 0.2, imu_rate_hz: float = 100.0, *,
+def closed_deck_tilt_variance_frequency(dtg: float = 0.2, imu_rate_hz: float = 100.0, *,
                                         gyro_psd: float, accel_psd: float, sigma_v: float,
-                                        gravity: float = G0,
-                                        calibration_tau: float = _DD.calibration_tau,
+                                        gravity: float = G0, deck: DoubleDeckConfig = _DD,
                                         ) -> dict[str, float]:
     """The ``w = 0`` tilt variance per source from the transfer functions on the unit circle.
 
@@ -557,8 +556,6 @@ def closed_deck_tilt_variance_frequency(filter: str = _DD.filter, T: float = _DD
 
     Parameters
     ----------
-    filter, T : str, float
-        Compensation filter ``F(p)`` and its time constant (s).
     dtg : float
         GNSS period ``Δt`` (s).
     imu_rate_hz : float
@@ -571,8 +568,10 @@ def closed_deck_tilt_variance_frequency(filter: str = _DD.filter, T: float = _DD
         GNSS velocity noise per fix and axis (m/s), white.
     gravity : float
         ``g`` (m/s²).
-    calibration_tau : float
-        Time constant (s) of the gyro-bias channel (``inf``: off).
+    deck : DoubleDeckConfig
+        The deck's settings (:data:`~workbench.models.double_deck.CLOSED_DECK` by default);
+        this ``w = 0`` form reads its filter ``F(p)``, ``T`` (s) and the gyro-bias
+        channel's ``calibration_tau`` (s, ``inf``: off).
 
     Returns
     -------
@@ -581,8 +580,9 @@ def closed_deck_tilt_variance_frequency(filter: str = _DD.filter, T: float = _DD
         :attr:`ClosedDeckTiltCovariance.variance`), ``variance`` (their sum) and
         ``variance_at_fixes``.
     """
-    st = _setup(filter, T, dtg, imu_rate_hz, gyro_psd, accel_psd, sigma_v, gravity,
-                calibration_tau, _DD.accel_bias_tau, _DD.accel_mean_tau, math.inf)
+    st = _setup(deck.with_(accel_bias_tau=_DD.accel_bias_tau, accel_mean_tau=_DD.accel_mean_tau,
+                           heading_accel=math.inf),
+                dtg, imu_rate_hz, gyro_psd, accel_psd, sigma_v, gravity)
     g, M, dt, kg = st.g, st.M, st.dt, st.kg
     sub = np.arange(M) / M * dt
     s1, s2 = float(sub.mean()), float((sub**2).mean())
@@ -649,14 +649,10 @@ class ClosedDeckTiltHistory:
     accel_bias_variance: np.ndarray
 
 
-def closed_deck_tilt_history(duration: float, filter: str = _DD.filter, T: float = _DD.T,
-                             dtg: float = 0.2, imu_rate_hz: float = 100.0, *,
+def closed_deck_tilt_history(duration: float, dtg: float = 0.2, imu_rate_hz: float = 100.0, *,
                              gyro_psd: float, accel_psd: float, sigma_v: float,
                              gravity: float = G0,
-                             calibration_tau: float = _DD.calibration_tau,
-                             accel_bias_tau: float = _DD.accel_bias_tau,
-                             accel_mean_tau: float = _DD.accel_mean_tau,
-                             heading_accel: float = _DD.heading_accel) -> ClosedDeckTiltHistory:
+                             deck: DoubleDeckConfig = _DD) -> ClosedDeckTiltHistory:
     """Mean-square tilt error at every fix of a straight flight started from the truth.
 
     The full linearised loop (with the statistically linearised heading weight and the
@@ -669,8 +665,6 @@ def closed_deck_tilt_history(duration: float, filter: str = _DD.filter, T: float
     ----------
     duration : float
         Flight time (s); ``floor(duration/Δt)`` fixes after the start.
-    filter, T : str, float
-        Compensation filter ``F(p)`` and its time constant (s).
     dtg : float
         GNSS period ``Δt`` (s).
     imu_rate_hz : float
@@ -683,19 +677,22 @@ def closed_deck_tilt_history(duration: float, filter: str = _DD.filter, T: float
         GNSS velocity noise per fix and axis (m/s), white.
     gravity : float
         ``g`` (m/s²).
-    calibration_tau, accel_bias_tau, accel_mean_tau : float
-        Time constants (s) of the gyro-bias channel, the accelerometer-bias channel and
-        its slow mean, as :func:`~workbench.estimators.double_deck.engine.estimate_double_deck`
-        (``inf`` switches a channel off).
-    heading_accel : float
-        ``a_0`` (m/s²) of the heading weight (``inf``: ``w ≡ 0``).
+    deck : DoubleDeckConfig
+        The deck's settings, as
+        :func:`~workbench.estimators.double_deck.engine.estimate_double_deck` takes them
+        (:data:`~workbench.models.double_deck.CLOSED_DECK` by default): the compensation
+        filter ``F(p)`` and its time constant ``T`` (s); the time constants (s) of the
+        gyro-bias channel ``calibration_tau``, the accelerometer-bias channel
+        ``accel_bias_tau`` and its slow mean ``accel_mean_tau`` (``inf`` switches a
+        channel off); ``heading_accel``, ``a_0`` (m/s²) of the heading weight (``inf``:
+        ``w ≡ 0``), e.g. ``CLOSED_DECK.with_(heading_accel=math.inf)``.  The heading
+        gain and the stale-heading hold are not in the model.
 
     Returns
     -------
     ClosedDeckTiltHistory
     """
-    st = _setup(filter, T, dtg, imu_rate_hz, gyro_psd, accel_psd, sigma_v, gravity,
-                calibration_tau, accel_bias_tau, accel_mean_tau, heading_accel)
+    st = _setup(deck, dtg, imu_rate_hz, gyro_psd, accel_psd, sigma_v, gravity)
     nsteps = int(positive("duration", duration) // st.dt)
     if nsteps < 1:
         raise ValueError(f"duration {duration!r} s is shorter than one GNSS period {st.dt} s")

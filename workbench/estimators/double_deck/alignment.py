@@ -65,8 +65,10 @@ from workbench.core import geometry as kin
 from workbench.core.constants import EARTH_RATE, G0
 from workbench.core.kernels import coning_step, dcm
 from workbench.core.validate import finite_array, positive
+from workbench.models.double_deck import DEFAULT_ALIGNMENT, AlignmentSettings
 
-__all__ = ["AlignmentResult", "align_in_motion", "compile_kernels", "EARTH_RATE", "STATE_NAMES"]
+__all__ = ["AlignmentResult", "AlignmentSettings", "DEFAULT_ALIGNMENT", "align_in_motion",
+           "compile_kernels", "EARTH_RATE", "STATE_NAMES"]
 
 #: Names of the 12 unknowns, in the order of :attr:`AlignmentResult.covariance`.
 STATE_NAMES = ("attitude_n", "attitude_e", "attitude_d", "gyro_bias_x", "gyro_bias_y",
@@ -255,16 +257,10 @@ def _validated(t, gyro, accel, gnss_time, gnss_velocity_ned, initial_attitude, w
 
 def align_in_motion(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
                     gnss_time: np.ndarray, gnss_velocity_ned: np.ndarray,
-                    initial_attitude: np.ndarray, *, window: float = 30.0,
+                    initial_attitude: np.ndarray, *,
+                    settings: AlignmentSettings = DEFAULT_ALIGNMENT,
                     latitude: float | None = None, gravity: float = G0,
-                    velocity_sigma: float = 0.05, gyro_noise: float = 0.0,
-                    accel_noise: float = 0.0,
-                    attitude_sd: tuple[float, float, float] = (math.radians(1.0),
-                                                              math.radians(1.0),
-                                                              math.radians(2.0)),
-                    gyro_bias_sd: float = math.radians(3.0), accel_bias_sd: float = 0.5,
-                    gyro_bias: np.ndarray | None = None, max_iterations: int = 8,
-                    heading_search: int = 0) -> AlignmentResult:
+                    gyro_bias: np.ndarray | None = None) -> AlignmentResult:
     """Velocity-matching alignment and bias calibration over ``[t[0], t[0] + window]``.
 
     Parameters
@@ -279,31 +275,28 @@ def align_in_motion(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
         GNSS velocity (m/s, NED).
     initial_attitude : ndarray, shape (3, 3)
         A-priori ``C_nb`` at ``t[0]`` (prior mean of the attitude).
-    window : float
-        Length of the fit ``W`` (s).
+    settings : AlignmentSettings
+        The fit's settings (:class:`~workbench.models.double_deck.AlignmentSettings`,
+        :data:`DEFAULT_ALIGNMENT` by default; change some with
+        ``DEFAULT_ALIGNMENT.with_(window=50.0)``): the window ``W`` (s); the GNSS
+        velocity noise ``velocity_sigma`` (m/s per fix and axis); the white-noise
+        densities ``gyro_noise`` ``N_g`` (rad/s/√Hz) and ``accel_noise`` ``N_a``
+        (m/s²/√Hz), two-sided PSD ``S = N²`` (0: not modelled); the prior SDs
+        ``attitude_sd`` (rad, about north, east and down), ``gyro_bias_sd`` (rad/s,
+        about ``gyro_bias``) and ``accel_bias_sd`` (m/s², about zero);
+        ``max_iterations``, the Gauss–Newton iterations per stage at most; and
+        ``heading_search``: 0, the heading of ``initial_attitude`` is the prior mean
+        (``attitude_sd[2]``); N > 0, the heading is unknown — N trial headings, evenly
+        spaced about NED down, are fitted on every 5th fix without an azimuth prior,
+        and the least-cost one is refined on all fixes (azimuth prior 30° about it).
+        Heading is observable only under horizontal acceleration in the window;
+        without it the trials tie.
     latitude : float, optional
         Geodetic latitude (rad) for the Earth rate and Coriolis terms (None: omitted).
     gravity : float
         Gravity magnitude (m/s²).
-    velocity_sigma : float
-        One-sigma white GNSS velocity error per fix and axis (m/s).
-    gyro_noise, accel_noise : float
-        White-noise densities ``N_g`` (rad/s/√Hz) and ``N_a`` (m/s²/√Hz); two-sided
-        PSD ``S = N²`` (0: not modelled).
-    attitude_sd : tuple of 3 floats
-        Prior SDs (rad) of the initial attitude about north, east and down.
-    gyro_bias_sd, accel_bias_sd : float
-        Prior SDs of the biases (rad/s, m/s²) about ``gyro_bias`` and zero.
     gyro_bias : ndarray, shape (3,), optional
         Prior mean of the gyro bias (rad/s), e.g. from an initial rest.
-    max_iterations : int
-        Gauss–Newton iterations per stage at most.
-    heading_search : int
-        0: the heading of ``initial_attitude`` is the prior mean (``attitude_sd[2]``).
-        N > 0: the heading is unknown — N trial headings, evenly spaced about NED down,
-        are fitted on every 5th fix without an azimuth prior, and the least-cost one is
-        refined on all fixes (azimuth prior 30° about it).  Heading is observable only
-        under horizontal acceleration in the window; without it the trials tie.
 
     Returns
     -------
@@ -313,8 +306,17 @@ def align_in_motion(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
     ------
     ValueError
         Non-finite or mis-shaped inputs, unordered time, a window longer than the
-        recording or with fewer than :data:`MIN_FIXES` GNSS fixes, non-positive SDs.
+        recording or with fewer than :data:`MIN_FIXES` GNSS fixes, non-positive SDs
+        (naming the setting).
     """
+    if not isinstance(settings, AlignmentSettings):
+        raise TypeError(f"settings must be an AlignmentSettings, got "
+                        f"{type(settings).__name__}")
+    window, velocity_sigma = settings.window, settings.velocity_sigma
+    gyro_noise, accel_noise = settings.gyro_noise, settings.accel_noise
+    attitude_sd = settings.attitude_sd
+    gyro_bias_sd, accel_bias_sd = settings.gyro_bias_sd, settings.accel_bias_sd
+    max_iterations, heading_search = settings.max_iterations, settings.heading_search
     t, g, f, tg, vg, C0, window = _validated(t, gyro, accel, gnss_time, gnss_velocity_ned,
                                              initial_attitude, window)
     sv = positive("velocity_sigma", velocity_sigma)

@@ -60,6 +60,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -70,8 +71,9 @@ from workbench.core.constants import G0
 from workbench.core.kernels import coning_step, dcm
 from workbench.core.validate import finite_array, positive
 
-__all__ = ["DoubleDeckConfig", "CLOSED_DECK", "DoubleDeckResult", "estimate_double_deck",
-           "heading_observability", "yaw_from_down_north"]
+__all__ = ["DoubleDeckConfig", "CLOSED_DECK", "DoubleDeckResult", "DeckParams",
+           "deck_parameters", "estimate_double_deck", "heading_observability",
+           "yaw_from_down_north"]
 
 
 
@@ -132,25 +134,94 @@ def yaw_from_down_north(down: np.ndarray, north: np.ndarray) -> np.ndarray:
     return np.arctan2(e[..., 0], nn[..., 0])
 
 
+class DeckParams(NamedTuple):
+    """:class:`DoubleDeckConfig` compiled at the IMU and GNSS periods: the kernel's record.
+
+    Plain numbers and one array (numba-friendly), built and checked by
+    :func:`deck_parameters`, as :class:`~workbench.estimators.level1.plan.Level1Params`
+    is for level 1.
+    """
+
+    dt: float
+    """IMU sample period (s)."""
+    dtg: float
+    """GNSS period ``Δt`` (s, the median fix interval)."""
+    sos: np.ndarray
+    """``F(p)`` at ``Δt`` as second-order sections, shape (n_s, 6)."""
+    gravity: float
+    """Gravity magnitude ``g`` (m/s²)."""
+    kg: float
+    """Gyro-bias gain ``κ_g = 1 − exp(−Δt/τ_g)``."""
+    ka: float
+    """Accelerometer-bias gain ``κ_a``."""
+    kp: float
+    """Heading gain ``κ_ψ``."""
+    a0: float
+    """``a_0`` of the heading weight (m/s²)."""
+    ks: float
+    """Gain of the slow AV mean ``1 − exp(−Δt/τ_s)``."""
+    hold: float
+    """Stale-heading hold of the AV (s; 0: never)."""
+    stale: float
+    """Time without heading information after which a manoeuvre starts the hold (s)."""
+
+
+def deck_parameters(config: DoubleDeckConfig, dt: float, dtg: float,
+                    gravity: float = G0) -> DeckParams:
+    """Checked kernel record of :func:`estimate_double_deck`.
+
+    Parameters
+    ----------
+    config : DoubleDeckConfig
+        The deck's settings (time constants in s, ``heading_accel`` in m/s²).
+    dt, dtg : float
+        IMU sample period and GNSS period (s).
+    gravity : float
+        Gravity magnitude (m/s²).
+
+    Returns
+    -------
+    DeckParams
+        The gains ``κ = −expm1(−Δt/τ)`` and the SOS of ``F`` at ``Δt``.
+
+    Raises
+    ------
+    ValueError
+        Naming the setting: non-positive ``T``, ``gravity``, ``stale_heading_s``, time
+        constants or ``heading_accel``; negative or non-finite ``turn_hold_s``; an
+        unknown filter.
+    """
+    if not isinstance(config, DoubleDeckConfig):
+        raise TypeError(f"config must be a DoubleDeckConfig, got {type(config).__name__}")
+    c = config
+    positive("T", c.T)
+    positive("gravity", gravity)
+    positive("stale_heading_s", c.stale_heading_s)
+    if not (math.isfinite(c.turn_hold_s) and c.turn_hold_s >= 0):
+        raise ValueError(f"turn_hold_s must be finite and >= 0, got {c.turn_hold_s!r}")
+    kg = -math.expm1(-dtg / positive("calibration_tau", c.calibration_tau))
+    ka = -math.expm1(-dtg / positive("accel_bias_tau", c.accel_bias_tau))
+    kp = -math.expm1(-dtg / positive("heading_tau", c.heading_tau))
+    sos = np.ascontiguousarray(discretize.compensation_sos(c.filter, c.T, dtg))
+    a0 = positive("heading_accel", c.heading_accel)
+    ks = -math.expm1(-dtg / positive("accel_mean_tau", c.accel_mean_tau))
+    return DeckParams(float(dt), float(dtg), sos, float(gravity), kg, ka, kp, a0, ks,
+                      float(c.turn_hold_s), float(c.stale_heading_s))
+
+
 def estimate_double_deck(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
                          gnss_time: np.ndarray, gnss_velocity_ned: np.ndarray, *,
-                         filter: str = CLOSED_DECK.filter, T: float = CLOSED_DECK.T,
+                         config: DoubleDeckConfig = CLOSED_DECK,
                          gravity: float = G0,
                          initial_down: np.ndarray | None = None,
                          initial_north: np.ndarray | None = None,
                          gyro_bias: np.ndarray | None = None,
                          accel_bias: np.ndarray | None = None,
-                         calibration_tau: float = CLOSED_DECK.calibration_tau,
-                         accel_bias_tau: float = CLOSED_DECK.accel_bias_tau,
-                         heading_tau: float = CLOSED_DECK.heading_tau,
-                         heading_accel: float = CLOSED_DECK.heading_accel,
-                         accel_mean_tau: float = CLOSED_DECK.accel_mean_tau,
-                         stale_heading_s: float = CLOSED_DECK.stale_heading_s,
-                         turn_hold_s: float = CLOSED_DECK.turn_hold_s,
                          ) -> DoubleDeckResult:
     """The closed double deck on uniformly sampled IMU data (see the module docstring).
 
-    The settings default to :data:`CLOSED_DECK`, the deck the replay runs.
+    The settings are one record, :data:`CLOSED_DECK` by default (the deck the replay
+    runs); change some with ``CLOSED_DECK.with_(T=2.0)``.
 
     Parameters
     ----------
@@ -162,8 +233,18 @@ def estimate_double_deck(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
         Increasing GNSS epochs (s), m >= 2.
     gnss_velocity_ned : ndarray, shape (m, 3)
         GNSS velocity (m/s, NED).
-    filter, T
-        Compensation filter ``F(p)`` and its time constant (s), run at the GNSS rate.
+    config : DoubleDeckConfig
+        The deck's settings (:class:`~workbench.models.double_deck.DoubleDeckConfig`):
+        the compensation filter ``F(p)`` and its time constant ``T`` (s), run at the
+        GNSS rate; the time constants (s) of the gyro-bias, accelerometer-bias and
+        heading channels and of the slow mean of the corrected AV in ``I`` against
+        which the horizontal accelerometer-bias residual is formed (a body-fixed bias
+        rotates in ``I`` as the heading changes; the slow mean does not follow it);
+        ``a_0`` (m/s²) of the heading weight (:func:`heading_observability`); and the
+        stale-heading hold: the AV is disconnected for ``turn_hold_s`` (s) when
+        horizontal acceleration (``w > 1/2``) appears after the heading has gone
+        unobserved (``w ≤ 1/2``) for longer than ``stale_heading_s`` (s);
+        ``turn_hold_s = 0`` never disconnects.
     gravity : float
         Local gravity magnitude (m/s², e.g. :func:`workbench.core.constants.normal_gravity`).
     initial_down, initial_north : ndarray, shape (3,), optional
@@ -171,18 +252,8 @@ def estimate_double_deck(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
         specific force's vertical; north: the sensor x axis levelled).
     gyro_bias : ndarray, shape (3,), optional
         Initial gyro bias (rad/s), e.g. of an initial rest.
-    calibration_tau, accel_bias_tau, heading_tau : float
-        Time constants (s) of the gyro-bias, accelerometer-bias and heading channels.
-    heading_accel : float
-        ``a_0`` (m/s²) of the heading weight (:func:`heading_observability`).
-    accel_mean_tau : float
-        Time constant (s) of the slow mean of the corrected AV in ``I`` against which
-        the horizontal accelerometer-bias residual is formed (a body-fixed bias
-        rotates in ``I`` as the heading changes; the slow mean does not follow it).
-    stale_heading_s, turn_hold_s : float
-        The AV is disconnected for ``turn_hold_s`` (s) when horizontal acceleration
-        (``w > 1/2``) appears after the heading has gone unobserved (``w ≤ 1/2``) for
-        longer than ``stale_heading_s`` (s); ``turn_hold_s = 0`` never disconnects.
+    accel_bias : ndarray, shape (3,), optional
+        Initial accelerometer bias (m/s²), e.g. of the in-motion alignment.
 
     Returns
     -------
@@ -212,14 +283,7 @@ def estimate_double_deck(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
     if not np.all(np.diff(tg) > 0):
         raise ValueError("gnss_time must be strictly increasing")
     dtg = float(np.median(np.diff(tg)))
-    positive("T", T)
-    positive("gravity", gravity)
-    positive("stale_heading_s", stale_heading_s)
-    if not (math.isfinite(turn_hold_s) and turn_hold_s >= 0):
-        raise ValueError(f"turn_hold_s must be finite and >= 0, got {turn_hold_s!r}")
-    kg = -math.expm1(-dtg / positive("calibration_tau", calibration_tau))
-    ka = -math.expm1(-dtg / positive("accel_bias_tau", accel_bias_tau))
-    kp = -math.expm1(-dtg / positive("heading_tau", heading_tau))
+    p = deck_parameters(config, dt, dtg, gravity)
     d0 = -f[0] / np.linalg.norm(f[0]) if initial_down is None else \
         finite_array("initial_down", initial_down, ndim=1, shape_tail=(3,))
     d0 = d0 / np.linalg.norm(d0)
@@ -233,15 +297,11 @@ def estimate_double_deck(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
         finite_array("gyro_bias", gyro_bias, ndim=1, shape_tail=(3,))
     ba0 = np.zeros(3) if accel_bias is None else \
         finite_array("accel_bias", accel_bias, ndim=1, shape_tail=(3,))
-    sos = np.ascontiguousarray(discretize.compensation_sos(filter, T, dtg))
+    start = (np.array(d0, float), np.array(n0, float), np.array(b0, float),
+             np.array(ba0, float))
     down, bg, ba, w, north = _kernel(np.ascontiguousarray(t), np.ascontiguousarray(g),
-                              np.ascontiguousarray(f), np.ascontiguousarray(tg),
-                              np.ascontiguousarray(vg), dt, dtg, sos, float(gravity),
-                              np.array(d0, float), np.array(n0, float), np.array(b0, float),
-                              np.array(ba0, float), kg, ka, kp,
-                              positive("heading_accel", heading_accel),
-                              -math.expm1(-dtg / positive("accel_mean_tau", accel_mean_tau)),
-                              float(turn_hold_s), float(stale_heading_s))
+                                     np.ascontiguousarray(f), np.ascontiguousarray(tg),
+                                     np.ascontiguousarray(vg), p, start)
     return DoubleDeckResult(down, bg, ba, w, north)
 
 
@@ -260,8 +320,12 @@ def _unit(a):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
-def _kernel(t, G, F, tg, vg, dt, dtg, sos, grav, d0, n0, b0, ba0, kg, ka, kp, a0,  # noqa: C901
-            ks, hold, stale):  # pragma: no cover - one compiled sample loop, kept flat for numba
+def _kernel(t, G, F, tg, vg, p, start):  # noqa: C901  # pragma: no cover - compiled
+    """One compiled sample loop, kept flat for numba.  ``p``: :class:`DeckParams`;
+    ``start = (d0, n0, b0, ba0)``: initial down, north, gyro and accelerometer bias."""
+    dt, dtg, sos, grav = p.dt, p.dtg, p.sos, p.gravity
+    kg, ka, kp, a0, ks, hold, stale = p.kg, p.ka, p.kp, p.a0, p.ks, p.hold, p.stale
+    d0, n0, b0, ba0 = start
     n = G.shape[0]
     m = tg.shape[0]
     ns = sos.shape[0]

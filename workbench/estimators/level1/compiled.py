@@ -89,8 +89,10 @@ def _unit(x, y, z):
 
 
 @numba.njit(cache=True, inline="always")
-def _save(row, dx, dy, dz, bx, by, bz, cx, cy, cz, y, e_prev, u, uI, chain, z0, zF):
-    """Pack the estimator state into ``row`` (see :func:`_load`)."""
+def _save(row, dbc, y, e_prev, u, uI, chain, z0, zF):
+    """Pack the estimator state into ``row`` (see :func:`_load`): ``dbc`` the scalar
+    state ``(dx, dy, dz, bx, by, bz, cx, cy, cz)`` (as :func:`_load` returns it)."""
+    dx, dy, dz, bx, by, bz, cx, cy, cz = dbc
     row[0], row[1], row[2] = dx, dy, dz
     row[3], row[4], row[5] = bx, by, bz
     row[6], row[7], row[8] = cx, cy, cz
@@ -217,7 +219,7 @@ def _one(r, inputs, p, diag, out):
     nF = zF.shape[0]
     ring = np.empty((nrb + 1 if nrb > 0 else 1, 21 + 3 * (nI + n0 + nF)))
     if nrb > 0:
-        _save(ring[0], dx, dy, dz, bx, by, bz, cx, cy, cz, y, e_prev, u, uI, chain, z0, zF)
+        _save(ring[0], (dx, dy, dz, bx, by, bz, cx, cy, cz), y, e_prev, u, uI, chain, z0, zF)
     streak = 0
     trusted = nhold
     gated[r, 0] = False
@@ -410,7 +412,7 @@ def _one(r, inputs, p, diag, out):
             by += kcal * (ry - wd * dy)
             bz += kcal * (rz - wd * dz)
         if nrb > 0:
-            _save(ring[i % (nrb + 1)], dx, dy, dz, bx, by, bz, cx, cy, cz, y, e_prev, u, uI,
+            _save(ring[i % (nrb + 1)], (dx, dy, dz, bx, by, bz, cx, cy, cz), y, e_prev, u, uI,
                   chain, z0, zF)
         if on:
             streak += 1

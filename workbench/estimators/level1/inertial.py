@@ -68,14 +68,17 @@ sample (numba):
   ``N = max(1, round(timeout/dt))`` consecutive samples of ``G``, then the AV is
   reconnected until ``G`` clears; the calibration is frozen whenever ``G_k`` holds.
 
-With the optional parameters at their defaults the recursion is the single raw
-threshold above, bit for bit.  The parameters reach the kernel as one record,
-:class:`SchemeParameters`, built by :func:`scheme_parameters`.
+With the optional settings at their defaults the recursion is the single raw
+threshold above, bit for bit.  The settings travel as one frozen record,
+:class:`SchemeSettings` (:data:`PLAIN_SCHEME`: all off), and reach the kernel as one
+record of discrete parameters, :class:`SchemeParameters`, built by
+:func:`scheme_parameters` (:meth:`SchemeSettings.parameters`).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import asdict, dataclass, replace
 from typing import NamedTuple
 
 import numba
@@ -89,7 +92,7 @@ from workbench.core.validate import finite_array, positive
 from workbench.core.constants import G0
 
 __all__ = ["estimate_inertial", "estimate_inertial_scheme", "initial_rest_bias",
-           "SchemeParameters", "scheme_parameters"]
+           "SchemeSettings", "PLAIN_SCHEME", "SchemeParameters", "scheme_parameters"]
 
 
 def _check_inputs(t, gyro, accel):
@@ -226,7 +229,8 @@ def scheme_parameters(dt: float, *, calibration_tau: float | None = None,
         Sample period (s).
     calibration_tau, turn_threshold, turn_tau, turn_release, accel_gate, angle_gate, \
 gate_timeout, gate_tau, gravity
-        As :func:`estimate_inertial_scheme` (s, rad/s, s, rad/s, m/s², rad, s, s, m/s²).
+        As :class:`SchemeSettings` (s, rad/s, s, rad/s, m/s², rad, s, s) and gravity for
+        the magnitude test (m/s²).
 
     Returns
     -------
@@ -261,17 +265,48 @@ gate_timeout, gate_tau, gravity
                             int(nmax), _lowpass_coefficient("gate_tau", gate_tau, dt))
 
 
+@dataclass(frozen=True)
+class SchemeSettings:
+    """The settings of :func:`estimate_inertial_scheme` beyond ``F`` and ``T``: one record.
+
+    Every setting is off by default (None); :meth:`parameters` checks them and compiles
+    them into the kernel's :class:`SchemeParameters` at a sample period.
+
+    Attributes
+    ----------
+    scheme : SchemeSettings
+        The calibration, turn-disconnection and gate settings (:class:`SchemeSettings`;
+        default :data:`PLAIN_SCHEME`, all off), e.g.
+        ``SchemeSettings(calibration_tau=20.0, turn_threshold=0.2)``.
+    """
+
+    calibration_tau: float | None = None
+    turn_threshold: float | None = None
+    turn_tau: float | None = None
+    turn_release: float | None = None
+    accel_gate: float | None = None
+    angle_gate: float | None = None
+    gate_timeout: float | None = None
+    gate_tau: float | None = None
+
+    def parameters(self, dt: float, gravity: float = G0) -> SchemeParameters:
+        """The checked kernel record at sample period ``dt`` (s) with gravity ``gravity``
+        (m/s²): :func:`scheme_parameters` (``ValueError`` naming a bad setting)."""
+        return scheme_parameters(dt, gravity=gravity, **asdict(self))
+
+    def with_(self, **changes) -> "SchemeSettings":
+        """A copy with some settings changed (unknown names raise ``TypeError``)."""
+        return replace(self, **changes)
+
+
+#: The formula alone: no calibration, no turn disconnection, no gate.
+PLAIN_SCHEME = SchemeSettings()
+
+
 def estimate_inertial_scheme(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray, *,
                              filter: str = "paper3", T: float = 1.0,
                              gyro_bias: np.ndarray | None = None,
-                             calibration_tau: float | None = None,
-                             turn_threshold: float | None = None,
-                             turn_tau: float | None = None,
-                             turn_release: float | None = None,
-                             accel_gate: float | None = None,
-                             angle_gate: float | None = None,
-                             gate_timeout: float | None = None,
-                             gate_tau: float | None = None,
+                             scheme: SchemeSettings = PLAIN_SCHEME,
                              gravity: float = G0,
                              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The paper's level 1 in frame ``I``: formula, turn disconnection, calibration, gate.
@@ -282,26 +317,10 @@ def estimate_inertial_scheme(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
         As :func:`estimate_inertial` (s, rad/s, m/s², name, s).
     gyro_bias : ndarray, shape (3,), optional
         Initial gyro bias estimate (rad/s), e.g. :func:`initial_rest_bias`.
-    calibration_tau : float, optional
-        Time constant of the in-flight calibration (s); None: no calibration.
-    turn_threshold : float, optional
-        Disconnection threshold on the (low-passed) calibrated rate about the estimated
-        vertical (rad/s); None: never disconnected.
-    turn_tau : float, optional
-        Time constant of the first-order low-pass of that rate (s); None: the raw rate.
-    turn_release : float, optional
-        Rate (rad/s, at most ``turn_threshold``) at or below which a detected turn ends
-        (hysteresis); None: ``turn_threshold``.
-    accel_gate : float, optional
-        The AV is cut while ``| |f̄| − gravity |`` exceeds this (m/s²); None: never.
-    angle_gate : float, optional
-        ... or while the angle between ``−f̄`` and the a-priori estimate exceeds this
-        (rad, in (0, π)); None: never.
-    gate_timeout : float, optional
-        Longest continuous gate cut (s); then the AV is reconnected until the gate
-        condition clears (the calibration stays frozen); None: no limit.
-    gate_tau : float, optional
-        Time constant of the low-pass of ``f`` the gate tests look at (s); None: raw ``f``.
+    scheme : SchemeSettings
+        The calibration, turn-disconnection and gate settings (:class:`SchemeSettings`;
+        default :data:`PLAIN_SCHEME`, all off), e.g.
+        ``SchemeSettings(calibration_tau=20.0, turn_threshold=0.2)``.
     gravity : float
         Magnitude of gravity for the magnitude test (m/s²).
 
@@ -318,10 +337,9 @@ def estimate_inertial_scheme(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
     positive("T", T)
     b0 = np.zeros(3) if gyro_bias is None else \
         finite_array("gyro_bias", gyro_bias, ndim=1, shape_tail=(3,))
-    p = scheme_parameters(dt, calibration_tau=calibration_tau, turn_threshold=turn_threshold,
-                          turn_tau=turn_tau, turn_release=turn_release,
-                          accel_gate=accel_gate, angle_gate=angle_gate,
-                          gate_timeout=gate_timeout, gate_tau=gate_tau, gravity=gravity)
+    if not isinstance(scheme, SchemeSettings):
+        raise TypeError(f"scheme must be a SchemeSettings, got {type(scheme).__name__}")
+    p = scheme.parameters(dt, gravity)
     sos = np.ascontiguousarray(discretize.compensation_sos(filter, T, dt))
     return _scheme_kernel(np.ascontiguousarray(g), np.ascontiguousarray(f), dt, sos,
                           np.array(b0, dtype=float), p)

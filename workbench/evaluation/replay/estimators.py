@@ -295,6 +295,7 @@ class ClosedDoubleDeck(Estimator):
         from workbench.data.recording import static_mask
         from workbench.core import geometry as kin
         from workbench.estimators.double_deck import alignment
+        from workbench.models.double_deck import AlignmentSettings
         from workbench.core.constants import G0, normal_gravity
         from workbench.estimators.double_deck.engine import estimate_double_deck
         from workbench.estimators.level1.inertial import initial_rest_bias
@@ -330,7 +331,7 @@ class ClosedDoubleDeck(Estimator):
         b0 = initial_rest_bias(g, rest, rec.rate_hz)
         org = rec.gnss.origin
         grav = normal_gravity(float(org[0]), float(org[2])) if org is not None else G0
-        kw = {**DD_CLOSED, **self.settings}
+        config = DD_CLOSED.with_(**self.settings)
         gnss = (rec.gnss.time, rec.gnss.velocity_ned)
         W = self.alignment_s
         why = None if W else "off"
@@ -349,7 +350,7 @@ class ClosedDoubleDeck(Estimator):
             return estimate_double_deck(tu[k0:k1], g[k0:k1], a[k0:k1], *gnss, gravity=grav,
                                         initial_down=None if C is None else C[2],
                                         initial_north=None if C is None else C[0],
-                                        gyro_bias=bg, accel_bias=ba, **kw)
+                                        gyro_bias=bg, accel_bias=ba, config=config)
 
         deck(0, C0, b0, None, min(tu.size, 400))  # compile (numba) outside the timing
         if why is None:
@@ -366,13 +367,15 @@ class ClosedDoubleDeck(Estimator):
                 from workbench.scenario import load_scenario
                 sv = float(load_scenario()["gnss"]["velocity_sigma_mps"])
             try:
-                al = alignment.align_in_motion(
-                    tu, g, a, *gnss, C0, window=W, gravity=grav,
-                    latitude=None if org is None else float(org[0]), velocity_sigma=sv,
-                    gyro_noise=sm["gyro_noise"], accel_noise=sm["accel_noise"],
+                aset = AlignmentSettings(
+                    window=W, velocity_sigma=sv, gyro_noise=sm["gyro_noise"],
+                    accel_noise=sm["accel_noise"],
                     attitude_sd=tuple(np.deg2rad([level_sd, level_sd, 2.0])),
                     gyro_bias_sd=sm["gyro_bias_sd"], accel_bias_sd=sm["accel_bias_sd"],
-                    gyro_bias=b0, heading_search=search)
+                    heading_search=search)
+                al = alignment.align_in_motion(
+                    tu, g, a, *gnss, C0, settings=aset, gravity=grav,
+                    latitude=None if org is None else float(org[0]), gyro_bias=b0)
                 if search:
                     start += f"; aligned with the heading searched ({search} trials)"
             except (ValueError, np.linalg.LinAlgError) as e:
@@ -397,7 +400,7 @@ class ClosedDoubleDeck(Estimator):
         pick = (lambda x: x) if idx is None else (lambda x: x[idx])
         return Level1Output(pick(cols[0]), None, pick(cols[1]), pick(cols[2]),
                             yaw=pick(cols[4]),
-                            info={"settings": kw, "start": start, "gravity_mps2": grav,
+                            info={"settings": config.as_dict(), "start": start, "gravity_mps2": grav,
                                   "sensor_model": sm, "notes": fnotes,
                                   "run_s": run_s, "alignment": al,
                                   "alignment_note": why,

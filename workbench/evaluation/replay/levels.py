@@ -581,6 +581,7 @@ def inertial_outputs(rec: Recording, config: Level1Config, scheme: bool, gyro_de
     """(down, start-up bias deg/s or None, turning or None) of the frame-I estimators."""
     from workbench.data.recording import static_mask
     from workbench.estimators.level1.inertial import (
+        SchemeSettings,
         estimate_inertial,
         estimate_inertial_scheme,
         initial_rest_bias,
@@ -595,8 +596,9 @@ def inertial_outputs(rec: Recording, config: Level1Config, scheme: bool, gyro_de
     if scheme:
         d, _, turning = estimate_inertial_scheme(
             tu, g, a, filter=config.filter, T=config.T, gyro_bias=bias,
-            calibration_tau=config.calibration_tau if config.calibration else None,
-            turn_threshold=config.turn_threshold)
+            scheme=SchemeSettings(
+                calibration_tau=config.calibration_tau if config.calibration else None,
+                turn_threshold=config.turn_threshold))
     else:
         d = estimate_inertial(tu, g, a, filter=config.filter, T=config.T, gyro_bias=bias)
     pick = (lambda x: x) if idx is None else (lambda x: x[idx])

@@ -126,22 +126,27 @@ class InertialDesign:
         """Sample period (s)."""
         return 1.0 / self.rate_hz
 
+    @property
+    def scheme(self):
+        """The engine's settings record of this design
+        (:class:`~workbench.estimators.level1.inertial.SchemeSettings`)."""
+        from workbench.estimators.level1.inertial import SchemeSettings
+
+        return SchemeSettings(calibration_tau=self.calibration_tau,
+                              turn_threshold=self.turn_threshold, turn_tau=self.turn_tau,
+                              turn_release=self.turn_release, accel_gate=self.accel_gate,
+                              angle_gate=self.angle_gate, gate_timeout=self.gate_timeout,
+                              gate_tau=self.gate_tau)
+
     def engine_kwargs(self) -> dict:
         """Keyword arguments of ``estimate_inertial_scheme`` that reproduce this design."""
-        return {"filter": self.filter, "T": self.T, "calibration_tau": self.calibration_tau,
-                "turn_threshold": self.turn_threshold, "turn_tau": self.turn_tau,
-                "turn_release": self.turn_release, "accel_gate": self.accel_gate,
-                "angle_gate": self.angle_gate, "gate_timeout": self.gate_timeout,
-                "gate_tau": self.gate_tau, "gravity": self.gravity}
+        return {"filter": self.filter, "T": self.T, "scheme": self.scheme,
+                "gravity": self.gravity}
 
     @property
     def params(self):
         """The engine's kernel record at ``dt`` (:class:`SchemeParameters`)."""
-        from workbench.estimators.level1.inertial import scheme_parameters
-
-        kw = self.engine_kwargs()
-        del kw["filter"], kw["T"]
-        return scheme_parameters(self.dt, **kw)
+        return self.scheme.parameters(self.dt, self.gravity)
 
     @property
     def gated(self) -> bool:
