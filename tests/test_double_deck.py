@@ -39,7 +39,7 @@ def _flight(turns: bool, seed: int, **kw):
 
 def _run(s, **kw):
     """The deck on flight ``s``; deck settings in ``kw`` change :data:`CLOSED_DECK`."""
-    deck = {k: kw.pop(k) for k in list(kw) if k in CLOSED_DECK.keys()}
+    deck = {k: kw.pop(k) for k in list(kw) if k in CLOSED_DECK.as_dict()}
     return estimate_double_deck(s["t"], s["gyro"], s["accel"], s["tg"], s["vg"], gravity=G,
                                 initial_down=s["down"][0], initial_north=s["north"],
                                 config=CLOSED_DECK.with_(**deck), **kw)

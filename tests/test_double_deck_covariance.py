@@ -46,7 +46,7 @@ def _rel(a, b):
 
 def _split(kw: dict) -> dict:
     """``kw`` with its deck settings gathered into ``deck`` (changes of ``CLOSED_DECK``)."""
-    deck = {k: v for k, v in kw.items() if k in CLOSED_DECK.keys()}
+    deck = {k: v for k, v in kw.items() if k in CLOSED_DECK.as_dict()}
     return {**{k: v for k, v in kw.items() if k not in deck},
             "deck": CLOSED_DECK.with_(**deck)}
 

@@ -400,8 +400,8 @@ class ClosedDoubleDeck(Estimator):
         pick = (lambda x: x) if idx is None else (lambda x: x[idx])
         return Level1Output(pick(cols[0]), None, pick(cols[1]), pick(cols[2]),
                             yaw=pick(cols[4]),
-                            info={"settings": config.as_dict(), "start": start, "gravity_mps2": grav,
-                                  "sensor_model": sm, "notes": fnotes,
+                            info={"settings": config.as_dict(), "start": start,
+                                  "gravity_mps2": grav, "sensor_model": sm, "notes": fnotes,
                                   "run_s": run_s, "alignment": al,
                                   "alignment_note": why,
                                   "alignment_time_s": None if al is None
