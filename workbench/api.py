@@ -481,30 +481,33 @@ def spectrum(recording, **options):
     return _spectrum(rec, **options)
 
 
-def design_card(scenario: Scenario = None, tune: bool = True) -> dict:
+def design_card(scenario: Scenario = None, tune: bool = True):
     """The design card of a scenario: each filter's (tuned) T, predicted error and its
     share per noise source, and the discrete filters at the sensor's and the GNSS rate.
 
     Returns
     -------
-    dict
-        ``level1``: filter -> ``{T, rms_angle_deg, share, sos, rate_hz}``; ``level2``: the
-        cascade's ``{T, T2, T1, rms_x_m, rms_v_mps, share_x, sos, rate_hz}``; shares are
+    DesignCard
+        SI: ``level1``: filter -> :class:`~workbench.evaluation.design_card.Level1Card`
+        (``T`` s, ``rms_angle`` rad, ``share``, ``sos``, ``rate_hz``); ``level2``: the
+        cascade's :class:`~workbench.evaluation.design_card.CascadeCard` (``T``, ``T2``,
+        ``T1`` s, ``rms_x`` m, ``rms_v`` m/s, ``share_x``, ``sos``, ``rate_hz``); shares are
         ``c_i² / Σ c_j²`` of the analytic variance; SOS rows ``[b0, b1, b2, 1, a1, a2]``
-        (Tustin).
+        (Tustin); ``.to_dict()`` (SI) and ``.table()`` (pandas, one row per filter).
 
     Examples
     --------
     >>> import workbench.api as wb
     >>> card = wb.design_card(tune=False)
-    >>> round(sum(card["level1"]["paper3"]["share"].values()), 12)
+    >>> round(sum(card.level1["paper3"].share.values()), 12)
     1.0
+    >>> card.table().loc["paper3", "rms_angle_rad"] > 0
+    True
     """
     from workbench.evaluation.design_card import design_card as _card
-    from workbench.shell.documents import compare_document
 
     sc = _scenario(scenario)
-    return _card(compare_document(_compare.compare_estimators(sc, tune=tune)), sc)
+    return _card(_compare.compare_estimators(sc, tune=tune), sc)
 
 
 def report(out: str | Path = "reports", formats: Iterable[str] = ("html", "pdf"), runs: int = 20,

@@ -6,10 +6,14 @@ documents of ``shared/CLI.md`` show level-1 angles in degrees (``_deg`` keys).
 
 from __future__ import annotations
 
+import math
+
 from workbench.analysis.compare import CompareResult, Level1Row
+from workbench.evaluation.design_card import DesignCard
 from workbench.models.errormodels import DEG
 
-__all__ = ["to_deg", "level1_row_document", "compare_document"]
+__all__ = ["to_deg", "level1_row_document", "compare_document", "design_card_document",
+           "card_rows"]
 
 
 def to_deg(x: float | None) -> float | None:
@@ -35,3 +39,40 @@ def compare_document(result: CompareResult) -> dict:
     doc = result.to_dict()
     doc["level1"]["estimators"] = {n: level1_row_document(r) for n, r in result.level1.items()}
     return doc
+
+
+def design_card_document(card: DesignCard) -> dict:
+    """The ``design_card`` of ``compare --json``: level-1 ``rms_angle_deg``, the rest SI."""
+    l1 = {n: {"T": c.T, "tuned": c.tuned, "rms_angle_deg": to_deg(c.rms_angle),
+              "share": dict(c.share), "sos": c.sos.tolist(), "rate_hz": c.rate_hz}
+          for n, c in card.level1.items()}
+    c2 = card.level2
+    l2 = {"T": c2.T, "T2": c2.T2, "T1": c2.T1, "tuned": c2.tuned,
+          "rms_x_m": c2.rms_x, "rms_v_mps": c2.rms_v, "share_x": dict(c2.share_x),
+          "filters": dict(c2.filters), "sos": {k: v.tolist() for k, v in c2.sos.items()},
+          "rate_hz": c2.rate_hz}
+    return {"level1": l1, "level2": l2, "sos_convention": card.sos_convention}
+
+
+def card_rows(card: dict) -> tuple[list[str], list[list[str]]]:
+    """Header and rows of the level-1 design card (:func:`design_card_document`) as text
+    (for terminals and reports)."""
+    def pct(x):
+        return "—" if x is None else f"{100 * x:.0f}%"
+
+    def g(x, spec=".4g"):
+        return "unbounded" if x is None or (isinstance(x, float) and not math.isfinite(x)) \
+            else format(x, spec)
+
+    head = ["filter", "T s", "RMS deg", "gyro noise", "bias drift", "AV noise", "turn-on bias",
+            f"F(z) at {card['level1'][next(iter(card['level1']))]['rate_hz']:g} Hz (SOS b | a)"
+            if card["level1"] else "F(z)"]
+    rows = []
+    for n, e in card["level1"].items():
+        s = e["share"]
+        secs = "; ".join(" ".join(f"{v:.6g}" for v in r[:3]) + " | " +
+                         " ".join(f"{v:.6g}" for v in r[4:]) for r in e["sos"])
+        rows.append([n, g(e["T"]), g(e["rms_angle_deg"]), pct(s.get("gyro_noise")),
+                     pct(s.get("gyro_bias_drift")), pct(s.get("accel_noise")),
+                     pct(s.get("gyro_turn_on_bias")), secs])
+    return head, rows

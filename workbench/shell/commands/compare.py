@@ -19,13 +19,13 @@ def add_arguments(p) -> None:
 def run(args) -> dict:
     from workbench.analysis.compare import compare_estimators
     from workbench.scenario import load_scenario
-    from workbench.shell.documents import compare_document
-
     from workbench.evaluation.design_card import design_card
+    from workbench.shell.documents import compare_document, design_card_document
 
     scenario = load_scenario(args.scenario)
-    out = compare_document(compare_estimators(scenario, tune=args.tune))
-    out["design_card"] = design_card(out, scenario)
+    result = compare_estimators(scenario, tune=args.tune)
+    out = compare_document(result)
+    out["design_card"] = design_card_document(design_card(result, scenario))
     return out
 
 
@@ -75,7 +75,7 @@ def render(r: dict) -> str:
 
 
 def _card(r: dict) -> list[str]:
-    from workbench.evaluation.design_card import card_rows
+    from workbench.shell.documents import card_rows
 
     card = r.get("design_card")
     if not card:

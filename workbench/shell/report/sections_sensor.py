@@ -34,7 +34,8 @@ def section_sensor(opts: "ReportOptions", progress) -> tuple[Section | None, lis
         return None, []
     progress("your sensor: identification")
     from workbench.analysis.compare import compare_estimators
-    from workbench.evaluation.design_card import card_rows, design_card
+    from workbench.evaluation.design_card import design_card
+    from workbench.shell.documents import card_rows, design_card_document
     from workbench.data import read_recording
     from workbench.evaluation.identify import identify
 
@@ -68,10 +69,7 @@ def section_sensor(opts: "ReportOptions", progress) -> tuple[Section | None, lis
             s.add(Paragraph("Not identifiable from this segment: "
                             + "; ".join(res.not_identifiable) + "."))
     progress("your sensor: design card")
-    from workbench.shell.documents import compare_document
-
-    cmp_ = compare_document(compare_estimators(sc, tune=True))
-    card = design_card(cmp_, sc)
+    card = design_card_document(design_card(compare_estimators(sc, tune=True), sc))
     head, rows = card_rows(card)
     s.add(Table(head, rows, caption=(
         "Design card for this sensor: each level-1 filter at its tuned T, the predicted RMS "
