@@ -364,23 +364,24 @@ def simulate(level: str = "level1", scenario: Scenario = None, runs: int = 20, s
     Returns
     -------
     MonteCarloResult
-        RMS errors over the runs; the frequency-separation check compares them
-        with the covariance analysis, ``σ² = C X Cᵀ``, within χ² bounds from the
-        run count.
+        RMS errors (rad, m, m/s) over the runs and per run; the frequency-separation
+        check compares them with the covariance analysis, ``σ² = C X Cᵀ``, within χ²
+        bounds from the run count.
 
     Examples
     --------
     >>> import workbench.api as wb
     >>> sim = wb.simulate("level1", runs=2, seed=1)         # doctest: +SKIP
-    >>> sim.table("separation")["rms_roll_deg"]             # doctest: +SKIP
+    >>> sim.rms_per_run("roll")                             # doctest: +SKIP
+    >>> sim.table("separation")["rms_roll_rad"]             # doctest: +SKIP
     """
     from workbench.simulation import montecarlo, montecarlo_level2
 
     fns = {"level1": montecarlo.simulate_level1, "level2": montecarlo_level2.simulate_level2}
     if level not in fns:
         raise ValueError(f"level must be 'level1' or 'level2', got {level!r}")
-    doc = fns[level](_scenario(scenario), runs, seed, keep_traces=keep_traces, **options)
-    return MonteCarloResult(level=level, runs=runs, seed=seed, document=doc)
+    out = fns[level](_scenario(scenario), runs, seed, keep_traces=keep_traces, **options)
+    return MonteCarloResult.from_simulation(level, out)
 
 
 def read_recording(path: str | Path, kind: str = "auto", **options):

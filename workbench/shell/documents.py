@@ -1,19 +1,24 @@
 """The CLI's JSON documents built from the library's result objects (degrees live here).
 
-The library returns results in SI units (:mod:`workbench.analysis`); the
+The library returns results in SI units (:mod:`workbench.analysis`,
+:mod:`workbench.simulation.results`, :mod:`workbench.evaluation.design_card`); the
 documents of ``shared/CLI.md`` show level-1 angles in degrees (``_deg`` keys).
 """
 
 from __future__ import annotations
 
 import math
+import re
+
+import numpy as np
 
 from workbench.analysis.compare import CompareResult, Level1Row
-from workbench.evaluation.design_card import DesignCard
+from workbench.evaluation.design_card import DesignCard, shares
 from workbench.models.errormodels import DEG
+from workbench.simulation.results import MonteCarloResult
 
 __all__ = ["to_deg", "level1_row_document", "compare_document", "design_card_document",
-           "card_rows"]
+           "card_rows", "simulate_document"]
 
 
 def to_deg(x: float | None) -> float | None:
@@ -42,9 +47,15 @@ def compare_document(result: CompareResult) -> dict:
 
 
 def design_card_document(card: DesignCard) -> dict:
-    """The ``design_card`` of ``compare --json``: level-1 ``rms_angle_deg``, the rest SI."""
+    """The ``design_card`` of ``compare --json``: level-1 ``rms_angle_deg``, the rest SI.
+
+    The level-1 shares are taken of the contributions in degrees, as the document always
+    had them: the same numbers as :attr:`Level1Card.share` to the last bit or two, and
+    the same bytes as before the card was computed in SI.
+    """
     l1 = {n: {"T": c.T, "tuned": c.tuned, "rms_angle_deg": to_deg(c.rms_angle),
-              "share": dict(c.share), "sos": c.sos.tolist(), "rate_hz": c.rate_hz}
+              "share": shares({k: to_deg(v) for k, v in c.contrib.items()}),
+              "sos": c.sos.tolist(), "rate_hz": c.rate_hz}
           for n, c in card.level1.items()}
     c2 = card.level2
     l2 = {"T": c2.T, "T2": c2.T2, "T1": c2.T1, "tuned": c2.tuned,
@@ -76,3 +87,48 @@ def card_rows(card: dict) -> tuple[list[str], list[list[str]]]:
                      pct(s.get("gyro_bias_drift")), pct(s.get("accel_noise")),
                      pct(s.get("gyro_turn_on_bias")), secs])
     return head, rows
+
+
+_RAD = re.compile(r"_rad(?=_|$)")
+
+
+def _deg(v):
+    if isinstance(v, dict):
+        return {k: _deg(x) for k, x in v.items()}
+    return None if v is None else float(np.degrees(v))
+
+
+def _simulate_row(row: dict) -> dict:
+    """One row of ``simulate``: ``*_rad*`` entries in degrees as ``*_deg*``, per-run arrays
+    left out; the χ² checks (``check_*``) stay as the library gives them."""
+    out = {}
+    for k, v in row.items():
+        if k.endswith("_per_run"):
+            continue
+        if _RAD.search(k):
+            out[_RAD.sub("_deg", k)] = _deg(v)
+        else:
+            out[k] = v
+    return out
+
+
+def _simulate_part(part: dict) -> dict:
+    return {k: (_simulate_row(v) if isinstance(v, dict) else v) for k, v in part.items()}
+
+
+def simulate_document(result: MonteCarloResult, traces: bool = False) -> dict:
+    """The ``workbench simulate --json`` document of a :class:`MonteCarloResult`
+    (keys of ``shared/CLI.md``: level-1 angles in degrees), with ``level``; with
+    ``traces`` the kept time histories (SI) as ``traces`` for the figures."""
+    doc = {"runs": result.runs, "seed": result.seed, "ideal": result.ideal,
+           "estimators": {n: _simulate_row(r) for n, r in result.estimators.items()}}
+    if result.separation is not None:
+        doc["separation"] = _simulate_part(result.separation)
+    if result.outage is not None:
+        doc["outage"] = result.outage
+    if result.outages is not None:
+        doc["outages"] = result.outages
+    if traces and result.traces is not None:
+        doc["traces"] = result.traces
+    doc["level"] = result.level
+    return doc

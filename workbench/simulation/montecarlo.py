@@ -306,19 +306,18 @@ def _prediction_for(name: str, cfgs: dict, noise, rate_hz: float, floor: float) 
 
 def _rms_rows(er: stats.MeanSquareAccumulator, ep: stats.MeanSquareAccumulator,
               pred: dict | None, mission=None, mask: np.ndarray | None = None) -> dict:
-    """RMS rows against the steady-state ``pred`` or, given ``mission`` (a
+    """RMS rows (rad) against the steady-state ``pred`` or, given ``mission`` (a
     :class:`~workbench.simulation.prediction.MissionPrediction` or the reason why the
     estimator is not predicted), against the mission prediction over ``mask``."""
-    row = {"rms_roll_deg": float(np.degrees(er.rms())),
-           "rms_pitch_deg": float(np.degrees(ep.rms()))}
+    row = {"rms_roll_rad": er.rms(), "rms_pitch_rad": ep.rms()}
     p = None if pred is None else pred["rms_rad"]
-    steady = None if p is None else float(np.degrees(p))
-    row["predicted_rms_roll_deg"] = row["predicted_rms_pitch_deg"] = steady
+    steady = None if p is None else float(p)
+    row["predicted_rms_roll_rad"] = row["predicted_rms_pitch_rad"] = steady
     if pred is not None:
-        row["predicted_contrib_deg"] = {k: (None if v is None else float(np.degrees(v)))
+        row["predicted_contrib_rad"] = {k: (None if v is None else float(v))
                                         for k, v in pred["contrib_rad"].items()}
     if p is None:
-        return row
+        return _per_run(row, er, ep)
     # per-run constants (accelerometer bias, turn-on gyro bias, scale factors) are one
     # sample per run: with a variance share c of them N_eff ≤ R/c² (Gaussian mean-square
     # variance); the data alone cannot see this when few runs happen to draw small constants
@@ -326,16 +325,16 @@ def _rms_rows(er: stats.MeanSquareAccumulator, ep: stats.MeanSquareAccumulator,
                 if k in ("accel_bias", "gyro_turn_on_bias")) / p**2
     axes = {"roll": (er, p, const), "pitch": (ep, p, const)}
     if mission is not None:
-        row["predicted_steady_rms_roll_deg"] = row["predicted_steady_rms_pitch_deg"] = steady
+        row["predicted_steady_rms_roll_rad"] = row["predicted_steady_rms_pitch_rad"] = steady
         if isinstance(mission, str):
-            row["predicted_rms_roll_deg"] = row["predicted_rms_pitch_deg"] = None
+            row["predicted_rms_roll_rad"] = row["predicted_rms_pitch_rad"] = None
             row["predicted_reason"] = mission
-            return row
+            return _per_run(row, er, ep)
         pr_, pp_ = mission.rms(mask)
         # the mission's constant share holds the turn-on biases and the scale factors
         cr, cp = mission.constant_share(mask)
-        row["predicted_rms_roll_deg"] = float(np.degrees(pr_))
-        row["predicted_rms_pitch_deg"] = float(np.degrees(pp_))
+        row["predicted_rms_roll_rad"] = float(pr_)
+        row["predicted_rms_pitch_rad"] = float(pp_)
         row["predicted_constant_share"] = {"roll": cr, "pitch": cp}
         row["predicted_source"] = f"mission ({mission.mean_source} mean + covariance)"
         axes = {"roll": (er, pr_, min(1.0, cr)), "pitch": (ep, pp_, min(1.0, cp))}
@@ -344,13 +343,21 @@ def _rms_rows(er: stats.MeanSquareAccumulator, ep: stats.MeanSquareAccumulator,
         if c > 0:
             n_eff = min(n_eff, e.R / c**2)
         row[f"check_{axis}"] = stats.rms_check(e.rms(), pa, n_eff).as_dict()
+    return _per_run(row, er, ep)
+
+
+def _per_run(row: dict, er: stats.MeanSquareAccumulator,
+             ep: stats.MeanSquareAccumulator) -> dict:
+    """``rms_roll_rad_per_run``, ``rms_pitch_rad_per_run``: each run's RMS (rad), shape (R,)."""
+    row["rms_roll_rad_per_run"] = er.rms_per_run()
+    row["rms_pitch_rad_per_run"] = ep.rms_per_run()
     return row
 
 
 def _flight_rows(row: dict, er: stats.MeanSquareAccumulator, ep: stats.MeanSquareAccumulator,
                  mission, flight: np.ndarray, runs: int) -> None:
-    """``predicted_rms_*_flight`` (the mission prediction over the whole flight, exactly the
-    samples of ``rms_*_flight``) and ``check_*_flight`` beside ``rms_*_flight``.
+    """``predicted_rms_*_rad_flight`` (the mission prediction over the whole flight, exactly
+    the samples of ``rms_*_rad_flight``) and ``check_*_flight`` beside ``rms_*_rad_flight``.
 
     The flight's N_eff: that of the scored samples (``er``/``ep``, where the random part
     is almost all of the mean square), at most ``R/c²`` with ``c`` the per-run
@@ -362,17 +369,17 @@ def _flight_rows(row: dict, er: stats.MeanSquareAccumulator, ep: stats.MeanSquar
     does not have.
     """
     if mission is None or isinstance(mission, str):
-        row["predicted_rms_roll_deg_flight"] = row["predicted_rms_pitch_deg_flight"] = None
+        row["predicted_rms_roll_rad_flight"] = row["predicted_rms_pitch_rad_flight"] = None
         return
     pr_, pp_ = mission.rms(flight)
     cr, cp = mission.constant_share(flight)
-    row["predicted_rms_roll_deg_flight"] = float(np.degrees(pr_))
-    row["predicted_rms_pitch_deg_flight"] = float(np.degrees(pp_))
+    row["predicted_rms_roll_rad_flight"] = float(pr_)
+    row["predicted_rms_pitch_rad_flight"] = float(pp_)
     for axis, e, pa, c in (("roll", er, pr_, cr), ("pitch", ep, pp_, cp)):
         n_eff = e.n_eff()
         if c > 0:
             n_eff = min(n_eff, runs / min(1.0, c) ** 2)
-        sim = float(np.radians(row[f"rms_{axis}_deg_flight"]))
+        sim = row[f"rms_{axis}_rad_flight"]
         row[f"check_{axis}_flight"] = stats.rms_check(sim, pa, n_eff).as_dict()
 
 
@@ -448,16 +455,20 @@ def simulate_level1(scenario: dict, runs: int, seed: int, *, progress: Progress 
     Returns
     -------
     dict
+        In SI (angles in rad; :class:`workbench.simulation.results.MonteCarloResult`
+        wraps it, the shell writes the CLI's degree document):
         ``runs``, ``seed``, ``estimators`` (mission stationary leg):
-        {name: {``rms_roll_deg``, ``rms_pitch_deg``, ``predicted_rms_roll_deg``,
-        ``predicted_rms_pitch_deg`` (the mission prediction of
+        {name: {``rms_roll_rad``, ``rms_pitch_rad``, ``predicted_rms_roll_rad``,
+        ``predicted_rms_pitch_rad`` (the mission prediction of
         :mod:`workbench.simulation.prediction` for exactly the samples scored; None with
         ``predicted_reason`` for an estimator outside its model),
-        ``predicted_steady_rms_roll_deg``, ``predicted_steady_rms_pitch_deg`` (the
+        ``predicted_steady_rms_roll_rad``, ``predicted_steady_rms_pitch_rad`` (the
         steady-state covariance analysis), ``predicted_source``,
-        ``predicted_contrib_deg`` (steady-state shares), ``check_roll``,
-        ``check_pitch``, ``settle_s``, ``rms_roll_deg_flight``,
-        ``rms_pitch_deg_flight`` (whole flight after ``SETTLE_S``)}} incl. ``gv`` and ``av``
+        ``predicted_contrib_rad`` (steady-state shares), ``check_roll``,
+        ``check_pitch``, ``settle_s``, ``rms_roll_rad_flight``,
+        ``rms_pitch_rad_flight`` (whole flight after ``SETTLE_S``),
+        ``rms_roll_rad_per_run``, ``rms_pitch_rad_per_run`` (each run's RMS over the
+        scored samples, arrays of shape (runs,))}} incl. ``gv`` and ``av``
         (the meters alone); ``separation``: the same rows on the steady cruise.
     """
     runs = check_runs(runs)
@@ -506,8 +517,8 @@ def simulate_level1(scenario: dict, runs: int, seed: int, *, progress: Progress 
         pred = _prediction_for(name, cfgs, noise, truth.rate_hz, floor)
         row = _rms_rows(er, ep, None if ideal else pred, mission.get(name), masks[name])
         sr, sp, cnt = flight_ms[name]
-        row["rms_roll_deg_flight"] = float(np.degrees(np.sqrt(sr / cnt)))
-        row["rms_pitch_deg_flight"] = float(np.degrees(np.sqrt(sp / cnt)))
+        row["rms_roll_rad_flight"] = float(np.sqrt(sr / cnt))
+        row["rms_pitch_rad_flight"] = float(np.sqrt(sp / cnt))
         if not ideal:
             _flight_rows(row, er, ep, mission.get(name), flight, runs)
         row["settle_s"] = settle[name]

@@ -199,8 +199,9 @@ def simulate_level2(scenario: dict, runs: int, seed: int, *, progress: Progress 
     Returns
     -------
     dict
-        ``runs``, ``seed``, ``estimators``: {name: {``rms_x_m``, ``rms_v_mps``,
-        ``predicted_rms_x_m``, ``predicted_rms_v_mps``, ``params``}} (full system,
+        In SI: ``runs``, ``seed``, ``estimators``: {name: {``rms_x_m``, ``rms_v_mps``,
+        ``predicted_rms_x_m``, ``predicted_rms_v_mps``, ``params``, ``rms_x_m_per_run``,
+        ``rms_v_mps_per_run`` (each run's RMS over both horizontal axes)}} (full system,
         stationary leg), ``separation``: {name: {``rms_x_m``, ``rms_v_mps``,
         predicted, ``check_x``, ``check_v``}} (design error model), ``outage``:
         {``duration_s``, ``start_s``, ``threshold_m``, ``calibrated``/
@@ -285,7 +286,8 @@ def simulate_level2(scenario: dict, runs: int, seed: int, *, progress: Progress 
             "rms_x_m": ex.rms(), "rms_v_mps": ev.rms(),
             "predicted_rms_x_m": pred["rms_x_m"], "predicted_rms_v_mps": pred["rms_v_mps"],
             "predicted_gnss_noise_x_m": pred["gnss_noise"]["x_m"],
-            "settle_s": settle[name], "params": params}
+            "settle_s": settle[name], "params": params,
+            "rms_x_m_per_run": ex.rms_per_run(2), "rms_v_mps_per_run": ev.rms_per_run(2)}
     if sep is not None:
         out["separation"] = sep()
     outs = _outage_rows(outage_err, threshold_m, dt_g)
@@ -357,5 +359,6 @@ def _separation_level2(ests, discs, noise: ge.GnssErrors, runs: int, seed: int, 
                 row[f"check_{key}"] = stats.rms_check(e.rms(), p, e.n_eff()).as_dict()
             if p is not None and pc is not None:
                 row[f"discrete_over_continuous_{key}"] = p / pc
+        row["rms_x_m_per_run"], row["rms_v_mps_per_run"] = ex.rms_per_run(2), ev.rms_per_run(2)
         out[name] = row
     return out

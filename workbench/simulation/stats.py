@@ -386,6 +386,7 @@ class MeanSquareAccumulator:
         self.N: int | None = None
         self.R = 0
         self.ss = 0.0
+        self._row_ss: list[float] = []
         self._q = 1
         self._power: np.ndarray | None = None
         self._nfft = 0
@@ -419,7 +420,9 @@ class MeanSquareAccumulator:
             # alignment (SIMD paths of the sums/FFT) depends on how the runs are chunked;
             # einsum, not dot: no BLAS thread pool (which stalls a loaded machine)
             row = np.array(a[r])
-            self.ss += float(np.einsum("i,i->", row, row))
+            ss = float(np.einsum("i,i->", row, row))
+            self._row_ss.append(ss)
+            self.ss += ss
             F = scipy.fft.rfft(np.array(row[:nq:q]) if q > 1 else row, self._nfft)
             self._power += F.real**2 + F.imag**2
 
@@ -431,6 +434,19 @@ class MeanSquareAccumulator:
         """Root mean square over every run and sample added."""
         self._check()
         return float(np.sqrt(self.ss / (self.R * self.N)))
+
+    def rms_per_run(self, rows_per_run: int = 1) -> np.ndarray:
+        """Root mean square of each run, in the order added, shape (runs,).
+
+        ``rows_per_run`` rows of the (R, N) windows belong to one run (e.g. the two
+        horizontal axes of level 2, added run by run); their samples are pooled.
+        """
+        self._check()
+        k = int(positive("rows_per_run", rows_per_run))
+        ss = np.asarray(self._row_ss)
+        if ss.size % k:
+            raise ValueError(f"{ss.size} rows are not runs of {k} rows each")
+        return np.sqrt(ss.reshape(-1, k).sum(axis=1) / (k * self.N))
 
     def n_eff(self) -> float:
         """Effective number of independent samples (as :func:`n_eff_from_data`; of the

@@ -26,7 +26,9 @@ def run(args) -> dict:
     from tqdm import tqdm
 
     from workbench.scenario import load_scenario
+    from workbench.shell.documents import simulate_document
     from workbench.simulation import montecarlo, montecarlo_level2
+    from workbench.simulation.results import MonteCarloResult
 
     if args.runs < 1:
         raise ValueError(f"--runs must be at least 1, got {args.runs}")
@@ -47,8 +49,7 @@ def run(args) -> dict:
         out = fn(sc, args.runs, args.seed, progress=progress, workers=args.workers)
     finally:
         bar.close()
-    out["level"] = args.level
-    return out
+    return simulate_document(MonteCarloResult.from_simulation(args.level, out))
 
 
 def _g(x):
