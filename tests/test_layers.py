@@ -19,8 +19,9 @@ layer or of an inner one, never of an outer one::
                   spectra, design cards
     8 tools       the benchmark, the parameter sweep, the C export
     9 front ends  workbench.api (the public facade), workbench.shell (CLI and
-                  report) and ``python -m workbench``; nothing in the library (layers 0-8) imports either, and
-                  the facade uses the shell only to write the report
+                  report) and ``python -m workbench``; nothing in the library
+                  (layers 0-8) imports either, and the facade uses the shell only
+                  to write the report
 
 Inside a layer the folders' sub-packages and loose modules (``workbench.evaluation.replay``,
 ``workbench.evaluation.peers``, ``workbench.evaluation.metrics``...) form no circle either.

@@ -52,7 +52,7 @@ def test_mission_prediction_agrees_with_the_monte_carlo(short_mission, name):
         chk = row[f"check_{axis}"]
         # the bound: 3 σ of the mean square over N_eff independent samples (stats.rms_bounds)
         assert chk["ok"], (name, axis, chk)
-        assert chk["predicted"] == pytest.approx(np.radians(row[f"predicted_rms_{axis}_deg"]))
+        assert chk["predicted"] == pytest.approx(row[f"predicted_rms_{axis}_rad"])
         # a real constraint, not a formality: ±15 % where noise dominates the scored leg;
         # kf2's error there is almost all deterministic (the transient of the turn and the
         # deceleration, common to every run), so N_eff estimated from the data is ~R and the
@@ -65,7 +65,7 @@ def test_steady_state_value_is_kept_and_fails_where_the_leg_is_transient(short_m
     # the steady-state value is rejected by the same bound the mission prediction passes
     row = short_mission[1]["estimators"]["kf2"]
     chk = row["check_pitch"]
-    steady = np.radians(row["predicted_steady_rms_pitch_deg"])
+    steady = row["predicted_steady_rms_pitch_rad"]
     assert not stats.rms_check(chk["simulated"], steady, chk["n_eff"]).ok
     assert chk["ok"]
 
@@ -121,8 +121,8 @@ def test_traces_hold_the_prediction_behind_the_rows_and_the_figure_draws_it(shor
     row = r["estimators"]["kf2"]
     mask = mc._mission_mask(flight_truth(short_mission[0]), row["settle_s"])
     p = tr["prediction"]["kf2"]["pitch"]
-    assert np.degrees(np.sqrt(np.mean(p["mean"][mask] ** 2 + p["var"][mask]))) == \
-        pytest.approx(row["predicted_rms_pitch_deg"], rel=1e-12)
+    assert np.sqrt(np.mean(p["mean"][mask] ** 2 + p["var"][mask])) == \
+        pytest.approx(row["predicted_rms_pitch_rad"], rel=1e-12)
     fig = figures.mission_prediction_figure(r)
     assert len(fig.axes) == 2
     with pytest.raises(ValueError, match="no traces"):
@@ -141,9 +141,9 @@ def test_row_of_an_estimator_outside_the_model_is_null_with_a_reason():
     pred = {"rms_rad": 0.01, "contrib_rad": {"accel_noise": 0.01}}
     row = mc._rms_rows(acc, acc, pred, "open-loop form (no GV correction) not modelled",
                        np.ones(50, bool))
-    assert row["predicted_rms_roll_deg"] is None and row["predicted_rms_pitch_deg"] is None
+    assert row["predicted_rms_roll_rad"] is None and row["predicted_rms_pitch_rad"] is None
     assert "open-loop" in row["predicted_reason"]
-    assert row["predicted_steady_rms_roll_deg"] == pytest.approx(np.degrees(0.01))
+    assert row["predicted_steady_rms_roll_rad"] == pytest.approx(0.01)
     assert "check_roll" not in row
 
 
@@ -215,13 +215,13 @@ def test_mission_prediction_on_the_shipped_scenario(shipped, name):
         chk = row[f"check_{axis}"]
         assert c > 0.4 and chk["n_eff"] <= R / c**2 * (1 + 1e-9), (name, axis, c, chk)
         assert chk["ok"], (name, axis, chk)
-        pred = np.radians(row[f"predicted_rms_{axis}_deg"])
+        pred = row[f"predicted_rms_{axis}_rad"]
         assert chk["predicted"] == pytest.approx(pred)
         if c > 0.9:     # the filters: the constants' variance left out is rejected
             without = pred * np.sqrt(1.0 - c)
             assert not stats.rms_check(chk["simulated"], without, chk["n_eff"]).ok, (name, axis)
         fl = row[f"check_{axis}_flight"]
         assert fl["ok"], (name, axis, fl)
-        assert fl["predicted"] == pytest.approx(np.radians(row[f"predicted_rms_{axis}_deg_flight"]))
-        assert fl["simulated"] == pytest.approx(np.radians(row[f"rms_{axis}_deg_flight"]))
-    assert shipped["estimators"]["gv"]["predicted_rms_roll_deg_flight"] is None
+        assert fl["predicted"] == pytest.approx(row[f"predicted_rms_{axis}_rad_flight"])
+        assert fl["simulated"] == pytest.approx(row[f"rms_{axis}_rad_flight"])
+    assert shipped["estimators"]["gv"]["predicted_rms_roll_rad_flight"] is None

@@ -47,8 +47,8 @@ def test_level1_separation_with_default_sensors_includes_the_accelerometer_floor
         row = r["separation"][name]
         # the per-run constant accelerometer bias dominates: σ_ab/g with σ_ab = hypot(5 mg,
         # 36 µg) (turn-on and in-run bias of the scenario), i.e. hypot(5e-3, 36e-6) rad ≈ 0.29°
-        assert row["predicted_contrib_deg"]["accel_bias"] == pytest.approx(
-            np.degrees(np.hypot(5e-3, 36e-6)), rel=1e-6)
+        assert row["predicted_contrib_rad"]["accel_bias"] == pytest.approx(
+            np.hypot(5e-3, 36e-6), rel=1e-6)
         assert row["check_roll"]["ok"] and row["check_pitch"]["ok"]
 
 
@@ -116,7 +116,7 @@ def test_error_free_sensors_reproduce_the_truth(quiet_scenario):
     rows = {k: v for k, v in r["separation"].items() if isinstance(v, dict)}
     assert len(rows) == 7
     for name, row in rows.items():  # steady cruise: no linear acceleration
-        assert row["rms_roll_deg"] < 1e-9 and row["rms_pitch_deg"] < 1e-9, name
+        assert max(row["rms_roll_rad"], row["rms_pitch_rad"]) < np.radians(1e-9), name
 
 
 def test_same_seed_same_numbers_different_seed_different(quiet_scenario):
@@ -124,8 +124,8 @@ def test_same_seed_same_numbers_different_seed_different(quiet_scenario):
     b = dumps(mc.simulate_level1(quiet_scenario, 2, 11, separation=False))
     c = json.loads(dumps(mc.simulate_level1(quiet_scenario, 2, 12, separation=False)))
     assert a == b
-    assert json.loads(a)["estimators"]["paper3"]["rms_roll_deg"] != \
-        c["estimators"]["paper3"]["rms_roll_deg"]
+    assert json.loads(a)["estimators"]["paper3"]["rms_roll_rad"] != \
+        c["estimators"]["paper3"]["rms_roll_rad"]
 
 
 def test_bad_runs():
@@ -199,3 +199,92 @@ def test_tilt_error_kernel_equals_wrapped_roll_pitch_difference():
     np.testing.assert_allclose(er, wrap(r - truth[:, 0]), rtol=0, atol=1e-12)
     np.testing.assert_allclose(ep, wrap(p - truth[:, 1]), rtol=0, atol=1e-12)
     assert np.abs(er).max() <= np.pi and np.abs(er).max() > 0.5
+
+
+# ------------------------------------------------------- the result object and the CLI document
+def _doc(level: str, out: dict):
+    from workbench.shell.documents import simulate_document
+    from workbench.simulation.results import MonteCarloResult
+
+    res = MonteCarloResult.from_simulation(level, out)
+    return res, simulate_document(res)
+
+
+@pytest.mark.parametrize("part", ["estimators", "separation"])
+def test_level1_si_arrays_are_the_document_degrees(level1_quiet, part):
+    res, doc = _doc("level1", level1_quiet)
+    names = res.names(part)
+    assert names == [k for k, v in doc[part].items() if isinstance(v, dict)]
+    for q in ("roll", "pitch"):
+        rad = res.rms(q, part)
+        np.testing.assert_array_equal(np.rad2deg(rad),
+                                      [doc[part][n][f"rms_{q}_deg"] for n in names])
+        pred = [res.rows(part)[n][f"predicted_rms_{q}_rad"] for n in names]
+        assert [None if p is None else float(np.rad2deg(p)) for p in pred] == \
+            [doc[part][n][f"predicted_rms_{q}_deg"] for n in names]
+        per_run = res.rms_per_run(q, part)
+        assert per_run.shape == (len(names), res.runs) == (len(names), 4)
+        # equal samples per run: the pooled RMS is the quadratic mean of the runs'
+        np.testing.assert_allclose(np.sqrt(np.mean(per_run**2, axis=1)), rad, rtol=1e-12)
+        assert not any(k.endswith("_per_run") for r in doc[part].values()
+                       if isinstance(r, dict) for k in r)
+    if part == "estimators":
+        for n in names:
+            row = res.estimators[n]
+            assert float(np.rad2deg(row["rms_roll_rad_flight"])) == \
+                doc[part][n]["rms_roll_deg_flight"]
+            assert doc[part][n].get("check_roll") == row.get("check_roll")  # checks stay in rad
+
+
+def test_level2_si_arrays_are_the_document_values(level2_run):
+    res, doc = _doc("level2", level2_run)
+    for part in ("estimators", "separation"):
+        names = res.names(part)
+        for q, key in (("x", "rms_x_m"), ("v", "rms_v_mps")):
+            np.testing.assert_array_equal(res.rms(q, part), [doc[part][n][key] for n in names])
+            per_run = res.rms_per_run(q, part)
+            assert per_run.shape == (len(names), 4)
+            np.testing.assert_allclose(np.sqrt(np.mean(per_run**2, axis=1)), res.rms(q, part),
+                                       rtol=1e-12)
+    assert doc["outage"] == res.outage and doc["level"] == "level2"
+    with pytest.raises(ValueError, match="no quantity"):
+        res.rms("roll")
+
+
+def test_result_table_and_dict_are_si(level1_quiet, level2_run):
+    import pandas as pd
+
+    res = _doc("level1", level1_quiet)[0]
+    for part in ("estimators", "separation"):
+        t = res.table(part)
+        assert isinstance(t, pd.DataFrame) and list(t.index) == res.names(part)
+        np.testing.assert_array_equal(t["rms_roll_rad"].to_numpy(), res.rms("roll", part))
+        np.testing.assert_array_equal(t["rms_pitch_rad"].to_numpy(), res.rms("pitch", part))
+    d = res.to_dict()
+    assert d["level"] == "level1" and d["runs"] == 4
+    assert d["estimators"]["paper3"]["rms_roll_rad_per_run"] == \
+        res.rms_per_run("roll")[res.names().index("paper3")].tolist()
+    json.dumps(d)
+    res2 = _doc("level2", level2_run)[0]
+    t2 = res2.table()
+    assert list(t2.index) == res2.names()
+    np.testing.assert_array_equal(t2["rms_x_m"].to_numpy(), res2.rms("x"))
+    assert res2.check("kf_full")
+
+
+def test_result_plot_is_a_figure():
+    import matplotlib.figure
+    import matplotlib.pyplot as plt
+
+    from workbench.simulation.results import MonteCarloResult
+
+    res = MonteCarloResult.from_simulation("level1", mc.simulate_level1(
+        load_scenario(), 1, 2, keep_traces=True, separation=False))
+    fig = res.plot("calibration")
+    try:
+        assert isinstance(fig, matplotlib.figure.Figure)
+    finally:
+        plt.close(fig)
+    bare = MonteCarloResult.from_simulation("level1", {**res.to_dict(), "traces": None})
+    with pytest.raises(ValueError, match="no traces"):
+        bare.plot()

@@ -163,10 +163,15 @@ def test_simulate_does_not_depend_on_chunking(mission_scenario, level):
 
 def test_a_different_seed_gives_a_different_simulation(two_runs, mission_scenario):
     """The byte-identity above is not vacuous: the seed does reach the result."""
-    other = dumps(montecarlo.simulate_level1(mission_scenario, 2, 6))
+    from workbench.shell.documents import simulate_document
+    from workbench.simulation.results import MonteCarloResult
+
+    other = dumps(simulate_document(MonteCarloResult.from_simulation(
+        "level1", montecarlo.simulate_level1(mission_scenario, 2, 6))))
     ref = (Path(two_runs[0]) / "simulate_level1.json").read_text()
     a, b = json.loads(ref), json.loads(other)
-    assert a["estimators"].keys() == b["estimators"].keys()
+    assert a.keys() == b.keys() and a["estimators"].keys() == b["estimators"].keys()
+    assert a["estimators"]["paper3"].keys() == b["estimators"]["paper3"].keys()
     assert a["estimators"] != b["estimators"]
 
 

@@ -246,9 +246,9 @@ def run_point(task: dict) -> dict:
     out: dict = {}
     if "level1" in task["levels"]:
         r = montecarlo.simulate_level1(sc, runs, seed)
-        for name, e in r["estimators"].items():
-            out[f"level1.{name}.rms_roll_deg"] = e["rms_roll_deg"]
-            out[f"level1.{name}.rms_pitch_deg"] = e["rms_pitch_deg"]
+        for name, e in r["estimators"].items():   # the sweep's metrics keep their degrees
+            out[f"level1.{name}.rms_roll_deg"] = float(np.degrees(e["rms_roll_rad"]))
+            out[f"level1.{name}.rms_pitch_deg"] = float(np.degrees(e["rms_pitch_rad"]))
     if "level2" in task["levels"]:
         r = montecarlo_level2.simulate_level2(sc, runs, seed,
                                               outage_durations=(task["outage_s"],), tuned=False)

@@ -41,14 +41,19 @@ def _g(x, spec: str = ".3g") -> str:
 
 @functools.lru_cache(maxsize=4)
 def simulations(runs: int, seed: int, scenario: str | None) -> tuple[dict, dict]:
-    """The level-1 and level-2 Monte Carlo behind sections 5 and 6 (cached per report)."""
+    """The level-1 and level-2 Monte Carlo behind sections 5 and 6 (cached per report):
+    the ``simulate`` documents (degrees) with their traces (SI) for the figures."""
     from workbench.scenario import load_scenario
+    from workbench.shell.documents import simulate_document
     from workbench.simulation import montecarlo, montecarlo_level2
+    from workbench.simulation.results import MonteCarloResult
 
     sc = load_scenario(scenario)
-    r1 = montecarlo.simulate_level1(sc, runs, seed, keep_traces=True)
-    r2 = montecarlo_level2.simulate_level2(sc, runs, seed, keep_traces=True)
-    return r1, r2
+    r1 = MonteCarloResult.from_simulation(
+        "level1", montecarlo.simulate_level1(sc, runs, seed, keep_traces=True))
+    r2 = MonteCarloResult.from_simulation(
+        "level2", montecarlo_level2.simulate_level2(sc, runs, seed, keep_traces=True))
+    return simulate_document(r1, traces=True), simulate_document(r2, traces=True)
 
 
 def _check_cell(row: dict, key: str) -> str:
