@@ -239,3 +239,27 @@ def test_cli_json_layout_and_scenario(data_dir, tmp_path, capsys):
     s = json.loads(capsys.readouterr().out)
     assert set(s["estimators"]["paper3"]) >= {"predicted_tilt_rms_deg", "replayed_tilt_rms_deg"}
     assert set(s["vibration"]) >= {"accel_peak_mps2", "accel_p99_mps2", "clipping"}
+
+
+def test_table_is_a_dataframe_of_the_si_figures():
+    """``.table()``: one row per figure (SI units in the names), columns x, y, z, equal to the
+    fits' own values; the degree figures of the JSON document are the same numbers scaled."""
+    import pandas as pd
+
+    from workbench.evaluation.identify import TABLE_ROWS
+
+    res = identify(_static(3, n=60_000))
+    t = res.table()
+    assert isinstance(t, pd.DataFrame) and list(t.columns) == ["x", "y", "z"]
+    assert list(t.index) == [f"{tr}.{k}" for tr, rows in TABLE_ROWS.items() for k in rows]
+    for i, f in enumerate(res.gyro):
+        assert t.loc["gyro.noise_density_rad_per_s_rthz", "xyz"[i]] == f.value("white")
+        assert t.loc["gyro.noise_density_rad_per_s_rthz", "xyz"[i]] == pytest.approx(N_G, rel=0.2)
+    for i, f in enumerate(res.accel):
+        assert t.loc["accel.noise_density_mps2_rthz", "xyz"[i]] == f.value("white")
+    doc = res.to_dict()
+    np.testing.assert_allclose(np.rad2deg(t.loc["gyro.noise_density_rad_per_s_rthz"].to_numpy()),
+                               doc["gyro"]["noise_density_dps_rthz"], rtol=1e-15)
+    rw = [np.nan if v is None else v for v in doc["gyro"]["rate_random_walk_dps_per_rts"]]
+    np.testing.assert_allclose(np.rad2deg(t.loc["gyro.rate_random_walk_rad_per_s_per_rts"]
+                                          .to_numpy(float)), rw, rtol=1e-15)

@@ -58,6 +58,23 @@ MIN_REST_S = 10.0
 NEEDS = {"white": "10 s", "quantization": "10 s", "random_walk": "~10 min",
          "bias_instability": "hours", "gauss_markov": "hours"}
 _AXES = ("x", "y", "z")
+
+#: The rows of :meth:`IdentifyResult.table` (SI units in the names): triad -> name ->
+#: (``"allan"``, Allan-model term) or (``"gm"``, Gauss–Markov attribute).
+TABLE_ROWS = {
+    "gyro": {"noise_density_rad_per_s_rthz": ("allan", "white"),
+             "bias_instability_rad_per_s": ("allan", "bias_instability"),
+             "rate_random_walk_rad_per_s_per_rts": ("allan", "random_walk"),
+             "quantization_rad": ("allan", "quantization"),
+             "gm_sigma_rad_per_s": ("gm", "gm_sigma"),
+             "gm_tau_s": ("gm", "gm_tau")},
+    "accel": {"noise_density_mps2_rthz": ("allan", "white"),
+              "bias_instability_mps2": ("allan", "bias_instability"),
+              "accel_random_walk_mps2_per_rts": ("allan", "random_walk"),
+              "quantization_mps": ("allan", "quantization"),
+              "gm_sigma_mps2": ("gm", "gm_sigma"),
+              "gm_tau_s": ("gm", "gm_tau")},
+}
 #: Default shortest averaging time, in sample periods: below it the Allan curve shows the
 #: anti-aliasing and logging low-pass filters (flat, not white), not the sensor's noise.
 FIT_TAU_MIN_SAMPLES = 10
@@ -206,23 +223,20 @@ class IdentifyResult:
                               for f in getattr(self, triad)] for t, s in scale.items()}
         return out
 
-    def table(self) -> str:
-        """The identified figures as a plain-text table."""
-        d = self.to_dict()
+    def table(self):
+        """pandas DataFrame of the identified figures in SI: one row per figure
+        (``gyro.noise_density_rad_per_s_rthz``, ...; :data:`TABLE_ROWS`), columns
+        ``x``, ``y``, ``z``; NaN where a figure cannot be identified."""
+        import pandas as pd
 
-        def f(v):
-            return "—" if v is None else f"{v:.4g}"
-
-        rows = []
-        for triad, keys in (("gyro", ("noise_density_dps_rthz", "bias_instability_dph",
-                                      "rate_random_walk_dps_per_rts", "gm_sigma_dps",
-                                      "gm_tau_s")),
-                            ("accel", ("noise_density_ug_rthz", "bias_instability_ug",
-                                       "accel_random_walk_ug_per_rts", "gm_sigma_ug",
-                                       "gm_tau_s"))):
-            for k in keys:
-                rows.append([f"{triad}.{k}", *[f(v) for v in d[triad][k]]])
-        return _text_table(["parameter", "x", "y", "z"], rows)
+        rows = {}
+        for triad, figures in TABLE_ROWS.items():
+            for key, (kind, term) in figures.items():
+                vals = (self._vals(triad, term, 1.0) if kind == "allan"
+                        else self._gm(triad, term, 1.0))
+                rows[f"{triad}.{key}"] = [np.nan if v is None else float(v) for v in vals]
+        return pd.DataFrame.from_dict(rows, orient="index", columns=list(_AXES)) \
+            .rename_axis("parameter")
 
     def plot(self):
         """Figure: Allan deviation per axis with the fitted asymptotes and the 68 % band."""
@@ -325,16 +339,6 @@ class IdentifyResult:
         for line in self.not_identifiable:
             head.append(f"# not identifiable: {line} (base value kept)")
         return scenario_to_toml(sc, head)
-
-
-def _text_table(head: list[str], rows: list[list[str]]) -> str:
-    """Left-aligned fixed-width table with a rule under the header."""
-    w = [max(len(str(r[i])) for r in [head, *rows]) for i in range(len(head))]
-
-    def line(r):
-        return "  ".join(str(c).ljust(k) for c, k in zip(r, w, strict=True)).rstrip()
-
-    return "\n".join([line(head), "  ".join("-" * k for k in w), *map(line, rows)])
 
 
 # ------------------------------------------------------------------------------ TOML writer
