@@ -423,3 +423,43 @@ def test_replay_mc_tuned_is_the_cascade_optimum_for_the_recordings_noise(data_di
         for k in ("T", "T2", "T1"):
             Ts = {**tuned, k: tuned[k] * f}
             assert cascade_cost((Ts["T"], Ts["T2"], Ts["T1"]), n) >= J_tuned * (1 - 1e-6)
+
+
+def test_table_and_plot_of_a_replay():
+    """``.table()``: one row per estimator and peer, SI scores equal to the document's
+    degrees and to the settled-span score; default and best peer marked; ``.plot()`` a
+    Figure."""
+    import matplotlib.figure
+    import matplotlib.pyplot as plt
+    import pandas as pd
+
+    from workbench.evaluation.peers import attitude as peerlib
+
+    rec = _synthetic(n=3000)
+    peers = [p for p in replay.FAST_PEERS if p in peerlib.ALL_PEERS][:2]
+    res = replay.replay(rec, estimators=["paper3", "av", "paper3_cal"], peers=peers,
+                        level2=False)
+    t = res.table()
+    doc = res.to_dict()
+    assert isinstance(t, pd.DataFrame)
+    assert list(t.index) == [*res.estimators, *(f"peer:{p}" for p in res.peers)]
+    assert t["is_default"].sum() == 1 and t.loc[res.default_estimator, "is_default"]
+    for n in res.estimators:
+        assert t.loc[n, "source"] == "estimator"
+        assert float(np.rad2deg(t.loc[n, "rms_inclination_rad_whole_run"])) == \
+            doc["estimators"][n]["rms_inclination_deg"]
+        settled = res.settled_scores([n])[n]["tilt_rms_rad"]
+        assert t.loc[n, "rms_inclination_rad_settled"] == settled
+    for p in res.peers:
+        assert float(np.rad2deg(t.loc[f"peer:{p}", "rms_inclination_rad_whole_run"])) == \
+            doc["peers"][p]["rms_inclination_deg"]
+    if res.peers:
+        best = min(res.peers, key=lambda p: res.peers[p]["rms_inclination_deg"])
+        assert t.loc[f"peer:{best}", "is_best_peer"] and t["is_best_peer"].sum() == 1
+    else:
+        assert not t["is_best_peer"].any()
+    fig = res.plot()
+    try:
+        assert isinstance(fig, matplotlib.figure.Figure) and len(fig.axes) == 2
+    finally:
+        plt.close(fig)

@@ -151,6 +151,91 @@ class ReplayResult:
             self.settled[key] = settled_scores(self, key[0], key[1])
         return self.settled[key]
 
+    #: Share of the recording left out at its start by the settled-span scores.
+    SETTLED_SKIP_FRACTION = 0.1
+
+    def table(self, skip_fraction: float = SETTLED_SKIP_FRACTION):
+        """pandas DataFrame of the level-1 scores in SI: one row per estimator (then per
+        peer, ``peer:<name>``), oracles left out.
+
+        Columns: ``source`` (``estimator`` | ``peer``), ``rms_inclination_rad_whole_run``
+        (every scored sample: the ``rms_inclination_deg`` of :meth:`to_dict`, in rad),
+        ``rms_inclination_rad_settled`` (scored samples after the first ``skip_fraction``
+        of the recording, as :meth:`settled_scores`), ``is_default`` (the
+        :attr:`default_estimator`) and ``is_best_peer`` (the peer of lowest whole-run
+        RMS).  NaN scores on a recording without a reference.
+        """
+        import pandas as pd
+
+        names = [*self.estimators, *(f"peer:{p}" for p in self.peers)]
+        scored = self.scored
+        rec = self.recording
+        ref = rec.reference_down_imu if scored else None
+        settled = settled_mask(rec, skip_fraction) if scored else None
+        rows = {}
+        for n in names:
+            d = self.down.get(n)
+            ok = scored and d is not None
+            rows[n] = {
+                "source": "peer" if n.startswith("peer:") else "estimator",
+                "rms_inclination_rad_whole_run":
+                    metrics.inclination_rms(d, ref, rec.scored_mask) if ok else np.nan,
+                "rms_inclination_rad_settled":
+                    metrics.inclination_rms(d, ref, settled) if ok else np.nan,
+                "is_default": n == self.default_estimator, "is_best_peer": False}
+        peers = {n: r["rms_inclination_rad_whole_run"] for n, r in rows.items()
+                 if r["source"] == "peer" and np.isfinite(r["rms_inclination_rad_whole_run"])}
+        if peers:
+            rows[min(peers, key=peers.get)]["is_best_peer"] = True
+        cols = ["source", "rms_inclination_rad_whole_run", "rms_inclination_rad_settled",
+                "is_default", "is_best_peer"]
+        return pd.DataFrame.from_dict(rows, orient="index", columns=cols) \
+            .rename_axis("estimator")
+
+    def plot(self, skip_fraction: float = SETTLED_SKIP_FRACTION):
+        """Figure (matplotlib, not shown): the RMS inclination error of every estimator and
+        peer over the whole run and the settled span (bars, deg), and the error history of
+        the default estimator and the best peer (deg against the recording's time)."""
+        import matplotlib.pyplot as plt
+
+        t = self.table(skip_fraction)
+        fig, axes = plt.subplots(1, 2, figsize=(11.0, max(3.6, 0.28 * len(t) + 1.5)),
+                                 gridspec_kw={"width_ratios": [1, 1.4]})
+        ax = axes[0]
+        y = np.arange(len(t))
+        for k, (col, label) in enumerate((("rms_inclination_rad_whole_run", "whole run"),
+                                          ("rms_inclination_rad_settled",
+                                           f"settled (after {skip_fraction:.0%})"))):
+            ax.barh(y + (k - 0.5) * 0.4, np.rad2deg(t[col].to_numpy(float)), height=0.4,
+                    label=label)
+        ax.set_yticks(y, [n + (" (default)" if t.loc[n, "is_default"] else "")
+                          + (" (best peer)" if t.loc[n, "is_best_peer"] else "")
+                          for n in t.index], fontsize=7)
+        ax.invert_yaxis()
+        ax.set_xlabel("RMS inclination error (deg)")
+        ax.grid(True, axis="x", alpha=0.3)
+        ax.legend(fontsize=7)
+        ax = axes[1]
+        rec = self.recording
+        if self.scored:
+            shown = [n for n in t.index if t.loc[n, "is_default"] or t.loc[n, "is_best_peer"]]
+            for n in shown:
+                e = metrics.inclination_error(self.down[n], rec.reference_down_imu)
+                ax.plot(rec.time - rec.time[0], np.rad2deg(e), lw=0.6, label=n)
+            ax.axvline(skip_fraction * (rec.time[-1] - rec.time[0]), color="k", lw=0.8, ls=":",
+                       label="settled span starts")
+            ax.set_ylabel("inclination error (deg)")
+            ax.legend(fontsize=7)
+        else:
+            ax.text(0.5, 0.5, "no reference: not scored", ha="center", va="center",
+                    transform=ax.transAxes)
+        ax.set_xlabel("time (s)")
+        ax.grid(True, alpha=0.3)
+        fig.suptitle(f"{rec.name} ({rec.kind}), reference "
+                     f"{None if rec.reference is None else rec.reference.source}", fontsize=9)
+        fig.tight_layout()
+        return fig
+
     def to_dict(self) -> dict:
         """The CLI.md ``replay`` document (plus extras)."""
         rec = self.recording
@@ -646,6 +731,16 @@ def _level2(rec, res, ctx, outages_s, progress) -> None:
         res.level2_outages[f"{L:g}s"] = d
 
 
+def settled_start(rec: Recording, skip_fraction: float) -> float:
+    """Time (s, the recording's axis) after the first ``skip_fraction`` of the recording."""
+    return rec.time[0] + skip_fraction * (rec.time[-1] - rec.time[0])
+
+
+def settled_mask(rec: Recording, skip_fraction: float) -> np.ndarray:
+    """The scored samples after the first ``skip_fraction`` of the recording."""
+    return rec.scored_mask & (rec.time >= settled_start(rec, skip_fraction))
+
+
 def settled_scores(res: ReplayResult, names: Iterable[str], skip_fraction: float = 0.1,
                    ) -> dict:
     """Tilt RMS (rad) and, where available, horizontal position (m) and velocity (m/s)
@@ -659,8 +754,8 @@ def settled_scores(res: ReplayResult, names: Iterable[str], skip_fraction: float
     rec = res.recording
     if not res.scored:
         raise ValueError(f"{rec.name}: no reference to score against")
-    t_cut = rec.time[0] + skip_fraction * (rec.time[-1] - rec.time[0])
-    m = rec.scored_mask & (rec.time >= t_cut)
+    t_cut = settled_start(rec, skip_fraction)
+    m = settled_mask(rec, skip_fraction)
     ref = rec.reference_down_imu
     tr = rec.reference.track
     out = {}
