@@ -21,7 +21,8 @@ layer or of an inner one, never of an outer one::
     9 front ends  workbench.api (the public facade), workbench.shell (CLI and
                   report) and ``python -m workbench``; nothing in the library
                   (layers 0-8) imports either, and the facade uses the shell only
-                  to write the report
+                  to write the report (inside ``api.report``: the report builder and
+                  its writers)
 
 Inside a layer the folders' sub-packages and loose modules (``workbench.evaluation.replay``,
 ``workbench.evaluation.peers``, ``workbench.evaluation.metrics``...) form no circle either.
@@ -201,11 +202,50 @@ def test_peers_and_replay_circle_would_be_caught():
 def test_library_never_imports_the_front_ends():
     bad = [(m, t) for m, ts in GRAPH.items() if layer(m) < FRONT for t in ts if layer(t) == FRONT]
     assert not bad
-    # the facade reaches the shell only for the report writer and the design card's document
+    # the facade reaches the shell only for the report writer (below)
     assert {t for t in GRAPH["workbench.api"] if t.startswith("workbench.shell")} <= {
-        "workbench.shell.documents", "workbench.shell.report.build", "workbench.shell.report.write",
+        "workbench.shell.report.build", "workbench.shell.report.write",
         "workbench.shell.report.html", "workbench.shell.report.pdf"}
     assert not any(t == "workbench.api" for m, ts in GRAPH.items() if layer(m) < FRONT for t in ts)
+
+
+def _shell_imports(tree) -> list[tuple[str, int]]:
+    """(module, line) of every import of ``workbench.shell...`` in ``tree``."""
+    out = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out += [(a.name, node.lineno) for a in node.names
+                    if a.name == "workbench.shell" or a.name.startswith("workbench.shell.")]
+        elif isinstance(node, ast.ImportFrom) and node.module and not node.level and (
+                node.module == "workbench.shell" or node.module.startswith("workbench.shell.")):
+            out.append((node.module, node.lineno))
+    return out
+
+
+def test_nothing_outside_the_shell_imports_the_shell_but_the_report_call():
+    """Degrees and the CLI's documents live in ``workbench.shell``: no module outside it
+    imports it (results are SI objects; the shell converts them).  The one exception is
+    ``workbench.api.report``, which writes the design-review report and so needs the
+    report builder and writers of ``workbench.shell.report``: imported lazily, inside
+    that function only, so ``import workbench.api`` never loads the shell.
+    ``workbench.__main__`` (``python -m workbench``) is the CLI itself."""
+    allowed = {"workbench.shell.report.build", "workbench.shell.report.write",
+               "workbench.shell.report.html", "workbench.shell.report.pdf"}
+    for name, path in MODULES.items():
+        if name in ("workbench.shell", "workbench.__main__") or \
+                name.startswith("workbench.shell."):
+            continue
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        found = _shell_imports(tree)
+        if name != "workbench.api":
+            assert not found, f"{name} imports the shell: {found}"
+            continue
+        report = next(n for n in tree.body
+                      if isinstance(n, ast.FunctionDef) and n.name == "report")
+        inside = set(_shell_imports(report))
+        assert set(found) == inside, f"workbench.api imports the shell outside report(): " \
+                                     f"{sorted(set(found) - inside)}"
+        assert {m for m, _ in found} <= allowed, found
 
 
 @pytest.mark.parametrize("graph,expect", [
