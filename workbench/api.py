@@ -502,7 +502,7 @@ def design_card(scenario: Scenario = None, tune: bool = True):
     >>> card = wb.design_card(tune=False)
     >>> round(sum(card.level1["paper3"].share.values()), 12)
     1.0
-    >>> card.table().loc["paper3", "rms_angle_rad"] > 0
+    >>> bool(card.table().loc["paper3", "rms_angle_rad"] > 0)
     True
     """
     from workbench.evaluation.design_card import design_card as _card
