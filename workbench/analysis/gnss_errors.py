@@ -25,6 +25,7 @@ the same truth by :func:`level2_rms` (continuous) or :func:`discrete_covariance`
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -38,11 +39,13 @@ from workbench.analysis.covariance import (
     estimator_from_gain,
 )
 from workbench.models.errormodels import TruthModel
+from workbench.scenario import Scenario, as_scenario
 from workbench.core.validate import nonnegative, positive
 
 __all__ = [
     "GnssErrors",
     "gnss_errors",
+    "compute_gnss_errors",
     "level2_truth",
     "augmented_matrices",
     "augmented_kalman",
@@ -126,25 +129,36 @@ class GnssErrors:
         return asdict(self)
 
 
-def gnss_errors(scenario: dict) -> GnssErrors:
+def gnss_errors(scenario: Scenario | Mapping) -> GnssErrors:
+    """The level-2 error statistics of a scenario, computed once per Scenario.
+
+    A plain dict is validated into a :class:`~workbench.scenario.Scenario` first; a
+    Scenario returns its cached :attr:`~workbench.scenario.Scenario.gnss_errors`, the
+    value of :func:`compute_gnss_errors`.
+    """
+    return as_scenario(scenario).gnss_errors
+
+
+def compute_gnss_errors(scenario: Scenario) -> GnssErrors:
     """The level-2 error statistics of a scenario (conversions to SI intensities).
 
     ``R_x = σ_x²/f``, ``R_v = σ_v²/f`` from ``gnss.position_sigma_m`` and
     ``gnss.velocity_sigma_mps``; the GM σ and τ from ``gnss.gm_position_*`` and
     ``gnss.gm_velocity_*`` (σ = 0 switches a GM part off); ``S_a`` is
     ``level2.accel_error_psd``.  Raises ``ValueError`` naming the key and the value.
+    Use :func:`gnss_errors` (cached); this function computes afresh.
     """
-    g, l2 = scenario["gnss"], scenario["level2"]
-    f = positive("gnss.rate_hz", g["rate_hz"])
-    sx = positive("gnss.position_sigma_m", g["position_sigma_m"])
-    sv = positive("gnss.velocity_sigma_mps", g["velocity_sigma_mps"])
+    g, l2 = scenario.gnss, scenario.level2
+    f = positive("gnss.rate_hz", g.rate_hz)
+    sx = positive("gnss.position_sigma_m", g.position_sigma_m)
+    sv = positive("gnss.velocity_sigma_mps", g.velocity_sigma_mps)
     return GnssErrors(
-        S_a=positive("level2.accel_error_psd", l2["accel_error_psd"]),
+        S_a=positive("level2.accel_error_psd", l2.accel_error_psd),
         R_x=sx**2 / f, R_v=sv**2 / f, rate=f,
-        sigma_gx=nonnegative("gnss.gm_position_sigma_m", g.get("gm_position_sigma_m", 0.0)),
-        tau_gx=positive("gnss.gm_position_tau_s", g.get("gm_position_tau_s", 60.0)),
-        sigma_gv=nonnegative("gnss.gm_velocity_sigma_mps", g.get("gm_velocity_sigma_mps", 0.0)),
-        tau_gv=positive("gnss.gm_velocity_tau_s", g.get("gm_velocity_tau_s", 60.0)),
+        sigma_gx=nonnegative("gnss.gm_position_sigma_m", g.gm_position_sigma_m),
+        tau_gx=positive("gnss.gm_position_tau_s", g.gm_position_tau_s),
+        sigma_gv=nonnegative("gnss.gm_velocity_sigma_mps", g.gm_velocity_sigma_mps),
+        tau_gv=positive("gnss.gm_velocity_tau_s", g.gm_velocity_tau_s),
     )
 
 

@@ -36,12 +36,14 @@ standard deviation ``σ`` at rate ``f`` gives ``S = σ²/f``.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
 from workbench.core.validate import choice, nonnegative, positive
 from workbench.core.constants import G0
+from workbench.scenario import Scenario, as_scenario
 
 __all__ = [
     "G0",
@@ -50,6 +52,7 @@ __all__ = [
     "Level2Noise",
     "NoiseModel",
     "noise_model",
+    "compute_noise_model",
     "level1_design_matrices",
     "level1_truth",
     "level2_matrices",
@@ -136,7 +139,21 @@ class NoiseModel:
         return {"level1": asdict(self.level1), "level2": asdict(self.level2)}
 
 
-def noise_model(scenario: dict) -> NoiseModel:
+def noise_model(scenario: Scenario | Mapping) -> NoiseModel:
+    """SI noise intensities of a scenario, computed once per :class:`~workbench.scenario.Scenario`.
+
+    A plain dict is validated into a Scenario first (:func:`workbench.scenario.as_scenario`);
+    a Scenario returns its cached :attr:`~workbench.scenario.Scenario.noise_model`, the
+    value of :func:`compute_noise_model`.
+
+    Returns
+    -------
+    NoiseModel
+    """
+    return as_scenario(scenario).noise_model
+
+
+def compute_noise_model(scenario: Scenario) -> NoiseModel:
     """SI noise intensities from a scenario (:func:`workbench.scenario.load_scenario`).
 
     Conversions (two-sided PSD, ``E[w w'] = S δ``):
@@ -150,34 +167,35 @@ def noise_model(scenario: dict) -> NoiseModel:
     * GNSS position / velocity σ at rate ``f``: ``R_x = σ_x²/f``, ``R_v = σ_v²/f``;
     * level-2 acceleration-error drive ``S_a`` is given directly (m²/s⁵).
 
+    Use :func:`noise_model` (cached); this function computes afresh.
+
     Returns
     -------
     NoiseModel
     """
-    gyro = scenario["imu"]["gyro"]
-    acc = scenario["imu"]["accel"]
-    gnss = scenario["gnss"]
-    l1 = scenario.get("level1", {})
-    l2 = scenario["level2"]
-    N_g = positive("imu.gyro.noise_density_dps_rthz", gyro["noise_density_dps_rthz"]) * DEG
-    sigma_b = nonnegative("imu.gyro.bias_instability_dph", gyro["bias_instability_dph"]) \
+    gyro = scenario.imu.gyro
+    acc = scenario.imu.accel
+    gnss = scenario.gnss
+    l2 = scenario.level2
+    N_g = positive("imu.gyro.noise_density_dps_rthz", gyro.noise_density_dps_rthz) * DEG
+    sigma_b = nonnegative("imu.gyro.bias_instability_dph", gyro.bias_instability_dph) \
         * DEG / 3600.0
-    tau = positive("imu.gyro.bias_correlation_time_s", gyro["bias_correlation_time_s"])
-    N_a = positive("imu.accel.noise_density_ug_rthz", acc["noise_density_ug_rthz"]) * 1e-6
-    f = positive("gnss.rate_hz", gnss["rate_hz"])
-    sx = positive("gnss.position_sigma_m", gnss["position_sigma_m"])
-    sv = positive("gnss.velocity_sigma_mps", gnss["velocity_sigma_mps"])
+    tau = positive("imu.gyro.bias_correlation_time_s", gyro.bias_correlation_time_s)
+    N_a = positive("imu.accel.noise_density_ug_rthz", acc.noise_density_ug_rthz) * 1e-6
+    f = positive("gnss.rate_hz", gnss.rate_hz)
+    sx = positive("gnss.position_sigma_m", gnss.position_sigma_m)
+    sv = positive("gnss.velocity_sigma_mps", gnss.velocity_sigma_mps)
     level1 = Level1Noise(
         S_g=N_g**2,
         S_b=2.0 * sigma_b**2 / tau,
         S_av=N_a**2,  # (N_a g / g)^2: the density in g/sqrt(Hz) is the angle density
         tau_b=tau,
-        sigma_b0=nonnegative("imu.gyro.turn_on_bias_dps", gyro["turn_on_bias_dps"]) * DEG,
-        bias_model=choice("level1.bias_model", l1.get("bias_model", "gauss_markov"),
+        sigma_b0=nonnegative("imu.gyro.turn_on_bias_dps", gyro.turn_on_bias_dps) * DEG,
+        bias_model=choice("level1.bias_model", scenario.level1.bias_model,
                           BIAS_MODELS),
     )
     level2 = Level2Noise(
-        S_a=positive("level2.accel_error_psd", l2["accel_error_psd"]),
+        S_a=positive("level2.accel_error_psd", l2.accel_error_psd),
         R_x=sx**2 / f,
         R_v=sv**2 / f,
     )
