@@ -7,7 +7,9 @@ named, a registered name (``"paper3"``), a :class:`FilterSpec` or a
 python-control ``TransferFunction`` is accepted; ``"kf2"``, the level-1
 steady-state Kalman filter, is designed from the scenario in use at each call.
 A scenario is ``None`` (the shipped default, read at the call), the path of a
-TOML file overlaid on the default, or a dict from :func:`load_scenario`.
+TOML file overlaid on the default (or a shipped scenario's name), a
+:class:`~workbench.scenario.Scenario` from :func:`load_scenario` (immutable; changed
+copies by ``.overlay({...})``) or a full nested dict (validated into a Scenario).
 
 Noise intensities are two-sided PSDs, ``E[w(t) w(τ)] = S δ(t − τ)``.
 
@@ -31,7 +33,7 @@ Both levels:
 Many flights:
     fleet
 Scenario:
-    load_scenario, noise_model
+    load_scenario, as_scenario, Scenario, noise_model
 """
 
 from __future__ import annotations
@@ -49,11 +51,14 @@ from workbench.analysis.tuning import CascadeTuning, FilterTuning
 from workbench.models import errormodels
 from workbench.models.errormodels import NoiseModel
 from workbench.models.filters import FilterLike, FilterSpec
+from workbench.scenario import Scenario, ScenarioLike, as_scenario
 from workbench.simulation.results import MonteCarloResult
 
 __all__ = [
     "FilterSpec",
+    "Scenario",
     "load_scenario",
+    "as_scenario",
     "noise_model",
     "filter_spec",
     "analyse_filter",
@@ -73,37 +78,35 @@ __all__ = [
     "fleet",
 ]
 
-Scenario = dict | str | Path | None
-
-
-def load_scenario(path: str | Path | None = None) -> dict:
+def load_scenario(path: str | Path | None = None) -> Scenario:
     """The scenario: the shipped default, overlaid with the TOML file ``path`` if given.
 
     Returns
     -------
-    dict
-        Nested tables as in ``workbench/scenario/default.toml`` (units named in the keys).
+    Scenario
+        Validated and immutable; tables and keys as in ``workbench/scenario/default.toml``
+        (units named in the keys), by attribute (``sc.level1.T``) or, read-only, by key
+        (``sc["level1"]["T"]``).  ``sc.overlay({"level1": {"T": 2.0}})`` is a changed copy,
+        ``sc.to_dict()`` a mutable plain dict, ``sc.to_toml()`` its TOML text.
 
     Examples
     --------
     >>> import workbench.api as wb
-    >>> wb.load_scenario()["level1"]["T"] > 0
+    >>> wb.load_scenario().level1.T > 0
     True
+    >>> wb.load_scenario().overlay({"level1": {"T": 2.0}})["level1"]["T"]
+    2.0
     """
     from workbench.scenario import load_scenario as _load
 
     return _load(path)
 
 
-def _scenario(scenario: Scenario) -> dict:
-    if isinstance(scenario, dict):
-        return scenario
-    if scenario is None or isinstance(scenario, (str, Path)):
-        return load_scenario(scenario)
-    raise ValueError(f"a scenario is None, a TOML path or a dict, got {type(scenario).__name__}")
+def _scenario(scenario: ScenarioLike) -> Scenario:
+    return as_scenario(scenario)
 
 
-def noise_model(scenario: Scenario = None) -> NoiseModel:
+def noise_model(scenario: ScenarioLike = None) -> NoiseModel:
     """SI noise intensities (two-sided PSDs) of a scenario.
 
     Returns
@@ -122,7 +125,7 @@ def noise_model(scenario: Scenario = None) -> NoiseModel:
     return errormodels.noise_model(_scenario(scenario))
 
 
-def filter_spec(f: FilterLike, scenario: Scenario = None) -> FilterSpec:
+def filter_spec(f: FilterLike, scenario: ScenarioLike = None) -> FilterSpec:
     """The :class:`FilterSpec` of a name, a spec or a ``control.TransferFunction``.
 
     ``"kf2"`` is designed from the scenario's level-1 noise.
@@ -145,7 +148,7 @@ def filter_spec(f: FilterLike, scenario: Scenario = None) -> FilterSpec:
     return designs.level1_filter(f)
 
 
-def analyse_filter(f: FilterLike, T: float = 1.0, scenario: Scenario = None) -> FilterAnalysis:
+def analyse_filter(f: FilterLike, T: float = 1.0, scenario: ScenarioLike = None) -> FilterAnalysis:
     """Exact and frequency-domain analysis of one compensation filter F(p) at ``T``.
 
     Parameters
@@ -154,7 +157,7 @@ def analyse_filter(f: FilterLike, T: float = 1.0, scenario: Scenario = None) -> 
         The filter (``F(0) = 1``).
     T : float
         Time constant (s); ignored by fixed filters (``kf2``, a TF).
-    scenario : None, path or dict
+    scenario : None, path, Scenario or dict
         Used only to design ``kf2``.
 
     Returns
@@ -180,7 +183,7 @@ def analyse_filter(f: FilterLike, T: float = 1.0, scenario: Scenario = None) -> 
 
 
 def analyse_filters(T: float = 1.0, filters: Iterable[FilterLike] | None = None,
-                    scenario: Scenario = None) -> FiltersAnalysis:
+                    scenario: ScenarioLike = None) -> FiltersAnalysis:
     """:func:`analyse_filter` for several filters (default: every registered one and ``kf2``).
 
     Returns
@@ -201,7 +204,7 @@ def analyse_filters(T: float = 1.0, filters: Iterable[FilterLike] | None = None,
     return level1_filters.analyze_filters(T, None if filters is None else list(filters), noise)
 
 
-def angle_error(f: FilterLike, T: float | None = None, scenario: Scenario = None,
+def angle_error(f: FilterLike, T: float | None = None, scenario: ScenarioLike = None,
                 calibration_tau: float | None = None) -> AngleErrorRMS:
     """Analytic steady-state RMS angle error of the level-1 scheme with filter ``f``.
 
@@ -210,7 +213,7 @@ def angle_error(f: FilterLike, T: float | None = None, scenario: Scenario = None
     f : str, FilterSpec or control.TransferFunction
     T : float, optional
         Time constant (s); default the scenario's ``level1.T`` (ignored by fixed filters).
-    scenario : None, path or dict
+    scenario : None, path, Scenario or dict
     calibration_tau : float, optional
         In-flight calibration time constant (s).
 
@@ -233,11 +236,11 @@ def angle_error(f: FilterLike, T: float | None = None, scenario: Scenario = None
     sc = _scenario(scenario)
     spec = filter_spec(f, sc)
     if T is None and spec.parametric:
-        T = float(sc["level1"]["T"])
+        T = float(sc.level1.T)
     return level1_error_rms(spec, T, errormodels.noise_model(sc).level1, calibration_tau)
 
 
-def tune(f: FilterLike, scenario: Scenario = None, bounds=tuning.T_BOUNDS) -> FilterTuning:
+def tune(f: FilterLike, scenario: ScenarioLike = None, bounds=tuning.T_BOUNDS) -> FilterTuning:
     """The time constant ``T`` minimising the level-1 RMS angle error of filter ``f``.
 
     Returns
@@ -289,7 +292,7 @@ def riccati(S_a: float, R_x: float, R_v: float | None = None) -> RiccatiResult:
     return level2.riccati_analysis(S_a, R_x, R_v)
 
 
-def tune_cascade(scenario: Scenario = None) -> CascadeTuning:
+def tune_cascade(scenario: ScenarioLike = None) -> CascadeTuning:
     """Time constants ``(T, T2, T1)`` of the level-2 compensation cascade minimising ``J``.
 
     Returns
@@ -305,12 +308,12 @@ def tune_cascade(scenario: Scenario = None) -> CascadeTuning:
     True
     """
     sc = _scenario(scenario)
-    l2 = sc["level2"]
+    l2 = sc.level2
     return tuning.tune_cascade(errormodels.noise_model(sc).level2,
-                               start=(l2["T_accel"], l2["T_velocity"], l2["T_position"]))
+                               start=(l2.T_accel, l2.T_velocity, l2.T_position))
 
 
-def compare(scenario: Scenario = None, tune: bool = False,
+def compare(scenario: ScenarioLike = None, tune: bool = False,
             filters: Iterable[FilterLike] | None = None) -> CompareResult:
     """Analytic steady-state error of every estimator of both levels on one scenario.
 
@@ -319,7 +322,7 @@ def compare(scenario: Scenario = None, tune: bool = False,
 
     Parameters
     ----------
-    scenario : None, path or dict
+    scenario : None, path, Scenario or dict
     tune : bool
         Tune each estimator's time constants for its analytic error.
     filters : iterable, optional
@@ -343,14 +346,14 @@ def compare(scenario: Scenario = None, tune: bool = False,
                                        level1=None if filters is None else list(filters))
 
 
-def simulate(level: str = "level1", scenario: Scenario = None, runs: int = 20, seed: int = 1,
+def simulate(level: str = "level1", scenario: ScenarioLike = None, runs: int = 20, seed: int = 1,
              keep_traces: bool = False, **options) -> MonteCarloResult:
     """Seeded Monte Carlo of the flight, the sensors and the estimators of one level.
 
     Parameters
     ----------
     level : {"level1", "level2"}
-    scenario : None, path or dict
+    scenario : None, path, Scenario or dict
     runs : int
         Monte Carlo runs.
     seed : int
@@ -481,7 +484,7 @@ def spectrum(recording, **options):
     return _spectrum(rec, **options)
 
 
-def design_card(scenario: Scenario = None, tune: bool = True) -> dict:
+def design_card(scenario: ScenarioLike = None, tune: bool = True) -> dict:
     """The design card of a scenario: each filter's (tuned) T, predicted error and its
     share per noise source, and the discrete filters at the sensor's and the GNSS rate.
 

@@ -33,6 +33,7 @@ import numpy as np
 from workbench.analysis import riccati, tuning
 from workbench.analysis.covariance import error_budget, estimator_from_tf, level1_error_rms
 from workbench.models import errormodels
+from workbench.scenario import Scenario
 
 __all__ = ["ClaimRow", "claim_rows", "kf2_rms_rad", "RecordingSupport", "recording_support",
            "MIN_SETTLED_FLIGHT_S", "SETTLE_S", "GNSS_GAP_S"]
@@ -165,13 +166,13 @@ def _fmt(x) -> str:
     return "unbounded" if x is None else f"{x:.3g}"
 
 
-def claim_rows(scenario: dict, level2_estimators: dict, mc_scenario: dict, mc_tuned: dict,
+def claim_rows(scenario: Scenario, level2_estimators: dict, mc_scenario: dict, mc_tuned: dict,
                tol: float) -> list[ClaimRow]:
     """The verdict rows (module docstring).
 
     Parameters
     ----------
-    scenario : dict
+    scenario : Scenario
     level2_estimators : dict
         ``compare``'s level-2 entries (``kf_full``, ``kf_reduced_a``).
     mc_scenario, mc_tuned : dict
@@ -181,7 +182,7 @@ def claim_rows(scenario: dict, level2_estimators: dict, mc_scenario: dict, mc_tu
     """
     noise = errormodels.noise_model(scenario).level1
     kf = kf2_rms_rad(noise)
-    T0 = float(scenario["level1"]["T"])
+    T0 = float(scenario.level1.T)
     t = tuning.tune_filter_T("paper3", noise)
     r_sc = _ratio(level1_error_rms("paper3", T0, noise).rms, kf)
     r_tu = _ratio(t.rms, kf)

@@ -41,6 +41,7 @@ from workbench.analysis.exact import astatism_order
 from workbench.models import errormodels
 from workbench.models.filters import FilterLike
 from workbench.core.validate import positive
+from workbench.scenario import ScenarioLike, as_scenario
 
 __all__ = ["CompareResult", "Level1Row", "Level2Row", "compare_estimators",
            "paper_claim_level1", "paper_claim_level2", "NOT_INFERIOR_TOL",
@@ -327,14 +328,15 @@ def paper_claim_level1(est: dict) -> dict:
                         + f" (tolerance {NOT_INFERIOR_TOL:.0%})")}
 
 
-def compare_estimators(scenario: dict, tune: bool = False,
+def compare_estimators(scenario: ScenarioLike, tune: bool = False,
                        level1: list[FilterLike] | None = None) -> CompareResult:
     """Analytic steady-state error of every estimator of both levels on one scenario.
 
     Parameters
     ----------
-    scenario : dict
-        From :func:`workbench.scenario.load_scenario`; every estimator is designed from it.
+    scenario : Scenario, dict, path or None
+        From :func:`workbench.scenario.load_scenario` (anything
+        :func:`workbench.scenario.as_scenario` takes); every estimator is designed from it.
     tune : bool
         Choose each estimator's time constants to minimise its analytic error
         (level 1: total angle variance; level 2: the normalised cost ``J``).
@@ -348,16 +350,17 @@ def compare_estimators(scenario: dict, tune: bool = False,
     -------
     CompareResult
     """
+    scenario = as_scenario(scenario)
     noise = errormodels.noise_model(scenario)
     est, tuned = level2_compare.level2_estimators(scenario, tune)
     claim_est = dict(est)
     if not tune:
         claim_est["mc"] = level2_compare.mc_entry(scenario, tuned.time_constants, True)
-    T0 = positive("level1.T", scenario["level1"]["T"])
+    T0 = positive("level1.T", scenario.level1.T)
     l1 = _level1(T0, noise.level1, tune, level1)
-    l2s = scenario["level2"]
+    l2s = scenario.level2
     mc_sc = est["mc"] if not tune else level2_compare.mc_entry(
-        scenario, {"T": l2s["T_accel"], "T2": l2s["T_velocity"], "T1": l2s["T_position"]}, False)
+        scenario, {"T": l2s.T_accel, "T2": l2s.T_velocity, "T1": l2s.T_position}, False)
     rows = claims.claim_rows(scenario, est, mc_sc, claim_est["mc"], NOT_INFERIOR_TOL)
     return CompareResult(tuned=bool(tune), noise=noise, level1=l1,
                          level1_claim=paper_claim_level1(l1),

@@ -37,6 +37,7 @@ from workbench.analysis.covariance import LinearEstimator
 from workbench.models.errormodels import Level2Noise
 from workbench.models import level2 as l2t
 from workbench.core.validate import positive
+from workbench.scenario import Scenario
 
 __all__ = ["level2_estimators", "mc_entry", "kf_discrete_entry", "COST_J", "COST_J_DISCRETE"]
 
@@ -118,12 +119,12 @@ def kf_discrete_entry(e: ge.GnssErrors) -> dict:
             "period_s": kd.dt}
 
 
-def level2_estimators(scenario: dict, tune: bool) -> tuple[dict, tuning.CascadeTuning]:
+def level2_estimators(scenario: Scenario, tune: bool) -> tuple[dict, tuning.CascadeTuning]:
     """``(estimators, tuned cascade time constants)`` of the ``compare`` level-2 section.
 
     Parameters
     ----------
-    scenario : dict
+    scenario : Scenario
         From :func:`workbench.scenario.load_scenario`; everything is designed from it.
     tune : bool
         ``mc`` at the tuned time constants (else at the scenario's).
@@ -169,10 +170,10 @@ def level2_estimators(scenario: dict, tune: bool) -> tuple[dict, tuning.CascadeT
     est["kf_reduced_optimal"]["variant"] = "b"
     est["kf_reduced_optimal"]["distance_from_continuous_optimum"] = reduced.continuous_distance(
         e, est["kf_reduced_optimal"]["gains"], reduced.continuous_optimum_b(e))
-    l2 = scenario["level2"]
-    T_sc = {"T": positive("level2.T_accel", l2["T_accel"]),
-            "T2": positive("level2.T_velocity", l2["T_velocity"]),
-            "T1": positive("level2.T_position", l2["T_position"])}
+    l2 = scenario.level2
+    T_sc = {"T": positive("level2.T_accel", l2.T_accel),
+            "T2": positive("level2.T_velocity", l2.T_velocity),
+            "T1": positive("level2.T_position", l2.T_position)}
     tuned = tuning.tune_cascade(white, start=(T_sc["T"], T_sc["T2"], T_sc["T1"]), truth=truth,
                                 P_star=P_cont, options=TUNE_OPTIONS)
     T_mc = tuned.time_constants if tune else T_sc
@@ -193,7 +194,7 @@ def _mc_entry(T_mc: dict, e, truth, P_cont, P_disc, tuned: bool) -> dict:
     return add_ratios(d, "mc", P_cont, P_disc)
 
 
-def mc_entry(scenario: dict, T_mc: dict, tuned: bool) -> dict:
+def mc_entry(scenario: Scenario, T_mc: dict, tuned: bool) -> dict:
     """The cascade's entry at time constants ``T_mc`` against the scenario's truth."""
     e = ge.gnss_errors(scenario)
     truth = ge.level2_truth(e)

@@ -48,6 +48,7 @@ from workbench.analysis.covariance import error_budget, estimator_from_gain, est
 from workbench.models import errormodels, filters
 from workbench.models.errormodels import Level1Noise, Level2Noise
 from workbench.core.validate import positive
+from workbench.scenario import Scenario, ScenarioLike, as_scenario
 
 __all__ = ["DEFAULT_FACTORS", "parse_factors", "RobustnessResult", "robustness", "figure",
            "level1_design_T", "cascade_design",
@@ -130,10 +131,10 @@ def _kf2(noise: Level1Noise):
     return estimator_from_tf([k1, k2], [1.0, k1, k2], name="kf2")
 
 
-def level1_design_T(scenario: dict, tune: bool) -> dict[str, float]:
+def level1_design_T(scenario: Scenario, tune: bool) -> dict[str, float]:
     """T (s) of each compensation filter: the scenario's, or the one minimising its error."""
     noise = errormodels.noise_model(scenario).level1
-    T0 = positive("level1.T", scenario["level1"]["T"])
+    T0 = positive("level1.T", scenario.level1.T)
     if not tune:
         return dict.fromkeys(_L1_FILTERS, T0)
     out = {}
@@ -143,7 +144,7 @@ def level1_design_T(scenario: dict, tune: bool) -> dict[str, float]:
     return out
 
 
-def _level1(scenario: dict, factors, T_design: dict) -> dict:
+def _level1(scenario: Scenario, factors, T_design: dict) -> dict:
     noise = errormodels.noise_model(scenario).level1
     ests = {n: estimator_from_tf(*filters.coefficients(n, T_design[n]), name=n)
             for n in _L1_FILTERS}
@@ -165,14 +166,14 @@ def _level1(scenario: dict, factors, T_design: dict) -> dict:
     return out
 
 
-def cascade_design(e: ge.GnssErrors, scenario: dict, tune: bool) -> dict[str, float]:
+def cascade_design(e: ge.GnssErrors, scenario: Scenario, tune: bool) -> dict[str, float]:
     """``T``, ``T2``, ``T1`` (s) of the cascade: the scenario's, or those minimising ``J``."""
     from workbench.analysis.level2_compare import TUNE_OPTIONS
 
-    l2 = scenario["level2"]
-    T_sc = {"T": positive("level2.T_accel", l2["T_accel"]),
-            "T2": positive("level2.T_velocity", l2["T_velocity"]),
-            "T1": positive("level2.T_position", l2["T_position"])}
+    l2 = scenario.level2
+    T_sc = {"T": positive("level2.T_accel", l2.T_accel),
+            "T2": positive("level2.T_velocity", l2.T_velocity),
+            "T1": positive("level2.T_position", l2.T_position)}
     if not tune:
         return T_sc
     t = tuning.tune_cascade(Level2Noise(e.S_a, e.R_x, e.R_v),
@@ -194,7 +195,7 @@ def _level2_designs(e: ge.GnssErrors, T_mc: dict) -> dict:
     return d
 
 
-def _level2(scenario: dict, factors, T_mc: dict) -> dict:
+def _level2(scenario: Scenario, factors, T_mc: dict) -> dict:
     e = ge.gnss_errors(scenario)
     designs = _level2_designs(e, T_mc)
     out: dict = {n: {} for n in designs}
@@ -237,14 +238,15 @@ def _verdicts(level: dict, keys) -> dict:
     return out
 
 
-def robustness(scenario: dict, factors=DEFAULT_FACTORS, tune: bool = False
-               ) -> RobustnessResult:
+def robustness(scenario: ScenarioLike, factors=DEFAULT_FACTORS,
+               tune: bool = False) -> RobustnessResult:
     """Errors of every estimator designed at ``scenario`` against truths scaled by ``factors``.
 
     Parameters
     ----------
-    scenario : dict
-        From :func:`workbench.scenario.load_scenario`; every design comes from it.
+    scenario : Scenario, dict, path or None
+        From :func:`workbench.scenario.load_scenario` (anything
+        :func:`workbench.scenario.as_scenario` takes); every design comes from it.
     factors : sequence of float or str
         Multipliers of one truth parameter at a time (each finite and > 0).
     tune : bool
@@ -256,6 +258,7 @@ def robustness(scenario: dict, factors=DEFAULT_FACTORS, tune: bool = False
     RobustnessResult
     """
     factors = parse_factors(factors)
+    scenario = as_scenario(scenario)
     T1 = level1_design_T(scenario, tune)
     T_mc = cascade_design(ge.gnss_errors(scenario), scenario, tune)
     l1 = _level1(scenario, factors, T1)

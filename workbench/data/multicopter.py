@@ -93,6 +93,7 @@ IMU noise from ``stream(seed, "imu", 0, c)`` and the GNSS from
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, replace
 
 import numpy as np
@@ -101,6 +102,7 @@ from scipy.integrate import cumulative_trapezoid
 from workbench.core import geometry as kin
 from workbench.data.geodesy import ned_to_geodetic
 from workbench.data.recording import Recording, Reference, Track, geodetic_to_ned
+from workbench.scenario import Scenario, as_scenario
 from workbench.simulation import SeedLike, generator
 from workbench.simulation.gnss import GnssParams, gnss_params_from_scenario, simulate_gnss
 from workbench.simulation.sensors import (
@@ -498,22 +500,18 @@ def multicopter_truth(seed: SeedLike, duration_s: float = 300.0, rate_hz: float 
 
 # ------------------------------------------------------------------------------ sensors
 
-def default_imu_params(scenario: dict | None = None) -> ImuParams:
+def default_imu_params(scenario: Scenario | Mapping | None = None) -> ImuParams:
     """The scenario's IMU (default: the shipped MPU-6050) without its turn-on σ (the raw
     turn-on biases are drawn by :func:`multicopter_sensors`)."""
-    from workbench.scenario import load_scenario
-
-    imu = imu_params_from_scenario(scenario or load_scenario())
+    imu = imu_params_from_scenario(as_scenario(scenario))
     return ImuParams(replace(imu.gyro, turn_on_sigma=0.0), replace(imu.accel, turn_on_sigma=0.0))
 
 
-def default_gnss_params(scenario: dict | None = None,
+def default_gnss_params(scenario: Scenario | Mapping | None = None,
                         vertical_scale: float = 1.5) -> GnssParams:
     """The scenario's receiver (default: the shipped u-blox M8 class) with a vertical
     error ``vertical_scale`` times the horizontal."""
-    from workbench.scenario import load_scenario
-
-    return replace(gnss_params_from_scenario(scenario or load_scenario()),
+    return replace(gnss_params_from_scenario(as_scenario(scenario)),
                    vertical_scale=vertical_scale)
 
 

@@ -25,11 +25,13 @@ NaveGo's ``arw``/``gb_sta``): those feed only the ``*_oracle`` diagnostics, thro
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 
 import numpy as np
 
 from workbench.core.constants import G0
 from workbench.data.recording import Recording, static_mask
+from workbench.scenario import Scenario, as_scenario
 
 __all__ = ["REST_MIN_S", "RAW_GYRO_BIAS_SD", "RAW_ACCEL_BIAS_SD", "sensor_model",
            "file_sensor_model", "noise_from_second_differences"]
@@ -79,14 +81,15 @@ def _initial_rest(rec: Recording) -> np.ndarray | None:
     return m
 
 
-def sensor_model(rec: Recording, scenario=None) -> dict:
+def sensor_model(rec: Recording, scenario: Scenario | Mapping | None = None) -> dict:
     """Noise densities and bias priors of ``rec``'s IMU from its own samples (no truth).
 
     Parameters
     ----------
     rec : Recording
-    scenario : dict, optional
-        Parsed scenario: its IMU noise densities are the floor, its gyro
+    scenario : Scenario, optional
+        Parsed scenario (a dict is validated into one): its IMU noise densities are
+        the floor, its gyro
         ``turn_on_bias_dps`` the residual after a rest calibration (default: the
         shipped one, read at this call).
 
@@ -97,20 +100,16 @@ def sensor_model(rec: Recording, scenario=None) -> dict:
         (rad/s), ``accel_bias_sd`` (m/s²), ``source`` (one line), ``rest_s`` (length of
         the initial rest used, 0 if none).
     """
-    if scenario is None:
-        from workbench.scenario import load_scenario
-
-        scenario = load_scenario()
-    imu = scenario["imu"]
-    floor_g = math.radians(float(imu["gyro"]["noise_density_dps_rthz"]))
-    floor_a = float(imu["accel"]["noise_density_ug_rthz"]) * 1e-6 * G0
+    imu = as_scenario(scenario).imu
+    floor_g = math.radians(float(imu.gyro.noise_density_dps_rthz))
+    floor_a = float(imu.accel.noise_density_ug_rthz) * 1e-6 * G0
     rest = _initial_rest(rec)
     f = float(rec.rate_hz)
     if rest is not None:
         sg = np.std(rec.gyro[rest], axis=0)
         sa = np.std(rec.accel[rest], axis=0)
         how = f"noise from the log's initial rest ({rec.time[rest][-1] - rec.time[0]:.1f} s)"
-        gb = math.radians(float(imu["gyro"]["turn_on_bias_dps"]))
+        gb = math.radians(float(imu.gyro.turn_on_bias_dps))
         bias_how = "gyro bias prior: the scenario's residual after a rest calibration"
     else:
         sg = noise_from_second_differences(rec.gyro)

@@ -15,6 +15,8 @@ from __future__ import annotations
 import math
 import warnings
 
+from workbench.scenario import Scenario
+
 __all__ = ["design_card", "card_rows"]
 
 
@@ -25,7 +27,7 @@ def _shares(contrib: dict) -> dict:
     return {k: (v * v / tot if tot > 0 else 0.0) for k, v in contrib.items()}
 
 
-def design_card(compare: dict, scenario: dict) -> dict:
+def design_card(compare: dict, scenario: Scenario) -> dict:
     """The design card of a compare document (SI; ``_deg`` named).
 
     Returns
@@ -37,8 +39,8 @@ def design_card(compare: dict, scenario: dict) -> dict:
     from workbench.models import filters
     from workbench.models.discretize import compensation_sos
 
-    f_imu = float(scenario["imu"]["rate_hz"])
-    f_gnss = float(scenario["gnss"]["rate_hz"])
+    f_imu = float(scenario.imu.rate_hz)
+    f_gnss = float(scenario.gnss.rate_hz)
     l1 = {}
     for name, e in compare["level1"]["estimators"].items():
         if name not in filters.names() or not filters.get(name).parametric or e["T"] is None:

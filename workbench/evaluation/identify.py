@@ -27,9 +27,9 @@ the Allan bias-instability figure B (flat floor / 0.664) is reported beside it.
 
 from __future__ import annotations
 
-import json
 import math
 import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -39,6 +39,7 @@ from workbench.analysis import allan
 from workbench.data.recording import GAP_FACTOR, Recording
 from workbench.core.validate import positive
 from workbench.core.constants import G0
+from workbench.scenario import Scenario, as_scenario, toml_text
 
 __all__ = [
     "IdentifyResult",
@@ -262,16 +263,26 @@ class IdentifyResult:
         return fig
 
     # -- scenario --------------------------------------------------------------------
-    def scenario(self, base: dict | None = None) -> tuple[dict, list[str]]:
+    def scenario(self, base: Scenario | Mapping | None = None) -> tuple[Scenario, list[str]]:
         """The base scenario with the identified IMU figures, and the keys set.
 
         Per triad the scenario takes the quadratic mean over the identified axes
         (the mean PSD) of the noise density and of the Gauss–Markov σ, and the
         geometric mean of τ_c; a figure no axis shows keeps the base value.
-        """
-        from workbench.scenario import copy_scenario, default_scenario
 
-        sc = copy_scenario(base if base is not None else default_scenario())
+        Parameters
+        ----------
+        base : Scenario, dict or None
+            The scenario the identified figures replace keys of; ``None`` = the default.
+
+        Returns
+        -------
+        scenario : Scenario
+            A new, validated scenario.
+        keys : list of str
+            The flattened keys set.
+        """
+        sc = as_scenario(base).to_dict()
         setk: list[str] = []
 
         def qmean(vals):
@@ -303,9 +314,9 @@ class IdentifyResult:
             rec_path = str(Path(self.path).resolve()) if self.path else ""
             sc["provenance"].update(source="identify", recording=rec_path,
                                     kind=self.kind, segment_s=[float(x) for x in self.segment_s])
-        return sc, setk
+        return Scenario(sc), setk
 
-    def scenario_toml(self, base: dict | None = None,
+    def scenario_toml(self, base: Scenario | Mapping | None = None,
                       base_name: str = "the shipped scenario") -> str:
         """The scenario as TOML text, with the conventions and provenance in comments."""
         sc, setk = self.scenario(base)
@@ -338,43 +349,13 @@ def _text_table(head: list[str], rows: list[list[str]]) -> str:
 
 
 # ------------------------------------------------------------------------------ TOML writer
-def _toml_scalar(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        return repr(v)
-    if isinstance(v, str):
-        return json.dumps(v, ensure_ascii=False)
-    if isinstance(v, list):
-        return "[" + ", ".join(_toml_scalar(x) for x in v) + "]"
-    if isinstance(v, dict):
-        return "{ " + ", ".join(f"{k} = {_toml_scalar(x)}" for k, x in v.items()) + " }"
-    raise ValueError(f"cannot write {v!r} to TOML")
+def scenario_to_toml(scenario: Scenario | Mapping, header: list[str] = ()) -> str:
+    """A scenario as TOML text (tables, scalars, lists, lists of inline tables).
 
-
-def _toml_table(d: dict, prefix: str, lines: list[str]) -> None:
-    scalars = {k: v for k, v in d.items() if not isinstance(v, dict)}
-    for k, v in scalars.items():
-        if isinstance(v, list) and v and isinstance(v[0], dict):
-            lines.append(f"{k} = [")
-            lines += [f"  {_toml_scalar(x)}," for x in v]
-            lines.append("]")
-        else:
-            lines.append(f"{k} = {_toml_scalar(v)}")
-    for k, v in d.items():
-        if isinstance(v, dict):
-            name = f"{prefix}{k}"
-            lines += ["", f"[{name}]"]
-            _toml_table(v, name + ".", lines)
-
-
-def scenario_to_toml(scenario: dict, header: list[str] = ()) -> str:
-    """A scenario dict as TOML text (tables, scalars, lists, lists of inline tables)."""
-    lines = list(header)
-    _toml_table(scenario, "", lines)
-    return "\n".join(lines).strip("\n") + "\n"
+    The writer of :meth:`workbench.scenario.Scenario.to_toml`
+    (:func:`workbench.scenario.toml_text`), with ``header`` comment lines first.
+    """
+    return toml_text(scenario, header)
 
 
 # ------------------------------------------------------------------------------ identify

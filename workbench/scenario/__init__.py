@@ -24,8 +24,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-__all__ = ["Scenario", "Section", "as_scenario", "load_scenario", "default_scenario",
-           "shipped_scenarios", "flatten", "check_values", "toml_text",
+__all__ = ["Scenario", "Section", "ScenarioLike", "as_scenario", "load_scenario",
+           "default_scenario", "shipped_scenarios", "flatten", "check_values", "toml_text",
            "POSITIVE_KEYS", "NONNEGATIVE_KEYS"]
 
 #: Flattened keys (regular expressions, full match) whose value must be > 0.
@@ -385,6 +385,10 @@ class Scenario(Section):
         return self._derived("gnss_errors")
 
 
+#: What a user may give where a scenario is expected (:func:`as_scenario`).
+ScenarioLike = Scenario | Mapping | str | Path | None
+
+
 def default_scenario() -> Scenario:
     """The default scenario shipped with the package."""
     return Scenario._trusted(_default_dict())
@@ -416,7 +420,7 @@ def load_scenario(path: str | Path | None = None) -> Scenario:
     return Scenario._trusted(scenario)
 
 
-def as_scenario(x: Scenario | Mapping | str | Path | None) -> Scenario:
+def as_scenario(x: ScenarioLike) -> Scenario:
     """A :class:`Scenario` from what a user may give.
 
     Parameters

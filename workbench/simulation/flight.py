@@ -60,6 +60,7 @@ from __future__ import annotations
 
 import difflib
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -69,6 +70,7 @@ from workbench.simulation import SeedLike, generator
 from workbench.core import geometry as kin
 from workbench.core.validate import finite, nonnegative, positive
 from workbench.core.constants import G0
+from workbench.scenario import Scenario, Section, as_scenario
 
 __all__ = [
     "GRAVITY",
@@ -305,9 +307,9 @@ def _schedule(t: np.ndarray, starts: np.ndarray, taus: np.ndarray, values: np.nd
 
 
 # ---------------------------------------------------------------- scenario parsing
-def _segment_from_table(i: int, tab: dict) -> Segment:
+def _segment_from_table(i: int, tab: Mapping) -> Segment:
     where = f"flight.segments[{i}]"
-    if not isinstance(tab, dict):
+    if not isinstance(tab, Mapping):
         raise ValueError(f"{where} must be a table, got {tab!r}")
     for k in tab:
         if k not in _SEGMENT_KEYS:
@@ -344,59 +346,63 @@ def _segment_from_table(i: int, tab: dict) -> Segment:
     )
 
 
-def profile_from_scenario(scenario: dict) -> FlightProfile:
+def profile_from_scenario(scenario: Scenario | Section | Mapping) -> FlightProfile:
     """Build the :class:`FlightProfile` of a scenario's ``[flight]`` table (degrees → rad).
 
     Parameters
     ----------
-    scenario : dict
-        A loaded scenario (:func:`workbench.scenario.load_scenario`) or its
-        ``flight`` table.
+    scenario : Scenario or Section
+        A loaded scenario (:func:`workbench.scenario.load_scenario`; a full dict is
+        validated by :func:`workbench.scenario.as_scenario`) or its ``flight`` table
+        (``scenario.flight``).
 
     Raises
     ------
     ValueError
         For a missing or invalid key, naming it.
     """
-    fl = scenario.get("flight", scenario) if isinstance(scenario, dict) else None
-    if not isinstance(fl, dict) or "segments" not in fl:
+    if isinstance(scenario, Scenario):
+        fl = scenario.flight
+    elif isinstance(scenario, Section):
+        fl = scenario
+    else:
+        fl = as_scenario(scenario).flight
+    if "segments" not in fl:
         raise ValueError("scenario has no [flight] table with segments")
-    segs = fl["segments"]
-    if not isinstance(segs, list) or not segs:
+    segs = fl.segments
+    if not isinstance(segs, (list, tuple)) or not segs:
         raise ValueError("flight.segments must be a non-empty list of tables")
-    tb = fl.get("turbulence", {})
-    band = tb.get("band_hz", [0.1, 5.0])
-    if not (isinstance(band, list) and len(band) == 2):
-        raise ValueError(f"flight.turbulence.band_hz must be [low, high], got {band!r}")
+    tb = fl.turbulence
+    band = tb.band_hz
+    if not (isinstance(band, (list, tuple)) and len(band) == 2):
+        raise ValueError(f"flight.turbulence.band_hz must be [low, high], got {list(band)!r}")
     lo = positive("flight.turbulence.band_hz[0]", band[0])
     hi = positive("flight.turbulence.band_hz[1]", band[1])
     if hi <= lo:
-        raise ValueError(f"flight.turbulence.band_hz must be increasing, got {band!r}")
-    comps = tb.get("components", 16)
+        raise ValueError(f"flight.turbulence.band_hz must be increasing, got {list(band)!r}")
+    comps = tb.components
     if not isinstance(comps, int) or isinstance(comps, bool) or comps < 1:
         raise ValueError(f"flight.turbulence.components must be a positive integer, got {comps!r}")
-    enabled = tb.get("enabled", True)
+    enabled = tb.enabled
     if not isinstance(enabled, bool):
         raise ValueError(f"flight.turbulence.enabled must be true or false, got {enabled!r}")
     turb = Turbulence(
         enabled=enabled,
         attitude_sigma=nonnegative("flight.turbulence.attitude_sigma_deg",
-                                   tb.get("attitude_sigma_deg", 0.5)) * _DEG,
-        accel_sigma=nonnegative("flight.turbulence.accel_sigma_mps2",
-                                tb.get("accel_sigma_mps2", 0.05)),
+                                   tb.attitude_sigma_deg) * _DEG,
+        accel_sigma=nonnegative("flight.turbulence.accel_sigma_mps2", tb.accel_sigma_mps2),
         band=(lo, hi),
-        corner=positive("flight.turbulence.corner_hz", tb.get("corner_hz", 1.0)),
+        corner=positive("flight.turbulence.corner_hz", tb.corner_hz),
         components=comps,
     )
     return FlightProfile(
         segments=tuple(_segment_from_table(i, s) for i, s in enumerate(segs)),
-        initial_speed=nonnegative("flight.initial_speed_mps", fl.get("initial_speed_mps", 0.0)),
-        initial_heading=finite("flight.initial_heading_deg",
-                               fl.get("initial_heading_deg", 0.0)) * _DEG,
-        initial_altitude=finite("flight.initial_altitude_m", fl.get("initial_altitude_m", 0.0)),
-        transition=positive("flight.transition_s", fl.get("transition_s", 5.0)),
+        initial_speed=nonnegative("flight.initial_speed_mps", fl.initial_speed_mps),
+        initial_heading=finite("flight.initial_heading_deg", fl.initial_heading_deg) * _DEG,
+        initial_altitude=finite("flight.initial_altitude_m", fl.initial_altitude_m),
+        transition=positive("flight.transition_s", fl.transition_s),
         turning_threshold=nonnegative("flight.turning_threshold_deg",
-                                      fl.get("turning_threshold_deg", 1.0)) * _DEG,
+                                      fl.turning_threshold_deg) * _DEG,
         turbulence=turb,
     )
 
@@ -615,18 +621,19 @@ def generate_flight(profile: FlightProfile, rate_hz: float, *, turbulence: bool 
     )
 
 
-def flight_from_scenario(scenario: dict, seed: SeedLike | None = None, *,
+def flight_from_scenario(scenario: Scenario | Mapping, seed: SeedLike | None = None, *,
                          turbulence: bool = True) -> Truth:
     """Truth of a scenario's mission at its IMU rate (``imu.rate_hz``).
 
     Parameters
     ----------
-    scenario : dict
-        A loaded scenario.
+    scenario : Scenario
+        A loaded scenario (a dict is validated by :func:`workbench.scenario.as_scenario`).
     seed : int, SeedSequence or Generator, optional
         Root seed (needed when the scenario's turbulence is on and ``turbulence``).
     turbulence : bool
         ``False`` gives the deterministic profile.
     """
-    rate = positive("imu.rate_hz", scenario.get("imu", {}).get("rate_hz", float("nan")))
+    scenario = as_scenario(scenario)
+    rate = positive("imu.rate_hz", scenario.imu.rate_hz)
     return generate_flight(profile_from_scenario(scenario), rate, turbulence=turbulence, seed=seed)

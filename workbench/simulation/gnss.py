@@ -39,6 +39,7 @@ from scipy.interpolate import CubicHermiteSpline
 from workbench.simulation import SeedLike, generator, run_ids
 from workbench.simulation.sensors import gauss_markov
 from workbench.core.validate import finite_array, nonnegative, positive
+from workbench.scenario import Scenario
 
 __all__ = ["COMPONENTS", "GnssParams", "GnssOutput", "gnss_params_from_scenario", "simulate_gnss"]
 
@@ -121,26 +122,24 @@ class GnssParams:
         return cls(rate=rate)
 
 
-def gnss_params_from_scenario(scenario: dict) -> GnssParams:
+def gnss_params_from_scenario(scenario: Scenario) -> GnssParams:
     """GNSS statistics of a scenario's ``[gnss]`` table (already SI; outages as [start, end] s)."""
-    g = scenario["gnss"]
-    outages = g.get("outages_s", [])
-    if not isinstance(outages, list):
+    g = scenario.gnss
+    outages = g.outages_s
+    if not isinstance(outages, (list, tuple)):
         raise ValueError(f"gnss.outages_s must be a list of [start, end] windows, got {outages!r}")
     for i, w in enumerate(outages):
         if not isinstance(w, (list, tuple)):
             raise ValueError(f"gnss.outages_s[{i}] must be [start, end], got {w!r}")
     return GnssParams(
-        rate=positive("gnss.rate_hz", g["rate_hz"]),
-        position_sigma=nonnegative("gnss.position_sigma_m", g["position_sigma_m"]),
-        velocity_sigma=nonnegative("gnss.velocity_sigma_mps", g["velocity_sigma_mps"]),
-        gm_position_sigma=nonnegative("gnss.gm_position_sigma_m",
-                                      g.get("gm_position_sigma_m", 0.0)),
-        gm_position_tau=positive("gnss.gm_position_tau_s", g.get("gm_position_tau_s", 60.0)),
-        gm_velocity_sigma=nonnegative("gnss.gm_velocity_sigma_mps",
-                                      g.get("gm_velocity_sigma_mps", 0.0)),
-        gm_velocity_tau=positive("gnss.gm_velocity_tau_s", g.get("gm_velocity_tau_s", 60.0)),
-        latency=nonnegative("gnss.latency_s", g.get("latency_s", 0.0)),
+        rate=positive("gnss.rate_hz", g.rate_hz),
+        position_sigma=nonnegative("gnss.position_sigma_m", g.position_sigma_m),
+        velocity_sigma=nonnegative("gnss.velocity_sigma_mps", g.velocity_sigma_mps),
+        gm_position_sigma=nonnegative("gnss.gm_position_sigma_m", g.gm_position_sigma_m),
+        gm_position_tau=positive("gnss.gm_position_tau_s", g.gm_position_tau_s),
+        gm_velocity_sigma=nonnegative("gnss.gm_velocity_sigma_mps", g.gm_velocity_sigma_mps),
+        gm_velocity_tau=positive("gnss.gm_velocity_tau_s", g.gm_velocity_tau_s),
+        latency=nonnegative("gnss.latency_s", g.latency_s),
         outages=tuple((float(w[0]), float(w[1])) if len(w) == 2 else tuple(w) for w in outages),
     )
 

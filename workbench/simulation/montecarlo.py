@@ -73,6 +73,7 @@ from workbench.simulation.flight import (FlightProfile, Segment, Turbulence, fli
 from workbench.simulation.sensors import ImuParams, imu_params_from_scenario, simulate_imu
 from workbench.core.constants import G0
 from workbench.core.validate import positive
+from workbench.scenario import Scenario, ScenarioLike, as_scenario
 
 __all__ = [
     "LEVEL1_ESTIMATORS",
@@ -90,10 +91,6 @@ SCORE_STEP_S = 0.05
 SEPARATION_WINDOW_S = 600.0
 #: Cap of the level-2 separation settling time (s); a slower estimator is flagged by its N_eff.
 MAX_SETTLE_L2_S = 2000.0
-#: Default yaw-rate threshold of the turn disconnection (rad/s) when the scenario has none.
-TURN_THRESHOLD = np.deg2rad(5.0)
-#: Default calibration low-pass time constant (s) when the scenario has none.
-CALIBRATION_TAU = 20.0
 
 LEVEL1_ESTIMATORS = ("aperiodic", "paper3", "astatic3", "kf2", "paper3_calibrated")
 
@@ -130,7 +127,7 @@ def deferred(workers: int, local: Callable[[], dict], remote, *args):
     return local
 
 
-def scenario_gnss_errors(scenario: dict, ideal: bool) -> ge.GnssErrors:
+def scenario_gnss_errors(scenario: Scenario, ideal: bool) -> ge.GnssErrors:
     """The scenario's GNSS error model; with ``ideal`` its white part only."""
     gerr = ge.gnss_errors(scenario)
     if ideal:
@@ -144,7 +141,7 @@ def check_runs(runs) -> int:
     return int(runs)
 
 
-def level1_estimator_configs(scenario: dict) -> dict[str, l1.Level1Config]:
+def level1_estimator_configs(scenario: Scenario) -> dict[str, l1.Level1Config]:
     """The level-1 estimators compared in the simulation, by name.
 
     ``kf2`` is designed from this scenario's level-1 noise
@@ -155,15 +152,11 @@ def level1_estimator_configs(scenario: dict) -> dict[str, l1.Level1Config]:
     calibration, GV correction and turn disconnection (Fig. 3), with the
     scenario's ``[level1.calibration]`` and ``[level1.turns]`` settings.
     """
-    T = positive("level1.T", scenario["level1"]["T"])
+    T = positive("level1.T", scenario.level1.T)
     base = l1.config_from_scenario(scenario, T=T, calibration=False, turn_threshold=None)
-    cal = scenario["level1"].get("calibration", {})
-    turns = scenario["level1"].get("turns", {})
-    thr = np.deg2rad(turns["yaw_rate_threshold_dps"]) if "yaw_rate_threshold_dps" in turns \
-        else TURN_THRESHOLD
-    if not turns.get("enabled", True):
-        thr = None
-    tau = float(cal.get("tau", CALIBRATION_TAU))
+    cal, turns = scenario.level1.calibration, scenario.level1.turns
+    thr = np.deg2rad(turns.yaw_rate_threshold_dps) if turns.enabled else None
+    tau = float(cal.tau)
     return {
         "aperiodic": replace(base, filter="aperiodic"),
         "paper3": replace(base, filter="paper3"),
@@ -233,7 +226,7 @@ def _tilt_errors(down: np.ndarray, attitude: np.ndarray) -> tuple[np.ndarray, np
                                np.ascontiguousarray(attitude[:, 1]))
 
 
-def steady_cruise(scenario: dict, duration_s: float) -> FlightProfile:
+def steady_cruise(scenario: Scenario, duration_s: float) -> FlightProfile:
     """A calm straight level cruise at the speed of the scenario's stationary leg."""
     truth = flight_from_scenario(scenario, 0, turbulence=False)
     t0, _ = stationary_window(truth)
@@ -263,7 +256,7 @@ class Envelope:
         return {"mean": mean, "std": np.sqrt(var), "rms": np.sqrt(self.s2 / self.count)}
 
 
-def imu_params(scenario: dict, ideal: bool) -> ImuParams:
+def imu_params(scenario: Scenario, ideal: bool) -> ImuParams:
     return ImuParams.ideal() if ideal else imu_params_from_scenario(scenario)
 
 
@@ -420,15 +413,16 @@ def _level1_pass(truth, imu, cfgs, masks, diagnostics_from: str | None,
     return scored, sums, (full if keep_full else None)
 
 
-def simulate_level1(scenario: dict, runs: int, seed: int, *, progress: Progress = no_progress,
+def simulate_level1(scenario: ScenarioLike, runs: int, seed: int, *,
+                    progress: Progress = no_progress,
                     keep_traces: bool = False, ideal: bool = False,
                     separation: bool = True, workers: int = 1) -> dict:
     """Monte Carlo of the level-1 estimators (see the module docstring).
 
     Parameters
     ----------
-    scenario : dict
-        A loaded scenario.
+    scenario : Scenario, dict, path or None
+        A loaded scenario (anything :func:`workbench.scenario.as_scenario` takes).
     runs, seed : int
         Monte Carlo size and root seed.
     keep_traces : bool
@@ -461,6 +455,7 @@ def simulate_level1(scenario: dict, runs: int, seed: int, *, progress: Progress 
         (the meters alone); ``separation``: the same rows on the steady cruise.
     """
     runs = check_runs(runs)
+    scenario = as_scenario(scenario)
     truth = flight_from_scenario(scenario, seed)
     params = imu_params(scenario, ideal)
     noise = errormodels.noise_model(scenario)
@@ -468,7 +463,7 @@ def simulate_level1(scenario: dict, runs: int, seed: int, *, progress: Progress 
     taus = {k: _slowest_time_constant(c) for k, c in cfgs.items()}
     settle = {k: settle_time(v) for k, v in taus.items()} | {"gv": SETTLE_S, "av": SETTLE_S}
     masks = {k: _mission_mask(truth, s) for k, s in settle.items()}
-    chunk = int(scenario.get("montecarlo", {}).get("chunk_runs", 10))
+    chunk = int(scenario.montecarlo.chunk_runs)
     floor = _accel_floor(params)
     acc = {k: acc_pair() for k in [*cfgs, "gv", "av"]}
     flight = (truth.time >= SETTLE_S) & _scored(truth)
@@ -530,7 +525,7 @@ def simulate_level1(scenario: dict, runs: int, seed: int, *, progress: Progress 
     return out
 
 
-def _separation_level1_of(scenario, runs, seed, ideal, progress):
+def _separation_level1_of(scenario: Scenario, runs, seed, ideal, progress):
     """:func:`_separation_level1` with its inputs built from the scenario (what a
     worker process is sent: the configurations hold filter closures)."""
     params = imu_params(scenario, ideal)
@@ -540,14 +535,15 @@ def _separation_level1_of(scenario, runs, seed, ideal, progress):
                               cfgs, taus, _accel_floor(params), ideal, progress)
 
 
-def _separation_level1(scenario, runs, seed, params, noise, cfgs, taus, floor, ideal, progress):
+def _separation_level1(scenario: Scenario, runs, seed, params, noise, cfgs, taus, floor, ideal,
+                       progress):
     duration = max(settle_time(t) for t in taus.values()) + SEPARATION_WINDOW_S
     profile = steady_cruise(scenario, duration)
-    truth = generate_flight(profile, float(scenario["imu"]["rate_hz"]), turbulence=False)
+    truth = generate_flight(profile, float(scenario.imu.rate_hz), turbulence=False)
     scored = _scored(truth)
     masks = {k: (truth.time >= settle_time(t)) & scored for k, t in taus.items()}
     masks["gv"] = masks["av"] = (truth.time >= SETTLE_S) & scored
-    chunk = int(scenario.get("montecarlo", {}).get("chunk_runs", 10))
+    chunk = int(scenario.montecarlo.chunk_runs)
     acc = {k: acc_pair() for k in [*cfgs, "gv", "av"]}
     done = 0
     for ids in chunks(runs, chunk):

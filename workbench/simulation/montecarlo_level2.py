@@ -8,6 +8,7 @@ level 1 there.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import replace
 
 import numpy as np
@@ -23,6 +24,7 @@ from workbench.simulation.gnss import GnssParams, gnss_params_from_scenario, sim
 from workbench.simulation.sensors import gauss_markov, simulate_imu
 from workbench.simulation.strapdown import strapdown_ned
 from workbench.core.validate import positive
+from workbench.scenario import Scenario, ScenarioLike, as_scenario
 from workbench.simulation.montecarlo import (
     MAX_SETTLE_L2_S,
     SEPARATION_WINDOW_S,
@@ -42,7 +44,7 @@ from workbench.simulation.montecarlo import (
 __all__ = ["level2_time_estimators", "simulate_level2"]
 
 
-def level2_time_estimators(scenario: dict, tuned: bool = True) -> dict[str, tuple]:
+def level2_time_estimators(scenario: Scenario | Mapping, tuned: bool = True) -> dict[str, tuple]:
     """Time-domain level-2 estimators with the analysis' parameters.
 
     Returns
@@ -57,16 +59,18 @@ def level2_time_estimators(scenario: dict, tuned: bool = True) -> dict[str, tupl
         scenario ``kf_full`` is the KF augmented with their states
         (:func:`workbench.analysis.gnss_errors.augmented_time_estimator`) and
         ``kf_unaugmented`` the KF of the white model; the cascade is tuned
-        against the coloured truth.
+        against the coloured truth.  A dict is validated by
+        :func:`workbench.scenario.as_scenario`.
     """
+    scenario = as_scenario(scenario)
     noise = errormodels.noise_model(scenario).level2
     gerr = ge.gnss_errors(scenario)
     sol = riccati.level2_kalman(noise.S_a, noise.R_x, noise.R_v)
     red_a = riccati.reduced_gains_from_full(sol.K)
     readings = reduced.readings(gerr)        # (b) optimised as the discrete filter that runs
     red_b = readings["kf_reduced_optimal"].gains
-    sc2 = scenario["level2"]
-    mc = {"T": sc2["T_accel"], "T2": sc2["T_velocity"], "T1": sc2["T_position"]}
+    sc2 = scenario.level2
+    mc = {"T": sc2.T_accel, "T2": sc2.T_velocity, "T1": sc2.T_position}
     out = {
         "kf_full": (l2.kalman_estimator(sol.K, "kf_full"), None),
         "kf_reduced": (l2.kalman_estimator(riccati.reduced_gain_matrix(**red_a), "kf_reduced"),
@@ -186,7 +190,8 @@ def _outage_rows(outage_err: dict, threshold_m: float, dt_g: float) -> dict:
     return outs
 
 
-def simulate_level2(scenario: dict, runs: int, seed: int, *, progress: Progress = no_progress,
+def simulate_level2(scenario: ScenarioLike, runs: int, seed: int, *,
+                    progress: Progress = no_progress,
                     outage_durations=(30.0, 60.0, 120.0), outage_start: float | None = None,
                     threshold_m: float = 20.0, keep_traces: bool = False,
                     tuned: bool = True, ideal: bool = False, separation: bool = True,
@@ -194,7 +199,8 @@ def simulate_level2(scenario: dict, runs: int, seed: int, *, progress: Progress 
     """Monte Carlo of level 2 (see the module docstring).
 
     ``workers`` >= 2 runs the separation check in a spawned worker process while this
-    one runs the mission (same result; its progress is not reported).
+    one runs the mission (same result; its progress is not reported).  ``scenario`` is
+    anything :func:`workbench.scenario.as_scenario` takes.
 
     Returns
     -------
@@ -210,6 +216,7 @@ def simulate_level2(scenario: dict, runs: int, seed: int, *, progress: Progress 
     """
     runs = check_runs(runs)
     threshold_m = positive("threshold_m", threshold_m)
+    scenario = as_scenario(scenario)
     truth = flight_from_scenario(scenario, seed)
     imu_p = imu_params(scenario, ideal)
     gnss_p = gnss_params_from_scenario(scenario)
@@ -224,7 +231,7 @@ def simulate_level2(scenario: dict, runs: int, seed: int, *, progress: Progress 
     discs = {k: l2.discretize(e, dt_g) for k, (e, _) in ests.items()}
     coasted = ("mc", "kf_full")
     discs_uncal = {k: l2.discretize(ests[k][0], dt_g, coast_with_accel=False) for k in coasted}
-    chunk = int(scenario.get("montecarlo", {}).get("chunk_runs", 10))
+    chunk = int(scenario.montecarlo.chunk_runs)
     t_st0, t_st1 = stationary_window(truth)
     durations = [positive("outage duration", d) for d in outage_durations]
     outage_start = _outage_start(truth, durations, outage_start, t_st1)

@@ -55,6 +55,7 @@ import scipy.signal
 from workbench.simulation import SeedLike, generator, run_ids
 from workbench.core.validate import choice, finite_array, nonnegative, positive
 from workbench.core.constants import G0
+from workbench.scenario import Scenario
 
 __all__ = [
     "GRAVITY",
@@ -199,7 +200,7 @@ class ImuParams:
                          replace(self.accel, drift_model=model))
 
 
-def imu_params_from_scenario(scenario: dict, drift_model: str | None = None) -> ImuParams:
+def imu_params_from_scenario(scenario: Scenario, drift_model: str | None = None) -> ImuParams:
     """IMU error statistics of a scenario's ``[imu.gyro]`` / ``[imu.accel]`` tables, in SI.
 
     Conversions (constants of this module): °/s/√Hz × :data:`DEG`, °/h ×
@@ -209,34 +210,33 @@ def imu_params_from_scenario(scenario: dict, drift_model: str | None = None) -> 
 
     Parameters
     ----------
-    scenario : dict
+    scenario : Scenario
         A loaded scenario.
     drift_model : str, optional
-        Drift model of both triads; default ``scenario["level1"]["bias_model"]``
-        if present, else ``"gauss_markov"``.
+        Drift model of both triads; default the scenario's ``level1.bias_model``.
     """
-    g, a = scenario["imu"]["gyro"], scenario["imu"]["accel"]
-    model = drift_model or scenario.get("level1", {}).get("bias_model", "gauss_markov")
+    g, a = scenario.imu.gyro, scenario.imu.accel
+    model = drift_model or scenario.level1.bias_model
     model = choice("drift model", model, DRIFT_MODELS)
     gyro = SensorErrors(
         noise_density=nonnegative("imu.gyro.noise_density_dps_rthz",
-                                  g["noise_density_dps_rthz"]) * DEG,
-        turn_on_sigma=nonnegative("imu.gyro.turn_on_bias_dps", g["turn_on_bias_dps"]) * DEG,
+                                  g.noise_density_dps_rthz) * DEG,
+        turn_on_sigma=nonnegative("imu.gyro.turn_on_bias_dps", g.turn_on_bias_dps) * DEG,
         drift_sigma=nonnegative("imu.gyro.bias_instability_dph",
-                                g["bias_instability_dph"]) * DEG_PER_HOUR,
-        drift_tau=positive("imu.gyro.bias_correlation_time_s", g["bias_correlation_time_s"]),
+                                g.bias_instability_dph) * DEG_PER_HOUR,
+        drift_tau=positive("imu.gyro.bias_correlation_time_s", g.bias_correlation_time_s),
         drift_model=model,
-        scale_factor_sigma=nonnegative("imu.gyro.scale_factor_ppm", g["scale_factor_ppm"]) * PPM,
+        scale_factor_sigma=nonnegative("imu.gyro.scale_factor_ppm", g.scale_factor_ppm) * PPM,
     )
     accel = SensorErrors(
         noise_density=nonnegative("imu.accel.noise_density_ug_rthz",
-                                  a["noise_density_ug_rthz"]) * MICRO_G,
-        turn_on_sigma=nonnegative("imu.accel.turn_on_bias_mg", a["turn_on_bias_mg"]) * MILLI_G,
+                                  a.noise_density_ug_rthz) * MICRO_G,
+        turn_on_sigma=nonnegative("imu.accel.turn_on_bias_mg", a.turn_on_bias_mg) * MILLI_G,
         drift_sigma=nonnegative("imu.accel.bias_instability_ug",
-                                a["bias_instability_ug"]) * MICRO_G,
-        drift_tau=positive("imu.accel.bias_correlation_time_s", a["bias_correlation_time_s"]),
+                                a.bias_instability_ug) * MICRO_G,
+        drift_tau=positive("imu.accel.bias_correlation_time_s", a.bias_correlation_time_s),
         drift_model=model,
-        scale_factor_sigma=nonnegative("imu.accel.scale_factor_ppm", a["scale_factor_ppm"]) * PPM,
+        scale_factor_sigma=nonnegative("imu.accel.scale_factor_ppm", a.scale_factor_ppm) * PPM,
     )
     return ImuParams(gyro, accel)
 

@@ -45,7 +45,6 @@ Spec file (TOML)::
 
 from __future__ import annotations
 
-import copy
 import csv
 import io
 import itertools
@@ -60,7 +59,7 @@ from pathlib import Path
 import numpy as np
 
 from workbench.core.processes import ignore_sigint
-from workbench.scenario import flatten, load_scenario
+from workbench.scenario import Scenario, ScenarioLike, as_scenario, flatten, load_scenario
 from workbench.core.validate import choice, positive
 
 __all__ = ["GRADES", "SENSOR_ERROR_KEYS", "SPECIAL", "LEVELS", "SEED_MODES", "SweepSpec",
@@ -198,25 +197,48 @@ def grid_points(grid: dict) -> list[dict]:
     return [dict(zip(names, combo, strict=True)) for combo in itertools.product(*grid.values())]
 
 
-def _set(sc: dict, dotted: str, value) -> None:
+def _nested(dotted: str, value) -> dict:
+    """``"a.b.c", v`` → ``{"a": {"b": {"c": v}}}``."""
     *path, last = dotted.split(".")
-    d = sc
-    for p in path:
-        d = d[p]
-    d[last] = value
+    d: dict = {last: value}
+    for p in reversed(path):
+        d = {p: d}
+    return d
 
 
-def point_scenario(base: dict, point: dict) -> dict:
-    """The scenario of one grid point (a modified deep copy of ``base``)."""
-    sc = copy.deepcopy(base)
+def _deep_update(into: dict, changes: dict) -> None:
+    for k, v in changes.items():
+        if isinstance(v, dict) and isinstance(into.get(k), dict):
+            _deep_update(into[k], v)
+        else:
+            into[k] = v
+
+
+def point_scenario(base: ScenarioLike, point: dict) -> Scenario:
+    """The scenario of one grid point: ``base`` overlaid with the point's values.
+
+    Parameters
+    ----------
+    base : Scenario, dict, path or None
+        The sweep's scenario (anything :func:`workbench.scenario.as_scenario` takes).
+    point : dict
+        Dotted scenario key or :data:`SPECIAL` name -> value.
+
+    Returns
+    -------
+    Scenario
+        A new, validated scenario (:meth:`workbench.scenario.Scenario.overlay`).
+    """
+    base = as_scenario(base)
     flat = flatten(base)
+    changes: dict = {}
     for name, value in point.items():
         if name == "sensor_grade":
             for k in SENSOR_ERROR_KEYS:
-                _set(sc, k, flat[k] * value)
+                _deep_update(changes, _nested(k, flat[k] * value))
         elif name != "outage_s":
-            _set(sc, name, value)
-    return sc
+            _deep_update(changes, _nested(name, value))
+    return base.overlay(changes)
 
 
 def _canonical(point: dict) -> str:
@@ -233,7 +255,7 @@ def point_seed(seed: int, point: dict, mode: str = "common") -> int:
 
 
 def run_point(task: dict) -> dict:
-    """Monte Carlo of one grid point: ``task`` = {``scenario`` (dict), ``point``, ``seed``,
+    """Monte Carlo of one grid point: ``task`` = {``scenario`` (Scenario), ``point``, ``seed``,
     ``runs``, ``levels``, ``outage_s``}.  Returns {metric name: float or None}.
 
     Metrics: ``level1.<estimator>.rms_roll_deg`` / ``rms_pitch_deg``,

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 
 from workbench.analysis import designs
 from workbench.models import errormodels
 from workbench.estimators.level1.config import Level1Config
+from workbench.scenario import Scenario, as_scenario
 
 __all__ = ["config_from_scenario"]
 
@@ -23,12 +26,12 @@ _GATE_KEYS = {"accel_gate_mps2": ("accel_gate", float), "angle_gate_deg": ("angl
               "gravity_mps2": ("gravity", float)}
 
 
-def _optional(table: dict, keys: dict) -> dict:
+def _optional(table: Mapping, keys: dict) -> dict:
     """The fields of ``keys`` present in the scenario ``table``, converted to SI."""
     return {field: conv(table[k]) for k, (field, conv) in keys.items() if k in table}
 
 
-def config_from_scenario(scenario: dict, **overrides) -> Level1Config:
+def config_from_scenario(scenario: Scenario | Mapping, **overrides) -> Level1Config:
     """Level-1 options from a loaded scenario (``[level1]``, ``[level1.calibration]``,
     ``[level1.turns]``, ``[level1.gate]``), with keyword overrides.
 
@@ -38,25 +41,27 @@ def config_from_scenario(scenario: dict, **overrides) -> Level1Config:
     ``holdoff_s`` (``calibration_holdoff``).
     ``[level1.gate]``: ``enabled``, ``accel_gate_mps2``, ``angle_gate_deg``,
     ``timeout_s``, ``gate_tau`` (s) (each optional; absent = off), ``gravity_mps2``.
+    ``level1.filter`` and ``level1.gv_correction`` are read where a scenario has them
+    (the shipped schema has neither: ``paper3`` with the GV correction).
+    A dict is validated by :func:`workbench.scenario.as_scenario`.
     """
-    l1 = scenario.get("level1", {})
-    cal = l1.get("calibration", {})
-    turns = l1.get("turns", {})
-    gate = l1.get("gate", {})
+    scenario = as_scenario(scenario)
+    l1 = scenario.level1
+    cal, turns, gate = l1.calibration, l1.turns, l1.gate
     thr = None
     gkw = {}
-    if turns.get("enabled", False):
-        thr = float(np.deg2rad(turns["yaw_rate_threshold_dps"]))
+    if turns.enabled:
+        thr = float(np.deg2rad(turns.yaw_rate_threshold_dps))
         gkw.update(_optional(turns, _TURN_KEYS))
     gkw.update(_optional(cal, {"holdoff_s": ("calibration_holdoff", float)}))
-    if gate.get("enabled", False):
+    if gate.enabled:
         gkw.update(_optional(gate, _GATE_KEYS))
     filt = l1.get("filter", "paper3")
     if filt in designs.designed_names():
         filt = designs.level1_filter(filt, errormodels.noise_model(scenario).level1)
-    kw = dict(filter=filt, T=float(l1.get("T", 1.0)),
+    kw = dict(filter=filt, T=float(l1.T),
               gv_correction=bool(l1.get("gv_correction", True)),
-              calibration=bool(cal.get("enabled", False)),
-              calibration_tau=float(cal.get("tau", 20.0)), turn_threshold=thr, **gkw)
+              calibration=bool(cal.enabled),
+              calibration_tau=float(cal.tau), turn_threshold=thr, **gkw)
     kw.update(overrides)
     return Level1Config(**kw).validated()

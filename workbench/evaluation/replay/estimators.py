@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -12,6 +13,7 @@ import numpy as np
 from workbench.evaluation import metrics
 from workbench.data.recording import Recording
 from workbench.estimators.level1 import Level1Config
+from workbench.scenario import Scenario, as_scenario, load_scenario
 from workbench.evaluation.replay.levels import (
     REST_ACCEL_TOL,
     REST_GNSS_SPEED,
@@ -38,7 +40,8 @@ from workbench.evaluation.replay.settings import (
 from workbench.data.sensor import levelled_down, realised_biases
 from workbench.data.sensor_model import file_sensor_model, sensor_model
 
-def level1_configs(rec: Recording, scenario: dict | None = None) -> dict[str, Level1Config]:
+def level1_configs(rec: Recording, scenario: Scenario | Mapping | None = None
+                   ) -> dict[str, Level1Config]:
     """Level-1 configuration of each body-frame estimator for this recording.
 
     ``kf2`` is designed from the level-1 noise of ``scenario`` (default: the
@@ -50,12 +53,11 @@ def level1_configs(rec: Recording, scenario: dict | None = None) -> dict[str, Le
             if isinstance(e, BodyFrameEstimator)}
 
 
-def _level1_noise(scenario: dict | None = None):
+def _level1_noise(scenario: Scenario | Mapping | None = None):
     """Level-1 noise of ``scenario`` (default the shipped one, read at this call)."""
     from workbench.models.errormodels import noise_model
-    from workbench.scenario import load_scenario
 
-    return noise_model(scenario or load_scenario()).level1
+    return noise_model(as_scenario(scenario)).level1
 
 
 
@@ -363,8 +365,7 @@ class ClosedDoubleDeck(Estimator):
                 sensor_model(rec)
             sv = rec.gnss.horizontal_sigma("velocity")
             if sv is None:
-                from workbench.scenario import load_scenario
-                sv = float(load_scenario()["gnss"]["velocity_sigma_mps"])
+                sv = float(load_scenario().gnss.velocity_sigma_mps)
             try:
                 al = alignment.align_in_motion(
                     tu, g, a, *gnss, C0, window=W, gravity=grav,

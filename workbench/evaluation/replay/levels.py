@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -18,6 +18,7 @@ from workbench.data.recording import Recording
 from workbench.estimators import level1
 from workbench.estimators.level1 import Level1Config
 from workbench.core.validate import positive
+from workbench.scenario import Scenario, as_scenario
 from workbench.evaluation.replay.settings import (
     DD_FILTER,
     DD_T,
@@ -221,7 +222,7 @@ def interp_rows(t_new, t, x):
     return np.stack([np.interp(t_new, t, x[:, i]) for i in range(x.shape[1])], axis=-1)
 
 
-def level2_estimators(rec: Recording, scenario: dict | None = None,
+def level2_estimators(rec: Recording, scenario: Scenario | Mapping | None = None,
                       identified: "Level2NoiseFit | None" = None) -> tuple[dict, dict]:
     """Continuous level-2 estimators (kf_full, kf_reduced, mc, mc_tuned) for this recording.
 
@@ -237,32 +238,31 @@ def level2_estimators(rec: Recording, scenario: dict | None = None,
     from workbench.analysis import riccati
     from workbench.analysis.level2 import reduced_gains_optimal
     from workbench.models.errormodels import Level2Noise
-    from workbench.scenario import load_scenario
     from workbench.models import level2
 
-    sc = scenario or load_scenario()
-    l2 = sc["level2"]
+    sc = as_scenario(scenario)
+    l2 = sc.level2
     g = rec.gnss
     f = 1.0 / float(np.median(np.diff(g.time)))
-    sx = g.horizontal_sigma("position") or float(sc["gnss"]["position_sigma_m"])
-    sv = g.horizontal_sigma("velocity") or float(sc["gnss"]["velocity_sigma_mps"])
-    S_a = float(l2["accel_error_psd"]) if identified is None else identified.S_a
+    sx = g.horizontal_sigma("position") or float(sc.gnss.position_sigma_m)
+    sv = g.horizontal_sigma("velocity") or float(sc.gnss.velocity_sigma_mps)
+    S_a = float(l2.accel_error_psd) if identified is None else identified.S_a
     noise = Level2Noise(S_a=S_a, R_x=sx ** 2 / f, R_v=sv ** 2 / f)
     K = riccati.level2_kalman(noise.S_a, noise.R_x, noise.R_v).K
     red = reduced_gains_optimal(noise)
-    Ts = _cascade_for(noise.S_a, noise.R_x, noise.R_v, float(l2["T_accel"]),
-                      float(l2["T_velocity"]), float(l2["T_position"]))
+    Ts = _cascade_for(noise.S_a, noise.R_x, noise.R_v, float(l2.T_accel),
+                      float(l2.T_velocity), float(l2.T_position))
     return {
         "kf_full": level2.kalman_estimator(K, "kf_full"),
         "kf_reduced": level2.kalman_estimator(
             riccati.reduced_gain_matrix(red["K1"], red["K2"], red["K3"]), "kf_reduced"),
-        "mc": level2.cascade_estimator(float(l2["T_accel"]), float(l2["T_velocity"]),
-                                       float(l2["T_position"]), name="mc"),
+        "mc": level2.cascade_estimator(float(l2.T_accel), float(l2.T_velocity),
+                                       float(l2.T_position), name="mc"),
         "mc_tuned": level2.cascade_estimator(*Ts, name="mc_tuned"),
     }, {"S_a": noise.S_a, "R_x": noise.R_x, "R_v": noise.R_v, "sigma_x_m": sx,
         "sigma_v_mps": sv, "gnss_rate_hz": f,
         "S_a_source": "scenario" if identified is None else "identified from Z2",
-        "S_a_scenario": float(l2["accel_error_psd"]),
+        "S_a_scenario": float(l2.accel_error_psd),
         "identified": None if identified is None else identified.to_dict(),
         "mc_tuned_time_constants_s": dict(zip(("T", "T2", "T1"), Ts, strict=True))}
 

@@ -18,9 +18,9 @@ def add_arguments(p) -> None:
 def run(args) -> dict:
     from workbench.analysis.level1_filters import analyze_filters
     from workbench.models.errormodels import noise_model
-    from workbench.scenario import load_scenario
+    from workbench.scenario import as_scenario
 
-    noise = noise_model(load_scenario(args.scenario)).level1
+    noise = noise_model(as_scenario(args.scenario)).level1
     return analyze_filters(args.T, noise=noise).to_dict()
 
 

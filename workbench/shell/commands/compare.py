@@ -18,12 +18,12 @@ def add_arguments(p) -> None:
 
 def run(args) -> dict:
     from workbench.analysis.compare import compare_estimators
-    from workbench.scenario import load_scenario
+    from workbench.scenario import as_scenario
     from workbench.shell.documents import compare_document
 
     from workbench.evaluation.design_card import design_card
 
-    scenario = load_scenario(args.scenario)
+    scenario = as_scenario(args.scenario)
     out = compare_document(compare_estimators(scenario, tune=args.tune))
     out["design_card"] = design_card(out, scenario)
     return out

@@ -55,7 +55,7 @@ def run(args) -> dict:
     from workbench.tools.export import LEVEL1_ESTIMATORS, PRECISIONS, generate_c
     from workbench.tools.export.codegen import write_files
     from workbench.tools.export.design import inertial_design, level2_designs
-    from workbench.scenario import load_scenario
+    from workbench.scenario import as_scenario
 
     if args.target != "c":
         raise ValueError(f"unknown --target {args.target!r}; supported: c")
@@ -76,7 +76,7 @@ def run(args) -> dict:
     for name, v in (("--rate-hz", args.rate_hz), ("--gnss-rate-hz", args.gnss_rate_hz)):
         if v is not None and not (math.isfinite(v) and v > 0):
             raise ValueError(f"{name} must be positive and finite, got {v!r}")
-    sc = load_scenario(args.scenario)
+    sc = as_scenario(args.scenario)
     l1 = inertial_design(sc, est, args.rate_hz, args.scenario)
     mc, kf = level2_designs(sc, args.gnss_rate_hz, args.scenario)
     out = {"target": "c", "precision": args.precision, "estimator": est,

@@ -29,10 +29,10 @@ def add_arguments(p) -> None:
 def run(args) -> dict:
     from workbench.data import read_recording
     from workbench.evaluation.identify import identify, parse_segment
-    from workbench.scenario import load_scenario
+    from workbench.scenario import as_scenario
     from workbench.shell.report.write import write_atomic
 
-    base = load_scenario(args.scenario)          # fail early on a bad base scenario
+    base = as_scenario(args.scenario)          # fail early on a bad base scenario
     seg = None if args.segment is None else parse_segment(args.segment)
     tau = (None, None)
     if args.tau is not None:
@@ -49,7 +49,7 @@ def run(args) -> dict:
         path = Path(args.out)
         text = res.scenario_toml(base, base_name=args.scenario or "the shipped scenario")
         write_atomic({path: text.encode()})
-        load_scenario(path)                      # what was written must load
+        as_scenario(path)                      # what was written must load
         out["scenario"] = str(path)
     if args.figure:
         import io

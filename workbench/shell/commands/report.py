@@ -46,8 +46,8 @@ def run(args) -> dict:
     if args.seed < 0:
         raise ValueError(f"--seed must be non-negative, got {args.seed}")
     if args.scenario is not None:
-        from workbench.scenario import load_scenario
-        load_scenario(args.scenario)  # fail early, before any computation
+        from workbench.scenario import as_scenario
+        as_scenario(args.scenario)  # fail early, before any computation
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out} exists and is not a directory")

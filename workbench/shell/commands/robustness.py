@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 from workbench.analysis.robustness import DEFAULT_FACTORS, parse_factors, robustness
-from workbench.scenario import load_scenario
+from workbench.scenario import as_scenario
 from workbench.shell.tables import text_table
 
 NAME = "robustness"
@@ -26,7 +26,7 @@ def add_arguments(p) -> None:
 
 def run(args) -> dict:
     factors = parse_factors(args.factors)          # bad factors: exit 2 before any work
-    r = robustness(load_scenario(args.scenario), factors,
+    r = robustness(as_scenario(args.scenario), factors,
                    tune=bool(getattr(args, "tune", False))).to_dict()
     deg = 180.0 / math.pi
     for pars in r["level1"].values():

@@ -25,7 +25,7 @@ def add_arguments(p) -> None:
 def run(args) -> dict:
     from tqdm import tqdm
 
-    from workbench.scenario import load_scenario
+    from workbench.scenario import as_scenario
     from workbench.simulation import montecarlo, montecarlo_level2
 
     if args.runs < 1:
@@ -34,7 +34,7 @@ def run(args) -> dict:
         raise ValueError(f"--workers must be at least 1, got {args.workers}")
     if args.seed < 0:
         raise ValueError(f"--seed must be non-negative, got {args.seed}")
-    sc = load_scenario(args.scenario)
+    sc = as_scenario(args.scenario)
     bar = tqdm(total=args.runs, file=sys.stderr, desc=args.level, unit="run", leave=False)
 
     def progress(msg, done, total):

@@ -71,10 +71,10 @@ def _section_level1_filters(opts: ReportOptions, progress) -> tuple[Section, lis
     from workbench.analysis.level1_filters import analyze_filters
 
     from workbench.models.errormodels import noise_model
-    from workbench.scenario import load_scenario
+    from workbench.scenario import as_scenario
 
     progress("level-1 filter analysis")
-    result = analyze_filters(opts.T, noise=noise_model(load_scenario(opts.scenario)).level1)
+    result = analyze_filters(opts.T, noise=noise_model(as_scenario(opts.scenario)).level1)
     a = result.to_dict()
     s = Section(SECTION_TITLES[1])
     s.add(Paragraph(
@@ -163,7 +163,7 @@ def _git_revision() -> str:
 
 
 def _section_reproducibility(opts: ReportOptions, elapsed_s: float) -> Section:
-    from workbench.scenario import flatten, load_scenario
+    from workbench.scenario import as_scenario, flatten
 
     import workbench
 
@@ -182,7 +182,7 @@ def _section_reproducibility(opts: ReportOptions, elapsed_s: float) -> Section:
         ["seed", str(opts.seed)], ["Monte Carlo runs", str(opts.runs)],
         ["scenario", opts.scenario or "default (workbench/scenario/default.toml)"],
         ["source revision", _git_revision()], ["run time", f"{elapsed_s:.1f} s"]]))
-    sc = flatten(load_scenario(opts.scenario))
+    sc = flatten(as_scenario(opts.scenario))
     records = {k: v for k, v in sc.items()
                if isinstance(v, list) and v and all(isinstance(x, dict) for x in v)}
     s.add(Table(["scenario key", "value"],

@@ -53,9 +53,9 @@ def _rel(a: float, b: float) -> float:
 
 def _noise(opts):
     from workbench.models import errormodels
-    from workbench.scenario import load_scenario
+    from workbench.scenario import as_scenario
 
-    sc = load_scenario(opts.scenario)
+    sc = as_scenario(opts.scenario)
     return sc, errormodels.noise_model(sc)
 
 

@@ -26,9 +26,9 @@ def _fmt(v) -> str:
 
 def section_sensor(opts: "ReportOptions", progress) -> tuple[Section | None, list]:
     """``(Section, [])`` for an identified scenario, ``(None, [])`` otherwise."""
-    from workbench.scenario import load_scenario
+    from workbench.scenario import as_scenario
 
-    sc = load_scenario(opts.scenario)
+    sc = as_scenario(opts.scenario)
     prov = sc.get("provenance", {})
     if prov.get("source") != "identify":
         return None, []

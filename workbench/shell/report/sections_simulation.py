@@ -42,10 +42,10 @@ def _g(x, spec: str = ".3g") -> str:
 @functools.lru_cache(maxsize=4)
 def simulations(runs: int, seed: int, scenario: str | None) -> tuple[dict, dict]:
     """The level-1 and level-2 Monte Carlo behind sections 5 and 6 (cached per report)."""
-    from workbench.scenario import load_scenario
+    from workbench.scenario import as_scenario
     from workbench.simulation import montecarlo, montecarlo_level2
 
-    sc = load_scenario(scenario)
+    sc = as_scenario(scenario)
     r1 = montecarlo.simulate_level1(sc, runs, seed, keep_traces=True)
     r2 = montecarlo_level2.simulate_level2(sc, runs, seed, keep_traces=True)
     return r1, r2

@@ -36,11 +36,13 @@ import shutil
 import subprocess
 import tempfile
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from workbench.scenario import Scenario, as_scenario
 from workbench.tools.export.codegen import generate_c
 from workbench.tools.export.design import InertialDesign, Level2Design
 
@@ -257,7 +259,7 @@ def compile_export(files: dict[str, str], folder: str | Path, precision: str,
     return exe
 
 
-def simulated_imu(scenario: dict, rate_hz: float, seed: int = 1,
+def simulated_imu(scenario: Scenario, rate_hz: float, seed: int = 1,
                   duration_s: float = CHECK_FLIGHT_S) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(t, gyro, accel) of one seeded simulated flight of the scenario at ``rate_hz``.
 
@@ -276,7 +278,7 @@ def simulated_imu(scenario: dict, rate_hz: float, seed: int = 1,
     return imu.time[:n], imu.gyro[0, :n], imu.accel[0, :n]
 
 
-def level2_inputs(scenario: dict, rate_hz: float, seed: int = 1,
+def level2_inputs(scenario: Scenario, rate_hz: float, seed: int = 1,
                   duration_s: float = CHECK_FLIGHT_S) -> tuple[np.ndarray, np.ndarray]:
     """Seeded ``[Z1, Z2]`` (m, m/s) and the fix flags of one channel at the GNSS rate.
 
@@ -290,14 +292,14 @@ def level2_inputs(scenario: dict, rate_hz: float, seed: int = 1,
 
     m = max(int(round(duration_s * rate_hz)) + 1, 10)
     dt = 1.0 / rate_hz
-    Phi, Q = design_model_discrete(dt, float(scenario["level2"]["accel_error_psd"]))
+    Phi, Q = design_model_discrete(dt, float(scenario.level2.accel_error_psd))
     rng = generator(seed, "estimator", 17)
     w = rng.multivariate_normal(np.zeros(3), Q, size=m)
     x = np.zeros((m, 3))
     for k in range(1, m):
         x[k] = Phi @ x[k - 1] + w[k]
-    sx = float(scenario["gnss"]["position_sigma_m"])
-    sv = float(scenario["gnss"]["velocity_sigma_mps"])
+    sx = float(scenario.gnss.position_sigma_m)
+    sv = float(scenario.gnss.velocity_sigma_mps)
     z = np.stack([x[:, 0] - sx * rng.standard_normal(m),
                   x[:, 1] - sv * rng.standard_normal(m)], axis=-1)
     valid = np.ones(m, dtype=bool)
@@ -379,7 +381,7 @@ def _angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def check_export(level1: InertialDesign, level2: Level2Design, level2_kf: Level2Design,
-                 precision: str, scenario: dict, *, seed: int = 1,
+                 precision: str, scenario: Scenario | Mapping, *, seed: int = 1,
                  duration_s: float = CHECK_FLIGHT_S, recording: str | Path | None = None,
                  ) -> CheckResult:
     """Compile and run the export and the Python engines on the same inputs.
@@ -388,8 +390,9 @@ def check_export(level1: InertialDesign, level2: Level2Design, level2_kf: Level2
     ----------
     level1, level2, level2_kf, precision
         As :func:`workbench.tools.export.codegen.generate_c`.
-    scenario : dict
-        For the simulated flight and the level-2 inputs.
+    scenario : Scenario or dict
+        For the simulated flight and the level-2 inputs (a dict is validated by
+        :func:`workbench.scenario.as_scenario`).
     seed : int
         Root seed of the simulated flight and the level-2 inputs.
     duration_s : float
@@ -406,6 +409,7 @@ def check_export(level1: InertialDesign, level2: Level2Design, level2_kf: Level2
     """
     from workbench.models.level2 import run_estimator
 
+    scenario = as_scenario(scenario)
     if not (math.isfinite(duration_s) and duration_s > 0):
         raise ValueError(f"duration_s must be positive and finite, got {duration_s!r}")
     cc = find_compiler()
@@ -438,7 +442,7 @@ def check_export(level1: InertialDesign, level2: Level2Design, level2_kf: Level2
         level2_max_abs_value=scale)
 
 
-def _recording_inputs(level1: InertialDesign, scenario: dict, path):
+def _recording_inputs(level1: InertialDesign, scenario: Scenario, path):
     """(design at the recording's rate, t, gyro, accel, start-up bias) as ``replay`` runs it."""
     from workbench.data import read_recording
     from workbench.data.recording import static_mask

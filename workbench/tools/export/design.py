@@ -37,6 +37,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -44,6 +45,7 @@ import numpy as np
 
 from workbench.core.validate import choice, positive
 from workbench.core.constants import G0
+from workbench.scenario import Scenario, as_scenario
 
 __all__ = ["InertialDesign", "Level2Design", "Provenance", "LEVEL1_ESTIMATORS",
            "scenario_provenance", "inertial_design", "design_from_config", "level2_designs"]
@@ -183,7 +185,7 @@ class Level2Design:
                               self.Phi_coast, self.output)
 
 
-def scenario_provenance(scenario: dict, path: str | Path | None) -> Provenance:
+def scenario_provenance(scenario: Scenario, path: str | Path | None) -> Provenance:
     """Provenance of a loaded scenario.
 
     The hash is the SHA-256 of the loaded scenario (default overlaid by the user's
@@ -191,7 +193,7 @@ def scenario_provenance(scenario: dict, path: str | Path | None) -> Provenance:
     designed for, not the file's formatting.
     """
     from workbench import __version__
-    text = json.dumps(scenario, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    text = json.dumps(scenario.to_dict(), sort_keys=True, separators=(",", ":"), allow_nan=False)
     where = "(default scenario)" if path is None else str(Path(path).resolve())
     return Provenance(where, hashlib.sha256(text.encode()).hexdigest(), __version__)
 
@@ -206,15 +208,16 @@ def _rate(name: str, value) -> float:
     return v
 
 
-def inertial_design(scenario: dict, estimator: str = "paper3_inertial_cal",
+def inertial_design(scenario: Scenario | Mapping, estimator: str = "paper3_inertial_cal",
                     rate_hz: float | None = None, path: str | Path | None = None,
                     ) -> InertialDesign:
     """The level-1 any-orientation estimator designed for a scenario.
 
     Parameters
     ----------
-    scenario : dict
-        A loaded scenario (:func:`workbench.scenario.load_scenario`); its ``[level1]``
+    scenario : Scenario or dict
+        A loaded scenario (:func:`workbench.scenario.load_scenario`; a dict is validated
+        by :func:`workbench.scenario.as_scenario`); its ``[level1]``
         tables give the configuration (:func:`workbench.estimators.level1.config_from_scenario`).
     estimator : str
         One of :data:`LEVEL1_ESTIMATORS`.
@@ -225,28 +228,29 @@ def inertial_design(scenario: dict, estimator: str = "paper3_inertial_cal",
     """
     from workbench.estimators.level1 import config_from_scenario
 
-    rate = _rate("rate_hz", scenario["imu"]["rate_hz"] if rate_hz is None else rate_hz)
+    scenario = as_scenario(scenario)
+    rate = _rate("rate_hz", scenario.imu.rate_hz if rate_hz is None else rate_hz)
     return design_from_config(config_from_scenario(scenario), estimator, rate,
                               scenario_provenance(scenario, path),
                               notes=_scenario_notes(scenario, estimator))
 
 
-def _scenario_notes(scenario: dict, estimator: str) -> tuple[str, ...]:
+def _scenario_notes(scenario: Scenario, estimator: str) -> tuple[str, ...]:
     """What of the scenario's [level1.turns], [level1.gate], [level1.calibration] is exported."""
-    l1 = scenario.get("level1", {})
-    turns, gate, cal = l1.get("turns", {}), l1.get("gate", {}), l1.get("calibration", {})
+    l1 = scenario.level1
+    turns, gate, cal = l1.turns, l1.gate, l1.calibration
     if estimator != "paper3_inertial_cal":
         return ("plain formula: no calibration, no turn disconnection, no gate "
                 "(whatever the scenario sets)",)
-    on = lambda t: "enabled" if t.get("enabled", False) else "disabled"  # noqa: E731
+    on = lambda t: "enabled" if t.enabled else "disabled"  # noqa: E731
     notes = [f"scenario [level1.turns] {on(turns)}, [level1.gate] {on(gate)}"
-             + ("" if gate.get("enabled", False) else
+             + ("" if gate.enabled else
                 " (gate not exported; enable it in the scenario to export it)")]
     left = []
-    if turns.get("enabled", False) and turns.get("rollback_s"):
-        left.append(f"[level1.turns] rollback_s = {turns['rollback_s']!r}")
-    if cal.get("enabled", False) and cal.get("holdoff_s"):
-        left.append(f"[level1.calibration] holdoff_s = {cal['holdoff_s']!r}")
+    if turns.enabled and turns.rollback_s:
+        left.append(f"[level1.turns] rollback_s = {turns.rollback_s!r}")
+    if cal.enabled and cal.holdoff_s:
+        left.append(f"[level1.calibration] holdoff_s = {cal.holdoff_s!r}")
     if left:
         notes.append("not exported (body-frame engine only, not in estimate_inertial_scheme): "
                      + ", ".join(left))
@@ -299,14 +303,14 @@ def design_from_config(config, estimator: str, rate_hz: float,
     return d
 
 
-def level2_designs(scenario: dict, gnss_rate_hz: float | None = None,
+def level2_designs(scenario: Scenario | Mapping, gnss_rate_hz: float | None = None,
                    path: str | Path | None = None) -> tuple[Level2Design, Level2Design]:
     """The cascade ``mc`` and the steady-state KF ``kf_full`` at the GNSS rate.
 
     Parameters
     ----------
-    scenario : dict
-        A loaded scenario.
+    scenario : Scenario or dict
+        A loaded scenario (a dict is validated by :func:`workbench.scenario.as_scenario`).
     gnss_rate_hz : float, optional
         Default the scenario's ``gnss.rate_hz``.  The KF's ``R_x = σ_x²/f`` and
         ``R_v = σ_v²/f`` use this rate.
@@ -316,14 +320,15 @@ def level2_designs(scenario: dict, gnss_rate_hz: float | None = None,
     from workbench.analysis import riccati
     from workbench.models import level2
 
-    f = _rate("gnss_rate_hz", scenario["gnss"]["rate_hz"] if gnss_rate_hz is None
+    scenario = as_scenario(scenario)
+    f = _rate("gnss_rate_hz", scenario.gnss.rate_hz if gnss_rate_hz is None
               else gnss_rate_hz)
-    l2 = scenario["level2"]
-    S_a = positive("level2.accel_error_psd", float(l2["accel_error_psd"]))
-    R_x = positive("R_x", float(scenario["gnss"]["position_sigma_m"]) ** 2 / f)
-    R_v = positive("R_v", float(scenario["gnss"]["velocity_sigma_mps"]) ** 2 / f)
+    l2 = scenario.level2
+    S_a = positive("level2.accel_error_psd", float(l2.accel_error_psd))
+    R_x = positive("R_x", float(scenario.gnss.position_sigma_m) ** 2 / f)
+    R_v = positive("R_v", float(scenario.gnss.velocity_sigma_mps) ** 2 / f)
     K = riccati.level2_kalman(S_a, R_x, R_v).K
-    Ta, Tv, Tp = (float(l2[k]) for k in ("T_accel", "T_velocity", "T_position"))
+    Ta, Tv, Tp = (float(x) for x in (l2.T_accel, l2.T_velocity, l2.T_position))
     prov = scenario_provenance(scenario, path)
     out = []
     for est, text in (
