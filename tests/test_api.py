@@ -50,8 +50,9 @@ def test_a_name_a_spec_and_a_transfer_function_give_the_same_analysis(tf_close):
 
 
 def test_kf2_follows_the_scenario():
-    sc = wb.load_scenario()
-    sc["imu"]["accel"]["noise_density_ug_rthz"] *= 10
+    sc0 = wb.load_scenario()
+    sc = sc0.overlay({"imu": {"accel": {
+        "noise_density_ug_rthz": sc0.imu.accel.noise_density_ug_rthz * 10}}})
     quiet, loud = wb.filter_spec("kf2"), wb.filter_spec("kf2", sc)
     k2q, k2l = quiet.build(1.0)[1][2], loud.build(1.0)[1][2]
     assert k2l == pytest.approx(k2q / 10, rel=1e-9)    # k2 = sqrt(S_b/S_av), S_av x 100

@@ -181,8 +181,7 @@ def test_same_scenario_same_bytes(designs, scenario, tmp_path):
     again = level2_designs(load_scenario())
     b = generate_c(inertial_design(load_scenario(), "paper3_inertial_cal"), *again, "double")
     assert a == b
-    sc = load_scenario()
-    sc["level1"]["T"] = 2.0
+    sc = load_scenario().overlay({"level1": {"T": 2.0}})
     c = generate_c(inertial_design(sc), *level2_designs(sc), "double")
     assert c["workbench_filters.c"] != a["workbench_filters.c"]
     assert l1s["paper3_inertial_cal"].provenance.scenario_sha256 in a["workbench_filters.c"]

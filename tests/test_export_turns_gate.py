@@ -8,7 +8,6 @@ exported and whether the scenario enables the gate.
 
 from __future__ import annotations
 
-import copy
 import shutil
 import subprocess
 
@@ -30,10 +29,8 @@ TARGET = {"double": 1e-9, "float": 1e-4}
 
 
 def _scenario(turns=True, gate=True):
-    sc = copy.deepcopy(load_scenario())
-    sc["level1"]["turns"]["enabled"] = turns
-    sc["level1"]["gate"]["enabled"] = gate
-    return sc
+    return load_scenario().overlay({"level1": {"turns": {"enabled": turns},
+                                               "gate": {"enabled": gate}}})
 
 
 def _angle(a, b):

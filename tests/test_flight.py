@@ -209,8 +209,8 @@ def test_user_scenario_overrides_segments(tmp_path):
     ({"label": "x", "duration_s": 5.0, "speed_mps": 10.0, "stationary": True}, "stationary"),
 ])
 def test_bad_segments_raise(seg, msg):
-    sc = {"flight": {"segments": [seg], "turbulence": {"enabled": False}},
-          "imu": {"rate_hz": 100.0}}
+    sc = load_scenario().overlay({"flight": {"segments": [seg], "turbulence": {"enabled": False}},
+                                  "imu": {"rate_hz": 100.0}})
     with pytest.raises(ValueError, match=msg):
         flight_from_scenario(sc)
 

@@ -711,20 +711,24 @@ def test_config_from_scenario():
     if cfg.turn_threshold is not None:
         assert cfg.turn_threshold < 1.0                       # rad/s, converted from deg/s
     assert level1.config_from_scenario(load_scenario(), T=2.0).T == 2.0
-    sc = {"level1": {"T": 2.0, "gate": {"enabled": True, "accel_gate_mps2": 1.5,
-                                        "angle_gate_deg": 20.0, "timeout_s": 5.0}}}
+    sc = load_scenario().overlay(
+        {"level1": {"T": 2.0, "gate": {"enabled": True, "accel_gate_mps2": 1.5,
+                                       "angle_gate_deg": 20.0, "timeout_s": 5.0,
+                                       "gate_tau": 0.07}}})
     g = level1.config_from_scenario(sc)
     assert g.accel_gate == 1.5 and g.angle_gate == pytest.approx(np.deg2rad(20.0))
-    assert g.gate_timeout == 5.0 and g.gate_tau is None
-    sc["level1"]["gate"]["enabled"] = False
+    assert g.gate_timeout == 5.0 and g.gate_tau == 0.07 and g.T == 2.0
+    sc = sc.overlay({"level1": {"gate": {"enabled": False}}})
     assert level1.config_from_scenario(sc).accel_gate is None
-    sc["level1"]["turns"] = {"enabled": True, "yaw_rate_threshold_dps": 5.0, "lowpass_s": 0.5,
-                             "release_dps": 2.5, "rollback_s": 2.0}
-    sc["level1"]["calibration"] = {"enabled": True, "tau": 20.0, "holdoff_s": 10.0}
+    assert level1.config_from_scenario(sc).gate_tau is None       # gate off: none of its keys
+    sc = sc.overlay({"level1": {
+        "turns": {"enabled": True, "yaw_rate_threshold_dps": 5.0, "lowpass_s": 0.5,
+                  "release_dps": 2.5, "rollback_s": 2.0},
+        "calibration": {"enabled": True, "tau": 20.0, "holdoff_s": 10.0}}})
     c = level1.config_from_scenario(sc)
     assert c.turn_threshold == pytest.approx(np.deg2rad(5.0)) and c.turn_tau == 0.5
     assert c.turn_release == pytest.approx(np.deg2rad(2.5)) and c.turn_rollback == 2.0
     assert c.calibration and c.calibration_holdoff == 10.0
-    sc["level1"]["turns"]["enabled"] = False
+    sc = sc.overlay({"level1": {"turns": {"enabled": False}}})
     c = level1.config_from_scenario(sc)
     assert c.turn_threshold is None and c.turn_rollback == 0.0 and c.turn_tau is None

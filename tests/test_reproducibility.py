@@ -39,7 +39,7 @@ from pathlib import Path
 import pytest
 
 import _synth as S
-from workbench.scenario import load_scenario
+from workbench.scenario import Scenario, load_scenario
 from workbench.shell.jsonout import dumps
 from workbench.simulation import montecarlo, montecarlo_level2
 
@@ -139,14 +139,14 @@ def mission_scenario(tmp_path_factory):
     return load_scenario(p)
 
 
-def _with_chunk(sc: dict, n: int) -> dict:
-    return {**sc, "montecarlo": {**sc.get("montecarlo", {}), "chunk_runs": n}}
+def _with_chunk(sc: Scenario, n: int) -> Scenario:
+    return sc.overlay({"montecarlo": {"chunk_runs": n}})
 
 
 _CHUNKED: dict = {}
 
 
-def _chunked(sc: dict, level: str) -> tuple[str, str]:
+def _chunked(sc: Scenario, level: str) -> tuple[str, str]:
     """JSON of a 2-run simulation (seed 3) in chunks of 1 and of 2 runs (computed once)."""
     if level not in _CHUNKED:
         fn = montecarlo.simulate_level1 if level == "level1" else montecarlo_level2.simulate_level2

@@ -125,8 +125,7 @@ def test_kf2_is_designed_from_the_noise_it_is_given(tf_close):
 
 def test_kf2_wins_on_a_noisier_accelerometer():
     """On its own model the steady-state KF beats every linear filter at its tuned T."""
-    sc = default_scenario()
-    sc["imu"]["accel"]["noise_density_ug_rthz"] = 4000.0
+    sc = default_scenario().overlay({"imu": {"accel": {"noise_density_ug_rthz": 4000.0}}})
     res = compare.compare_estimators(sc, tune=True)
     kf = res.level1["kf2"].rms
     others = {n: r.rms for n, r in res.level1.items() if n != "kf2" and r.rms is not None}

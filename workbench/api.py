@@ -33,7 +33,7 @@ Both levels:
 Many flights:
     fleet
 Scenario:
-    load_scenario, as_scenario, Scenario, noise_model
+    load_scenario, noise_model
 """
 
 from __future__ import annotations
@@ -56,9 +56,7 @@ from workbench.simulation.results import MonteCarloResult
 
 __all__ = [
     "FilterSpec",
-    "Scenario",
     "load_scenario",
-    "as_scenario",
     "noise_model",
     "filter_spec",
     "analyse_filter",

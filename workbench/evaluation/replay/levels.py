@@ -369,7 +369,7 @@ class Level2Run:
 
 
 def level2_replay(rec: Recording, down: np.ndarray, outage_windows: Iterable = (),
-                  scenario: dict | None = None, accel_bias: np.ndarray | None = None,
+                  scenario: Scenario | Mapping | None = None, accel_bias: np.ndarray | None = None,
                   score_after_s: float | None = None, ins_start: str | None = None,
                   yaw: np.ndarray | None = None) -> tuple[dict, dict]:
     """Level 2's scores and noise on a recording (:func:`level2_run`); ``({}, noise)``
@@ -380,7 +380,7 @@ def level2_replay(rec: Recording, down: np.ndarray, outage_windows: Iterable = (
 
 
 def level2_run(rec: Recording, down: np.ndarray, outage_windows: Iterable = (),
-               scenario: dict | None = None, accel_bias: np.ndarray | None = None,
+               scenario: Scenario | Mapping | None = None, accel_bias: np.ndarray | None = None,
                score_after_s: float | None = None, ins_start: str | None = None,
                yaw: np.ndarray | None = None) -> Level2Run:
     """Level 2 on a recording with GNSS, from the aircraft's own data.
