@@ -18,9 +18,10 @@ layer or of an inner one, never of an outer one::
     7 evaluation  replay on recordings, peer libraries, metrics, noise identification,
                   spectra, design cards
     8 tools       the benchmark, the parameter sweep, the C export
-    9 front ends  workbench.api (the public facade) and workbench.shell (CLI and
-                  report); nothing in the library (layers 0-8) imports either, and
-                  the facade uses the shell only to write the report
+    9 front ends  workbench.api (the public facade), workbench.shell (CLI and
+                  report) and ``python -m workbench``; nothing in the library
+                  (layers 0-8) imports either, and the facade uses the shell only
+                  to write the report
 
 Inside a layer the folders' sub-packages and loose modules (``workbench.evaluation.replay``,
 ``workbench.evaluation.peers``, ``workbench.evaluation.metrics``...) form no circle either.
@@ -48,6 +49,7 @@ LAYERS = {
     "workbench.evaluation": 7,
     "workbench.tools": 8,
     "workbench.api": 9,
+    "workbench.__main__": 9,
     "workbench.shell": 9,
 }
 #: The outermost layer (the front ends).

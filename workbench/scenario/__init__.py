@@ -10,6 +10,15 @@ and Monte Carlo sizes must be positive (:data:`POSITIVE_KEYS`), noise
 magnitudes non-negative (:data:`NONNEGATIVE_KEYS`): a violation raises
 ``ValueError`` naming the key and the value when the file is loaded, before any
 computation.
+
+A loaded scenario is a :class:`Scenario`: parsed and validated once, immutable (tables are
+read-only :class:`Section` objects, lists tuples), read by attribute
+(``scenario.level1.T``) or, read-only, by key (``scenario["level1"]["T"]``).
+:meth:`Scenario.overlay` gives a changed, validated copy, :meth:`Scenario.to_dict` a
+mutable plain dict and :meth:`Scenario.to_toml` the TOML text :func:`load_scenario` reads
+back.  The values derived from it (``noise_model``, ``gnss_errors``) are computed once per
+scenario object.  :func:`as_scenario` turns what a user gives (a Scenario, a full dict, a
+path or a shipped name, ``None``) into a Scenario at the front ends.
 """
 
 from __future__ import annotations

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -12,8 +13,9 @@ __all__ = ["to_jsonable", "dumps"]
 
 
 def to_jsonable(obj: Any) -> Any:
-    """Convert numpy scalars/arrays, tuples and non-finite floats to JSON-ready values."""
-    if isinstance(obj, dict):
+    """Convert numpy scalars/arrays, tuples, mappings (a scenario's tables) and non-finite
+    floats to JSON-ready values."""
+    if isinstance(obj, Mapping):
         return {str(k): to_jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
         return [to_jsonable(v) for v in obj]
