@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from workbench.analysis.compare import CompareResult
+from workbench.scenario import Scenario
 
 __all__ = ["DesignCard", "Level1Card", "CascadeCard", "design_card", "SOS_CONVENTION"]
 
@@ -139,7 +140,7 @@ class DesignCard:
         return pd.DataFrame.from_dict(rows, orient="index").rename_axis("filter")
 
 
-def design_card(compare: CompareResult, scenario: dict) -> DesignCard:
+def design_card(compare: CompareResult, scenario: Scenario) -> DesignCard:
     """The design card of a :class:`~workbench.analysis.compare.CompareResult` and its scenario.
 
     Returns
@@ -151,8 +152,8 @@ def design_card(compare: CompareResult, scenario: dict) -> DesignCard:
     from workbench.models import filters
     from workbench.models.discretize import compensation_sos
 
-    f_imu = float(scenario["imu"]["rate_hz"])
-    f_gnss = float(scenario["gnss"]["rate_hz"])
+    f_imu = float(scenario.imu.rate_hz)
+    f_gnss = float(scenario.gnss.rate_hz)
     l1 = {}
     for name, row in compare.level1.items():
         if name not in filters.names() or not filters.get(name).parametric or row.T is None:

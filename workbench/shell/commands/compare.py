@@ -18,11 +18,11 @@ def add_arguments(p) -> None:
 
 def run(args) -> dict:
     from workbench.analysis.compare import compare_estimators
-    from workbench.scenario import load_scenario
     from workbench.evaluation.design_card import design_card
+    from workbench.scenario import as_scenario
     from workbench.shell.documents import compare_document, design_card_document
 
-    scenario = load_scenario(args.scenario)
+    scenario = as_scenario(args.scenario)
     result = compare_estimators(scenario, tune=args.tune)
     out = compare_document(result)
     out["design_card"] = design_card_document(design_card(result, scenario))

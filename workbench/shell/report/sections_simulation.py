@@ -43,12 +43,12 @@ def _g(x, spec: str = ".3g") -> str:
 def simulations(runs: int, seed: int, scenario: str | None) -> tuple[dict, dict]:
     """The level-1 and level-2 Monte Carlo behind sections 5 and 6 (cached per report):
     the ``simulate`` documents (degrees) with their traces (SI) for the figures."""
-    from workbench.scenario import load_scenario
+    from workbench.scenario import as_scenario
     from workbench.shell.documents import simulate_document
     from workbench.simulation import montecarlo, montecarlo_level2
     from workbench.simulation.results import MonteCarloResult
 
-    sc = load_scenario(scenario)
+    sc = as_scenario(scenario)
     r1 = MonteCarloResult.from_simulation(
         "level1", montecarlo.simulate_level1(sc, runs, seed, keep_traces=True))
     r2 = MonteCarloResult.from_simulation(
