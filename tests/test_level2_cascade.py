@@ -74,6 +74,24 @@ def test_cascade_rejects_bad_time_constants():
             level2.cascade_estimator(bad, 1.0, 1.0)
 
 
+def test_the_cascade_settings_record_reads_the_scenario_and_validates():
+    from workbench.models.level2 import CascadeSettings, cascade_estimator
+
+    sc = default_scenario().overlay({"level2": {"T_accel": 0.7, "T_velocity": 3.0,
+                                                "T_position": 8.0}})
+    c = CascadeSettings.from_scenario(sc)
+    assert c.as_tuple() == (0.7, 3.0, 8.0)
+    assert c.time_constants == {"T": 0.7, "T2": 3.0, "T1": 8.0}
+    a, b = cascade_estimator(*c.as_tuple(), **c.filters), cascade_estimator(0.7, 3.0, 8.0)
+    assert np.array_equal(a.A, b.A) and np.array_equal(a.B, b.B)
+    for key, name in (("T", "T_accel"), ("T2", "T_velocity"), ("T1", "T_position")):
+        kw = {"T": 1.0, "T2": 2.0, "T1": 5.0, key: 0.0}
+        with pytest.raises(ValueError, match=f"level2.{name}"):
+            CascadeSettings(**kw)
+    with pytest.raises(ValueError, match="butter2"):
+        CascadeSettings(1.0, 2.0, 5.0, velocity_filter="buter2")   # suggests the closest
+
+
 def test_reduced_variant_b_is_stable_and_stationary():
     gb = level2.reduced_gains_optimal(NOISE2)
     assert riccati.reduced_is_stable(**gb)

@@ -1,4 +1,6 @@
-"""Structure of the package: no function takes more than :data:`MAX_PARAMETERS` parameters.
+"""Structure of the package: no function takes more than :data:`MAX_PARAMETERS` parameters,
+no module is longer than :data:`MAX_LINES` lines, and beside ``api.py`` at most
+:data:`MAX_LOOSE` modules sit loose in ``workbench/`` (the rest is in the layer folders).
 
 Long argument lists are grouped into frozen settings records (``DoubleDeckConfig``,
 ``AlignmentSettings``, ``SchemeSettings``, ``Level1Config``, ...) instead.  The check walks
@@ -15,6 +17,8 @@ from pathlib import Path
 import workbench
 
 MAX_PARAMETERS = 12
+MAX_LINES = 800
+MAX_LOOSE = 6
 PACKAGE = Path(workbench.__file__).resolve().parent
 
 
@@ -62,3 +66,31 @@ def test_no_function_takes_more_than_twelve_parameters():
     bad = long_signatures()
     assert not bad, (f"{len(bad)} function(s) take more than {MAX_PARAMETERS} parameters; "
                      "group related settings into a frozen record:\n  " + "\n  ".join(bad))
+
+
+def long_modules(root: Path = PACKAGE, limit: int = MAX_LINES) -> list[str]:
+    """``path (lines)`` of every module under ``root`` with more than ``limit`` lines."""
+    out = []
+    for path in sorted(root.rglob("*.py")):
+        n = len(path.read_text(encoding="utf-8").splitlines())
+        if n > limit:
+            out.append(f"{path.relative_to(root.parent)} ({n})")
+    return out
+
+
+def test_the_line_count_finds_a_long_module(tmp_path):
+    pkg = tmp_path / "pkg"
+    pkg.mkdir()
+    (pkg / "short.py").write_text("x = 1\n" * 800)
+    (pkg / "long.py").write_text("x = 1\n" * 801)
+    assert long_modules(pkg) == ["pkg/long.py (801)"]
+
+
+def test_no_module_is_over_800_lines():
+    bad = long_modules()
+    assert not bad, f"split by what each part is for: {', '.join(bad)}"
+
+
+def test_few_modules_sit_loose_beside_the_layer_folders():
+    loose = sorted(p.name for p in PACKAGE.glob("*.py") if p.name not in ("api.py",))
+    assert len(loose) <= MAX_LOOSE, loose

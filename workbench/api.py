@@ -305,10 +305,11 @@ def tune_cascade(scenario: ScenarioLike = None) -> CascadeTuning:
     >>> wb.tune_cascade().cost_J >= 2
     True
     """
+    from workbench.models.level2 import CascadeSettings
+
     sc = _scenario(scenario)
-    l2 = sc.level2
     return tuning.tune_cascade(errormodels.noise_model(sc).level2,
-                               start=(l2.T_accel, l2.T_velocity, l2.T_position))
+                               start=CascadeSettings.from_scenario(sc).as_tuple())
 
 
 def compare(scenario: ScenarioLike = None, tune: bool = False,

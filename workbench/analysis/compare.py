@@ -40,6 +40,7 @@ from workbench.analysis.covariance import AngleErrorRMS, level1_error_rms
 from workbench.analysis.exact import astatism_order
 from workbench.models import errormodels
 from workbench.models.filters import FilterLike
+from workbench.models.level2 import CascadeSettings
 from workbench.core.validate import positive
 from workbench.scenario import ScenarioLike, as_scenario
 
@@ -358,9 +359,8 @@ def compare_estimators(scenario: ScenarioLike, tune: bool = False,
         claim_est["mc"] = level2_compare.mc_entry(scenario, tuned.time_constants, True)
     T0 = positive("level1.T", scenario.level1.T)
     l1 = _level1(T0, noise.level1, tune, level1)
-    l2s = scenario.level2
     mc_sc = est["mc"] if not tune else level2_compare.mc_entry(
-        scenario, {"T": l2s.T_accel, "T2": l2s.T_velocity, "T1": l2s.T_position}, False)
+        scenario, CascadeSettings.from_scenario(scenario).time_constants, False)
     rows = claims.claim_rows(scenario, est, mc_sc, claim_est["mc"], NOT_INFERIOR_TOL)
     return CompareResult(tuned=bool(tune), noise=noise, level1=l1,
                          level1_claim=paper_claim_level1(l1),

@@ -36,7 +36,6 @@ from workbench.analysis import level2, reduced, riccati, tuning
 from workbench.analysis.covariance import LinearEstimator
 from workbench.models.errormodels import Level2Noise
 from workbench.models import level2 as l2t
-from workbench.core.validate import positive
 from workbench.scenario import Scenario
 
 __all__ = ["level2_estimators", "mc_entry", "kf_discrete_entry", "COST_J", "COST_J_DISCRETE"]
@@ -170,11 +169,9 @@ def level2_estimators(scenario: Scenario, tune: bool) -> tuple[dict, tuning.Casc
     est["kf_reduced_optimal"]["variant"] = "b"
     est["kf_reduced_optimal"]["distance_from_continuous_optimum"] = reduced.continuous_distance(
         e, est["kf_reduced_optimal"]["gains"], reduced.continuous_optimum_b(e))
-    l2 = scenario.level2
-    T_sc = {"T": positive("level2.T_accel", l2.T_accel),
-            "T2": positive("level2.T_velocity", l2.T_velocity),
-            "T1": positive("level2.T_position", l2.T_position)}
-    tuned = tuning.tune_cascade(white, start=(T_sc["T"], T_sc["T2"], T_sc["T1"]), truth=truth,
+    cascade = l2t.CascadeSettings.from_scenario(scenario)
+    T_sc = cascade.time_constants
+    tuned = tuning.tune_cascade(white, start=cascade.as_tuple(), truth=truth,
                                 P_star=P_cont, options=TUNE_OPTIONS)
     T_mc = tuned.time_constants if tune else T_sc
     est["mc"] = _mc_entry(T_mc, e, truth, P_cont, P_disc, tune)

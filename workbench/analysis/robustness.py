@@ -47,6 +47,7 @@ from workbench.analysis import level2 as l2a
 from workbench.analysis.covariance import error_budget, estimator_from_gain, estimator_from_tf
 from workbench.models import errormodels, filters
 from workbench.models.errormodels import Level1Noise, Level2Noise
+from workbench.models.level2 import CascadeSettings
 from workbench.core.validate import positive
 from workbench.scenario import Scenario, ScenarioLike, as_scenario
 
@@ -170,14 +171,10 @@ def cascade_design(e: ge.GnssErrors, scenario: Scenario, tune: bool) -> dict[str
     """``T``, ``T2``, ``T1`` (s) of the cascade: the scenario's, or those minimising ``J``."""
     from workbench.analysis.level2_compare import TUNE_OPTIONS
 
-    l2 = scenario.level2
-    T_sc = {"T": positive("level2.T_accel", l2.T_accel),
-            "T2": positive("level2.T_velocity", l2.T_velocity),
-            "T1": positive("level2.T_position", l2.T_position)}
+    cascade = CascadeSettings.from_scenario(scenario)
     if not tune:
-        return T_sc
-    t = tuning.tune_cascade(Level2Noise(e.S_a, e.R_x, e.R_v),
-                            start=(T_sc["T"], T_sc["T2"], T_sc["T1"]),
+        return cascade.time_constants
+    t = tuning.tune_cascade(Level2Noise(e.S_a, e.R_x, e.R_v), start=cascade.as_tuple(),
                             truth=ge.level2_truth(e), P_star=ge.augmented_kalman(e)[0].P,
                             options=TUNE_OPTIONS)
     return t.time_constants

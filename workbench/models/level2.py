@@ -48,7 +48,10 @@ from workbench.core.validate import choice, finite_array, positive
 if TYPE_CHECKING:
     import control
 
+    from workbench.scenario import Scenario
+
 __all__ = [
+    "CascadeSettings",
     "Level2Estimator",
     "kalman_estimator",
     "cascade_estimator",
@@ -146,6 +149,63 @@ def _correction_ss(name: str, T: float):
         raise ValueError(f"C(p) of filter {name!r} is not strictly proper")
     A, B, C, D = scipy.signal.tf2ss(cnum, cden)
     return A, B.reshape(-1), C.reshape(-1)
+
+
+@dataclass(frozen=True)
+class CascadeSettings:
+    """Settings of the level-2 compensation cascade: one record for the analysis, the
+    Monte Carlo, the replay and the export.
+
+    Read from a scenario once (:meth:`from_scenario`, ``level2.T_accel``,
+    ``level2.T_velocity``, ``level2.T_position``), validated here; the estimators take its
+    values (``cascade_estimator(*settings.as_tuple())`` or ``**settings.filters``).
+
+    Attributes
+    ----------
+    T : float
+        Time constant (s) of the acceleration channel's filter F (``level2.T_accel``).
+    T2 : float
+        Time constant (s) of the velocity filter F2 (``level2.T_velocity``).
+    T1 : float
+        Time constant (s) of the coordinate filter F1 (``level2.T_position``).
+    accel_filter, velocity_filter, position_filter : str
+        The filters' names (paper: ``paper3`` in the acceleration channel, 2nd-order
+        Butterworth F2 and F1).
+    """
+
+    T: float
+    T2: float
+    T1: float
+    accel_filter: str = "paper3"
+    velocity_filter: str = "butter2"
+    position_filter: str = "butter2"
+
+    def __post_init__(self):
+        for key, name in (("T", "T_accel"), ("T2", "T_velocity"), ("T1", "T_position")):
+            object.__setattr__(self, key, positive(f"level2.{name}", getattr(self, key)))
+        for key in ("accel_filter", "velocity_filter", "position_filter"):
+            choice(key, getattr(self, key), filters.names())
+
+    @classmethod
+    def from_scenario(cls, scenario: "Scenario") -> "CascadeSettings":
+        """The scenario's cascade (``level2.T_accel``, ``T_velocity``, ``T_position``)."""
+        l2 = scenario.level2
+        return cls(float(l2.T_accel), float(l2.T_velocity), float(l2.T_position))
+
+    def as_tuple(self) -> tuple[float, float, float]:
+        """``(T, T2, T1)`` in seconds."""
+        return (self.T, self.T2, self.T1)
+
+    @property
+    def time_constants(self) -> dict[str, float]:
+        """``{"T": T, "T2": T2, "T1": T1}`` (s), as the tuning reports them."""
+        return {"T": self.T, "T2": self.T2, "T1": self.T1}
+
+    @property
+    def filters(self) -> dict[str, str]:
+        """The filters' names as keywords of :func:`cascade_estimator`."""
+        return {"accel_filter": self.accel_filter, "velocity_filter": self.velocity_filter,
+                "position_filter": self.position_filter}
 
 
 def cascade_estimator(T_accel: float, T_velocity: float, T_position: float,

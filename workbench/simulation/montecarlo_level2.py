@@ -69,8 +69,7 @@ def level2_time_estimators(scenario: Scenario | Mapping, tuned: bool = True) -> 
     red_a = riccati.reduced_gains_from_full(sol.K)
     readings = reduced.readings(gerr)        # (b) optimised as the discrete filter that runs
     red_b = readings["kf_reduced_optimal"].gains
-    sc2 = scenario.level2
-    mc = {"T": sc2.T_accel, "T2": sc2.T_velocity, "T1": sc2.T_position}
+    mc = l2.CascadeSettings.from_scenario(scenario).time_constants
     out = {
         "kf_full": (l2.kalman_estimator(sol.K, "kf_full"), None),
         "kf_reduced": (l2.kalman_estimator(riccati.reduced_gain_matrix(**red_a), "kf_reduced"),

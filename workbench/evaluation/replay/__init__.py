@@ -78,22 +78,21 @@ The package: :mod:`~workbench.evaluation.replay.settings` (training trials, the 
 family of recordings, the names), :mod:`~workbench.evaluation.replay.levels` (the engines on a
 recording, the double deck's correction, level 2 against GNSS, tuning),
 :mod:`~workbench.evaluation.replay.estimators` (the estimator objects, :class:`Tuning`, the error
-budget) and :mod:`~workbench.evaluation.replay.core` (:func:`replay` and its result).
+budget) and :mod:`~workbench.evaluation.replay.core` (:func:`replay` and its result), and
+:mod:`~workbench.evaluation.replay.export` (what ``--export`` writes).
 """
 
 from workbench.evaluation.replay.core import (
-    NAV_COLUMNS,
     ReplayResult,
     alignment_summary,
     bias_estimates,
     default_for,
-    export_columns,
     is_oracle,
     level2_attitude,
-    navigation_solution,
     replay,
     settled_scores,
 )
+from workbench.evaluation.replay.export import NAV_COLUMNS, export_columns, navigation_solution
 from workbench.evaluation.replay.estimators import (
     ESTIMATOR_OBJECTS,
     AccelVertical,

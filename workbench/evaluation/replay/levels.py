@@ -250,14 +250,13 @@ def level2_estimators(rec: Recording, scenario: Scenario | Mapping | None = None
     noise = Level2Noise(S_a=S_a, R_x=sx ** 2 / f, R_v=sv ** 2 / f)
     K = riccati.level2_kalman(noise.S_a, noise.R_x, noise.R_v).K
     red = reduced_gains_optimal(noise)
-    Ts = _cascade_for(noise.S_a, noise.R_x, noise.R_v, float(l2.T_accel),
-                      float(l2.T_velocity), float(l2.T_position))
+    cascade = level2.CascadeSettings.from_scenario(sc)
+    Ts = _cascade_for(noise.S_a, noise.R_x, noise.R_v, *cascade.as_tuple())
     return {
         "kf_full": level2.kalman_estimator(K, "kf_full"),
         "kf_reduced": level2.kalman_estimator(
             riccati.reduced_gain_matrix(red["K1"], red["K2"], red["K3"]), "kf_reduced"),
-        "mc": level2.cascade_estimator(float(l2.T_accel), float(l2.T_velocity),
-                                       float(l2.T_position), name="mc"),
+        "mc": level2.cascade_estimator(*cascade.as_tuple(), name="mc"),
         "mc_tuned": level2.cascade_estimator(*Ts, name="mc_tuned"),
     }, {"S_a": noise.S_a, "R_x": noise.R_x, "R_v": noise.R_v, "sigma_x_m": sx,
         "sigma_v_mps": sv, "gnss_rate_hz": f,

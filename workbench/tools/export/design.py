@@ -333,7 +333,7 @@ def level2_designs(scenario: Scenario | Mapping, gnss_rate_hz: float | None = No
     R_x = positive("R_x", float(scenario.gnss.position_sigma_m) ** 2 / f)
     R_v = positive("R_v", float(scenario.gnss.velocity_sigma_mps) ** 2 / f)
     K = riccati.level2_kalman(S_a, R_x, R_v).K
-    Ta, Tv, Tp = (float(x) for x in (l2.T_accel, l2.T_velocity, l2.T_position))
+    Ta, Tv, Tp = level2.CascadeSettings.from_scenario(scenario).as_tuple()
     prov = scenario_provenance(scenario, path)
     out = []
     for est, text in (
