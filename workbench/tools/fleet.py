@@ -31,21 +31,19 @@ for a density ``N``).
 from __future__ import annotations
 
 import hashlib
-import importlib.metadata
 import json
 import math
 import os
-import platform
 import tempfile
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass, field
-from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 
 from workbench.core.processes import caused_by_interrupt
+from workbench.tools.content_key import code_fingerprint, recording_hashes, versions
 
 __all__ = ["FleetSettings", "FlagLimits", "FleetCache", "FleetResult", "discover",
            "fleet_file", "run_fleet", "flags", "ENTRY_KEYS", "CSV_COLUMNS"]
@@ -63,9 +61,6 @@ ENTRY_KEYS = ("path", "kind", "status", "error", "exit_code", "reason", "name", 
               "issues", "notes", "flags")
 #: Columns of ``fleet.csv`` (lists joined by "; ").
 CSV_COLUMNS = ENTRY_KEYS
-#: Distributions whose version enters the cache key.
-VERSIONED = ("numpy", "scipy", "numba", "control", "pyulog", "h5py", "vqf", "ahrs",
-             "imufusion", "filterpy", "allantools", "python-ins")
 
 
 @dataclass(frozen=True)
@@ -344,38 +339,6 @@ def flags(e: dict, limits: FlagLimits = FlagLimits()) -> list[str]:
 
 
 # ---------------------------------------------------------------------------- cache
-def sha_file(path: Path) -> str:
-    """SHA-256 (hex) of a file's bytes, read in 1 MiB blocks."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
-@lru_cache(maxsize=1)
-def _code_fingerprint() -> str:
-    """SHA-256 of the library's source (every .py and .toml outside ``shell/``)."""
-    import workbench
-
-    package = Path(workbench.__file__).resolve().parent
-    h = hashlib.sha256()
-    for p in sorted(package.rglob("*")):
-        rel = p.relative_to(package)
-        if p.suffix in (".py", ".toml") and rel.parts[0] != "shell" and p.is_file():
-            h.update(str(rel).encode() + b"\0" + p.read_bytes() + b"\0")
-    return h.hexdigest()
-
-
-@lru_cache(maxsize=1)
-def _versions() -> tuple:
-    out = [("python", platform.python_version()), ("machine", platform.machine())]
-    for d in VERSIONED:
-        try:
-            out.append((d, importlib.metadata.version(d)))
-        except importlib.metadata.PackageNotFoundError:
-            out.append((d, "absent"))
-    return tuple(out)
 
 
 @dataclass
@@ -401,14 +364,9 @@ class FleetCache:
         """Hex SHA-256 of the file's bytes (and NaveGo companions), its absolute path,
         the settings, the library's source and the versions."""
         path = Path(path)
-        files = {"file": sha_file(path)}
-        if path.suffix.lower() == ".mat":
-            for comp in ("gnss.mat", "ref.mat"):
-                if (path.parent / comp).is_file() and path.name != comp:
-                    files[comp] = sha_file(path.parent / comp)
-        material = {"files": files, "path": str(path.absolute()), "format": ENTRY_FORMAT,
-                    "settings": settings.to_dict(), "code": _code_fingerprint(),
-                    "versions": _versions()}
+        material = {"files": recording_hashes(path), "path": str(path.absolute()),
+                    "format": ENTRY_FORMAT, "settings": settings.to_dict(),
+                    "code": code_fingerprint(), "versions": versions()}
         return hashlib.sha256(json.dumps(material, sort_keys=True).encode()).hexdigest()
 
     def get(self, key: str) -> dict | None:

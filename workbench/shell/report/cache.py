@@ -26,25 +26,19 @@ same object as a fresh one, so the report's bytes do not depend on the cache.
 from __future__ import annotations
 
 import hashlib
-import importlib.metadata
 import json
 import os
 import pickle
-import platform
 import tempfile
 from collections.abc import Callable
-from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-from workbench.tools.fleet import sha_file
+from workbench.tools.content_key import (VERSIONED, code_fingerprint, recording_hashes,
+                                        sha_file, versions)
 
 __all__ = ["cache_dir", "replay_key", "section_key", "cached", "VERSIONED"]
 
-#: Distributions whose version is part of the key.
-VERSIONED = ("numpy", "scipy", "numba", "control", "pyulog", "h5py", "vqf", "ahrs",
-             "imufusion", "filterpy")
-_PACKAGE = Path(__file__).resolve().parents[2]
 
 
 def cache_dir() -> Path:
@@ -54,27 +48,6 @@ def cache_dir() -> Path:
     return Path(platformdirs.user_cache_path("workbench")) / "replay"
 
 
-
-
-@lru_cache(maxsize=2)
-def _code_fingerprint(with_shell: bool = False) -> str:
-    h = hashlib.sha256()
-    for p in sorted(_PACKAGE.rglob("*")):
-        rel = p.relative_to(_PACKAGE)
-        if p.suffix in (".py", ".toml") and (with_shell or rel.parts[0] != "shell") \
-                and p.is_file():
-            h.update(str(rel).encode() + b"\0" + p.read_bytes() + b"\0")
-    return h.hexdigest()
-
-
-def _versions() -> dict[str, str]:
-    out = {"python": platform.python_version(), "machine": platform.machine()}
-    for d in VERSIONED:
-        try:
-            out[d] = importlib.metadata.version(d)
-        except importlib.metadata.PackageNotFoundError:
-            out[d] = "absent"
-    return out
 
 
 def replay_key(path: str | Path, config: dict) -> str:
@@ -87,14 +60,8 @@ def replay_key(path: str | Path, config: dict) -> str:
     config : dict
         JSON-serialisable replay arguments (estimator and peer names, options).
     """
-    path = Path(path)
-    files = {"file": sha_file(path)}
-    if path.suffix.lower() == ".mat":
-        for comp in ("gnss.mat", "ref.mat"):
-            if (path.parent / comp).is_file() and path.name != comp:
-                files[comp] = sha_file(path.parent / comp)
-    material = {"files": files, "config": config, "code": _code_fingerprint(),
-                "versions": _versions()}
+    material = {"files": recording_hashes(path), "config": config,
+                "code": code_fingerprint(), "versions": versions()}
     return hashlib.sha256(json.dumps(material, sort_keys=True).encode()).hexdigest()
 
 
@@ -119,9 +86,9 @@ def section_key(ref: str, options: dict) -> str:
     files' names, sizes and modification times).
     """
     scen = options.get("scenario")
-    material = {"section": ref, "options": options, "code": _code_fingerprint(True),
+    material = {"section": ref, "options": options, "code": code_fingerprint(with_shell=True),
                 "scenario": sha_file(Path(scen)) if scen else None,
-                "versions": _versions(), "data": _data_listing()}
+                "versions": versions(), "data": _data_listing()}
     return hashlib.sha256(json.dumps(material, sort_keys=True, default=str).encode()).hexdigest()
 
 
