@@ -268,14 +268,14 @@ def test_the_analysis_describes_exactly_the_replayed_deck():
     (``config``) defaults to the replay's ``DD_CLOSED``, which the replay hands to the
     engine; and the analysis at its defaults equals the analysis given ``DD_CLOSED``
     explicitly."""
+    import dataclasses
     import inspect
 
     from workbench.evaluation.replay.settings import DD_CLOSED
     from workbench.estimators.double_deck.engine import CLOSED_DECK, DoubleDeckConfig
 
     assert DD_CLOSED is CLOSED_DECK and isinstance(DD_CLOSED, DoubleDeckConfig)
-    names = list(DD_CLOSED.keys())
-    assert DD_CLOSED.as_dict() == {**DD_CLOSED}
+    names = [f.name for f in dataclasses.fields(DD_CLOSED)]
     engine = inspect.signature(estimate_double_deck).parameters
     assert engine["config"].default is DD_CLOSED
     assert not set(names) & set(engine), "deck settings are the record's, not keywords"

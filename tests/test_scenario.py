@@ -182,46 +182,40 @@ def test_pickle_and_copy_keep_the_content(sc):
 
 
 # ------------------------------------------------------------------ derived values
-def test_noise_model_and_gnss_errors_are_computed_once(sc, monkeypatch):
+@pytest.fixture
+def calls(monkeypatch):
+    """How often the noise model and the GNSS errors are computed (counted from here)."""
+    counts = {"noise": 0, "gnss": 0}
+
+    def counting(key, fn):
+        def wrapped(x):
+            counts[key] += 1
+            return fn(x)
+        return wrapped
+
+    monkeypatch.setattr(errormodels, "compute_noise_model",
+                        counting("noise", errormodels.compute_noise_model))
+    monkeypatch.setattr(ge, "compute_gnss_errors", counting("gnss", ge.compute_gnss_errors))
+    return counts
+
+
+REAL_NOISE_MODEL, REAL_GNSS_ERRORS = errormodels.compute_noise_model, ge.compute_gnss_errors
+
+
+def test_noise_model_and_gnss_errors_are_computed_once(sc, calls):
     s = load_scenario()
-    calls = {"noise": 0, "gnss": 0}
-    real_n, real_g = errormodels.compute_noise_model, ge.compute_gnss_errors
-
-    def count_n(x):
-        calls["noise"] += 1
-        return real_n(x)
-
-    def count_g(x):
-        calls["gnss"] += 1
-        return real_g(x)
-
-    monkeypatch.setattr(errormodels, "compute_noise_model", count_n)
-    monkeypatch.setattr(ge, "compute_gnss_errors", count_g)
     assert errormodels.noise_model(s) is errormodels.noise_model(s)
     assert ge.gnss_errors(s) is ge.gnss_errors(s)
     assert calls == {"noise": 1, "gnss": 1}
-    assert errormodels.noise_model(s) == real_n(sc)                   # same numbers
-    assert ge.gnss_errors(s) == real_g(sc)
+    assert errormodels.noise_model(s) == REAL_NOISE_MODEL(sc)         # same numbers
+    assert ge.gnss_errors(s) == REAL_GNSS_ERRORS(sc)
     assert errormodels.noise_model(s.overlay({"level1": {"T": 2.0}})) is not \
         errormodels.noise_model(s)                                    # per scenario object
 
 
-def test_compare_computes_each_derived_value_once(monkeypatch):
+def test_compare_computes_each_derived_value_once(calls):
     from workbench.analysis.compare import compare_estimators
 
-    calls = {"noise": 0, "gnss": 0}
-    real_n, real_g = errormodels.compute_noise_model, ge.compute_gnss_errors
-
-    def count_n(x):
-        calls["noise"] += 1
-        return real_n(x)
-
-    def count_g(x):
-        calls["gnss"] += 1
-        return real_g(x)
-
-    monkeypatch.setattr(errormodels, "compute_noise_model", count_n)
-    monkeypatch.setattr(ge, "compute_gnss_errors", count_g)
     compare_estimators(load_scenario())
     assert calls == {"noise": 1, "gnss": 1}
 

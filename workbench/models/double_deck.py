@@ -10,7 +10,7 @@ its own record, :class:`AlignmentSettings` (:data:`DEFAULT_ALIGNMENT`).
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, replace
 
 __all__ = ["DoubleDeckConfig", "CLOSED_DECK", "AlignmentSettings", "DEFAULT_ALIGNMENT"]
 
@@ -24,7 +24,7 @@ class DoubleDeckConfig:
     is this record) and the covariance analysis of :mod:`workbench.analysis.double_deck`
     takes it as ``deck`` (the same default).  The engine compiles it into its kernel's
     record (:func:`workbench.estimators.double_deck.engine.deck_parameters`, which checks
-    the values).  The record also unpacks as a mapping (``{**config}``).
+    the values).
 
     Attributes
     ----------
@@ -56,15 +56,6 @@ class DoubleDeckConfig:
     accel_mean_tau: float = 40.0
     stale_heading_s: float = 10.0
     turn_hold_s: float = 3.0
-
-    def keys(self):
-        """Field names, so that ``**config`` and ``{**config}`` work as with a dict."""
-        return [f.name for f in fields(self)]
-
-    def __getitem__(self, key: str):
-        if key not in self.keys():
-            raise KeyError(key)
-        return getattr(self, key)
 
     def as_dict(self) -> dict:
         return asdict(self)

@@ -38,7 +38,7 @@ import hashlib
 import json
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -134,11 +134,7 @@ class InertialDesign:
         (:class:`~workbench.estimators.level1.inertial.SchemeSettings`)."""
         from workbench.estimators.level1.inertial import SchemeSettings
 
-        return SchemeSettings(calibration_tau=self.calibration_tau,
-                              turn_threshold=self.turn_threshold, turn_tau=self.turn_tau,
-                              turn_release=self.turn_release, accel_gate=self.accel_gate,
-                              angle_gate=self.angle_gate, gate_timeout=self.gate_timeout,
-                              gate_tau=self.gate_tau)
+        return SchemeSettings(**{f.name: getattr(self, f.name) for f in fields(SchemeSettings)})
 
     def engine_kwargs(self) -> dict:
         """Keyword arguments of ``estimate_inertial_scheme`` that reproduce this design."""
